@@ -1,0 +1,96 @@
+"""Canonical motions: the one narrow seam between the G-code language and everything after it.
+
+Like LinuxCNC's canonical machining calls (STRAIGHT_TRAVERSE, STRAIGHT_FEED, ARC_FEED), every
+later stage (tool path, planning, stock removal, reports) reads only this: a numpy structured array
+of motions and events, produced in chunks by the interpreter so long programs stream.
+
+Positions are in the absolute program frame after every offset (G5x, G52/G92, rotation, tool length
+offset), in mm, exactly the frame rs274 prints. ``Machine.to_machine`` places them on the machine.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# kind
+RAPID = 0        # STRAIGHT_TRAVERSE
+FEED = 1         # STRAIGHT_FEED
+ARC = 2          # ARC_FEED (circle or helix)
+DWELL = 3        # G4: duration_s
+PAUSE = 4        # M0 / M1 / M60: the machine stops, program resumes
+END = 5          # M2 / M30
+TOOL_CHANGE = 6  # M6 / M61: tool
+SPINDLE = 7      # spindle start/stop/speed change: spindle_rpm
+KIND_NAMES = {RAPID: "rapid", FEED: "feed", ARC: "arc", DWELL: "dwell", PAUSE: "pause",
+              END: "end", TOOL_CHANGE: "tool_change", SPINDLE: "spindle"}
+MOTION_KINDS = (RAPID, FEED, ARC)
+
+# path_mode (G61.1, G61, G64): the planner stops at corners under the first two
+EXACT_STOP = 0   # G61.1
+EXACT_PATH = 1   # G61
+BLEND = 2        # G64
+
+MOTION_DTYPE = np.dtype([
+    ("kind", "i1"),
+    ("file", "i2"),          # index into Program.files
+    ("line", "i4"),          # 1-based source line in that file
+    ("start", "f8", 3),      # mm, program frame
+    ("end", "f8", 3),
+    ("center", "f8", 3),     # arcs: centre, with the normal coordinate of ``start``
+    ("plane", "i1"),         # 17, 18, 19 (arcs); normal is +z, +y, +x respectively
+    ("turns", "i4"),         # arcs: > 0 counter-clockwise about the normal, |turns| = 1 + extra
+    ("feed_mm_s", "f8"),     # FEED/ARC in units-per-minute mode: programmed feed, mm/s; else NaN
+    ("duration_s", "f8"),    # inverse-time FEED/ARC: the move's duration; DWELL: seconds; else NaN
+    ("path_mode", "i1"),     # EXACT_STOP, EXACT_PATH, BLEND
+    ("blend_tol_mm", "f8"),  # G64 P; NaN = the machine file's default
+    ("naive_tol_mm", "f8"),  # G64 Q; NaN = none
+    ("spindle_rpm", "f8"),   # > 0 clockwise (M3), < 0 counter-clockwise (M4), 0 stopped
+    ("tool", "i4"),          # tool in the spindle (0 = none)
+    ("tool_offset", "f8", 3),  # active tool length offset (already included in the positions)
+])
+
+PLANE_NORMAL = {17: np.array([0.0, 0.0, 1.0]), 18: np.array([0.0, 1.0, 0.0]),
+                19: np.array([1.0, 0.0, 0.0])}
+# (first, second, axis) coordinate indices of each plane, as ARC_FEED orders them
+PLANE_AXES = {17: (0, 1, 2), 18: (2, 0, 1), 19: (1, 2, 0)}
+
+
+def empty(n: int = 0) -> np.ndarray:
+    """An array of n motions with neutral fields (NaN where a value does not apply)."""
+    a = np.zeros(n, dtype=MOTION_DTYPE)
+    for f in ("feed_mm_s", "duration_s", "blend_tol_mm", "naive_tol_mm"):
+        a[f] = np.nan
+    a["plane"] = 17
+    a["path_mode"] = BLEND
+    return a
+
+
+@dataclass
+class Message:
+    file: int
+    line: int
+    kind: str      # "MSG", "DEBUG", "PRINT", "COMMENT"
+    text: str
+
+
+@dataclass
+class Warning_:
+    file: int
+    line: int
+    text: str
+
+
+@dataclass
+class Program:
+    """An interpreted program: the motions and what else the interpreter has to say."""
+    motions: np.ndarray
+    files: list[str] = field(default_factory=list)
+    messages: list[Message] = field(default_factory=list)
+    warnings: list[Warning_] = field(default_factory=list)
+    lines_read: int = 0
+
+    @property
+    def moves(self) -> np.ndarray:
+        """Only the motions (rapids, feeds, arcs)."""
+        return self.motions[np.isin(self.motions["kind"], MOTION_KINDS)]
