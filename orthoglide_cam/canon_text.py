@@ -31,15 +31,18 @@ def format_canon(program: canon.Program):
     """Yield the stream as text lines (no newlines), motions in rs274's canonical shape."""
     yield "USE_LENGTH_UNITS(CANON_UNITS_MM)"
     feed = plane = mode = tool = spindle = None
+    feed_inverse = False
     for m in program.motions:
         k = int(m["kind"])
         if k in canon.MOTION_KINDS and k != canon.RAPID:
-            if np.isfinite(m["duration_s"]):
-                yield f"# INVERSE_TIME_DURATION({_f(m['duration_s'])})"
-                feed = None
-            elif m["feed_mm_s"] != feed:
-                feed = m["feed_mm_s"]
-                yield f"SET_FEED_RATE({_f(feed * 60.0)})" if np.isfinite(feed) else "# FEED_RATE(none)"
+            inverse = bool(np.isfinite(m["duration_s"]))
+            if inverse != feed_inverse:
+                feed_inverse, feed = inverse, None
+                yield f"SET_FEED_MODE(0, {int(inverse)})"
+            value = 60.0 / m["duration_s"] if inverse else m["feed_mm_s"] * 60.0   # per minute
+            if value != feed:
+                feed = value
+                yield f"SET_FEED_RATE({_f(feed)})"
         if k in canon.MOTION_KINDS:
             pm = (int(m["path_mode"]), float(m["blend_tol_mm"]), float(m["naive_tol_mm"]))
             if pm != mode and not (mode is not None and all(
