@@ -30,7 +30,7 @@ def _f(v: float) -> str:
 def format_canon(program: canon.Program):
     """Yield the stream as text lines (no newlines), motions in rs274's canonical shape."""
     yield "USE_LENGTH_UNITS(CANON_UNITS_MM)"
-    feed = plane = mode = tool = spindle = None
+    feed = plane = mode = None
     feed_inverse = False
     for m in program.motions:
         k = int(m["kind"])
@@ -52,10 +52,6 @@ def format_canon(program: canon.Program):
                 tol = 0.0 if np.isnan(pm[1]) else pm[1]
                 yield f"# SET_MOTION_CONTROL_MODE({name}, {_f(tol)})"
                 yield f"# SET_NAIVECAM_TOLERANCE({_f(0.0 if np.isnan(pm[2]) else pm[2])})"
-            if int(m["tool"]) != tool:
-                tool = int(m["tool"])
-            if float(m["spindle_rpm"]) != spindle:
-                spindle = float(m["spindle_rpm"])
         x, y, z = m["end"]
         if k == canon.RAPID:
             yield f"STRAIGHT_TRAVERSE({_f(x)}, {_f(y)}, {_f(z)}, 0.0000, 0.0000, 0.0000)"
