@@ -1,0 +1,25 @@
+(arcs-3planes.nc: half circles and a helix in G17, G18 and G19, 6 mm ball nose)
+(cuts a shallow saddle of grooves into the top of a 60 x 60 x 30 block)
+G21 G17 G90 G94 G40 G49 G80
+T4 M6
+S10000 M3
+G0 Z10
+G0 X-20 Y-20
+G1 Z-1 F300
+G17 G2 X20 Y-20 I20 J0 F800
+G3 X-20 Y-20 R20
+G0 Z10
+G0 X-20 Y0
+G1 Z-1 F300
+G18 G2 X20 Z-1 I20 K37.5 F800
+G0 Z10
+G0 X0 Y-20
+G1 Z-1 F300
+G19 G3 Y20 Z-1 J20 K37.5 F800
+G0 Z10
+G0 X10 Y10
+G1 Z0 F300
+G17 G3 X10 Y10 I-5 J0 Z-3 P2 F600
+G0 Z10
+M5
+M2

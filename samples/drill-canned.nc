@@ -1,0 +1,20 @@
+(drill-canned.nc: a 3 x 3 hole pattern with G81, G83 peck drilling and G82 dwell, 5 mm drill)
+G21 G17 G90 G94 G40 G49 G80
+T3 M6
+S3000 M3
+G0 Z10
+G0 X-20 Y-20
+G98
+G81 X-20 Y-20 Z-8 R2 F200
+X0
+X20
+G99 G83 X-20 Y0 Z-15 R2 Q3 F150
+X0
+X20
+G98 G82 X-20 Y20 Z-5 R2 P0.5 F200
+X0
+X20
+G80
+G0 Z10
+M5
+M30

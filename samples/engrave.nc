@@ -1,0 +1,23 @@
+(engrave.nc: the letters O and G, 0.3 mm deep, 60 degree vee bit)
+G21 G17 G90 G94 G40 G49 G80
+G64 P0.005
+T5 M6
+S20000 M3
+G0 Z5
+G0 X-13 Y-3
+G1 Z-0.3 F200
+F600
+G1 Y3
+G2 X-3 Y3 I5 J0
+G1 Y-3
+G2 X-13 Y-3 I-5 J0
+G0 Z2
+G0 X14 Y5
+G1 Z-0.3 F200
+F600
+G3 X14 Y-5 I-5 J-5
+G1 Y0
+G1 X10
+G0 Z5
+M5
+M2

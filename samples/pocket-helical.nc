@@ -1,0 +1,51 @@
+%
+(pocket-helical.nc: 40 x 30 mm pocket, 6 mm deep, corner radius 5, 6 mm flat end mill)
+(helical entry at the centre, clearing loops, finishing contour with G2/G3 corners)
+G21 G17 G90 G94 G40 G49 G80
+G64 P0.02
+T1 M6
+S12000 M3
+G0 Z10
+G0 X0 Y0
+G0 Z1
+F600
+G1 X2.5 Y0
+G3 X2.5 Y0 I-2.5 J0 Z0
+G3 X2.5 Y0 I-2.5 J0 Z-1
+G3 X2.5 Y0 I-2.5 J0 Z-2
+G3 X2.5 Y0 I-2.5 J0 Z-3
+G3 X2.5 Y0 I-2.5 J0 Z-4
+G3 X2.5 Y0 I-2.5 J0 Z-5
+G3 X2.5 Y0 I-2.5 J0 Z-6
+G3 X2.5 Y0 I-2.5 J0
+F900
+G1 X6 Y-4
+G1 X6 Y4
+G1 X-6 Y4
+G1 X-6 Y-4
+G1 X6 Y-4
+G1 X10 Y-7
+G1 X10 Y7
+G1 X-10 Y7
+G1 X-10 Y-7
+G1 X10 Y-7
+G1 X13.5 Y-10
+G1 X13.5 Y10
+G1 X-13.5 Y10
+G1 X-13.5 Y-10
+G1 X13.5 Y-10
+F700
+G1 X17 Y-10
+G1 X17 Y10
+G3 X15 Y12 I-2 J0
+G1 X-15 Y12
+G3 X-17 Y10 I0 J-2
+G1 X-17 Y-10
+G3 X-15 Y-12 I2 J0
+G1 X15 Y-12
+G3 X17 Y-10 I0 J2
+G0 Z10
+M5
+G0 X0 Y0
+M30
+%
