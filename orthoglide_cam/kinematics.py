@@ -147,10 +147,14 @@ def joint_path(P, dP, ddP, L: float):
 
 
 def _sym3_eigvals(a11, a22, a33, a12, a13, a23) -> np.ndarray:
-    """Eigenvalues of symmetric 3x3 matrices given by their six entries (each (N,)), descending,
-    closed form (Smith 1961). Several times faster than numpy's batched eigh/SVD (~1.5 s per 1e6
-    here). Accurate to ~1e-13 relative in general and ~1e-7 where two eigenvalues coincide (acos
-    near +-1), which is where the psi bounds are met; checks against bounds allow for that."""
+    """Eigenvalues of symmetric 3x3 matrices given by their six entries (each (N,)), descending.
+
+    Closed form, several times faster than numpy's batched eigh/SVD (~1.5 s per 1e6 here). The
+    trigonometric solution of the characteristic cubic (Smith 1961) loses accuracy where two
+    eigenvalues nearly coincide -- which is exactly where the psi bounds are met (Q2 has psi_1 =
+    psi_2) -- so only the well-separated eigenvalue is taken from it: the close pair comes from the
+    2x2 projection of M onto the plane orthogonal to that eigenvalue's eigenvector, whose
+    eigenvalues have a cancellation-free formula."""
     q = (a11 + a22 + a33) / 3.0
     b11, b22, b33 = a11 - q, a22 - q, a33 - q
     p1 = a12 * a12 + a13 * a13 + a23 * a23
@@ -164,7 +168,49 @@ def _sym3_eigvals(a11, a22, a33, a12, a13, a23) -> np.ndarray:
     e1 = q + 2.0 * p * np.cos(phi)
     e3 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
     e2 = 3.0 * q - e1 - e3
-    return np.stack([e1, e2, e3], axis=1)
+    top_is_far = (e1 - e2) >= (e2 - e3)
+    lam = np.where(top_is_far, e1, e3)
+    # Eigenvector of the separated eigenvalue: the largest cross product of rows of M - lam I
+    # (flat component arrays throughout: (N, 3) temporaries cost several times more here).
+    d11, d22, d33 = a11 - lam, a22 - lam, a33 - lam
+    # r1 x r2, r1 x r3, r2 x r3 with r1 = (d11, a12, a13), r2 = (a12, d22, a23), r3 = (a13, a23, d33)
+    c = [(a12 * a23 - a13 * d22, a13 * a12 - d11 * a23, d11 * d22 - a12 * a12),
+         (a12 * d33 - a13 * a23, a13 * a13 - d11 * d33, d11 * a23 - a12 * a13),
+         (d22 * d33 - a23 * a23, a23 * a13 - a12 * d33, a12 * a23 - d22 * a13)]
+    n = [x * x + y * y + z * z for x, y, z in c]
+    use0 = (n[0] >= n[1]) & (n[0] >= n[2])
+    use1 = ~use0 & (n[1] >= n[2])
+    vx = np.where(use0, c[0][0], np.where(use1, c[1][0], c[2][0]))
+    vy = np.where(use0, c[0][1], np.where(use1, c[1][1], c[2][1]))
+    vz = np.where(use0, c[0][2], np.where(use1, c[1][2], c[2][2]))
+    vn = np.sqrt(np.where(use0, n[0], np.where(use1, n[1], n[2])))
+    degenerate = ~(vn > 0)                       # M = lam I (e.g. the isotropic point)
+    vn = np.where(degenerate, 1.0, vn)
+    vx, vy, vz = vx / vn, vy / vn, np.where(degenerate, 1.0, vz / vn)
+    # u1 = v x e_k with e_k the axis least aligned with v, u2 = v x u1: the plane orthogonal to v.
+    ax, ay, az = np.abs(vx), np.abs(vy), np.abs(vz)
+    kx = (ax <= ay) & (ax <= az)
+    ky = ~kx & (ay <= az)
+    u1x = np.where(kx, 0.0, np.where(ky, -vz, vy))
+    u1y = np.where(kx, vz, np.where(ky, 0.0, -vx))
+    u1z = np.where(kx, -vy, np.where(ky, vx, 0.0))
+    un = np.sqrt(u1x * u1x + u1y * u1y + u1z * u1z)
+    u1x, u1y, u1z = u1x / un, u1y / un, u1z / un
+    u2x, u2y, u2z = vy * u1z - vz * u1y, vz * u1x - vx * u1z, vx * u1y - vy * u1x
+
+    def quad(x0, x1, x2, y0, y1, y2):  # x^T M y
+        return (a11 * x0 * y0 + a22 * x1 * y1 + a33 * x2 * y2 + a12 * (x0 * y1 + x1 * y0)
+                + a13 * (x0 * y2 + x2 * y0) + a23 * (x1 * y2 + x2 * y1))
+    pa = quad(u1x, u1y, u1z, u1x, u1y, u1z)
+    pd = quad(u2x, u2y, u2z, u2x, u2y, u2z)
+    pb = quad(u1x, u1y, u1z, u2x, u2y, u2z)
+    mid, half = 0.5 * (pa + pd), np.hypot(0.5 * (pa - pd), pb)
+    hi_, lo_ = mid + half, mid - half
+    out = np.empty((len(lam), 3))
+    out[:, 0] = np.where(top_is_far, lam, hi_)
+    out[:, 1] = np.where(top_is_far, hi_, lo_)
+    out[:, 2] = np.where(top_is_far, lo_, lam)
+    return out
 
 
 def velocity_factors(P, L: float) -> np.ndarray:

@@ -36,8 +36,8 @@ def test_exact_vertices_hit_the_bounds():
     d = M.design
     q1, q2 = np.full((1, 3), d.t1_mm), np.full((1, 3), d.t2_mm)
     assert np.allclose(M.velocity_factors(q1)[0], [2.0, 0.8, 0.8], atol=1e-9)
-    assert np.allclose(M.velocity_factors(q2)[0], [2.0, 2.0, 0.5], atol=1e-6)
-    assert np.isclose(M.condition_number(q2)[0], 4.0, atol=1e-5)
+    assert np.allclose(M.velocity_factors(q2)[0], [2.0, 2.0, 0.5], atol=1e-12)
+    assert np.isclose(M.condition_number(q2)[0], 4.0, atol=1e-12)
 
 
 def test_isotropic_point_identity_jacobian():
@@ -98,7 +98,7 @@ def test_joint_path_derivatives_match_finite_differences():
 def test_psi_within_bounds_over_cube(machine, lo, hi):
     psi = machine.velocity_factors(cube_grid(machine, 41))
     assert psi[:, 2].min() >= lo * (1 - 1e-9) and np.isclose(psi[:, 2].min(), lo, rtol=1e-9)
-    assert psi[:, 0].max() <= hi * (1 + 1e-7) and np.isclose(psi[:, 0].max(), hi, rtol=1e-7)
+    assert psi[:, 0].max() <= hi * (1 + 1e-12) and np.isclose(psi[:, 0].max(), hi, rtol=1e-12)
     assert np.all(np.diff(psi, axis=1) <= 1e-12)          # descending
 
 
@@ -154,3 +154,12 @@ def test_singularity_distances():
     assert np.all(est <= (ts - t_sing) * np.sqrt(3) * 1.05)
     assert np.all(np.diff(est) < 0) and est[-1] < 3.0
     assert abs(kin.parallel_singularity_index(np.full((1, 3), t_sing + 1e-9), L)[0]) < 1e-3
+
+
+def test_psi_accurate_where_two_factors_coincide():
+    # Q2 has psi_1 = psi_2: the characteristic-cubic route loses ~sqrt(eps) there, ours must not.
+    for lo, hi in [(0.5, 2.0), (1 / 3, 3.0), (0.05, 19.0)]:
+        m = Machine.from_design(200, (lo, hi))
+        P = np.array([m.cube_min, m.cube_max, m.cube_min + [0, 1e-6, 0]])
+        svd = np.linalg.svd(m.jacobian(P), compute_uv=False)
+        assert np.abs(m.velocity_factors(P) - svd).max() <= 1e-12 * hi
