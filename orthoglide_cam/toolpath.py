@@ -1,0 +1,501 @@
+"""Tool path geometry from the canonical motion stream, in the machine frame, along arc length.
+
+Segments are exact lines and circular/helical arcs (corner blends are circular arcs too), stored as
+flat arrays so a whole program evaluates position, first and second derivative along arc length
+at many s at once. Corners:
+
+- G64 (BLEND): a corner between two lines is replaced by the circular arc tangent to both whose
+  deviation from the programmed corner is at most the tolerance (G64 P, else the machine file's
+  default) and which uses at most half of either line (so neighbouring blends never overlap).
+  The blended path is tangent-continuous (its curvature jumps at the tangent points).
+- Corners that involve an arc are not blended: a tangent join (within rs274's printed precision)
+  passes with a speed cap that keeps the residual kink's acceleration spike below 0.5 % of the
+  joint limit at the servo rate; anything sharper stops.
+- G61/G61.1, reversals, and every event (dwell, M0/M1/M60, M2/M30, tool change, spindle change)
+  stop the machine.
+- G64 Q: runs of straight feeds at the same feed whose points stay within Q of one straight line
+  are merged into that line (LinuxCNC's naive CAM detector).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import canon
+from .errors import OrthoglideError
+
+LINE = 0
+ARC = 1
+
+ZERO_LENGTH_MM = 1e-6        # motions shorter than this are dropped (rs274 prints 4 decimals)
+TANGENT_RAD = 1e-7           # joins straighter than this are smooth: no blend, no cap
+ARC_KINK_RAD = 5e-3          # arc-involved joins up to this pass with a kink speed cap
+REVERSAL_RAD = math.pi - 1e-4  # line corners sharper than this stop instead of blending
+KINK_ACCEL_SHARE = 0.005     # a kink's velocity jump may cost this share of a_max over one period
+Q_MERGE_MAX_POINTS = 200     # G64 Q: longest run merged into one line
+
+
+@dataclass
+class ToolPath:
+    """A program's tool path: K segments along a global arc length s (mm), machine frame.
+
+    Lines: P = p0 + sigma u.  Arcs: P = c + r(theta) (cos theta e1 + sin theta e2) + h theta/Theta n,
+    theta = sigma Theta / length, r linear in theta from r0 by dr (rs274 tolerates a small radius
+    mismatch between start and end; for true circles dr = 0 and sigma is exact arc length).
+    """
+    kind: np.ndarray          # (K,) LINE/ARC
+    s0: np.ndarray            # (K+1,) start of each segment along the path, mm; s0[-1] = total
+    p0: np.ndarray            # (K,3) line start / arc centre
+    e1: np.ndarray            # (K,3) line direction / arc start radial direction
+    e2: np.ndarray            # (K,3) arc in-plane direction of motion at theta = 0
+    n: np.ndarray             # (K,3) arc axis (motion is counter-clockwise about it)
+    r0: np.ndarray            # (K,) arc start radius
+    dr: np.ndarray            # (K,) arc end radius - start radius
+    sweep: np.ndarray         # (K,) arc angle Theta, rad (> 0)
+    rise: np.ndarray          # (K,) helix rise along n over the arc, mm
+    motion: np.ndarray        # (K,) index into ``motions`` this segment executes (blends: next)
+    line: np.ndarray          # (K,) source line
+    file: np.ndarray          # (K,) source file index
+    feed_mm_s: np.ndarray     # (K,) tool-tip speed limit, inf for rapids
+    rapid: np.ndarray         # (K,) bool
+    blend: np.ndarray         # (K,) bool, a G64 corner blend
+    stop_after: np.ndarray    # (K,) bool, the machine stops at the end of this segment
+    cap_after_mm_s: np.ndarray  # (K,) speed cap at the join after this segment (kinks), inf if none
+    mark_s: np.ndarray        # (M,) where each source line starts along s (sorted)
+    mark_line: np.ndarray     # (M,)
+    mark_file: np.ndarray     # (M,)
+    event_stop: np.ndarray    # (E,) index into s0 of the stop each event happens at
+    event_motion: np.ndarray  # (E,) index into ``motions``
+    event_duration_s: np.ndarray  # (E,) dwell time (0 for events without one)
+    motions: np.ndarray = field(repr=False, default=None)
+    blend_tolerance_mm: np.ndarray = field(repr=False, default=None)  # (K,) tolerance used per seg
+
+    # ------------------------------------------------------------------ basic figures
+    @property
+    def n_segments(self) -> int:
+        return len(self.kind)
+
+    @property
+    def length(self) -> np.ndarray:
+        return np.diff(self.s0)
+
+    @property
+    def path_length_mm(self) -> float:
+        return float(self.s0[-1])
+
+    def segment_at(self, s) -> np.ndarray:
+        """Segment index of each s (a join belongs to the segment that starts there)."""
+        return np.clip(np.searchsorted(self.s0, s, side="right") - 1, 0, self.n_segments - 1)
+
+    def line_at(self, s) -> np.ndarray:
+        i = np.clip(np.searchsorted(self.mark_s, s, side="right") - 1, 0, len(self.mark_s) - 1)
+        return self.mark_line[i]
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, s, seg=None):
+        """P, dP/ds, d2P/ds2 (each (N,3), machine frame, mm) at arc lengths s (N,).
+        ``seg`` forces the segment (to take the left side of a join)."""
+        s = np.asarray(s, float).ravel()
+        seg = self.segment_at(s) if seg is None else np.asarray(seg, np.intp).ravel()
+        sigma = s - self.s0[seg]
+        P = np.empty((len(s), 3))
+        dP = np.empty((len(s), 3))
+        ddP = np.zeros((len(s), 3))
+        is_line = self.kind[seg] == LINE
+        if is_line.all():
+            P[:] = self.p0[seg] + sigma[:, None] * self.e1[seg]
+            dP[:] = self.e1[seg]
+            return P, dP, ddP
+        li = np.flatnonzero(is_line)
+        if len(li):
+            k = seg[li]
+            P[li] = self.p0[k] + sigma[li, None] * self.e1[k]
+            dP[li] = self.e1[k]
+        ai = np.flatnonzero(~is_line)
+        k = seg[ai]
+        L = self.s0[k + 1] - self.s0[k]
+        Th = self.sweep[k]
+        kk = Th / L                                   # dtheta/ds
+        th = sigma[ai] * kk
+        drr = self.dr[k] / Th                         # dr/dtheta
+        r = self.r0[k] + drr * th
+        c, sn = np.cos(th)[:, None], np.sin(th)[:, None]
+        e1, e2, nn = self.e1[k], self.e2[k], self.n[k]
+        radial = c * e1 + sn * e2
+        tang = c * e2 - sn * e1
+        hr = (self.rise[k] / Th)[:, None]
+        P[ai] = self.p0[k] + r[:, None] * radial + (hr * th[:, None]) * nn
+        dP[ai] = kk[:, None] * (drr[:, None] * radial + r[:, None] * tang + hr * nn)
+        ddP[ai] = (kk * kk)[:, None] * (2 * drr[:, None] * tang - r[:, None] * radial)
+        return P, dP, ddP
+
+    def position(self, s, seg=None) -> np.ndarray:
+        return self.evaluate(s, seg)[0]
+
+    def sample_points(self, step_mm: float = 0.05, arc_step_rad: float = 0.02) -> np.ndarray:
+        """Dense points on the path (machine frame) for distance checks."""
+        L = self.length
+        n = np.maximum(1, np.ceil(L / step_mm)).astype(np.int64)
+        arcs = self.kind == ARC
+        n[arcs] = np.maximum(n[arcs], np.ceil(self.sweep[arcs] / arc_step_rad)).astype(np.int64)
+        seg = np.repeat(np.arange(self.n_segments), n + 1)
+        start = np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)
+        j = np.arange(len(seg)) - start
+        s = self.s0[seg] + L[seg] * j / np.repeat(n, n + 1)
+        return self.evaluate(s, seg)[0]
+
+
+# ================================================================================= building
+def _gauge_per_motion(motions, machine) -> np.ndarray:
+    tools = motions["tool"]
+    g = np.zeros(len(motions))
+    for t in np.unique(tools):
+        g[tools == t] = machine.gauge_length(int(t))
+    return g
+
+
+def _merge_collinear(motions: np.ndarray, moves: np.ndarray):
+    """G64 Q: merge runs of straight feeds within Q of one line. Returns the kept move indices,
+    their new end points and, per kept move, the original moves it absorbed."""
+    keep, ends, absorbed = [], [], []
+    i, n = 0, len(moves)
+    while i < n:
+        k = moves[i]
+        mk = motions[k]
+        q = mk["naive_tol_mm"]
+        if not (mk["kind"] == canon.FEED and np.isfinite(q) and q > 0 and mk["path_mode"] == canon.BLEND):
+            keep.append(k); ends.append(mk["end"]); absorbed.append([k]); i += 1
+            continue
+        a = mk["start"]
+        j = i
+        # extend while the next move is a straight feed of the same feed/tool/mode joined end to start
+        while j + 1 < n and j + 1 - i < Q_MERGE_MAX_POINTS:
+            nx = motions[moves[j + 1]]
+            if not (nx["kind"] == canon.FEED and nx["feed_mm_s"] == mk["feed_mm_s"]
+                    and nx["tool"] == mk["tool"] and nx["path_mode"] == canon.BLEND
+                    and np.isfinite(nx["naive_tol_mm"]) and nx["naive_tol_mm"] > 0
+                    and moves[j + 1] == moves[j] + 1
+                    and np.array_equal(nx["start"], motions[moves[j]]["end"])
+                    and np.isnan(nx["duration_s"])):
+                break
+            b = nx["end"]
+            d = b - a
+            L = np.linalg.norm(d)
+            if L < ZERO_LENGTH_MM:
+                break
+            pts = motions["end"][moves[i:j + 1]]
+            rel = pts - a
+            t = np.clip(rel @ d / (L * L), 0.0, 1.0)
+            dist = np.linalg.norm(rel - t[:, None] * d, axis=1)
+            if np.any(dist > q) or np.any(np.diff(t) < 0):
+                break
+            j += 1
+        keep.append(k); ends.append(motions[moves[j]]["end"]); absorbed.append(list(moves[i:j + 1]))
+        i = j + 1
+    return np.array(keep, dtype=np.intp), np.array(ends).reshape(-1, 3), absorbed
+
+
+def _arc_geometry(start, end, center, plane, turns, rotation):
+    """Arc parameters in the program frame, then rotated: (c, e1, e2, n, r0, dr, sweep, rise)."""
+    m = len(start)
+    normal = np.zeros((m, 3))
+    for pl, vec in canon.PLANE_NORMAL.items():
+        normal[plane == pl] = vec
+    sgn = np.where(turns >= 0, 1.0, -1.0)
+    nvec = normal * sgn[:, None]
+    rs = start - center
+    rs -= (rs * normal).sum(1, keepdims=True) * normal
+    r0 = np.linalg.norm(rs, axis=1)
+    e1 = rs / np.where(r0 > 0, r0, 1.0)[:, None]
+    e2 = np.cross(nvec, e1)
+    re = end - center
+    rise = (re * nvec).sum(1)
+    re_plane = re - (re * normal).sum(1, keepdims=True) * normal
+    r1 = np.linalg.norm(re_plane, axis=1)
+    ang = np.arctan2((re_plane * e2).sum(1), (re_plane * e1).sum(1))
+    ang = np.mod(ang, 2 * np.pi)
+    ang = np.where(ang < 1e-12, 2 * np.pi, ang)        # end on start: a full circle
+    sweep = ang + 2 * np.pi * (np.abs(turns) - 1)
+    R = rotation
+    return (center, e1 @ R.T, e2 @ R.T, nvec @ R.T, r0, r1 - r0, sweep, rise)
+
+
+def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
+    """Tool path of a canonical motion stream (``canon.MOTION_DTYPE``) on ``machine``."""
+    motions = np.asarray(motions)
+    if motions.dtype != canon.MOTION_DTYPE:
+        raise TypeError("motions must be a canon.MOTION_DTYPE array")
+    files = list(getattr(program, "files", []) or [])
+    fname = lambda i: files[i] if 0 <= i < len(files) else None  # noqa: E731
+    kind_all = motions["kind"]
+    is_move = np.isin(kind_all, canon.MOTION_KINDS)
+    moves = np.flatnonzero(is_move)
+    # events before each move (stop there)
+    n_events_before = np.cumsum(~is_move)
+    if len(moves) == 0:
+        raise OrthoglideError("the program has no motion", file=fname(0))
+
+    # feeds: programmed F, or length/duration for inverse-time moves
+    mv = motions[moves]
+    bad = (mv["kind"] != canon.RAPID) & ~(np.isfinite(mv["feed_mm_s"]) & (mv["feed_mm_s"] > 0)) \
+        & ~(np.isfinite(mv["duration_s"]) & (mv["duration_s"] > 0))
+    if np.any(bad):
+        b = mv[np.flatnonzero(bad)[0]]
+        raise OrthoglideError("feed move without a feed rate (F is zero or unset)",
+                              file=fname(int(b["file"])), line=int(b["line"]))
+
+    # G64 Q merging (only where Q is set)
+    absorbed = None
+    ends_prog = mv["end"].copy()
+    if np.any(np.isfinite(mv["naive_tol_mm"]) & (mv["kind"] == canon.FEED)):
+        moves, ends_prog, absorbed = _merge_collinear(motions, moves)
+        mv = motions[moves]
+    starts_prog = mv["start"]
+
+    gauge = _gauge_per_motion(mv, machine)
+    R = machine.rotation
+    A = machine.to_machine(starts_prog, gauge)
+    B = machine.to_machine(ends_prog, gauge)
+    is_arc = mv["kind"] == canon.ARC
+    nm = len(mv)
+
+    # per-move geometry
+    kind = np.where(is_arc, ARC, LINE).astype(np.int8)
+    p0 = A.copy()
+    chord = B - A
+    Lc = np.linalg.norm(chord, axis=1)
+    e1 = chord / np.where(Lc > 0, Lc, 1.0)[:, None]
+    e2 = np.zeros((nm, 3))
+    nrm = np.zeros((nm, 3))
+    r0 = np.zeros(nm)
+    dr = np.zeros(nm)
+    sweep = np.zeros(nm)
+    rise = np.zeros(nm)
+    length = Lc.copy()
+    if np.any(is_arc):
+        ai = np.flatnonzero(is_arc)
+        c, ae1, ae2, an, ar0, adr, asw, arise = _arc_geometry(
+            starts_prog[ai], ends_prog[ai], mv["center"][ai], mv["plane"][ai], mv["turns"][ai], R)
+        ok = ar0 > ZERO_LENGTH_MM
+        ai_ok = ai[ok]
+        p0[ai_ok] = machine.to_machine(c[ok], gauge[ai_ok])
+        e1[ai_ok], e2[ai_ok], nrm[ai_ok] = ae1[ok], ae2[ok], an[ok]
+        r0[ai_ok], dr[ai_ok], sweep[ai_ok], rise[ai_ok] = ar0[ok], adr[ok], asw[ok], arise[ok]
+        rmean = ar0[ok] + 0.5 * adr[ok]
+        length[ai_ok] = np.sqrt((rmean * asw[ok]) ** 2 + adr[ok] ** 2 + arise[ok] ** 2)
+        kind[ai[~ok]] = LINE                       # degenerate radius: a straight (helix axis) move
+    feed = np.where(mv["kind"] == canon.RAPID, np.inf, mv["feed_mm_s"])
+    inv = np.isfinite(mv["duration_s"]) & (mv["kind"] != canon.RAPID)
+    feed = np.where(inv, length / np.where(inv, mv["duration_s"], 1.0), feed)
+
+    # drop zero-length moves
+    keep = length >= ZERO_LENGTH_MM
+    # an event between moves makes a stop; count events before each kept move
+    ev_before = n_events_before[moves]
+    idx = np.flatnonzero(keep)
+    if len(idx) == 0:
+        raise OrthoglideError("the program has no motion of non-zero length", file=fname(0))
+
+    def take(a):
+        return a[idx]
+    kind, p0, e1, e2, nrm, r0, dr, sweep, rise, length, feed = map(
+        take, (kind, p0, e1, e2, nrm, r0, dr, sweep, rise, length, feed))
+    A, B = A[idx], B[idx]
+    mot = moves[idx]
+    mvk = motions[mot]
+    ev_k = ev_before[idx]
+    nk = len(idx)
+
+    # gaps (tool change with a new gauge length, or a stream that jumps): a connecting rapid
+    gap = np.zeros(nk, bool)
+    gap[1:] = np.linalg.norm(A[1:] - B[:-1], axis=1) > ZERO_LENGTH_MM
+    # first motion starts where the stream starts
+
+    # tangents at each move's start and end (machine frame)
+    def tangents(which):
+        t = e1.copy()
+        arcs = kind == ARC
+        if np.any(arcs):
+            th = np.where(which == "end", sweep, 0.0)[arcs]
+            c_, s_ = np.cos(th)[:, None], np.sin(th)[:, None]
+            drr = (dr / np.where(sweep > 0, sweep, 1))[arcs, None]
+            r = (r0 + np.where(which == "end", dr, 0.0))[arcs, None]
+            hr = (rise / np.where(sweep > 0, sweep, 1))[arcs, None]
+            v = drr * (c_ * e1[arcs] + s_ * e2[arcs]) + r * (c_ * e2[arcs] - s_ * e1[arcs]) + hr * nrm[arcs]
+            t[arcs] = v / np.linalg.norm(v, axis=1, keepdims=True)
+        return t
+    t_start, t_end = tangents("start"), tangents("end")
+
+    # ---- joins between consecutive kept moves j -> j+1
+    tol_default = machine.blend_tolerance_mm
+    ptol = mvk["blend_tol_mm"]
+    tol = np.where(np.isfinite(ptol) & (ptol > 0), ptol, tol_default)
+    cosphi = np.clip((t_end[:-1] * t_start[1:]).sum(1), -1.0, 1.0)
+    phi = np.arccos(cosphi)
+    event_between = ev_k[1:] > ev_k[:-1]
+    mode_stop = mvk["path_mode"][:-1] != canon.BLEND
+    both_lines = (kind[:-1] == LINE) & (kind[1:] == LINE)
+    forced_stop = event_between | mode_stop | gap[1:]
+    smooth = phi <= TANGENT_RAD
+    blendable = both_lines & ~smooth & (phi < REVERSAL_RAD) & ~forced_stop
+    kink = ~both_lines & ~smooth & (phi <= ARC_KINK_RAD) & ~forced_stop
+    stop = forced_stop | (~smooth & ~blendable & ~kink)
+    # blend sizes: tangent distance d from the corner, at most half of either line
+    half = np.tan(0.5 * phi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        R_tol = tol[:-1] / (1.0 / np.cos(0.5 * phi) - 1.0)
+        d = np.where(blendable, np.minimum.reduce([R_tol * half, 0.5 * length[:-1], 0.5 * length[1:]]), 0.0)
+        Rb = np.where(blendable, d / np.where(half > 0, half, 1.0), 0.0)
+    d_in = np.concatenate([[0.0], d])         # trimmed from each move's start
+    d_out = np.concatenate([d, [0.0]])        # trimmed from each move's end
+
+    # ---- assemble segment list: [connector?] move-remainder [blend] ...
+    # slot layout per move j: 0 connector (rapid) before, 1 the move (trimmed), 2 blend after
+    S = 3 * nk
+    present = np.zeros(S, bool)
+    skind = np.zeros(S, np.int8)
+    sp0 = np.zeros((S, 3)); se1 = np.zeros((S, 3)); se2 = np.zeros((S, 3)); sn = np.zeros((S, 3))
+    sr0 = np.zeros(S); sdr = np.zeros(S); ssw = np.zeros(S); srise = np.zeros(S); slen = np.zeros(S)
+    smot = np.zeros(S, np.intp); sfeed = np.zeros(S); srapid = np.zeros(S, bool); sblend = np.zeros(S, bool)
+    sstop = np.zeros(S, bool); scap = np.full(S, np.inf); stol = np.zeros(S)
+    j = np.arange(nk)
+    # connectors
+    cj = np.flatnonzero(gap)
+    ci = 3 * cj
+    present[ci] = True
+    sp0[ci] = B[cj - 1]
+    cl = np.linalg.norm(A[cj] - B[cj - 1], axis=1)
+    se1[ci] = (A[cj] - B[cj - 1]) / cl[:, None]
+    slen[ci] = cl
+    smot[ci] = mot[cj]
+    sfeed[ci] = np.inf
+    srapid[ci] = True
+    sstop[ci] = True                       # connector ends in a stop, and the move before stops
+    # moves
+    mi = 3 * j + 1
+    rem = length - d_in - d_out
+    is_line = kind == LINE
+    present[mi] = ~is_line | (rem > 1e-9)
+    skind[mi] = kind
+    sp0[mi] = np.where(is_line[:, None], A + d_in[:, None] * e1, p0)
+    se1[mi], se2[mi], sn[mi] = e1, e2, nrm
+    sr0[mi], sdr[mi], ssw[mi], srise[mi] = r0, dr, sweep, rise
+    slen[mi] = np.where(is_line, np.maximum(rem, 0.0), length)
+    smot[mi] = mot
+    sfeed[mi] = feed
+    srapid[mi] = mvk["kind"] == canon.RAPID
+    stol[mi] = tol
+    # joins after move j (j < nk-1): stop / cap / blend
+    jj = j[:-1]
+    sstop[3 * jj + 1] = stop
+    scap[3 * jj + 1] = np.inf
+    sstop[3 * (nk - 1) + 1] = True
+    # kinks: cap the speed so the joint velocity jump over one servo period stays small
+    if np.any(kink):
+        kj = np.flatnonzero(kink)
+        P = B[kj]
+        dv = np.abs(machine.inverse_jacobian(P) @ (t_start[kj + 1] - t_end[kj])[..., None])[..., 0]
+        amin = float(np.min(machine.joint_acceleration_mm_s2))
+        cap = KINK_ACCEL_SHARE * amin / (machine.servo_rate_hz * np.max(dv, axis=1))
+        scap[3 * kj + 1] = cap
+    # a connector before move j: the move before it stops too
+    if len(cj):
+        sstop[3 * (cj - 1) + 1] = True
+    # blends
+    bj = np.flatnonzero(blendable)
+    bi = 3 * bj + 2
+    present[bi] = True
+    skind[bi] = ARC
+    u1, u2 = e1[bj], e1[bj + 1]
+    corner = B[bj]
+    Ta = corner - d[bj][:, None] * u1                 # tangent point on the incoming line
+    inward = u2 - u1
+    inward /= np.linalg.norm(inward, axis=1, keepdims=True)
+    # centre: from Ta perpendicular to u1 towards the inside of the corner
+    perp = inward - (inward * u1).sum(1, keepdims=True) * u1
+    perp /= np.linalg.norm(perp, axis=1, keepdims=True)
+    Rbj = Rb[bj]
+    cen = Ta + Rbj[:, None] * perp
+    sp0[bi] = cen
+    se1[bi] = -perp
+    se2[bi] = u1
+    sn[bi] = np.cross(-perp, u1)
+    sr0[bi] = Rbj
+    ssw[bi] = phi[bj]
+    slen[bi] = Rbj * phi[bj]
+    smot[bi] = mot[bj + 1]
+    fa, fb = feed[bj], feed[bj + 1]
+    sfeed[bi] = np.minimum(fa, fb)
+    srapid[bi] = srapid[3 * bj + 1] & srapid[3 * (bj + 1) + 1]
+    stol[bi] = tol[bj]
+    sblend[bi] = True
+    # a trimmed-away line remainder: the join flag moves to the blend before it
+
+    keep_s = np.flatnonzero(present & (slen > 0))
+    order = keep_s
+    seg_len = slen[order]
+    s0 = np.concatenate([[0.0], np.cumsum(seg_len)])
+    mk = motions[smot[order]]
+
+    # ---- line marks: every source line at the start of its first segment (merged lines projected)
+    seg_first = {}
+    for pos, mo in enumerate(smot[order][::-1]):
+        seg_first[int(mo)] = len(order) - 1 - pos
+    first_seg_of_kept = np.array([seg_first.get(int(m_), -1) for m_ in mot])
+    mark_s, mark_line, mark_file = [], [], []
+    # moves
+    have = first_seg_of_kept >= 0
+    mark_s.append(s0[first_seg_of_kept[have]])
+    mark_line.append(motions["line"][mot[have]])
+    mark_file.append(motions["file"][mot[have]])
+    if absorbed is not None:
+        kept_pos = {int(m_): i for i, m_ in enumerate(mot)}
+        extra_s, extra_l, extra_f = [], [], []
+        for group in absorbed:
+            if len(group) < 2 or int(group[0]) not in kept_pos:
+                continue
+            i = kept_pos[int(group[0])]
+            base = s0[first_seg_of_kept[i]] + d_in[i]
+            for g_ in group[1:]:
+                off = np.linalg.norm(motions["start"][g_] - motions["start"][group[0]])
+                extra_s.append(base + min(off, length[i] - d_in[i] - d_out[i]))
+                extra_l.append(motions["line"][g_]); extra_f.append(motions["file"][g_])
+        mark_s.append(np.array(extra_s, float)); mark_line.append(np.array(extra_l, np.int64))
+        mark_file.append(np.array(extra_f, np.int64))
+    # events: at the stop before the next kept move (or at the end)
+    ev = np.flatnonzero(~is_move)
+    ev_stop = np.empty(len(ev), np.intp)
+    ev_dur = np.zeros(len(ev))
+    if len(ev):
+        # the segment index where the next kept move begins (its first segment, or connector)
+        next_kept = np.searchsorted(mot, ev)             # first kept move after the event
+        seg_start_of = np.full(nk + 1, len(order), np.intp)
+        # first segment index (in order) belonging to kept move j or its connector
+        slot_of_order = order // 3
+        first_slot = np.full(nk, len(order), np.intp)
+        np.minimum.at(first_slot, slot_of_order, np.arange(len(order)))
+        # blends after move j-1 carry slot j-1 but execute move j: the stop is before any blend
+        seg_start_of[:nk] = first_slot
+        ev_stop = seg_start_of[next_kept]
+        d_ = motions["duration_s"][ev]
+        ev_dur = np.where((motions["kind"][ev] == canon.DWELL) & np.isfinite(d_), np.maximum(d_, 0), 0.0)
+        # events first: at a stop the move that follows the event owns the samples after it
+        mark_s.insert(0, s0[ev_stop]); mark_line.insert(0, motions["line"][ev])
+        mark_file.insert(0, motions["file"][ev])
+    ms = np.concatenate(mark_s)
+    ml = np.concatenate(mark_line).astype(np.int64)
+    mf = np.concatenate(mark_file).astype(np.int64)
+    o = np.argsort(ms, kind="stable")
+
+    stop_after = sstop[order].copy()
+    stop_after[-1] = True
+    return ToolPath(kind=skind[order], s0=s0, p0=sp0[order], e1=se1[order], e2=se2[order], n=sn[order],
+                    r0=sr0[order], dr=sdr[order], sweep=ssw[order], rise=srise[order],
+                    motion=smot[order], line=mk["line"].astype(np.int64), file=mk["file"].astype(np.int64),
+                    feed_mm_s=sfeed[order], rapid=srapid[order], blend=sblend[order],
+                    stop_after=stop_after, cap_after_mm_s=scap[order],
+                    mark_s=ms[o], mark_line=ml[o], mark_file=mf[o],
+                    event_stop=ev_stop, event_motion=ev, event_duration_s=ev_dur,
+                    motions=motions, blend_tolerance_mm=stol[order])
