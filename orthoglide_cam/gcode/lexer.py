@@ -1,0 +1,394 @@
+"""Reading one RS274/NGC line: comments, words, parameter assignments, O-words, expressions.
+
+The line is first "closed" as LinuxCNC does (spaces and tabs dropped, letters lowered outside
+comments), then read left to right. Word values are evaluated while reading, against the
+parameters as they were before the line (assignments on a line take effect after it is read).
+"""
+from __future__ import annotations
+
+import math
+import re
+
+from ..errors import GCodeError
+
+# LinuxCNC's RS274NGC_MAX_PARAMETERS: numbered parameters are #1 .. #5601
+MAX_PARAMETER = 5601
+
+_COMMENT_SPLIT = re.compile(r"(\([^)]*\)?|;.*)")
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)")
+_INT = re.compile(r"\d+")
+_NAME_OP = re.compile(r"[a-z]+")
+
+# binary operators by precedence, as in LinuxCNC's interp_read.cc (higher binds tighter)
+_BINARY = {
+    "**": 6, "*": 5, "/": 5, "mod": 5, "+": 4, "-": 4,
+    "eq": 3, "ne": 3, "gt": 3, "ge": 3, "lt": 3, "le": 3,
+    "and": 2, "or": 2, "xor": 2,
+}
+_WORD_OPS = ("mod", "eq", "ne", "gt", "ge", "lt", "le", "and", "or", "xor")
+_UNARY = ("abs", "acos", "asin", "atan", "cos", "exp", "fix", "fup", "ln", "round", "sin",
+          "sqrt", "tan", "exists")
+
+O_KEYWORDS = ("sub", "endsub", "call", "return", "if", "elseif", "else", "endif", "while",
+              "endwhile", "do", "repeat", "endrepeat", "break", "continue")
+
+
+class Line:
+    """What one line says, values already evaluated (mm conversion happens later)."""
+    __slots__ = ("words", "gcodes", "mcodes", "assignments", "comments", "oword", "block_delete",
+                 "text")
+
+    def __init__(self):
+        self.words: dict[str, float] = {}
+        self.gcodes: list[int] = []      # G numbers times 10 (G61.1 -> 611)
+        self.mcodes: list[int] = []
+        self.assignments: list[tuple] = []   # (key, value); key int or lowercase name str
+        self.comments: list[str] = []
+        self.oword = None   # (label, keyword, [args]) ; label int or str
+        self.block_delete = False
+        self.text = ""
+
+
+class LineReader:
+    """Parses lines; ``params`` is the interpreter's parameter store (get_number/get_named)."""
+
+    def __init__(self, params, filename: str):
+        self.params = params
+        self.filename = filename
+        self.lineno = 0
+        self.col = 0
+
+    def error(self, message: str, col: int | None = None):
+        return GCodeError(message, file=self.filename, line=self.lineno,
+                          column=None if col is None else col + 1)
+
+    # -- entry ----------------------------------------------------------------------------
+    def read(self, raw: str, lineno: int) -> Line:
+        self.lineno = lineno
+        line = Line()
+        line.text = raw
+        parts = _COMMENT_SPLIT.split(raw)
+        closed = []
+        for k, part in enumerate(parts):
+            if k % 2:
+                if part.startswith("("):
+                    if not part.endswith(")"):
+                        raise self.error("Unclosed comment found")
+                    body = part[1:-1]
+                    if "(" in body:
+                        raise self.error("Nested comment found")
+                    line.comments.append(body)
+                else:
+                    line.comments.append(part[1:])
+            else:
+                if ")" in part:
+                    raise self.error("Unopened comment found" if "(" not in part
+                                     else "Nested comment found")
+                closed.append(part)
+        s = "".join(closed).replace(" ", "").replace("\t", "").replace("\r", "").lower()
+        self.s = s
+        i = 0
+        n = len(s)
+        if i < n and s[i] == "/":
+            line.block_delete = True
+            i += 1
+        if i < n and s[i] == "n":
+            m = _NUMBER.match(s, i + 1)
+            if not m or m.group(0)[0] in "+-":
+                raise self.error("Bad format line number", i)
+            i = m.end()
+        if i < n and s[i] == "o":
+            self._read_oword(line, i + 1)
+            return line
+        while i < n:
+            c = s[i]
+            if c == "#":
+                i = self._read_assignment(line, i)
+                continue
+            if not ("a" <= c <= "z"):
+                raise self.error(f"Bad character used: {c}", i)
+            if c == "n":
+                raise self.error("Line number N not at start of line", i)
+            if c not in "abcdefghijklmpqrstuvwxyz":
+                raise self.error(f"Unknown word starting with {c}", i)
+            value, i = self.real_value(i + 1)
+            if c == "g":
+                code = round(value * 10)
+                if abs(value * 10 - code) > 1e-6:
+                    raise self.error(f"Unknown g code used: G{value:g}")
+                line.gcodes.append(code)
+            elif c == "m":
+                code = round(value)
+                if abs(value - code) > 1e-6 or code < 0:
+                    raise self.error(f"Unknown m code used: M{value:g}")
+                line.mcodes.append(code)
+            else:
+                if c in line.words:
+                    raise self.error(f"Multiple {c.upper()} words on one line")
+                line.words[c] = value
+        return line
+
+    # -- pieces ---------------------------------------------------------------------------
+    def _read_oword(self, line: Line, i: int):
+        s = self.s
+        if i < len(s) and s[i] == "<":
+            j = s.find(">", i)
+            if j < 0:
+                raise self.error("Named parameter not terminated", i)
+            label = s[i + 1:j]
+            i = j + 1
+        elif i < len(s) and s[i] == "[":
+            v, i = self.expression(i)
+            label = int(round(v))
+        else:
+            m = _INT.match(s, i)
+            if not m:
+                raise self.error("Bad o-word number", i)
+            label = int(m.group(0))
+            i = m.end()
+        m = _NAME_OP.match(s, i)
+        if not m or m.group(0) not in O_KEYWORDS:
+            if i >= len(s):
+                # a bare "O1000" line opens a Fanuc-style (M98) program block
+                line.oword = (label, "fanuc", [])
+                return
+            raise self.error("Unknown word where unary operation could be", i)
+        kw = m.group(0)
+        i = m.end()
+        args = []
+        if kw in ("call", "if", "elseif", "while", "return", "endsub", "repeat"):
+            while i < len(self.s) and self.s[i] == "[":
+                v, i = self.expression(i)
+                args.append(v)
+        if i < len(self.s):
+            raise self.error(f"Unexpected text after o-word '{kw}': {self.s[i:]}", i)
+        if kw in ("if", "elseif", "while", "repeat") and not args:
+            raise self.error(f"Left bracket missing after '{kw}'")
+        line.oword = (label, kw, args)
+
+    def _read_assignment(self, line: Line, i: int) -> int:
+        key, i = self._param_ref(i + 1)
+        if i >= len(self.s) or self.s[i] != "=":
+            raise self.error("Equal sign missing in parameter setting", i)
+        value, i = self.real_value(i + 1)
+        line.assignments.append((key, value))
+        return i
+
+    def _param_ref(self, i: int):
+        """After '#': returns the parameter key (int or name) and the new index."""
+        s = self.s
+        if i < len(s) and s[i] == "<":
+            j = s.find(">", i)
+            if j < 0:
+                raise self.error("Named parameter not terminated", i)
+            name = s[i + 1:j]
+            if not name:
+                raise self.error("Named parameter not terminated", i)
+            return name, j + 1
+        if i >= len(s):
+            raise self.error("bad number format (conversion failed) parsing ''", i)
+        if "a" <= s[i] <= "z":
+            raise self.error(f"Unknown word starting with {s[i]}", i)
+        v, i = self.real_value(i)
+        k = int(round(v))
+        if abs(v - k) > 1e-6:
+            raise self.error("Parameter number not integer", i)
+        if k < 1 or k > MAX_PARAMETER:
+            raise self.error("Parameter number out of range", i)
+        return k, i
+
+    def real_value(self, i: int):
+        s = self.s
+        if i >= len(s):
+            raise self.error("bad number format (conversion failed) parsing ''", i)
+        c = s[i]
+        if c == "[":
+            return self.expression(i)
+        if c == "#":
+            key, i = self._param_ref(i + 1)
+            return self.params.get(key, self), i
+        if "a" <= c <= "z":
+            return self._unary(i)
+        if c in "+-" and i + 1 < len(s) and s[i + 1] in "[#abcdefghijklmnopqrstuvwxyz":
+            v, j = self.real_value(i + 1)
+            return (-v if c == "-" else v), j
+        m = _NUMBER.match(s, i)
+        if not m:
+            end = i
+            while end < len(s) and s[end] in "0123456789.+-":
+                end += 1
+            raise self.error(f"bad number format (conversion failed) parsing '{s[i:end]}'", i)
+        return float(m.group(0)), m.end()
+
+    def _unary(self, i: int):
+        s = self.s
+        m = _NAME_OP.match(s, i)
+        name = m.group(0)
+        # the longest known operation name that prefixes the letters
+        op = None
+        for cand in _UNARY:
+            if name.startswith(cand) and (op is None or len(cand) > len(op)):
+                op = cand
+        if op is None:
+            raise self.error(f"Unknown word starting with {s[i]}", i)
+        i += len(op)
+        if i >= len(s) or s[i] != "[":
+            raise self.error("Left bracket missing after unary operation name", i)
+        if op == "exists":
+            return self._exists(i + 1)
+        v, i = self.expression(i)
+        if op == "atan":
+            if i >= len(s) or s[i] != "/":
+                raise self.error("Slash missing after first atan argument", i)
+            if i + 1 >= len(s) or s[i + 1] != "[":
+                raise self.error("Left bracket missing after slash with atan", i)
+            v2, i = self.expression(i + 1)
+            return math.degrees(math.atan2(v, v2)), i
+        return self._apply_unary(op, v), i
+
+    def _exists(self, i: int):
+        s = self.s
+        if i >= len(s) or s[i] != "#":
+            raise self.error("Expected # reading parameter", i)
+        if i + 1 < len(s) and s[i + 1] == "<":
+            j = s.find(">", i + 1)
+            if j < 0:
+                raise self.error("Named parameter not terminated", i)
+            name = s[i + 2:j]
+            i = j + 1
+            if i >= len(s) or s[i] != "]":
+                raise self.error("Expected ] reading bracketed parameter", i)
+            return (1.0 if self.params.exists(name) else 0.0), i + 1
+        key, i = self._param_ref(i + 1)
+        if i >= len(s) or s[i] != "]":
+            raise self.error("Expected ] reading bracketed parameter", i)
+        return 1.0, i + 1   # numbered parameters always exist
+
+    def _apply_unary(self, op: str, v: float) -> float:
+        if op == "abs":
+            return abs(v)
+        if op == "acos":
+            if not -1.0 <= v <= 1.0:
+                raise self.error("Argument to acos out of range")
+            return math.degrees(math.acos(v))
+        if op == "asin":
+            if not -1.0 <= v <= 1.0:
+                raise self.error("Argument to asin out of range")
+            return math.degrees(math.asin(v))
+        if op == "cos":
+            return math.cos(math.radians(v))
+        if op == "sin":
+            return math.sin(math.radians(v))
+        if op == "tan":
+            return math.tan(math.radians(v))
+        if op == "exp":
+            try:
+                return math.exp(v)
+            except OverflowError:
+                raise self.error("Argument to exp too large") from None
+        if op == "fix":
+            return float(math.floor(v))
+        if op == "fup":
+            return float(math.ceil(v))
+        if op == "ln":
+            if v <= 0.0:
+                raise self.error("Zero or negative argument to ln")
+            return math.log(v)
+        if op == "round":
+            return float(math.floor(v + 0.5)) if v >= 0 else -float(math.floor(-v + 0.5))
+        if op == "sqrt":
+            if v < 0.0:
+                raise self.error("Negative argument to sqrt")
+            return math.sqrt(v)
+        raise self.error(f"Unknown operation {op}")
+
+    def expression(self, i: int):
+        """A bracketed expression starting at s[i] == '['; operator-precedence evaluation."""
+        s = self.s
+        assert s[i] == "["
+        i += 1
+        values = []
+        ops = []
+        v, i = self.real_value(i)
+        values.append(v)
+        while True:
+            if i >= len(s):
+                raise self.error("Unclosed expression", i)
+            if s[i] == "]":
+                i += 1
+                break
+            op, i = self._binary_op(i)
+            while ops and _BINARY[ops[-1]] >= _BINARY[op]:
+                b = values.pop()
+                a = values.pop()
+                values.append(self._apply_binary(ops.pop(), a, b))
+            ops.append(op)
+            v, i = self.real_value(i)
+            values.append(v)
+        while ops:
+            b = values.pop()
+            a = values.pop()
+            values.append(self._apply_binary(ops.pop(), a, b))
+        return values[0], i
+
+    def _binary_op(self, i: int):
+        s = self.s
+        c = s[i]
+        if c == "*":
+            if i + 1 < len(s) and s[i + 1] == "*":
+                return "**", i + 2
+            return "*", i + 1
+        if c in "+-/":
+            return c, i + 1
+        for w in _WORD_OPS:
+            if s.startswith(w, i):
+                return w, i + len(w)
+        raise self.error("Unknown operation", i)
+
+    def _apply_binary(self, op: str, a: float, b: float) -> float:
+        if op == "+":
+            r = a + b
+        elif op == "-":
+            r = a - b
+        elif op == "*":
+            r = a * b
+        elif op == "/":
+            if b == 0.0:
+                raise self.error("Attempt to divide by zero")
+            r = a / b
+        elif op == "mod":
+            if b == 0.0:
+                raise self.error("Attempt to divide by zero")
+            r = math.fmod(a, b)
+            if r < 0.0:
+                r += abs(b)
+        elif op == "**":
+            if a < 0.0 and b != math.floor(b):
+                raise self.error("Attempt to raise negative to non-integer power")
+            try:
+                r = a ** b
+            except (OverflowError, ZeroDivisionError):
+                raise self.error("Result of exponentiation out of range") from None
+        elif op == "eq":
+            r = float(a == b)
+        elif op == "ne":
+            r = float(a != b)
+        elif op == "gt":
+            r = float(a > b)
+        elif op == "ge":
+            r = float(a >= b)
+        elif op == "lt":
+            r = float(a < b)
+        elif op == "le":
+            r = float(a <= b)
+        elif op == "and":
+            r = float(a != 0.0 and b != 0.0)
+        elif op == "or":
+            r = float(a != 0.0 or b != 0.0)
+        elif op == "xor":
+            r = float((a != 0.0) != (b != 0.0))
+        else:  # pragma: no cover - _binary_op only returns known operators
+            raise self.error(f"Unknown operation {op}")
+        if isinstance(r, complex) or not math.isfinite(r):
+            raise self.error("Result of expression is not a finite number")
+        return r
