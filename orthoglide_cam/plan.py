@@ -1,0 +1,509 @@
+"""Time-optimal retiming of the tool path against the actuators' own limits (TOPP-RA).
+
+The joint path rho(s) = IK(P(s)) is a toppra ``AbstractGeometricPath`` whose rho' and rho'' come
+from the Jacobian (``Machine.joint_path``), not from a spline. Constraints per gridpoint:
+
+- joint velocity |rho_i' sdot| <= v_i, and the programmed feed |P'| sdot <= F on feed moves (rapids
+  run at the joint limits), both as bounds on x = sdot^2 (one custom toppra linear constraint);
+- joint acceleration |rho_i' sddot + rho_i'' sdot^2| <= a_i, toppra's
+  ``JointAccelerationConstraint`` with Interpolation discretisation (enforced at both ends of every
+  grid interval), plus the optional Cartesian acceleration per axis in the same form;
+- a speed cap at arc joins that are tangent only within rs274's printed precision.
+
+Gridpoints sit just either side of every geometric join (curvature jumps there), at most
+``LINE_STEP_MM`` apart on lines and ``ARC_STEP_RAD`` apart on arcs and blends, so the limits hold
+between gridpoints too. The machine stops at the stops of the tool path; a stop-free stretch longer
+than ``WINDOW_POINTS`` gridpoints is solved in overlapping windows: each window is solved to a stop
+at the end of an overlap longer than the braking distance, only its head is kept, and the next
+window starts at the kept end speed (feasible by construction), so time and memory are linear.
+Between gridpoints the path acceleration is constant (toppra's ``ParametrizeConstAccel``), which
+``Plan.state`` evaluates vectorised.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+import toppra
+import toppra.algorithm as talgo
+import toppra.constraint as tcon
+from toppra.interpolator import AbstractGeometricPath
+
+from . import kinematics as kin
+from . import toolpath as tpmod
+from .errors import OrthoglideError, UnreachableError
+
+logging.getLogger("toppra").setLevel(logging.ERROR)
+
+LINE_STEP_MM = 2.0        # gridpoint spacing on lines
+ARC_STEP_RAD = 0.1        # gridpoint spacing on arcs and blends (|rho'| overshoot <= 1/cos(0.05) - 1 = 0.13 % between)
+JOIN_EPS_MM = 1e-4        # gridpoints this far either side of a join (closer: seidel LPs go singular)
+WINDOW_POINTS = 2000      # gridpoints kept per window on long stop-free stretches
+OVERLAP_FACTOR = 2.0      # overlap = this x a braking-distance bound
+
+
+# ================================================================================ joint path
+class JointPath(AbstractGeometricPath):
+    """rho(sigma) = IK(P(s_start + sigma)) on segments seg_lo..seg_hi of a tool path, for toppra.
+    Values at the window's own gridpoints are precomputed (toppra asks for them several times)."""
+
+    def __init__(self, toolpath, machine, s_start, s_end, seg_lo, seg_hi, grid=None, cache=None):
+        self.toolpath, self.machine = toolpath, machine
+        self.s_start, self.s_end = float(s_start), float(s_end)
+        self.seg_lo, self.seg_hi = int(seg_lo), int(seg_hi)
+        self._grid, self._cache = grid, cache
+
+    def _segments(self, s):
+        return np.clip(self.toolpath.segment_at(s), self.seg_lo, self.seg_hi)
+
+    def cartesian(self, ss):
+        s = self.s_start + np.atleast_1d(np.asarray(ss, float))
+        return self.toolpath.evaluate(s, self._segments(s))
+
+    def _joint(self, ss):
+        ss = np.atleast_1d(np.asarray(ss, float))
+        if self._grid is not None and len(ss) == len(self._grid) and np.array_equal(ss, self._grid):
+            return self._cache
+        P, dP, ddP = self.cartesian(ss)
+        return self.machine.joint_path(P, dP, ddP)
+
+    def __call__(self, path_positions, order: int = 0):
+        scalar = np.ndim(path_positions) == 0
+        out = self._joint(path_positions)[order]
+        return out[0] if scalar else out
+
+    def tip(self, ss, order: int = 0):
+        return self.cartesian(ss)[order]
+
+    @property
+    def dof(self) -> int:
+        return 3
+
+    @property
+    def path_interval(self):
+        return np.array([0.0, self.s_end - self.s_start])
+
+    @property
+    def waypoints(self):
+        return None
+
+
+class PathSpeedConstraint(tcon.LinearConstraint):
+    """Bounds on x = sdot^2 given per gridpoint (joint velocity, feed and join caps combined)."""
+
+    def __init__(self, x_upper: np.ndarray):
+        super().__init__()
+        self.x_upper = np.asarray(x_upper, float)
+        self.dof = 3
+        self._format_string = "    Path speed limit (joint velocity, feed, join caps)\n"
+
+    def compute_constraint_params(self, path, gridpoints):
+        if len(gridpoints) != len(self.x_upper):
+            raise ValueError("PathSpeedConstraint: gridpoints do not match the precomputed bounds")
+        xb = np.zeros((len(gridpoints), 2))
+        xb[:, 1] = self.x_upper
+        return None, None, None, None, None, None, xb
+
+
+class TipAccelerationConstraint(tcon.JointAccelerationConstraint):
+    """|P' sddot + P'' sdot^2| <= a per machine axis (the machine file's Cartesian limit)."""
+
+    def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
+        return super().compute_constraint_params(_TipView(path), gridpoints)
+
+
+class _TipView(AbstractGeometricPath):
+    def __init__(self, jp):
+        self.jp = jp
+
+    def __call__(self, ss, order=0):
+        return self.jp.tip(ss, order)
+
+    @property
+    def dof(self):
+        return 3
+
+    @property
+    def path_interval(self):
+        return self.jp.path_interval
+
+
+# ================================================================================ results
+@dataclass
+class WindowResult:
+    index: int
+    first_segment: int
+    last_segment: int
+    s_start_mm: float
+    s_end_mm: float
+    t_start_s: float
+    t_end_s: float
+    speed_start_mm_s: float     # path speed sdot at the window's start (0 after a stop)
+    speed_end_mm_s: float
+    gridpoints: int             # kept
+    overlap_gridpoints: int     # solved beyond the kept end (0 if the window ends in a stop)
+    ends_in_stop: bool
+    solve_time_s: float
+
+
+@dataclass
+class JointState:
+    t: np.ndarray
+    s: np.ndarray
+    rho: np.ndarray             # (N,3) mm
+    rho_dot: np.ndarray         # (N,3) mm/s
+    rho_ddot: np.ndarray        # (N,3) mm/s^2
+    position: np.ndarray        # (N,3) controlled point, machine frame, mm
+    speed_mm_s: np.ndarray      # (N,) tool speed |dP/dt|
+    line: np.ndarray            # (N,) source line being executed
+
+
+@dataclass
+class Plan:
+    toolpath: tpmod.ToolPath
+    machine: object
+    knot_t: np.ndarray          # (I+1,) time at each knot
+    knot_s: np.ndarray          # (I+1,) arc length at each knot
+    knot_sd: np.ndarray         # (I+1,) path speed at each knot
+    interval_sdd: np.ndarray    # (I,) constant path acceleration in each interval
+    interval_seg_lo: np.ndarray  # (I,) segments an interval may evaluate (join sides)
+    interval_seg_hi: np.ndarray
+    interval_line: np.ndarray   # (I,) line owning a dwell interval, -1 = from the path
+    windows: list
+    peak_joint_velocity_ratio: float
+    peak_joint_acceleration_ratio: float
+    peak_feed_ratio: float
+    peak_tip_acceleration_ratio: float | None
+    line_start_times_s: dict    # line -> first start time (main file)
+    line_start_times_by_file: dict = field(default_factory=dict)  # (file, line) -> time
+    planning_time_s: float = 0.0
+    gridpoints: int = 0
+
+    @property
+    def cycle_time_s(self) -> float:
+        return float(self.knot_t[-1])
+
+    @property
+    def path_length_mm(self) -> float:
+        return self.toolpath.path_length_mm
+
+    @property
+    def motions_planned(self) -> int:
+        return int(len(np.unique(self.toolpath.motion)))
+
+    def _locate(self, t):
+        t = np.asarray(t, float).ravel()
+        i = np.clip(np.searchsorted(self.knot_t, t, side="right") - 1, 0, len(self.interval_sdd) - 1)
+        tau = np.clip(t - self.knot_t[i], 0.0, self.knot_t[i + 1] - self.knot_t[i])
+        v0, u = self.knot_sd[i], self.interval_sdd[i]
+        s = np.clip(self.knot_s[i] + v0 * tau + 0.5 * u * tau * tau, self.knot_s[i], self.knot_s[i + 1])
+        sd = np.maximum(v0 + u * tau, 0.0)
+        return t, i, s, sd, u
+
+    def path_state(self, t):
+        """s, sdot, sddot at times t (vectorised)."""
+        _, _, s, sd, u = self._locate(t)
+        return s, sd, u
+
+    def state(self, t) -> JointState:
+        """Joint position/velocity/acceleration, tool position and speed at times t (vectorised)."""
+        t, i, s, sd, u = self._locate(t)
+        tp = self.toolpath
+        seg = np.clip(tp.segment_at(s), self.interval_seg_lo[i], self.interval_seg_hi[i])
+        P, dP, ddP = tp.evaluate(s, seg)
+        rho, r1, r2 = self.machine.joint_path(P, dP, ddP)
+        line = tp.line_at(s)
+        dl = self.interval_line[i]
+        line = np.where(dl >= 0, dl, line)
+        return JointState(t=t, s=s, rho=rho, rho_dot=r1 * sd[:, None],
+                          rho_ddot=r2 * (sd * sd)[:, None] + r1 * u[:, None], position=P,
+                          speed_mm_s=np.linalg.norm(dP, axis=1) * sd, line=line)
+
+    def joint_positions(self, t) -> np.ndarray:
+        """rho (N,3) only: the setpoint writer's fast path."""
+        t, i, s, sd, u = self._locate(t)
+        tp = self.toolpath
+        seg = np.clip(tp.segment_at(s), self.interval_seg_lo[i], self.interval_seg_hi[i])
+        P = tp.evaluate(s, seg)[0]
+        return self.machine.ik(P), np.where(self.interval_line[i] >= 0, self.interval_line[i], tp.line_at(s))
+
+    def tip_position(self, t) -> np.ndarray:
+        """Tool tip in the program frame (mm) at times t."""
+        st = self.state(t)
+        seg_motion = self.toolpath.motions
+        tools = seg_motion["tool"][self.toolpath.motion[self.toolpath.segment_at(st.s)]]
+        g = np.array([self.machine.gauge_length(int(x)) for x in tools]) if len(tools) else 0.0
+        return self.machine.to_program(st.position, g)
+
+    def summary(self) -> dict:
+        return {"cycle_time_s": self.cycle_time_s, "path_length_mm": self.path_length_mm,
+                "peak_joint_velocity_ratio": self.peak_joint_velocity_ratio,
+                "peak_joint_acceleration_ratio": self.peak_joint_acceleration_ratio,
+                "peak_feed_ratio": self.peak_feed_ratio, "windows": len(self.windows),
+                "gridpoints": self.gridpoints, "planning_time_s": self.planning_time_s}
+
+
+# ================================================================================ gridpoints
+def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1):
+    """Global gridpoints s (G,), their segment, and where stops split them.
+    Returns (s, seg, stop_after_point) where stop_after_point marks the last point of a stretch."""
+    K = tp.n_segments
+    L = tp.length
+    n = np.maximum(1, np.ceil(L / line_step_mm)).astype(np.int64)
+    arcs = tp.kind == tpmod.ARC
+    n[arcs] = np.maximum(n[arcs], np.ceil(tp.sweep[arcs] / arc_step_rad)).astype(np.int64)
+    n *= int(density)
+    h = L / n
+    join_eps = np.minimum(JOIN_EPS_MM, 0.1 * np.minimum(h[:-1], h[1:]))
+    smooth_join = ~tp.stop_after[:-1]
+    eps_start = np.zeros(K)
+    eps_end = np.zeros(K)
+    eps_start[1:] = np.where(smooth_join, join_eps, 0.0)
+    eps_end[:-1] = np.where(smooth_join, join_eps, 0.0)
+    cnt = n + 1
+    seg = np.repeat(np.arange(K), cnt)
+    first = np.cumsum(cnt) - cnt
+    j = np.arange(len(seg)) - np.repeat(first, cnt)
+    sigma = h[seg] * j
+    sigma[first] += eps_start
+    last = first + n
+    sigma[last] = L - eps_end
+    s = tp.s0[seg] + sigma
+    stop_pt = np.zeros(len(s), bool)
+    stop_pt[last[tp.stop_after]] = True
+    return s, seg, stop_pt
+
+
+def _x_upper(tp, machine, seg, dP, drho):
+    """Upper bound on sdot^2 at gridpoints: joint velocity, feed, join caps."""
+    v = np.asarray(machine.joint_velocity_mm_s, float)
+    with np.errstate(divide="ignore"):
+        xj = np.min((v / np.maximum(np.abs(drho), 1e-300)) ** 2, axis=1)
+        feed = tp.feed_mm_s[seg]
+        xf = (feed / np.linalg.norm(dP, axis=1)) ** 2
+    return np.minimum(xj, xf)
+
+
+# ================================================================================ planning
+def _solve(jp, grid_local, x_up, acc_limits, tip_acc, sd_start, sd_end):
+    cons = [PathSpeedConstraint(x_up),
+            tcon.JointAccelerationConstraint(acc_limits,
+                                             discretization_scheme=tcon.DiscretizationType.Interpolation)]
+    if tip_acc is not None:
+        cons.append(TipAccelerationConstraint(np.full(3, tip_acc),
+                                              discretization_scheme=tcon.DiscretizationType.Interpolation))
+    algo = talgo.TOPPRA(cons, jp, gridpoints=grid_local, parametrizer="ParametrizeConstAccel",
+                        solver_wrapper="seidel")
+    for attempt in range(4):
+        sdd, sd, _ = algo.compute_parameterization(sd_start, sd_end)
+        if sd is not None and np.all(np.isfinite(sd)):
+            return np.maximum(sd, 0.0)
+        sd_start *= 0.999   # numerically just outside the controllable set: shave and retry
+    return None
+
+
+def plan(motions, machine, *, progress=None, program=None, toolpath=None,
+         line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
+         window_points=WINDOW_POINTS) -> Plan:
+    """Plan a canonical motion stream on ``machine``: the time-optimal timing under joint velocity
+    and acceleration limits, programmed feeds and the Cartesian acceleration limit if given."""
+    t_begin = _time.perf_counter()
+    tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
+    files = list(getattr(program, "files", []) or [])
+    s, seg, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density)
+    P, dP, ddP = tp.evaluate(s, seg)
+    ok = kin.in_ik_domain(P, machine.leg_length_mm)
+    if not np.all(ok):
+        k = int(seg[np.flatnonzero(~ok)[0]])
+        f = int(tp.file[k])
+        raise UnreachableError(
+            f"the tool path leaves the reachable domain at {np.array2string(P[np.flatnonzero(~ok)[0]], precision=3)} mm "
+            "(machine frame)", file=files[f] if f < len(files) else None, line=int(tp.line[k]))
+    rho, drho, ddrho = machine.joint_path(P, dP, ddP)
+    x_up = _x_upper(tp, machine, seg, dP, drho)
+    # join caps apply on both sides of the join
+    capped = np.flatnonzero(np.isfinite(tp.cap_after_mm_s))
+    if len(capped):
+        last_of = np.searchsorted(seg, capped, side="right") - 1
+        for idx in (last_of, last_of + 1):
+            x_up[idx] = np.minimum(x_up[idx], tp.cap_after_mm_s[capped] ** 2)
+    acc = np.asarray(machine.joint_acceleration_mm_s2, float)
+    tip_acc = machine.cartesian_acceleration_mm_s2
+    amin = float(acc.min())
+    a_brake = 0.25 * amin * machine.design.psi_bounds[0]   # a conservative tip deceleration bound
+
+    ends = np.flatnonzero(stop_pt)
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    G = len(s)
+    sd_all = np.zeros(G)
+    windows_raw = []   # (i0, i1_kept, overlap, solve_time, stop)
+    done = 0
+    for a, b in zip(starts, ends):
+        i0, sd0 = a, 0.0
+        while True:
+            i1 = i0 + window_points
+            if i1 >= b:
+                e = b
+            else:
+                vmax = math.sqrt(float(np.max(x_up[i1:min(b, i1 + window_points) + 1])))
+                ov = max(4 * LINE_STEP_MM, OVERLAP_FACTOR * vmax * vmax / (2 * a_brake))
+                e = int(min(b, max(i1 + 2, np.searchsorted(s, s[i1] + ov))))
+            final = e >= b
+            e = min(e, b)
+            t0 = _time.perf_counter()
+            sl = slice(i0, e + 1)
+            base = s[i0]
+            grid_local = s[sl] - base
+            grid_local[0] = 0.0
+            jp = JointPath(tp, machine, base, s[e], seg[i0], seg[e], grid=grid_local,
+                           cache=(rho[sl], drho[sl], ddrho[sl]))
+            sd = _solve(jp, grid_local, x_up[sl], acc, tip_acc, sd0, 0.0)
+            if sd is None:
+                k = int(seg[i0])
+                f = int(tp.file[k])
+                raise OrthoglideError(
+                    "no feasible timing found for this stretch (toppra failed); the path may pass "
+                    "too close to a singularity", file=files[f] if f < len(files) else None,
+                    line=int(tp.line[k]))
+            dt = _time.perf_counter() - t0
+            if final:
+                sd_all[i0:b + 1] = sd
+                windows_raw.append((i0, b, 0, dt, True))
+                done += b + 1 - i0
+                if progress:
+                    progress(done, G)
+                break
+            keep = i1 - i0
+            sd_all[i0:i1 + 1] = sd[:keep + 1]
+            windows_raw.append((i0, i1, e - i1, dt, False))
+            done += keep
+            if progress:
+                progress(done, G)
+            i0, sd0 = i1, float(sd[keep])
+    sd_all[starts] = 0.0
+    sd_all[ends] = 0.0
+
+    # ---- knots: stretches joined at stops by (possibly zero-length) dwell intervals
+    x = sd_all * sd_all
+    ds = np.diff(s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dt_int = 2 * ds / (sd_all[:-1] + sd_all[1:])
+        u_int = (x[1:] - x[:-1]) / (2 * ds)
+    at_stop = stop_pt[:-1]               # interval from a stretch end to the next start: the stop
+    dwell_at = np.zeros(tp.n_segments + 1)
+    np.add.at(dwell_at, tp.event_stop, tp.event_duration_s)
+    stop_s0_index = seg[:-1][at_stop] + 1      # s0 index of each inner stop
+    # an event line owns the dwell interval (the longest event there)
+    dwell_line = np.full(tp.n_segments + 1, -1, np.int64)
+    has_dur = tp.event_duration_s > 0
+    dwell_line[tp.event_stop[has_dur]] = tp.motions["line"][tp.event_motion[has_dur]]
+    dt_int[at_stop] = dwell_at[stop_s0_index]
+    u_int[at_stop] = 0.0
+    if not np.all(np.isfinite(dt_int)):
+        bad = int(seg[np.flatnonzero(~np.isfinite(dt_int))[0]])
+        raise OrthoglideError("the timing stalls (zero speed inside a stretch)", line=int(tp.line[bad]))
+    interval_line = np.full(G - 1, -1, np.int64)
+    interval_line[at_stop] = dwell_line[stop_s0_index]
+    seg_lo, seg_hi = seg[:-1].copy(), seg[1:].copy()
+    # dwells at the very start and end of the program
+    knot_s, knot_sd = s, sd_all
+    t_start = dwell_at[0]
+    if t_start > 0:
+        knot_s = np.concatenate([[s[0]], knot_s]); knot_sd = np.concatenate([[0.0], knot_sd])
+        dt_int = np.concatenate([[t_start], dt_int]); u_int = np.concatenate([[0.0], u_int])
+        seg_lo = np.concatenate([[seg[0]], seg_lo]); seg_hi = np.concatenate([[seg[0]], seg_hi])
+        interval_line = np.concatenate([[dwell_line[0]], interval_line])
+    t_end = dwell_at[-1]
+    if t_end > 0:
+        knot_s = np.concatenate([knot_s, [s[-1]]]); knot_sd = np.concatenate([knot_sd, [0.0]])
+        dt_int = np.concatenate([dt_int, [t_end]]); u_int = np.concatenate([u_int, [0.0]])
+        seg_lo = np.concatenate([seg_lo, [seg[-1]]]); seg_hi = np.concatenate([seg_hi, [seg[-1]]])
+        interval_line = np.concatenate([interval_line, [dwell_line[-1]]])
+    knot_t = np.concatenate([[0.0], np.cumsum(dt_int)])
+    if t_start > 0:
+        t_of_grid = knot_t[1:1 + G]
+    else:
+        t_of_grid = knot_t[:G]
+
+    arrival = np.zeros(tp.n_segments + 1)
+    arrival[seg[ends] + 1] = t_of_grid[ends]
+    if t_end > 0:
+        pass   # the end dwell starts at the arrival at the last point
+
+    # ---- peaks at the gridpoints (both interval ends for the acceleration, as enforced)
+    vj = np.asarray(machine.joint_velocity_mm_s, float)
+    vel_ratio = float(np.max(np.abs(drho) * sd_all[:, None] / vj))
+    u_g = np.where(at_stop, 0.0, (x[1:] - x[:-1]) / np.where(ds > 0, 2 * ds, 1.0))
+    a_left = ddrho[:-1] * x[:-1, None] + drho[:-1] * u_g[:, None]
+    a_right = ddrho[1:] * x[1:, None] + drho[1:] * u_g[:, None]
+    acc_ratio = float(max(np.max(np.abs(a_left) / acc), np.max(np.abs(a_right) / acc)))
+    feed_seg = tp.feed_mm_s[seg]
+    fm = np.isfinite(feed_seg) & ~tp.rapid[seg]
+    feed_ratio = float(np.max(np.linalg.norm(dP[fm], axis=1) * sd_all[fm] / feed_seg[fm])) if np.any(fm) else 0.0
+    tip_ratio = None
+    if tip_acc is not None:
+        ta = np.maximum(np.abs(ddP[:-1] * x[:-1, None] + dP[:-1] * u_g[:, None]),
+                        np.abs(ddP[1:] * x[1:, None] + dP[1:] * u_g[:, None]))
+        tip_ratio = float(np.max(ta) / tip_acc)
+
+    # ---- windows
+    windows = []
+    for wi, (i0, i1, ov, dt, stop) in enumerate(windows_raw):
+        windows.append(WindowResult(index=wi, first_segment=int(seg[i0]), last_segment=int(seg[i1]),
+                                    s_start_mm=float(s[i0]), s_end_mm=float(s[i1]),
+                                    t_start_s=float(t_of_grid[i0]), t_end_s=float(t_of_grid[i1]),
+                                    speed_start_mm_s=float(sd_all[i0]), speed_end_mm_s=float(sd_all[i1]),
+                                    gridpoints=int(i1 - i0 + 1), overlap_gridpoints=int(ov),
+                                    ends_in_stop=bool(stop), solve_time_s=dt))
+
+    p = Plan(toolpath=tp, machine=machine, knot_t=knot_t, knot_s=knot_s, knot_sd=knot_sd,
+             interval_sdd=u_int, interval_seg_lo=seg_lo, interval_seg_hi=seg_hi,
+             interval_line=interval_line, windows=windows,
+             peak_joint_velocity_ratio=vel_ratio, peak_joint_acceleration_ratio=acc_ratio,
+             peak_feed_ratio=feed_ratio, peak_tip_acceleration_ratio=tip_ratio,
+             line_start_times_s={}, gridpoints=G)
+    _line_times(p, arrival)
+    p.planning_time_s = _time.perf_counter() - t_begin
+    return p
+
+
+def time_at_s(p: Plan, s_query) -> np.ndarray:
+    """Time the path passes arc length s (after any dwell at a stop there)."""
+    s_query = np.asarray(s_query, float)
+    i = np.clip(np.searchsorted(p.knot_s, s_query, side="right") - 1, 0, len(p.interval_sdd) - 1)
+    d = np.clip(s_query - p.knot_s[i], 0.0, None)
+    v0, u = p.knot_sd[i], p.interval_sdd[i]
+    denom = v0 + np.sqrt(np.maximum(v0 * v0 + 2 * u * d, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(denom > 0, 2 * d / denom, 0.0)
+    return p.knot_t[i] + np.minimum(tau, p.knot_t[i + 1] - p.knot_t[i])
+
+
+def _line_times(p: Plan, arrival: np.ndarray):
+    """First start time of every source line: moves where their first segment starts, events at
+    the arrival at their stop plus the dwells before them there."""
+    tp = p.toolpath
+    t = time_at_s(p, tp.mark_s + 1e-9)
+    by_file = {}
+    for f, l, tt in zip(tp.mark_file.tolist(), tp.mark_line.tolist(), t.tolist()):
+        key = (f, l)
+        if key not in by_file or tt < by_file[key]:
+            by_file[key] = tt
+    if len(tp.event_stop):
+        order = np.lexsort((tp.event_motion, tp.event_stop))
+        ev_t = np.zeros(len(order))
+        prev_stop, acc = -1, 0.0
+        for k in order:
+            if tp.event_stop[k] != prev_stop:
+                prev_stop, acc = tp.event_stop[k], 0.0
+            ev_t[k] = arrival[tp.event_stop[k]] + acc
+            acc += tp.event_duration_s[k]
+        ev_line = tp.motions["line"][tp.event_motion]
+        ev_file = tp.motions["file"][tp.event_motion]
+        for f, l, tt in zip(ev_file.tolist(), ev_line.tolist(), ev_t.tolist()):
+            by_file[(f, l)] = min(by_file.get((f, l), tt), tt)
+    p.line_start_times_by_file = dict(sorted(by_file.items()))
+    p.line_start_times_s = {l: tt for (f, l), tt in p.line_start_times_by_file.items() if f == 0}
