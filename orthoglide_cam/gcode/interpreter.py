@@ -177,7 +177,7 @@ class Interpreter:
         self.arc_incremental = True          # G91.1 is LinuxCNC's default
         self.feed_mode = 940
         self.feed = 0.0                      # F in program units (per minute / inverse time)
-        self.feed_mm_min = 0.0
+        self.feed_mm_min = 0.0                # F as a length rate, mm/min
         self.speed = 0.0                     # S, rpm
         self.spindle_dir = 0                 # 1 = M3, -1 = M4, 0 = stopped
         self.tool = 0                        # in the spindle
@@ -187,7 +187,7 @@ class Interpreter:
         self.path_mode = canon.BLEND
         self.blend_tol = math.nan
         self.naive_tol = math.nan
-        self.retract_old_z = True            # G98
+        self.retract_old_z = False           # G99 (R plane) is LinuxCNC's default
         self.cs = 0                          # G54
         self.origins = [[0.0, 0.0, 0.0, 0.0] for _ in range(9)]   # mm and rotation degrees
         self.g92 = [0.0, 0.0, 0.0]
@@ -238,6 +238,8 @@ class Interpreter:
             return self.to_prog(self.pos)[i] / self.scale if i < 3 else 0.0
         if k == 5220:
             return float(self.cs + 1)
+        if 5021 <= k <= 5029:
+            return self.pos[k - 5021] / self.scale if k < 5024 else 0.0
         if 5221 <= k <= 5400 and (k - 5221) % 20 < 10:
             n, i = divmod(k - 5221, 20)
             if n < 9:
@@ -280,7 +282,7 @@ class Interpreter:
             "_spindle_on": 1.0 if self.spindle_dir else 0.0,
             "_spindle_cw": 1.0 if self.spindle_dir >= 0 else 0.0,
             "_speed": self.speed, "_rpm": self.speed,
-            "_feed": self.feed,
+            "_feed": self.feed if self.feed_mode == 930 else self.feed_mm_min / self.scale,
             "_current_tool": float(self.tool), "_current_pocket": float(self.tool),
             "_selected_tool": float(self.selected_tool),
             "_selected_pocket": float(self.selected_tool),
@@ -451,6 +453,8 @@ class Interpreter:
     def _messages(self, line: Line):
         for body in line.comments:
             low = body.lstrip().lower()
+            if low.startswith("abort,"):
+                raise self.error(self._substitute(body.lstrip()[6:]))
             for kind in ("msg", "debug", "print"):
                 if low.startswith(kind + ","):
                     txt = body.lstrip()[len(kind) + 1:]
@@ -480,6 +484,8 @@ class Interpreter:
         for g in line.gcodes:
             if g not in G_GROUP:
                 name = _fmt_g(g)
+                if g in (50, 51, 52, 53):
+                    raise self.error(f"{name} splines (NURBS/cubic/quadratic) are not supported")
                 if name in self.warn_codes:
                     self.warn(f"Unknown g code {name} ignored (downgraded by warn_codes)")
                     continue
@@ -555,6 +561,8 @@ class Interpreter:
             if w["f"] < 0:
                 raise self.error("Negative F word used")
             self.feed = w["f"]
+            # a rate is a length per minute: it keeps its size across G20/G21, as in LinuxCNC
+            self.feed_mm_min = w["f"] * self.scale
         if "s" in w:
             if w["s"] < 0:
                 raise self.error("Negative spindle speed used")
@@ -684,8 +692,17 @@ class Interpreter:
             self.motion = motion_code
             if motion_code == 800:
                 self.cycle_r = self.cycle_z = None
+        polar = "@" in w or "^" in w
+        self._polar_step = None
+        if polar:
+            if self.incremental and motion_code_eff in CYCLES:
+                # each repeat steps in radius and angle about the origin (bolt circles)
+                self._polar_step = (w.pop("@", 0.0) * self.scale, w.pop("^", 0.0))
+            else:
+                self._polar(w)
+            axis_given = True
         if motion_code_eff is not None and motion_code_eff != 800 and (
-                axis_given or motion_code_eff in (20, 30) and (motion_code is not None)):
+                axis_given or (motion_code is not None and motion_code_eff in (0, 10, 20, 30))):
             if 530 in g0:
                 if motion_code_eff not in (0, 10):
                     raise self.error("Must use G0 or G1 with G53")
@@ -700,6 +717,27 @@ class Interpreter:
         elif stop in (2, 30):
             self._end_of_program_reset()
             self._end_program()
+
+    def _polar(self, w):
+        """LinuxCNC's polar words: @ radius and ^ angle (degrees) in the XY plane."""
+        if "x" in w or "y" in w:
+            raise self.error("Cannot specify X or Y words with polar coordinates")
+        if self.plane != 17:
+            raise self.error("Polar coordinates (@ ^) are only available in the XY plane (G17)")
+        cur = self.to_prog(self.pos)
+        r0 = math.hypot(cur[0], cur[1]) / self.scale
+        t0 = math.degrees(math.atan2(cur[1], cur[0]))
+        if self.incremental:
+            r = r0 + w.pop("@", 0.0)
+            t = t0 + w.pop("^", 0.0)
+            # expressed as absolute words, so undo the increment applied later
+            w["x"] = r * math.cos(math.radians(t)) - cur[0] / self.scale
+            w["y"] = r * math.sin(math.radians(t)) - cur[1] / self.scale
+        else:
+            r = w.pop("@", r0)
+            t = w.pop("^", t0)
+            w["x"] = r * math.cos(math.radians(t))
+            w["y"] = r * math.sin(math.radians(t))
 
     def _end_of_program_reset(self):
         # LinuxCNC at M2/M30: G54, G17, G90, G94, M5, G64, feed 0, G80 (offsets kept)
@@ -721,8 +759,8 @@ class Interpreter:
             "r": arc or cycle or 100 in codes or 640 in codes or 19 in ms,
             "p": arc or 40 in codes or 100 in codes or 640 in codes or motion in (820, 860, 880,
                                                                                     890, 830, 730)
-            or 5 in ms,
-            "q": 640 in codes or motion in (730, 830) or 61 in ms,
+            or 19 in ms,
+            "q": 640 in codes or motion in (730, 830) or 61 in ms or 19 in ms,
             "l": 100 in codes or cycle,
             "h": 430 in codes or 432 in codes or 100 in codes,
             "d": 410 in codes or 420 in codes or 411 in codes or 421 in codes,
@@ -790,8 +828,9 @@ class Interpreter:
                 c, s = self._rot()
                 x, y, z = prog[0] + self.g92[0], prog[1] + self.g92[1], prog[2] + self.g92[2]
                 rotated = (c * x - s * y, s * x + c * y, z)
+                xy = "x" in w or "y" in w or "r" in w
                 for i, a in enumerate(AXES):
-                    if a in w or (i < 2 and "r" in w):
+                    if a in w or (i < 2 and xy):
                         o[i] = self.pos[i] - self.tlo[i] - rotated[i]
                 self.cs = old_cs
         elif L in (1, 10, 11):
@@ -810,7 +849,12 @@ class Interpreter:
                 if "r" in w:
                     entry[1] = 2 * w["r"] * self.scale
             else:
-                raise self.error("G10 L11 is not supported")
+                # L11: as L10 but measured in the G59.3 system, ignoring the active one
+                if "z" in w:
+                    o = self.origins[8]
+                    entry[0] = self.pos[2] - o[2] - w["z"] * self.scale
+                if "r" in w:
+                    entry[1] = 2 * w["r"] * self.scale
         else:
             raise self.error("Line with G10 does not have L1, L10, L11, L2 or L20")
 
@@ -858,14 +902,14 @@ class Interpreter:
             if self.feed <= 0:
                 raise self.error(f"Zero F word in inverse time {name} move")
             return math.nan, 60.0 / self.feed
-        if self.feed <= 0:
+        if self.feed_mm_min <= 0:
             raise self.error(f"Cannot do {name} with zero feed rate" if name == "g1" else
                              "Cannot make arc with zero feed rate")
         if self.feed_mode == 950:
             if self.speed * abs(self.spindle_dir) <= 0:
                 raise self.error("Cannot feed with zero spindle speed in feed per rev mode")
-            return self.feed * self.scale * self.speed / 60.0, math.nan
-        return self.feed * self.scale / 60.0, math.nan
+            return self.feed_mm_min * self.speed / 60.0, math.nan
+        return self.feed_mm_min / 60.0, math.nan
 
     def _motion(self, code, w, g53):
         if code == 0:
@@ -1025,9 +1069,14 @@ class Interpreter:
                 self._emit(canon.RAPID, self.to_abs(p))
                 old_cc = r
             clear_cc = old_cc if self.retract_old_z else r
+            step = getattr(self, "_polar_step", None)
             for _ in range(repeats):
                 aa += inc1
                 bb += inc2
+                if step is not None:
+                    rad = math.hypot(aa, bb) + step[0]
+                    ang = math.atan2(bb, aa) + math.radians(step[1])
+                    aa, bb = rad * math.cos(ang), rad * math.sin(ang)
 
                 def at(c, aa=aa, bb=bb):
                     p = [0.0, 0.0, 0.0]
@@ -1124,10 +1173,14 @@ class Interpreter:
             raise self.error("M98/M99 Fanuc-style subroutines (bare O-number lines) are not "
                              "supported: use O-word subroutines (o<name> sub / call)")
         if kw == "sub":
-            if self.frames and False:
-                pass
+            if self.frames:
+                raise self.error("Nested subroutine definition")
             self.subs[key] = (self.source.path, self.source.tell())
             self._skip_to(key, ("endsub",), defining_sub=True)
+            return
+        if kw == "return" and self.frames:
+            # LinuxCNC accepts a return labelled like an enclosing block of the subroutine
+            self._return(args)
             return
         if kw in ("endsub", "return"):
             if not self.frames or self.frames[-1].name != key:

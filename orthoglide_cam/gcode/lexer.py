@@ -105,11 +105,11 @@ class LineReader:
             if c == "#":
                 i = self._read_assignment(line, i)
                 continue
-            if not ("a" <= c <= "z"):
+            if not ("a" <= c <= "z" or c in "@^"):
                 raise self.error(f"Bad character used: {c}", i)
             if c == "n":
                 raise self.error("Line number N not at start of line", i)
-            if c not in "abcdefghijklmpqrstuvwxyz":
+            if c not in "abcdefghijklmpqrstuvwxyz@^":
                 raise self.error(f"Unknown word starting with {c}", i)
             value, i = self.real_value(i + 1)
             if c == "g":
@@ -137,8 +137,8 @@ class LineReader:
                 raise self.error("Named parameter not terminated", i)
             label = s[i + 1:j]
             i = j + 1
-        elif i < len(s) and s[i] == "[":
-            v, i = self.expression(i)
+        elif i < len(s) and s[i] in "[#":
+            v, i = self.real_value(i)
             label = int(round(v))
         else:
             m = _INT.match(s, i)
@@ -174,7 +174,7 @@ class LineReader:
         line.assignments.append((key, value))
         return i
 
-    def _param_ref(self, i: int):
+    def _param_ref(self, i: int, check_range: bool = True):
         """After '#': returns the parameter key (int or name) and the new index."""
         s = self.s
         if i < len(s) and s[i] == "<":
@@ -187,13 +187,11 @@ class LineReader:
             return name, j + 1
         if i >= len(s):
             raise self.error("bad number format (conversion failed) parsing ''", i)
-        if "a" <= s[i] <= "z":
-            raise self.error(f"Unknown word starting with {s[i]}", i)
         v, i = self.real_value(i)
         k = int(round(v))
         if abs(v - k) > 1e-6:
             raise self.error("Parameter number not integer", i)
-        if k < 1 or k > MAX_PARAMETER:
+        if check_range and (k < 1 or k > MAX_PARAMETER):
             raise self.error("Parameter number out of range", i)
         return k, i
 
@@ -259,10 +257,10 @@ class LineReader:
             if i >= len(s) or s[i] != "]":
                 raise self.error("Expected ] reading bracketed parameter", i)
             return (1.0 if self.params.exists(name) else 0.0), i + 1
-        key, i = self._param_ref(i + 1)
+        key, i = self._param_ref(i + 1, check_range=False)
         if i >= len(s) or s[i] != "]":
             raise self.error("Expected ] reading bracketed parameter", i)
-        return 1.0, i + 1   # numbered parameters always exist
+        return (1.0 if 1 <= key <= MAX_PARAMETER else 0.0), i + 1
 
     def _apply_unary(self, op: str, v: float) -> float:
         if op == "abs":
