@@ -1,0 +1,201 @@
+"""Joint setpoint streams at the servo rate: CSV, LinuxCNC halstreamer text, NPZ.
+
+Samples are t_k = k / rate from t = 0 until the first sample at or past the end of the plan (the
+last one holds the final position). They are produced and written in chunks, so a 4-hour job at
+1 kHz (15 million samples) never sits in memory, and through ``orthoglide_cam.atomic`` so a failed or
+interrupted run leaves no file under the final name. Text is formatted by a vectorised fixed-point
+printer (numpy's per-row ``savetxt`` manages about 0.3 million rows a second; this about 10x that).
+"""
+from __future__ import annotations
+
+import json
+import math
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path, atomic_write
+
+FORMATS = ("csv", "hal", "npz")
+CHUNK_SAMPLES = 1 << 17
+RHO_DECIMALS = 6          # mm: 1 nm, far below any encoder, fine for numerical differentiation
+RATE_DECIMALS = 3         # mm/s and mm/s^2 of the extra columns
+
+
+
+def time_decimals(rate_hz: float) -> int:
+    """Fewest decimals that print every k / rate exactly (9 if none up to 9 do)."""
+    for d in range(0, 10):
+        q = 10 ** d / rate_hz
+        if abs(q - round(q)) < 1e-9 * max(1.0, q):
+            return d
+    return 9
+
+
+def sample_count(cycle_time_s: float, rate_hz: float) -> int:
+    """Samples 0 .. n-1 at 1/rate: the last one is the first at or past the end."""
+    return int(math.ceil(cycle_time_s * rate_hz - 1e-9)) + 1
+
+
+_PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), dtype=np.uint16)
+
+
+def _column_layout(scaled: np.ndarray, decimals: int):
+    mag_max = int(np.abs(scaled).max()) if len(scaled) else 0
+    ndig = max(len(str(mag_max)), decimals + 1)
+    ndig += ndig % 2                                   # whole digit pairs
+    return ndig, 1 + ndig + (1 if decimals else 0)     # sign slot, digits, decimal point
+
+
+def _put_column(out, keep, col0, scaled, ndig, decimals):
+    """Print integers ``scaled`` as value / 10**decimals into out[:, col0:...]; mark leading zeros
+    (and an unused sign slot) as not kept."""
+    neg = scaled < 0
+    dt = np.uint32 if ndig <= 9 else np.uint64
+    m = np.abs(scaled).astype(dt)
+    n = len(m)
+    digits = np.empty((n, ndig // 2), np.uint16)        # digit pairs, most significant first
+    for k in range(ndig // 2 - 1, -1, -1):
+        m, r = np.divmod(m, dt(100))
+        digits[:, k] = r
+    chars = _PAIRS[digits].view(np.uint8).reshape(n, ndig)
+    int_digits = ndig - decimals
+    out[:, col0] = ord("-")
+    keep[:, col0] = neg
+    out[:, col0 + 1:col0 + 1 + int_digits] = chars[:, :int_digits]
+    lead = np.maximum.accumulate(chars[:, :int_digits] != ord("0"), axis=1)
+    lead[:, -1] = True
+    keep[:, col0 + 1:col0 + 1 + int_digits] = lead
+    if decimals:
+        out[:, col0 + 1 + int_digits] = ord(".")
+        out[:, col0 + 2 + int_digits:col0 + 2 + ndig] = chars[:, int_digits:]
+
+
+def format_rows(columns, decimals, sep: bytes = b",") -> bytes:
+    """Rows of numbers as text: columns is a list of (n,) arrays, decimals per column; each printed
+    in fixed point, joined by ``sep``, rows ended by a newline. Integer columns are taken as already
+    scaled (value = int / 10**decimals), so exact decimal times never pass through floats."""
+    n = len(columns[0])
+    scaled_cols, layouts = [], []
+    for col, d in zip(columns, decimals):
+        col = np.asarray(col)
+        sc = col.astype(np.int64) if np.issubdtype(col.dtype, np.integer) else \
+            np.rint(col * 10.0 ** d).astype(np.int64)
+        scaled_cols.append(sc)
+        layouts.append(_column_layout(sc, d))
+    W = sum(w for _, w in layouts) + len(columns)
+    out = np.empty((n, W), np.uint8)
+    keep = np.ones((n, W), bool)
+    c0 = 0
+    for i, (sc, (ndig, w), d) in enumerate(zip(scaled_cols, layouts, decimals)):
+        _put_column(out, keep, c0, sc, ndig, d)
+        c0 += w
+        out[:, c0] = ord(sep) if i < len(columns) - 1 else ord("\n")
+        c0 += 1
+    return out[keep].tobytes()
+
+
+def _times(k0: int, k1: int, rate_hz: float, t_dec: int):
+    k = np.arange(k0, k1, dtype=np.int64)
+    q = 10 ** t_dec / rate_hz
+    if abs(q - round(q)) < 1e-9 * max(1.0, q):
+        t_scaled = k * int(round(q))            # exact decimal times
+    else:
+        t_scaled = np.rint(k / rate_hz * 10 ** t_dec).astype(np.int64)
+    return k / rate_hz, t_scaled
+
+
+def metadata(plan, rate_hz: float, program_name: str | None, n: int, fmt: str) -> dict:
+    m = plan.machine
+    return {"format": fmt, "rate_hz": rate_hz, "samples": n, "period_s": 1.0 / rate_hz,
+            "cycle_time_s": plan.cycle_time_s, "machine": m.name, "machine_source": m.source,
+            "program": program_name, "columns": ["t", "rho1", "rho2", "rho3", "line"],
+            "units": {"t": "s", "rho": "mm"},
+            "joint_velocity_mm_s": np.asarray(m.joint_velocity_mm_s).tolist(),
+            "joint_acceleration_mm_s2": np.asarray(m.joint_acceleration_mm_s2).tolist(),
+            "limits_assumed": bool(m.limits_assumed)}
+
+
+def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_columns: bool = False,
+          progress=None, program_name: str | None = None, chunk_samples: int = CHUNK_SAMPLES) -> dict:
+    """Write the plan's joint setpoints to ``path`` (atomically, in chunks). Returns the metadata."""
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown setpoint format {fmt!r} (known: {', '.join(FORMATS)})")
+    rate_hz = float(rate_hz)
+    if not (rate_hz > 0 and math.isfinite(rate_hz)):
+        raise ValueError(f"rate must be a positive number of Hz, got {rate_hz}")
+    n = sample_count(plan.cycle_time_s, rate_hz)
+    meta = metadata(plan, rate_hz, program_name, n, fmt)
+    t_dec = time_decimals(rate_hz)
+    path = Path(path)
+    if fmt == "npz":
+        _write_npz(plan, path, n, rate_hz, meta, chunk_samples, progress)
+        return meta
+    with atomic_write(path, "wb") as f:
+        if fmt == "csv":
+            cols = ["t", "rho1", "rho2", "rho3", "line"]
+            if extra_columns:
+                cols += ["rho1_dot", "rho2_dot", "rho3_dot", "rho1_ddot", "rho2_ddot", "rho3_ddot"]
+                meta["columns"] = cols
+                meta["units"].update({"rho_dot": "mm/s", "rho_ddot": "mm/s^2"})
+            f.write((",".join(cols) + "\n").encode())
+        else:
+            f.write(f"# orthoglide-post joint setpoints for halstreamer (loadrt streamer cfg=fff)\n"
+                    f"# rate: {rate_hz:g} Hz, period {1.0 / rate_hz:.9g} s, {n} samples, "
+                    f"cycle time {plan.cycle_time_s:.6f} s\n"
+                    f"# machine: {plan.machine.name}\n"
+                    f"# program: {program_name or '-'}\n"
+                    f"# columns: rho1 rho2 rho3 (mm)\n".encode())
+        for k0 in range(0, n, chunk_samples):
+            k1 = min(n, k0 + chunk_samples)
+            t, t_scaled = _times(k0, k1, rate_hz, t_dec)
+            if fmt == "csv":
+                if extra_columns:
+                    st = plan.state(t)
+                    rho, line = st.rho, st.line
+                    extra = [st.rho_dot[:, i] for i in range(3)] + [st.rho_ddot[:, i] for i in range(3)]
+                else:
+                    rho, line = plan.joint_positions(t)
+                    extra = []
+                cols_v = [t_scaled, rho[:, 0], rho[:, 1], rho[:, 2], np.asarray(line, np.int64)] + extra
+                decs = [t_dec, RHO_DECIMALS, RHO_DECIMALS, RHO_DECIMALS, 0] + [RATE_DECIMALS] * len(extra)
+                f.write(format_rows(cols_v, decs))
+            else:
+                rho, _ = plan.joint_positions(t)
+                f.write(format_rows([rho[:, 0], rho[:, 1], rho[:, 2]], [RHO_DECIMALS] * 3, sep=b" "))
+            if progress:
+                progress(k1, n)
+    return meta
+
+
+def _write_npz(plan, path, n, rate_hz, meta, chunk, progress):
+    """An .npz numpy can load, streamed array by array into the zip (no array held whole)."""
+    fmtlib = np.lib.format
+    specs = [("t", np.dtype("<f8"), (n,)), ("rho", np.dtype("<f8"), (n, 3)), ("line", np.dtype("<i4"), (n,))]
+    total = 2 * n
+    done = 0
+    with atomic_path(path) as tmp:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+            for name, dt, shape in specs:
+                with zf.open(name + ".npy", "w", force_zip64=True) as f:
+                    fmtlib.write_array_header_2_0(f, {"descr": fmtlib.dtype_to_descr(dt),
+                                                      "fortran_order": False, "shape": shape})
+                    for k0 in range(0, n, chunk):
+                        k1 = min(n, k0 + chunk)
+                        t = np.arange(k0, k1, dtype=np.int64) / rate_hz
+                        if name == "t":
+                            f.write(t.astype(dt).tobytes())
+                        elif name == "rho":
+                            rho, _ = plan.joint_positions(t)
+                            f.write(np.ascontiguousarray(rho, dt).tobytes())
+                            done += k1 - k0
+                        else:
+                            s, _, _ = plan.path_state(t)
+                            line = plan.line_of(t, s)
+                            f.write(np.asarray(line, dt).tobytes())
+                            done += k1 - k0
+                        if progress and name != "t":
+                            progress(min(done, total) // 2, n)
+            with zf.open("metadata.npy", "w") as f:
+                fmtlib.write_array(f, np.array(json.dumps(meta)))
