@@ -874,7 +874,7 @@ class Interpreter:
             end = list(self.pos)
             for i, a in enumerate(AXES):
                 if a in w:
-                    end[i] = w[a] * self.scale + self.tlo[i]
+                    end[i] = w[a] * self.scale   # machine coordinates: offsets do not apply
             return end
         prog = self.to_prog(self.pos)
         for i, a in enumerate(AXES):
@@ -891,9 +891,9 @@ class Interpreter:
             end = list(self.pos)
             for i, a in enumerate(AXES):
                 if a in w:
-                    end[i] = stored[i] + self.tlo[i]
+                    end[i] = stored[i]
         else:
-            end = [stored[i] + self.tlo[i] for i in range(3)]
+            end = list(stored)
         self._emit(canon.RAPID, end)
 
     def _feed_fields(self, name):

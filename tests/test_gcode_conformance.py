@@ -1,0 +1,211 @@
+"""Differential conformance with LinuxCNC's interpreter over the shared corpus.
+
+Every motion (kind, end point, arc centre, rotation, feed rate or inverse-time duration) is compared
+with rs274's canonical output, after placing rs274's program-frame values in our absolute mm frame
+(see orthoglide_cam.gcode.reference). Cases outside this project's scope are listed explicitly and
+skipped with their reason; cases in scope that we do not pass yet are strict xfails, so both the
+pass count and the list of gaps are visible in the test report.
+"""
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orthoglide_cam import canon
+from orthoglide_cam.errors import GCodeError
+from orthoglide_cam.gcode import Interpreter
+from orthoglide_cam.gcode.reference import compare_motions, read_rs274, rs274_path, run_rs274
+from orthoglide_cam.tooltable import read_tbl
+
+CORPUS = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus"
+INTERP = CORPUS / "linuxcnc-interp"
+PROGRAMS = CORPUS / "programs"
+pytestmark = pytest.mark.skipif(not CORPUS.is_dir(), reason="shared corpus absent")
+
+# rs274 run standalone reads .tbl lengths in its default machine units, inches
+RS274_TBL_MM_PER_UNIT = 25.4
+
+OUT_OF_SCOPE = {
+    "compile": "C++ API build test, no program",
+    "plug__absolute": "interpreter plug-in loading", "plug__filename": "interpreter plug-in loading",
+    "plug__relative": "interpreter plug-in loading",
+    "cam-nisley": "cutter radius compensation (rejected by design)",
+    "crazy-paths": "cutter radius compensation (rejected by design)",
+    "inside-corners": "cutter radius compensation (rejected by design)",
+    "inverse-time-with-comp": "cutter radius compensation (rejected by design)",
+    "exists": "rotary axis words A/B/C (3-axis machine)",
+    "unit-conversion": "rotary axis words A/B/C (3-axis machine)",
+    "rotation__g28": "rotary axis words A/B/C (3-axis machine)",
+    "rotation__g53": "rotary axis words A/B/C (3-axis machine)",
+    "g33.1": "spindle-synchronised motion G33.1", "g76": "lathe threading cycle G76",
+    "g71-endless-loop": "lathe cycles G7x", "g71-endless-loop2": "lathe cycles G7x",
+    "g71-endless-loop_2": "lathe cycles G7x", "g71-with-g70": "lathe cycles G7x",
+    "g72-facing": "lathe cycles G7x", "g72-missing-iteration": "lathe cycles G7x",
+    "pymove": "Python remap / Python o-word", "python-self": "Python remap / Python o-word",
+    "value-returned": "Python remap / Python o-word", "oword-unwind": "Python remap / INI",
+    "iniparam": "INI file parameters #<_ini[...]>",
+    "iniparam-failassign": "INI file parameters #<_ini[...]>",
+    "g52__g92-offset-persistence": "INI/.var persistence of G92 between runs",
+    "m98m99__11-main-program-oword": "shell-templated program name in cases.tsv",
+}
+# in scope but not done: strict xfails, so a fix shows up as XPASS
+NOT_DONE = {name: "M98/M99 Fanuc-style subroutines not implemented"
+            for name in ("m98m99__01-basics", "m98m99__02-variables", "m98m99__04-M98-but-no-sub",
+                         "m98m99__05-M98-loops", "m98m99__07-nested-subs",
+                         "m98m99__08-sub-follows-main", "m98m99__09-disable-fanuc-subs",
+                         "m98m99__10-M98-P001", "m98m99__12-M99-endless-main-program",
+                         "m98m99__13-named-program", "m98m99__14-o-expression-call")}
+# where rs274 is wrong and we deliberately differ
+LINUXCNC_BUGS = {
+    "g84__g18__g98": "rs274's G84 feeds along X/Z in G18 instead of the drilling axis Y",
+    "g84__g18__g99": "rs274's G84 feeds along X/Z in G18 instead of the drilling axis Y",
+    "g84__g19__g98": "rs274's G84 feeds along Y/Z in G19 instead of the drilling axis X",
+    "g84__g19__g99": "rs274's G84 feeds along Y/Z in G19 instead of the drilling axis X",
+}
+PROGRAM_OUT_OF_SCOPE = {
+    "b-index.ngc": "rotary axis B", "gridprobe.ngc": "probing G38", "smartprobe.ngc": "probing G38",
+    "tool-length-probe.ngc": "probing G38", "x-trim.ngc": "probing G38 (touchoff.ngc)",
+    "threading.ngc": "G33 threading", "lathe_g70_71_demo.ngc": "lathe cycles G7x",
+    "lathe_g7x_face_boring.ngc": "lathe cycles G7x", "lathe_g7x_quadrants.ngc": "lathe cycles G7x",
+    "lathe_pawn.ngc": "lathe cycles G7x", "systems.ngc": "G5.1 splines",
+    "comp-g1.ngc": "cutter radius compensation (rejected by design)",
+    "m70m72-demo.ngc": "M70-M73 modal state save/restore (not implemented)",
+    "m73-demo.ngc": "M70-M73 modal state save/restore (not implemented)",
+    "toplevel.ngc": "M70-M73 modal state save/restore (not implemented)",
+}
+PROGRAM_NOT_DONE = {
+    "polar.ngc": "incremental polar words (@ ^) combined with canned-cycle repeats",
+}
+# lower bounds: the in-scope pass counts must not regress (measured when written)
+INTERP_PASS_BASELINE = 35
+PROGRAMS_PASS_BASELINE = 47
+
+
+def _interp_cases():
+    rows = []
+    for row in (INTERP / "cases.tsv").read_text().splitlines() if INTERP.is_dir() else []:
+        name, _, args = row.partition("\t")
+        rows.append((name, args))
+    return rows
+
+
+def _parse_args(args: str):
+    try:
+        a = shlex.split(args.replace("\\", ""))
+    except ValueError:
+        a = args.split()
+    prog = tbl = ini = None
+    if "-t" in a:
+        tbl = a[a.index("-t") + 1]
+    if "-i" in a:
+        ini = a[a.index("-i") + 1]
+    rest = [x for i, x in enumerate(a) if not x.startswith("-") and (i == 0 or a[i - 1] not in
+                                                                       ("-t", "-i", "-v", "-n",
+                                                                        "-p"))]
+    if rest:
+        prog = rest[-1]
+    return prog, tbl, ini
+
+
+def run_ours(program, tool_table=None, search_path=()):
+    """Our motions up to the end or the first error (streamed, so a late error keeps them)."""
+    it = Interpreter(program, tool_table=tool_table, search_path=search_path, chunk_size=256)
+    out = []
+    err = None
+    try:
+        for c in it.chunks():
+            out.append(c)
+    except GCodeError as e:
+        err = e
+        if it.out:
+            out.append(np.array(it.out, dtype=canon.MOTION_DTYPE))
+    motions = np.concatenate(out) if out else canon.empty(0)
+    return motions, err, it
+
+
+def check_against(program, expected_text, tool_table=None, search_path=(), live_args=None):
+    """[] when our run agrees with rs274's, else the differences."""
+    ref = read_rs274(expected_text)
+    ours, err, it = run_ours(program, tool_table, search_path)
+    if ref.ended:
+        if err is not None:
+            return [f"we rejected what rs274 ran: {err}"]
+        return compare_motions(ours, ref)
+    # rs274 stopped early (error, no M2, or an expected file from another LinuxCNC version)
+    if err is None:
+        no_end = any(w.text.startswith("File ended with no") for w in it.warnings)
+        if live_args is not None and rs274_path():
+            live = run_rs274(program, **live_args)
+            if live.ended:
+                return compare_motions(ours, live)
+        if not no_end:
+            return ["rs274 stopped early but we accepted the program"]
+    return compare_motions(ours, ref, limit=len(ref.motions))
+
+
+def _interp_result(name, args):
+    d = INTERP / name
+    prog, tbl, ini = _parse_args(args)
+    tools = read_tbl(d / tbl, mm_per_unit=RS274_TBL_MM_PER_UNIT) if tbl else None
+    live = {"tool_table": (d / tbl) if tbl else None, "cwd": d,
+            "extra_args": ["-i", ini] if ini else []}
+    return check_against(d / prog, (d / "expected").read_text(), tools, [d / "subs", d], live)
+
+
+@pytest.mark.parametrize("name,args", _interp_cases(), ids=[c[0] for c in _interp_cases()])
+def test_linuxcnc_interp_case(name, args):
+    if name in OUT_OF_SCOPE:
+        pytest.skip(f"out of scope: {OUT_OF_SCOPE[name]}")
+    if name in NOT_DONE:
+        pytest.xfail(NOT_DONE[name])
+    problems = _interp_result(name, args)
+    if name in LINUXCNC_BUGS:
+        assert problems, f"{name} now agrees with rs274: drop it from LINUXCNC_BUGS"
+        pytest.skip(f"known LinuxCNC defect, we differ on purpose: {LINUXCNC_BUGS[name]}")
+    assert not problems, "\n".join(problems)
+
+
+def _program_files():
+    if not PROGRAMS.is_dir():
+        return []
+    return sorted(p.name for p in PROGRAMS.iterdir()
+                  if p.suffix not in (".canon", ".err", ".json", ".tbl")
+                  and (PROGRAMS / (p.name + ".canon")).exists())
+
+
+def _program_result(name):
+    tools = read_tbl(PROGRAMS / "tools.tbl", mm_per_unit=RS274_TBL_MM_PER_UNIT)
+    return check_against(PROGRAMS / name, (PROGRAMS / (name + ".canon")).read_text(), tools,
+                         [PROGRAMS])
+
+
+@pytest.mark.parametrize("name", _program_files())
+def test_corpus_program(name):
+    if name in PROGRAM_OUT_OF_SCOPE:
+        pytest.skip(f"out of scope: {PROGRAM_OUT_OF_SCOPE[name]}")
+    if name in PROGRAM_NOT_DONE:
+        pytest.xfail(PROGRAM_NOT_DONE[name])
+    problems = _program_result(name)
+    assert not problems, "\n".join(problems)
+
+
+def test_pass_counts_do_not_regress():
+    """Summary: in-scope pass counts per folder, with the lists printed for the README."""
+    interp_pass = [n for n, a in _interp_cases()
+                   if n not in OUT_OF_SCOPE and n not in NOT_DONE and n not in LINUXCNC_BUGS
+                   and not _interp_result(n, a)]
+    progs_pass = [n for n in _program_files()
+                  if n not in PROGRAM_OUT_OF_SCOPE and n not in PROGRAM_NOT_DONE
+                  and not _program_result(n)]
+    in_scope_interp = len(_interp_cases()) - len(OUT_OF_SCOPE)
+    in_scope_progs = len(_program_files()) - len(PROGRAM_OUT_OF_SCOPE)
+    print(f"\nlinuxcnc-interp: {len(interp_pass)}/{in_scope_interp} in scope pass "
+          f"({len(OUT_OF_SCOPE)} out of scope, {len(NOT_DONE)} not done, "
+          f"{len(LINUXCNC_BUGS)} LinuxCNC defects)")
+    print(f"programs: {len(progs_pass)}/{in_scope_progs} in scope pass "
+          f"({len(PROGRAM_OUT_OF_SCOPE)} out of scope, {len(PROGRAM_NOT_DONE)} not done)")
+    assert len(interp_pass) >= INTERP_PASS_BASELINE
+    assert len(progs_pass) >= PROGRAMS_PASS_BASELINE
