@@ -116,6 +116,22 @@ def derived_rows(a: MachineAnalysis) -> list[tuple[str, str]]:
     return rows
 
 
+def convergence_rows(a: MachineAnalysis, last: int = 4) -> list[tuple]:
+    """The octree's last levels: the volume bracket narrows as cells halve."""
+    rows = []
+    for lv in a.workspace.levels[-last:]:
+        rows.append((lv.depth, f"{lv.cell_mm:.2f}", f"{lv.cells_classified:,}", f"{lv.inside_cells:,}",
+                     f"{lv.boundary_cells:,}", f"{lv.inside_mm3 / 1e6:.3f} .. {(lv.inside_mm3 + lv.boundary_mm3) / 1e6:.3f}",
+                     f"{lv.volume_mm3 / 1e6:.3f} +- {lv.volume_error_mm3 / 1e6:.3f}"))
+    if a.monte_carlo_mm3 is not None:
+        v, e = a.monte_carlo_mm3
+        rows.append(("Monte Carlo", "", "", "", "", "", f"{v / 1e6:.3f} +- {e / 1e6:.3f} (1 sigma)"))
+    return rows
+
+
+CONVERGENCE_HEADER = ("depth", "cell mm", "cells classified", "inside", "boundary", "bracket dm^3", "volume dm^3")
+
+
 # ---------------------------------------------------------------------------------- figures
 def _render_grid(ws: W.Workspace) -> tuple[np.ndarray, np.ndarray, float]:
     """Inside cells on a grid of at most RENDER_CELLS per axis: a coarse cell is drawn when most
@@ -341,6 +357,9 @@ def render_machine_report(analyses) -> str:
          "its stroke, psi within the bounds, on the isotropic side of the parallel singularity. "
          "Volumes are octree brackets: inside cells are proved reachable from bounds over the whole "
          "cell, the +- is half the volume of the undecided boundary cells.</p>"),
+        ("Octree convergence",
+         _side_by_side([h + htmlpage.table(convergence_rows(a), header=CONVERGENCE_HEADER)
+                        for h, a in zip(heads, analyses)])),
         ("Workspace in 3D (octree, paper figure 3)",
          _side_by_side([h + _img(fig_workspace_3d(a), f"3D views of the workspace of {a.machine.name}")
                         for h, a in zip(heads, analyses)])),

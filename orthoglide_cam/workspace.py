@@ -37,6 +37,7 @@ from . import kinematics as kin
 
 OUTSIDE, BOUNDARY, INSIDE = 0, 1, 2
 DEFAULT_RESOLUTION_MM = 4.0          # finest octree cell at most this (prototype: 3.86 mm, 7 levels)
+_CHUNK_CELLS = 500_000              # classify at most this many cells at once (bounds the memory)
 _SVD_MARGIN = 1e-12                  # relative slack for the floating point SVD of the midpoint matrix
 
 _CHILD_OFFSETS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
@@ -236,13 +237,10 @@ class Workspace:
         g = np.zeros((n, n, n), dtype=bool)
         c = self.cell_mm
         for d in np.unique(self.inside_depth):
-            s = 2 ** (self.depth - int(d))
+            s = 2 ** (self.depth - int(d))          # a cell of depth d spans s fine cells per axis
             base = np.rint((self.inside_corner_mm[self.inside_depth == d] - self.root_min_mm) / c).astype(np.int64)
-            if s == 1:
-                g[base[:, 0], base[:, 1], base[:, 2]] = True
-                continue
-            for bx, by, bz in base:                  # coarse cells are few; fill each as a block
-                g[bx:bx + s, by:by + s, bz:bz + s] = True
+            fine = (base[:, None, :] + np.indices((s, s, s)).reshape(3, -1).T[None]).reshape(-1, 3)
+            g[fine[:, 0], fine[:, 1], fine[:, 2]] = True
         if include_boundary and len(self.boundary_corner_mm):
             b = np.rint((self.boundary_corner_mm - self.root_min_mm) / c).astype(np.int64)
             g[b[:, 0], b[:, 1], b[:, 2]] = True
@@ -275,7 +273,8 @@ def compute(machine, *, resolution_mm: float = DEFAULT_RESOLUTION_MM, psi: bool 
     boundary = corners[:0]
     for d in range(depth + 1):
         cell = side / 2 ** d
-        status = classify_boxes(limits, corners, corners + cell)
+        status = np.concatenate([classify_boxes(limits, c, c + cell)
+                                 for c in np.array_split(corners, max(1, len(corners) // _CHUNK_CELLS))])
         ins = corners[status == INSIDE]
         boundary = corners[status == BOUNDARY]
         inside_parts.append(ins)

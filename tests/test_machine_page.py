@@ -137,3 +137,12 @@ def test_page_in_headless_chromium(proto_page, tmp_path):
     assert ink > 0.05
     green = (np.abs(im - [0x8f, 0xc9, 0x8f]).sum(axis=2) < 30).mean()
     assert green > 0.01
+
+
+def test_convergence_table_lists_levels_and_monte_carlo():
+    a = MP.analyse(Machine.default(), **FAST)
+    rows = MP.convergence_rows(a)
+    assert [r[0] for r in rows[:-1]] == [lv.depth for lv in a.workspace.levels[-4:]]
+    assert rows[-1][0] == "Monte Carlo"
+    errors = [float(r[-1].split("+-")[1]) for r in rows[:-1]]
+    assert errors == sorted(errors, reverse=True)

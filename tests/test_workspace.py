@@ -174,3 +174,28 @@ def test_maps_on_planes(proto):
 def test_bad_plane_rejected(bad):
     with pytest.raises(ValueError):
         W.parse_plane(bad)
+
+
+def test_machine_file_with_short_strokes_does_not_hold_its_cube():
+    """The prescribed-cube check fails when a machine file's strokes fall short of the cube."""
+    short = Machine.from_dict({"joints": {"stroke_max_mm": 375.0}})
+    c = W.contains_box(short, short.cube_min, short.cube_max)
+    assert c.contained is False
+    # the refuting cell lies in the cube, at a point whose joint overruns the shortened stroke
+    p = c.outside_example_mm
+    assert np.all(p >= short.cube_min) and np.all(p <= short.cube_max)
+    assert short.ik(p).max() > 375.0 and not W.reachable(short, p)[0]
+    ws = W.compute(short, resolution_mm=8.0)
+    assert W.largest_cube(ws, short).side_mm < 200.0
+
+
+def test_joint_offsets_shift_the_strokes_not_the_geometry(proto):
+    """rho = p_i + r_i + offset: an offset of +5 mm with strokes moved by +5 mm is the same machine."""
+    from dataclasses import replace
+    moved = replace(proto, joint_offset_mm=np.full(3, 5.0), joint_min_mm=proto.joint_min + 5,
+                    joint_max_mm=proto.joint_max + 5)
+    a, b = W.compute(proto, resolution_mm=8.0), W.compute(moved, resolution_mm=8.0)
+    assert a.volume_mm3 == pytest.approx(b.volume_mm3, rel=1e-9)
+    rng = np.random.default_rng(5)
+    P = proto.cube_centre + (rng.random((50_000, 3)) - 0.5) * 400
+    assert np.array_equal(W.reachable(proto, P), W.reachable(moved, P))
