@@ -335,6 +335,7 @@ class Interpreter:
             fast = FastPath(self)
         percent_mode = False
         first_line = True
+        any_line = False
         try:
             while not self.ended:
                 self._line_start = self.source.tell()
@@ -344,6 +345,9 @@ class Interpreter:
                         raise self.error(f"File ended inside subroutine o<{self.frames[-1].name}>")
                     if self.source is not main:
                         raise self.error("File ended unexpectedly")
+                    if not any_line:
+                        self.line_no = 1
+                        raise self.error("Empty program: the file holds no G-code")
                     if percent_mode:
                         self.warn("File ended with no closing percent sign (warning only)")
                     else:
@@ -368,6 +372,7 @@ class Interpreter:
                         raise self.error("Percent sign '%' found in the middle of the program")
                     self._end_program(emit=False)
                     break
+                any_line = any_line or bool(stripped)
                 if fast is not None and fast.try_line(text):
                     pass
                 else:
@@ -542,6 +547,12 @@ class Interpreter:
             motion_code_eff = motion_code
         if motion_code == 800 and axis_given and not g0_axis:
             raise self.error("Cannot use axis values with G80")
+        if motion_code in OUT_OF_SCOPE_MOTION:
+            if 382 <= motion_code <= 385 and not axis_given:
+                raise self.error("All axes missing with motion code")
+            raise self.error(OUT_OF_SCOPE_MOTION[motion_code])
+        if 15 in groups:
+            raise self.error(f"{_fmt_g(groups[15])} lathe diameter/radius mode is not supported")
         self._check_unused(line, groups, g0, ms, motion_code_eff)
         if 64 in ms and False:  # pragma: no cover
             pass
@@ -681,8 +692,6 @@ class Interpreter:
                 self.g92_enabled = any(self.g92)
         # 20. motion
         if motion_code is not None:
-            if motion_code in OUT_OF_SCOPE_MOTION:
-                raise self.error(OUT_OF_SCOPE_MOTION[motion_code])
             if motion_code == 870:
                 raise self.error("G87 back boring cycle is not supported")
             if motion_code in CYCLES and self.motion != motion_code:
