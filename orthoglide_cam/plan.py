@@ -10,9 +10,12 @@ from the Jacobian (``Machine.joint_path``), not from a spline. Constraints per g
   grid interval), plus the optional Cartesian acceleration per axis in the same form;
 - a speed cap at arc joins that are tangent only within rs274's printed precision.
 
-Gridpoints sit just either side of every geometric join (curvature jumps there), at most
-``LINE_STEP_MM`` apart on lines and ``ARC_STEP_RAD`` apart on arcs and blends, so the limits hold
-between gridpoints too. The machine stops at the stops of the tool path; a stop-free stretch longer
+Every geometric join is a gridpoint (rho'' jumps there), and the acceleration constraint is built
+one-sided: in toppra's Interpolation scheme grid interval i is constrained at its start with the
+geometry to the right of gridpoint i and at its end with the geometry to the left of gridpoint i+1,
+so no interval straddles a join and no constraint is evaluated on the wrong side of one. Gridpoints
+are at most ``LINE_STEP_MM`` apart on lines and ``ARC_STEP_RAD`` apart on arcs and blends, so the
+limits hold between gridpoints too. The machine stops at the stops of the tool path; a stop-free stretch longer
 than ``WINDOW_POINTS`` gridpoints is solved in overlapping windows: each window is solved to a stop
 at the end of an overlap longer than the braking distance, only its head is kept, and the next
 window starts at the kept end speed (feasible by construction), so time and memory are linear.
@@ -39,7 +42,7 @@ from .errors import OrthoglideError, UnreachableError
 logging.getLogger("toppra").setLevel(logging.ERROR)
 
 LINE_STEP_MM = 2.0        # gridpoint spacing on lines
-ARC_STEP_RAD = 0.1        # gridpoint spacing on arcs and blends (|rho'| overshoot <= 1/cos(0.05) - 1 = 0.13 % between)
+ARC_STEP_RAD = 0.05       # gridpoint spacing on arcs and blends (0.1 rad lets joint acceleration overshoot 0.6 % between gridpoints, 0.05 rad 0.15 %)
 JOIN_EPS_MM = 1e-4        # gridpoints this far either side of a join (closer: seidel LPs go singular)
 WINDOW_POINTS = 2000      # gridpoints kept per window on long stop-free stretches
 OVERLAP_FACTOR = 2.0      # overlap = this x a braking-distance bound
@@ -48,13 +51,15 @@ OVERLAP_FACTOR = 2.0      # overlap = this x a braking-distance bound
 # ================================================================================ joint path
 class JointPath(AbstractGeometricPath):
     """rho(sigma) = IK(P(s_start + sigma)) on segments seg_lo..seg_hi of a tool path, for toppra.
-    Values at the window's own gridpoints are precomputed (toppra asks for them several times)."""
 
-    def __init__(self, toolpath, machine, s_start, s_end, seg_lo, seg_hi, grid=None, cache=None):
+    ``__call__`` gives the side that starts at a join (toppra's convention); ``sides`` gives both
+    one-sided derivatives at the window's own gridpoints, precomputed once per program."""
+
+    def __init__(self, toolpath, machine, s_start, s_end, seg_lo, seg_hi, grid=None, sides=None):
         self.toolpath, self.machine = toolpath, machine
         self.s_start, self.s_end = float(s_start), float(s_end)
         self.seg_lo, self.seg_hi = int(seg_lo), int(seg_hi)
-        self._grid, self._cache = grid, cache
+        self._grid, self._sides = grid, sides
 
     def _segments(self, s):
         return np.clip(self.toolpath.segment_at(s), self.seg_lo, self.seg_hi)
@@ -63,17 +68,26 @@ class JointPath(AbstractGeometricPath):
         s = self.s_start + np.atleast_1d(np.asarray(ss, float))
         return self.toolpath.evaluate(s, self._segments(s))
 
-    def _joint(self, ss):
-        ss = np.atleast_1d(np.asarray(ss, float))
-        if self._grid is not None and len(ss) == len(self._grid) and np.array_equal(ss, self._grid):
-            return self._cache
-        P, dP, ddP = self.cartesian(ss)
-        return self.machine.joint_path(P, dP, ddP)
+    def _is_grid(self, ss):
+        return self._grid is not None and len(ss) == len(self._grid) and np.array_equal(ss, self._grid)
 
     def __call__(self, path_positions, order: int = 0):
         scalar = np.ndim(path_positions) == 0
-        out = self._joint(path_positions)[order]
+        ss = np.atleast_1d(np.asarray(path_positions, float))
+        if self._is_grid(ss):
+            out = self._sides["joint_right"][order]
+        else:
+            P, dP, ddP = self.cartesian(ss)
+            out = self.machine.joint_path(P, dP, ddP)[order]
         return out[0] if scalar else out
+
+    def sides(self, ss, which: str):
+        """(left, right) one-sided (first, second) derivatives at the gridpoints:
+        which = "joint" (rho) or "tip" (P)."""
+        if not self._is_grid(np.asarray(ss, float)):
+            raise ValueError("one-sided derivatives exist only at the path's own gridpoints")
+        L, R = self._sides[which + "_left"], self._sides[which + "_right"]
+        return (L[1], L[2]), (R[1], R[2])
 
     def tip(self, ss, order: int = 0):
         return self.cartesian(ss)[order]
@@ -108,27 +122,34 @@ class PathSpeedConstraint(tcon.LinearConstraint):
         return None, None, None, None, None, None, xb
 
 
-class TipAccelerationConstraint(tcon.JointAccelerationConstraint):
-    """|P' sddot + P'' sdot^2| <= a per machine axis (the machine file's Cartesian limit)."""
+class OneSidedAccelerationConstraint(tcon.JointAccelerationConstraint):
+    """toppra's joint acceleration constraint in the Interpolation scheme, but with interval i
+    constrained by the geometry right of gridpoint i and left of gridpoint i+1 (see module doc).
+    ``which="tip"`` constrains the tool's Cartesian acceleration per axis instead."""
+
+    def __init__(self, alim, which: str = "joint"):
+        super().__init__(alim, discretization_scheme=tcon.DiscretizationType.Interpolation)
+        self.which = which
 
     def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
-        return super().compute_constraint_params(_TipView(path), gridpoints)
-
-
-class _TipView(AbstractGeometricPath):
-    def __init__(self, jp):
-        self.jp = jp
-
-    def __call__(self, ss, order=0):
-        return self.jp.tip(ss, order)
-
-    @property
-    def dof(self):
-        return 3
-
-    @property
-    def path_interval(self):
-        return self.jp.path_interval
+        (aL, bL), (aR, bR) = path.sides(gridpoints, self.which)
+        d = self.dof
+        N = len(gridpoints) - 1
+        delta = np.diff(gridpoints)[:, None]
+        a = np.empty((N + 1, 2 * d))
+        b = np.empty((N + 1, 2 * d))
+        a[:, :d], b[:, :d] = aR, bR
+        a[:-1, d:] = aL[1:] + 2 * delta * bL[1:]
+        b[:-1, d:] = bL[1:]
+        a[-1, :d], b[-1, :d] = aL[-1], bL[-1]       # the last point has no interval after it
+        a[-1, d:], b[-1, d:] = aL[-1], bL[-1]
+        F1 = np.vstack([np.eye(d), -np.eye(d)])
+        g1 = np.concatenate([self.alim[:, 1], -self.alim[:, 0]])
+        F = np.zeros((4 * d, 2 * d))
+        F[:2 * d, :d] = F1
+        F[2 * d:, d:] = F1
+        g = np.concatenate([g1, g1])
+        return a, b, np.zeros_like(a), F, g, None, None
 
 
 # ================================================================================ results
@@ -169,8 +190,7 @@ class Plan:
     knot_s: np.ndarray          # (I+1,) arc length at each knot
     knot_sd: np.ndarray         # (I+1,) path speed at each knot
     interval_sdd: np.ndarray    # (I,) constant path acceleration in each interval
-    interval_seg_lo: np.ndarray  # (I,) segments an interval may evaluate (join sides)
-    interval_seg_hi: np.ndarray
+    interval_segment: np.ndarray  # (I,) the segment each interval lies in
     interval_line: np.ndarray   # (I,) line owning a dwell interval, -1 = from the path
     windows: list
     peak_joint_velocity_ratio: float
@@ -212,7 +232,7 @@ class Plan:
         """Joint position/velocity/acceleration, tool position and speed at times t (vectorised)."""
         t, i, s, sd, u = self._locate(t)
         tp = self.toolpath
-        seg = np.clip(tp.segment_at(s), self.interval_seg_lo[i], self.interval_seg_hi[i])
+        seg = self.interval_segment[i]
         P, dP, ddP = tp.evaluate(s, seg)
         rho, r1, r2 = self.machine.joint_path(P, dP, ddP)
         line = tp.line_at(s)
@@ -226,7 +246,7 @@ class Plan:
         """rho (N,3) only: the setpoint writer's fast path."""
         t, i, s, sd, u = self._locate(t)
         tp = self.toolpath
-        seg = np.clip(tp.segment_at(s), self.interval_seg_lo[i], self.interval_seg_hi[i])
+        seg = self.interval_segment[i]
         P = tp.evaluate(s, seg)[0]
         return self.machine.ik(P), np.where(self.interval_line[i] >= 0, self.interval_line[i], tp.line_at(s))
 
@@ -254,37 +274,36 @@ class Plan:
 
 # ================================================================================ gridpoints
 def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1):
-    """Global gridpoints s (G,), their segment, and where stops split them.
-    Returns (s, seg, stop_after_point) where stop_after_point marks the last point of a stretch."""
+    """Global gridpoints: s (G,), the segment left and right of each point, and the stretch ends.
+
+    Every segment start is a gridpoint (a join: left = the segment before, right = this one);
+    after a stop the end of the stopping segment is repeated as the stretch's last point, so
+    stretches never share a gridpoint."""
     K = tp.n_segments
     L = tp.length
     n = np.maximum(1, np.ceil(L / line_step_mm)).astype(np.int64)
     arcs = tp.kind == tpmod.ARC
     n[arcs] = np.maximum(n[arcs], np.ceil(tp.sweep[arcs] / arc_step_rad)).astype(np.int64)
-    n *= int(density)
-    h = L / n
-    join_eps = np.minimum(JOIN_EPS_MM, 0.1 * np.minimum(h[:-1], h[1:]))
-    smooth_join = ~tp.stop_after[:-1]
-    eps_start = np.zeros(K)
-    eps_end = np.zeros(K)
-    eps_start[1:] = np.where(smooth_join, join_eps, 0.0)
-    eps_end[:-1] = np.where(smooth_join, join_eps, 0.0)
-    cnt = n + 1
+    n = n * int(density)
+    stop = tp.stop_after.copy()
+    stop[-1] = True
+    cnt = n + stop                                   # a stopping segment also gets its end point
     seg = np.repeat(np.arange(K), cnt)
     first = np.cumsum(cnt) - cnt
     j = np.arange(len(seg)) - np.repeat(first, cnt)
-    sigma = h[seg] * j
-    sigma[first] += eps_start
-    last = first + n
-    sigma[last] = L - eps_end
-    s = tp.s0[seg] + sigma
-    stop_pt = np.zeros(len(s), bool)
-    stop_pt[last[tp.stop_after]] = True
-    return s, seg, stop_pt
+    s = tp.s0[seg] + L[seg] * (j / n[seg])
+    end_pt = j == n[seg]                              # the repeated end of a stopping segment
+    s[end_pt] = tp.s0[seg[end_pt] + 1]
+    seg_right = seg.copy()
+    seg_left = seg.copy()
+    join = (j == 0) & (seg > 0)
+    join[first[1:][stop[:-1]]] = False               # a stretch's first point has no left side
+    seg_left[join] = seg[join] - 1
+    return s, seg_left, seg_right, end_pt
 
 
 def _x_upper(tp, machine, seg, dP, drho):
-    """Upper bound on sdot^2 at gridpoints: joint velocity, feed, join caps."""
+    """Upper bound on sdot^2 at gridpoints: joint velocity and feed."""
     v = np.asarray(machine.joint_velocity_mm_s, float)
     with np.errstate(divide="ignore"):
         xj = np.min((v / np.maximum(np.abs(drho), 1e-300)) ** 2, axis=1)
@@ -295,12 +314,9 @@ def _x_upper(tp, machine, seg, dP, drho):
 
 # ================================================================================ planning
 def _solve(jp, grid_local, x_up, acc_limits, tip_acc, sd_start, sd_end):
-    cons = [PathSpeedConstraint(x_up),
-            tcon.JointAccelerationConstraint(acc_limits,
-                                             discretization_scheme=tcon.DiscretizationType.Interpolation)]
+    cons = [PathSpeedConstraint(x_up), OneSidedAccelerationConstraint(acc_limits, "joint")]
     if tip_acc is not None:
-        cons.append(TipAccelerationConstraint(np.full(3, tip_acc),
-                                              discretization_scheme=tcon.DiscretizationType.Interpolation))
+        cons.append(OneSidedAccelerationConstraint(np.full(3, tip_acc), "tip"))
     algo = talgo.TOPPRA(cons, jp, gridpoints=grid_local, parametrizer="ParametrizeConstAccel",
                         solver_wrapper="seidel")
     for attempt in range(4):
@@ -315,27 +331,43 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
          line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
          window_points=WINDOW_POINTS) -> Plan:
     """Plan a canonical motion stream on ``machine``: the time-optimal timing under joint velocity
-    and acceleration limits, programmed feeds and the Cartesian acceleration limit if given."""
+    and acceleration limits, programmed feeds and the Cartesian acceleration limit if given.
+    ``density`` multiplies the gridpoints (the optimality check); ``window_points`` is the
+    kept length of a window on long stop-free stretches."""
     t_begin = _time.perf_counter()
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
     files = list(getattr(program, "files", []) or [])
-    s, seg, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density)
-    P, dP, ddP = tp.evaluate(s, seg)
-    ok = kin.in_ik_domain(P, machine.leg_length_mm)
-    if not np.all(ok):
-        k = int(seg[np.flatnonzero(~ok)[0]])
+
+    def where(k):
         f = int(tp.file[k])
+        return dict(file=files[f] if f < len(files) else None, line=int(tp.line[k]))
+
+    s, seg_l, seg_r, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density)
+    G = len(s)
+    PR = tp.evaluate(s, seg_r)
+    ok = kin.in_ik_domain(PR[0], machine.leg_length_mm)
+    if not np.all(ok):
+        i = int(np.flatnonzero(~ok)[0])
         raise UnreachableError(
-            f"the tool path leaves the reachable domain at {np.array2string(P[np.flatnonzero(~ok)[0]], precision=3)} mm "
-            "(machine frame)", file=files[f] if f < len(files) else None, line=int(tp.line[k]))
-    rho, drho, ddrho = machine.joint_path(P, dP, ddP)
-    x_up = _x_upper(tp, machine, seg, dP, drho)
-    # join caps apply on both sides of the join
-    capped = np.flatnonzero(np.isfinite(tp.cap_after_mm_s))
+            f"the tool path leaves the reachable domain at {np.array2string(PR[0][i], precision=3)} mm "
+            "(machine frame)", **where(int(seg_r[i])))
+    JR = machine.joint_path(*PR)
+    two = np.flatnonzero(seg_l != seg_r)
+    PL = tuple(a.copy() for a in PR)
+    JL = tuple(a.copy() for a in JR)
+    if len(two):
+        pl = tp.evaluate(s[two], seg_l[two])
+        jl = machine.joint_path(*pl)
+        for full, part in zip(PL + JL, pl + jl):
+            full[two] = part
+    drho_r, drho_l = JR[1], JL[1]
+    x_up = np.minimum(_x_upper(tp, machine, seg_r, PR[1], drho_r),
+                      _x_upper(tp, machine, seg_l, PL[1], drho_l))
+    # speed caps at kinked joins
+    capped = np.flatnonzero(np.isfinite(tp.cap_after_mm_s[:-1]))
     if len(capped):
-        last_of = np.searchsorted(seg, capped, side="right") - 1
-        for idx in (last_of, last_of + 1):
-            x_up[idx] = np.minimum(x_up[idx], tp.cap_after_mm_s[capped] ** 2)
+        at = np.searchsorted(seg_r, capped + 1, side="left")     # the join gridpoint
+        x_up[at] = np.minimum(x_up[at], tp.cap_after_mm_s[capped] ** 2)
     acc = np.asarray(machine.joint_acceleration_mm_s2, float)
     tip_acc = machine.cartesian_acceleration_mm_s2
     amin = float(acc.min())
@@ -343,7 +375,6 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
 
     ends = np.flatnonzero(stop_pt)
     starts = np.concatenate([[0], ends[:-1] + 1])
-    G = len(s)
     sd_all = np.zeros(G)
     windows_raw = []   # (i0, i1_kept, overlap, solve_time, stop)
     done = 0
@@ -355,25 +386,22 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
                 e = b
             else:
                 vmax = math.sqrt(float(np.max(x_up[i1:min(b, i1 + window_points) + 1])))
-                ov = max(4 * LINE_STEP_MM, OVERLAP_FACTOR * vmax * vmax / (2 * a_brake))
+                ov = max(4 * line_step_mm, OVERLAP_FACTOR * vmax * vmax / (2 * a_brake))
                 e = int(min(b, max(i1 + 2, np.searchsorted(s, s[i1] + ov))))
             final = e >= b
-            e = min(e, b)
             t0 = _time.perf_counter()
             sl = slice(i0, e + 1)
             base = s[i0]
             grid_local = s[sl] - base
             grid_local[0] = 0.0
-            jp = JointPath(tp, machine, base, s[e], seg[i0], seg[e], grid=grid_local,
-                           cache=(rho[sl], drho[sl], ddrho[sl]))
+            sides = {"joint_left": tuple(x[sl] for x in JL), "joint_right": tuple(x[sl] for x in JR),
+                     "tip_left": tuple(x[sl] for x in PL), "tip_right": tuple(x[sl] for x in PR)}
+            jp = JointPath(tp, machine, base, s[e], seg_r[i0], seg_l[e], grid=grid_local, sides=sides)
             sd = _solve(jp, grid_local, x_up[sl], acc, tip_acc, sd0, 0.0)
             if sd is None:
-                k = int(seg[i0])
-                f = int(tp.file[k])
                 raise OrthoglideError(
                     "no feasible timing found for this stretch (toppra failed); the path may pass "
-                    "too close to a singularity", file=files[f] if f < len(files) else None,
-                    line=int(tp.line[k]))
+                    "too close to a singularity", **where(int(seg_r[i0])))
             dt = _time.perf_counter() - t0
             if final:
                 sd_all[i0:b + 1] = sd
@@ -395,70 +423,61 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
     # ---- knots: stretches joined at stops by (possibly zero-length) dwell intervals
     x = sd_all * sd_all
     ds = np.diff(s)
+    at_stop = stop_pt[:-1]               # interval from a stretch end to the next start: the stop
     with np.errstate(divide="ignore", invalid="ignore"):
         dt_int = 2 * ds / (sd_all[:-1] + sd_all[1:])
-        u_int = (x[1:] - x[:-1]) / (2 * ds)
-    at_stop = stop_pt[:-1]               # interval from a stretch end to the next start: the stop
+        u_int = np.where(at_stop, 0.0, (x[1:] - x[:-1]) / (2 * ds))
     dwell_at = np.zeros(tp.n_segments + 1)
     np.add.at(dwell_at, tp.event_stop, tp.event_duration_s)
-    stop_s0_index = seg[:-1][at_stop] + 1      # s0 index of each inner stop
-    # an event line owns the dwell interval (the longest event there)
+    stop_s0_index = seg_r[:-1][at_stop] + 1      # s0 index of each inner stop
     dwell_line = np.full(tp.n_segments + 1, -1, np.int64)
     has_dur = tp.event_duration_s > 0
     dwell_line[tp.event_stop[has_dur]] = tp.motions["line"][tp.event_motion[has_dur]]
     dt_int[at_stop] = dwell_at[stop_s0_index]
-    u_int[at_stop] = 0.0
     if not np.all(np.isfinite(dt_int)):
-        bad = int(seg[np.flatnonzero(~np.isfinite(dt_int))[0]])
-        raise OrthoglideError("the timing stalls (zero speed inside a stretch)", line=int(tp.line[bad]))
+        bad = int(seg_r[np.flatnonzero(~np.isfinite(dt_int))[0]])
+        raise OrthoglideError("the timing stalls (zero speed inside a stretch)", **where(bad))
     interval_line = np.full(G - 1, -1, np.int64)
     interval_line[at_stop] = dwell_line[stop_s0_index]
-    seg_lo, seg_hi = seg[:-1].copy(), seg[1:].copy()
-    # dwells at the very start and end of the program
+    iseg = seg_r[:-1].copy()                     # an interval lies inside the segment right of its start
     knot_s, knot_sd = s, sd_all
-    t_start = dwell_at[0]
+    t_start, t_end = dwell_at[0], dwell_at[-1]
     if t_start > 0:
         knot_s = np.concatenate([[s[0]], knot_s]); knot_sd = np.concatenate([[0.0], knot_sd])
         dt_int = np.concatenate([[t_start], dt_int]); u_int = np.concatenate([[0.0], u_int])
-        seg_lo = np.concatenate([[seg[0]], seg_lo]); seg_hi = np.concatenate([[seg[0]], seg_hi])
+        iseg = np.concatenate([[seg_r[0]], iseg])
         interval_line = np.concatenate([[dwell_line[0]], interval_line])
-    t_end = dwell_at[-1]
     if t_end > 0:
         knot_s = np.concatenate([knot_s, [s[-1]]]); knot_sd = np.concatenate([knot_sd, [0.0]])
         dt_int = np.concatenate([dt_int, [t_end]]); u_int = np.concatenate([u_int, [0.0]])
-        seg_lo = np.concatenate([seg_lo, [seg[-1]]]); seg_hi = np.concatenate([seg_hi, [seg[-1]]])
+        iseg = np.concatenate([iseg, [seg_l[-1]]])
         interval_line = np.concatenate([interval_line, [dwell_line[-1]]])
     knot_t = np.concatenate([[0.0], np.cumsum(dt_int)])
-    if t_start > 0:
-        t_of_grid = knot_t[1:1 + G]
-    else:
-        t_of_grid = knot_t[:G]
-
+    t_of_grid = knot_t[1:1 + G] if t_start > 0 else knot_t[:G]
     arrival = np.zeros(tp.n_segments + 1)
-    arrival[seg[ends] + 1] = t_of_grid[ends]
-    if t_end > 0:
-        pass   # the end dwell starts at the arrival at the last point
+    arrival[seg_l[ends] + 1] = t_of_grid[ends]
 
-    # ---- peaks at the gridpoints (both interval ends for the acceleration, as enforced)
+    # ---- peaks at the gridpoints, both sides (acceleration at both ends of every interval)
     vj = np.asarray(machine.joint_velocity_mm_s, float)
-    vel_ratio = float(np.max(np.abs(drho) * sd_all[:, None] / vj))
+    vel_ratio = float(max(np.max(np.abs(drho_r) * sd_all[:, None] / vj),
+                          np.max(np.abs(drho_l) * sd_all[:, None] / vj)))
     u_g = np.where(at_stop, 0.0, (x[1:] - x[:-1]) / np.where(ds > 0, 2 * ds, 1.0))
-    a_left = ddrho[:-1] * x[:-1, None] + drho[:-1] * u_g[:, None]
-    a_right = ddrho[1:] * x[1:, None] + drho[1:] * u_g[:, None]
-    acc_ratio = float(max(np.max(np.abs(a_left) / acc), np.max(np.abs(a_right) / acc)))
-    feed_seg = tp.feed_mm_s[seg]
-    fm = np.isfinite(feed_seg) & ~tp.rapid[seg]
-    feed_ratio = float(np.max(np.linalg.norm(dP[fm], axis=1) * sd_all[fm] / feed_seg[fm])) if np.any(fm) else 0.0
+    a_start = JR[2][:-1] * x[:-1, None] + JR[1][:-1] * u_g[:, None]
+    a_end = JL[2][1:] * x[1:, None] + JL[1][1:] * u_g[:, None]
+    acc_ratio = float(max(np.max(np.abs(a_start) / acc), np.max(np.abs(a_end) / acc)))
+    feed_seg = tp.feed_mm_s[seg_r]
+    fm = np.isfinite(feed_seg) & ~tp.rapid[seg_r]
+    feed_ratio = float(np.max(np.linalg.norm(PR[1][fm], axis=1) * sd_all[fm] / feed_seg[fm])) \
+        if np.any(fm) else 0.0
     tip_ratio = None
     if tip_acc is not None:
-        ta = np.maximum(np.abs(ddP[:-1] * x[:-1, None] + dP[:-1] * u_g[:, None]),
-                        np.abs(ddP[1:] * x[1:, None] + dP[1:] * u_g[:, None]))
+        ta = np.maximum(np.abs(PR[2][:-1] * x[:-1, None] + PR[1][:-1] * u_g[:, None]),
+                        np.abs(PL[2][1:] * x[1:, None] + PL[1][1:] * u_g[:, None]))
         tip_ratio = float(np.max(ta) / tip_acc)
 
-    # ---- windows
     windows = []
     for wi, (i0, i1, ov, dt, stop) in enumerate(windows_raw):
-        windows.append(WindowResult(index=wi, first_segment=int(seg[i0]), last_segment=int(seg[i1]),
+        windows.append(WindowResult(index=wi, first_segment=int(seg_r[i0]), last_segment=int(seg_l[i1]),
                                     s_start_mm=float(s[i0]), s_end_mm=float(s[i1]),
                                     t_start_s=float(t_of_grid[i0]), t_end_s=float(t_of_grid[i1]),
                                     speed_start_mm_s=float(sd_all[i0]), speed_end_mm_s=float(sd_all[i1]),
@@ -466,7 +485,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
                                     ends_in_stop=bool(stop), solve_time_s=dt))
 
     p = Plan(toolpath=tp, machine=machine, knot_t=knot_t, knot_s=knot_s, knot_sd=knot_sd,
-             interval_sdd=u_int, interval_seg_lo=seg_lo, interval_seg_hi=seg_hi,
+             interval_sdd=u_int, interval_segment=iseg,
              interval_line=interval_line, windows=windows,
              peak_joint_velocity_ratio=vel_ratio, peak_joint_acceleration_ratio=acc_ratio,
              peak_feed_ratio=feed_ratio, peak_tip_acceleration_ratio=tip_ratio,
