@@ -141,7 +141,7 @@ def _render_grid(ws: W.Workspace) -> tuple[np.ndarray, np.ndarray, float]:
     if f > 1:
         n = g.shape[0] // f
         g = g[:n * f, :n * f, :n * f].reshape(n, f, n, f, n, f).mean(axis=(1, 3, 5)) >= 0.5
-    return g, ws.root_min_mm, ws.cell_mm * f
+    return g, ws.root_min_mm, ws.grid_cell_mm * f
 
 
 def surface_quads(grid: np.ndarray, origin, cell: float) -> tuple[np.ndarray, np.ndarray]:

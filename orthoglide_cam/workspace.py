@@ -37,6 +37,7 @@ from . import kinematics as kin
 
 OUTSIDE, BOUNDARY, INSIDE = 0, 1, 2
 DEFAULT_RESOLUTION_MM = 4.0          # finest octree cell at most this (prototype: 3.86 mm, 7 levels)
+GRID_MAX_DEPTH = 8                   # voxel grids (largest cube, connectivity, drawing) stop here
 _CHUNK_CELLS = 500_000              # classify at most this many cells at once (bounds the memory)
 _SVD_MARGIN = 1e-12                  # relative slack for the floating point SVD of the midpoint matrix
 
@@ -230,24 +231,47 @@ class Workspace:
     def volume_error_mm3(self) -> float:
         return self.levels[-1].volume_error_mm3
 
+    @property
+    def grid_depth(self) -> int:
+        """Depth of the voxel grids below (capped: 2^8 cells per axis is 16.8 M voxels)."""
+        return min(self.depth, GRID_MAX_DEPTH)
+
+    @property
+    def grid_cell_mm(self) -> float:
+        return self.root_side_mm / 2 ** self.grid_depth
+
     def grid(self, include_boundary: bool = False) -> np.ndarray:
-        """Boolean voxel grid (n, n, n), n = 2^depth, index = floor((P - root_min) / cell_mm):
-        True for inside cells (and boundary cells if asked)."""
-        n = 2 ** self.depth
+        """Boolean voxel grid (n, n, n), n = 2^grid_depth, index = floor((P - root_min) /
+        grid_cell_mm). Without ``include_boundary``: True where the voxel is wholly made of inside
+        cells (proved reachable). With it: True where any inside or boundary cell lies in the voxel
+        (the cover, which holds the whole workspace)."""
+        gd = self.grid_depth
+        n = 2 ** gd
         g = np.zeros((n, n, n), dtype=bool)
-        c = self.cell_mm
+        c = self.grid_cell_mm
+        fine_units = np.zeros(n ** 3, dtype=np.int64) if self.depth > gd else None
         for d in np.unique(self.inside_depth):
-            s = 2 ** (self.depth - int(d))          # a cell of depth d spans s fine cells per axis
-            base = np.rint((self.inside_corner_mm[self.inside_depth == d] - self.root_min_mm) / c).astype(np.int64)
-            fine = (base[:, None, :] + np.indices((s, s, s)).reshape(3, -1).T[None]).reshape(-1, 3)
-            g[fine[:, 0], fine[:, 1], fine[:, 2]] = True
+            d = int(d)
+            base = np.floor((self.inside_corner_mm[self.inside_depth == d] - self.root_min_mm) / c + 1e-6).astype(np.int64)
+            if d <= gd:
+                s = 2 ** (gd - d)                 # a cell of depth d spans s grid voxels per axis
+                fine = (base[:, None, :] + np.indices((s, s, s)).reshape(3, -1).T[None]).reshape(-1, 3)
+                g[fine[:, 0], fine[:, 1], fine[:, 2]] = True
+            else:                                 # finer than the grid: count the volume it fills
+                flat = np.ravel_multi_index(base.T, (n, n, n))
+                np.add.at(fine_units, flat, 8 ** (self.depth - d))
+                if include_boundary:
+                    g.ravel()[flat] = True
+        if fine_units is not None:
+            g.ravel()[fine_units == 8 ** (self.depth - gd)] = True
         if include_boundary and len(self.boundary_corner_mm):
-            b = np.rint((self.boundary_corner_mm - self.root_min_mm) / c).astype(np.int64)
+            b = np.floor((self.boundary_corner_mm - self.root_min_mm) / c + 1e-6).astype(np.int64)
             g[b[:, 0], b[:, 1], b[:, 2]] = True
         return g
 
     def cell_centres(self, grid_index: np.ndarray) -> np.ndarray:
-        return self.root_min_mm + (np.asarray(grid_index, float) + 0.5) * self.cell_mm
+        """Centres (mm) of grid voxels given their (k, 3) indices."""
+        return self.root_min_mm + (np.asarray(grid_index, float) + 0.5) * self.grid_cell_mm
 
 
 def depth_for(limits: Limits, resolution_mm: float) -> int:
@@ -361,7 +385,7 @@ def largest_cube(ws: Workspace, machine=None, *, refine: bool = True, tolerance_
     beyond that, so the true optimum lies between ``side_mm`` and ``side_upper_mm``."""
     k, corner = _largest_cube_cells(ws.grid(False))
     k_up, _ = _largest_cube_cells(ws.grid(True))
-    c = ws.cell_mm
+    c = ws.grid_cell_mm
     upper = (k_up + 2) * c
     cmin = ws.root_min_mm + np.asarray(corner, float) * c
     best = (k * c, cmin)
@@ -410,7 +434,7 @@ def connectivity(ws: Workspace, samples_per_cell: int = 8, seed: int = 0) -> Con
     inside = ws.grid(False)
     cover = inside | ws.grid(True)
     lab, n = ndimage.label(cover, structure=np.ones((3, 3, 3), bool))
-    cell3 = ws.cell_mm ** 3
+    cell3 = ws.grid_cell_mm ** 3
     inside_vol = np.bincount(lab[inside], minlength=n + 1) * cell3
     holds = inside_vol > 0
     # Boundary-only pieces: look for reachable points inside them before calling them empty.
@@ -420,7 +444,7 @@ def connectivity(ws: Workspace, samples_per_cell: int = 8, seed: int = 0) -> Con
         idx = np.argwhere(np.isin(lab, pieces) & ~inside)
         rng = np.random.default_rng(seed)
         jitter = rng.random((len(idx), samples_per_cell, 3))
-        P = ws.root_min_mm + (idx[:, None, :] + jitter) * ws.cell_mm
+        P = ws.root_min_mm + (idx[:, None, :] + jitter) * ws.grid_cell_mm
         hit = _reachable_points(ws.limits, P.reshape(-1, 3)).reshape(len(idx), samples_per_cell).any(axis=1)
         found = np.unique(lab[tuple(idx[hit].T)])
         holds[found] = True

@@ -199,3 +199,18 @@ def test_joint_offsets_shift_the_strokes_not_the_geometry(proto):
     rng = np.random.default_rng(5)
     P = proto.cube_centre + (rng.random((50_000, 3)) - 0.5) * 400
     assert np.array_equal(W.reachable(proto, P), W.reachable(moved, P))
+
+
+def test_coarse_grid_is_all_of_inside_and_any_of_cover(proto_ws, monkeypatch):
+    """Past GRID_MAX_DEPTH the voxel grids coarsen soundly: a coarse voxel is inside only when
+    every fine cell in it is, and in the cover when any is."""
+    fine_in, fine_cover = proto_ws.grid(False), proto_ws.grid(True)
+    monkeypatch.setattr(W, "GRID_MAX_DEPTH", proto_ws.depth - 2)
+    coarse_in, coarse_cover = proto_ws.grid(False), proto_ws.grid(True)
+    n = coarse_in.shape[0]
+    blocks = lambda g: g.reshape(n, 4, n, 4, n, 4)
+    assert np.array_equal(coarse_in, blocks(fine_in).all(axis=(1, 3, 5)))
+    assert np.array_equal(coarse_cover, blocks(fine_cover).any(axis=(1, 3, 5)))
+    assert proto_ws.grid_cell_mm == pytest.approx(4 * proto_ws.cell_mm)
+    fit = W.largest_cube(proto_ws, refine=False)
+    assert W.contains_box(Machine.default(), fit.cube_min_mm, fit.cube_max_mm).contained is True
