@@ -199,3 +199,31 @@ def _write_npz(plan, path, n, rate_hz, meta, chunk, progress):
                             progress(min(done, total) // 2, n)
             with zf.open("metadata.npy", "w") as f:
                 fmtlib.write_array(f, np.array(json.dumps(meta)))
+
+
+# ------------------------------------------------------------------------------- verification
+def read(path):
+    """(t, rho (N,3), line) back from a CSV, HAL or NPZ setpoint file (for checks and tests)."""
+    path = Path(path)
+    if path.suffix == ".npz":
+        with np.load(path) as d:
+            return d["t"], d["rho"], d["line"]
+    with open(path, "rb") as f:
+        first = f.readline()
+    if first.startswith(b"t,"):
+        a = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        return a[:, 0], a[:, 1:4], a[:, 4].astype(np.int64)
+    a = np.loadtxt(path, comments="#", ndmin=2)
+    return None, a[:, :3], None
+
+
+def finite_difference_ratios(rho, rate_hz: float, machine) -> dict:
+    """Peak |rho-dot| / v_max and |rho-ddot| / a_max per joint from positions alone (first and
+    second differences at the sample rate), the way a drive would see the stream."""
+    rho = np.asarray(rho, float)
+    v = np.diff(rho, axis=0) * rate_hz
+    a = np.diff(rho, 2, axis=0) * rate_hz * rate_hz
+    vr = np.max(np.abs(v), axis=0) / np.asarray(machine.joint_velocity_mm_s, float) if len(v) else np.zeros(3)
+    ar = np.max(np.abs(a), axis=0) / np.asarray(machine.joint_acceleration_mm_s2, float) if len(a) else np.zeros(3)
+    return {"joint_velocity_ratio": vr, "joint_acceleration_ratio": ar,
+            "peak_joint_velocity_ratio": float(np.max(vr)), "peak_joint_acceleration_ratio": float(np.max(ar))}

@@ -1,0 +1,203 @@
+"""Tool path geometry: exact lines, arcs and helices, blends within tolerance, stops, G64 Q."""
+import math
+
+import numpy as np
+import pytest
+
+from orthoglide_cam import canon, toolpath
+from orthoglide_cam.errors import OrthoglideError
+from orthoglide_cam.machine import Machine
+
+M = Machine.default()
+
+
+def moves(points, kind=canon.FEED, feed=50.0, **fields):
+    """Consecutive straight moves through program-frame points."""
+    pts = np.asarray(points, float)
+    a = canon.empty(len(pts) - 1)
+    a["kind"] = kind
+    a["line"] = np.arange(1, len(a) + 1) * 10
+    a["start"], a["end"] = pts[:-1], pts[1:]
+    a["feed_mm_s"] = np.nan if kind == canon.RAPID else feed
+    for k, v in fields.items():
+        a[k] = v
+    return a
+
+
+def arc(start, end, center, plane=17, turns=1, feed=20.0, line=1):
+    a = canon.empty(1)
+    a["kind"] = canon.ARC
+    a["line"] = line
+    a["start"], a["end"], a["center"] = start, end, center
+    a["plane"], a["turns"], a["feed_mm_s"] = plane, turns, feed
+    return a
+
+
+def prog(P):
+    return M.to_program(P)
+
+
+def numeric_derivatives(tp, s, seg, h=1e-5):
+    Pp = tp.evaluate(s + h, seg)[0]
+    Pm = tp.evaluate(s - h, seg)[0]
+    P0 = tp.evaluate(s, seg)[0]
+    return (Pp - Pm) / (2 * h), (Pp - 2 * P0 + Pm) / (h * h)
+
+
+def test_line_is_exact_and_unit_speed():
+    tp = toolpath.build(moves([[0, 0, 0], [30, 40, 0]]), M)
+    assert tp.n_segments == 1 and math.isclose(tp.path_length_mm, 50.0)
+    s = np.linspace(0, 50, 11)
+    P, dP, ddP = tp.evaluate(s)
+    assert np.allclose(M.to_program(P), np.outer(s / 50, [30, 40, 0]), atol=1e-12)
+    assert np.allclose(np.linalg.norm(dP, axis=1), 1) and np.all(ddP == 0)
+
+
+@pytest.mark.parametrize("plane", [17, 18, 19])
+@pytest.mark.parametrize("turns", [1, -1, 2])
+def test_arc_geometry_and_derivatives(plane, turns):
+    first, second, axis = canon.PLANE_AXES[plane]
+    r = 7.0
+    c = np.zeros(3)
+    start = np.zeros(3); start[first] = r
+    end = np.zeros(3); end[second] = r; end[axis] = 3.0          # quarter turn plus a helix rise
+    tp = toolpath.build(arc(start, end, c, plane, turns), M)
+    quarter = 0.5 * math.pi if turns > 0 else 1.5 * math.pi      # CW goes the long way round
+    sweep = quarter + 2 * math.pi * (abs(turns) - 1)
+    assert math.isclose(tp.sweep[0], sweep, rel_tol=1e-12)
+    assert math.isclose(tp.path_length_mm, math.hypot(r * sweep, 3.0), rel_tol=1e-12)
+    s = np.linspace(0, tp.path_length_mm, 50)
+    P, dP, ddP = tp.evaluate(s)
+    p = M.to_program(P)
+    # on the cylinder, rising linearly, ending at the programmed end
+    assert np.allclose(np.hypot(p[:, first], p[:, second]), r, atol=1e-9)
+    assert np.allclose(p[:, axis], 3.0 * s / tp.path_length_mm, atol=1e-9)
+    assert np.allclose(p[-1], end, atol=1e-9) and np.allclose(p[0], start, atol=1e-9)
+    # direction of travel: counter-clockwise about the plane normal for turns > 0
+    t0 = dP[0]
+    normal = canon.PLANE_NORMAL[plane]
+    assert np.sign(np.dot(np.cross(start - c, t0), normal)) == np.sign(turns)
+    # arc-length parametrisation and analytic derivatives match finite differences
+    assert np.allclose(np.linalg.norm(dP, axis=1), 1, atol=1e-12)
+    nd1, nd2 = numeric_derivatives(tp, s[1:-1], np.zeros(48, int))
+    assert np.allclose(dP[1:-1], nd1, atol=1e-8) and np.allclose(ddP[1:-1], nd2, atol=2e-4)
+
+
+def test_full_circle_and_radius_mismatch():
+    tp = toolpath.build(arc([5, 0, 0], [5, 0, 0], [0, 0, 0]), M)
+    assert math.isclose(tp.path_length_mm, 2 * math.pi * 5, rel_tol=1e-12)
+    # rs274 tolerates a small radius difference: the path still ends on the programmed end
+    tp = toolpath.build(arc([5, 0, 0], [0, 5.002, 0], [0, 0, 0]), M)
+    P = M.to_program(tp.evaluate(np.array([tp.path_length_mm]), np.array([0]))[0])
+    assert np.allclose(P[0], [0, 5.002, 0], atol=1e-9)
+    s = np.linspace(0.1, tp.path_length_mm - 0.1, 20)
+    nd1, nd2 = numeric_derivatives(tp, s, np.zeros(20, int))
+    P, dP, ddP = tp.evaluate(s, np.zeros(20, int))
+    assert np.allclose(dP, nd1, atol=1e-8) and np.allclose(ddP, nd2, atol=2e-4)
+
+
+def test_zero_length_moves_are_dropped():
+    m = moves([[0, 0, 0], [10, 0, 0], [10, 0, 0], [10, 0, 1e-8], [10, 10, 0]])
+    tp = toolpath.build(m, M)
+    assert not np.any(tp.length < toolpath.ZERO_LENGTH_MM)
+    assert set(tp.line.tolist()) == {10, 40}
+
+
+def test_blend_stays_within_tolerance_and_is_tangent():
+    tol = 0.02
+    pts = [[0, 0, 0], [20, 0, 0], [20, 15, 5], [0, 30, 0], [5, 30, 0]]
+    tp = toolpath.build(moves(pts, blend_tol_mm=tol), M)
+    assert tp.blend.sum() == 3 and not tp.stop_after[:-1].any()
+    # tangent continuity at every join; positions continuous
+    k = np.arange(tp.n_segments - 1)
+    Pl, dl, _ = tp.evaluate(tp.s0[1:-1], k)
+    Pr, dr, _ = tp.evaluate(tp.s0[1:-1], k + 1)
+    assert np.allclose(Pl, Pr, atol=1e-9) and np.allclose(dl, dr, atol=1e-9)
+    # every blend stays within tol of its corner, and the deviation is reached (not over-cautious)
+    for j, corner in enumerate(np.asarray(pts)[1:-1]):
+        b = np.flatnonzero(tp.blend)[j]
+        s = np.linspace(tp.s0[b], tp.s0[b + 1], 201)
+        p = prog(tp.evaluate(s, np.full(201, b))[0])
+        dev = np.min(np.linalg.norm(p - corner, axis=1))
+        assert dev <= tol + 1e-9 and dev > 0.5 * tol
+
+
+def test_machine_default_tolerance_and_short_segments():
+    pts = [[0, 0, 0], [0.05, 0, 0], [0.05, 0.05, 0]]   # lines too short for the tolerance
+    tp = toolpath.build(moves(pts), M)
+    b = np.flatnonzero(tp.blend)[0]
+    assert tp.blend_tolerance_mm[b] == M.blend_tolerance_mm
+    # the blend uses at most half of either line
+    assert tp.r0[b] * math.tan(math.pi / 4) <= 0.025 + 1e-12
+
+
+def test_stops_under_exact_path_events_and_reversals():
+    pts = [[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0]]
+    tp = toolpath.build(moves(pts, path_mode=canon.EXACT_PATH), M)
+    assert not tp.blend.any() and tp.stop_after.all()
+    tp = toolpath.build(moves(pts, path_mode=canon.EXACT_STOP), M)
+    assert tp.stop_after.all()
+    # a dwell between two moves: a stop there, the event recorded with its duration
+    m = moves(pts[:3])
+    d = canon.empty(1)
+    d["kind"], d["line"], d["duration_s"] = canon.DWELL, 15, 0.5
+    tp = toolpath.build(np.concatenate([m[:1], d, m[1:]]), M)
+    assert not tp.blend.any() and tp.stop_after[0]
+    assert tp.event_duration_s.tolist() == [0.5] and tp.event_stop.tolist() == [1]
+    # straight back on itself: no blend can do that, the machine stops
+    tp = toolpath.build(moves([[0, 0, 0], [10, 0, 0], [0, 0, 0]]), M)
+    assert not tp.blend.any() and tp.stop_after[0]
+
+
+def test_arc_joins_tangent_pass_sharp_stop():
+    line_in = moves([[-10, 0, 0], [0, 0, 0]])
+    # tangent: the arc starts heading +x at the origin (centre above it)
+    a = arc([0, 0, 0], [5, 5, 0], [0, 5, 0], line=2)
+    tp = toolpath.build(np.concatenate([line_in, a]), M)
+    assert not tp.stop_after[0] and not np.isfinite(tp.cap_after_mm_s[0])
+    # slightly kinked (5e-4 rad): passes with a speed cap
+    a2 = arc([0, 0, 0], [5, 5, 0], [0.0025, 5, 0], line=2)
+    tp = toolpath.build(np.concatenate([line_in, a2]), M)
+    assert not tp.stop_after[0] and np.isfinite(tp.cap_after_mm_s[0])
+    # sharp: stops
+    a3 = arc([0, 0, 0], [5, -5, 0], [5, 0, 0], line=2)
+    tp = toolpath.build(np.concatenate([line_in, a3]), M)
+    assert tp.stop_after[0]
+
+
+def test_naive_cam_merging():
+    x = np.linspace(0, 10, 41)
+    y = 0.001 * np.sin(x * 3)              # within Q = 0.005 of the straight line
+    pts = np.c_[x, y, np.zeros_like(x)]
+    tp = toolpath.build(moves(pts, naive_tol_mm=0.005), M)
+    assert tp.n_segments == 1
+    # every absorbed line still has a start position along the path, in order
+    assert len(tp.mark_line) == 40 and np.all(np.diff(tp.mark_s) >= 0)
+    tp = toolpath.build(moves(pts, naive_tol_mm=0.0001), M)
+    assert tp.n_segments > 20
+    tp = toolpath.build(moves(pts), M)     # no Q: nothing merged
+    assert len(set(tp.line.tolist())) == 40
+
+
+def test_feed_required_and_inverse_time():
+    m = moves([[0, 0, 0], [10, 0, 0]])
+    m["feed_mm_s"] = np.nan
+    with pytest.raises(OrthoglideError) as e:
+        toolpath.build(m, M)
+    assert e.value.line == 10
+    m["duration_s"] = 2.0
+    tp = toolpath.build(m, M)
+    assert math.isclose(tp.feed_mm_s[0], 5.0)
+
+
+def test_gauge_length_change_inserts_connecting_rapid():
+    from dataclasses import replace
+    from orthoglide_cam.machine import Tool
+    m2 = replace(M, tools={1: Tool(1, gauge_length_mm=0.0), 2: Tool(2, gauge_length_mm=30.0)})
+    a = moves([[0, 0, 0], [10, 0, 0]], tool=1)
+    tc = canon.empty(1)
+    tc["kind"], tc["line"], tc["tool"] = canon.TOOL_CHANGE, 12, 2
+    b = moves([[10, 0, 0], [10, 10, 0]], tool=2)
+    tp = toolpath.build(np.concatenate([a, tc, b]), m2)
+    assert tp.n_segments == 3 and tp.rapid[1] and math.isclose(tp.length[1], 30.0)
+    assert tp.stop_after[:2].all()
