@@ -72,6 +72,19 @@ def _pt(v) -> str:
     return "(" + ", ".join(f"{x:.3f}" for x in np.asarray(v, float)) + ")"
 
 
+def _cube_joint_text(m) -> str:
+    """Exact joint range over the cube (monotonicity, see machine.cube_joint_range) against the strokes."""
+    from .machine import cube_joint_range
+    try:
+        lo, hi = cube_joint_range(m.cube_min, m.cube_max, m.leg_length_mm)
+    except Exception as e:                      # a hand-set L too short for the cube
+        return f"not reachable: {e}"
+    lo, hi = lo + m.joint_offset_mm, hi + m.joint_offset_mm
+    margin = np.minimum(lo - m.joint_min_mm, m.joint_max_mm - hi)
+    return (f"{_vec(lo)} .. {_vec(hi)} mm; margin to the strokes {_vec(margin)} mm"
+            + (" (the strokes do NOT cover the cube)" if np.any(margin < -1e-6) else ""))
+
+
 def derived_rows(a: MachineAnalysis) -> list[tuple[str, str]]:
     m, ws, st = a.machine, a.workspace, a.stroke_workspace
     d = m.design
@@ -87,6 +100,7 @@ def derived_rows(a: MachineAnalysis) -> list[tuple[str, str]]:
         ("cube centre", f"{_pt(m.cube_centre)} mm (the isotropic point is the origin)"),
         ("joint strokes", f"{_vec(m.joint_min)} .. {_vec(m.joint_max)} mm "
                           f"(length {_vec(m.joint_max - m.joint_min)} mm)"),
+        ("joint range the cube needs", _cube_joint_text(m)),
         ("psi over the cube", f"[{e.psi_min:.4f}, {e.psi_max:.4f}] (grid 41^3 with vertices); "
                               f"psi_max at {', '.join(_pt(p) for p in e.psi_max_at_mm[:2])}, "
                               f"psi_min at {_pt(e.psi_min_at_mm[0])}"),

@@ -146,3 +146,13 @@ def test_convergence_table_lists_levels_and_monte_carlo():
     assert rows[-1][0] == "Monte Carlo"
     errors = [float(r[-1].split("+-")[1]) for r in rows[:-1]]
     assert errors == sorted(errors, reverse=True)
+
+
+def test_table_flags_a_machine_whose_strokes_miss_its_cube():
+    short = Machine.from_dict({"joints": {"stroke_max_mm": 375.0}})
+    rows = dict(MP.derived_rows(MP.analyse(short, resolution_mm=16.0, monte_carlo_points=0)))
+    assert rows["cube inside the workspace"] == "NO"
+    assert "margin to the strokes -8.788 mm (the strokes do NOT cover the cube)" in rows["joint range the cube needs"]
+    ok = dict(MP.derived_rows(MP.analyse(Machine.default(), resolution_mm=16.0, monte_carlo_points=0)))
+    assert "margin to the strokes 0.000 mm" in ok["joint range the cube needs"]
+    assert "NOT" not in ok["joint range the cube needs"]
