@@ -157,7 +157,9 @@ class Interpreter:
         self.frames: list[_Frame] = []
         self.subs: dict = {}               # name -> (path, (offset, lineno))
         self.main_blocks: dict = {}
-        self.out: list[tuple] = []
+        self.out: list[tuple] = []          # records from the full path, in order
+        self.out_arrays: list[np.ndarray] = []   # finished arrays (fast path batches)
+        self.out_pending = 0
         self._reset_state()
 
     @staticmethod
@@ -341,6 +343,8 @@ class Interpreter:
                 self._line_start = self.source.tell()
                 text = self.source.readline()
                 if text is None:
+                    if fast is not None:
+                        fast.flush()
                     if self.frames:
                         raise self.error(f"File ended inside subroutine o<{self.frames[-1].name}>")
                     if self.source is not main:
@@ -370,6 +374,8 @@ class Interpreter:
                 elif stripped.startswith("%") and self.source is main and not self.frames:
                     if not percent_mode:
                         raise self.error("Percent sign '%' found in the middle of the program")
+                    if fast is not None:
+                        fast.flush()
                     self._end_program(emit=False)
                     break
                 any_line = any_line or bool(stripped)
@@ -377,18 +383,40 @@ class Interpreter:
                     pass
                 else:
                     self.execute_text(text)
-                if len(self.out) >= self.chunk_size:
-                    yield self._flush()
+                if len(self.out) + self.out_pending >= self.chunk_size:
+                    yield from self._drain(final=False)
         finally:
             for f in self._open_files.values():
                 f.close()
-        if self.out:
-            yield self._flush()
+        yield from self._drain(final=True)
 
-    def _flush(self):
-        arr = np.array(self.out, dtype=canon.MOTION_DTYPE)
-        self.out = []
-        return arr
+    def add_records(self, arr: np.ndarray) -> None:
+        """Append finished records (fast path) after those already queued."""
+        if self.out:
+            self.out_arrays.append(np.array(self.out, dtype=canon.MOTION_DTYPE))
+            self.out = []
+        self.out_arrays.append(arr)
+        self.out_pending += len(arr)
+
+    def _drain(self, final: bool):
+        """Yield queued records in chunks of at most chunk_size; keep a short tail unless final."""
+        if self.out:
+            self.out_arrays.append(np.array(self.out, dtype=canon.MOTION_DTYPE))
+            self.out = []
+        if not self.out_arrays:
+            return
+        allrec = self.out_arrays[0] if len(self.out_arrays) == 1 else \
+            np.concatenate(self.out_arrays)
+        self.out_arrays = []
+        self.out_pending = 0
+        n = self.chunk_size
+        i = 0
+        while len(allrec) - i >= n or (final and i < len(allrec)):
+            yield allrec[i:i + n]
+            i += n
+        if i < len(allrec):
+            self.out_arrays = [allrec[i:]]
+            self.out_pending = len(allrec) - i
 
     def _open(self, path):
         path = os.fspath(path)
