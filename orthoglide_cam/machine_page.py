@@ -200,7 +200,7 @@ def fig_workspace_3d(a: MachineAnalysis) -> Figure:
     zn = (z - z.min()) / max(np.ptp(z), 1e-9)
     base = np.stack([0.25 + 0.5 * zn, 0.55 + 0.2 * zn, 0.85 - 0.4 * zn], 1)
     colours = np.clip(base * shade[:, None], 0, 1)
-    fig = Figure(figsize=(11, 10))
+    fig = Figure(figsize=(13, 11.5))
     lo, hi = quads.reshape(-1, 3).min(0), quads.reshape(-1, 3).max(0)
     for k, (title, elev, azim, along) in enumerate(VIEWS):
         ax = fig.add_subplot(2, 2, k + 1, projection="3d")
@@ -209,8 +209,10 @@ def fig_workspace_3d(a: MachineAnalysis) -> Figure:
             ax.plot(*zip(p, q), color="crimson", lw=1.4, zorder=10)
         ax.scatter([0], [0], [0], color="k", s=18, zorder=11)
         ax.set_xlim(lo[0], hi[0]); ax.set_ylim(lo[1], hi[1]); ax.set_zlim(lo[2], hi[2])
-        ax.set_box_aspect(hi - lo)
+        ax.set_box_aspect(hi - lo, zoom=1.2)
         ax.view_init(elev=elev, azim=azim)
+        if along is not None:
+            ax.set_proj_type("ortho")        # views along an axis: front and back cube edges coincide
         for i, axis in enumerate((ax.xaxis, ax.yaxis, ax.zaxis)):
             axis.set_label_text("" if i == along else f"{AXES[i]} mm")
             if i == along:
@@ -327,8 +329,8 @@ def fig_maps(a: MachineAnalysis, n: int = 161) -> Figure:
                 cs = ax.contour(U, V, np.where(np.isfinite(val), val, np.nan), levels=sorted(set(bounds)),
                                 colors="k", linewidths=1.6)
                 ax.clabel(cs, fmt="%.3g", fontsize=7)
-                ax.contour(U, V, mp.reachable.astype(float), levels=[0.5], colors="w", linewidths=0.8,
-                           linestyles=":")
+                ax.contour(U, V, mp.reachable.astype(float), levels=[0.5], colors="w", linewidths=1.3,
+                           linestyles="--")
             lo, hi = m.cube_min, m.cube_max
             if lo[axis] - 1e-9 <= off <= hi[axis] + 1e-9:
                 ax.add_patch(_rect_patch(lo[ua], lo[va], hi[ua] - lo[ua], hi[va] - lo[va]))
@@ -339,7 +341,7 @@ def fig_maps(a: MachineAnalysis, n: int = 161) -> Figure:
             ax.set_xlabel(f"{AXES[ua]} mm", fontsize=8); ax.set_ylabel(f"{AXES[va]} mm", fontsize=8)
             ax.tick_params(labelsize=7)
     fig.suptitle(f"Velocity factor maps: black lines are the psi bounds [{lo_b:.4g}, {hi_b:.4g}] "
-                 f"(kappa: {hi_b / lo_b:.3g} and {hi_b:.3g}), white dots the usable region's edge, "
+                 f"(kappa: {hi_b / lo_b:.3g} and {hi_b:.3g}), white dashes the usable region's edge, "
                  "red the cube, star the isotropic point (grey: projected)", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
