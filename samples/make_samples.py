@@ -63,9 +63,9 @@ def pocket_helical():
 
 
 def surface_finish():
-    """Ball-nose raster over z = 4 cos(r/6) e^{-r/30} - 5 (mm): thousands of 0.4 mm segments."""
+    """Ball-nose raster over z = 4 cos(r/6) exp(-r/30) - 5 (mm): thousands of 0.4 mm segments."""
     L = ["(surface-finish.nc: 3D finishing pass, 3 mm ball nose, raster 1 mm step-over)",
-         "(the surface z = 4 cos(r / 6) exp(-r / 30) - 5 over a 50 x 50 mm square)",
+         "(the surface z = 4 cos[r / 6] exp[-r / 30] - 5 over a 50 x 50 mm square)",
          HEADER, "G64 P0.01 Q0.005", "T2 M6", "S18000 M3", "G0 Z10", "G0 X-25 Y-25", "F1500"]
     def zsurf(x, y):
         r = math.hypot(x, y)
@@ -82,7 +82,7 @@ def surface_finish():
             # tool tip at the surface (ball centre offset along z only: a fair 3-axis finish)
             zt = zsurf(x, y)
             if first:
-                L.append(f"G0 Z{f(zt + 3)}")
+                L.append("G0 Z1")
                 L.append(f"G1 Z{f(zt)} F400")
                 L.append("F1500")
                 first = False

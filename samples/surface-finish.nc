@@ -1,5 +1,5 @@
 (surface-finish.nc: 3D finishing pass, 3 mm ball nose, raster 1 mm step-over)
-(the surface z = 4 cos(r / 6) exp(-r / 30) - 5 over a 50 x 50 mm square)
+(the surface z = 4 cos[r / 6] exp[-r / 30] - 5 over a 50 x 50 mm square)
 G21 G17 G90 G94 G40 G49 G80
 G64 P0.01 Q0.005
 T2 M6
@@ -7,7 +7,7 @@ S18000 M3
 G0 Z10
 G0 X-25 Y-25
 F1500
-G0 Z-0.8618
+G0 Z1
 G1 Z-3.8618 F400
 F1500
 X-24.6 Z-3.8745
