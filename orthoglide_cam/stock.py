@@ -1,0 +1,1018 @@
+"""Stock removal with manifold3d: tools as solids, the stock, the machined part and the crashes.
+
+The part is the stock minus the swept volume of every motion. The sweep of a convex tool along a
+straight segment is exactly the convex hull of the tool at its two end positions; arcs and helices
+are split into chords whose sagitta stays under ``arc_tolerance_mm``. Tools are polyhedra that
+circumscribe the real cutter (every face at or outside the true surface, the farthest vertex at most
+``tool_tolerance_mm`` outside), so the simulated part is never thicker than the real one.
+
+Scaling: consecutive segments on one vertical plane whose path is convex seen from below (a
+valley, a plunge-across-retract slot) are one hull, because a tool whose cross-sections grow
+upwards sweeps exactly the hull of its positions there (``_merge_runs`` says why). Motions that
+touch no stock are culled; hulls are unioned in chronological chunks in worker processes with
+``Manifold.batch_boolean`` and the chunk unions are subtracted from the stock in one batch.
+
+Checks that depend on the moment (a rapid into material, a cut with the spindle stopped, the
+holder rubbing, a flat plunge) test the motion's sweep against the stock minus the cuts made
+*before* it, only where its bounding box meets them.
+
+The fit (STOCK_OUTSIDE_CUBE) and workspace (OUT_OF_WORKSPACE) checks need no simulation.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import canon
+from .atomic import atomic_path
+from .errors import OrthoglideError
+from .findings import ERROR, INFO, WARNING, Finding
+from .machine import TOOL_SHAPES, Machine, Tool
+
+TOOL_TOLERANCE_MM = 0.02      # polygonal tools: farthest vertex outside the true surface
+ARC_TOLERANCE_MM = 0.005      # arcs and helices: chord sagitta
+FACE_NAMES = ("-X", "+X", "-Y", "+Y", "-Z", "+Z")
+_MAX_FINDINGS_PER_CODE = 50   # beyond this, one summary finding says how many more
+
+# ------------------------------------------------------------------------------------------ tools
+_SHAPE_ALIASES = {"flat": "flat", "cylindrical": "flat", "endmill": "flat", "end": "flat",
+                  "ball": "ball", "ballnose": "ball", "bull": "bull", "bullnose": "bull",
+                  "vee": "vee", "v": "vee", "conical": "vee", "engrave": "vee"}
+
+
+def parse_tool_option(text: str) -> Tool:
+    """``--tool N:SHAPE:DIAMETER[:CORNER]`` (mm). CORNER is the corner radius of a bull nose or the
+    included tip angle (degrees) of a vee bit."""
+    parts = [p.strip() for p in str(text).split(":")]
+    where = f"--tool {text}"
+    if len(parts) not in (3, 4):
+        raise OrthoglideError(f"{where}: expected N:SHAPE:DIAMETER[:CORNER], e.g. 1:flat:6 or 2:bull:6:1")
+    try:
+        number = int(parts[0])
+        diameter = float(parts[2])
+        extra = float(parts[3]) if len(parts) == 4 else None
+    except ValueError:
+        raise OrthoglideError(f"{where}: tool number must be an integer and sizes numbers (mm)") from None
+    shape = _SHAPE_ALIASES.get(parts[1].lower())
+    if shape is None:
+        raise OrthoglideError(f"{where}: shape must be one of {', '.join(TOOL_SHAPES)}")
+    if number < 0:
+        raise OrthoglideError(f"{where}: tool number must be >= 0")
+    kw = {}
+    if extra is not None:
+        if shape == "bull":
+            kw["corner_radius_mm"] = extra
+        elif shape == "vee":
+            kw["tip_angle_deg"] = extra
+        else:
+            raise OrthoglideError(f"{where}: a fourth field is only for bull (corner radius) or vee (tip angle)")
+    elif shape == "bull":
+        raise OrthoglideError(f"{where}: a bull nose needs its corner radius: N:bull:DIAMETER:CORNER")
+    flute = max(4.0 * diameter, 20.0)
+    try:
+        return Tool(number=number, shape=shape, diameter_mm=diameter, flute_length_mm=flute,
+                    **kw).validate(where)
+    except OrthoglideError as e:
+        raise OrthoglideError(str(e.message)) from None
+
+
+def _read_json(path) -> dict:
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise OrthoglideError(f"cannot read: {e.strerror}", file=str(path)) from None
+    except json.JSONDecodeError as e:
+        raise OrthoglideError(f"not valid JSON: {e.msg}", file=str(path), line=e.lineno) from None
+
+
+def _mm_per_unit(units, where) -> float:
+    if units in (None, "metric", "mm"):
+        return 1.0
+    if units in ("imperial", "inch", "in"):
+        return 25.4
+    raise OrthoglideError(f"{where}: units must be 'metric' or 'imperial', got {units!r}")
+
+
+def tools_from_camotics(json_path) -> dict[int, Tool]:
+    """Tools of a CAMotics project (``cylindrical``, ``ballnose``, ``snubnose``, ``conical``).
+
+    CAMotics ``length`` is the cutting length; a conical tool is a cone of that height whose base
+    is the diameter. A snubnose (truncated cone) has no exact shape here: it becomes the vee that
+    contains it (same top diameter and length, sharp tip), so the simulation errs on removing more
+    and a warning-free substitution is not claimed (see ``snub_substitutions``)."""
+    data = _read_json(json_path)
+    raw = data.get("tools")
+    if not isinstance(raw, dict) or not raw:
+        raise OrthoglideError("no 'tools' table", file=str(json_path))
+    tools = {}
+    for key, t in raw.items():
+        where = f"{json_path}: tool {key}"
+        try:
+            number = int(key)
+            k = _mm_per_unit(t.get("units", data.get("units")), where)
+            shape = str(t["shape"]).lower()
+            diameter = float(t["diameter"]) * k
+            length = float(t["length"]) * k
+        except (KeyError, ValueError, TypeError, AttributeError):
+            raise OrthoglideError(f"{where}: needs shape, diameter and length", file=str(json_path)) from None
+        if shape == "cylindrical":
+            tool = Tool(number, "flat", diameter, flute_length_mm=length)
+        elif shape == "ballnose":
+            tool = Tool(number, "ball", diameter, flute_length_mm=max(length, diameter / 2))
+        elif shape in ("conical", "snubnose"):
+            # included angle of the cone that reaches the full diameter at the cutting length
+            angle = 2.0 * math.degrees(math.atan2(diameter / 2.0, length))
+            tool = Tool(number, "vee", diameter, tip_angle_deg=angle, flute_length_mm=length)
+        else:
+            raise OrthoglideError(f"{where}: unknown CAMotics shape {shape!r} (cylindrical, ballnose, "
+                                  f"snubnose, conical)", file=str(json_path))
+        tools[number] = tool.validate(where)
+    return tools
+
+
+def tools_from_tbl(path, mm_per_unit: float = 1.0, shape: str = "flat") -> dict[int, Tool]:
+    """LinuxCNC ``.tbl`` tools (the lead's reader); a table gives only diameters, so every tool is
+    a ``shape`` cutter; the Z offset becomes the gauge length."""
+    from .tooltable import read_tbl
+    out = {}
+    for n, t in read_tbl(path, mm_per_unit).items():
+        if t.diameter_mm <= 0:
+            continue
+        out[n] = Tool(n, shape, t.diameter_mm, flute_length_mm=max(4 * t.diameter_mm, 20.0),
+                      gauge_length_mm=abs(t.z_offset_mm)).validate(f"{path}: T{n}")
+    return out
+
+
+# -------------------------------------------------------------------------------- tool polyhedra
+def _segments_for(radius_mm: float, tol_mm: float, span_rad: float) -> int:
+    """Tangent-polygon segments over an arc so the vertices stand at most tol outside it; the
+    bound is split between the meridian and the revolution (vertex radius R / (cos a cos b))."""
+    if radius_mm <= 0:
+        return 1
+    c = 1.0 / math.sqrt(1.0 + tol_mm / radius_mm)   # cos a = cos b, product = R / (R + tol)
+    half = math.acos(min(c, 1.0 - 1e-12))
+    return max(1, math.ceil(span_rad / (2.0 * half)))
+
+
+def _revolution_count(radius_mm: float, tol_mm: float) -> int:
+    # multiple of 4: flats face +-x and +-y, so axis-aligned slots come out exactly tool wide
+    n = _segments_for(radius_mm, tol_mm, 2 * math.pi)
+    return max(8, 4 * math.ceil(n / 4))
+
+
+def _circumscribed_arc(cr, ch, rho, phi0, phi1, m):
+    """Tangent polyline outside a circular arc of the profile: centre (cr, ch), radius rho, angle
+    from the tool axis downwards phi0..phi1 (points r = cr + rho sin phi, h = ch - rho cos phi)."""
+    d = (phi1 - phi0) / m
+    mids = phi0 + d * (np.arange(m) + 0.5)
+    rr = cr + rho * np.sin(mids) / math.cos(d / 2)
+    hh = ch - rho * np.cos(mids) / math.cos(d / 2)
+    pts = [(cr + rho * math.sin(phi0), ch - rho * math.cos(phi0))]
+    pts += list(zip(rr, hh))
+    pts.append((cr + rho * math.sin(phi1), ch - rho * math.cos(phi1)))
+    return pts
+
+
+def tool_profile(tool: Tool, tol_mm: float = TOOL_TOLERANCE_MM, top_mm: float | None = None):
+    """Circumscribed (radius, height above tip) profile of the cutting part, bottom to top,
+    radius non-decreasing; ``top_mm`` defaults to the flute length."""
+    R = tool.diameter_mm / 2.0
+    top = tool.flute_length_mm if top_mm is None else top_mm
+    if tool.shape == "flat":
+        prof = [(R, 0.0)]
+    elif tool.shape == "ball":
+        m = _segments_for(R, tol_mm, math.pi / 2)
+        prof = _circumscribed_arc(0.0, R, R, 0.0, math.pi / 2, m)
+    elif tool.shape == "bull":
+        rc = tool.corner_radius_mm
+        m = _segments_for(rc, tol_mm, math.pi / 2)
+        prof = _circumscribed_arc(R - rc, rc, rc, 0.0, math.pi / 2, m)
+    elif tool.shape == "vee":
+        cone_h = R / math.tan(math.radians(tool.tip_angle_deg) / 2.0)
+        prof = [(0.0, 0.0), (R, cone_h)]
+    else:
+        raise OrthoglideError(f"T{tool.number}: unknown shape {tool.shape!r}")
+    prof = [(r, h) for r, h in prof if h < top - 1e-9]
+    if not prof:
+        prof = [(0.0, 0.0)]
+    # radius at the top (profile is linear between vertices); then the cylinder to the top
+    r_top = R if prof[-1][1] < top and prof[-1][0] >= R - 1e-12 else float(
+        np.interp(top, [h for _, h in prof] + [1e9], [r for r, _ in prof] + [R]))
+    prof.append((r_top, top))
+    return prof
+
+
+def revolve_profile(profile, n: int) -> np.ndarray:
+    """Vertices of the n-gon pyramid frustums around a profile; rings scaled by 1/cos(pi/n) so
+    every cross-section circumscribes the true circle."""
+    theta = 2 * np.pi * (np.arange(n) + 0.5) / n
+    ring = np.stack([np.cos(theta), np.sin(theta)], 1) / math.cos(math.pi / n)
+    pts = []
+    for r, h in profile:
+        if r <= 1e-12:
+            pts.append(np.array([[0.0, 0.0, h]]))
+        else:
+            pts.append(np.column_stack([r * ring, np.full(n, h)]))
+    return np.vstack(pts)
+
+
+@dataclass(frozen=True)
+class ToolSolid:
+    """A tool as point sets whose hulls are the solids: cutter (tip at the origin), shank, holder."""
+    tool: Tool
+    cutter_points: np.ndarray
+    shank_points: np.ndarray | None
+    holder_points: np.ndarray | None
+    radius_mm: float                 # of the cutter
+    reach_mm: float                  # flute length (cutter top above the tip)
+    top_mm: float                    # highest point of shank/holder above the tip
+    max_radius_mm: float             # widest part (holder or shank)
+    tolerance_mm: float
+
+
+def tool_solid(tool: Tool, tol_mm: float = TOOL_TOLERANCE_MM) -> ToolSolid:
+    R = tool.diameter_mm / 2.0
+    n = _revolution_count(R, tol_mm)
+    cutter = revolve_profile(tool_profile(tool, tol_mm), n)
+    Lf = tool.flute_length_mm
+    stick = tool.stick_out_mm if tool.stick_out_mm is not None else Lf + 10.0
+    rs = (tool.shank_diameter_mm or tool.diameter_mm) / 2.0
+    shank = None
+    if stick > Lf + 1e-9:
+        shank = revolve_profile([(rs, Lf), (rs, stick)], _revolution_count(rs, tol_mm))
+    holder, top, widest = None, max(stick, Lf), max(R, rs)
+    if tool.holder_diameter_mm and tool.holder_length_mm > 0:
+        rh = tool.holder_diameter_mm / 2.0
+        holder = revolve_profile([(rh, stick), (rh, stick + tool.holder_length_mm)],
+                                 _revolution_count(rh, tol_mm))
+        top, widest = stick + tool.holder_length_mm, max(widest, rh)
+    return ToolSolid(tool, cutter, shank, holder, R, Lf, top, widest / math.cos(math.pi / n), tol_mm)
+
+
+# ------------------------------------------------------------------------------------------ stock
+@dataclass
+class Stock:
+    """The raw material in program coordinates: its box and its solid (a box or a mesh)."""
+    box_mm: np.ndarray            # (6,) xmin, ymin, zmin, xmax, ymax, zmax
+    solid: object = None          # manifold3d.Manifold
+    source: str = "box"
+
+    @classmethod
+    def from_box(cls, box, source: str = "box") -> "Stock":
+        import manifold3d as mf
+        b = np.asarray(box, float).reshape(6)
+        if not np.all(np.isfinite(b)) or np.any(b[:3] >= b[3:]):
+            raise OrthoglideError(f"stock box must be XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX with min < max, "
+                                  f"got {b.tolist()}")
+        solid = mf.Manifold.cube(tuple(b[3:] - b[:3])).translate(tuple(b[:3]))
+        return cls(b, solid, source)
+
+    @classmethod
+    def from_mesh(cls, path) -> "Stock":
+        import trimesh
+        path = Path(path)
+        try:
+            mesh = trimesh.load(str(path), force="mesh")
+        except Exception as e:  # trimesh raises many types for bad files
+            raise OrthoglideError(f"cannot read stock mesh: {e}", file=str(path)) from None
+        solid = manifold_from_trimesh(mesh)
+        if solid.is_empty() or solid.volume() <= 0:
+            raise OrthoglideError("stock mesh is not a closed solid (not watertight)", file=str(path))
+        lo, hi = solid.bounding_box()[:3], solid.bounding_box()[3:]
+        return cls(np.array([*lo, *hi], float), solid, str(path))
+
+    @property
+    def volume_mm3(self) -> float:
+        return float(self.solid.volume())
+
+
+def manifold_from_trimesh(mesh):
+    import manifold3d as mf
+    m = mf.Mesh64(vert_properties=np.array(mesh.vertices, dtype=np.float64, order="C"),
+                  tri_verts=np.array(mesh.faces, dtype=np.uint64, order="C"))
+    return mf.Manifold(m)
+
+
+def manifold_to_trimesh(solid):
+    import trimesh
+    mesh = solid.to_mesh64()
+    return trimesh.Trimesh(vertices=np.asarray(mesh.vert_properties)[:, :3],
+                           faces=np.asarray(mesh.tri_verts, dtype=np.int64), process=False)
+
+
+def stock_from_camotics(json_path) -> Stock:
+    """The ``workpiece.bounds`` box of a CAMotics project (in the project's units)."""
+    data = _read_json(json_path)
+    try:
+        k = _mm_per_unit(data.get("units"), str(json_path))
+        b = data["workpiece"]["bounds"]
+        box = np.array([*b["min"], *b["max"]], float) * k
+    except (KeyError, TypeError, ValueError):
+        raise OrthoglideError("no workpiece bounds min/max", file=str(json_path)) from None
+    return Stock.from_box(box, source=str(json_path))
+
+
+def parse_stock_option(text, motions=None, tools=None, margin_mm: float = 5.0) -> Stock:
+    """``--stock XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX`` | ``auto`` | a mesh (.stl/.obj/.3mf) | a
+    ``.camotics.json``. ``auto`` needs the motions and tools."""
+    s = str(text).strip()
+    if s.lower() == "auto":
+        if motions is None:
+            raise OrthoglideError("--stock auto needs the program's motions")
+        return Stock.from_box(auto_stock_box(motions, tools or {}, margin_mm), source="auto")
+    low = s.lower()
+    if low.endswith(".json"):
+        return stock_from_camotics(s)
+    if low.endswith((".stl", ".obj", ".3mf", ".off", ".ply")):
+        return Stock.from_mesh(s)
+    try:
+        vals = [float(v) for v in s.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) != 6:
+        raise OrthoglideError(f"--stock {s}: expected XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX (mm), 'auto' or a mesh file")
+    return Stock.from_box(vals, source="--stock")
+
+
+def auto_stock_box(motions, tools=None, margin_mm: float = 5.0) -> np.ndarray:
+    """The box of the cutting moves (tool tip path plus the cutter radius sideways) below the
+    highest cutting level, with ``margin_mm`` around it sideways and below; top = highest cut."""
+    seg = motion_segments(motions)
+    cut = seg.kind != canon.RAPID
+    if not np.any(cut):
+        raise OrthoglideError("--stock auto: the program has no cutting moves")
+    pts = np.vstack([seg.start[cut], seg.end[cut]])
+    radii = np.array([_tool_for(tools or {}, t).diameter_mm / 2 if tools else 0.0
+                      for t in seg.tool[cut]])
+    r = np.concatenate([radii, radii])
+    lo = np.array([np.min(pts[:, 0] - r), np.min(pts[:, 1] - r), pts[:, 2].min()])
+    hi = np.array([np.max(pts[:, 0] + r), np.max(pts[:, 1] + r), pts[:, 2].max()])
+    if hi[2] - lo[2] < 1e-6:     # a single-level engraving still needs some thickness
+        lo[2] -= max(margin_mm, 1.0)
+    lo[:2] -= margin_mm
+    hi[:2] += margin_mm
+    lo[2] -= margin_mm
+    return np.concatenate([lo, hi])
+
+
+# --------------------------------------------------------------------------- motions to segments
+@dataclass
+class Segments:
+    """Motions cut into straight segments (arcs as chords), tool tip positions, program frame."""
+    start: np.ndarray     # (K, 3)
+    end: np.ndarray
+    motion: np.ndarray    # (K,) index into the motions array
+    kind: np.ndarray      # RAPID / FEED / ARC of the motion
+    line: np.ndarray
+    file: np.ndarray
+    tool: np.ndarray
+    spindle_rpm: np.ndarray
+
+    def __len__(self):
+        return len(self.motion)
+
+
+def arc_geometry(m):
+    """Per arc: plane axes (a, b, n), centre (ca, cb), start radius, end radius, start angle,
+    signed sweep angle (CCW > 0, extra turns included), start and end normal coordinates."""
+    plane = m["plane"].astype(int)
+    ax = np.array([canon.PLANE_AXES.get(int(p), (0, 1, 2)) for p in plane]).reshape(-1, 3)
+    idx = np.arange(len(m))
+    s, e, c = m["start"], m["end"], m["center"]
+    sa, sb = s[idx, ax[:, 0]] - c[idx, ax[:, 0]], s[idx, ax[:, 1]] - c[idx, ax[:, 1]]
+    ea, eb = e[idx, ax[:, 0]] - c[idx, ax[:, 0]], e[idx, ax[:, 1]] - c[idx, ax[:, 1]]
+    th0, th1 = np.arctan2(sb, sa), np.arctan2(eb, ea)
+    turns = m["turns"].astype(int)
+    ccw = turns >= 0
+    d = np.where(ccw, np.mod(th1 - th0, 2 * np.pi), -np.mod(th0 - th1, 2 * np.pi))
+    full = np.abs(d) < 1e-9
+    d = np.where(full, np.where(ccw, 2 * np.pi, -2 * np.pi), d)
+    extra = np.maximum(np.abs(turns) - 1, 0)
+    d = d + np.sign(d) * 2 * np.pi * extra
+    return dict(axes=ax, ca=c[idx, ax[:, 0]], cb=c[idx, ax[:, 1]], r0=np.hypot(sa, sb),
+                r1=np.hypot(ea, eb), th0=th0, sweep=d, n0=s[idx, ax[:, 2]], n1=e[idx, ax[:, 2]])
+
+
+def arc_points(m, geo, k, t):
+    """Points at parameters t (0..1) on arcs k (arrays of equal length)."""
+    th = geo["th0"][k] + t * geo["sweep"][k]
+    r = geo["r0"][k] + t * (geo["r1"][k] - geo["r0"][k])
+    p = np.empty((len(k), 3))
+    ax = geo["axes"][k]
+    rows = np.arange(len(k))
+    p[rows, ax[:, 0]] = geo["ca"][k] + r * np.cos(th)
+    p[rows, ax[:, 1]] = geo["cb"][k] + r * np.sin(th)
+    p[rows, ax[:, 2]] = geo["n0"][k] + t * (geo["n1"][k] - geo["n0"][k])
+    return p
+
+
+def arc_chord_counts(geo, sagitta_mm: float) -> np.ndarray:
+    r = np.maximum(geo["r0"], geo["r1"])
+    # chord angle with sagitta r (1 - cos(a/2)) <= tol
+    c = np.clip(1.0 - sagitta_mm / np.maximum(r, 1e-12), -1.0, 1.0)
+    step = np.maximum(2.0 * np.arccos(c), 1e-6)
+    return np.maximum(1, np.ceil(np.abs(geo["sweep"]) / step)).astype(int)
+
+
+def motion_segments(motions, arc_tolerance_mm: float = ARC_TOLERANCE_MM,
+                    max_length_mm: float | None = None) -> Segments:
+    """Rapids, feeds and arcs as straight segments of the tool tip (position - tool offset)."""
+    mv_idx = np.flatnonzero(np.isin(motions["kind"], canon.MOTION_KINDS))
+    mv = motions[mv_idx]
+    arc = mv["kind"] == canon.ARC
+    counts = np.ones(len(mv), dtype=int)
+    geo = None
+    if np.any(arc):
+        geo = arc_geometry(mv[arc])
+        counts[arc] = arc_chord_counts(geo, arc_tolerance_mm)
+    if max_length_mm:
+        # arcs: chord length ~ r * sweep / n; lines: their length
+        length = np.linalg.norm(mv["end"] - mv["start"], axis=1)
+        if geo is not None:
+            length[arc] = np.maximum(geo["r0"], geo["r1"]) * np.abs(geo["sweep"]) + np.abs(geo["n1"] - geo["n0"])
+        counts = np.maximum(counts, np.ceil(length / max_length_mm).astype(int))
+    owner = np.repeat(np.arange(len(mv)), counts)
+    first = np.cumsum(counts) - counts
+    j = np.arange(len(owner)) - first[owner]
+    t0, t1 = j / counts[owner], (j + 1) / counts[owner]
+    s = mv["start"][owner] + t0[:, None] * (mv["end"] - mv["start"])[owner]
+    e = mv["start"][owner] + t1[:, None] * (mv["end"] - mv["start"])[owner]
+    if geo is not None:
+        arc_rank = np.cumsum(arc) - 1            # index of each arc motion within geo
+        sel = arc[owner]
+        k = arc_rank[owner[sel]]
+        s[sel] = arc_points(mv[arc], geo, k, t0[sel])
+        e[sel] = arc_points(mv[arc], geo, k, t1[sel])
+        # exact end points (no drift from the arc formula where rs274 rounded the radius)
+        last = sel & (j == counts[owner] - 1)
+        e[last] = mv["end"][owner[last]]
+        firsts = sel & (j == 0)
+        s[firsts] = mv["start"][owner[firsts]]
+    off = mv["tool_offset"][owner]
+    return Segments(start=s - off, end=e - off, motion=mv_idx[owner], kind=mv["kind"][owner],
+                    line=mv["line"][owner], file=mv["file"][owner], tool=mv["tool"][owner],
+                    spindle_rpm=mv["spindle_rpm"][owner])
+
+
+def _tool_for(tools: dict, number: int) -> Tool:
+    t = tools.get(int(number))
+    if t is None:
+        if len(tools) == 1:                 # a program without M6 runs with the only tool
+            return next(iter(tools.values()))
+        raise OrthoglideError(f"tool T{int(number)} is not in the tool table "
+                              f"(known: {', '.join(f'T{k}' for k in sorted(tools)) or 'none'}); "
+                              f"give it with --tool {int(number)}:SHAPE:DIAMETER")
+    return t
+
+
+# ----------------------------------------------------------------------------- fit and workspace
+def check_fit(stock, machine: Machine) -> list[Finding]:
+    """STOCK_OUTSIDE_CUBE when the stock, placed by the program origin, is not inside the cube;
+    the overhang per face of the machine's cube, mm."""
+    box = stock.box_mm if isinstance(stock, Stock) else np.asarray(stock, float).reshape(6)
+    if isinstance(stock, Stock) and stock.solid is not None and stock.source not in ("box", "auto", "--stock"):
+        corners = manifold_to_trimesh(stock.solid).vertices
+    else:
+        corners = np.array([[box[i], box[j], box[k]] for i in (0, 3) for j in (1, 4) for k in (2, 5)])
+    P = machine.to_machine(corners, 0.0)
+    lo, hi = P.min(0), P.max(0)
+    over = np.concatenate([np.maximum(machine.cube_min - lo, 0.0), np.maximum(hi - machine.cube_max, 0.0)])
+    over = over[[0, 3, 1, 4, 2, 5]]         # -X, +X, -Y, +Y, -Z, +Z
+    if np.all(over <= 1e-6):
+        return []
+    faces = ", ".join(f"{n} {v:.3f} mm" for n, v in zip(FACE_NAMES, over) if v > 1e-6)
+    return [Finding(ERROR, "STOCK_OUTSIDE_CUBE", None,
+                    f"the stock does not fit in the workspace cube once placed at the program origin "
+                    f"{np.array2string(machine.program_origin, precision=3)} mm; overhang past the "
+                    f"cube's faces (machine frame): {faces}")]
+
+
+def check_workspace(motions, machine: Machine, gauge_lengths=None, step_mm: float = 0.5,
+                    files=None) -> list[Finding]:
+    """OUT_OF_WORKSPACE when the controlled point leaves the cube or a joint its stroke, tested
+    along lines and arcs (points at most ``step_mm`` apart, plus every end point), not only at end
+    points. The controlled point is the tool tip (position - tool offset) plus the tool's gauge
+    length along the tool axis; ``gauge_lengths`` maps tool number -> mm (default: the machine's
+    tool table). One finding per offending motion, naming the line and the first bad point."""
+    from . import kinematics as kin
+    seg = motion_segments(motions, arc_tolerance_mm=0.01, max_length_mm=step_mm)
+    if not len(seg):
+        return []
+    gl = {} if gauge_lengths is None else dict(gauge_lengths)
+    tools = np.unique(seg.tool)
+    g = np.zeros(len(seg))
+    for t in tools:
+        g[seg.tool == t] = gl.get(int(t), machine.gauge_length(int(t)))
+    # points: each segment's start, and the end of the last segment of every motion
+    pts = np.vstack([seg.start, seg.end])
+    own = np.concatenate([np.arange(len(seg)), np.arange(len(seg))])
+    P = machine.to_machine(pts, np.concatenate([g, g]))
+    flags = machine.reachability(P)
+    bad = flags != 0
+    if not np.any(bad):
+        return []
+    out = []
+    bad_idx = np.flatnonzero(bad)
+    # along each motion: segment order, a segment's start before its end
+    bad_idx = bad_idx[np.argsort(own[bad_idx] * 2 + (bad_idx >= len(seg)), kind="stable")]
+    seen = set()
+    for i in bad_idx:
+        s = own[i]
+        mi = int(seg.motion[s])
+        if mi in seen:
+            continue
+        seen.add(mi)
+        if len(seen) > _MAX_FINDINGS_PER_CODE:
+            break
+        f = int(flags[i])
+        why = []
+        if f & kin.OUTSIDE_CUBE:
+            over = np.maximum(machine.cube_min - P[i], 0) + np.maximum(P[i] - machine.cube_max, 0)
+            why.append(f"outside the workspace cube by {np.abs(over).max():.3f} mm")
+        if f & kin.OUTSIDE_STROKE:
+            why.append("a joint past its stroke")
+        if f & kin.OUTSIDE_IK_DOMAIN:
+            why.append("out of the legs' reach")
+        if f & kin.PSI_OUT_OF_BOUNDS and not why:
+            why.append("velocity factors out of the design bounds")
+        kindname = canon.KIND_NAMES.get(int(seg.kind[s]), "move")
+        prog = pts[i]
+        out.append(Finding(ERROR, "OUT_OF_WORKSPACE", int(seg.line[s]),
+                           f"{kindname} reaches program point X{prog[0]:.3f} Y{prog[1]:.3f} Z{prog[2]:.3f} "
+                           f"(machine {np.array2string(P[i], precision=3)} mm): {', '.join(why)}",
+                           file=_file_name(files, seg.file[s])))
+    n_bad = len({int(seg.motion[own[i]]) for i in bad_idx})
+    if n_bad > _MAX_FINDINGS_PER_CODE:
+        out.append(Finding(ERROR, "OUT_OF_WORKSPACE", None,
+                           f"{n_bad - _MAX_FINDINGS_PER_CODE} more motions leave the workspace"))
+    return out
+
+
+def _file_name(files, index):
+    if files and 0 <= int(index) < len(files):
+        return files[int(index)]
+    return None
+
+
+# -------------------------------------------------------------------------------------- simulate
+@dataclass
+class SimResult:
+    """The machined part and what the simulation found (program frame, mm)."""
+    part: object                       # manifold3d.Manifold
+    stock: Stock
+    stock_volume_mm3: float
+    part_volume_mm3: float
+    removed_volume_mm3: float
+    part_bbox_mm: np.ndarray           # (6,) or NaN if nothing is left
+    findings: list = field(default_factory=list)
+    segments: int = 0                  # straight segments after arcs were split
+    cutting_segments: int = 0          # of them, those that touch the stock
+    sweeps: int = 0                    # hulls after merging runs
+    tool_tolerance_mm: float = TOOL_TOLERANCE_MM
+    arc_tolerance_mm: float = ARC_TOLERANCE_MM
+    elapsed_s: float = 0.0
+
+    @property
+    def watertight(self) -> bool:
+        return bool(self.part.status().name == "NoError") and (self.part.is_empty() or self.part.genus() >= 0)
+
+    def to_trimesh(self):
+        return manifold_to_trimesh(self.part)
+
+    def summary(self) -> dict:
+        return {
+            "stock_volume_mm3": self.stock_volume_mm3,
+            "removed_volume_mm3": self.removed_volume_mm3,
+            "part_volume_mm3": self.part_volume_mm3,
+            "part_bbox_mm": [float(v) for v in self.part_bbox_mm],
+            "stock_box_mm": [float(v) for v in self.stock.box_mm],
+            "segments": self.segments,
+            "cutting_segments": self.cutting_segments,
+            "sweeps": self.sweeps,
+            "part_triangles": int(self.part.num_tri()),
+            "tool_tolerance_mm": self.tool_tolerance_mm,
+            "arc_tolerance_mm": self.arc_tolerance_mm,
+            "elapsed_s": self.elapsed_s,
+        }
+
+
+@dataclass
+class _Groups:
+    """Sweeps after merging: for each, its segment range, tool and path points."""
+    seg_first: np.ndarray      # (G,) first segment index
+    seg_last: np.ndarray       # (G,) last segment index (inclusive)
+    lo: np.ndarray             # (G, 3) bounding box of the cutter sweep
+    hi: np.ndarray
+
+
+def _merge_runs(seg: Segments, keep: np.ndarray, solids: dict, stock_top: float) -> np.ndarray:
+    """Group ids for the kept segments. A run merges consecutive, continuous segments of one
+    tool and one kind whose tip path lies on one vertical plane, heads one way along it and is
+    convex seen from below (slope non-decreasing, a plunge first, a retract last). For a tool whose
+    horizontal sections never shrink upwards, path (+) tool equals hull(path) (+) tool below the
+    run's lowest tip + flute length: a point above the path within the tool's reach is inside the
+    tool anyway. So the hull of the run is exact in the stock when the flutes reach its top."""
+    idx = np.flatnonzero(keep)
+    gid = np.full(len(seg), -1, dtype=np.int64)
+    if not len(idx):
+        return gid
+    s, e = seg.start, seg.end
+    d = e - s
+    h = np.hypot(d[:, 0], d[:, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.where(h > 1e-9, d[:, 2] / h, np.where(d[:, 2] < 0, -np.inf, np.inf))
+    ux = np.where(h > 1e-9, d[:, 0] / np.where(h > 0, h, 1), 0.0)
+    uy = np.where(h > 1e-9, d[:, 1] / np.where(h > 0, h, 1), 0.0)
+    reach = {t: solids[t].reach_mm for t in solids}
+    sl, uxl, uyl, hl = slope.tolist(), ux.tolist(), uy.tolist(), (h > 1e-9).tolist()
+    kind, tool, rpm = seg.kind.tolist(), seg.tool.tolist(), (seg.spindle_rpm != 0).tolist()
+    cont = np.zeros(len(seg), dtype=bool)
+    cont[1:] = np.all(np.abs(s[1:] - e[:-1]) <= 1e-9, axis=1) & keep[1:] & keep[:-1]
+    contl, zs, ze = cont.tolist(), s[:, 2].tolist(), e[:, 2].tolist()
+    sx, sy = s[:, 0].tolist(), s[:, 1].tolist()
+    g = -1
+    run_dir = None
+    run_slope = -math.inf
+    run_zmin = math.inf
+    run_origin = (0.0, 0.0)
+    for i in idx.tolist():
+        ok = contl[i] and kind[i] == kind[i - 1] and tool[i] == tool[i - 1] and rpm[i] == rpm[i - 1] \
+            and kind[i] != canon.RAPID
+        if ok and sl[i] < run_slope - 1e-9:
+            ok = False
+        if ok and hl[i]:
+            if run_dir is None:
+                run_dir = (uxl[i], uyl[i])
+            else:
+                # same direction and on the run's line (lateral offset of this start)
+                dot = uxl[i] * run_dir[0] + uyl[i] * run_dir[1]
+                lat = abs((sx[i] - run_origin[0]) * run_dir[1] - (sy[i] - run_origin[1]) * run_dir[0])
+                ok = dot > 1 - 1e-12 and lat <= 1e-7
+        zmin = min(run_zmin, zs[i], ze[i]) if ok else min(zs[i], ze[i])
+        if ok and zmin + reach[tool[i]] < stock_top - 1e-9:
+            ok = False
+        if not ok:
+            g += 1
+            run_dir = (uxl[i], uyl[i]) if hl[i] else None
+            run_origin = (sx[i], sy[i])
+            zmin = min(zs[i], ze[i])
+        run_slope = sl[i]
+        run_zmin = zmin
+        gid[i] = g
+    return gid
+
+
+def _box_manifold(lo, hi):
+    import manifold3d as mf
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return mf.Manifold.cube(tuple(hi - lo)).translate(tuple(lo))
+
+
+def _hull_of(points: np.ndarray, path: np.ndarray):
+    import manifold3d as mf
+    return mf.Manifold.hull_points((path[:, None, :] + points[None, :, :]).reshape(-1, 3))
+
+
+def _union_chunk(job):
+    """Worker: union of the hulls of one chunk of sweeps, clipped to (a margin around) the stock.
+    Returns float64 vertices and triangles so the exact result crosses the process boundary."""
+    import manifold3d as mf
+    paths, offsets, tool_points, tool_of, clip_lo, clip_hi = job
+    hulls = []
+    for k in range(len(offsets) - 1):
+        hulls.append(_hull_of(tool_points[tool_of[k]], paths[offsets[k]:offsets[k + 1]]))
+    u = mf.Manifold.batch_boolean(hulls, mf.OpType.Add) if len(hulls) > 1 else hulls[0]
+    u = u ^ _box_manifold(clip_lo, clip_hi)
+    m = u.to_mesh64()
+    return np.array(m.vert_properties, dtype=np.float64), np.array(m.tri_verts, dtype=np.uint64)
+
+
+class _WorkerPool:
+    """Worker processes started as ``python -m orthoglide_cam.stock --union-worker`` (not fork:
+    manifold's thread pool does not survive a fork; not multiprocessing spawn: it re-runs the
+    caller's main script). Jobs and results travel pickled over the pipes; one driver thread per
+    worker keeps both busy while the main thread collects results in order."""
+
+    def __init__(self, n: int):
+        import subprocess
+        import sys
+        self.procs = [subprocess.Popen([sys.executable, "-m", "orthoglide_cam.stock", "--union-worker"],
+                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+                      for _ in range(n)]
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        for p in self.procs:
+            try:
+                p.stdin.close()
+            except OSError:
+                pass
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except Exception:
+                p.kill()
+        return False
+
+    @staticmethod
+    def _call(proc, fn, job):
+        import pickle
+        data = pickle.dumps((fn.__name__, job), protocol=pickle.HIGHEST_PROTOCOL)
+        proc.stdin.write(len(data).to_bytes(8, "little") + data)
+        proc.stdin.flush()
+        head = proc.stdout.read(8)
+        if len(head) < 8:
+            raise OrthoglideError("a stock simulation worker process died")
+        ok, value = pickle.loads(proc.stdout.read(int.from_bytes(head, "little")))
+        if not ok:
+            raise OrthoglideError(f"stock simulation worker failed: {value}")
+        return value
+
+    def map(self, fn, jobs):
+        import queue
+        from concurrent.futures import ThreadPoolExecutor
+        free = queue.Queue()
+        for p in self.procs:
+            free.put(p)
+
+        def run(job):
+            p = free.get()
+            try:
+                return self._call(p, fn, job)
+            finally:
+                free.put(p)
+        with ThreadPoolExecutor(max_workers=len(self.procs)) as ex:
+            yield from ex.map(run, jobs)
+
+
+def _worker_main():
+    import pickle
+    import sys
+    fns = {"_union_chunk": _union_chunk}
+    inp, out = sys.stdin.buffer, sys.stdout.buffer
+    while True:
+        head = inp.read(8)
+        if len(head) < 8:
+            return
+        name, job = pickle.loads(inp.read(int.from_bytes(head, "little")))
+        try:
+            res = (True, fns[name](job))
+        except Exception as e:  # sent back to the parent, which raises it with context
+            res = (False, f"{type(e).__name__}: {e}")
+        data = pickle.dumps(res, protocol=pickle.HIGHEST_PROTOCOL)
+        out.write(len(data).to_bytes(8, "little") + data)
+        out.flush()
+
+
+def _from_arrays(verts, tris):
+    import manifold3d as mf
+    if len(tris) == 0:
+        return mf.Manifold()
+    return mf.Manifold(mf.Mesh64(vert_properties=np.array(verts[:, :3], dtype=np.float64, order="C"),
+                                 tri_verts=np.array(tris, dtype=np.uint64, order="C")))
+
+
+class _Timeline:
+    """Cuts in program order, for 'is there material here at this moment' questions."""
+
+    def __init__(self, stock: Stock, paths, offsets, group_tool, solids, lo, hi):
+        self.stock, self.paths, self.offsets = stock, paths, offsets
+        self.group_tool, self.solids, self.lo, self.hi = group_tool, solids, lo, hi
+        self._hulls = {}
+
+    def hull(self, g):
+        h = self._hulls.get(g)
+        if h is None:
+            path = self.paths[self.offsets[g]:self.offsets[g + 1]]
+            h = _hull_of(self.solids[self.group_tool[g]].cutter_points, path)
+            self._hulls[g] = h
+        return h
+
+    def material_met(self, sweep, lo, hi, before_group: int) -> float:
+        """Volume (mm^3) of stock still there, before group ``before_group``, inside ``sweep``."""
+        import manifold3d as mf
+        sb = self.stock.box_mm
+        if np.any(hi < sb[:3]) or np.any(lo > sb[3:]):
+            return 0.0
+        inter = sweep ^ self.stock.solid
+        v = inter.volume()
+        if v <= 0:
+            return 0.0
+        n = before_group
+        prior = np.flatnonzero(np.all(self.lo[:n] <= hi, axis=1) & np.all(self.hi[:n] >= lo, axis=1))
+        if len(prior):
+            inter = mf.Manifold.batch_boolean([inter] + [self.hull(int(g)) for g in prior], mf.OpType.Subtract)
+            v = inter.volume()
+        return float(v)
+
+
+def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None, *, progress=None,
+             workers: int = 2, tool_tolerance_mm: float = TOOL_TOLERANCE_MM,
+             arc_tolerance_mm: float = ARC_TOLERANCE_MM, files=None,
+             chunk_sweeps: int = 256) -> SimResult:
+    """Cut ``stock`` with every motion and check the moments that matter. ``tools`` maps tool
+    number -> ``machine.Tool`` (a program without M6 uses the only tool given). ``progress`` is
+    called as ``progress(done, total)`` while chunks finish. ``workers`` processes share the
+    unions (1 = in this process)."""
+    import manifold3d as mf
+    t_start = time.perf_counter()
+    if isinstance(motions, canon.Program):
+        files = files or motions.files
+        motions = motions.motions
+    if not isinstance(stock, Stock):
+        stock = Stock.from_box(stock)
+    max_ramp = machine.max_ramp_angle_deg if machine is not None else 5.0
+    seg = motion_segments(motions, arc_tolerance_mm)
+    used = sorted({int(t) for t in np.unique(seg.tool)}) if len(seg) else []
+    solids = {t: tool_solid(_tool_for(tools, t), tool_tolerance_mm) for t in used}
+    sb = stock.box_mm
+    stock_top = float(sb[5])
+    # ---- cull: cutter sweep bounding box against the stock box
+    K = len(seg)
+    R = np.array([solids[int(t)].cutter_points[:, :2].max() for t in seg.tool]) if K else np.zeros(0)
+    reach = np.array([solids[int(t)].reach_mm for t in seg.tool]) if K else np.zeros(0)
+    lo = np.minimum(seg.start, seg.end) - np.column_stack([R, R, np.zeros(K)])
+    hi = np.maximum(seg.start, seg.end) + np.column_stack([R, R, reach])
+    eps = 1e-9
+    touch = np.all(lo < sb[3:] - eps, axis=1) & np.all(hi > sb[:3] + eps, axis=1)
+    zero_len = np.all(np.abs(seg.end - seg.start) < 1e-12, axis=1)
+    keep = touch & ~zero_len
+    gid = _merge_runs(seg, keep, solids, stock_top)
+    kept = np.flatnonzero(keep)
+    G = int(gid.max()) + 1 if len(kept) else 0
+    # ---- per group: path points (first start, then every end), tool, bbox
+    if G:
+        kg = gid[kept]
+        first_of = np.flatnonzero(np.r_[True, kg[1:] != kg[:-1]])
+        counts = np.diff(np.r_[first_of, len(kept)])
+        offsets = np.r_[0, np.cumsum(counts + 1)]
+        paths = np.empty((offsets[-1], 3))
+        starts_at = offsets[:-1]
+        paths[starts_at] = seg.start[kept[first_of]]
+        pos = np.arange(len(kept)) - first_of[np.repeat(np.arange(G), counts)]
+        paths[starts_at[np.repeat(np.arange(G), counts)] + 1 + pos] = seg.end[kept]
+        group_tool = seg.tool[kept[first_of]].astype(int)
+        glo = np.minimum.reduceat(lo[kept], first_of, axis=0)
+        ghi = np.maximum.reduceat(hi[kept], first_of, axis=0)
+        group_first_seg = kept[first_of]
+    else:
+        offsets = np.zeros(1, dtype=int)
+        paths = np.zeros((0, 3))
+        group_tool = np.zeros(0, dtype=int)
+        glo = ghi = np.zeros((0, 3))
+        group_first_seg = np.zeros(0, dtype=int)
+    # ---- union chunks (chronological: neighbouring sweeps overlap, so unions stay small)
+    tool_points = {t: s.cutter_points for t, s in solids.items()}
+    clip_lo, clip_hi = sb[:3] - 0.5, sb[3:] + 0.5
+    jobs = []
+    for a in range(0, G, chunk_sweeps):
+        b = min(G, a + chunk_sweeps)
+        jobs.append((paths[offsets[a]:offsets[b]], offsets[a:b + 1] - offsets[a], tool_points,
+                     group_tool[a:b], clip_lo, clip_hi))
+    pieces = []
+    if jobs:
+        if workers > 1 and len(jobs) > 1:
+            with _WorkerPool(min(workers, len(jobs))) as pool:
+                for i, r in enumerate(pool.map(_union_chunk, jobs)):
+                    pieces.append(_from_arrays(*r))
+                    if progress:
+                        progress(i + 1, len(jobs) + 1)
+        else:
+            for i, job in enumerate(jobs):
+                pieces.append(_from_arrays(*_union_chunk(job)))
+                if progress:
+                    progress(i + 1, len(jobs) + 1)
+    part = mf.Manifold.batch_boolean([stock.solid] + pieces, mf.OpType.Subtract) if pieces else stock.solid
+    stock_volume = stock.volume_mm3
+    part_volume = float(part.volume())
+    if progress:
+        progress(len(jobs) + 1, len(jobs) + 1)
+    # ---- the moment checks
+    timeline = _Timeline(stock, paths, offsets, group_tool, solids, glo, ghi)
+    findings = _moment_checks(seg, gid, keep, solids, timeline, stock, max_ramp, files)
+    bb = np.asarray(part.bounding_box(), float) if not part.is_empty() else np.full(6, np.nan)
+    return SimResult(part=part, stock=stock, stock_volume_mm3=stock_volume, part_volume_mm3=part_volume,
+                     removed_volume_mm3=stock_volume - part_volume, part_bbox_mm=bb, findings=findings,
+                     segments=K, cutting_segments=int(keep.sum()), sweeps=G,
+                     tool_tolerance_mm=tool_tolerance_mm, arc_tolerance_mm=arc_tolerance_mm,
+                     elapsed_s=time.perf_counter() - t_start)
+
+
+def _contact_threshold_mm3(solid: ToolSolid) -> float:
+    # material thinner on average than the tool tolerance over the tool's section is not contact
+    return max(1e-4, solid.tolerance_mm * math.pi * solid.radius_mm ** 2)
+
+
+def _moment_checks(seg, gid, keep, solids, timeline: _Timeline, stock: Stock, max_ramp_deg, files):
+    import manifold3d as mf
+    out = {"RAPID_INTO_STOCK": [], "SPINDLE_OFF_CUT": [], "HOLDER_COLLISION": [], "PLUNGE_FLAT": []}
+    counts = {k: 0 for k in out}
+    sb = stock.box_mm
+    G = len(timeline.offsets) - 1
+
+    def add(code, sev, s, msg):
+        counts[code] += 1
+        if counts[code] <= _MAX_FINDINGS_PER_CODE:
+            out[code].append(Finding(sev, code, int(seg.line[s]), msg, file=_file_name(files, seg.file[s])))
+
+    # a kept segment is compared with the cuts of the sweeps strictly before its own
+    group_starts = np.flatnonzero(keep)[np.r_[True, np.diff(gid[keep]) != 0]] if np.any(keep) else np.zeros(0, int)
+    reported_motion = set()
+
+    def groups_before(s):
+        return int(gid[s])
+
+    # rapids: the whole tool (cutter, shank, holder) against material still there
+    for s in np.flatnonzero((seg.kind == canon.RAPID) & keep).tolist():
+        sol = solids[int(seg.tool[s])]
+        path = np.array([seg.start[s], seg.end[s]])
+        for pts in (sol.cutter_points, sol.shank_points, sol.holder_points):
+            if pts is None:
+                continue
+            sweep = _hull_of(pts, path)
+            blo, bhi = np.asarray(sweep.bounding_box()[:3]), np.asarray(sweep.bounding_box()[3:])
+            v = timeline.material_met(sweep, blo, bhi, groups_before(s))
+            if v > _contact_threshold_mm3(sol):
+                if int(seg.motion[s]) not in reported_motion:
+                    reported_motion.add(int(seg.motion[s]))
+                    add("RAPID_INTO_STOCK", ERROR, s,
+                        f"rapid from X{seg.start[s][0]:.3f} Y{seg.start[s][1]:.3f} Z{seg.start[s][2]:.3f} "
+                        f"to X{seg.end[s][0]:.3f} Y{seg.end[s][1]:.3f} Z{seg.end[s][2]:.3f} meets "
+                        f"{v:.3f} mm^3 of material still there (tool T{sol.tool.number})")
+                break
+    # feeds with the spindle stopped: one check per sweep
+    for g in range(G):
+        s = int(group_starts[g])
+        if seg.kind[s] == canon.RAPID or seg.spindle_rpm[s] != 0:
+            continue
+        sweep = timeline.hull(g)
+        v = timeline.material_met(sweep, timeline.lo[g], timeline.hi[g], g)
+        if v > _contact_threshold_mm3(solids[int(seg.tool[s])]):
+            add("SPINDLE_OFF_CUT", ERROR, s, f"feed removes {v:.3f} mm^3 of material with the spindle stopped")
+    # shank and holder: only where the flutes do not reach above the material
+    for g in range(G):
+        s = int(group_starts[g])
+        sol = solids[int(seg.tool[s])]
+        path = timeline.paths[timeline.offsets[g]:timeline.offsets[g + 1]]
+        if path[:, 2].min() + sol.reach_mm >= sb[5] - 1e-9:
+            continue
+        for name, pts in (("shank", sol.shank_points), ("holder", sol.holder_points)):
+            if pts is None:
+                continue
+            sweep = _hull_of(pts, path)
+            blo, bhi = np.asarray(sweep.bounding_box()[:3]), np.asarray(sweep.bounding_box()[3:])
+            v = timeline.material_met(sweep, blo, bhi, g)
+            if v > _contact_threshold_mm3(sol):
+                add("HOLDER_COLLISION", ERROR, s,
+                    f"the {name} of T{sol.tool.number} meets {v:.3f} mm^3 of material (cut at "
+                    f"Z{path[:, 2].min():.3f} deeper than the flute length {sol.reach_mm:.3f} mm "
+                    f"below the stock top Z{sb[5]:.3f})")
+                break
+    # flat end mills going down steeper than the machine allows, into material
+    d = seg.end - seg.start
+    horiz = np.hypot(d[:, 0], d[:, 1])
+    angle = np.degrees(np.arctan2(-d[:, 2], horiz))
+    flat_tool = np.array([solids[int(t)].tool.shape == "flat" if int(t) in solids else False for t in seg.tool])
+    cand = np.flatnonzero(keep & flat_tool & (seg.kind != canon.RAPID) & (d[:, 2] < 0) & (angle > max_ramp_deg + 1e-9))
+    seen = set()
+    for s in cand.tolist():
+        if int(seg.motion[s]) in seen:
+            continue
+        sol = solids[int(seg.tool[s])]
+        sweep = _hull_of(sol.cutter_points, np.array([seg.start[s], seg.end[s]]))
+        blo, bhi = np.asarray(sweep.bounding_box()[:3]), np.asarray(sweep.bounding_box()[3:])
+        v = timeline.material_met(sweep, blo, bhi, groups_before(s))
+        if v > _contact_threshold_mm3(sol):
+            seen.add(int(seg.motion[s]))
+            add("PLUNGE_FLAT", WARNING, s,
+                f"flat end mill T{sol.tool.number} goes down at {angle[s]:.1f} deg into material "
+                f"(machine allows {max_ramp_deg:g} deg ramps); ramp or helix in instead")
+    findings = []
+    for code, lst in out.items():
+        findings += lst
+        if counts[code] > _MAX_FINDINGS_PER_CODE:
+            sev = WARNING if code == "PLUNGE_FLAT" else ERROR
+            findings.append(Finding(sev, code, None, f"{counts[code] - _MAX_FINDINGS_PER_CODE} more like this"))
+    return findings
+
+
+def write_stl(result: SimResult, path) -> None:
+    """The machined part as binary STL, written atomically."""
+    mesh = result.to_trimesh()
+    with atomic_path(path) as tmp:
+        mesh.export(str(tmp), file_type="stl")
+
+
+if __name__ == "__main__":
+    import sys as _sys
+    if "--union-worker" in _sys.argv:
+        _worker_main()
