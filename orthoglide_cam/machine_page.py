@@ -42,6 +42,7 @@ class MachineAnalysis:
     cube_extremes: W.CubeExtremes
     monte_carlo_mm3: tuple[float, float] | None
     planes: tuple[tuple[int, float], ...]
+    direction: tuple[float, float, float] = (1.0, 0.0, 0.0)   # tool direction of the amplification map
 
 
 def default_planes(machine) -> tuple[tuple[int, float], ...]:
@@ -52,14 +53,18 @@ def default_planes(machine) -> tuple[tuple[int, float], ...]:
 
 
 def analyse(machine, *, resolution_mm: float = W.DEFAULT_RESOLUTION_MM, planes=None,
-            monte_carlo_points: int = 500_000) -> MachineAnalysis:
+            monte_carlo_points: int = 500_000, direction=(1.0, 0.0, 0.0)) -> MachineAnalysis:
     ws = W.compute(machine, resolution_mm=resolution_mm)
     strokes = W.compute(machine, resolution_mm=resolution_mm, psi=False)
     mc = W.monte_carlo_volume(machine, monte_carlo_points) if monte_carlo_points else None
     planes = default_planes(machine) if planes is None else tuple(W.parse_plane(p) for p in planes)
+    d = np.asarray(direction, float)
+    if d.shape != (3,) or not np.all(np.isfinite(d)) or not np.linalg.norm(d) > 0:
+        raise ValueError(f"direction must be a non-zero 3-vector, got {direction!r}")
+    d = tuple(float(x) for x in d / np.linalg.norm(d))
     return MachineAnalysis(machine, ws, strokes, W.largest_cube(ws, machine), W.connectivity(ws),
                            W.contains_box(machine, machine.cube_min, machine.cube_max),
-                           W.cube_extremes(machine), mc, planes)
+                           W.cube_extremes(machine, direction=d), mc, planes, d)
 
 
 # ------------------------------------------------------------------------------------ table
@@ -105,6 +110,7 @@ def derived_rows(a: MachineAnalysis) -> list[tuple[str, str]]:
                               f"psi_max at {', '.join(_pt(p) for p in e.psi_max_at_mm[:2])}, "
                               f"psi_min at {_pt(e.psi_min_at_mm[0])}"),
         ("kappa over the cube", f"<= {e.kappa_max:.4f}, at {_pt(e.kappa_max_at_mm[0])}"),
+        ("joint-rate amplification over the cube", f"|J^-1 u| <= {e.amplification_max:.4f} for u = {_pt(e.direction)}"),
         ("cube inside the workspace", proof),
         ("workspace volume (strokes, psi bounds)",
          f"{ws.volume_mm3 / 1e6:.3f} +- {ws.volume_error_mm3 / 1e6:.3f} dm^3 "
@@ -311,12 +317,12 @@ def fig_maps(a: MachineAnalysis, n: int = 161) -> Figure:
     planes = a.planes
     fig = Figure(figsize=(17, 3.9 * len(planes)))
     for r, (axis, off) in enumerate(planes):
-        mp = W.maps(m, (axis, off), n=n)
+        mp = W.maps(m, (axis, off), n=n, direction=a.direction)
         ua, va = mp.u_axis, mp.v_axis
         U, V = np.meshgrid(mp.u_mm, mp.v_mm)
         panels = (("psi_max", mp.psi_max, [hi_b], "magma_r"), ("psi_min", mp.psi_min, [lo_b], "viridis"),
                   ("kappa", mp.kappa, [hi_b / lo_b, hi_b], "magma_r"),
-                  (f"|J^-1 u|, u = {_pt(mp.direction)}", mp.amplification, [hi_b], "cividis"))
+                  (f"|J^-1 u|, u = {_pt(mp.direction)}", mp.amplification, [1.0 / lo_b], "cividis"))
         for c, (name, val, bounds, cmap) in enumerate(panels):
             ax = fig.add_subplot(len(planes), 4, 4 * r + c + 1)
             clip = np.where(mp.stroke_reachable, val, np.nan)
@@ -341,7 +347,7 @@ def fig_maps(a: MachineAnalysis, n: int = 161) -> Figure:
             ax.set_xlabel(f"{AXES[ua]} mm", fontsize=8); ax.set_ylabel(f"{AXES[va]} mm", fontsize=8)
             ax.tick_params(labelsize=7)
     fig.suptitle(f"Velocity factor maps: black lines are the psi bounds [{lo_b:.4g}, {hi_b:.4g}] "
-                 f"(kappa: {hi_b / lo_b:.3g} and {hi_b:.3g}), white dashes the usable region's edge, "
+                 f"(kappa: {hi_b / lo_b:.3g} and {hi_b:.3g}; |J^-1 u| <= 1/psi_min: {1 / lo_b:.3g}), white dashes the usable region's edge, "
                  "red the cube, star the isotropic point (grey: projected)", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
@@ -395,13 +401,13 @@ def render_machine_report(analyses) -> str:
 
 def write_machine_report(machine, path, *, compare_with=None,
                          resolution_mm: float = W.DEFAULT_RESOLUTION_MM, planes=None,
-                         monte_carlo_points: int = 500_000) -> Path:
+                         monte_carlo_points: int = 500_000, direction=(1.0, 0.0, 0.0)) -> Path:
     """Analyse the machine (and ``compare_with``, another Machine, side by side) and write the page
     through atomic_write. ``planes``: section planes like 'z=0' (default: through Q2, the cube
     centre, the isotropic point and Q1)."""
     machines = [machine] + ([compare_with] if compare_with is not None else [])
     analyses = [analyse(m, resolution_mm=resolution_mm, planes=planes,
-                        monte_carlo_points=monte_carlo_points) for m in machines]
+                        monte_carlo_points=monte_carlo_points, direction=direction) for m in machines]
     text = render_machine_report(analyses)
     path = Path(path)
     with atomic_write(path) as f:

@@ -156,3 +156,12 @@ def test_table_flags_a_machine_whose_strokes_miss_its_cube():
     ok = dict(MP.derived_rows(MP.analyse(Machine.default(), resolution_mm=16.0, monte_carlo_points=0)))
     assert "margin to the strokes 0.000 mm" in ok["joint range the cube needs"]
     assert "NOT" not in ok["joint range the cube needs"]
+
+
+def test_amplification_direction_reaches_the_table():
+    a = MP.analyse(Machine.default(), resolution_mm=16.0, monte_carlo_points=0, direction=(0, 0, 2))
+    assert a.direction == (0.0, 0.0, 1.0)
+    row = dict(MP.derived_rows(a))["joint-rate amplification over the cube"]
+    assert "(0.000, 0.000, 1.000)" in row
+    with pytest.raises(ValueError):
+        MP.analyse(Machine.default(), resolution_mm=16.0, monte_carlo_points=0, direction=(0, 0, 0))

@@ -214,3 +214,12 @@ def test_coarse_grid_is_all_of_inside_and_any_of_cover(proto_ws, monkeypatch):
     assert proto_ws.grid_cell_mm == pytest.approx(4 * proto_ws.cell_mm)
     fit = W.largest_cube(proto_ws, refine=False)
     assert W.contains_box(Machine.default(), fit.cube_min_mm, fit.cube_max_mm).contained is True
+
+
+def test_joint_rate_amplification_along_the_diagonal_peaks_at_q2(proto):
+    """|J^-1 u| <= 1/psi_min everywhere, and along the diagonal at Q2 the bound is met: 1/0.5."""
+    e = W.cube_extremes(proto, direction=(1.0, 1.0, 1.0))
+    assert e.amplification_max == pytest.approx(2.0, rel=1e-9)
+    assert np.allclose(e.direction, np.full(3, 1 / np.sqrt(3)))
+    ex = W.cube_extremes(proto, direction=(1.0, 0.0, 0.0))
+    assert 1.0 < ex.amplification_max < 2.0
