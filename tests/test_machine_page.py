@@ -11,7 +11,6 @@ import pytest
 
 from orthoglide_cam import Machine
 from orthoglide_cam import machine_page as MP
-from orthoglide_cam import workspace as W
 
 FAST = dict(resolution_mm=8.0, monte_carlo_points=100_000)
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
