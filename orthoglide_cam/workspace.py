@@ -23,6 +23,12 @@ the whole cell*, never from samples, and refines only boundary cells, one numpy 
   inequalities prove it outside on the whole box. The overestimate shrinks linearly with the cell.
 * Parallel singularity side: if xi_min(C) - e > 0 no matrix of the family is singular, so det J^-1
   keeps one sign over the box: that of det C.
+* Serial singularity (psi bounded only): row i of J^-1 has norm L / r_i, so psi_min <= r_i / L and
+  a box whose largest r_i is below psi_lo L is outside; this also settles boxes that straddle the
+  IK domain's edge, where J^-1 has no interval bound. Without psi bounds such boxes stay boundary.
+
+Soundness is up to floating point rounding of the bound formulas (~1e-13 relative), far below any
+tolerance a machinist cares about; the SVD of C gets an explicit relative slack of 1e-12.
 """
 from __future__ import annotations
 
