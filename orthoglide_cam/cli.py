@@ -2,7 +2,11 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
+import traceback
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import click
 
@@ -87,3 +91,175 @@ def machine_cmd(machine_opt, design_side, psi, json_out, debug):
                + ("  (assumed)" if s["limits_assumed"] else ""))
     click.echo(f"  psi over the cube   [{s['psi_over_cube'][0]:.4f}, {s['psi_over_cube'][1]:.4f}]")
     click.echo(f"  program origin      {f3(s['origin_mm'])} mm (machine frame)")
+
+
+# ----------------------------------------------------------------------------------- main form
+def _parse_origin(text):
+    if text is None or text == "auto":
+        return text
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 3 or not all(abs(v) < 1e6 for v in vals):
+        raise OrthoglideError(f"--origin must be X,Y,Z (mm, machine frame) or 'auto', got {text!r}")
+    return vals
+
+
+def _per_program(template: str | None, part: str, several: bool) -> str | None:
+    """--json/--report/--stl FILE; with several programs FILE must hold {name} (the program's name)."""
+    if template is None:
+        return None
+    if "{name}" in template:
+        return template.replace("{name}", Path(part).name)
+    if several:
+        raise OrthoglideError(f"with several programs, put {{name}} in the output file name "
+                              f"(e.g. '{{name}}.json'), got {template!r}")
+    return template
+
+
+class _Progress:
+    """A progress bar per stage on a terminal; nothing when output is not a terminal or -q."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.bar = None
+        self.stage = None
+        self.done = 0
+
+    def __call__(self, stage, done, total):
+        if not self.enabled or not total:
+            return
+        if stage != self.stage:
+            self.close()
+            self.stage, self.done = stage, 0
+            self.bar = click.progressbar(length=int(total), label=f"{stage:9s}", file=sys.stderr)
+            self.bar.__enter__()
+        self.bar.update(int(done) - self.done)
+        self.done = int(done)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.__exit__(None, None, None)
+            self.bar = None
+
+
+def _run_one(part, kw, show_progress):
+    """One program, in a worker process when there are several: (exit code, text, report)."""
+    from . import report as rep
+    from .job import JobOptions, run_job
+    progress = _Progress(show_progress)
+    try:
+        opts = JobOptions(**kw["job"], progress=progress)
+        several = kw["several"]
+        opts.json_path = _per_program(kw["json_file"], part, several)
+        opts.report_path = _per_program(kw["report"], part, several)
+        opts.stl = _per_program(kw["stl"], part, several)
+        if kw["canon"]:
+            from .canon_text import format_canon
+            from . import gcode
+            from .job import interpreter_tool_table, resolve_tools
+            prog = gcode.interpret(part, tool_table=interpreter_tool_table(opts, resolve_tools(opts, Path(part))),
+                                   search_path=opts.search_path, warn_codes=opts.warn_codes)
+            lines = [f"# {prog.files[w.file] if w.file < len(prog.files) else part}:{w.line}: warning: {w.text}"
+                     for w in prog.warnings]
+            lines += list(format_canon(prog))
+            return 0, "\n".join(lines), None
+        res = run_job(part, opts)
+        progress.close()
+        report = rep.build_json(res)
+        if opts.report_path:
+            rep.write_html(res, report, opts.report_path)
+            res.outputs["report"] = opts.report_path
+        if opts.json_path:
+            res.outputs["json"] = opts.json_path
+        report = rep.build_json(res, workspace=report["workspace"])
+        if opts.json_path:
+            rep.write_json(report, opts.json_path)
+        return (0 if res.ok else 1), rep.summary_text(res, report), report
+    except OrthoglideError as e:
+        progress.close()
+        if not e.file:
+            e.file = part
+        text = str(e) + ("\n" + traceback.format_exc() if kw["debug"] else "")
+        return 2, text, None
+    except KeyboardInterrupt:
+        progress.close()
+        raise
+
+
+@main.command("run", epilog=ASSUMPTION_NOTE + " Exit codes: 0 nothing of severity error was found, "
+              "1 the program is unsafe or does not fit, 2 the input cannot be read.")
+@click.argument("parts", nargs=-1, required=True, metavar="PART...")
+@click.option("--machine", "machine_opt", metavar="FILE.toml|prototype|paper",
+              help="Machine file or built-in preset (default: the prototype).")
+@click.option("--origin", metavar="X,Y,Z|auto",
+              help="Program zero in the machine frame (mm); 'auto' centres the tool path in the cube. "
+                   "Default: the machine file's, or the cube centre.")
+@click.option("--stock", metavar="X0,Y0,Z0,X1,Y1,Z1|auto|FILE",
+              help="Stock box in program coordinates (mm), 'auto', or an STL/OBJ/3MF/.camotics.json. "
+                   "Default: PART.camotics.json beside the program, the machine file's, or auto.")
+@click.option("--tool", "tools", multiple=True, metavar="N:SHAPE:DIAMETER[:CORNER]",
+              help="A tool (mm): SHAPE flat, ball, bull or vee. Repeatable; overrides other tables.")
+@click.option("--tool-table", metavar="FILE.tbl", help="LinuxCNC tool table (lengths for G43, diameters).")
+@click.option("--rate", type=float, metavar="HZ", help="Servo rate of the setpoints (default: machine file, 1000).")
+@click.option("--format", "fmt", type=click.Choice(["csv", "hal", "npz"]), default="csv", show_default=True,
+              help="Setpoint format: CSV (t,rho1,rho2,rho3,line), halstreamer text, or numpy NPZ.")
+@click.option("-o", "--out", "out_dir", metavar="DIR", help="Folder for the setpoints (default: beside the program).")
+@click.option("--json", "json_file", is_flag=False, flag_value="-", default=None, metavar="[FILE]",
+              help="Write the JSON report to FILE; '--json' alone prints it on stdout instead of the summary.")
+@click.option("--report", metavar="FILE.html", help="Write the HTML report (figures embedded).")
+@click.option("--stl", metavar="FILE.stl", help="Write the machined part as STL.")
+@click.option("--design", "design_stl", metavar="FILE.stl", help="Compare the machined part with a design model.")
+@click.option("--check", is_flag=True, help="Verify only: write no setpoints.")
+@click.option("--no-sim", is_flag=True, help="Skip the stock-removal simulation (fit and workspace checks still run).")
+@click.option("--canon", is_flag=True, help="Print the canonical motion stream (LinuxCNC's shape) and stop.")
+@click.option("--warn-code", "warn_codes", multiple=True, metavar="CODE",
+              help="Accept this unknown code (e.g. M100) with a warning instead of an error. Repeatable.")
+@click.option("--search-path", "search_path", multiple=True, metavar="DIR",
+              help="Folder searched for subroutine files (o<name> call). Repeatable.")
+@click.option("-q", "--quiet", is_flag=True, help="Print only errors; no progress bars.")
+@click.option("-v", "--verbose", is_flag=True, help="Also print per-stage timings.")
+@click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
+def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out_dir, json_file,
+            report, stl, design_stl, check, no_sim, canon, warn_codes, search_path, quiet, verbose, debug):
+    """Check, retime and export PART (G-code): orthoglide-post part.nc"""
+    # '--json part.nc' would read the program as the file name: take it back as a program.
+    if json_file not in (None, "-") and not json_file.endswith(".json"):
+        parts, json_file = (json_file, *parts), "-"
+    try:
+        if rate is not None and not (0 < rate <= 1e6):
+            raise OrthoglideError(f"--rate must be in (0, 1e6] Hz, got {rate}")
+        machine = load_machine(machine_opt)
+        job = dict(machine=machine, origin=_parse_origin(origin), stock=stock, tools=tuple(tools),
+                   tool_table=tool_table, rate_hz=rate, fmt=fmt, out_dir=out_dir,
+                   write_setpoints=not check, simulate=not no_sim, design_stl=design_stl,
+                   warn_codes=tuple(warn_codes), search_path=tuple(search_path))
+        for p in parts:
+            if not os.path.exists(p):
+                raise OrthoglideError("Unable to open file: No such file or directory", file=p)
+    except OrthoglideError as e:
+        _fail(e, debug)
+    kw = dict(job=job, several=len(parts) > 1, json_file=None if json_file == "-" else json_file,
+              report=report, stl=stl, canon=canon, debug=debug)
+    stdout_json = json_file == "-"
+    show_progress = (not quiet and len(parts) == 1 and sys.stderr.isatty())
+    if len(parts) == 1:
+        results = [_run_one(parts[0], kw, show_progress)]
+    else:
+        with ProcessPoolExecutor(max_workers=min(len(parts), os.cpu_count() or 2)) as pool:
+            results = list(pool.map(_run_one, parts, [kw] * len(parts), [False] * len(parts)))
+    reports = []
+    for (code, text, rep), part in zip(results, parts):
+        if code == 2:
+            click.echo(text, err=True)
+            continue
+        if stdout_json and rep is not None:
+            reports.append(rep)
+        elif not quiet or code != 0:
+            click.echo(text)
+            if verbose and rep is not None:
+                click.echo("  timings: " + ", ".join(f"{k} {v:.3f} s" for k, v in rep["timings_s"].items()))
+    if stdout_json:
+        click.echo(json.dumps(reports[0] if len(parts) == 1 and reports else reports, indent=2))
+    sys.exit(max(code for code, _, _ in results))

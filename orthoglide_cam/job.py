@@ -1,0 +1,225 @@
+"""One job: a program through every stage, as ``orthoglide-post PART`` runs it.
+
+Library users call ``run_job(path, JobOptions(...))`` and get a ``JobResult`` with the program,
+findings, plan, simulation, outputs and per-stage timings; the CLI only turns options into
+``JobOptions`` and prints the result.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import canon, gcode, plan as planning, setpoints, stock as stocksim
+from .errors import OrthoglideError
+from .findings import ERROR, INFO, WARNING, Finding, has_errors
+from .machine import Machine, Tool
+from .tooltable import read_tbl
+
+SETPOINT_SUFFIX = {"csv": ".setpoints.csv", "hal": ".setpoints.hal", "npz": ".setpoints.npz"}
+
+
+@dataclass
+class JobOptions:
+    machine: Machine = field(default_factory=Machine.default)
+    origin: str | tuple | None = None          # None: the machine file's (cube centre); "auto"; (x, y, z)
+    stock: str | None = None                   # "auto", "X0,Y0,Z0,X1,Y1,Z1", a mesh file; None: sidecar/machine/auto
+    tools: tuple[str, ...] = ()                # --tool N:SHAPE:DIAMETER[:CORNER]
+    tool_table: str | None = None              # LinuxCNC .tbl
+    rate_hz: float | None = None
+    fmt: str = "csv"
+    out_dir: str | None = None
+    write_setpoints: bool = True               # False with --check
+    simulate: bool = True                      # False with --no-sim
+    stl: str | None = None
+    design_stl: str | None = None
+    json_path: str | None = None
+    report_path: str | None = None
+    warn_codes: tuple[str, ...] = ()
+    search_path: tuple[str, ...] = ()
+    progress: object = None                    # callable(stage, done, total) or None
+
+
+@dataclass
+class JobResult:
+    program_path: str
+    machine: Machine
+    program: canon.Program | None = None
+    findings: list = field(default_factory=list)
+    plan: object = None
+    sim: object = None
+    stock: object = None                       # stock.Stock
+    tools: dict = field(default_factory=dict)
+    outputs: dict = field(default_factory=dict)
+    timings_s: dict = field(default_factory=dict)
+    origin_note: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return not has_errors(self.findings)
+
+
+def sidecar(path: Path) -> Path | None:
+    """``PART.camotics.json`` beside a program: the tools and stock its author used."""
+    p = path.with_name(path.stem + ".camotics.json")
+    return p if p.exists() else None
+
+
+def resolve_tools(opts: JobOptions, path: Path) -> dict[int, Tool]:
+    """Machine tool table, then the sidecar, the .tbl (diameters), then --tool, later ones winning."""
+    tools = dict(opts.machine.tools)
+    side = sidecar(path)
+    if side is not None:
+        tools.update(stocksim.tools_from_camotics(side))
+    if opts.tool_table:
+        for n, t in read_tbl(opts.tool_table).items():
+            if n not in tools and t.diameter_mm > 0:
+                tools[n] = Tool(number=n, shape="flat", diameter_mm=t.diameter_mm)
+    for spec in opts.tools:
+        t = stocksim.parse_tool_option(spec)
+        tools[t.number] = t
+    return tools
+
+
+def interpreter_tool_table(opts: JobOptions, tools: dict[int, Tool]) -> dict:
+    """What M6/G43 need: every known tool, with the .tbl's length offsets where given."""
+    from .tooltable import TableTool
+    table = {n: TableTool(number=n, pocket=n, diameter_mm=t.diameter_mm) for n, t in tools.items()}
+    if opts.tool_table:
+        table.update(read_tbl(opts.tool_table))
+    return table
+
+
+def program_extent(motions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding box of the programmed path (program frame): end points, and arcs' full extent."""
+    mv = motions[np.isin(motions["kind"], canon.MOTION_KINDS)]
+    pts = [mv["start"], mv["end"]]
+    arcs = mv[mv["kind"] == canon.ARC]
+    if len(arcs):
+        r = np.linalg.norm(arcs["start"] - arcs["center"], axis=1)
+        for plane in (17, 18, 19):
+            sel = arcs["plane"] == plane
+            if np.any(sel):
+                a, b, _ = canon.PLANE_AXES[plane]
+                for ax in (a, b):
+                    for sgn in (-1, 1):
+                        p = arcs["center"][sel].copy()
+                        p[:, ax] += sgn * r[sel]
+                        pts.append(p)   # conservative: the full circle's extent
+    allp = np.concatenate(pts) if len(mv) else np.zeros((1, 3))
+    return allp.min(axis=0), allp.max(axis=0)
+
+
+def place_program(opts: JobOptions, motions: np.ndarray) -> tuple[Machine, str]:
+    m = opts.machine
+    if opts.origin is None:
+        return m, ""
+    if isinstance(opts.origin, str) and opts.origin == "auto":
+        lo, hi = program_extent(motions)
+        centre = 0.5 * (lo + hi)
+        origin = m.cube_centre - m.rotation @ centre
+        return m.with_origin(origin), ("program zero placed at machine (" +
+                                      ", ".join(f"{v:.3f}" for v in origin) + ") mm so its path is centred in the cube")
+    return m.with_origin(np.asarray(opts.origin, float)), ""
+
+
+def _stage(res: JobResult, name: str, t0: float):
+    res.timings_s[name] = round(time.perf_counter() - t0, 4)
+
+
+def setpoint_path(path: Path, opts: JobOptions) -> Path:
+    out_dir = Path(opts.out_dir) if opts.out_dir else path.parent
+    return out_dir / (path.name + SETPOINT_SUFFIX[opts.fmt])
+
+
+def run_job(program_path, opts: JobOptions) -> JobResult:
+    """Parse, check, plan, export and simulate one program. Raises OrthoglideError only for input
+    that cannot be read (exit 2); everything about the program itself is a finding."""
+    path = Path(program_path)
+    res = JobResult(program_path=str(path), machine=opts.machine)
+    progress = opts.progress
+
+    t0 = time.perf_counter()
+    tools = resolve_tools(opts, path)
+    res.tools = tools
+    prog = gcode.interpret(path, tool_table=interpreter_tool_table(opts, tools),
+                           search_path=opts.search_path, warn_codes=opts.warn_codes)
+    res.program = prog
+    for w in prog.warnings:
+        res.findings.append(Finding(WARNING, "GCODE_WARNING", w.line, w.text, _file(prog, w.file)))
+    _stage(res, "parse", t0)
+    motions = prog.motions
+    moves = motions[np.isin(motions["kind"], canon.MOTION_KINDS)]
+    if not len(moves):
+        res.findings.append(Finding(WARNING, "NO_MOTION", None, "the program makes no motion"))
+
+    machine, note = place_program(opts, motions)
+    if opts.rate_hz is not None:
+        machine = replace(machine, servo_rate_hz=float(opts.rate_hz))
+    res.machine, res.origin_note = machine, note
+
+    # Stock: option, sidecar, machine file, or auto.
+    t0 = time.perf_counter()
+    side = sidecar(path)
+    if opts.stock is not None:
+        stock_obj = stocksim.parse_stock_option(opts.stock, motions, tools)
+    elif side is not None:
+        stock_obj = stocksim.stock_from_camotics(side)
+    elif machine.stock_box_mm is not None:
+        stock_obj = stocksim.Stock.from_box(machine.stock_box_mm, source="machine file")
+    else:
+        stock_obj = stocksim.parse_stock_option("auto", motions, tools)
+    res.stock = stock_obj
+    res.findings += stocksim.check_fit(stock_obj, machine)
+    ws_findings = stocksim.check_workspace(motions, machine, files=prog.files) if len(moves) else []
+    res.findings += ws_findings
+    _stage(res, "checks", t0)
+
+    unreachable = any(f.code == "OUT_OF_WORKSPACE" and f.severity == ERROR for f in ws_findings)
+    if len(moves) and not unreachable:
+        t0 = time.perf_counter()
+        res.plan = planning.plan(motions, machine, program=prog, progress=_bind(progress, "plan"))
+        _stage(res, "plan", t0)
+        if opts.write_setpoints:
+            t0 = time.perf_counter()
+            sp = setpoint_path(path, opts)
+            setpoints.write(res.plan, sp, fmt=opts.fmt, rate_hz=machine.servo_rate_hz,
+                            program_name=path.name, progress=_bind(progress, "export"))
+            res.outputs["setpoints"] = str(sp)
+            _stage(res, "export", t0)
+    elif unreachable:
+        res.findings.append(Finding(INFO, "NOT_PLANNED", None,
+                                    "not retimed and no setpoints written: the path leaves the machine's reach"))
+
+    if opts.simulate and len(moves):
+        t0 = time.perf_counter()
+        res.sim = stocksim.simulate(motions, tools, stock_obj, machine, files=prog.files,
+                                    progress=_bind(progress, "simulate"))
+        res.findings += res.sim.findings
+        if opts.stl:
+            stocksim.write_stl(res.sim, opts.stl)
+            res.outputs["stl"] = str(opts.stl)
+        if opts.design_stl:
+            res.findings += stocksim.compare_design(res.sim, opts.design_stl).findings
+        _stage(res, "simulate", t0)
+    res.findings.sort(key=lambda f: ({ERROR: 0, WARNING: 1, INFO: 2}[f.severity],
+                                     f.line if f.line is not None else -1))
+    return res
+
+
+def _file(prog, idx):
+    try:
+        return prog.files[idx]
+    except (IndexError, TypeError):
+        return None
+
+
+def _bind(progress, stage):
+    if progress is None:
+        return None
+    return lambda done, total: progress(stage, done, total)
+
+
+__all__ = ["JobOptions", "JobResult", "run_job", "OrthoglideError", "place_program", "program_extent"]

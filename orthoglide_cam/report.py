@@ -1,0 +1,420 @@
+"""What a job found, for people and for programs: the summary text, the JSON report, the HTML page.
+
+The JSON keys are stable and documented in the README; the HTML page is one self-contained file
+with matplotlib figures embedded.
+"""
+from __future__ import annotations
+
+import html
+import json
+import math
+
+import numpy as np
+
+from . import canon, htmlpage
+from .atomic import atomic_write
+from .findings import ERROR, WARNING
+
+MAX_PLOT_SAMPLES = 20000
+
+
+# ------------------------------------------------------------------------------------ figures
+def workspace_along_path(machine, toolpath, step_mm: float = 1.0) -> dict:
+    """How the path sits in the machine: inside the cube and strokes, the smallest margin to the
+    cube's faces, psi and kappa met along it (points in the IK domain only)."""
+    from . import kinematics as kin
+    if toolpath is None or toolpath.n_segments == 0:
+        return {"inside": True, "min_margin_mm": None, "psi_min": None, "psi_max": None, "kappa_max": None}
+    P = toolpath.sample_points(step_mm=step_mm, arc_step_rad=0.05)
+    flags = machine.reachability(P)
+    dom = kin.in_ik_domain(P, machine.leg_length)
+    out = {"inside": bool(np.all(flags == 0)), "min_margin_mm": float(machine.cube_margin(P).min()),
+           "psi_min": None, "psi_max": None, "kappa_max": None}
+    if np.any(dom):
+        psi = machine.velocity_factors(P[dom])
+        out.update(psi_min=float(psi[:, 2].min()), psi_max=float(psi[:, 0].max()),
+                   kappa_max=float((psi[:, 0] / psi[:, 2]).max()))
+    return out
+
+
+def _finite(v):
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def build_json(res, workspace: dict | None = None) -> dict:
+    """The report as a JSON-ready dict (keys documented in the README)."""
+    m = res.machine
+    motions = res.program.motions if res.program is not None else canon.empty(0)
+    moves = motions[np.isin(motions["kind"], canon.MOTION_KINDS)]
+    p = res.plan
+    if workspace is None:
+        workspace = workspace_along_path(m, p.toolpath if p is not None else None)
+    stock = res.stock
+    sim = res.sim
+    fit_errors = [f for f in res.findings if f.code == "STOCK_OUTSIDE_CUBE"]
+    return {
+        "program": res.program_path,
+        "ok": res.ok,
+        "findings": [{"severity": f.severity, "code": f.code, "line": f.line, "message": f.message}
+                     for f in res.findings],
+        "machine": {
+            "name": m.name,
+            "leg_length_mm": m.leg_length_mm,
+            "cube_min_mm": m.cube_min.tolist(), "cube_max_mm": m.cube_max.tolist(),
+            "joint_min_mm": m.joint_min_mm.tolist(), "joint_max_mm": m.joint_max_mm.tolist(),
+            "joint_velocity_mm_s": m.joint_velocity_mm_s.tolist(),
+            "joint_acceleration_mm_s2": m.joint_acceleration_mm_s2.tolist(),
+            "limits_assumed": m.limits_assumed,
+            "origin_mm": m.program_origin.tolist(),
+            "rate_hz": m.servo_rate_hz,
+        },
+        "motion": {
+            "motions": int(len(moves)),
+            "rapids": int(np.sum(moves["kind"] == canon.RAPID)),
+            "feeds": int(np.sum(moves["kind"] == canon.FEED)),
+            "arcs": int(np.sum(moves["kind"] == canon.ARC)),
+            "planned": p is not None,
+            "cycle_time_s": _finite(p.cycle_time_s) if p is not None else None,
+            "path_length_mm": _finite(p.path_length_mm) if p is not None else None,
+            "peak_joint_velocity_ratio": _finite(p.peak_joint_velocity_ratio) if p is not None else None,
+            "peak_joint_acceleration_ratio": _finite(p.peak_joint_acceleration_ratio) if p is not None else None,
+            "peak_feed_ratio": _finite(p.peak_feed_ratio) if p is not None else None,
+            "line_start_times_s": ({str(k): round(float(v), 6) for k, v in sorted(p.line_start_times_s.items())}
+                                   if p is not None else {}),
+        },
+        "workspace": workspace,
+        "stock": {
+            "box_mm": [float(v) for v in stock.box_mm] if stock is not None else None,
+            "source": getattr(stock, "source", None),
+            "inside_cube": not fit_errors if stock is not None else None,
+            "removed_volume_mm3": _finite(sim.removed_volume_mm3) if sim is not None else None,
+            "part_volume_mm3": _finite(sim.part_volume_mm3) if sim is not None else None,
+            "part_bbox_mm": ([_finite(v) for v in sim.part_bbox_mm] if sim is not None else None),
+            "simulated": sim is not None,
+        },
+        "outputs": dict(res.outputs),
+        "timings_s": dict(res.timings_s),
+        "origin_note": res.origin_note or None,
+    }
+
+
+def write_json(report: dict, path) -> None:
+    with atomic_write(path) as f:
+        json.dump(report, f, indent=2)
+        f.write("\n")
+
+
+def summary_text(res, report: dict) -> str:
+    """The few lines a machinist reads after every run."""
+    mo, ws, st = report["motion"], report["workspace"], report["stock"]
+    n_err = sum(f.severity == ERROR for f in res.findings)
+    n_warn = sum(f.severity == WARNING for f in res.findings)
+    head = "OK" if res.ok else f"NOT OK ({n_err} error{'s' * (n_err != 1)})"
+    out = [f"{res.program_path}: {head}"]
+    out.append(f"  motions {mo['motions']} ({mo['rapids']} rapid, {mo['feeds']} feed, {mo['arcs']} arc)"
+               + (f", path {mo['path_length_mm']:.1f} mm" if mo["path_length_mm"] is not None else ""))
+    if mo["planned"]:
+        out.append(f"  cycle time {_hms(mo['cycle_time_s'])}; peak use of the joint limits: velocity "
+                   f"{100 * mo['peak_joint_velocity_ratio']:.1f} %, acceleration "
+                   f"{100 * mo['peak_joint_acceleration_ratio']:.1f} %; feed {100 * mo['peak_feed_ratio']:.1f} % of F")
+    else:
+        out.append("  not retimed (see findings)")
+    if ws["psi_min"] is not None:
+        out.append(f"  psi met [{ws['psi_min']:.3f}, {ws['psi_max']:.3f}], kappa max {ws['kappa_max']:.3f}, "
+                   f"closest approach to the cube's faces {ws['min_margin_mm']:.1f} mm")
+    if report["origin_note"]:
+        out.append(f"  {report['origin_note']}")
+    if st["simulated"]:
+        out.append(f"  removed {st['removed_volume_mm3']:.1f} mm^3, part {st['part_volume_mm3']:.1f} mm^3 "
+                   f"(stock {st['source']})")
+    for k, v in report["outputs"].items():
+        out.append(f"  {k}: {v}")
+    if res.findings:
+        out.append(f"  findings: {n_err} error(s), {n_warn} warning(s)")
+        shown = _grouped_findings(res.findings)
+        for text in shown[:20]:
+            out.append(f"    {text}")
+        if len(shown) > 20:
+            out.append(f"    ... {len(shown) - 20} more (see --json / --report)")
+    else:
+        out.append("  findings: none")
+    return "\n".join(out)
+
+
+def _grouped_findings(findings) -> list[str]:
+    """One row per (severity, code, message shape): repeated warnings name their lines once."""
+    rows, index = [], {}
+    for f in findings:
+        key = (f.severity, f.code, f.message)
+        if key in index:
+            rows[index[key]][3].append(f.line)
+        else:
+            index[key] = len(rows)
+            rows.append([f.severity, f.code, f.message, [f.line]])
+    out = []
+    for sev, code, msg, lines in rows:
+        lines = [ln for ln in lines if ln is not None]
+        where = ""
+        if lines:
+            uniq = sorted(set(lines))
+            where = "line " + ", ".join(map(str, uniq[:8])) + (" ..." if len(uniq) > 8 else "") + ": "
+        out.append(f"{sev}: {code}: {where}{msg}")
+    return out
+
+
+def _hms(t: float) -> str:
+    if t < 60:
+        return f"{t:.2f} s"
+    h, rem = divmod(t, 3600)
+    mnt, s = divmod(rem, 60)
+    return (f"{int(h)} h " if h else "") + f"{int(mnt)} min {s:.1f} s ({t:.1f} s)"
+
+
+# ---------------------------------------------------------------------------------- HTML page
+def _plot_times(plan, n=MAX_PLOT_SAMPLES):
+    T = plan.cycle_time_s
+    return np.linspace(0.0, T, int(max(2, min(n, T * plan.machine.servo_rate_hz + 1))))
+
+
+def fig_joints(plan):
+    plt = _plt()
+    m = plan.machine
+    t = _plot_times(plan)
+    st = plan.state(t)
+    fig, ax = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
+    names = ["rho1", "rho2", "rho3"]
+    for j in range(3):
+        ax[0].plot(t, st.rho[:, j], lw=0.8, label=names[j])
+        ax[1].plot(t, st.rho_dot[:, j], lw=0.8)
+        ax[2].plot(t, st.rho_ddot[:, j], lw=0.6)
+    for y in (m.joint_min_mm[0], m.joint_max_mm[0]):
+        ax[0].axhline(y, color="k", ls="--", lw=0.8)
+    for sgn in (-1, 1):
+        ax[1].axhline(sgn * m.joint_velocity_mm_s[0], color="r", ls="--", lw=0.8)
+        ax[2].axhline(sgn * m.joint_acceleration_mm_s2[0], color="r", ls="--", lw=0.8)
+    ax[0].set_ylabel("joint position (mm)")
+    ax[1].set_ylabel("joint velocity (mm/s)")
+    ax[2].set_ylabel("joint acceleration (mm/s²)")
+    ax[2].set_xlabel("time (s)")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[0].set_title("Joint setpoints against their limits (dashed: stroke, velocity and acceleration limits)")
+    fig.tight_layout()
+    return fig
+
+
+def fig_speed(plan):
+    plt = _plt()
+    t = _plot_times(plan)
+    st = plan.state(t)
+    tp = plan.toolpath
+    seg = tp.segment_at(st.s)
+    feed = np.where(tp.rapid[seg] | ~np.isfinite(tp.feed_mm_s[seg]), np.nan, tp.feed_mm_s[seg])
+    fig, ax = plt.subplots(figsize=(11, 3.5))
+    ax.plot(t, st.speed_mm_s * 60, lw=0.8, label="tool speed")
+    ax.plot(t, feed * 60, lw=1.0, color="k", ls="--", label="programmed feed F")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("mm/min")
+    ax.set_title("Tool tip speed against the programmed feed (rapids: no F)")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def fig_psi(plan):
+    plt = _plt()
+    m = plan.machine
+    t = _plot_times(plan, 5000)
+    st = plan.state(t)
+    psi = m.velocity_factors(st.position)
+    fig, ax = plt.subplots(2, 1, figsize=(11, 5), sharex=True)
+    for k, lab in enumerate(["psi1", "psi2", "psi3"]):
+        ax[0].plot(st.s, psi[:, k], lw=0.8, label=lab)
+    lo, hi = m.design.psi_bounds
+    for y in (lo, hi):
+        ax[0].axhline(y, color="r", ls="--", lw=0.8)
+    ax[0].set_ylabel("velocity factors psi")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[1].plot(st.s, psi[:, 0] / psi[:, 2], lw=0.8, color="purple")
+    ax[1].set_ylabel("condition number kappa")
+    ax[1].set_xlabel("path length s (mm)")
+    ax[0].set_title("Velocity factors and conditioning along the path (dashed: the machine's psi bounds)")
+    fig.tight_layout()
+    return fig
+
+
+def _box_edges(lo, hi):
+    c = np.array([[lo[0] if i & 1 == 0 else hi[0], lo[1] if i & 2 == 0 else hi[1],
+                   lo[2] if i & 4 == 0 else hi[2]] for i in range(8)])
+    e = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
+    return c, e
+
+
+def fig_toolpath(res):
+    """The tool path in the workspace cube (machine frame): three views and an isometric one."""
+    plt = _plt()
+    m = res.machine
+    motions = res.program.motions
+    mv = motions[np.isin(motions["kind"], canon.MOTION_KINDS)]
+    if res.plan is not None:
+        tp = res.plan.toolpath
+        P = tp.sample_points(step_mm=max(tp.path_length_mm / 40000, 0.5), arc_step_rad=0.1)
+    else:
+        pts = np.empty((2 * len(mv), 3))
+        pts[0::2], pts[1::2] = mv["start"], mv["end"]
+        P = m.to_machine(pts, 0.0)
+    rap = m.to_machine(np.stack([mv["start"][mv["kind"] == canon.RAPID], mv["end"][mv["kind"] == canon.RAPID]], 1).reshape(-1, 3), 0.0) if np.any(mv["kind"] == canon.RAPID) else np.zeros((0, 3))
+    cube = _box_edges(m.cube_min, m.cube_max)
+    stock = None
+    if res.stock is not None:
+        b = np.asarray(res.stock.box_mm, float)
+        corners = m.to_machine(np.array([[b[i], b[j], b[k]] for i in (0, 3) for j in (1, 4) for k in (2, 5)]), 0.0)
+        stock = _box_edges(corners.min(0), corners.max(0))
+    fig = plt.figure(figsize=(12, 11))
+    views = [("top (X-Y)", 0, 1), ("front (X-Z)", 0, 2), ("side (Y-Z)", 1, 2)]
+    for i, (title, a, b) in enumerate(views):
+        ax = fig.add_subplot(2, 2, i + 1)
+        for (c, e), col in ((cube, "k"), (stock, "tab:orange")):
+            if c is None:
+                continue
+            for u, v in e:
+                ax.plot(c[[u, v], a], c[[u, v], b], color=col, lw=1.0)
+        ax.plot(P[:, a], P[:, b], lw=0.5, color="tab:blue")
+        for k in range(0, len(rap), 2):
+            ax.plot(rap[k:k + 2, a], rap[k:k + 2, b], lw=0.5, color="tab:red", ls="--")
+        ax.set_aspect("equal")
+        ax.set_title(title + " — cube black, stock orange, rapids red")
+        ax.set_xlabel("xyz"[a] + " (mm, machine frame)")
+        ax.set_ylabel("xyz"[b] + " (mm)")
+    ax = fig.add_subplot(2, 2, 4, projection="3d")
+    for (c, e), col in ((cube, "k"), (stock, "tab:orange")):
+        if c is None:
+            continue
+        for u, v in e:
+            ax.plot(c[[u, v], 0], c[[u, v], 1], c[[u, v], 2], color=col, lw=1.0)
+    ax.plot(P[:, 0], P[:, 1], P[:, 2], lw=0.5, color="tab:blue")
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=25, azim=-55)
+    ax.set_title("isometric")
+    fig.tight_layout()
+    return fig
+
+
+def fig_part(sim, max_triangles: int = 60000):
+    plt = _plt()
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    part = sim.part
+    if part.is_empty():
+        return None
+    tol = 0.02
+    while part.num_tri() > max_triangles and tol < 5:
+        part = sim.part.simplify(tol)
+        tol *= 2
+    mesh = part.to_mesh()
+    V = np.asarray(mesh.vert_properties)[:, :3]
+    F = np.asarray(mesh.tri_verts)
+    tri = V[F]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    light = np.array([0.4, -0.5, 0.77])
+    shade = 0.35 + 0.65 * np.clip(n @ (light / np.linalg.norm(light)), 0, 1)
+    colors = np.stack([shade * 0.75, shade * 0.8, shade * 0.9, np.ones_like(shade)], 1)
+    fig = plt.figure(figsize=(10, 8))
+    ax = fig.add_subplot(projection="3d")
+    ax.add_collection3d(Poly3DCollection(tri, facecolors=colors, edgecolors="none"))
+    lo, hi = V.min(0), V.max(0)
+    ax.set_xlim(lo[0], hi[0]); ax.set_ylim(lo[1], hi[1]); ax.set_zlim(lo[2], hi[2])  # noqa: E702
+    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-3)))
+    ax.view_init(elev=40, azim=-60)
+    ax.set_title(f"Machined part (program frame, {part.num_tri()} triangles shown)")
+    return fig
+
+
+def time_per_line(plan, max_samples: int = 400000):
+    """Seconds spent on each source line (all its executions), from the plan's timing."""
+    T = plan.cycle_time_s
+    n = int(min(max_samples, max(2, T * 1000)))
+    dt = T / n
+    t = (np.arange(n) + 0.5) * dt
+    lines = plan.line_of(t)
+    u, c = np.unique(lines, return_counts=True)
+    return dict(zip(u.tolist(), (c * dt).tolist()))
+
+
+def fig_time(plan):
+    plt = _plt()
+    per_line = time_per_line(plan)
+    top = sorted(per_line.items(), key=lambda kv: -kv[1])[:25]
+    fig, ax = plt.subplots(1, 2, figsize=(12, 5))
+    ax[0].barh([f"line {ln}" for ln, _ in top][::-1], [v for _, v in top][::-1], color="tab:green")
+    ax[0].set_xlabel("time (s)")
+    ax[0].set_title("Where the time goes: the 25 slowest G-code lines")
+    # cumulative time along the program
+    keys = np.array(sorted(per_line))
+    ax[1].plot(keys, np.cumsum([per_line[k] for k in keys]), lw=1.0)
+    ax[1].set_xlabel("G-code line")
+    ax[1].set_ylabel("cumulative time (s)")
+    ax[1].set_title(f"Cycle time {plan.cycle_time_s:.2f} s")
+    fig.tight_layout()
+    return fig
+
+
+def render_html(res, report: dict) -> str:
+    sections = []
+    mo, ws, st = report["motion"], report["workspace"], report["stock"]
+    rows = [("program", res.program_path), ("verdict", "OK" if res.ok else "NOT OK"),
+            ("motions", mo["motions"]),
+            ("cycle time", _hms(mo["cycle_time_s"]) if mo["cycle_time_s"] is not None else "not planned"),
+            ("path length", f"{mo['path_length_mm']:.1f} mm" if mo["path_length_mm"] is not None else "-"),
+            ("peak joint velocity / limit", _pct(mo["peak_joint_velocity_ratio"])),
+            ("peak joint acceleration / limit", _pct(mo["peak_joint_acceleration_ratio"])),
+            ("peak tool speed / F", _pct(mo["peak_feed_ratio"])),
+            ("psi met", f"[{ws['psi_min']:.3f}, {ws['psi_max']:.3f}]" if ws["psi_min"] is not None else "-"),
+            ("kappa max", f"{ws['kappa_max']:.3f}" if ws["kappa_max"] is not None else "-"),
+            ("closest approach to the cube faces", f"{ws['min_margin_mm']:.2f} mm" if ws["min_margin_mm"] is not None else "-"),
+            ("stock", f"{st['box_mm']} ({st['source']})"),
+            ("removed volume", f"{st['removed_volume_mm3']:.1f} mm³" if st["removed_volume_mm3"] is not None else "-"),
+            ("part volume", f"{st['part_volume_mm3']:.1f} mm³" if st["part_volume_mm3"] is not None else "-"),
+            ("machine", f"{report['machine']['name']}; L = {report['machine']['leg_length_mm']:.3f} mm; "
+                        f"limits {'ASSUMED' if report['machine']['limits_assumed'] else 'from the machine file'}"),
+            ("program origin (machine frame)", ", ".join(f"{v:.3f}" for v in report["machine"]["origin_mm"]) + " mm")]
+    sections.append(("Summary", htmlpage.table(rows)))
+    frows = [(f.severity, f.code, f.line if f.line is not None else "", f.message) for f in res.findings]
+    sections.append(("Findings", htmlpage.table(frows, ["severity", "code", "line", "message"])
+                     if frows else "<p class='ok'>No findings.</p>"))
+    sections.append(("Tool path in the workspace cube", _img(fig_toolpath(res), "tool path")))
+    if res.plan is not None:
+        sections.append(("Joint position, velocity and acceleration", _img(fig_joints(res.plan), "joints")))
+        sections.append(("Tool speed and programmed feed", _img(fig_speed(res.plan), "speed")))
+        sections.append(("Velocity factors and condition number along the path", _img(fig_psi(res.plan), "psi")))
+        sections.append(("Where the time goes", _img(fig_time(res.plan), "time per line")))
+    if res.sim is not None:
+        f = fig_part(res.sim)
+        sections.append(("The machined part", _img(f, "part") if f is not None else "<p>Nothing left of the stock.</p>"))
+    tim = htmlpage.table([(k, f"{v:.3f} s") for k, v in report["timings_s"].items()], ["stage", "time"])
+    sections.append(("Timings", tim))
+    return htmlpage.page(f"orthoglide-post: {html.escape(res.program_path)}", sections)
+
+
+def write_html(res, report: dict, path) -> None:
+    text = render_html(res, report)
+    with atomic_write(path) as f:
+        f.write(text)
+
+
+def _plt():
+    """pyplot on the file-only Agg backend: reports are written on machines with no display."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _img(fig, alt):
+    return htmlpage.img_tag(htmlpage.figure_png(fig, dpi=90), alt)
+
+
+def _pct(v):
+    return f"{100 * v:.2f} %" if v is not None else "-"
