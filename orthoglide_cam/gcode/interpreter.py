@@ -340,11 +340,13 @@ class Interpreter:
         any_line = False
         try:
             while not self.ended:
+                if fast is not None and any_line and fast.bulk():
+                    if len(self.out) + self.out_pending >= self.chunk_size:
+                        yield from self._drain(final=False)
+                    continue
                 self._line_start = self.source.tell()
                 text = self.source.readline()
                 if text is None:
-                    if fast is not None:
-                        fast.flush()
                     if self.frames:
                         raise self.error(f"File ended inside subroutine o<{self.frames[-1].name}>")
                     if self.source is not main:
@@ -374,15 +376,10 @@ class Interpreter:
                 elif stripped.startswith("%") and self.source is main and not self.frames:
                     if not percent_mode:
                         raise self.error("Percent sign '%' found in the middle of the program")
-                    if fast is not None:
-                        fast.flush()
                     self._end_program(emit=False)
                     break
                 any_line = any_line or bool(stripped)
-                if fast is not None and fast.try_line(text):
-                    pass
-                else:
-                    self.execute_text(text)
+                self.execute_text(text)
                 if len(self.out) + self.out_pending >= self.chunk_size:
                     yield from self._drain(final=False)
         finally:

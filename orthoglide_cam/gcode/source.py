@@ -1,10 +1,16 @@
 """Program files read line by line with byte offsets, so O-word loops and subroutines can jump
-back (as LinuxCNC does) without holding the whole program in memory."""
+back (as LinuxCNC does) without holding the whole program in memory.
+
+Lines are read ahead in blocks of about a megabyte; the fast path takes whole runs of plain lines
+from the block (``block`` / ``advance``), the full interpreter one line at a time (``readline``).
+"""
 from __future__ import annotations
 
 import os
 
 from ..errors import GCodeError
+
+READ_AHEAD_BYTES = 1 << 20
 
 
 class SourceFile:
@@ -20,13 +26,15 @@ class SourceFile:
         except OSError as e:
             raise GCodeError(f"Unable to open file: {e.strerror}", file=self.path) from None
         head = self.handle.read(4)
-        self.handle.seek(0)
         if head[:2] in (b"\xff\xfe", b"\xfe\xff"):
+            self.handle.close()
             raise GCodeError("File is UTF-16 encoded: save the program as ASCII or UTF-8 text",
                              file=self.path, line=1)
         self.offset = 3 if head[:3] == b"\xef\xbb\xbf" else 0   # skip a UTF-8 byte order mark
         self.handle.seek(self.offset)
         self.lineno = 0
+        self.buf: list[bytes] = []      # read-ahead raw lines
+        self.at = 0                     # next unread index in buf
 
     def tell(self) -> tuple[int, int]:
         """Where the next line starts: (byte offset, number of lines already read)."""
@@ -35,13 +43,25 @@ class SourceFile:
     def seek(self, where: tuple[int, int]) -> None:
         self.offset, self.lineno = where
         self.handle.seek(self.offset)
+        self.buf, self.at = [], 0
+
+    def _fill(self) -> bool:
+        if self.at < len(self.buf):
+            return True
+        self.buf = self.handle.readlines(READ_AHEAD_BYTES)
+        self.at = 0
+        return bool(self.buf)
 
     def readline(self) -> str | None:
-        raw = self.handle.readline()
-        if not raw:
+        if not self._fill():
             return None
+        raw = self.buf[self.at]
+        self.at += 1
         self.offset += len(raw)
         self.lineno += 1
+        return self._decode(raw)
+
+    def _decode(self, raw: bytes) -> str:
         if b"\x00" in raw:
             raise GCodeError("Binary data (NUL byte) in file: this is not a G-code program",
                              file=self.path, line=self.lineno)
@@ -52,6 +72,34 @@ class SourceFile:
                              "ASCII or UTF-8 text", file=self.path, line=self.lineno,
                              column=e.start + 1) from None
         return text.rstrip("\r\n")
+
+    def block(self) -> list[str]:
+        """The read-ahead lines not consumed yet, decoded; [] if they need line-by-line care."""
+        if not self._fill():
+            return []
+        raws = self.buf[self.at:] if self.at else self.buf
+        joined = b"".join(raws)
+        if b"\x00" in joined:
+            return []
+        try:
+            text = joined.decode("utf-8")
+        except UnicodeDecodeError:
+            return []
+        if "\r" in text:
+            text = text.replace("\r\n", "\n")
+            if "\r" in text:
+                return []
+        lines = text.split("\n")
+        if lines and lines[-1] == "":
+            lines.pop()
+        return lines if len(lines) == len(raws) else []
+
+    def advance(self, n: int) -> None:
+        """Consume n lines of the block (already handled by the caller)."""
+        raws = self.buf[self.at:self.at + n]
+        self.offset += sum(map(len, raws))
+        self.lineno += n
+        self.at += n
 
     def close(self) -> None:
         self.handle.close()

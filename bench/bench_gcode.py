@@ -1,0 +1,178 @@
+"""G-code interpreter speed and memory, side by side with LinuxCNC's ``rs274 -g``.
+
+    python bench/bench_gcode.py [--lines 500000] [--repeats 3]
+
+Files: ``../shared/corpus/programs/flower_mold.nc`` (if present) and a generated CAM-style
+program (G0/G1/G2/G3 with X Y Z I J F words, the shape CAM posts write). For each, wall times
+(best of N, fresh processes, Python start-up and imports included) of:
+
+* ``rs274 -g FILE`` with its output to /dev/null,
+* ours: ``interpret(FILE)`` (parse + canonical motion arrays),
+* ours: ``interpret`` + ``canon_text.format_canon`` written to /dev/null (the ``--canon`` text),
+* the full interpreter only (fast path off), to show what the fast path buys,
+
+and the peak RSS of a streaming run (``iter_chunks``, arrays dropped) at two program lengths, to
+show memory does not grow with the program, next to ``interpret`` holding all motion arrays.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CORPUS_FILE = ROOT / ".." / "shared" / "corpus" / "programs" / "flower_mold.nc"
+
+
+def write_cam_program(path: Path, n_lines: int) -> None:
+    """A deterministic pocketing-like program: zig-zag feeds, rounded corners, rapids, plunges."""
+    lines = ["%", "(generated CAM-style program)", "G21 G90 G17 G94", "G0 Z5.000", "M3 S12000",
+             "G0 X0.000 Y0.000", "G1 Z-1.000 F300.0", "F1200.0"]
+    i = 0
+    x = y = 0.0
+    while len(lines) < n_lines - 3:
+        i += 1
+        step = i % 200
+        if step == 0:
+            lines.append("G0 Z5.000")
+            lines.append(f"G0 X{x:.3f} Y{y:.3f}")
+            lines.append("G1 Z-1.000 F300.0")
+            lines.append("F1200.0")
+            continue
+        if step % 25 == 0:
+            # a quarter circle of radius 2 around a centre to the +Y side
+            lines.append(f"G3 X{x - 2:.3f} Y{y + 2:.3f} I0.000 J2.000")
+            x, y = x - 2, y + 2
+            continue
+        if step % 25 == 12:
+            lines.append(f"G2 X{x + 2:.3f} Y{y + 2:.3f} I2.000 J0.000")
+            x, y = x + 2, y + 2
+            continue
+        x = (x + 1.237) % 150.0
+        y = (y + 0.013 * (i % 7)) % 100.0
+        z = -1.0 - 0.001 * (i % 50)
+        if i % 3 or not lines[-1].startswith(("G1", "X")):
+            lines.append(f"G1 X{x:.3f} Y{y:.3f}")
+        else:
+            lines.append(f"X{x:.3f} Y{y:.3f} Z{z:.3f}")
+    lines += ["G0 Z5.000", "M5", "M30"]
+    path.write_text("\n".join(lines) + "\n")
+
+
+CHILD = r"""
+import resource, sys, time, os
+t0 = time.perf_counter()
+mode, path = sys.argv[1], sys.argv[2]
+from orthoglide_cam.gcode import interpret, iter_chunks, Interpreter
+from orthoglide_cam.gcode.interpreter import program_from_chunks
+t1 = time.perf_counter()
+n = 0
+if mode == "interpret":
+    n = len(interpret(path).motions)
+elif mode == "slow":
+    it = Interpreter(path, fast_path=False)
+    n = len(program_from_chunks(it, it.chunks()).motions)
+elif mode == "stream":
+    for c in iter_chunks(path):
+        n += len(c)
+elif mode == "canon":
+    from orthoglide_cam.canon_text import format_canon
+    prog = interpret(path)
+    with open(os.devnull, "w") as f:
+        for line in format_canon(prog):
+            f.write(line)
+            f.write("\n")
+    n = len(prog.motions)
+rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(n, rss_mb, time.perf_counter() - t1, t1 - t0)
+"""
+
+
+def wall(cmd, repeats, cwd=None):
+    best = None
+    out = None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        p = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
+        dt = time.perf_counter() - t
+        if p.returncode != 0 and "rs274" not in cmd[0]:
+            raise RuntimeError(p.stderr[-2000:])
+        out = p.stdout
+        best = dt if best is None else min(best, dt)
+    return best, out
+
+
+def ours(mode, path, repeats):
+    dt, out = wall([sys.executable, "-c", CHILD, mode, str(path)], repeats, cwd=ROOT)
+    n, rss, inner, imports = out.split()
+    return dt, int(n), float(rss), float(inner), float(imports)
+
+
+def count_lines(path):
+    with open(path, "rb") as f:
+        return sum(1 for _ in f)
+
+
+def bench_file(path: Path, repeats: int, slow: bool):
+    n_lines = count_lines(path)
+    print(f"\n{path.name}: {n_lines:,} lines")
+    rs = shutil.which("rs274")
+    t_rs = None
+    if rs:
+        with tempfile.TemporaryDirectory() as d:
+            # rs274 wants M2 and no '%' lines: give it the same program in the shape it takes
+            text = path.read_text().splitlines()
+            body = [ln for ln in text if ln.strip() != "%"]
+            if not any(ln.strip().upper() in ("M2", "M30", "M02") for ln in body[-5:]):
+                body.append("M2")
+            q = Path(d) / path.name
+            q.write_text("\n".join(body) + "\n")
+            t_rs, _ = wall(["sh", "-c", f"{rs} -g {q} > /dev/null"], repeats)
+        print(f"  rs274 -g                     {t_rs:7.3f} s  {n_lines / t_rs / 1e3:7.0f} k lines/s")
+    else:
+        print("  rs274 not installed: no side-by-side figure")
+    rows = [("interpret (parse + motions)", "interpret"), ("interpret + format_canon", "canon")]
+    if slow:
+        rows.append(("full interpreter only", "slow"))
+    for label, mode in rows:
+        dt, n, rss, inner, imports = ours(mode, path, repeats)
+        ratio = f"  {dt / t_rs:5.2f}x rs274 wall, {inner / t_rs:5.2f}x without imports" \
+            if t_rs else ""
+        print(f"  {label:28s} {dt:7.3f} s  {n_lines / dt / 1e3:7.0f} k lines/s  "
+              f"(after imports {inner:.3f} s = {n_lines / inner / 1e3:.0f} k lines/s; imports "
+              f"{imports:.2f} s; peak RSS {rss:.0f} MB){ratio}")
+    return n_lines
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--lines", type=int, default=500_000)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    print(f"python {sys.version.split()[0]}, {os.cpu_count()} cpus; wall times include "
+          "process start and imports")
+    if CORPUS_FILE.exists():
+        bench_file(CORPUS_FILE.resolve(), args.repeats, slow=True)
+    with tempfile.TemporaryDirectory() as d:
+        big = Path(d) / f"cam_{args.lines // 1000}k.ngc"
+        write_cam_program(big, args.lines)
+        bench_file(big, args.repeats, slow=False)
+        # memory must not grow with program length: stream a fifth and the whole
+        small = Path(d) / "cam_small.ngc"
+        write_cam_program(small, args.lines // 5)
+        _, n_s, rss_s, _, _ = ours("stream", small, 1)
+        _, n_b, rss_b, _, _ = ours("stream", big, 1)
+        _, n_i, rss_i, _, _ = ours("interpret", big, 1)
+        print(f"\npeak RSS, streaming iter_chunks: {rss_s:.0f} MB for {n_s:,} motions, "
+              f"{rss_b:.0f} MB for {n_b:,} motions")
+        print(f"peak RSS, interpret() holding all {n_i:,} motions "
+              f"({n_i * 153 / 2**20:.0f} MB of MOTION_DTYPE arrays): {rss_i:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
