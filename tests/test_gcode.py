@@ -1,0 +1,311 @@
+"""The RS274/NGC interpreter, feature by feature, with values worked out by hand."""
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from orthoglide_cam import canon
+from orthoglide_cam.errors import GCodeError
+from orthoglide_cam.gcode import Interpreter, interpret, iter_chunks
+from orthoglide_cam.gcode.interpreter import program_from_chunks
+
+
+def run(tmp_path, text, name="p.ngc", **kw):
+    p = tmp_path / name
+    p.write_text(text)
+    return interpret(p, **kw)
+
+
+def moves(prog):
+    return prog.moves
+
+
+def test_lexing_case_spaces_comments_line_numbers(tmp_path):
+    prog = run(tmp_path, "g21 (metric) ; trailing comment\n"
+                         "N10 G 0 1 X 1. 5 y-2 f 6 0 0\n"
+                         "n20.5 G0 Z3\n"
+                         "/G0 X99\n"
+                         "M2\n")
+    m = moves(prog)
+    assert len(m) == 2
+    assert m[0]["kind"] == canon.FEED and np.allclose(m[0]["end"], [1.5, -2, 0])
+    assert m[0]["feed_mm_s"] == pytest.approx(10.0)
+    assert m[0]["line"] == 2 and m[1]["line"] == 3
+    assert np.allclose(m[1]["end"], [1.5, -2, 3])
+    assert prog.warnings == []
+
+
+def test_messages_keep_text_and_substitute_parameters(tmp_path):
+    prog = run(tmp_path, "#1=2.5\n#<depth>=-3\n(MSG, Change to the 6 mm cutter)\n"
+                         "(DEBUG, depth #<depth> pass #1)\n(print,x=#1)\nM2\n")
+    got = [(m.kind, m.line, m.text.strip()) for m in prog.messages]
+    assert got == [("MSG", 3, "Change to the 6 mm cutter"),
+                   ("DEBUG", 4, "depth -3.000000 pass 2.500000"),
+                   ("PRINT", 5, "x=2.500000")]
+
+
+def test_percent_file_and_missing_end_are_warnings(tmp_path):
+    prog = run(tmp_path, "%\nG21\nG0 X1\n%\nG0 X999\n")
+    assert len(moves(prog)) == 1
+    assert any("'%'" in w.text for w in prog.warnings)
+    prog = run(tmp_path, "G21\nG0 X1\n", name="noend.ngc")
+    assert len(moves(prog)) == 1
+    assert any("no percent sign or program end" in w.text for w in prog.warnings)
+    assert prog.motions["kind"][-1] == canon.RAPID   # no END event invented
+
+
+def test_arcs_centre_radius_turns_and_planes(tmp_path):
+    prog = run(tmp_path, "G21 G17 F60\nG0 X10 Y0 Z0\n"
+                         "G3 X0 Y10 I-10 J0\n"          # quarter CCW about the origin
+                         "G2 X10 Y0 R10\n"              # short CW arc back, centre at origin
+                         "G2 X0 Y10 R-10\n"             # long CW arc (270 degrees)
+                         "G3 X0 Y10 I0 J-5 P3 Z-2\n"    # helix, three full turns, centre (0,5)
+                         "G18 G2 X10 Z-2 I5 K0\n"       # XZ plane
+                         "G19 G3 Y0 Z-2 R5\n"           # YZ plane, radius format
+                         "M2\n")
+    m = moves(prog)
+    a = m[m["kind"] == canon.ARC]
+    assert np.allclose(a[0]["center"][:2], [0, 0]) and a[0]["turns"] == 1 and a[0]["plane"] == 17
+    assert np.allclose(a[1]["center"][:2], [0, 0]) and a[1]["turns"] == -1
+    # from (10,0) to (0,10) clockwise about the origin is the 270 degree (long, R < 0) arc
+    assert np.allclose(a[2]["center"][:2], [0, 0])
+    assert a[3]["turns"] == 3 and np.allclose(a[3]["center"][:2], [0, 5])
+    assert np.allclose(a[3]["end"], [0, 10, -2])
+    assert a[4]["plane"] == 18 and a[4]["turns"] == -1
+    assert np.allclose(a[4]["center"][[0, 2]], [5, -2])
+    assert a[5]["plane"] == 19 and a[5]["turns"] == 1
+    for arc in a:
+        r_start = np.linalg.norm(np.delete(arc["start"] - arc["center"],
+                                           canon.PLANE_AXES[int(arc["plane"])][2]))
+        r_end = np.linalg.norm(np.delete(arc["end"] - arc["center"],
+                                         canon.PLANE_AXES[int(arc["plane"])][2]))
+        assert r_start == pytest.approx(r_end, abs=1e-9)
+    assert np.all(a["feed_mm_s"] == 1.0)
+
+
+def test_absolute_arc_centres_g90_1(tmp_path):
+    prog = run(tmp_path, "G21 F60 G90.1\nG0 X10 Y10\nG2 X20 Y10 I15 J10\nM2\n")
+    arc = moves(prog)[-1]
+    assert np.allclose(arc["center"][:2], [15, 10])
+
+
+def test_radius_tolerance_rule_accepts_small_error(tmp_path):
+    # metric threshold 2*0.01*sqrt(2) = 0.0283 mm absolute (radius 10: 0.28% relative)
+    prog = run(tmp_path, "G21 F60\nG2 X20.02 Y0 I10 J0\nM2\n")
+    assert len(moves(prog)) == 1
+    with pytest.raises(GCodeError, match="Radius to end of arc differs"):
+        run(tmp_path, "G21 F60\nG2 X20.04 Y0 I10 J0\nM2\n", name="b.ngc")
+
+
+def test_units_incremental_inverse_time_feed_per_rev(tmp_path):
+    prog = run(tmp_path, "G20\nF10\nG1 X1 Y2\nG91 G1 X1\nG21 G1 X10\n"
+                         "G93 G1 X1 F2\nG94 G1 Y1 F120\n"
+                         "M3 S1000 G95 G1 X1 F0.1\nM2\n")
+    m = moves(prog)
+    assert np.allclose(m[0]["end"], [25.4, 50.8, 0])
+    assert m[0]["feed_mm_s"] == pytest.approx(10 * 25.4 / 60)
+    assert np.allclose(m[1]["end"], [50.8, 50.8, 0])
+    assert np.allclose(m[2]["end"], [60.8, 50.8, 0])
+    assert m[2]["feed_mm_s"] == pytest.approx(10 * 25.4 / 60)  # F keeps its size over G21
+    assert np.isnan(m[3]["feed_mm_s"]) and m[3]["duration_s"] == pytest.approx(30.0)
+    assert m[4]["feed_mm_s"] == pytest.approx(2.0)
+    assert m[5]["feed_mm_s"] == pytest.approx(0.1 * 1000 / 60)
+    assert m[5]["spindle_rpm"] == 1000
+
+
+def test_work_offsets_g10_g92_g52_g53_g28(tmp_path):
+    prog = run(tmp_path, "G21\nG10 L2 P2 X100 Y50 Z-20\nG55 G0 X1 Y2 Z3\n"
+                         "G92 X0 Y0 Z0\nG0 X1\n"        # G92 makes here (101,52,-17) zero
+                         "G92.1\nG52 X5\nG0 X0 Y0 Z0\n"  # G52 local offset of 5 in X
+                         "G52 X0\nG53 G0 X7 Y8 Z9\n"    # machine coordinates
+                         "G28.1\nG0 X0 Y0 Z0\nG28\n"    # back to the stored (7,8,9)
+                         "G54 G10 L20 P1 X10\nG0 X10\n"  # here is X10 in G54 now
+                         "M2\n")
+    e = moves(prog)["end"]
+    assert np.allclose(e[0], [101, 52, -17])
+    assert np.allclose(e[1], [102, 52, -17])
+    assert np.allclose(e[2], [105, 50, -20])
+    assert np.allclose(e[3], [7, 8, 9])
+    assert np.allclose(e[4], [100, 50, -20])
+    assert np.allclose(e[5], [7, 8, 9])
+    assert np.allclose(e[6], [7, 8, 9])
+
+
+def test_rotated_coordinate_system(tmp_path):
+    prog = run(tmp_path, "G21\nG10 L2 P1 X10 Y0 R90\nG0 X1 Y0\nM2\n")
+    assert np.allclose(moves(prog)["end"][0], [10, 1, 0])
+
+
+def test_tool_length_offset_from_table_and_tool_events(tmp_path):
+    tools = {3: SimpleNamespace(z_offset_mm=42.0, diameter_mm=6.0)}
+    prog = run(tmp_path, "G21\nT3 M6\nG43 H3\nG0 X0 Y0 Z1\nG43.1 Z5\nG0 Z1\nG49\nG0 Z1\n"
+                         "M3 S8000\nG4 P1.5\nM0\nM5\nM30\n", tool_table=tools)
+    mot = prog.motions
+    m = moves(prog)
+    assert np.allclose(m["end"][:, 2], [43, 6, 1])
+    assert m["tool"][0] == 3 and m["tool_offset"][0][2] == 42.0
+    kinds = [canon.KIND_NAMES[int(k)] for k in mot["kind"]]
+    assert kinds == ["tool_change", "rapid", "rapid", "rapid", "spindle", "dwell", "pause",
+                     "spindle", "end"]
+    assert mot[mot["kind"] == canon.DWELL]["duration_s"][0] == 1.5
+    assert list(mot[mot["kind"] == canon.SPINDLE]["spindle_rpm"]) == [8000, 0]
+
+
+def test_path_control_modes(tmp_path):
+    prog = run(tmp_path, "G21\nG0 X1\nG64 P0.05 Q0.01\nG0 X2\nG61\nG0 X3\nG61.1\nG0 X4\n"
+                         "G20 G64 P0.001\nG0 X1\nM2\n")
+    m = moves(prog)
+    assert m["path_mode"].tolist() == [canon.BLEND, canon.BLEND, canon.EXACT_PATH,
+                                       canon.EXACT_STOP, canon.BLEND]
+    assert np.isnan(m["blend_tol_mm"][0])
+    assert m["blend_tol_mm"][1] == pytest.approx(0.05) and m["naive_tol_mm"][1] == 0.01
+    assert m["blend_tol_mm"][4] == pytest.approx(0.0254)
+
+
+def test_canned_cycles_expand(tmp_path):
+    prog = run(tmp_path, "G21 G17 G90 F120\nG0 X0 Y0 Z10\n"
+                         "G98 G81 X5 Y5 Z-3 R2\n"            # rapid XY, down to R, feed, up
+                         "G99 G83 X10 Y0 Z-5 R1 Q2\n"         # pecks at -1, -3, then -5
+                         "G80\nG0 Z10\n"
+                         "G91 G82 X5 Y0 Z-4 R-8 P0.5 L2\n"    # incremental, two holes
+                         "M2\n")
+    m = prog.motions
+    g81 = m[m["line"] == 3]
+    kinds = "".join("RFA dPETS"[int(k)] for k in g81["kind"])
+    z = [round(float(v), 6) for v in g81["end"][:, 2]]
+    # G81: XY at 10, to R 2, feed -3, back to 10 (G98)
+    assert kinds[:4] == "RRFR" and z[:4] == [10, 2, -3, 10]
+    assert np.allclose(g81["end"][0][:2], [5, 5])
+    # G83 (G99: retract to R=1): XY at 10, down to R, then pecks with rapid retracts
+    g83 = m[(m["line"] == 4)]
+    assert [round(float(v), 6) for v in g83["end"][:, 2]] == \
+        [10, 1, -1, 1, -0.746, -3, 1, -2.746, -5, 1]
+    assert "".join("RFA"[int(k)] for k in g83["kind"]) == "RRFRRFRRFR"
+    # G91 G82: R = 10-8 = 2, Z = R-4 = -2; holes at X 15 and 20, dwell after each bottom
+    g82 = m[m["line"] == 7]
+    assert g82["kind"].tolist().count(canon.DWELL) == 2
+    ends = g82[np.isin(g82["kind"], canon.MOTION_KINDS)]["end"]
+    assert np.allclose(ends[:, 0], [15, 15, 15, 15, 20, 20, 20])
+    assert np.allclose(ends[:, 2], [10, 2, -2, 2, 2, -2, 2])
+    assert np.all(g82[g82["kind"] == canon.DWELL]["duration_s"] == 0.5)
+    assert np.all(prog.moves[prog.moves["line"] == 3]["path_mode"] == canon.EXACT_PATH)
+
+
+@pytest.mark.parametrize("expr,value", [
+    ("[2+3*4]", 14), ("[[2+3]*4]", 20), ("[2**3*2]", 16), ("[10-4-3]", 3), ("[12/3/2]", 2),
+    ("[-7 MOD 3]", 2), ("[7 MOD 3]", 1), ("[1 EQ 1]", 1), ("[1 NE 1]", 0), ("[2 GT 1 AND 0]", 0),
+    ("[1 OR 0]", 1), ("[1 XOR 1]", 0), ("[3 LT 2]", 0), ("[3 GE 3]", 1), ("[2 LE 1]", 0),
+    ("ATAN[1]/[1]", 45), ("SIN[30]", 0.5), ("COS[60]", 0.5), ("TAN[45]", 1), ("ASIN[1]", 90),
+    ("ACOS[0]", 90), ("SQRT[16]", 4), ("ABS[-3]", 3), ("FIX[-2.5]", -3), ("FUP[2.1]", 3),
+    ("ROUND[2.5]", 3), ("ROUND[-2.5]", -3), ("EXP[0]", 1), ("LN[1]", 0), ("EXISTS[#<nope>]", 0),
+    ("[1+2 EQ 3]", 1),
+])
+def test_expressions(tmp_path, expr, value):
+    prog = run(tmp_path, f"G21\nG0 X{expr}\nM2\n")
+    assert moves(prog)["end"][0][0] == pytest.approx(value)
+
+
+def test_parameters_take_effect_after_the_line(tmp_path):
+    prog = run(tmp_path, "G21\n#1=5\n#1=7 G0 X#1\n#<_g>=3\n#<loc>=[#<_g>*2] G0 Y#<_g>\n"
+                         "G0 Z#<loc>\nG0 X#5420\nM2\n")
+    e = moves(prog)["end"]
+    assert e[0][0] == 5          # the line's own assignment is not visible yet
+    assert e[1][1] == 3 and e[2][2] == 6
+    assert e[3][0] == 5          # #5420: current X
+
+
+def test_owords_control_flow_and_subroutines(tmp_path):
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    (lib / "square.ngc").write_text("o<square> sub\nG1 X#1 F60\nG1 Y#1\no<square> endsub [#1*2]\n")
+    prog = run(tmp_path, """G21
+o<twice> sub
+  o<twice> return [#1 * 2]
+o<twice> endsub
+o<twice> call [21]
+G0 X#<_value>
+#1 = 0
+o10 while [#1 LT 5]
+  #1 = [#1 + 1]
+  o11 if [#1 EQ 2]
+    o10 continue
+  o11 elseif [#1 EQ 4]
+    o10 break
+  o11 else
+    G0 Y#1
+  o11 endif
+o10 endwhile
+#2 = 0
+o12 do
+  #2 = [#2 + 1]
+o12 while [#2 LT 3]
+G0 Z#2
+o13 repeat [2]
+  G0 Z[#2 + 1]
+o13 endrepeat
+o<square> call [4]
+G0 X#<_value>
+M2
+""", search_path=[lib])
+    e = moves(prog)["end"]
+    assert e[0][0] == 42
+    assert [float(v[1]) for v in e[1:3]] == [1, 3]      # 2 skipped by continue, break at 4
+    assert e[3][2] == 3 and e[4][2] == 4 and e[5][2] == 4
+    assert np.allclose(e[6], [4, 3, 4]) and np.allclose(e[7], [4, 4, 4])
+    assert e[8][0] == 8
+    assert prog.motions[-2]["line"] == 27
+    assert prog.files[1].endswith("square.ngc") and moves(prog)["file"][6] == 1
+
+
+def test_sub_defined_after_main(tmp_path):
+    prog = run(tmp_path, "G21\no<later> call [3]\nM2\no<later> sub\nG0 X#1\no<later> endsub\n")
+    assert moves(prog)["end"][0][0] == 3
+
+
+def test_iter_chunks_streams_the_same_motions(tmp_path):
+    lines = ["G21 F600"] + [f"G1 X{i % 17} Y{i % 5}" + (" (c)" if i % 50 == 0 else "")
+                            for i in range(3000)] + ["M2"]
+    p = tmp_path / "long.ngc"
+    p.write_text("\n".join(lines) + "\n")
+    chunks = list(iter_chunks(p, chunk_size=500))
+    assert all(len(c) <= 500 for c in chunks) and len(chunks) >= 6
+    whole = interpret(p).motions
+    _same_records(np.concatenate(chunks), whole)
+    assert len(whole) == 3001
+
+
+def _same_records(a, b):
+    assert len(a) == len(b)
+    for name in a.dtype.names:
+        if a[name].dtype.kind == "f":
+            np.testing.assert_allclose(a[name], b[name], atol=1e-9, rtol=0, err_msg=name)
+        else:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def _both_paths(path, **kw):
+    out = []
+    for fast in (True, False):
+        it = Interpreter(path, fast_path=fast, **kw)
+        try:
+            out.append(program_from_chunks(it, it.chunks()).motions)
+        except GCodeError as e:
+            out.append(str(e))
+    return out
+
+
+def test_fast_path_equals_full_interpreter(tmp_path):
+    text = ("G21 G90 F300\nG0 X0 Y0 Z5\nG1 Z-1\nX10 Y0\nG2 X20 Y0 I5 J0\nG3 X10 Y0 R5\n"
+            "N100 g1 x 1.5 y 2\n\nG91\nX1 Y1\nY-1\nG90 G20\nG1 X1 Y0 F10\nG3 X0 Y1 I-1\n"
+            "G55\nG0 X1\nG10 L2 P2 R30\nG1 X2\nG0 Z1\nM2\n")
+    p = tmp_path / "mix.ngc"
+    p.write_text(text)
+    fast, full = _both_paths(p)
+    _same_records(fast, full)
+    # a bad arc in a run of plain lines: same error, same line, from both paths
+    p.write_text("G21 F300\nG1 X1\nG1 X2\nG2 X10 Y0 I1 J0\nG1 X3\nM2\n")
+    fast, full = _both_paths(p)
+    assert isinstance(fast, str) and fast == full and ":4: error: Radius to end" in fast
