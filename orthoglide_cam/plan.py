@@ -42,8 +42,10 @@ from .errors import OrthoglideError, UnreachableError
 logging.getLogger("toppra").setLevel(logging.ERROR)
 
 LINE_STEP_MM = 2.0        # gridpoint spacing on lines
-ARC_STEP_RAD = 0.05       # gridpoint spacing on arcs and blends (0.1 rad lets joint acceleration overshoot 0.6 % between gridpoints, 0.05 rad 0.15 %)
-JOIN_EPS_MM = 1e-4        # gridpoints this far either side of a join (closer: seidel LPs go singular)
+ARC_STEP_RAD = 0.1        # gridpoint spacing on arcs and blends (see the arc margins in plan())
+LINE_REFINE_PER_OCTAVE = 1.5  # extra gridpoints near a slow join per doubling of x the line allows
+ARC_END_POINTS = 3        # extra gridpoints in the end intervals of curvature-limited arcs
+ARC_ACCEL_MARGIN = 0.6    # acceleration limit at gridpoints on arcs: a / (1 + this delta^2) (measured overshoot without it: up to 0.5 delta^2)
 WINDOW_POINTS = 2000      # gridpoints kept per window on long stop-free stretches
 OVERLAP_FACTOR = 2.0      # overlap = this x a braking-distance bound
 
@@ -127,9 +129,10 @@ class OneSidedAccelerationConstraint(tcon.JointAccelerationConstraint):
     constrained by the geometry right of gridpoint i and left of gridpoint i+1 (see module doc).
     ``which="tip"`` constrains the tool's Cartesian acceleration per axis instead."""
 
-    def __init__(self, alim, which: str = "joint"):
+    def __init__(self, alim, which: str = "joint", margin=None):
         super().__init__(alim, discretization_scheme=tcon.DiscretizationType.Interpolation)
         self.which = which
+        self.margin = margin        # (N,) share of the limit allowed at the ends of each interval
 
     def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
         (aL, bL), (aR, bR) = path.sides(gridpoints, self.which)
@@ -143,6 +146,10 @@ class OneSidedAccelerationConstraint(tcon.JointAccelerationConstraint):
         b[:-1, d:] = bL[1:]
         a[-1, :d], b[-1, :d] = aL[-1], bL[-1]       # the last point has no interval after it
         a[-1, d:], b[-1, d:] = aL[-1], bL[-1]
+        if self.margin is not None:
+            scale = np.concatenate([1.0 / np.asarray(self.margin, float), [1.0]])[:, None]
+            a *= scale
+            b *= scale
         F1 = np.vstack([np.eye(d), -np.eye(d)])
         g1 = np.concatenate([self.alim[:, 1], -self.alim[:, 0]])
         F = np.zeros((4 * d, 2 * d))
@@ -273,31 +280,117 @@ class Plan:
 
 
 # ================================================================================ gridpoints
-def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1):
+def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
+    """Where lines need gridpoints beyond the uniform ones. With x = sdot^2 linear between
+    gridpoints, a coarse grid cannot follow a line speeding up from (or slowing down to) a slow
+    join: it cuts the corner of the x(s) profile. The slowest speed the join allows (static bound
+    from joint velocity, feed and the neighbouring blend's curvature) against the top speed of the
+    line gives how many extra points (J, 0 = none) go near that end, spaced quadratically over the
+    distance the speed change takes (uniform steps in speed). Returns (J_start, J_end, ell_start,
+    ell_end) per segment."""
+    K = tp.n_segments
+    k = np.arange(K)
+    L = tp.length
+    sj = tp.s0
+    Pl = tp.evaluate(sj[1:], k)                 # end of each segment (its own side)
+    Pr = tp.evaluate(sj[:-1], k)                # start of each segment
+    _, r1l, r2l = machine.joint_path(*Pl)
+    _, r1r, r2r = machine.joint_path(*Pr)
+    acc = np.asarray(machine.joint_acceleration_mm_s2, float)
+    v = np.asarray(machine.joint_velocity_mm_s, float)
+
+    def xstat(r1, r2, feed):
+        with np.errstate(divide="ignore"):
+            xv = np.min((v / np.maximum(np.abs(r1), 1e-300)) ** 2, axis=1)
+            xa = np.min(acc / np.maximum(np.abs(r2), 1e-300), axis=1)
+        return np.minimum(np.minimum(xv, xa), feed * feed)
+    x_end = xstat(r1l, r2l, tp.feed_mm_s)
+    x_start = xstat(r1r, r2r, tp.feed_mm_s)
+    a_est = float(acc.min()) * machine.design.psi_bounds[0]
+    # static bound at every join (both sides), 0 at stops; then what constant acceleration a_est
+    # allows from there along the path, forwards and backwards (cumulative minima): a cheap,
+    # conservative estimate of the speed profile at the joins
+    xs = np.zeros(K + 1)
+    xs[1:K] = np.where(tp.stop_after[:-1], 0.0, np.minimum(x_end[:-1], x_start[1:]))
+    S = tp.s0
+    fwd = 2 * a_est * S + np.minimum.accumulate(xs - 2 * a_est * S)
+    R = S[-1] - S
+    bwd = 2 * a_est * R + np.minimum.accumulate((xs - 2 * a_est * R)[::-1])[::-1]
+    X = np.minimum(fwd, bwd)
+    x_in, x_out = X[:-1], X[1:]
+    x_top = np.maximum(x_start, x_end)
+    out = []
+    for xj in (x_in, x_out):
+        x_peak = np.minimum(x_top, xj + a_est * L)      # what the line can reach from that end
+        q = x_peak / np.maximum(xj, 1e-9 * np.maximum(x_peak, 1e-300))
+        J = np.where(q < 1.1, 0, np.clip(np.ceil(LINE_REFINE_PER_OCTAVE * np.log2(np.maximum(q, 1.0))), 2, 16)).astype(np.int64)
+        ell = np.minimum(0.5 * L, (x_peak - xj) / (2 * a_est))
+        out.append((J, ell))
+    lines = tp.kind == tpmod.LINE
+    (J0, l0), (J1, l1) = out
+    J0, J1 = np.where(lines, J0, 0), np.where(lines, J1, 0)
+    # arcs whose speed the curvature limits: x(s) bends sharply after the curvature jump at their
+    # ends, so the first and last arc intervals get ARC_END_POINTS extra points each
+    with np.errstate(divide="ignore"):
+        xv = np.min((v / np.maximum(np.abs(r1r), 1e-300)) ** 2, axis=1)
+    curv_limited = (tp.kind == tpmod.ARC) & (np.minimum(x_start, x_end) < 0.99 * np.minimum(xv, tp.feed_mm_s ** 2))
+    n_arc = np.maximum(np.ceil(tp.sweep / arc_step_rad), 1)
+    h = L / n_arc
+    J0 = np.where(curv_limited, ARC_END_POINTS, J0)
+    J1 = np.where(curv_limited, ARC_END_POINTS, J1)
+    l0 = np.where(curv_limited, h * (ARC_END_POINTS / (ARC_END_POINTS + 1.0)) ** 2, l0)
+    l1 = np.where(curv_limited, h * (ARC_END_POINTS / (ARC_END_POINTS + 1.0)) ** 2, l1)
+    return J0, J1, l0, l1
+
+
+def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
+               machine=None):
     """Global gridpoints: s (G,), the segment left and right of each point, and the stretch ends.
 
     Every segment start is a gridpoint (a join: left = the segment before, right = this one);
     after a stop the end of the stopping segment is repeated as the stretch's last point, so
-    stretches never share a gridpoint."""
+    stretches never share a gridpoint. With ``machine``, lines get extra points near slow joins
+    (``_line_refinement``)."""
     K = tp.n_segments
     L = tp.length
     n = np.maximum(1, np.ceil(L / line_step_mm)).astype(np.int64)
     arcs = tp.kind == tpmod.ARC
     n[arcs] = np.maximum(n[arcs], np.ceil(tp.sweep[arcs] / arc_step_rad)).astype(np.int64)
-    n = n * int(density)
+    density = int(density)
+    n = n * density
+    seg = np.repeat(np.arange(K), n)
+    j = np.arange(len(seg)) - np.repeat(np.cumsum(n) - n, n)
+    sigma = L[seg] * (j / n[seg])
+    parts_seg, parts_sig = [seg], [sigma]
+    if machine is not None:
+        J0, J1, l0, l1 = _line_refinement(tp, machine, arc_step_rad)
+        for J, ell, from_end in ((J0 * density, l0, False), (J1 * density, l1, True)):
+            rs = np.repeat(np.arange(K), J)
+            jj = np.arange(len(rs)) - np.repeat(np.cumsum(J) - J, J) + 1
+            d = ell[rs] * (jj / J[rs]) ** 2
+            parts_seg.append(rs)
+            parts_sig.append(L[rs] - d if from_end else d)
     stop = tp.stop_after.copy()
     stop[-1] = True
-    cnt = n + stop                                   # a stopping segment also gets its end point
-    seg = np.repeat(np.arange(K), cnt)
-    first = np.cumsum(cnt) - cnt
-    j = np.arange(len(seg)) - np.repeat(first, cnt)
-    s = tp.s0[seg] + L[seg] * (j / n[seg])
-    end_pt = j == n[seg]                              # the repeated end of a stopping segment
+    ks = np.flatnonzero(stop)
+    parts_seg.append(ks)
+    parts_sig.append(L[ks])                           # the end of a stopping segment
+    seg = np.concatenate(parts_seg)
+    sigma = np.concatenate(parts_sig)
+    o = np.lexsort((sigma, seg))
+    seg, sigma = seg[o], sigma[o]
+    keep = np.ones(len(seg), bool)
+    keep[1:] = (seg[1:] != seg[:-1]) | (sigma[1:] - sigma[:-1] > 1e-9 * (1.0 + L[seg[1:]]))
+    seg, sigma = seg[keep], sigma[keep]
+    end_pt = sigma >= L[seg]
+    s = tp.s0[seg] + sigma
     s[end_pt] = tp.s0[seg[end_pt] + 1]
     seg_right = seg.copy()
     seg_left = seg.copy()
-    join = (j == 0) & (seg > 0)
-    join[first[1:][stop[:-1]]] = False               # a stretch's first point has no left side
+    first_of_seg = np.ones(len(seg), bool)
+    first_of_seg[1:] = seg[1:] != seg[:-1]
+    join = first_of_seg & (seg > 0)
+    join[join] = ~stop[seg[join] - 1]                 # after a stop a stretch starts: no left side
     seg_left[join] = seg[join] - 1
     return s, seg_left, seg_right, end_pt
 
@@ -313,10 +406,10 @@ def _x_upper(tp, machine, seg, dP, drho):
 
 
 # ================================================================================ planning
-def _solve(jp, grid_local, x_up, acc_limits, tip_acc, sd_start, sd_end):
-    cons = [PathSpeedConstraint(x_up), OneSidedAccelerationConstraint(acc_limits, "joint")]
+def _solve(jp, grid_local, x_up, acc_limits, tip_acc, sd_start, sd_end, margin=None):
+    cons = [PathSpeedConstraint(x_up), OneSidedAccelerationConstraint(acc_limits, "joint", margin)]
     if tip_acc is not None:
-        cons.append(OneSidedAccelerationConstraint(np.full(3, tip_acc), "tip"))
+        cons.append(OneSidedAccelerationConstraint(np.full(3, tip_acc), "tip", margin))
     algo = talgo.TOPPRA(cons, jp, gridpoints=grid_local, parametrizer="ParametrizeConstAccel",
                         solver_wrapper="seidel")
     for attempt in range(4):
@@ -342,7 +435,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
         f = int(tp.file[k])
         return dict(file=files[f] if f < len(files) else None, line=int(tp.line[k]))
 
-    s, seg_l, seg_r, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density)
+    s, seg_l, seg_r, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density, machine)
     G = len(s)
     PR = tp.evaluate(s, seg_r)
     ok = kin.in_ik_domain(PR[0], machine.leg_length_mm)
@@ -368,6 +461,15 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
     if len(capped):
         at = np.searchsorted(seg_r, capped + 1, side="left")     # the join gridpoint
         x_up[at] = np.minimum(x_up[at], tp.cap_after_mm_s[capped] ** 2)
+    # Between gridpoints on an arc the joint rates turn with the tangent: enforce the limits at the
+    # gridpoints with the margin the interval's turning angle needs (measured overshoot of the
+    # acceleration ~0.6 delta^2, of |rho'| 1/cos(delta/2)), so they hold between gridpoints too.
+    delta = np.where(tp.kind[seg_r[:-1]] == tpmod.ARC, tp.sweep[seg_r[:-1]] * np.diff(s)
+                     / np.maximum(tp.length[seg_r[:-1]], 1e-300), 0.0)
+    acc_margin = 1.0 / (1.0 + ARC_ACCEL_MARGIN * delta * delta)
+    vel_margin = np.cos(0.5 * np.minimum(delta, 1.0)) ** 2
+    x_up[:-1] *= vel_margin
+    x_up[1:] *= vel_margin
     acc = np.asarray(machine.joint_acceleration_mm_s2, float)
     tip_acc = machine.cartesian_acceleration_mm_s2
     amin = float(acc.min())
@@ -397,7 +499,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
             sides = {"joint_left": tuple(x[sl] for x in JL), "joint_right": tuple(x[sl] for x in JR),
                      "tip_left": tuple(x[sl] for x in PL), "tip_right": tuple(x[sl] for x in PR)}
             jp = JointPath(tp, machine, base, s[e], seg_r[i0], seg_l[e], grid=grid_local, sides=sides)
-            sd = _solve(jp, grid_local, x_up[sl], acc, tip_acc, sd0, 0.0)
+            sd = _solve(jp, grid_local, x_up[sl], acc, tip_acc, sd0, 0.0, acc_margin[i0:e])
             if sd is None:
                 raise OrthoglideError(
                     "no feasible timing found for this stretch (toppra failed); the path may pass "

@@ -341,13 +341,16 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     smooth = phi <= TANGENT_RAD
     blendable = both_lines & ~smooth & (phi < REVERSAL_RAD) & ~forced_stop
     kink = ~both_lines & ~smooth & (phi <= ARC_KINK_RAD) & ~forced_stop
-    stop = forced_stop | (~smooth & ~blendable & ~kink)
     # blend sizes: tangent distance d from the corner, at most half of either line
     half = np.tan(0.5 * phi)
     with np.errstate(divide="ignore", invalid="ignore"):
         R_tol = tol[:-1] / (1.0 / np.cos(0.5 * phi) - 1.0)
         d = np.where(blendable, np.minimum.reduce([R_tol * half, 0.5 * length[:-1], 0.5 * length[1:]]), 0.0)
         Rb = np.where(blendable, d / np.where(half > 0, half, 1.0), 0.0)
+    too_small = blendable & (Rb * phi < 1e-9)        # a tolerance too tight to blend: stop instead
+    blendable &= ~too_small
+    d = np.where(blendable, d, 0.0)
+    stop = forced_stop | (~smooth & ~blendable & ~kink)
     d_in = np.concatenate([[0.0], d])         # trimmed from each move's start
     d_out = np.concatenate([d, [0.0]])        # trimmed from each move's end
 

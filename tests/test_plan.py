@@ -1,0 +1,327 @@
+"""TOPP-RA retiming: limits hold on the exported stream, optimality, windows, timing of lines."""
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orthoglide_cam import canon, plan, setpoints, toolpath
+from orthoglide_cam.errors import OrthoglideError, UnreachableError
+from orthoglide_cam.machine import Machine
+
+M = Machine.default()
+ROOT = Path(__file__).resolve().parents[1]
+CORPUS = ROOT.parent / "shared" / "corpus" / "programs"
+RATE = 1000.0
+Q2 = M.to_program(M.cube_min)[0]          # the cube's worst corner, program frame
+Q1 = M.to_program(M.cube_max)[0]
+
+
+def moves(points, kind=canon.FEED, feed=50.0, **fields):
+    pts = np.asarray(points, float)
+    a = canon.empty(len(pts) - 1)
+    a["kind"] = kind
+    a["line"] = np.arange(1, len(a) + 1)
+    a["start"], a["end"] = pts[:-1], pts[1:]
+    a["feed_mm_s"] = np.nan if kind == canon.RAPID else feed
+    for k, v in fields.items():
+        a[k] = v
+    return a
+
+
+def arc(start, end, center, plane=17, turns=1, feed=20.0, line=1):
+    a = canon.empty(1)
+    a["kind"], a["line"] = canon.ARC, line
+    a["start"], a["end"], a["center"] = start, end, center
+    a["plane"], a["turns"], a["feed_mm_s"] = plane, turns, feed
+    return a
+
+
+def renumber(m):
+    m = np.concatenate(m) if isinstance(m, (list, tuple)) else m
+    m["line"] = np.arange(1, len(m) + 1)
+    return m
+
+
+# ------------------------------------------------------------------ adversarial programs
+def q2_tight_blends():
+    """Sharp zigzag corners (up to 170 deg turns) a few mm from Q2, feeds and rapids mixed."""
+    rng = np.random.default_rng(4)
+    pts = Q2 + 2.0 + rng.uniform(0, 6, (40, 3))
+    a = moves(pts, feed=150.0, blend_tol_mm=0.005)
+    a["kind"][::3] = canon.RAPID
+    a["feed_mm_s"][::3] = np.nan
+    return renumber(a)
+
+
+def tiny_arcs():
+    """Circles and part-arcs of radius 0.03-0.09 mm joined tangentially, at a high feed."""
+    parts = []
+    p = np.array([-20.0, -20.0, -20.0])
+    for k, r in enumerate([0.03, 0.05, 0.07, 0.09]):
+        c = p + [0, r, 0]
+        parts.append(arc(p, p, c, feed=80.0))                           # full circle
+        q = c + [r, 0, 0]
+        parts.append(arc(p, q, c, feed=80.0))                           # quarter, tangent exit +y
+        parts.append(moves([q, q + [0, 0.2, 0]], feed=80.0))
+        p = q + [0, 0.2, 0]
+        parts.append(moves([p, p + [0.3, 0, 0]], feed=80.0))           # a corner, then on
+        p = p + [0.3, 0, 0]
+    return renumber(parts)
+
+
+def zigzag():
+    """Back-and-forth raster with 0.1 mm steps and full reversals, near the cube's far side."""
+    pts = []
+    for i in range(12):
+        y = 60 + 0.1 * i
+        pts += [[-60, y, 60], [60, y, 60]] if i % 2 == 0 else [[60, y, 60], [-60, y, 60]]
+    a = moves(pts, feed=400.0)
+    # reversals in place too: out and straight back
+    b = moves([[60, 61.1, 60], [40, 61.1, 60], [60, 61.1, 60], [40, 61.1, 60]], feed=400.0)
+    return renumber([a, b])
+
+
+def diagonal_rapid():
+    return moves([Q2 + 1.0, Q1 - 1.0], kind=canon.RAPID)
+
+
+ADVERSARIAL = {"q2_tight_blends": q2_tight_blends, "tiny_arcs": tiny_arcs, "zigzag": zigzag}
+
+
+# ------------------------------------------------------------------ helpers
+def export(p, tmp_path, name="sp.npz"):
+    path = tmp_path / name
+    setpoints.write(p, path, fmt="npz", rate_hz=RATE)
+    return setpoints.read(path)
+
+
+def distance_to_programmed(points, motions, machine):
+    """Distance (mm) from machine-frame points to the programmed (unblended) path: lines exactly,
+    arcs by dense sampling of the exact tool path (0.2 um chords)."""
+    from scipy.spatial import cKDTree
+    tp0 = toolpath.build(motions, replace(machine, blend_tolerance_mm=1e-300))  # corners kept sharp
+    dense = tp0.sample_points(step_mm=0.01, arc_step_rad=0.002)
+    d, idx = cKDTree(dense).query(points, k=6)
+    # refine against the chords around the nearest samples (exact for lines)
+    best = d[:, 0].copy()
+    for c in range(idx.shape[1]):
+        for o in (-1, 0):
+            i0 = np.clip(idx[:, c] + o, 0, len(dense) - 2)
+            a, b = dense[i0], dense[i0 + 1]
+            ab = b - a
+            L2 = np.maximum((ab * ab).sum(1), 1e-300)
+            t = np.clip(((points - a) * ab).sum(1) / L2, 0, 1)
+            best = np.minimum(best, np.linalg.norm(points - (a + t[:, None] * ab), axis=1))
+    return best
+
+
+def check_stream(p, motions, tmp_path, tol_mm):
+    t, rho, line = export(p, tmp_path)
+    r = setpoints.finite_difference_ratios(rho, RATE, M)
+    assert r["peak_joint_velocity_ratio"] <= 1.005, r
+    assert r["peak_joint_acceleration_ratio"] <= 1.01, r
+    P = M.fk(rho)
+    dev = distance_to_programmed(P, motions, M)
+    assert dev.max() <= tol_mm + 1e-3, dev.max()
+    # tip speed from the positions, against the programmed feed of what is executed
+    speed = np.linalg.norm(np.diff(P, axis=0), axis=1) * RATE
+    st = p.state(0.5 * (t[1:] + t[:-1]))
+    tp = p.toolpath
+    feed = tp.feed_mm_s[p.interval_segment[np.clip(np.searchsorted(p.knot_t, st.t, "right") - 1, 0,
+                                                   len(p.interval_segment) - 1)]]
+    fm = np.isfinite(feed)
+    if fm.any():
+        assert np.max(speed[fm] / feed[fm]) <= 1.005
+    return r
+
+
+# ------------------------------------------------------------------ limits on the exported stream
+@pytest.mark.parametrize("name", sorted(ADVERSARIAL))
+def test_adversarial_paths_respect_limits(name, tmp_path):
+    m = ADVERSARIAL[name]()
+    p = plan.plan(m, M)
+    assert p.peak_joint_velocity_ratio <= 1 + 1e-6 and p.peak_joint_acceleration_ratio <= 1 + 1e-6
+    assert p.peak_feed_ratio <= 1 + 1e-6
+    tol = np.nanmax(np.where(np.isfinite(m["blend_tol_mm"]), m["blend_tol_mm"], M.blend_tolerance_mm))
+    check_stream(p, m, tmp_path, tol)
+
+
+def test_limits_bind_somewhere():
+    """The planner is time-optimal, so the limits must be reached, not only respected."""
+    p = plan.plan(q2_tight_blends(), M)
+    assert p.peak_joint_acceleration_ratio > 0.999
+    p = plan.plan(diagonal_rapid(), M)
+    assert p.peak_joint_velocity_ratio > 0.999
+
+
+def _corpus_subset(name, n):
+    from orthoglide_cam.canon_text import read_canon
+    f = CORPUS / f"{name}.canon"
+    if not f.exists():
+        pytest.skip(f"corpus program {f} not available")
+    prog = read_canon(f)
+    return prog, prog.motions[:n]
+
+
+@pytest.mark.parametrize("name", ["bear.nc", "flower_mold.nc"])
+def test_corpus_program_subset_respects_limits(name, tmp_path):
+    prog, mot = _corpus_subset(name, 1500)
+    p = plan.plan(mot, M, program=prog)
+    check_stream(p, mot, tmp_path, M.blend_tolerance_mm)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["bear.nc", "flower_mold.nc", "3dtest.ngc", "cds.ngc"])
+def test_corpus_program_full_respects_limits(name, tmp_path):
+    prog, mot = _corpus_subset(name, None)
+    try:
+        p = plan.plan(mot, M, program=prog)
+    except UnreachableError:
+        pytest.skip(f"{name} does not fit the prototype's cube")
+    r = setpoints.finite_difference_ratios(export(p, tmp_path)[1], RATE, M)
+    assert r["peak_joint_velocity_ratio"] <= 1.005 and r["peak_joint_acceleration_ratio"] <= 1.01
+
+
+# ------------------------------------------------------------------ optimality
+def forward_backward_reference(a_prog, b_prog, machine, n=40001):
+    """Time-optimal straight move by explicit forward/backward integration of the phase plane on
+    a fine grid (independent of toppra): x = sdot^2, x' = 2 u, u bounded by the joint limits."""
+    A, B = machine.to_machine(np.array([a_prog, b_prog]))
+    L = np.linalg.norm(B - A)
+    s = np.linspace(0, L, n)
+    d = (B - A) / L
+    _, r1, r2 = machine.joint_path(A + s[:, None] * d, np.tile(d, (n, 1)), np.zeros((n, 3)))
+    v, acc = machine.joint_velocity_mm_s, machine.joint_acceleration_mm_s2
+    xmax = np.min((v / np.abs(r1)) ** 2, axis=1)
+
+    def u_bounds(i, x):
+        lo = (-acc - r2[i] * x) / r1[i]
+        hi = (acc - r2[i] * x) / r1[i]
+        return np.max(np.minimum(lo, hi)), np.min(np.maximum(lo, hi))
+
+    h = s[1] - s[0]
+    x = np.empty(n)
+    x[0] = 0.0
+    for i in range(n - 1):                     # forward: accelerate as hard as allowed
+        x[i + 1] = min(xmax[i + 1], x[i] + 2 * h * u_bounds(i, x[i])[1])
+    x[-1] = 0.0
+    for i in range(n - 1, 0, -1):              # backward: brake as hard as allowed
+        x[i - 1] = min(x[i - 1], x[i] - 2 * h * u_bounds(i, x[i])[0])
+    sd = np.sqrt(np.maximum(x, 0))
+    return float(np.sum(2 * h / (sd[1:] + sd[:-1])))
+
+
+def test_straight_rapid_matches_forward_backward_reference():
+    m = diagonal_rapid()
+    p = plan.plan(m, M)
+    ref = forward_backward_reference(m["start"][0], m["end"][0], M)
+    assert abs(p.cycle_time_s / ref - 1) < 0.01, (p.cycle_time_s, ref)
+    # a short rapid in the corner (acceleration-limited throughout)
+    m2 = moves([Q2 + 2, Q2 + [12, 2, 5]], kind=canon.RAPID)
+    p2 = plan.plan(m2, M)
+    ref2 = forward_backward_reference(m2["start"][0], m2["end"][0], M)
+    assert abs(p2.cycle_time_s / ref2 - 1) < 0.01, (p2.cycle_time_s, ref2)
+
+
+@pytest.mark.parametrize("name", sorted(ADVERSARIAL))
+def test_cycle_time_within_one_percent_of_4x_denser_grid(name):
+    m = ADVERSARIAL[name]()
+    t1 = plan.plan(m, M).cycle_time_s
+    t4 = plan.plan(m, M, density=4).cycle_time_s
+    assert abs(t1 / t4 - 1) < 0.01, (t1, t4)
+
+
+def test_windows_match_one_solve_and_carry_speed():
+    m = zigzag()
+    whole = plan.plan(m, M, window_points=10 ** 9)
+    split = plan.plan(m, M, window_points=60)
+    assert len(whole.windows) < len(split.windows)
+    inner = [w for w in split.windows if not w.ends_in_stop]
+    assert inner and all(w.speed_end_mm_s > 0 for w in inner)
+    assert all(w.overlap_gridpoints > 0 for w in inner)
+    assert abs(split.cycle_time_s / whole.cycle_time_s - 1) < 1e-3
+    t = np.linspace(0, whole.cycle_time_s, 2000)
+    assert np.allclose(split.state(t).rho, whole.state(t).rho, atol=0.05)
+
+
+# ------------------------------------------------------------------ feeds, dwells, line times
+def test_feed_cruise_and_accel_overhead():
+    F = 40.0
+    p = plan.plan(moves([[0, 0, 0], [100, 0, 0]], feed=F), M)
+    assert abs(p.peak_feed_ratio - 1) < 1e-6
+    st = p.state(np.array([p.cycle_time_s / 2]))
+    assert abs(st.speed_mm_s[0] - F) < 1e-6
+    # 100 mm at 40 mm/s plus a little for speeding up and slowing down (joint accel ~ 1e4)
+    assert 2.5 < p.cycle_time_s < 2.5 + 2 * F / 2500
+
+
+def test_inverse_time_move_takes_its_duration():
+    m = moves([[0, 0, 0], [30, 0, 0]])
+    m["feed_mm_s"], m["duration_s"] = np.nan, 1.5
+    p = plan.plan(m, M)
+    assert 1.5 <= p.cycle_time_s < 1.5 + 0.05
+
+
+def test_dwell_time_and_line_start_times(tmp_path):
+    a = moves([[0, 0, 0], [20, 0, 0], [20, 20, 0]])
+    d = canon.empty(1)
+    d["kind"], d["line"], d["duration_s"] = canon.DWELL, 99, 0.75
+    m = np.concatenate([a[:1], d, a[1:]])
+    m["line"] = [10, 20, 30]
+    p = plan.plan(m, M)
+    no_dwell = plan.plan(np.concatenate([a[:1], a[1:]]), M, window_points=10 ** 9)
+    assert abs(p.cycle_time_s - no_dwell.cycle_time_s - 0.75) < 0.05   # plus a stop at the corner
+    ts = p.line_start_times_s
+    assert ts[10] == 0.0 and ts[10] < ts[20] < ts[30]
+    assert abs(ts[30] - ts[20] - 0.75) < 1e-9
+    # samples during the dwell say the dwell's line, and the machine does not move
+    t = np.linspace(ts[20] + 0.01, ts[30] - 0.01, 50)
+    st = p.state(t)
+    assert np.all(st.line == 20) and np.ptp(st.rho, axis=0).max() < 1e-12
+
+
+def test_stop_at_exact_path_corner():
+    m = moves([[0, 0, 0], [20, 0, 0], [20, 20, 0]], feed=100.0, path_mode=canon.EXACT_PATH)
+    p = plan.plan(m, M)
+    t_corner = p.line_start_times_s[2]
+    st = p.state(np.array([t_corner]))
+    assert st.speed_mm_s[0] < 1e-9
+
+
+def test_cartesian_acceleration_limit():
+    m2 = replace(M, cartesian_acceleration_mm_s2=1000.0)
+    m = moves([[0, 0, 0], [50, 0, 0], [50, 30, 10]], kind=canon.RAPID)
+    p = plan.plan(m, m2)
+    assert p.peak_tip_acceleration_ratio <= 1 + 1e-6
+    slow = p.cycle_time_s
+    assert slow > plan.plan(m, M).cycle_time_s * 1.5
+    t = np.arange(0, p.cycle_time_s, 1e-3)
+    P = p.state(t).position
+    a = np.diff(P, 2, axis=0) * 1e6
+    assert np.abs(a).max() <= 1000.0 * 1.01
+
+
+def test_state_derivatives_match_positions():
+    p = plan.plan(tiny_arcs(), M)
+    t = np.linspace(0.01, p.cycle_time_s - 0.01, 500)
+    h = 1e-6
+    st, sp, sm = p.state(t), p.state(t + h), p.state(t - h)
+    assert np.allclose(st.rho_dot, (sp.rho - sm.rho) / (2 * h), atol=1e-3 * M.joint_velocity_mm_s[0])
+    assert np.allclose(M.fk(st.rho), st.position, atol=1e-9)
+
+
+def test_unreachable_path_names_its_line():
+    m = moves([[0, 0, 0], [0, 0, 0], [400, 0, 0]])
+    m["line"] = [5, 7]
+    with pytest.raises(UnreachableError) as e:
+        plan.plan(m, M)
+    assert e.value.line == 7
+
+
+def test_progress_is_reported():
+    seen = []
+    plan.plan(zigzag(), M, progress=lambda done, total: seen.append((done, total)),
+              window_points=100)
+    assert len(seen) > 2 and seen[-1][0] == seen[-1][1]
