@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 import traceback
 from concurrent.futures import ProcessPoolExecutor
@@ -59,10 +60,16 @@ def main():
 @click.option("--psi", "psi", default="0.5,2", show_default=True, metavar="LO,HI",
               help="Velocity-factor bounds for --design.")
 @click.option("--json", "json_out", is_flag=True, help="Print the figures as JSON.")
+@click.option("--report", metavar="FILE.html",
+              help="Write the machine page: workspace (octree), sections, psi/kappa maps, derived figures. "
+                   "With --design, the new design beside --machine (or the prototype).")
+@click.option("--resolution", type=float, default=4.0, show_default=True, metavar="MM",
+              help="Octree cell size for --report.")
 @click.option("--debug", is_flag=True, help="Show tracebacks.")
-def machine_cmd(machine_opt, design_side, psi, json_out, debug):
+def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, debug):
     """Show the derived machine: L, the cube, joint ranges, limits and psi over the cube."""
     try:
+        base = load_machine(machine_opt)
         if design_side is not None:
             try:
                 lo, hi = (float(v) for v in psi.split(","))
@@ -70,7 +77,13 @@ def machine_cmd(machine_opt, design_side, psi, json_out, debug):
                 raise OrthoglideError(f"--psi must be LO,HI, got {psi!r}") from None
             m = Machine.from_design(design_side, (lo, hi))
         else:
-            m = load_machine(machine_opt)
+            m = base
+        if report:
+            if not (0.05 <= resolution <= 100):
+                raise OrthoglideError(f"--resolution must be in [0.05, 100] mm, got {resolution}")
+            from .machine_page import write_machine_report
+            write_machine_report(m, report, compare_with=base if design_side is not None else None,
+                                 resolution_mm=resolution)
     except OrthoglideError as e:
         _fail(e, debug)
     s = m.summary()
@@ -91,6 +104,8 @@ def machine_cmd(machine_opt, design_side, psi, json_out, debug):
                + ("  (assumed)" if s["limits_assumed"] else ""))
     click.echo(f"  psi over the cube   [{s['psi_over_cube'][0]:.4f}, {s['psi_over_cube'][1]:.4f}]")
     click.echo(f"  program origin      {f3(s['origin_mm'])} mm (machine frame)")
+    if report:
+        click.echo(f"  machine page        {report}")
 
 
 # ----------------------------------------------------------------------------------- main form
@@ -230,6 +245,9 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
     try:
         if rate is not None and not (0 < rate <= 1e6):
             raise OrthoglideError(f"--rate must be in (0, 1e6] Hz, got {rate}")
+        for c in warn_codes:
+            if not re.fullmatch(r"[GgMm]\d+(\.\d+)?", c):
+                raise OrthoglideError(f"--warn-code takes a G or M code such as M100 or G12, got {c!r}")
         machine = load_machine(machine_opt)
         job = dict(machine=machine, origin=_parse_origin(origin), stock=stock, tools=tuple(tools),
                    tool_table=tool_table, rate_hz=rate, fmt=fmt, out_dir=out_dir,

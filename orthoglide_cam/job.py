@@ -169,10 +169,15 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
         stock_obj = stocksim.stock_from_camotics(side)
     elif machine.stock_box_mm is not None:
         stock_obj = stocksim.Stock.from_box(machine.stock_box_mm, source="machine file")
-    else:
+    elif np.any(np.isin(moves["kind"], (canon.FEED, canon.ARC))):
         stock_obj = stocksim.parse_stock_option("auto", motions, tools)
+    else:
+        stock_obj = None
+        res.findings.append(Finding(INFO, "NO_STOCK", None,
+                                    "no cutting moves to infer a stock from: nothing to simulate"))
     res.stock = stock_obj
-    res.findings += stocksim.check_fit(stock_obj, machine)
+    if stock_obj is not None:
+        res.findings += stocksim.check_fit(stock_obj, machine)
     ws_findings = stocksim.check_workspace(motions, machine, files=prog.files) if len(moves) else []
     res.findings += ws_findings
     _stage(res, "checks", t0)
@@ -193,7 +198,7 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
         res.findings.append(Finding(INFO, "NOT_PLANNED", None,
                                     "not retimed and no setpoints written: the path leaves the machine's reach"))
 
-    if opts.simulate and len(moves):
+    if opts.simulate and stock_obj is not None and len(moves):
         t0 = time.perf_counter()
         res.sim = stocksim.simulate(motions, tools, stock_obj, machine, files=prog.files,
                                     progress=_bind(progress, "simulate"))

@@ -1,0 +1,223 @@
+"""The command a machinist runs: outputs, exit codes, errors without tracebacks."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from orthoglide_cam.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "samples"
+
+SMALL = """G21 G90 G17
+G0 Z5
+G0 X-10 Y-10
+G1 Z-1 F300
+G1 X10 F1200
+G2 X10 Y10 I0 J10
+G1 X-10
+G0 Z5
+M2
+"""
+
+
+def run(*args, cwd=None):
+    r = CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+    return r.exit_code, r.output
+
+
+@pytest.fixture
+def small(tmp_path):
+    p = tmp_path / "small.nc"
+    p.write_text(SMALL)
+    return p
+
+
+def test_machine_command_prints_the_derived_design():
+    code, out = run("machine")
+    assert code == 0 and "310.583" in out and "383.788" in out and "assumed" in out
+    code, out = run("machine", "--machine", "paper", "--json")
+    d = json.loads(out)
+    assert abs(d["leg_length_mm"] - 254.264) < 1e-3 and abs(d["psi_over_cube"][1] - 3.0) < 1e-9
+    code, out = run("machine", "--design", "150", "--psi", "0.5,2")
+    assert code == 0 and f"{150 / 200 * 310.583:.3f}"[:6] in out
+    code, out = run("machine", "--design", "150", "--psi", "2,0.5")
+    assert code == 2 and "psi bounds" in out
+
+
+def test_help_states_the_assumed_limits():
+    code, out = run("run", "--help")
+    assert code == 0 and "ASSUMPTIONS" in out and "--no-sim" in out
+
+
+def test_main_form_writes_setpoints_and_summary(small, tmp_path):
+    code, out = run(small, "--no-sim", "-o", tmp_path / "out", "--json", tmp_path / "r.json")
+    assert code == 0, out
+    assert "cycle time" in out and "findings: none" in out
+    csv = tmp_path / "out" / "small.nc.setpoints.csv"
+    lines = csv.read_text().splitlines()
+    assert lines[0] == "t,rho1,rho2,rho3,line"
+    data = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert np.allclose(np.diff(data[:, 0]), 1e-3)
+    rep = json.loads((tmp_path / "r.json").read_text())
+    for key in ("program", "ok", "findings", "machine", "motion", "workspace", "stock", "outputs", "timings_s"):
+        assert key in rep
+    for key in ("leg_length_mm", "cube_min_mm", "cube_max_mm", "joint_min_mm", "joint_max_mm",
+                "joint_velocity_mm_s", "joint_acceleration_mm_s2", "origin_mm", "rate_hz"):
+        assert key in rep["machine"]
+    for key in ("motions", "cycle_time_s", "path_length_mm", "peak_joint_velocity_ratio",
+                "peak_joint_acceleration_ratio", "peak_feed_ratio", "line_start_times_s"):
+        assert key in rep["motion"]
+    for key in ("inside", "min_margin_mm", "psi_min", "psi_max", "kappa_max"):
+        assert key in rep["workspace"]
+    for key in ("box_mm", "inside_cube", "removed_volume_mm3", "part_volume_mm3"):
+        assert key in rep["stock"]
+    assert rep["motion"]["cycle_time_s"] == pytest.approx(len(lines) - 2, abs=1.5) or \
+        rep["motion"]["cycle_time_s"] == pytest.approx((len(lines) - 2) / 1000, abs=2e-3)
+    assert rep["outputs"]["setpoints"].endswith("small.nc.setpoints.csv")
+
+
+@pytest.mark.parametrize("fmt", ["hal", "npz"])
+def test_formats(small, tmp_path, fmt):
+    code, out = run(small, "--no-sim", "--format", fmt, "-o", tmp_path, "--rate", "500")
+    assert code == 0, out
+    f = tmp_path / f"small.nc.setpoints.{fmt}"
+    if fmt == "hal":
+        text = f.read_text().splitlines()
+        assert text[0].startswith("#") and any("500" in ln for ln in text if ln.startswith("#"))
+        body = [ln for ln in text if not ln.startswith("#")]
+        assert len(body[0].split()) == 3
+    else:
+        z = np.load(f)
+        assert z["rho"].shape[1] == 3 and np.allclose(np.diff(z["t"]), 1 / 500)
+
+
+def test_check_writes_nothing(small, tmp_path):
+    code, out = run(small, "--check", "--no-sim", "-o", tmp_path / "o")
+    assert code == 0 and not (tmp_path / "o").exists()
+
+
+def test_canon_prints_linuxcnc_shape(small):
+    code, out = run(small, "--canon")
+    assert code == 0
+    motion_lines = [ln for ln in out.splitlines() if ln.split("(")[0] in
+                    ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED", "ARC_FEED")]
+    assert len(motion_lines) == 7
+    assert motion_lines[-2].startswith("STRAIGHT_FEED(-10.000000, 10.000000, -1.000000")
+    assert any(ln.startswith("ARC_FEED(10.000000, 10.000000, 10.000000, 0.000000, -1,") for ln in motion_lines)
+
+
+def test_origin_auto_says_where(tmp_path):
+    p = tmp_path / "off.nc"
+    p.write_text("G21 G90\nG0 X150 Y150 Z5\nG1 X160 F600\nM2\n")
+    code, out = run(p, "--no-sim", "--check")
+    assert code == 1 and "OUT_OF_WORKSPACE" in out
+    code, out = run(p, "--no-sim", "--check", "--origin", "auto")
+    assert code == 0 and "program zero placed at machine" in out
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["nope.nc"], "nope.nc: error: Unable to open file"),
+    (["{small}", "--origin", "1,2"], "--origin"),
+    (["{small}", "--rate", "0"], "--rate"),
+    (["{small}", "--machine", "missing.toml"], "missing.toml: error: cannot read machine file"),
+    (["{small}", "--stock", "1,2,3"], "--stock"),
+    (["{small}", "--tool", "1:spoon:3"], "error"),
+    (["{bad}"], "bad.nc:2: error:"),
+])
+def test_input_errors_exit_2_without_traceback(small, tmp_path, args, needle):
+    bad = tmp_path / "bad.nc"
+    bad.write_text("G21\nG1 X10 Y#<_undefined>\nM2\n")
+    args = [a.format(small=small, bad=bad) for a in args]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 2, r.output
+    assert needle in r.output
+    assert "Traceback" not in r.output
+
+
+def test_several_programs_in_parallel(tmp_path):
+    a, b = tmp_path / "a.nc", tmp_path / "b.nc"
+    a.write_text(SMALL)
+    b.write_text("G21 G90\nG0 X150 Y0 Z5\nM2\n")
+    r = subprocess.run([sys.executable, "-m", "orthoglide_cam", str(a), str(b), "--no-sim", "--check",
+                        "--json"], capture_output=True, text=True, timeout=300)
+    reps = json.loads(r.stdout)
+    assert r.returncode == 1
+    assert [x["ok"] for x in reps] == [True, False]
+
+
+def _wait_for(pred, timeout):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_interrupted_export_keeps_previous_output(tmp_path, sig):
+    prog = SAMPLES / "surface-finish.nc"
+    out = tmp_path / "out"
+    out.mkdir()
+    final = out / "surface-finish.nc.setpoints.csv"
+    final.write_text("t,rho1,rho2,rho3,line\nprevious good output\n")
+    before = final.read_bytes()
+    # 200 kHz: ~21 million samples, long enough to interrupt midway.
+    p = subprocess.Popen([sys.executable, "-m", "orthoglide_cam", str(prog), "--no-sim", "-o", str(out),
+                          "--rate", "200000", "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        def partial_growing():
+            parts = [f for f in out.iterdir() if f.name.endswith(".part")]
+            return parts and parts[0].stat().st_size > 1_000_000
+        assert _wait_for(partial_growing, 240), "export never started"
+        p.send_signal(sig)
+        p.wait(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert final.read_bytes() == before
+    leftovers = [f.name for f in out.iterdir() if f != final]
+    if sig == signal.SIGINT:
+        assert leftovers == [] and p.returncode != 0
+    else:   # a killed process cannot clean up; its temporary file never has the final name
+        assert all(n.endswith(".part") and n.startswith(".") for n in leftovers)
+
+
+OPTION_VALUES = {
+    "--origin": st.one_of(st.just("auto"), st.text(max_size=8),
+                          st.tuples(*[st.floats(-300, 300)] * 3).map(lambda v: ",".join(f"{x:g}" for x in v))),
+    "--rate": st.one_of(st.floats(-10, 1e5).map(lambda v: f"{v:g}"), st.text(max_size=4)),
+    "--format": st.sampled_from(["csv", "hal", "npz", "xml", ""]),
+    "--stock": st.one_of(st.just("auto"), st.text(max_size=10),
+                         st.tuples(*[st.floats(-120, 120)] * 6).map(lambda v: ",".join(f"{x:g}" for x in v))),
+    "--tool": st.one_of(st.text(max_size=10), st.builds(
+        lambda n, s, d: f"{n}:{s}:{d:g}", st.integers(-1, 5), st.sampled_from(["flat", "ball", "vee", "x"]),
+        st.floats(-1, 20))),
+    "--machine": st.sampled_from(["prototype", "paper", "nothere.toml"]),
+    "--warn-code": st.sampled_from(["M100", "G12", "x"]),
+}
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                  HealthCheck.too_slow])
+@given(st.dictionaries(st.sampled_from(sorted(OPTION_VALUES)), st.none(), max_size=4).flatmap(
+    lambda keys: st.fixed_dictionaries({k: OPTION_VALUES[k] for k in keys})))
+def test_random_cli_options(small, tmp_path, opts):
+    args = [str(small), "--no-sim", "--check"]
+    for k, v in opts.items():
+        args += [k, v]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code in (0, 1, 2), (args, r.output)
+    assert r.exception is None or isinstance(r.exception, SystemExit), (args, repr(r.exception))
+    assert "Traceback" not in r.output
