@@ -435,15 +435,18 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
         f = int(tp.file[k])
         return dict(file=files[f] if f < len(files) else None, line=int(tp.line[k]))
 
-    s, seg_l, seg_r, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density, machine)
-    G = len(s)
-    PR = tp.evaluate(s, seg_r)
-    ok = kin.in_ik_domain(PR[0], machine.leg_length_mm)
+    # reachable at all? (on the uniform grid, before anything evaluates the kinematics)
+    s, _, seg_r, _ = gridpoints(tp, line_step_mm, arc_step_rad, density)
+    Pu = tp.evaluate(s, seg_r)[0]
+    ok = kin.in_ik_domain(Pu, machine.leg_length_mm)
     if not np.all(ok):
         i = int(np.flatnonzero(~ok)[0])
         raise UnreachableError(
-            f"the tool path leaves the reachable domain at {np.array2string(PR[0][i], precision=3)} mm "
+            f"the tool path leaves the reachable domain at {np.array2string(Pu[i], precision=3)} mm "
             "(machine frame)", **where(int(seg_r[i])))
+    s, seg_l, seg_r, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density, machine)
+    G = len(s)
+    PR = tp.evaluate(s, seg_r)
     JR = machine.joint_path(*PR)
     two = np.flatnonzero(seg_l != seg_r)
     PL = tuple(a.copy() for a in PR)
@@ -613,7 +616,7 @@ def _line_times(p: Plan, arrival: np.ndarray):
     """First start time of every source line: moves where their first segment starts, events at
     the arrival at their stop plus the dwells before them there."""
     tp = p.toolpath
-    t = time_at_s(p, tp.mark_s + 1e-9)
+    t = time_at_s(p, tp.mark_s)
     by_file = {}
     for f, l, tt in zip(tp.mark_file.tolist(), tp.mark_line.tolist(), t.tolist()):
         key = (f, l)

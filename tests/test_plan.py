@@ -127,10 +127,13 @@ def check_stream(p, motions, tmp_path, tol_mm):
     assert dev.max() <= tol_mm + 1e-3, dev.max()
     # tip speed from the positions, against the programmed feed of what is executed
     speed = np.linalg.norm(np.diff(P, axis=0), axis=1) * RATE
-    st = p.state(0.5 * (t[1:] + t[:-1]))
     tp = p.toolpath
-    feed = tp.feed_mm_s[p.interval_segment[np.clip(np.searchsorted(p.knot_t, st.t, "right") - 1, 0,
-                                                   len(p.interval_segment) - 1)]]
+
+    def feed_at(tt):
+        i = np.clip(np.searchsorted(p.knot_t, tt, "right") - 1, 0, len(p.interval_segment) - 1)
+        return tp.feed_mm_s[p.interval_segment[i]]
+    # the programmed feed of everything executed between two samples (the highest of them)
+    feed = np.maximum.reduce([feed_at(t[:-1]), feed_at(t[1:]), feed_at(0.5 * (t[1:] + t[:-1]))])
     fm = np.isfinite(feed)
     if fm.any():
         assert np.max(speed[fm] / feed[fm]) <= 1.005
