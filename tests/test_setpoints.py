@@ -1,0 +1,167 @@
+"""Setpoint streams: exact sampling, the three formats, chunking, atomic output, the printer."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from orthoglide_cam import canon, plan, setpoints
+from orthoglide_cam.machine import Machine
+
+M = Machine.default()
+
+
+def moves(points, kind=canon.FEED, feed=60.0):
+    pts = np.asarray(points, float)
+    a = canon.empty(len(pts) - 1)
+    a["kind"] = kind
+    a["line"] = np.arange(1, len(a) + 1) * 10
+    a["start"], a["end"] = pts[:-1], pts[1:]
+    a["feed_mm_s"] = np.nan if kind == canon.RAPID else feed
+    return a
+
+
+@pytest.fixture(scope="module")
+def small_plan():
+    r = moves([[0, 0, 0], [40, 0, 0]], kind=canon.RAPID)
+    f = moves([[40, 0, 0], [40, 10, -5], [0, 10, -5], [0, 0, 0]])
+    m = np.concatenate([r, f])
+    m["line"] = [3, 4, 5, 6]
+    return plan.plan(m, M)
+
+
+def test_csv_header_exact_times_and_end(small_plan, tmp_path):
+    p = small_plan
+    path = tmp_path / "out.csv"
+    meta = setpoints.write(p, path, rate_hz=1000)
+    text = path.read_text()
+    lines = text.splitlines()
+    assert lines[0] == "t,rho1,rho2,rho3,line"
+    rows = [r.split(",") for r in lines[1:]]
+    assert len(rows) == meta["samples"] == setpoints.sample_count(p.cycle_time_s, 1000)
+    # every t printed exactly k/1000 (no float drift), from 0 to the first sample past the end
+    assert all(r[0] == f"{k / 1000:.3f}" for k, r in enumerate(rows))
+    t_last = float(rows[-1][0])
+    assert t_last >= p.cycle_time_s > t_last - 1e-3
+    a = np.array([[float(x) for x in r] for r in rows])
+    st = p.state(a[:, 0])
+    assert np.allclose(a[:, 1:4], st.rho, atol=5e-7)
+    assert set(a[:, 4].astype(int)) == {3, 4, 5, 6}
+    assert np.all(np.diff(a[:, 4]) >= 0)          # the lines run in order here
+    # the final sample holds the end position
+    assert np.allclose(a[-1, 1:4], M.ik(M.to_machine(np.zeros((1, 3))))[0], atol=5e-7)
+
+
+def test_extra_columns_are_the_derivatives(small_plan, tmp_path):
+    path = tmp_path / "x.csv"
+    setpoints.write(small_plan, path, extra_columns=True, rate_hz=2000)
+    head = path.read_text().splitlines()[0].split(",")
+    assert head[:5] == ["t", "rho1", "rho2", "rho3", "line"] and len(head) == 11
+    a = np.loadtxt(path, delimiter=",", skiprows=1)
+    v_num = np.gradient(a[:, 1:4], a[:, 0], axis=0)
+    inner = slice(5, -5)
+    assert np.allclose(a[inner, 5:8], v_num[inner], atol=0.02 * M.joint_velocity_mm_s[0])
+
+
+def test_hal_stream(small_plan, tmp_path):
+    path = tmp_path / "out.hal"
+    meta = setpoints.write(small_plan, path, fmt="hal", rate_hz=1000, program_name="part.ngc")
+    lines = path.read_text().splitlines()
+    header = [x for x in lines if x.startswith("#")]
+    body = [x for x in lines if not x.startswith("#")]
+    assert any("1000 Hz" in h for h in header) and any(M.name in h for h in header)
+    assert any("part.ngc" in h for h in header)
+    assert len(body) == meta["samples"]
+    assert all(len(x.split(" ")) == 3 for x in body)
+    _, rho_csv, _ = setpoints.read(_csv(small_plan, tmp_path))
+    assert np.allclose(np.loadtxt(path, comments="#"), rho_csv, atol=1e-9)
+
+
+def _csv(p, tmp_path):
+    path = tmp_path / "ref.csv"
+    setpoints.write(p, path)
+    return path
+
+
+def test_npz_stream_and_chunking(small_plan, tmp_path):
+    path = tmp_path / "out.npz"
+    meta = setpoints.write(small_plan, path, fmt="npz", rate_hz=1000, chunk_samples=97)
+    with np.load(path) as d:
+        assert set(d.files) == {"t", "rho", "line", "metadata"}
+        t, rho, line = d["t"], d["rho"], d["line"]
+        md = json.loads(str(d["metadata"]))
+    assert md["samples"] == len(t) == meta["samples"] and md["rate_hz"] == 1000
+    assert rho.shape == (len(t), 3) and np.all(np.diff(t) > 0)
+    assert np.allclose(np.diff(t), 1e-3, atol=1e-12) and t[0] == 0.0
+    st = small_plan.state(t)
+    assert np.allclose(rho, st.rho, atol=1e-12) and np.array_equal(line, st.line)
+    # chunk size does not change the text output
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    setpoints.write(small_plan, a, chunk_samples=101)
+    setpoints.write(small_plan, b, chunk_samples=1 << 20)
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_other_rates_are_exact(small_plan, tmp_path):
+    for rate, dec in ((4000, 5), (250, 3), (3000, 9)):
+        assert setpoints.time_decimals(rate) == dec
+    path = tmp_path / "r.csv"
+    setpoints.write(small_plan, path, rate_hz=4000)
+    t = [r.split(",")[0] for r in path.read_text().splitlines()[1:]]
+    assert t[:4] == ["0.00000", "0.00025", "0.00050", "0.00075"]
+    assert t[-1] == f"{(len(t) - 1) / 4000:.5f}"
+
+
+def test_failed_write_leaves_nothing_and_keeps_the_old_file(small_plan, tmp_path):
+    for fmt in setpoints.FORMATS:
+        path = tmp_path / f"keep.{fmt}"
+        path.write_bytes(b"previous good output")
+
+        def boom(done, total):
+            if done > 0:
+                raise KeyboardInterrupt
+
+        with pytest.raises(KeyboardInterrupt):
+            setpoints.write(small_plan, path, fmt=fmt, chunk_samples=50, progress=boom)
+        assert path.read_bytes() == b"previous good output"
+        assert [x.name for x in tmp_path.iterdir() if x.name.startswith(".")] == []
+        fresh = tmp_path / f"new.{fmt}"
+        with pytest.raises(KeyboardInterrupt):
+            setpoints.write(small_plan, fresh, fmt=fmt, chunk_samples=50, progress=boom)
+        assert not fresh.exists()
+
+
+def test_progress_reaches_total(small_plan, tmp_path):
+    seen = []
+    setpoints.write(small_plan, tmp_path / "p.csv", chunk_samples=100,
+                    progress=lambda d, n: seen.append((d, n)))
+    assert seen[-1][0] == seen[-1][1] and len(seen) > 3
+
+
+def test_bad_arguments(small_plan, tmp_path):
+    with pytest.raises(ValueError):
+        setpoints.write(small_plan, tmp_path / "x", fmt="xml")
+    with pytest.raises(ValueError):
+        setpoints.write(small_plan, tmp_path / "x", rate_hz=0)
+
+
+def test_fixed_point_printer_matches_python_formatting():
+    rng = np.random.default_rng(1)
+    v = np.concatenate([rng.uniform(-1000, 1000, 2000), [0.0, -0.0, 1e-9, -1e-9, 0.5e-6, 999.9999996,
+                                                         -5e-7, 123456.25]])
+    i = rng.integers(-10 ** 6, 10 ** 6, len(v))
+    out = setpoints.format_rows([v, v, i], [6, 2, 0]).decode().splitlines()
+    for k, row in enumerate(out):
+        a, b, c = row.split(",")
+        assert float(a) == pytest.approx(float(f"{v[k]:.6f}"), abs=1.1e-6)
+        assert a == f"{v[k]:.6f}".replace("-0.000000", "0.000000")
+        assert b == f"{v[k]:.2f}".replace("-0.00", "0.00")
+        assert c == str(i[k])
+
+
+def test_finite_difference_ratios():
+    t = np.arange(0, 1, 1e-3)
+    rho = np.c_[500 * t ** 2, 100 * t, np.zeros_like(t)]      # a = 1000, v <= 1000
+    r = setpoints.finite_difference_ratios(rho, 1000, M)
+    assert math.isclose(r["joint_acceleration_ratio"][0], 1000 / M.joint_acceleration_mm_s2[0], rel_tol=1e-6)
+    assert math.isclose(r["peak_joint_velocity_ratio"], 999 / M.joint_velocity_mm_s[0], rel_tol=1e-3)
