@@ -157,6 +157,7 @@ class Interpreter:
         self.frames: list[_Frame] = []
         self.subs: dict = {}               # name -> (path, (offset, lineno))
         self.main_blocks: dict = {}
+        self._labels: dict = {}
         self.out: list[tuple] = []          # records from the full path, in order
         self.out_arrays: list[np.ndarray] = []   # finished arrays (fast path batches)
         self.out_pending = 0
@@ -1159,7 +1160,7 @@ class Interpreter:
             rapid_to(clear_cc)
         elif code == 840:
             if not self.spindle_dir:
-                raise self.error("Spindle not turning in G84")
+                raise self.error("Spindle not turning in g84")
             direction = self.spindle_dir
             feed_to(cc)
             spindle(-direction)
@@ -1168,11 +1169,10 @@ class Interpreter:
         elif code == 850:
             feed_to(cc)
             feed_to(r)
-            if clear_cc != r:
-                rapid_to(clear_cc)
+            rapid_to(clear_cc)
         elif code == 860:
             if not self.spindle_dir:
-                raise self.error("Spindle not turning in G86")
+                raise self.error("Spindle not turning in g86")
             direction = self.spindle_dir
             feed_to(cc)
             self._event(canon.DWELL, duration=self.cycle_p)
@@ -1181,7 +1181,7 @@ class Interpreter:
             spindle(direction)
         elif code == 880:
             if not self.spindle_dir:
-                raise self.error("Spindle not turning in G88")
+                raise self.error("Spindle not turning in g88")
             direction = self.spindle_dir
             feed_to(cc)
             self._event(canon.DWELL, duration=self.cycle_p)
@@ -1230,6 +1230,8 @@ class Interpreter:
             self._call(key, args)
             return
         blocks = self._blocks()
+        if kw in ("if", "while", "do", "repeat"):
+            self._check_label_unique(key, kw, line)
         if kw == "if":
             if args[0] != 0.0:
                 blocks[("if", key)] = True          # a branch is being taken
@@ -1303,6 +1305,17 @@ class Interpreter:
             self._loop_back(loop, key, to_start=(loop[0] == "while"))
             return
         raise self.error(f"Unknown o-word keyword {kw}")
+
+    def _check_label_unique(self, key, kw, line):
+        """LinuxCNC: a label opens one block only, within a file and subroutine."""
+        scope = (self.source.path, self.frames[-1].name if self.frames else None, key)
+        seen = self._labels.setdefault(scope, (self.line_no, kw))
+        if seen[0] != self.line_no:
+            loop = self._blocks().get(("loop", key))
+            if kw == "while" and loop is not None and loop[0] == "do":
+                return    # the closing while of a do loop
+            raise self.error(f"duplicate O-word label: '{line.text.strip()}' - defined in "
+                             f"line {seen[0]}")
 
     def _loop_back(self, loop, key, to_start=False):
         loop[3] += 1

@@ -1,0 +1,195 @@
+"""Hypothesis strategies for random G-code: valid programs (which rs274 accepts too) and
+corrupted ones (valid programs with characters, words, bytes or lines damaged).
+
+``valid_programs()`` tracks the position as it writes, so every arc it makes is geometrically
+consistent (centre format within LinuxCNC's radius tolerance after rounding, radius format with
+the chord shorter than the diameter) and every canned cycle has R above the bottom.
+"""
+from __future__ import annotations
+
+import math
+
+from hypothesis import strategies as st
+
+PLANE_AXES = {17: ("X", "Y", "Z", "I", "J"), 18: ("Z", "X", "Y", "K", "I"),
+              19: ("Y", "Z", "X", "J", "K")}
+
+
+def _num(v: float) -> str:
+    s = f"{v:.4f}".rstrip("0").rstrip(".")
+    return "0" if s in ("-0", "") else s
+
+
+coord = st.integers(min_value=-400, max_value=400).map(lambda i: i / 8.0)   # exact in binary
+small = st.integers(min_value=1, max_value=80).map(lambda i: i / 8.0)
+
+
+@st.composite
+def valid_programs(draw, max_blocks: int = 25) -> str:
+    """A program LinuxCNC runs: moves, arcs (3 planes, IJK/R, helix, turns), cycles, offsets,
+    units, distance modes, expressions, parameters and a small O-word loop."""
+    lines = []
+    metric = draw(st.booleans())
+    lines.append("G21" if metric else "G20")
+    lines.append("G90 G17 G94 G80 G40 G49 G54")
+    feed = draw(st.sampled_from([60, 120, 300, 1000]))
+    lines.append(f"F{feed}")
+    pos = {"X": 0.0, "Y": 0.0, "Z": 0.0}
+    incremental = False
+    plane = 17
+    lines.append("G0 X0 Y0 Z0")
+    label = 100
+    n = draw(st.integers(min_value=1, max_value=max_blocks))
+    for _ in range(n):
+        kind = draw(st.sampled_from(["rapid", "feed", "feed", "arc_ijk", "arc_ijk", "arc_r",
+                                     "helix", "plane", "distance", "cycle", "offset", "g92",
+                                     "expr", "loop", "blend", "dwell"]))
+        if kind in ("rapid", "feed"):
+            axes = draw(st.lists(st.sampled_from("XYZ"), min_size=1, max_size=3, unique=True))
+            words = []
+            for a in axes:
+                v = draw(coord)
+                words.append(f"{a}{_num(v)}")
+                pos[a] = pos[a] + v if incremental else v
+            lines.append(("G0 " if kind == "rapid" else "G1 ") + " ".join(words))
+        elif kind in ("arc_ijk", "arc_r", "helix"):
+            a1, a2, an, i1, i2 = PLANE_AXES[plane]
+            r = draw(small)
+            phi0 = draw(st.integers(min_value=0, max_value=7)) * math.pi / 4
+            dphi = draw(st.integers(min_value=1, max_value=7)) * math.pi / 4
+            cw = draw(st.booleans())
+            # centre so that the current point is at angle phi0 on the circle
+            c1 = pos[a1] - r * math.cos(phi0)
+            c2 = pos[a2] - r * math.sin(phi0)
+            phi1 = phi0 - dphi if cw else phi0 + dphi
+            e1 = round(c1 + r * math.cos(phi1), 4)
+            e2 = round(c2 + r * math.sin(phi1), 4)
+            code = "G2" if cw else "G3"
+            words = []
+            if incremental:
+                words += [f"{a1}{_num(e1 - pos[a1])}", f"{a2}{_num(e2 - pos[a2])}"]
+            else:
+                words += [f"{a1}{_num(e1)}", f"{a2}{_num(e2)}"]
+            if kind == "helix":
+                dz = draw(small)
+                words.append(f"{an}{_num(dz if incremental else pos[an] + dz)}")
+                pos[an] += dz
+                turns = draw(st.integers(min_value=1, max_value=3))
+                if turns > 1:
+                    words.append(f"P{turns}")
+            if kind == "arc_r":
+                chord = math.hypot(e1 - pos[a1], e2 - pos[a2])
+                if chord < 1e-3:
+                    continue
+                rr = max(r, chord / 2 + 0.01)
+                long_arc = dphi > math.pi
+                words.append(f"R{_num(-rr if long_arc else rr)}")
+            else:
+                words += [f"{i1}{_num(round(c1 - pos[a1], 4))}",
+                          f"{i2}{_num(round(c2 - pos[a2], 4))}"]
+            pos[a1], pos[a2] = e1, e2
+            lines.append(code + " " + " ".join(words))
+        elif kind == "plane":
+            plane = draw(st.sampled_from([17, 18, 19]))
+            lines.append(f"G{plane}")
+        elif kind == "distance":
+            incremental = draw(st.booleans())
+            lines.append("G91" if incremental else "G90")
+        elif kind == "cycle":
+            if plane != 17:
+                lines.append("G17")
+                plane = 17
+            code = draw(st.sampled_from(["G81", "G82", "G83", "G73", "G85", "G89"]))
+            retract = draw(st.sampled_from(["G98", "G99"]))
+            x, y = draw(coord), draw(coord)
+            depth = draw(small)
+            rplane = draw(st.integers(min_value=0, max_value=16)) / 8.0
+            if incremental:
+                words = f"X{_num(x)} Y{_num(y)} R{_num(rplane)} Z{_num(-depth - rplane)}"
+            else:
+                words = f"X{_num(x)} Y{_num(y)} R{_num(pos['Z'] + rplane)} " \
+                        f"Z{_num(pos['Z'] - depth)}"
+            if code in ("G82", "G89"):
+                words += " P0.5"
+            if code in ("G83", "G73"):
+                words += f" Q{_num(draw(small))}"
+            repeats = draw(st.integers(min_value=1, max_value=3)) if incremental else 1
+            if repeats > 1:
+                words += f" L{repeats}"
+            lines.append(f"{retract} {code} {words}")
+            lines.append("G80")
+            # where the cycle leaves the tool depends on the retract mode: resynchronise
+            lines.append("G90 G0 X0 Y0 Z0" + ("\nG91" if incremental else ""))
+            pos = {"X": 0.0, "Y": 0.0, "Z": 0.0}
+        elif kind == "offset":
+            p = draw(st.integers(min_value=1, max_value=6))
+            ox, oy, oz = draw(coord), draw(coord), draw(coord)
+            lines.append(f"G10 L2 P{p} X{_num(ox)} Y{_num(oy)} Z{_num(oz)}")
+            lines.append(f"G{53 + p}" if p <= 6 else "G54")
+            lines.append("G90 G0 X0 Y0 Z0" + ("\nG91" if incremental else ""))
+            pos = {"X": 0.0, "Y": 0.0, "Z": 0.0}
+        elif kind == "g92":
+            lines.append(f"G92 X{_num(draw(coord))} Y{_num(draw(coord))}")
+            lines.append("G92.1")
+        elif kind == "expr":
+            a, b = draw(coord), draw(small)
+            lines.append(f"#1 = [{_num(a)} + {_num(b)} * 2]")
+            lines.append(f"#<depth> = [#1 / 2 - SQRT[{_num(b * b)}]]")
+            lines.append("G1 X#1 Y[#<depth> + 1]" if not incremental else "G90 G1 X#1 Y[#<depth> + 1]\nG91")
+            pos["X"] = a + b * 2
+            pos["Y"] = (a + b * 2) / 2 - b + 1
+        elif kind == "loop":
+            count = draw(st.integers(min_value=1, max_value=3))
+            step = draw(small)
+            label += 1   # LinuxCNC wants each block label used once in a file
+            lines.append("#2 = 0")
+            lines.append(f"o{label} while [#2 LT {count}]")
+            lines.append("  #2 = [#2 + 1]")
+            lines.append(f"  G91 G1 X{_num(step)}")
+            lines.append(f"o{label} endwhile")
+            lines.append("G91" if incremental else "G90")
+            pos["X"] += step * count
+        elif kind == "blend":
+            lines.append(draw(st.sampled_from(["G64 P0.01", "G64", "G61", "G64 P0.05 Q0.01"])))
+        elif kind == "dwell":
+            lines.append("G4 P0.25")
+    lines.append("M2")
+    return "\n".join(lines) + "\n"
+
+
+_ALPHABET = list("GMXYZIJKFRPQLNO#[]()<>=+-*/.;%@^ \t0123456789") + ["\n", "sub", "while",
+                                                                      "call", "endsub"]
+
+
+@st.composite
+def corrupted_programs(draw) -> bytes:
+    """A valid program damaged in a few places (bytes: it may not even be text any more)."""
+    text = draw(valid_programs(max_blocks=12))
+    data = bytearray(text.encode())
+    for _ in range(draw(st.integers(min_value=1, max_value=4))):
+        op = draw(st.sampled_from(["delete", "insert", "replace", "bytes", "duplicate_line",
+                                   "drop_line", "truncate", "swap"]))
+        if not data:
+            break
+        i = draw(st.integers(min_value=0, max_value=len(data) - 1))
+        if op == "delete":
+            del data[i:i + draw(st.integers(min_value=1, max_value=4))]
+        elif op == "insert":
+            data[i:i] = draw(st.sampled_from(_ALPHABET)).encode()
+        elif op == "replace":
+            data[i:i + 1] = draw(st.sampled_from(_ALPHABET)).encode()
+        elif op == "bytes":
+            data[i:i] = draw(st.binary(min_size=1, max_size=3))
+        elif op in ("duplicate_line", "drop_line"):
+            lines = bytes(data).split(b"\n")
+            k = draw(st.integers(min_value=0, max_value=len(lines) - 1))
+            if op == "duplicate_line":
+                lines.insert(k, lines[k])
+            else:
+                del lines[k]
+            data = bytearray(b"\n".join(lines))
+        elif op == "truncate":
+            del data[i:]
+        elif op == "swap" and i + 1 < len(data):
+            data[i], data[i + 1] = data[i + 1], data[i]
+    return bytes(data)

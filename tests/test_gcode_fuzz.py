@@ -1,0 +1,127 @@
+"""Property tests on random G-code (tests/gcode_strategies.py).
+
+* valid programs: we accept them, the fast path and the full interpreter agree record for
+  record, and (when rs274 is installed) our motions equal rs274's, motion by motion;
+* corrupted programs: the only outcomes are a Program or a GCodeError naming the file and a line
+  inside it; nothing else escapes.
+
+A bounded number of examples runs by default; ``-m nightly`` runs many more.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+
+from orthoglide_cam import canon
+from orthoglide_cam.errors import GCodeError
+from orthoglide_cam.gcode import Interpreter, interpret
+from orthoglide_cam.gcode.interpreter import program_from_chunks
+from orthoglide_cam.gcode.reference import compare_motions, rs274_path, run_rs274
+
+from gcode_strategies import corrupted_programs, valid_programs
+
+QUICK = settings(max_examples=40, deadline=None,
+                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+NIGHTLY = settings(max_examples=2000, deadline=None,
+                   suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+needs_rs274 = pytest.mark.skipif(rs274_path() is None, reason="rs274 (linuxcnc-uspace) absent")
+
+
+def _write(data, suffix=".ngc"):
+    fd, path = tempfile.mkstemp(suffix=suffix, prefix="fuzz_")
+    with os.fdopen(fd, "wb") as f:
+        f.write(data if isinstance(data, bytes) else data.encode())
+    return path
+
+
+def _run(path, fast=True):
+    it = Interpreter(path, fast_path=fast, max_loop_iterations=2000)
+    return program_from_chunks(it, it.chunks())
+
+
+def _check_valid(text):
+    path = _write(text)
+    try:
+        prog = _run(path)
+        full = _run(path, fast=False)
+        assert len(prog.motions) == len(full.motions)
+        for name in canon.MOTION_DTYPE.names:
+            a, b = prog.motions[name], full.motions[name]
+            if a.dtype.kind == "f":
+                np.testing.assert_allclose(a, b, atol=1e-9, rtol=0, err_msg=name)
+            else:
+                np.testing.assert_array_equal(a, b, err_msg=name)
+        assert prog.motions["kind"][-1] == canon.END
+        return path, prog
+    except BaseException:
+        os.unlink(path)
+        raise
+
+
+def _check_against_rs274(text):
+    path, prog = _check_valid(text)
+    try:
+        ref = run_rs274(path)
+        assert ref.ended, f"rs274 rejected a generated program: {ref.error}\n{text}"
+        problems = compare_motions(prog.motions, ref)
+        assert not problems, "\n".join(problems) + "\n" + text
+    finally:
+        os.unlink(path)
+
+
+def _check_corrupted(data):
+    path = _write(data)
+    try:
+        n_lines = data.count(b"\n") + 1
+        try:
+            prog = interpret(path, max_loop_iterations=2000)
+        except GCodeError as e:
+            assert e.file == path
+            assert e.line is None or 1 <= e.line <= n_lines, (e, n_lines)
+            assert e.message and "\n" not in e.message
+            return
+        assert isinstance(prog, canon.Program)
+        mv = prog.moves
+        assert np.all(np.isfinite(mv["end"]))
+        assert np.all((mv["line"] >= 1) & (mv["line"] <= n_lines))
+    finally:
+        os.unlink(path)
+
+
+@QUICK
+@given(valid_programs())
+def test_valid_programs_run_and_both_paths_agree(text):
+    path, _ = _check_valid(text)
+    os.unlink(path)
+
+
+@needs_rs274
+@QUICK
+@given(valid_programs())
+def test_valid_programs_match_rs274(text):
+    _check_against_rs274(text)
+
+
+@QUICK
+@given(corrupted_programs())
+def test_corrupted_programs_give_program_or_gcode_error(data):
+    _check_corrupted(data)
+
+
+@pytest.mark.nightly
+@needs_rs274
+@NIGHTLY
+@given(valid_programs(max_blocks=60))
+def test_valid_programs_match_rs274_nightly(text):
+    _check_against_rs274(text)
+
+
+@pytest.mark.nightly
+@NIGHTLY
+@given(corrupted_programs())
+def test_corrupted_programs_nightly(data):
+    _check_corrupted(data)
