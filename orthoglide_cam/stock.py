@@ -199,14 +199,14 @@ def tool_profile(tool: Tool, tol_mm: float = TOOL_TOLERANCE_MM, top_mm: float | 
         prof = [(0.0, 0.0), (R, cone_h)]
     else:
         raise OrthoglideError(f"T{tool.number}: unknown shape {tool.shape!r}")
-    prof = [(r, h) for r, h in prof if h < top - 1e-9]
-    if not prof:
-        prof = [(0.0, 0.0)]
-    # radius at the top (profile is linear between vertices); then the cylinder to the top
-    r_top = R if prof[-1][1] < top and prof[-1][0] >= R - 1e-12 else float(
-        np.interp(top, [h for _, h in prof] + [1e9], [r for r, _ in prof] + [R]))
-    prof.append((r_top, top))
-    return prof
+    h_end = prof[-1][1]                      # the profile reaches the full radius R here
+    if top >= h_end - 1e-12:
+        if top > h_end + 1e-12:
+            prof.append((R, top))           # the cylinder above the curved part
+        return prof
+    # flutes shorter than the curved part: cut the (linear between vertices) profile at the top
+    hs, rs = [h for _, h in prof], [r for r, _ in prof]
+    return [(r, h) for r, h in prof if h < top - 1e-12] + [(float(np.interp(top, hs, rs)), top)]
 
 
 def revolve_profile(profile, n: int) -> np.ndarray:
@@ -769,8 +769,11 @@ def _worker_main():
         except Exception as e:  # sent back to the parent, which raises it with context
             res = (False, f"{type(e).__name__}: {e}")
         data = pickle.dumps(res, protocol=pickle.HIGHEST_PROTOCOL)
-        out.write(len(data).to_bytes(8, "little") + data)
-        out.flush()
+        try:
+            out.write(len(data).to_bytes(8, "little") + data)
+            out.flush()
+        except BrokenPipeError:          # the parent went away (Ctrl-C): nothing to report to
+            return
 
 
 def _from_arrays(verts, tris):

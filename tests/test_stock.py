@@ -1,0 +1,367 @@
+"""Stock removal: tools, stock, exact volumes of analytic cases, the checks (each made to fire by a
+small program and silent on a clean one)."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orthoglide_cam import canon, stock
+from orthoglide_cam.errors import OrthoglideError
+from orthoglide_cam.machine import Machine, Tool
+
+CORPUS = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus" / "programs"
+
+
+def path_moves(points, kind=canon.FEED, rpm=10000.0, tool=1, first_line=1):
+    """Motions along a polyline of tool-tip points (program frame, mm)."""
+    p = np.asarray(points, float)
+    m = canon.empty(len(p) - 1)
+    m["kind"], m["start"], m["end"] = kind, p[:-1], p[1:]
+    m["spindle_rpm"], m["tool"] = rpm, tool
+    m["line"] = np.arange(len(m)) + first_line
+    m["feed_mm_s"] = np.where(kind == canon.RAPID, np.nan, 10.0)
+    return m
+
+
+def join(*parts):
+    m = np.concatenate(parts)
+    m["line"] = np.arange(len(m)) + 1
+    return m
+
+
+def helix(center, radius, z0, z1, turns, rpm=10000.0, tool=1):
+    """One ARC motion: a helix (or a circle when z0 == z1) starting and ending at +x of centre."""
+    m = canon.empty(1)
+    c = np.asarray(center, float)
+    m["kind"], m["plane"], m["turns"] = canon.ARC, 17, turns
+    m["start"] = [c[0] + radius, c[1], z0]
+    m["end"] = [c[0] + radius, c[1], z1]
+    m["center"] = [c[0], c[1], z0]
+    m["spindle_rpm"], m["tool"], m["feed_mm_s"] = rpm, tool, 10.0
+    return m
+
+
+BOX = [0.0, 0.0, -10.0, 60.0, 40.0, 0.0]
+FLAT6 = Tool(1, "flat", 6.0, flute_length_mm=20.0)
+FINE = dict(workers=1, tool_tolerance_mm=0.002, arc_tolerance_mm=0.001)
+
+
+def sim(m, tool=FLAT6, box=BOX, machine=None, **kw):
+    opts = dict(FINE)
+    opts.update(kw)
+    return stock.simulate(m, {tool.number: tool}, stock.Stock.from_box(box), machine or Machine.default(),
+                          **opts)
+
+
+def codes(findings):
+    return sorted({f.code for f in findings})
+
+
+# ------------------------------------------------------------------------------------- options
+def test_parse_tool_option_shapes_and_errors():
+    t = stock.parse_tool_option("3:flat:6")
+    assert (t.number, t.shape, t.diameter_mm) == (3, "flat", 6.0)
+    b = stock.parse_tool_option("2:bull:8:1.5")
+    assert b.shape == "bull" and b.corner_radius_mm == 1.5
+    v = stock.parse_tool_option("4:vee:3:60")
+    assert v.shape == "vee" and v.tip_angle_deg == 60.0
+    assert stock.parse_tool_option("1:ballnose:3.175").shape == "ball"
+    for bad in ("1:flat", "x:flat:6", "1:drill:6", "1:bull:6", "1:flat:-2", "1:bull:6:4"):
+        with pytest.raises(OrthoglideError):
+            stock.parse_tool_option(bad)
+
+
+def test_parse_stock_option_box_auto_and_errors():
+    s = stock.parse_stock_option("0,0,-10,60,40,0")
+    assert s.box_mm.tolist() == BOX and s.volume_mm3 == pytest.approx(60 * 40 * 10)
+    m = path_moves([[10, 20, 5], [10, 20, -2], [50, 20, -2], [50, 20, 5]])
+    auto = stock.parse_stock_option("auto", m, {1: FLAT6}, margin_mm=5.0)
+    # cutting moves span x 10..50, y 20, z -2..5 (the plunge and the retract are feeds too)
+    assert auto.box_mm.tolist() == pytest.approx([2, 12, -7, 58, 28, 5])
+    for bad in ("1,2,3", "0,0,0,-1,1,1", "a,b,c,d,e,f"):
+        with pytest.raises(OrthoglideError):
+            stock.parse_stock_option(bad)
+
+
+def test_stock_from_mesh_file(tmp_path):
+    import trimesh
+    box = trimesh.creation.box(extents=(20, 10, 5))
+    box.apply_translation((10, 5, -2.5))
+    p = tmp_path / "stock.stl"
+    box.export(str(p))
+    s = stock.parse_stock_option(str(p))
+    assert s.volume_mm3 == pytest.approx(1000.0)
+    assert s.box_mm.tolist() == pytest.approx([0, 0, -5, 20, 10, 0])
+
+
+@pytest.mark.skipif(not CORPUS.exists(), reason="shared corpus not present")
+def test_camotics_tools_and_stock():
+    bear = stock.tools_from_camotics(CORPUS / "bear.camotics.json")
+    assert bear[1].shape == "ball" and bear[1].diameter_mm == pytest.approx(3.175)
+    assert bear[1].flute_length_mm == pytest.approx(25.4)
+    wave = stock.tools_from_camotics(CORPUS / "wave.camotics.json")
+    assert wave[1].shape == "vee" and wave[1].tip_angle_deg == pytest.approx(45.0, abs=1e-4)
+    assert wave[2].shape == "flat" and wave[3].shape == "ball"
+    s = stock.stock_from_camotics(CORPUS / "bear.camotics.json")
+    assert s.box_mm.tolist() == [0, 0, -20, 80, 80, 0]
+
+
+# --------------------------------------------------------------------------------- tool solids
+@pytest.mark.parametrize("tool", [
+    Tool(1, "flat", 6.0, flute_length_mm=10.0),
+    Tool(1, "ball", 3.175, flute_length_mm=12.0),
+    Tool(1, "bull", 8.0, corner_radius_mm=1.5, flute_length_mm=10.0),
+    Tool(1, "vee", 4.0, tip_angle_deg=60.0, flute_length_mm=8.0),
+])
+def test_polygonal_tool_circumscribes_the_real_tool(tool):
+    from scipy.spatial import ConvexHull
+    import manifold3d as mf
+    tol = 0.05
+    solid = stock.tool_solid(tool, tol)
+    hull = ConvexHull(solid.cutter_points)
+    # dense points on the true surface of revolution: all inside every face plane of the hull
+    R = tool.diameter_mm / 2
+    h = np.linspace(0, tool.flute_length_mm, 400)
+    if tool.shape == "flat":
+        r = np.full_like(h, R)
+    elif tool.shape == "ball":
+        r = np.where(h < R, np.sqrt(np.maximum(R * R - (R - h) ** 2, 0)), R)
+    elif tool.shape == "bull":
+        rc = tool.corner_radius_mm
+        r = np.where(h < rc, R - rc + np.sqrt(np.maximum(rc * rc - (rc - h) ** 2, 0)), R)
+    else:
+        r = np.minimum(h * math.tan(math.radians(tool.tip_angle_deg / 2)), R)
+    th = np.linspace(0, 2 * np.pi, 721)
+    true = np.column_stack([np.outer(r, np.cos(th)).ravel(), np.outer(r, np.sin(th)).ravel(),
+                            np.repeat(h, len(th))])
+    outside = true @ hull.equations[:, :3].T + hull.equations[:, 3]
+    assert outside.max() <= 1e-9
+    # manifold's hull of a sweep (two positions) is that same convex solid
+    pts = np.vstack([solid.cutter_points, solid.cutter_points + [0.7, 0.2, -0.1]])
+    assert mf.Manifold.hull_points(pts).volume() == pytest.approx(ConvexHull(pts).volume, rel=1e-12)
+    # and not much bigger: every vertex within the stated tolerance of the true surface
+    rv = np.hypot(solid.cutter_points[:, 0], solid.cutter_points[:, 1])
+    if tool.shape == "ball":
+        excess = np.linalg.norm(solid.cutter_points - [0, 0, R], axis=1)[solid.cutter_points[:, 2] < R] - R
+        assert excess.max() <= tol + 1e-9
+    assert rv.max() <= R + tol + 1e-9
+
+
+# ---------------------------------------------------------------------------- analytic volumes
+def test_slot_volume_and_watertight():
+    R, depth, L = 3.0, 2.0, 40.0
+    r = sim(path_moves([[10, 20, 5], [10, 20, -depth], [10 + L, 20, -depth], [10 + L, 20, 5]]))
+    exact = (L * 2 * R + math.pi * R * R) * depth
+    assert r.removed_volume_mm3 == pytest.approx(exact, rel=2e-3)
+    assert r.removed_volume_mm3 >= exact * (1 - 1e-9)          # circumscribed: never less
+    assert r.part_volume_mm3 == pytest.approx(60 * 40 * 10 - r.removed_volume_mm3)
+    assert r.part.status().name == "NoError" and r.to_trimesh().is_watertight
+    assert r.part_bbox_mm.tolist() == pytest.approx(BOX)
+
+
+def test_pocket_volume():
+    # raster of centres over [15, 45] x [10, 30] at 4 mm stepover, then the contour: the removed
+    # region is that rectangle grown by the tool radius (rounded corners)
+    R, depth = 3.0, 3.0
+    x0, x1, y0, y1 = 15.0, 45.0, 10.0, 30.0
+    pts = [[x0, y0, 5.0], [x0, y0, -depth]]
+    ys = np.arange(y0, y1 + 1e-9, 4.0)
+    for i, y in enumerate(ys):
+        xa, xb = (x0, x1) if i % 2 == 0 else (x1, x0)
+        pts += [[xa, y, -depth], [xb, y, -depth]]
+    pts += [[pts[-1][0], y1, -depth], [x1, y1, -depth], [x1, y0, -depth], [x0, y0, -depth],
+            [x0, y1, -depth], [x0, y1, 5.0]]
+    r = sim(path_moves(pts))
+    w, h = x1 - x0, y1 - y0
+    exact = (w * h + 2 * R * (w + h) + math.pi * R * R) * depth
+    assert r.removed_volume_mm3 == pytest.approx(exact, rel=2e-3)
+    assert r.to_trimesh().is_watertight
+
+
+def test_ball_nose_groove_volume():
+    R, d, L = 3.0, 1.5, 30.0
+    ball = Tool(1, "ball", 2 * R, flute_length_mm=20.0)
+    r = sim(path_moves([[15, 20, 5], [15, 20, -d], [15 + L, 20, -d], [15 + L, 20, 5]]), tool=ball)
+    segment = R * R * math.acos((R - d) / R) - (R - d) * math.sqrt(2 * R * d - d * d)
+    cap = math.pi * d * d * (3 * R - d) / 3
+    exact = L * segment + cap
+    assert r.removed_volume_mm3 == pytest.approx(exact, rel=2e-3)
+
+
+def test_helix_bored_hole_volume():
+    # a 6 mm end mill on a 2 mm radius helix, 1 mm a turn (4.5 deg, within the machine's 5), 4 mm
+    # deep, then a floor circle: a cylinder of radius 5 (the centre stays covered because 2 < 3)
+    R, rh, D = 3.0, 2.0, 4.0
+    m = join(path_moves([[32, 20, 3], [32, 20, 0]], kind=canon.RAPID),
+             helix([30, 20], rh, 0.0, -D, 4), helix([30, 20], rh, -D, -D, 1),
+             path_moves([[32, 20, -D], [30, 20, -D], [30, 20, 5]]))
+    r = sim(m, tool_tolerance_mm=0.005, arc_tolerance_mm=0.002)
+    exact = math.pi * (rh + R) ** 2 * D
+    assert r.removed_volume_mm3 == pytest.approx(exact, rel=2e-3)
+    assert r.to_trimesh().is_watertight
+    assert codes(r.findings) == []            # a helix entry is not a plunge
+
+
+def test_convex_run_merge_equals_separate_hulls():
+    # a valley path (convex from below) becomes one hull; the same path with a bump (not convex)
+    # is split; both must match the per-segment union
+    import manifold3d as mf
+    ball = Tool(1, "ball", 4.0, flute_length_mm=20.0)
+    valley = [[10, 20, 0.5], [20, 20, -2], [30, 20, -3], [40, 20, -2.5], [50, 20, 0.5]]
+    ridge = [[10, 20, -3], [20, 20, -1], [30, 20, -3], [40, 20, -1], [50, 20, -3]]
+    for pts in (valley, ridge):
+        m = path_moves(pts)
+        r = sim(m, tool=ball)
+        solid = stock.tool_solid(ball, FINE["tool_tolerance_mm"])
+        hulls = [stock._hull_of(solid.cutter_points, np.array([a, b])) for a, b in zip(pts[:-1], pts[1:])]
+        ref = stock.Stock.from_box(BOX).solid - mf.Manifold.batch_boolean(hulls, mf.OpType.Add)
+        assert r.part_volume_mm3 == pytest.approx(ref.volume(), rel=1e-9)
+    assert sim(path_moves(valley), tool=ball).sweeps == 1
+    assert sim(path_moves(ridge), tool=ball).sweeps == 3      # the middle valley is one hull
+
+
+def test_parallel_workers_give_the_same_part():
+    # many short segments in several chunks, unioned in two worker processes
+    xs = np.linspace(5, 55, 60)
+    pts = [[5, 20, 3]] + [[x, 20 + 6 * math.sin(x / 5), -1 - 0.5 * math.cos(x / 3)] for x in xs] + [[55, 20, 3]]
+    m = path_moves(pts)
+    a = sim(m, workers=1, chunk_sweeps=16, tool_tolerance_mm=0.05)
+    b = sim(m, workers=2, chunk_sweeps=16, tool_tolerance_mm=0.05)
+    assert b.removed_volume_mm3 == pytest.approx(a.removed_volume_mm3, rel=1e-9)
+
+
+def test_culling_ignores_moves_away_from_the_stock():
+    m = join(path_moves([[10, 20, 5], [10, 20, -2], [40, 20, -2], [40, 20, 5]]),
+             path_moves([[100, 100, -2], [150, 100, -2]]))
+    r = sim(m)
+    assert r.cutting_segments == 3
+
+
+# ------------------------------------------------------------------------------- fit/workspace
+def test_check_fit_overhang_per_face():
+    m = Machine.default()                    # 200 mm cube centred on the program origin
+    assert stock.check_fit(stock.Stock.from_box([-50, -50, -20, 50, 50, 0]), m) == []
+    f = stock.check_fit(stock.Stock.from_box([-150, -50, -20, 50, 120, 0]), m)
+    assert codes(f) == ["STOCK_OUTSIDE_CUBE"]
+    assert "-X 50.000 mm" in f[0].message and "+Y 20.000 mm" in f[0].message
+    assert "+X" not in f[0].message
+
+
+def test_check_workspace_line_and_arc_bulge():
+    m = Machine.default()
+    clean = path_moves([[0, 0, 10], [50, 0, -20], [-50, 40, -20]])
+    assert stock.check_workspace(clean, m) == []
+    line = path_moves([[0, 0, 0], [150, 0, 0], [0, 0, 0]], first_line=7)
+    f = stock.check_workspace(line, m)
+    assert codes(f) == ["OUT_OF_WORKSPACE"] and f[0].line == 7 and len(f) == 2
+    # an arc whose end points are inside but whose middle bulges 3.08 mm past +X
+    arc = canon.empty(1)
+    arc["kind"], arc["plane"], arc["turns"], arc["line"] = canon.ARC, 17, 1, 12
+    arc["start"], arc["end"], arc["center"] = [95, -40, 0], [95, 40, 0], [0, 0, 0]
+    f = stock.check_workspace(arc, m)
+    assert [x.line for x in f] == [12] and "outside the workspace cube" in f[0].message
+    over = float(f[0].message.split("by ")[1].split(" mm")[0])
+    assert 0 < over <= math.hypot(95, 40) - (m.cube_max[0] - m.cube_centre[0]) + 1e-6
+    # the same arc clockwise goes the long way round, through -X
+    arc["turns"] = -1
+    assert codes(stock.check_workspace(arc, m)) == ["OUT_OF_WORKSPACE"]
+
+
+def test_check_workspace_gauge_length_moves_the_controlled_point():
+    m = Machine.default()
+    top = m.cube_max[2] - m.cube_centre[2]
+    p = path_moves([[0, 0, top - 10], [10, 0, top - 10]])
+    assert stock.check_workspace(p, m) == []
+    assert codes(stock.check_workspace(p, m, gauge_lengths={1: 15.0})) == ["OUT_OF_WORKSPACE"]
+
+
+# ------------------------------------------------------------------------------ moment checks
+def test_rapid_into_stock_only_when_material_is_still_there():
+    slot = path_moves([[10, 20, 5], [10, 20, -3], [50, 20, -3], [50, 20, -1]])
+    back = path_moves([[50, 20, -1], [10, 20, -1]], kind=canon.RAPID)   # inside the cut slot
+    r = sim(join(slot, back))
+    assert codes(r.findings) == ["PLUNGE_FLAT"]          # the straight plunge, not the rapid
+    crash = path_moves([[10, 10, -1], [50, 10, -1]], kind=canon.RAPID)   # beside the slot
+    r = sim(join(slot, crash))
+    rapid = [f for f in r.findings if f.code == "RAPID_INTO_STOCK"]
+    assert len(rapid) == 1 and rapid[0].line == 4
+    # the same rapid before the slot is cut is a crash; after it, not
+    early = path_moves([[50, 20, -1], [10, 20, -1]], kind=canon.RAPID)
+    r = sim(join(early, slot))
+    assert [f.line for f in r.findings if f.code == "RAPID_INTO_STOCK"] == [1]
+
+
+def test_spindle_off_cut():
+    cut = path_moves([[10, 20, 5], [10, 20, 0.5], [10, 20, -1], [40, 20, -1], [40, 20, 5]], rpm=0.0)
+    r = sim(cut, tool=Tool(1, "ball", 6.0, flute_length_mm=20.0))
+    assert codes(r.findings) == ["SPINDLE_OFF_CUT"]
+    on = cut.copy()
+    on["spindle_rpm"] = 12000.0
+    assert sim(on, tool=Tool(1, "ball", 6.0, flute_length_mm=20.0)).findings == []
+    air = path_moves([[10, 20, 5], [40, 20, 5]], rpm=0.0)
+    assert sim(air).findings == []
+
+
+def test_holder_collision_when_cut_deeper_than_the_flutes():
+    short = Tool(1, "ball", 6.0, flute_length_mm=5.0, stick_out_mm=15.0, holder_diameter_mm=30.0,
+                 holder_length_mm=20.0)
+    deep = path_moves([[10, 20, 5], [10, 20, -8], [40, 20, -8], [40, 20, 5]])
+    r = sim(deep, tool=short)
+    hc = [f for f in r.findings if f.code == "HOLDER_COLLISION"]
+    # the plunge is where the shank first meets material; the moves after it rub too
+    assert hc[0].line == 1 and all("shank" in f.message for f in hc)
+    shallow = path_moves([[10, 20, 5], [10, 20, -3], [40, 20, -3], [40, 20, 5]])
+    assert sim(shallow, tool=short).findings == []
+    # holder: stick-out shorter than the depth
+    stubby = Tool(1, "ball", 6.0, flute_length_mm=5.0, stick_out_mm=6.0, holder_diameter_mm=30.0,
+                  holder_length_mm=20.0)
+    r = sim(path_moves([[10, 20, 5], [10, 20, -7], [40, 20, -7], [40, 20, 5]]), tool=stubby)
+    assert codes(r.findings) == ["HOLDER_COLLISION"]
+
+
+def test_plunge_flat_warning_and_ramps():
+    m = Machine.default()
+    plunge = path_moves([[10, 20, 5], [10, 20, 0], [10, 20, -2], [40, 20, -2], [40, 20, 5]])
+    f = sim(plunge, machine=m).findings
+    assert codes(f) == ["PLUNGE_FLAT"] and f[0].severity == "warning" and f[0].line == 2
+    # a 3 degree ramp is within the machine's 5 degrees
+    run = 2.0 / math.tan(math.radians(3.0))
+    ramp = path_moves([[10, 20, 5], [10, 20, 0], [10 + run, 20, -2], [10, 20, -2], [40, 20, -2], [40, 20, 5]])
+    assert sim(ramp, machine=m).findings == []
+    # a ball nose plunging is fine; so is a flat plunging into a hole already cut
+    assert sim(plunge, tool=Tool(1, "ball", 6.0, flute_length_mm=20.0), machine=m).findings == []
+    again = join(plunge, path_moves([[40, 20, 5], [40, 20, -2], [40, 20, 5]]))
+    assert [x.line for x in sim(again, machine=m).findings] == [2]
+
+
+def test_clean_program_is_silent():
+    ball = Tool(1, "ball", 6.0, flute_length_mm=20.0)
+    m = join(path_moves([[10, 20, 20], [10, 20, 2]], kind=canon.RAPID),
+             path_moves([[10, 20, 2], [10, 20, -1], [50, 20, -1], [50, 30, -1.5], [10, 30, -1.5],
+                         [10, 30, 2]]),
+             path_moves([[10, 30, 2], [10, 30, 20]], kind=canon.RAPID))
+    r = sim(m, tool=ball)
+    assert r.findings == []
+    assert stock.check_workspace(m, Machine.default()) == []
+    assert stock.check_fit(r.stock, Machine.default()) == []
+
+
+def test_tool_without_m6_uses_the_only_tool_and_unknown_tool_is_an_error():
+    m = path_moves([[10, 20, 5], [10, 20, -1], [40, 20, -1]], tool=0)
+    assert sim(m).removed_volume_mm3 > 0
+    with pytest.raises(OrthoglideError, match="T0"):
+        stock.simulate(m, {1: FLAT6, 2: FLAT6}, stock.Stock.from_box(BOX), workers=1)
+
+
+# ------------------------------------------------------------------------------------- outputs
+def test_write_stl_is_atomic_and_watertight(tmp_path):
+    import trimesh
+    r = sim(path_moves([[10, 20, 5], [10, 20, -2], [50, 20, -2], [50, 20, 5]]))
+    out = tmp_path / "part.stl"
+    stock.write_stl(r, out)
+    mesh = trimesh.load(str(out))
+    assert mesh.is_watertight and mesh.volume == pytest.approx(r.part_volume_mm3, rel=1e-6)
+    assert [p.name for p in tmp_path.iterdir()] == ["part.stl"]
