@@ -281,8 +281,8 @@ class Plan:
 
 # ================================================================================ gridpoints
 def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
-    """Where lines need gridpoints beyond the uniform ones. With x = sdot^2 linear between
-    gridpoints, a coarse grid cannot follow a line speeding up from (or slowing down to) a slow
+    """Where segments need gridpoints beyond the uniform ones. With x = sdot^2 linear between
+    gridpoints, a coarse grid cannot follow a segment speeding up from (or slowing down to) a slow
     join: it cuts the corner of the x(s) profile. The slowest speed the join allows (static bound
     from joint velocity, feed and the neighbouring blend's curvature) against the top speed of the
     line gives how many extra points (J, 0 = none) go near that end, spaced quadratically over the
@@ -300,7 +300,7 @@ def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
     v = np.asarray(machine.joint_velocity_mm_s, float)
 
     def xstat(r1, r2, feed):
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", over="ignore"):
             xv = np.min((v / np.maximum(np.abs(r1), 1e-300)) ** 2, axis=1)
             xa = np.min(acc / np.maximum(np.abs(r2), 1e-300), axis=1)
         return np.minimum(np.minimum(xv, xa), feed * feed)
@@ -326,20 +326,19 @@ def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
         J = np.where(q < 1.1, 0, np.clip(np.ceil(LINE_REFINE_PER_OCTAVE * np.log2(np.maximum(q, 1.0))), 2, 16)).astype(np.int64)
         ell = np.minimum(0.5 * L, (x_peak - xj) / (2 * a_est))
         out.append((J, ell))
-    lines = tp.kind == tpmod.LINE
     (J0, l0), (J1, l1) = out
-    J0, J1 = np.where(lines, J0, 0), np.where(lines, J1, 0)
     # arcs whose speed the curvature limits: x(s) bends sharply after the curvature jump at their
     # ends, so the first and last arc intervals get ARC_END_POINTS extra points each
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):
         xv = np.min((v / np.maximum(np.abs(r1r), 1e-300)) ** 2, axis=1)
     curv_limited = (tp.kind == tpmod.ARC) & (np.minimum(x_start, x_end) < 0.99 * np.minimum(xv, tp.feed_mm_s ** 2))
     n_arc = np.maximum(np.ceil(tp.sweep / arc_step_rad), 1)
     h = L / n_arc
-    J0 = np.where(curv_limited, ARC_END_POINTS, J0)
-    J1 = np.where(curv_limited, ARC_END_POINTS, J1)
-    l0 = np.where(curv_limited, h * (ARC_END_POINTS / (ARC_END_POINTS + 1.0)) ** 2, l0)
-    l1 = np.where(curv_limited, h * (ARC_END_POINTS / (ARC_END_POINTS + 1.0)) ** 2, l1)
+    h_end = h * (ARC_END_POINTS / (ARC_END_POINTS + 1.0)) ** 2
+    J0 = np.where(curv_limited, np.maximum(J0, ARC_END_POINTS), J0)
+    J1 = np.where(curv_limited, np.maximum(J1, ARC_END_POINTS), J1)
+    l0 = np.where(curv_limited, np.maximum(l0, h_end), l0)
+    l1 = np.where(curv_limited, np.maximum(l1, h_end), l1)
     return J0, J1, l0, l1
 
 
@@ -349,7 +348,7 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
 
     Every segment start is a gridpoint (a join: left = the segment before, right = this one);
     after a stop the end of the stopping segment is repeated as the stretch's last point, so
-    stretches never share a gridpoint. With ``machine``, lines get extra points near slow joins
+    stretches never share a gridpoint. With ``machine``, segments get extra points near slow joins
     (``_line_refinement``)."""
     K = tp.n_segments
     L = tp.length
@@ -398,7 +397,7 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
 def _x_upper(tp, machine, seg, dP, drho):
     """Upper bound on sdot^2 at gridpoints: joint velocity and feed."""
     v = np.asarray(machine.joint_velocity_mm_s, float)
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):
         xj = np.min((v / np.maximum(np.abs(drho), 1e-300)) ** 2, axis=1)
         feed = tp.feed_mm_s[seg]
         xf = (feed / np.linalg.norm(dP, axis=1)) ** 2

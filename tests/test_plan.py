@@ -328,3 +328,17 @@ def test_progress_is_reported():
     plan.plan(zigzag(), M, progress=lambda done, total: seen.append((done, total)),
               window_points=100)
     assert len(seen) > 2 and seen[-1][0] == seen[-1][1]
+
+
+def test_feed_limited_moves_run_at_the_feed_from_a_stop():
+    """Slow feeds (where acceleration hardly matters) must take length / F, arcs included, also
+    when every move starts and ends in a stop (G61) -- no coarse-grid crawl after a stop."""
+    F = 6.77
+    a = arc([0, 0, 0], [10, 10, 0], [0, 10, 0], feed=F)          # quarter circle r = 10
+    b = moves([[10, 10, 0], [10, 40, 0]], feed=F)
+    c = arc([10, 40, 0], [-30, 40, 0], [-10, 40, 0], feed=F)      # half circle r = 20
+    m = renumber([a, b, c])
+    m["path_mode"] = canon.EXACT_PATH
+    p = plan.plan(m, M)
+    ideal = (0.5 * math.pi * 10 + 30 + math.pi * 20) / F
+    assert ideal <= p.cycle_time_s < ideal * 1.002, (p.cycle_time_s, ideal)

@@ -1,0 +1,104 @@
+"""Planning and setpoint-export speed on the shared CAM programs (targets: >= 10,000 motions/s
+planned, >= 1e6 setpoint samples/s written), plus the quality figures of the same runs.
+
+    python bench/bench_plan.py [--repeats 3] [--dense] [PROGRAM.canon ...]
+
+Reads rs274's canonical output beside the corpus programs (../shared/corpus/programs/*.canon);
+uses the G-code interpreter instead when it is importable and ``--gcode`` is given. Times are
+the best of the repeats (the machine is shared: compare ratios within one run). ``--dense`` also
+plans every program on a 4x denser grid and prints the cycle-time ratio (optimality check).
+"""
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from orthoglide_cam import plan, setpoints, toolpath
+from orthoglide_cam.canon_text import read_canon
+from orthoglide_cam.machine import Machine
+
+ROOT = Path(__file__).resolve().parents[1]
+CORPUS = ROOT.parent / "shared" / "corpus" / "programs"
+DEFAULT = ["bear.nc", "flower_mold.nc"]
+
+
+def load(name, use_gcode):
+    if use_gcode:
+        from orthoglide_cam import gcode
+        return gcode.interpret(CORPUS / name)
+    return read_canon(CORPUS / f"{name}.canon")
+
+
+def best_of(fn, repeats):
+    out, ts = None, []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t)
+    return out, min(ts)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("programs", nargs="*", default=DEFAULT)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--dense", action="store_true")
+    ap.add_argument("--gcode", action="store_true")
+    a = ap.parse_args(argv)
+    m = Machine.default()
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; best of {a.repeats}")
+    rows = []
+    for name in a.programs:
+        prog = load(name, a.gcode)
+        n_moves = len(prog.moves)
+        tp, t_tp = best_of(lambda: toolpath.build(prog.motions, m, program=prog), a.repeats)
+        p, t_plan = best_of(lambda: plan.plan(prog.motions, m, program=prog), a.repeats)
+        row = {"program": name, "motions": n_moves, "segments": tp.n_segments,
+               "gridpoints": p.gridpoints, "windows": len(p.windows),
+               "toolpath_s": t_tp, "plan_s": t_plan, "motions_per_s": n_moves / t_plan,
+               "cycle_time_s": p.cycle_time_s, "path_length_mm": p.path_length_mm}
+        with tempfile.TemporaryDirectory() as d:
+            for fmt in setpoints.FORMATS:
+                out = Path(d) / f"sp.{fmt}"
+                meta, t_w = best_of(lambda: setpoints.write(p, out, fmt=fmt, rate_hz=1000), a.repeats)
+                row[f"{fmt}_samples_per_s"] = meta["samples"] / t_w
+                row["samples"] = meta["samples"]
+                row[f"{fmt}_MB"] = out.stat().st_size / 1e6
+            _, rho, _ = setpoints.read(Path(d) / "sp.npz")
+            r = setpoints.finite_difference_ratios(rho, 1000.0, m)
+        row["fd_velocity_ratio"] = r["peak_joint_velocity_ratio"]
+        row["fd_acceleration_ratio"] = r["peak_joint_acceleration_ratio"]
+        row["feed_ratio"] = p.peak_feed_ratio
+        if a.dense:
+            p4 = plan.plan(prog.motions, m, program=prog, density=4)
+            row["cycle_vs_4x_denser"] = p.cycle_time_s / p4.cycle_time_s
+        rows.append(row)
+        print(f"\n{name}: {n_moves} motions, {tp.n_segments} segments, {p.gridpoints} gridpoints, "
+              f"{len(p.windows)} windows")
+        print(f"  tool path {t_tp:.3f} s; planning (incl. tool path) {t_plan:.3f} s = "
+              f"{row['motions_per_s']:,.0f} motions/s")
+        print(f"  cycle time {p.cycle_time_s:.3f} s over {p.path_length_mm:.1f} mm; "
+              f"{row['samples']:,} samples at 1 kHz")
+        for fmt in setpoints.FORMATS:
+            print(f"  write {fmt:4s} {row[f'{fmt}_samples_per_s']:>12,.0f} samples/s  ({row[f'{fmt}_MB']:.1f} MB)")
+        print(f"  from the exported positions: peak |rho'|/v = {row['fd_velocity_ratio']:.4f}, "
+              f"|rho''|/a = {row['fd_acceleration_ratio']:.4f}; peak speed/F = {p.peak_feed_ratio:.6f}")
+        if a.dense:
+            print(f"  cycle time / 4x denser grid = {row['cycle_vs_4x_denser']:.5f}")
+    print("\n| program | motions | gridpoints | planning s | motions/s | cycle s | CSV samples/s | "
+          "HAL samples/s | NPZ samples/s | FD v ratio | FD a ratio |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['program']} | {r['motions']} | {r['gridpoints']} | {r['plan_s']:.2f} | "
+              f"{r['motions_per_s']:,.0f} | {r['cycle_time_s']:.2f} | {r['csv_samples_per_s']:,.0f} | "
+              f"{r['hal_samples_per_s']:,.0f} | {r['npz_samples_per_s']:,.0f} | "
+              f"{r['fd_velocity_ratio']:.4f} | {r['fd_acceleration_ratio']:.4f} |")
+    return rows
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main() else 1)
