@@ -1149,13 +1149,16 @@ class Interpreter:
         elif code in (730, 830):
             delta = self.cycle_q * u
             rapid_delta = RAPID_DELTA_MM
-            depth = r - delta
-            while depth > cc:
+            # depths r - k*delta, stopping within a nanometre of the bottom (no sliver peck
+            # from rounding: LinuxCNC computes these in exact inch fractions)
+            k = 1
+            while r - k * delta > cc + 1e-9:
+                depth = r - k * delta
                 feed_to(depth)
                 if code == 830:
                     rapid_to(r)
                 rapid_to(depth + rapid_delta)
-                depth -= delta
+                k += 1
             feed_to(cc)
             rapid_to(clear_cc)
         elif code == 840:
