@@ -68,6 +68,17 @@ def drilling_grid(m):
 
 
 # ------------------------------------------------------------------ the Cartesian baseline
+def forced_stop(tp):
+    """Joins where any planner stops: events, G61/G61.1 (the path's corner stops are ours)."""
+    K = tp.n_segments
+    stop = np.zeros(K - 1, bool)
+    ev = tp.event_stop[(tp.event_stop > 0) & (tp.event_stop < K)]
+    stop[ev - 1] = True
+    mode = tp.motions["path_mode"][tp.motion[:-1]]
+    stop |= mode != canon.BLEND
+    return stop
+
+
 def baseline_profile(tp, v_cart, a_cart, junction_dev_mm):
     """Per segment of the unblended tool path: trapezoid entry/exit speeds, forward/backward."""
     K = tp.n_segments
@@ -85,7 +96,7 @@ def baseline_profile(tp, v_cart, a_cart, junction_dev_mm):
     with np.errstate(divide="ignore", invalid="ignore"):
         vj = np.sqrt(a_cart * junction_dev_mm * ch / np.maximum(1 - ch, 1e-300))
     vj = np.where(phi < 1e-9, np.inf, vj)
-    vj = np.where(tp.stop_after[:-1], 0.0, vj)
+    vj = np.where(forced_stop(tp) | (phi > math.radians(179.0)) | (junction_dev_mm <= 0), 0.0, vj)
     vj = np.minimum(vj, np.minimum(vmax[:-1], vmax[1:]))
     v = np.concatenate([[0.0], vj, [0.0]])      # speed at each join
     for i in range(K):                          # forward: reachable from the previous join
@@ -125,10 +136,12 @@ def compare(name, motions, m, program=None):
     v_cart = float(np.min(m.joint_velocity_mm_s)) * psi_min
     a_cart = float(np.min(m.joint_acceleration_mm_s2)) * psi_min
     sharp = toolpath.build(motions, replace(m, blend_tolerance_mm=1e-300), program=program)
-    prof = baseline_profile(sharp, v_cart, a_cart, m.blend_tolerance_mm)
     dwell = float(sharp.event_duration_s.sum())
-    t_base, P = baseline_samples(sharp, prof, a_cart, dwell)
-    rb = setpoints.finite_difference_ratios(m.ik(P), RATE, m)
+    base = {}
+    for variant, dev in (("stop", 0.0), ("jd", m.blend_tolerance_mm)):
+        prof = baseline_profile(sharp, v_cart, a_cart, dev)
+        t_b, P = baseline_samples(sharp, prof, a_cart, dwell)
+        base[variant] = (t_b, setpoints.finite_difference_ratios(m.ik(P), RATE, m))
     ours = plan.plan(motions, m, program=program)
     n = setpoints.sample_count(ours.cycle_time_s, RATE)
     ro = {"peak_joint_velocity_ratio": 0.0, "peak_joint_acceleration_ratio": 0.0}
@@ -138,11 +151,15 @@ def compare(name, motions, m, program=None):
         r = setpoints.finite_difference_ratios(ours.joint_positions(t)[0], RATE, m)
         for key in ro:
             ro[key] = max(ro[key], r[key])
-    return {"program": name, "motions": int(np.isin(motions["kind"], canon.MOTION_KINDS).sum()),
-            "baseline_s": t_base, "baseline_v_ratio": rb["peak_joint_velocity_ratio"],
-            "baseline_a_ratio": rb["peak_joint_acceleration_ratio"], "ours_s": ours.cycle_time_s,
-            "ours_v_ratio": ro["peak_joint_velocity_ratio"], "ours_a_ratio": ro["peak_joint_acceleration_ratio"],
-            "speedup": t_base / ours.cycle_time_s, "v_cart": v_cart, "a_cart": a_cart}
+    row = {"program": name, "motions": int(np.isin(motions["kind"], canon.MOTION_KINDS).sum()),
+           "ours_s": ours.cycle_time_s, "ours_v_ratio": ro["peak_joint_velocity_ratio"],
+           "ours_a_ratio": ro["peak_joint_acceleration_ratio"], "v_cart": v_cart, "a_cart": a_cart}
+    for variant, (t_b, rb) in base.items():
+        row[f"{variant}_s"] = t_b
+        row[f"{variant}_v_ratio"] = rb["peak_joint_velocity_ratio"]
+        row[f"{variant}_a_ratio"] = rb["peak_joint_acceleration_ratio"]
+        row[f"{variant}_speedup"] = t_b / ours.cycle_time_s
+    return row
 
 
 def main(argv=None):
@@ -164,20 +181,21 @@ def main(argv=None):
             print(f"{name}: skipped ({e})")
             continue
         r = rows[-1]
-        print(f"{name}: baseline {r['baseline_s']:.2f} s (joint v x{r['baseline_v_ratio']:.3f}, "
-              f"a x{r['baseline_a_ratio']:.3f}), ours {r['ours_s']:.2f} s (v x{r['ours_v_ratio']:.3f}, "
-              f"a x{r['ours_a_ratio']:.3f}), baseline/ours {r['speedup']:.3f}")
+        print(f"{name}: ours {r['ours_s']:.2f} s (joint v x{r['ours_v_ratio']:.3f}, a x{r['ours_a_ratio']:.3f}); "
+              f"baseline with stops {r['stop_s']:.2f} s (v x{r['stop_v_ratio']:.3f}, a x{r['stop_a_ratio']:.3f}); "
+              f"with junction deviation {r['jd_s']:.2f} s (v x{r['jd_v_ratio']:.3f}, a x{r['jd_a_ratio']:.3f})")
     if rows:
         r0 = rows[0]
         print(f"\nCartesian limits of the baseline: v = {r0['v_cart']:.0f} mm/s, a = {r0['a_cart']:.0f} mm/s^2 "
-              "(joint limits x psi_min over the cube)")
-    print("\n| program | motions | baseline cycle s | baseline peak joint v / limit | baseline peak joint a / limit "
-          "| ours cycle s | ours peak v / limit | ours peak a / limit | baseline / ours |")
-    print("|---|---|---|---|---|---|---|---|---|")
+              "(joint limits x psi_min over the cube); junction deviation = the blend tolerance")
+    print("\n| program | motions | ours: cycle s | ours: peak joint v, a / limit | baseline, exact stops: cycle s "
+          "| its peak joint v, a / limit | baseline, junction deviation: cycle s | its peak joint v, a / limit "
+          "| gain (stops) | gain (junction dev.) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['program']} | {r['motions']} | {r['baseline_s']:.2f} | {r['baseline_v_ratio']:.3f} | "
-              f"{r['baseline_a_ratio']:.3f} | {r['ours_s']:.2f} | {r['ours_v_ratio']:.3f} | "
-              f"{r['ours_a_ratio']:.3f} | {r['speedup']:.2f}x |")
+        print(f"| {r['program']} | {r['motions']} | {r['ours_s']:.2f} | {r['ours_v_ratio']:.3f}, {r['ours_a_ratio']:.3f} | "
+              f"{r['stop_s']:.2f} | {r['stop_v_ratio']:.3f}, {r['stop_a_ratio']:.3f} | {r['jd_s']:.2f} | "
+              f"{r['jd_v_ratio']:.3f}, {r['jd_a_ratio']:.3f} | {r['stop_speedup']:.2f}x | {r['jd_speedup']:.2f}x |")
     return rows
 
 
