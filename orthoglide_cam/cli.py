@@ -175,7 +175,8 @@ def _run_one(part, kw, show_progress):
             from . import gcode
             from .job import interpreter_tool_table, resolve_tools
             prog = gcode.interpret(part, tool_table=interpreter_tool_table(opts, resolve_tools(opts, Path(part))),
-                                   search_path=opts.search_path, warn_codes=opts.warn_codes)
+                                   search_path=opts.search_path, warn_codes=opts.warn_codes,
+                                   max_loop_iterations=opts.max_loop_iterations)
             lines = [f"# {prog.files[w.file] if w.file < len(prog.files) else part}:{w.line}: warning: {w.text}"
                      for w in prog.warnings]
             lines += list(format_canon(prog))
@@ -233,11 +234,14 @@ def _run_one(part, kw, show_progress):
               help="Accept this unknown code (e.g. M100) with a warning instead of an error. Repeatable.")
 @click.option("--search-path", "search_path", multiple=True, metavar="DIR",
               help="Folder searched for subroutine files (o<name> call). Repeatable.")
+@click.option("--max-loop-iterations", type=click.IntRange(1, 10**9), default=1_000_000, show_default=True,
+              help="An O-word loop jumping back more often than this is a runaway: an error.")
 @click.option("-q", "--quiet", is_flag=True, help="Print only errors; no progress bars.")
 @click.option("-v", "--verbose", is_flag=True, help="Also print per-stage timings.")
 @click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
 def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out_dir, json_file,
-            report, stl, design_stl, check, no_sim, canon, warn_codes, search_path, quiet, verbose, debug):
+            report, stl, design_stl, check, no_sim, canon, warn_codes, search_path, max_loop_iterations,
+            quiet, verbose, debug):
     """Check, retime and export PART (G-code): orthoglide-post part.nc"""
     # '--json part.nc' would read the program as the file name: take it back as a program.
     if json_file not in (None, "-") and not json_file.endswith(".json"):
@@ -252,7 +256,8 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
         job = dict(machine=machine, origin=_parse_origin(origin), stock=stock, tools=tuple(tools),
                    tool_table=tool_table, rate_hz=rate, fmt=fmt, out_dir=out_dir,
                    write_setpoints=not check, simulate=not no_sim, design_stl=design_stl,
-                   warn_codes=tuple(warn_codes), search_path=tuple(search_path))
+                   warn_codes=tuple(warn_codes), search_path=tuple(search_path),
+                   max_loop_iterations=max_loop_iterations)
         for p in parts:
             if not os.path.exists(p):
                 raise OrthoglideError("Unable to open file: No such file or directory", file=p)

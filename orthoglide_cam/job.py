@@ -39,6 +39,7 @@ class JobOptions:
     report_path: str | None = None
     warn_codes: tuple[str, ...] = ()
     search_path: tuple[str, ...] = ()
+    max_loop_iterations: int = 1_000_000       # a loop jumping back more often is a runaway: error
     progress: object = None                    # callable(stage, done, total) or None
 
 
@@ -145,15 +146,18 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
     tools = resolve_tools(opts, path)
     res.tools = tools
     prog = gcode.interpret(path, tool_table=interpreter_tool_table(opts, tools),
-                           search_path=opts.search_path, warn_codes=opts.warn_codes)
+                           search_path=opts.search_path, warn_codes=opts.warn_codes,
+                           max_loop_iterations=opts.max_loop_iterations)
     res.program = prog
     for w in prog.warnings:
         res.findings.append(Finding(WARNING, "GCODE_WARNING", w.line, w.text, _file(prog, w.file)))
     _stage(res, "parse", t0)
     motions = prog.motions
     moves = motions[np.isin(motions["kind"], canon.MOTION_KINDS)]
-    if not len(moves):
-        res.findings.append(Finding(WARNING, "NO_MOTION", None, "the program makes no motion"))
+    moving = bool(np.any((np.linalg.norm(moves["end"] - moves["start"], axis=1) > 1e-9)
+                         | (moves["kind"] == canon.ARC)))
+    if not moving:
+        res.findings.append(Finding(WARNING, "NO_MOTION", None, "the program makes no motion of non-zero length"))
 
     machine, note = place_program(opts, motions)
     if opts.rate_hz is not None:
@@ -183,7 +187,7 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
     _stage(res, "checks", t0)
 
     unreachable = any(f.code == "OUT_OF_WORKSPACE" and f.severity == ERROR for f in ws_findings)
-    if len(moves) and not unreachable:
+    if moving and not unreachable:
         t0 = time.perf_counter()
         res.plan = planning.plan(motions, machine, program=prog, progress=_bind(progress, "plan"))
         _stage(res, "plan", t0)

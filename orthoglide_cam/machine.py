@@ -203,8 +203,10 @@ class Machine:
         except UnicodeDecodeError:
             raise MachineFileError("machine file is not UTF-8 text", file=str(path)) from None
         except tomllib.TOMLDecodeError as e:
-            line = getattr(e, "lineno", None)
-            raise MachineFileError(f"not valid TOML: {e}", file=str(path), line=line) from None
+            import re
+            m = re.search(r"at line (\d+)", str(e))
+            raise MachineFileError(f"not valid TOML: {e}", file=str(path),
+                                   line=int(m.group(1)) if m else None) from None
         try:
             return cls.from_dict(data, source=str(path))
         except MachineFileError as e:
