@@ -15,7 +15,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 from orthoglide_cam import plan, setpoints, toolpath
 from orthoglide_cam.canon_text import read_canon

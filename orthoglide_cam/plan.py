@@ -26,11 +26,11 @@ from __future__ import annotations
 
 import logging
 import math
+import multiprocessing as mp
 import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
-import toppra
 import toppra.algorithm as talgo
 import toppra.constraint as tcon
 from toppra.interpolator import AbstractGeometricPath
@@ -43,8 +43,8 @@ logging.getLogger("toppra").setLevel(logging.ERROR)
 
 LINE_STEP_MM = 2.0        # gridpoint spacing on lines
 ARC_STEP_RAD = 0.1        # gridpoint spacing on arcs and blends (see the arc margins in plan())
-LINE_REFINE_PER_OCTAVE = 1.5  # extra gridpoints near a slow join per doubling of x the line allows
-ARC_END_POINTS = 3        # extra gridpoints in the end intervals of curvature-limited arcs
+LINE_REFINE_PER_OCTAVE = 1.0  # extra gridpoints near a slow join per doubling of x the line allows
+ARC_END_POINTS = 2        # extra gridpoints in the end intervals of curvature-limited arcs
 ARC_ACCEL_MARGIN = 0.6    # acceleration limit at gridpoints on arcs: a / (1 + this delta^2) (measured overshoot without it: up to 0.5 delta^2)
 WINDOW_POINTS = 2000      # gridpoints kept per window on long stop-free stretches
 OVERLAP_FACTOR = 2.0      # overlap = this x a braking-distance bound
@@ -419,13 +419,135 @@ def _solve(jp, grid_local, x_up, acc_limits, tip_acc, sd_start, sd_end, margin=N
     return None
 
 
+def _solve_range(ctx, lo, hi, sd_start):
+    """toppra on gridpoints lo..hi (inclusive), ending at rest; sd (hi-lo+1,) or None."""
+    s, tp = ctx["s"], ctx["tp"]
+    sl = slice(lo, hi + 1)
+    base = s[lo]
+    grid_local = s[sl] - base
+    grid_local[0] = 0.0
+    sides = {"joint_left": tuple(x[sl] for x in ctx["JL"]), "joint_right": tuple(x[sl] for x in ctx["JR"]),
+             "tip_left": tuple(x[sl] for x in ctx["PL"]), "tip_right": tuple(x[sl] for x in ctx["PR"])}
+    jp = JointPath(tp, ctx["machine"], base, s[hi], ctx["seg_r"][lo], ctx["seg_l"][hi],
+                   grid=grid_local, sides=sides)
+    return _solve(jp, grid_local, ctx["x_up"][sl], ctx["acc"], ctx["tip_acc"], sd_start, 0.0,
+                  ctx["acc_margin"][lo:hi])
+
+
+def _infeasible(ctx, i):
+    return OrthoglideError("no feasible timing found for this stretch (toppra failed); the path may "
+                           "pass too close to a singularity", **ctx["where"](int(ctx["seg_r"][i])))
+
+
+def _solve_sequential(ctx, starts, ends, window_points, overlap_points, progress, G):
+    """Windows chained along each stretch: window k+1 starts at the speed window k kept."""
+    sd_all = np.zeros(G)
+    windows_raw = []   # (i0, i1_kept, overlap, solve_time, stop)
+    done = 0
+    for a, b in zip(starts, ends):
+        i0, sd0 = a, 0.0
+        while True:
+            i1 = i0 + window_points
+            e = b if i1 >= b else int(min(b, max(i1 + 2, overlap_points(i1, +1))))
+            final = e >= b
+            t0 = _time.perf_counter()
+            sd = _solve_range(ctx, i0, e, sd0)
+            if sd is None:
+                raise _infeasible(ctx, i0)
+            dt = _time.perf_counter() - t0
+            if final:
+                sd_all[i0:b + 1] = sd
+                windows_raw.append((i0, b, 0, dt, True))
+                done += b + 1 - i0
+                if progress:
+                    progress(done, G)
+                break
+            keep = i1 - i0
+            sd_all[i0:i1 + 1] = sd[:keep + 1]
+            windows_raw.append((i0, i1, e - i1, dt, False))
+            done += keep
+            if progress:
+                progress(done, G)
+            i0, sd0 = i1, float(sd[keep])
+    return sd_all, windows_raw
+
+
+_CTX = None
+
+
+def _worker(task):
+    lo, hi = task
+    t0 = _time.perf_counter()
+    sd = _solve_range(_CTX, lo, hi, 0.0)
+    return sd, _time.perf_counter() - t0
+
+
+def _solve_parallel(ctx, starts, ends, window_points, overlap_points, workers, progress, G):
+    """Windows solved independently on ``workers`` forked processes: each from rest a braking
+    distance before its kept part to rest a braking distance after it, so the kept parts are the
+    one-solve profile; neighbours are stitched at the lower of their two boundary speeds (and the
+    caller checks the limits after stitching, falling back to the sequential solve)."""
+    global _CTX
+    tasks, keeps = [], []
+    for a, b in zip(starts, ends):
+        cuts = list(range(a, b, window_points)) + [b]
+        for j in range(len(cuts) - 1):
+            c0, c1 = cuts[j], cuts[j + 1]
+            lo = a if c0 == a else max(a, overlap_points(c0, -1))
+            hi = b if c1 == b else min(b, max(c1 + 2, overlap_points(c1, +1)))
+            tasks.append((lo, hi))
+            keeps.append((c0, c1, c0 == a, c1 == b))
+    sd_all = np.zeros(G)
+    windows_raw = []
+    _CTX = ctx
+    done = 0
+    try:
+        with mp.get_context("fork").Pool(workers) as pool:
+            for (lo, hi), (c0, c1, first, last), (sd, dt) in zip(tasks, keeps,
+                                                                 pool.imap(_worker, tasks, chunksize=1)):
+                if sd is None:
+                    raise _infeasible(ctx, lo)
+                part = sd[c0 - lo:c1 - lo + 1]
+                if not first:
+                    part = part.copy()
+                    part[0] = min(part[0], sd_all[c0])
+                sd_all[c0:c1 + 1] = part
+                windows_raw.append((c0, c1, (hi - c1) + (c0 - lo), dt, last))
+                done += c1 - c0 + (1 if last else 0)
+                if progress:
+                    progress(min(done, G), G)
+    finally:
+        _CTX = None
+    return sd_all, windows_raw
+
+
+def _peak_ratios(ctx, sd_all, stop_pt):
+    """Peak joint velocity and acceleration ratios at the gridpoints (both interval ends)."""
+    s, JL, JR = ctx["s"], ctx["JL"], ctx["JR"]
+    acc = ctx["acc"]
+    vj = np.asarray(ctx["machine"].joint_velocity_mm_s, float)
+    x = sd_all * sd_all
+    ds = np.diff(s)
+    at_stop = stop_pt[:-1]
+    vel = max(np.max(np.abs(JR[1]) * sd_all[:, None] / vj), np.max(np.abs(JL[1]) * sd_all[:, None] / vj))
+    u = np.where(at_stop, 0.0, (x[1:] - x[:-1]) / np.where(ds > 0, 2 * ds, 1.0))
+    margin = ctx["acc_margin"]
+    a0 = np.abs(JR[2][:-1] * x[:-1, None] + JR[1][:-1] * u[:, None]) / acc
+    a1 = np.abs(JL[2][1:] * x[1:, None] + JL[1][1:] * u[:, None]) / acc
+    a0 /= margin[:, None]
+    a1 /= margin[:, None]
+    return float(vel), float(max(a0.max(), a1.max()))
+
+
 def plan(motions, machine, *, progress=None, program=None, toolpath=None,
          line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
-         window_points=WINDOW_POINTS) -> Plan:
+         window_points=WINDOW_POINTS, workers=None) -> Plan:
     """Plan a canonical motion stream on ``machine``: the time-optimal timing under joint velocity
     and acceleration limits, programmed feeds and the Cartesian acceleration limit if given.
     ``density`` multiplies the gridpoints (the optimality check); ``window_points`` is the
-    kept length of a window on long stop-free stretches."""
+    kept length of a window on long stop-free stretches; ``workers`` > 1 solves windows on that
+    many forked processes (same result; worth it only on idle cores), 1 (default) chains them in
+    this process."""
     t_begin = _time.perf_counter()
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
     files = list(getattr(program, "files", []) or [])
@@ -479,48 +601,31 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
 
     ends = np.flatnonzero(stop_pt)
     starts = np.concatenate([[0], ends[:-1] + 1])
-    sd_all = np.zeros(G)
-    windows_raw = []   # (i0, i1_kept, overlap, solve_time, stop)
-    done = 0
-    for a, b in zip(starts, ends):
-        i0, sd0 = a, 0.0
-        while True:
-            i1 = i0 + window_points
-            if i1 >= b:
-                e = b
-            else:
-                vmax = math.sqrt(float(np.max(x_up[i1:min(b, i1 + window_points) + 1])))
-                ov = max(4 * line_step_mm, OVERLAP_FACTOR * vmax * vmax / (2 * a_brake))
-                e = int(min(b, max(i1 + 2, np.searchsorted(s, s[i1] + ov))))
-            final = e >= b
-            t0 = _time.perf_counter()
-            sl = slice(i0, e + 1)
-            base = s[i0]
-            grid_local = s[sl] - base
-            grid_local[0] = 0.0
-            sides = {"joint_left": tuple(x[sl] for x in JL), "joint_right": tuple(x[sl] for x in JR),
-                     "tip_left": tuple(x[sl] for x in PL), "tip_right": tuple(x[sl] for x in PR)}
-            jp = JointPath(tp, machine, base, s[e], seg_r[i0], seg_l[e], grid=grid_local, sides=sides)
-            sd = _solve(jp, grid_local, x_up[sl], acc, tip_acc, sd0, 0.0, acc_margin[i0:e])
-            if sd is None:
-                raise OrthoglideError(
-                    "no feasible timing found for this stretch (toppra failed); the path may pass "
-                    "too close to a singularity", **where(int(seg_r[i0])))
-            dt = _time.perf_counter() - t0
-            if final:
-                sd_all[i0:b + 1] = sd
-                windows_raw.append((i0, b, 0, dt, True))
-                done += b + 1 - i0
-                if progress:
-                    progress(done, G)
-                break
-            keep = i1 - i0
-            sd_all[i0:i1 + 1] = sd[:keep + 1]
-            windows_raw.append((i0, i1, e - i1, dt, False))
-            done += keep
-            if progress:
-                progress(done, G)
-            i0, sd0 = i1, float(sd[keep])
+    ctx = dict(tp=tp, machine=machine, s=s, seg_l=seg_l, seg_r=seg_r, JL=JL, JR=JR, PL=PL, PR=PR,
+               x_up=x_up, acc=acc, tip_acc=tip_acc, acc_margin=acc_margin, where=where)
+
+    def overlap_points(i, toward):
+        """Gridpoints beyond i (toward +1/-1) covering a braking distance from the local top speed."""
+        lo, hi = (i, min(G - 1, i + window_points)) if toward > 0 else (max(0, i - window_points), i)
+        vmax = math.sqrt(float(np.max(x_up[lo:hi + 1])))
+        ov = max(4 * line_step_mm, OVERLAP_FACTOR * vmax * vmax / (2 * a_brake))
+        if toward > 0:
+            return int(np.searchsorted(s, s[i] + ov))
+        return int(np.searchsorted(s, s[i] - ov, side="right")) - 1
+
+    if workers is None:
+        workers = 1        # measured: no gain on the shared 2-core machine (see bench_plan)
+    sd_all = windows_raw = None
+    if workers > 1 and "fork" in mp.get_all_start_methods():
+        sd_all, windows_raw = _solve_parallel(ctx, starts, ends, window_points, overlap_points,
+                                              workers, progress, G)
+        if sd_all is not None:
+            vr, ar = _peak_ratios(ctx, sd_all, stop_pt)
+            if vr > 1 + 1e-6 or ar > 1 + 1e-6:
+                sd_all = None          # a stitch did not hold: do it the exact sequential way
+    if sd_all is None:
+        sd_all, windows_raw = _solve_sequential(ctx, starts, ends, window_points, overlap_points,
+                                                progress, G)
     sd_all[starts] = 0.0
     sd_all[ends] = 0.0
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import canon, plan, setpoints, toolpath
-from orthoglide_cam.errors import OrthoglideError, UnreachableError
+from orthoglide_cam.errors import UnreachableError
 from orthoglide_cam.machine import Machine
 
 M = Machine.default()
@@ -342,3 +342,12 @@ def test_feed_limited_moves_run_at_the_feed_from_a_stop():
     p = plan.plan(m, M)
     ideal = (0.5 * math.pi * 10 + 30 + math.pi * 20) / F
     assert ideal <= p.cycle_time_s < ideal * 1.002, (p.cycle_time_s, ideal)
+
+
+def test_parallel_windows_give_the_same_plan():
+    m = zigzag()
+    one = plan.plan(m, M, window_points=80, workers=1)
+    two = plan.plan(m, M, window_points=80, workers=2)
+    assert len(two.windows) > 5
+    assert abs(two.cycle_time_s / one.cycle_time_s - 1) < 1e-6
+    assert two.peak_joint_acceleration_ratio <= 1 + 1e-6
