@@ -1,0 +1,68 @@
+"""The HTML report: every figure type present, self-contained, and it renders in Chromium."""
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orthoglide_cam import report as rep
+from orthoglide_cam.job import JobOptions, run_job
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+SECTIONS = ["Summary", "Findings", "Tool path in the workspace cube",
+            "Joint position, velocity and acceleration", "Tool speed and programmed feed",
+            "Velocity factors and condition number along the path", "Where the time goes",
+            "The machined part", "Timings"]
+
+
+@pytest.fixture(scope="module")
+def pocket_report(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rep")
+    res = run_job(ROOT / "samples" / "rapid-into-stock.nc", JobOptions(write_setpoints=False))
+    data = rep.build_json(res)
+    html_path = d / "r.html"
+    rep.write_html(res, data, html_path)
+    return res, data, html_path
+
+
+def test_report_has_every_figure(pocket_report):
+    res, data, path = pocket_report
+    text = path.read_text()
+    for s in SECTIONS:
+        assert f"<h2>{s}</h2>" in text, s
+    assert text.count("<img ") == 6            # tool path, joints, speed, psi, time, part
+    assert text.count("data:image/png;base64,") == 6
+    assert "src=\"http" not in text and "<link" not in text     # self-contained
+    assert "RAPID_INTO_STOCK" in text                           # the findings table, with its line
+    assert "<td>11</td>" in text
+    json.dumps(data)                                            # JSON-serialisable as it stands
+
+
+def test_time_per_line_adds_up(pocket_report):
+    res, _, _ = pocket_report
+    per_line = rep.time_per_line(res.plan)
+    assert sum(per_line.values()) == pytest.approx(res.plan.cycle_time_s, rel=1e-6)
+    assert all(v > 0 for v in per_line.values())
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed")
+def test_report_renders_in_chromium(pocket_report, tmp_path):
+    _, _, path = pocket_report
+    shot = tmp_path / "shot.png"
+    subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                    "--no-first-run", "--disable-background-networking", "--disable-component-update",
+                    "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1400,6000",
+                    f"--screenshot={shot}", path.as_uri()], capture_output=True, timeout=120)
+    assert shot.exists() and shot.stat().st_size > 50_000
+    import matplotlib.image as mpimg
+    img = mpimg.imread(shot)
+    assert img.shape[0] == 6000 and img.shape[1] == 1400
+    # the page is not blank: plenty of non-white pixels, and some coloured ones (plots)
+    rgb = img[..., :3]
+    assert np.mean(rgb.sum(axis=2) < 2.9) > 0.02
+    assert np.mean(rgb.std(axis=2) > 0.1) > 0.002
