@@ -15,6 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 
 from orthoglide_cam import plan, setpoints, toolpath
 from orthoglide_cam.canon_text import read_canon
@@ -41,12 +43,52 @@ def best_of(fn, repeats):
     return out, min(ts)
 
 
+def synthetic_raster(n, seed=0):
+    """n short feed moves of a CAM-like raster (0.5-2 mm steps, small z waves, 0.2 mm step-over,
+    a reversal every 100 moves) inside the prototype's cube."""
+    from orthoglide_cam import canon
+    rng = np.random.default_rng(seed)
+    step = rng.uniform(0.5, 2.0, n)
+    row = np.arange(n) // 100
+    direction = np.where(row % 2 == 0, 1.0, -1.0)
+    x = np.zeros(n + 1)
+    for r in np.unique(row):          # each row runs from x = -40 out and back
+        k = np.flatnonzero(row == r)
+        x[k + 1] = -40 + np.cumsum(step[k]) if direction[k[0]] > 0 else 40 - np.cumsum(step[k])
+    x = np.clip(x, -60, 60)
+    y = -60 + 0.2 * np.concatenate([[0], row]) % 120
+    z = 2.0 * np.sin(x / 7.0)
+    pts = np.c_[x, y, z]
+    a = canon.empty(n)
+    a["kind"] = canon.FEED
+    a["start"], a["end"] = pts[:-1], pts[1:]
+    a["feed_mm_s"] = 100.0
+    a["line"] = np.arange(1, n + 1)
+    return a
+
+
+def scaling(m, sizes=(10_000, 40_000, 160_000)):
+    """Planning time and peak memory against program length (should both be linear)."""
+    import resource
+    print("\nscaling on a synthetic raster (time per motion should stay flat):")
+    for n in sizes:
+        mot = synthetic_raster(n)
+        t = time.perf_counter()
+        p = plan.plan(mot, m)
+        dt = time.perf_counter() - t
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print(f"  {n:>8,} motions: {dt:7.2f} s, {1e6 * dt / n:6.1f} us/motion, {p.gridpoints:,} gridpoints, "
+              f"{len(p.windows)} windows, peak RSS so far {rss:.0f} MB")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("programs", nargs="*", default=DEFAULT)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dense", action="store_true")
     ap.add_argument("--gcode", action="store_true")
+    ap.add_argument("--scaling", action="store_true", help="also plan 10k/40k/160k synthetic motions")
+    ap.add_argument("--workers", type=int, default=1, help="forked planning workers (default 1)")
     a = ap.parse_args(argv)
     m = Machine.default()
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; best of {a.repeats}")
@@ -55,7 +97,7 @@ def main(argv=None):
         prog = load(name, a.gcode)
         n_moves = len(prog.moves)
         tp, t_tp = best_of(lambda: toolpath.build(prog.motions, m, program=prog), a.repeats)
-        p, t_plan = best_of(lambda: plan.plan(prog.motions, m, program=prog), a.repeats)
+        p, t_plan = best_of(lambda: plan.plan(prog.motions, m, program=prog, workers=a.workers), a.repeats)
         row = {"program": name, "motions": n_moves, "segments": tp.n_segments,
                "gridpoints": p.gridpoints, "windows": len(p.windows),
                "toolpath_s": t_tp, "plan_s": t_plan, "motions_per_s": n_moves / t_plan,
@@ -96,6 +138,8 @@ def main(argv=None):
               f"{r['motions_per_s']:,.0f} | {r['cycle_time_s']:.2f} | {r['csv_samples_per_s']:,.0f} | "
               f"{r['hal_samples_per_s']:,.0f} | {r['npz_samples_per_s']:,.0f} | "
               f"{r['fd_velocity_ratio']:.4f} | {r['fd_acceleration_ratio']:.4f} |")
+    if a.scaling:
+        scaling(m)
     return rows
 
 

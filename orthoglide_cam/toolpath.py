@@ -443,10 +443,9 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     mk = motions[smot[order]]
 
     # ---- line marks: every source line at the start of its first segment (merged lines projected)
-    seg_first = {}
-    for pos, mo in enumerate(smot[order][::-1]):
-        seg_first[int(mo)] = len(order) - 1 - pos
-    first_seg_of_kept = np.array([seg_first.get(int(m_), -1) for m_ in mot])
+    uniq, first_idx = np.unique(smot[order], return_index=True)   # first segment of each move
+    pos = np.clip(np.searchsorted(uniq, mot), 0, len(uniq) - 1)
+    first_seg_of_kept = np.where(uniq[pos] == mot, first_idx[pos], -1)
     mark_s, mark_line, mark_file = [], [], []
     # moves
     have = first_seg_of_kept >= 0
