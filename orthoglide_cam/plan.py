@@ -44,6 +44,7 @@ logging.getLogger("toppra").setLevel(logging.ERROR)
 LINE_STEP_MM = 2.0        # gridpoint spacing on lines
 ARC_STEP_RAD = 0.1        # gridpoint spacing on arcs and blends (see the arc margins in plan())
 LINE_REFINE_PER_OCTAVE = 1.0  # extra gridpoints near a slow join per doubling of x the line allows
+RELAXED_ARC_STEP_RAD = 0.3  # on arcs that cannot come near a limit (see _line_refinement)
 ARC_END_POINTS = 2        # extra gridpoints in the end intervals of curvature-limited arcs
 ARC_ACCEL_MARGIN = 0.6    # acceleration limit at gridpoints on arcs: a / (1 + this delta^2) (measured overshoot without it: up to 0.5 delta^2)
 WINDOW_POINTS = 2000      # gridpoints kept per window on long stop-free stretches
@@ -334,12 +335,21 @@ def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
     curv_limited = (tp.kind == tpmod.ARC) & (np.minimum(x_start, x_end) < 0.99 * np.minimum(xv, tp.feed_mm_s ** 2))
     n_arc = np.maximum(np.ceil(tp.sweep / arc_step_rad), 1)
     h = L / n_arc
+    # arcs that cannot come near a limit: feed-bound below what any joint can be asked
+    # (F / psi_min <= v), centripetal use of the acceleration under a quarter, no slow join:
+    # their gridpoint spacing is relaxed (the margins still grow with the interval's angle)
+    with np.errstate(divide="ignore", over="ignore"):
+        xa_arc = np.minimum(np.min(acc / np.maximum(np.abs(r2r), 1e-300), axis=1),
+                            np.min(acc / np.maximum(np.abs(r2l), 1e-300), axis=1))
+    feed = tp.feed_mm_s
+    relaxed = ((tp.kind == tpmod.ARC) & (feed <= float(v.min()) * machine.design.psi_bounds[0])
+               & (xa_arc >= 4 * feed * feed) & (J0 == 0) & (J1 == 0))
     h_end = h * (ARC_END_POINTS / (ARC_END_POINTS + 1.0)) ** 2
     J0 = np.where(curv_limited, np.maximum(J0, ARC_END_POINTS), J0)
     J1 = np.where(curv_limited, np.maximum(J1, ARC_END_POINTS), J1)
     l0 = np.where(curv_limited, np.maximum(l0, h_end), l0)
     l1 = np.where(curv_limited, np.maximum(l1, h_end), l1)
-    return J0, J1, l0, l1
+    return J0, J1, l0, l1, relaxed
 
 
 def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
@@ -354,7 +364,11 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
     L = tp.length
     n = np.maximum(1, np.ceil(L / line_step_mm)).astype(np.int64)
     arcs = tp.kind == tpmod.ARC
-    n[arcs] = np.maximum(n[arcs], np.ceil(tp.sweep[arcs] / arc_step_rad)).astype(np.int64)
+    n_arc = np.ceil(tp.sweep / arc_step_rad)
+    if machine is not None:
+        J0, J1, l0, l1, relaxed = _line_refinement(tp, machine, arc_step_rad)
+        n_arc = np.where(relaxed, np.ceil(tp.sweep / RELAXED_ARC_STEP_RAD), n_arc)
+    n[arcs] = np.maximum(n[arcs], n_arc[arcs]).astype(np.int64)
     density = int(density)
     n = n * density
     seg = np.repeat(np.arange(K), n)
@@ -362,7 +376,6 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
     sigma = L[seg] * (j / n[seg])
     parts_seg, parts_sig = [seg], [sigma]
     if machine is not None:
-        J0, J1, l0, l1 = _line_refinement(tp, machine, arc_step_rad)
         for J, ell, from_end in ((J0 * density, l0, False), (J1 * density, l1, True)):
             rs = np.repeat(np.arange(K), J)
             jj = np.arange(len(rs)) - np.repeat(np.cumsum(J) - J, J) + 1
@@ -395,13 +408,13 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
 
 
 def _x_upper(tp, machine, seg, dP, drho):
-    """Upper bound on sdot^2 at gridpoints: joint velocity and feed."""
+    """Upper bounds on sdot^2 at gridpoints: (joint velocity, feed)."""
     v = np.asarray(machine.joint_velocity_mm_s, float)
     with np.errstate(divide="ignore", over="ignore"):
         xj = np.min((v / np.maximum(np.abs(drho), 1e-300)) ** 2, axis=1)
         feed = tp.feed_mm_s[seg]
         xf = (feed / np.linalg.norm(dP, axis=1)) ** 2
-    return np.minimum(xj, xf)
+    return xj, xf
 
 
 # ================================================================================ planning
@@ -578,22 +591,24 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
         for full, part in zip(PL + JL, pl + jl):
             full[two] = part
     drho_r, drho_l = JR[1], JL[1]
-    x_up = np.minimum(_x_upper(tp, machine, seg_r, PR[1], drho_r),
-                      _x_upper(tp, machine, seg_l, PL[1], drho_l))
+    xj_r, xf_r = _x_upper(tp, machine, seg_r, PR[1], drho_r)
+    xj_l, xf_l = _x_upper(tp, machine, seg_l, PL[1], drho_l)
+    x_joint, x_feed = np.minimum(xj_r, xj_l), np.minimum(xf_r, xf_l)
+    # Between gridpoints on an arc the joint rates turn with the tangent: enforce the joint limits
+    # at the gridpoints with the margin the interval's turning angle needs (measured overshoot of
+    # the acceleration ~0.5 delta^2, of |rho'| 1/cos(delta/2)), so they hold between gridpoints too.
+    delta = np.where(tp.kind[seg_r[:-1]] == tpmod.ARC, tp.sweep[seg_r[:-1]] * np.diff(s)
+                     / np.maximum(tp.length[seg_r[:-1]], 1e-300), 0.0)
+    acc_margin = 1.0 / (1.0 + ARC_ACCEL_MARGIN * delta * delta)
+    vel_margin = np.cos(0.5 * np.minimum(delta, 1.0)) ** 2
+    x_joint[:-1] *= vel_margin
+    x_joint[1:] *= vel_margin
+    x_up = np.minimum(x_joint, x_feed)
     # speed caps at kinked joins
     capped = np.flatnonzero(np.isfinite(tp.cap_after_mm_s[:-1]))
     if len(capped):
         at = np.searchsorted(seg_r, capped + 1, side="left")     # the join gridpoint
         x_up[at] = np.minimum(x_up[at], tp.cap_after_mm_s[capped] ** 2)
-    # Between gridpoints on an arc the joint rates turn with the tangent: enforce the limits at the
-    # gridpoints with the margin the interval's turning angle needs (measured overshoot of the
-    # acceleration ~0.6 delta^2, of |rho'| 1/cos(delta/2)), so they hold between gridpoints too.
-    delta = np.where(tp.kind[seg_r[:-1]] == tpmod.ARC, tp.sweep[seg_r[:-1]] * np.diff(s)
-                     / np.maximum(tp.length[seg_r[:-1]], 1e-300), 0.0)
-    acc_margin = 1.0 / (1.0 + ARC_ACCEL_MARGIN * delta * delta)
-    vel_margin = np.cos(0.5 * np.minimum(delta, 1.0)) ** 2
-    x_up[:-1] *= vel_margin
-    x_up[1:] *= vel_margin
     acc = np.asarray(machine.joint_acceleration_mm_s2, float)
     tip_acc = machine.cartesian_acceleration_mm_s2
     amin = float(acc.min())
