@@ -266,11 +266,14 @@ class Plan:
 
     def tip_position(self, t) -> np.ndarray:
         """Tool tip in the program frame (mm) at times t."""
-        st = self.state(t)
-        seg_motion = self.toolpath.motions
-        tools = seg_motion["tool"][self.toolpath.motion[self.toolpath.segment_at(st.s)]]
-        g = np.array([self.machine.gauge_length(int(x)) for x in tools]) if len(tools) else 0.0
-        return self.machine.to_program(st.position, g)
+        t, i, s, _, _ = self._locate(t)
+        tp = self.toolpath
+        seg = self.interval_segment[i]
+        tools = tp.motions["tool"][tp.motion]
+        gauge = np.zeros(tp.n_segments)
+        for tool in np.unique(tools):
+            gauge[tools == tool] = self.machine.gauge_length(int(tool))
+        return self.machine.to_program(tp.evaluate(s, seg)[0], gauge[seg])
 
     def summary(self) -> dict:
         return {"cycle_time_s": self.cycle_time_s, "path_length_mm": self.path_length_mm,

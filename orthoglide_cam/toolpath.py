@@ -311,7 +311,6 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     # gaps (tool change with a new gauge length, or a stream that jumps): a connecting rapid
     gap = np.zeros(nk, bool)
     gap[1:] = np.linalg.norm(A[1:] - B[:-1], axis=1) > ZERO_LENGTH_MM
-    # first motion starts where the stream starts
 
     # tangents at each move's start and end (machine frame)
     def tangents(which):

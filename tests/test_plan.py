@@ -351,3 +351,14 @@ def test_parallel_windows_give_the_same_plan():
     assert len(two.windows) > 5
     assert abs(two.cycle_time_s / one.cycle_time_s - 1) < 1e-6
     assert two.peak_joint_acceleration_ratio <= 1 + 1e-6
+
+
+def test_tip_position_in_the_program_frame():
+    from orthoglide_cam.machine import Tool
+    m2 = replace(M, tools={3: Tool(3, gauge_length_mm=25.0)})
+    a = moves([[0, 0, 0], [10, 0, 0], [10, 10, 5]], tool=3)
+    p = plan.plan(a, m2)
+    tip = p.tip_position(np.array([0.0, p.cycle_time_s]))
+    assert np.allclose(tip, [[0, 0, 0], [10, 10, 5]], atol=1e-9)
+    # the controlled point sits a gauge length up the tool axis
+    assert np.allclose(p.state(np.array([0.0])).position, m2.to_machine(np.zeros((1, 3)), 25.0), atol=1e-9)
