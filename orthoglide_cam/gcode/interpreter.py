@@ -48,7 +48,7 @@ for _g, _codes in {
     for _c in _codes:
         G_GROUP[_c] = _g
 
-M_GROUP = {0: 4, 1: 4, 2: 4, 30: 4, 60: 4, 6: 6, 61: 6, 3: 7, 4: 7, 5: 7, 19: 7,
+M_GROUP = {0: 4, 1: 4, 2: 4, 30: 4, 60: 4, 98: 4, 99: 4, 6: 6, 61: 6, 3: 7, 4: 7, 5: 7, 19: 7,
            7: 8, 8: 8, 9: 8, 48: 9, 49: 9, 50: 9, 51: 9, 52: 9, 53: 9}
 
 CYCLES = (730, 810, 820, 830, 840, 850, 860, 870, 880, 890)
@@ -86,9 +86,11 @@ def _close_for_oword(text: str) -> str:
 
 class _Frame:
     """A subroutine activation: where to come back to and what it owns."""
-    __slots__ = ("name", "source", "return_to", "saved_numbered", "locals", "blocks")
+    __slots__ = ("name", "source", "return_to", "saved_numbered", "locals", "blocks", "fanuc",
+                 "repeats", "start", "iterations")
 
     def __init__(self, name, source, return_to, saved_numbered):
+        self.fanuc = False
         self.name = name
         self.source = source
         self.return_to = return_to          # (source, (offset, lineno)) of the caller
@@ -203,6 +205,7 @@ class Interpreter:
         self.cycle_z = None
         self.cycle_p = 0.0
         self.cycle_q = None
+        self.cycle_series_z = None           # normal coordinate where the cycle series began
         self.value = 0.0
         self.value_returned = 0.0
         self.line_no = 0
@@ -533,9 +536,6 @@ class Interpreter:
                 if f"M{m}" in self.warn_codes:
                     self.warn(f"Unknown m code M{m} ignored (downgraded by warn_codes)")
                     continue
-                if m == 98 or m == 99:
-                    raise self.error("M98/M99 Fanuc-style subroutines are not supported: use "
-                                     "O-word subroutines (o<name> sub / call)")
                 raise self.error(f"Unknown m code used: M{m}")
             grp = M_GROUP[m]
             if grp in mgroups and grp != 8:
@@ -725,6 +725,8 @@ class Interpreter:
                 self.cycle_q = None
                 self.cycle_p = 0.0
             self.motion = motion_code
+            if motion_code not in CYCLES:
+                self.cycle_series_z = None
             if motion_code == 800:
                 self.cycle_r = self.cycle_z = None
         polar = "@" in w or "^" in w
@@ -747,7 +749,11 @@ class Interpreter:
                 self._motion(motion_code_eff, w, 530 in g0)
         # 21. stops
         stop = mgroups.get(4)
-        if stop in (0, 1, 60):
+        if stop == 98:
+            self._m98(w)
+        elif stop == 99:
+            self._m99()
+        elif stop in (0, 1, 60):
             self._event(canon.PAUSE)
         elif stop in (2, 30):
             self._end_of_program_reset()
@@ -782,6 +788,7 @@ class Interpreter:
         self.feed_mode = 940
         self.spindle_dir = 0
         self.motion = 10
+        self.cycle_series_z = None
         self.path_mode = canon.BLEND
 
     def _check_unused(self, line, groups, g0, ms, motion):
@@ -794,9 +801,9 @@ class Interpreter:
             "r": arc or cycle or 100 in codes or 640 in codes or 19 in ms,
             "p": arc or 40 in codes or 100 in codes or 640 in codes or motion in (820, 860, 880,
                                                                                     890, 830, 730)
-            or 19 in ms,
+            or 19 in ms or 98 in ms,
             "q": 640 in codes or motion in (730, 830) or 61 in ms or 19 in ms,
-            "l": 100 in codes or cycle,
+            "l": 100 in codes or cycle or 98 in ms,
             "h": 430 in codes or 432 in codes or 100 in codes,
             "d": 410 in codes or 420 in codes or 411 in codes or 421 in codes,
             "e": False,
@@ -1080,7 +1087,11 @@ class Interpreter:
             self._feed_fields("g1")
         u = self.scale
         prog = self.to_prog(self.pos)
-        old_cc = prog[an]
+        # LinuxCNC measures "old Z" (G98 retract, incremental R) from where the series of
+        # contiguous canned cycles began, not from where the last cycle left the tool
+        if self.cycle_series_z is None:
+            self.cycle_series_z = prog[an]
+        old_cc = self.cycle_series_z
         if self.incremental:
             r = old_cc + (w["r"] * u if "r" in w else self.cycle_r * u)
             cc = r + self.cycle_z * u
@@ -1098,7 +1109,7 @@ class Interpreter:
         mode = self.path_mode
         self.path_mode = canon.EXACT_PATH
         try:
-            if old_cc < r:
+            if old_cc < r - 1e-9:
                 p = self.to_prog(self.pos)
                 p[an] = r
                 self._emit(canon.RAPID, self.to_abs(p))
@@ -1117,11 +1128,11 @@ class Interpreter:
                     p = [0.0, 0.0, 0.0]
                     p[a1], p[a2], p[an] = aa, bb, c
                     return self.to_abs(p)
-                self._emit(canon.RAPID, at(old_cc))
-                if old_cc != r:
+                here = self.to_prog(self.pos)[an]
+                self._emit(canon.RAPID, at(here))
+                if abs(here - r) > 1e-9:     # (offsets make exact equality unreliable)
                     self._emit(canon.RAPID, at(r))
                 self._cycle_body(code, at, r, cc, clear_cc)
-                old_cc = clear_cc
         finally:
             self.path_mode = mode
 
@@ -1207,14 +1218,18 @@ class Interpreter:
         label, kw, args = line.oword
         key = label
         if kw == "fanuc":
-            raise self.error("M98/M99 Fanuc-style subroutines (bare O-number lines) are not "
-                             "supported: use O-word subroutines (o<name> sub / call)")
+            # a bare O-number line: a program title in the flow, the start of a Fanuc-style
+            # subroutine for M98 P<number>
+            self.subs.setdefault(("fanuc", key), (self.source.path, self.source.tell()))
+            return
         if kw == "sub":
             if self.frames:
                 raise self.error("Nested subroutine definition")
             self.subs[key] = (self.source.path, self.source.tell())
             self._skip_to(key, ("endsub",), defining_sub=True)
             return
+        if kw in ("endsub", "return") and self.frames and self.frames[-1].fanuc:
+            raise self.error("Fanuc 'O....' subroutine definition must end with 'M99'")
         if kw == "return" and self.frames:
             # LinuxCNC accepts a return labelled like an enclosing block of the subroutine
             self._return(args)
@@ -1381,17 +1396,19 @@ class Interpreter:
             if text is None:
                 break
             m = _OWORD_HEAD.match(_close_for_oword(text))
-            if m and m.group(2) == "sub":
+            if m and m.group(2) in ("sub", ""):
                 lab_txt = m.group(1)
                 lab = lab_txt[1:-1] if lab_txt.startswith("<") else (
                     int(lab_txt) if lab_txt.isdigit() else None)
                 if lab == key:
-                    found = (self.source.path, self.source.tell())
+                    found = (self.source.path, self.source.tell(), m.group(2))
                     break
         self.source.seek(here)
         self.line_no = line_no
         if found:
-            return found
+            if found[2] == "":
+                raise self.error("Fanuc 'O....' subroutine must be called with 'M98'")
+            return found[:2]
         # a file NAME.ngc on the search path holding the subroutine
         for d in self.search_path:
             p = os.path.join(d, f"{key}.ngc")
@@ -1416,9 +1433,88 @@ class Interpreter:
             raise self.error(f"File {p} does not define o<{key}> sub")
         return None
 
+    def _find_fanuc(self, key):
+        """Location after the bare 'O<key>' line, searching forward in the current file."""
+        if ("fanuc", key) in self.subs:
+            return self.subs[("fanuc", key)]
+        here, line_no = self.source.tell(), self.line_no
+        found = kind = None
+        while True:
+            text = self.source.readline()
+            if text is None:
+                break
+            m = _OWORD_HEAD.match(_close_for_oword(text))
+            if m and m.group(1).isdigit() and int(m.group(1)) == key and \
+                    m.group(2) in ("", "sub"):
+                found, kind = (self.source.path, self.source.tell()), m.group(2)
+                break
+        self.source.seek(here)
+        self.line_no = line_no
+        if found is None:
+            raise self.error(f"Failed to find sub 'O{key}' before EOF")
+        if kind == "sub":
+            raise self.error("'O.... sub' subroutine must be called with 'O.... call'")
+        self.subs[("fanuc", key)] = found
+        return found
+
+    def _m98(self, w):
+        if "p" not in w:
+            raise self.error("Found 'm98' code with no P-word")
+        p = w["p"]
+        if p != int(p) or p < 0:
+            raise self.error("M98 P-word must be a program number")
+        repeats = w.get("l", 1)
+        if repeats != int(repeats) or repeats < 0:
+            raise self.error("M98 L-word must be a non-negative repeat count")
+        if repeats == 0:
+            return
+        if len(self.frames) >= 64:
+            raise self.error("Too many nested subroutine calls (more than 64)")
+        path, pos = self._find_fanuc(int(p))
+        # Fanuc-style: parameters are global, nothing saved or restored
+        frame = _Frame(("fanuc", int(p)), None, (self.source, self.source.tell()), {})
+        frame.fanuc = True
+        frame.repeats = int(repeats)
+        frame.start = pos
+        frame.locals = self.frames[-1].locals if self.frames else self.main_locals
+        self.frames.append(frame)
+        src = self._open(path)
+        frame.source = src
+        self.source = src
+        src.seek(pos)
+        self.reader.filename = src.path
+
+    def _m99(self):
+        if not self.frames:
+            # M99 ending the main program: LinuxCNC's standalone interpreter ends there
+            self._end_of_program_reset()
+            self._end_program()
+            return
+        frame = self.frames[-1]
+        if not frame.fanuc:
+            raise self.error("'O.... endsub' or 'O.... return' must follow 'O.... sub' "
+                             "subroutine definition")
+        frame.repeats -= 1
+        if frame.repeats > 0:
+            self._loop_guard(frame)
+            frame.source.seek(frame.start)
+            return
+        self.frames.pop()
+        src, pos = frame.return_to
+        self.source = src
+        src.seek(pos)
+        self.reader.filename = src.path
+
+    def _loop_guard(self, frame):
+        frame.iterations = getattr(frame, "iterations", 0) + 1
+        if frame.iterations > self.max_loop_iterations:
+            raise self.error(f"M98 repeat ran more than {self.max_loop_iterations} times")
+
     def _call(self, key, args):
         if len(self.frames) >= 64:
             raise self.error("Too many nested subroutine calls (more than 64)")
+        if isinstance(key, int) and ("fanuc", key) in self.subs and key not in self.subs:
+            raise self.error("Fanuc 'O....' subroutine must be called with 'M98'")
         where = self._find_sub(key)
         if where is None:
             raise self.error(f"Unable to open file <{key}.ngc>: subroutine o<{key}> is not "
