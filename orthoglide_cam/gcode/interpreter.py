@@ -1095,12 +1095,16 @@ class Interpreter:
         if self.incremental:
             r = old_cc + (w["r"] * u if "r" in w else self.cycle_r * u)
             cc = r + self.cycle_z * u
+            # the same in program units, for the peck arithmetic (see _cycle_body)
+            r_u = old_cc / u + (w["r"] if "r" in w else self.cycle_r)
+            cc_u = r_u + self.cycle_z
             inc1 = w.get(L[a1], 0.0) * u
             inc2 = w.get(L[a2], 0.0) * u
             aa, bb = prog[a1], prog[a2]
         else:
             r = self.cycle_r * u
             cc = self.cycle_z * u
+            r_u, cc_u = self.cycle_r, self.cycle_z
             inc1 = inc2 = 0.0
             aa = w[L[a1]] * u if L[a1] in w else prog[a1]
             bb = w[L[a2]] * u if L[a2] in w else prog[a2]
@@ -1132,11 +1136,11 @@ class Interpreter:
                 self._emit(canon.RAPID, at(here))
                 if abs(here - r) > 1e-9:     # (offsets make exact equality unreliable)
                     self._emit(canon.RAPID, at(r))
-                self._cycle_body(code, at, r, cc, clear_cc)
+                self._cycle_body(code, at, r, cc, clear_cc, r_u, cc_u)
         finally:
             self.path_mode = mode
 
-    def _cycle_body(self, code, at, r, cc, clear_cc):
+    def _cycle_body(self, code, at, r, cc, clear_cc, r_u, cc_u):
         feed, dur = self._feed_fields("g1") if code != 840 else self._feed_fields("g1")
         u = self.scale
 
@@ -1158,18 +1162,17 @@ class Interpreter:
             self._event(canon.DWELL, duration=self.cycle_p)
             rapid_to(clear_cc)
         elif code in (730, 830):
-            delta = self.cycle_q * u
             rapid_delta = RAPID_DELTA_MM
-            # depths r - k*delta, stopping within a nanometre of the bottom (no sliver peck
-            # from rounding: LinuxCNC computes these in exact inch fractions)
-            k = 1
-            while r - k * delta > cc + 1e-9:
-                depth = r - k * delta
-                feed_to(depth)
+            # pecks computed as LinuxCNC does, in program units by repeated subtraction, so
+            # the number of pecks is the same even where the last one lands on the bottom
+            delta_u = self.cycle_q
+            depth_u = r_u - delta_u
+            while depth_u > cc_u:
+                feed_to(depth_u * u)
                 if code == 830:
                     rapid_to(r)
-                rapid_to(depth + rapid_delta)
-                k += 1
+                rapid_to(depth_u * u + rapid_delta)
+                depth_u -= delta_u
             feed_to(cc)
             rapid_to(clear_cc)
         elif code == 840:
