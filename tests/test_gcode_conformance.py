@@ -71,16 +71,14 @@ PROGRAM_OUT_OF_SCOPE = {
     "m73-demo.ngc": "M70-M73 modal state save/restore (not implemented)",
     "toplevel.ngc": "M70-M73 modal state save/restore (not implemented)",
 }
-PROGRAM_NOT_DONE = {
-    "polar.ngc": "incremental polar words (@ ^) combined with canned-cycle repeats",
-}
+PROGRAM_NOT_DONE: dict[str, str] = {}
 # the expected file holds several rs274 runs (options varied); ours is the first one
 FIRST_RUN_ONLY = {"m98m99__09-disable-fanuc-subs"}
 # rs274 rejects these but its expected file does not show it (FINISH from the closing '%')
 EXPECTED_ERRORS = {"m98m99__04-M98-but-no-sub": "Failed to find sub 'O1' before EOF"}
 # lower bounds: the in-scope pass counts must not regress (measured when written)
 INTERP_PASS_BASELINE = 46
-PROGRAMS_PASS_BASELINE = 47
+PROGRAMS_PASS_BASELINE = 48
 
 
 def _interp_cases():

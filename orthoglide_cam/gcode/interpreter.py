@@ -551,7 +551,7 @@ class Interpreter:
             if not (-MAX_ABS_VALUE < v < MAX_ABS_VALUE):
                 raise self.error(f"{letter.upper()} value {v:g} is out of range")
         motion_code = groups.get(1)
-        axis_given = any(a in w for a in "xyz")
+        axis_given = any(a in w for a in "xyz@^")
         g0_axis = [g for g in g0 if g in (100, 280, 300, 520, 920)]
         rotary = [a for a in "abcuvw" if a in w]
         if rotary:
