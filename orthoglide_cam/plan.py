@@ -284,6 +284,26 @@ class Plan:
 
 
 # ================================================================================ gridpoints
+def _joint_derivatives(tp, machine, s, seg, chunk=1 << 16):
+    """rho' and rho'' at s on the given segments, in chunks (bounded temporaries)."""
+    r1 = np.empty((len(s), 3))
+    r2 = np.empty((len(s), 3))
+    for lo in range(0, len(s), chunk):
+        sl = slice(lo, lo + chunk)
+        _, r1[sl], r2[sl] = machine.joint_path(*tp.evaluate(s[sl], seg[sl]))
+    return r1, r2
+
+
+def _first_unreachable(tp, machine, s, seg, chunk=1 << 16):
+    """Index of the first s outside the IK domain (None if all reachable), in chunks."""
+    for lo in range(0, len(s), chunk):
+        P = tp.evaluate(s[lo:lo + chunk], seg[lo:lo + chunk])[0]
+        bad = np.flatnonzero(~kin.in_ik_domain(P, machine.leg_length_mm))
+        if len(bad):
+            return lo + int(bad[0]), P[bad[0]]
+    return None
+
+
 def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
     """Where segments need gridpoints beyond the uniform ones. With x = sdot^2 linear between
     gridpoints, a coarse grid cannot follow a segment speeding up from (or slowing down to) a slow
@@ -296,10 +316,8 @@ def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
     k = np.arange(K)
     L = tp.length
     sj = tp.s0
-    Pl = tp.evaluate(sj[1:], k)                 # end of each segment (its own side)
-    Pr = tp.evaluate(sj[:-1], k)                # start of each segment
-    _, r1l, r2l = machine.joint_path(*Pl)
-    _, r1r, r2r = machine.joint_path(*Pr)
+    r1l, r2l = _joint_derivatives(tp, machine, sj[1:], k)     # end of each segment (its own side)
+    r1r, r2r = _joint_derivatives(tp, machine, sj[:-1], k)    # start of each segment
     acc = np.asarray(machine.joint_acceleration_mm_s2, float)
     v = np.asarray(machine.joint_velocity_mm_s, float)
 
@@ -435,19 +453,61 @@ def _solve(jp, grid_local, x_up, acc_limits, tip_acc, sd_start, sd_end, margin=N
     return None
 
 
+def _window_data(ctx, lo, hi):
+    """Everything toppra needs on gridpoints lo..hi, computed per window (memory stays bounded by
+    the window, not the program): both one-sided derivatives of the tool and joint paths, the
+    bound on x = sdot^2 and the arc margins.
+
+    Between gridpoints on an arc the joint rates turn with the tangent: the joint limits are
+    enforced at the gridpoints with the margin the interval's turning angle needs (measured
+    overshoot of the acceleration up to ~0.5 delta^2, of |rho'| 1/cos(delta/2)), so they hold
+    between gridpoints too; the feed is not derated."""
+    tp, machine = ctx["tp"], ctx["machine"]
+    sl = slice(lo, hi + 1)
+    s, seg_l, seg_r = ctx["s"][sl], ctx["seg_l"][sl], ctx["seg_r"][sl]
+    PR = tp.evaluate(s, seg_r)
+    JR = machine.joint_path(*PR)
+    two = np.flatnonzero(seg_l != seg_r)
+    if len(two):
+        PL = tuple(a.copy() for a in PR)
+        JL = tuple(a.copy() for a in JR)
+        pl = tp.evaluate(s[two], seg_l[two])
+        jl = machine.joint_path(*pl)
+        for full, part in zip(PL + JL, pl + jl):
+            full[two] = part
+    else:
+        PL, JL = PR, JR
+    xj_r, xf_r = _x_upper(tp, machine, seg_r, PR[1], JR[1])
+    xj_l, xf_l = _x_upper(tp, machine, seg_l, PL[1], JL[1])
+    x_joint, x_feed = np.minimum(xj_r, xj_l), np.minimum(xf_r, xf_l)
+    iseg = seg_r[:-1]
+    delta = np.where(tp.kind[iseg] == tpmod.ARC, tp.sweep[iseg] * np.diff(s)
+                     / np.maximum(tp.length[iseg], 1e-300), 0.0)
+    acc_margin = 1.0 / (1.0 + ARC_ACCEL_MARGIN * delta * delta)
+    vel_margin = np.cos(0.5 * np.minimum(delta, 1.0)) ** 2
+    x_joint[:-1] *= vel_margin
+    x_joint[1:] *= vel_margin
+    x_up = np.minimum(x_joint, x_feed)
+    c0, c1 = np.searchsorted(ctx["cap_at"], [lo, hi + 1])
+    if c1 > c0:                                   # speed caps at kinked joins
+        at = ctx["cap_at"][c0:c1] - lo
+        x_up[at] = np.minimum(x_up[at], ctx["cap_x"][c0:c1])
+    return dict(s=s, seg_l=seg_l, seg_r=seg_r, PL=PL, PR=PR, JL=JL, JR=JR, x_up=x_up,
+                acc_margin=acc_margin)
+
+
 def _solve_range(ctx, lo, hi, sd_start):
     """toppra on gridpoints lo..hi (inclusive), ending at rest; sd (hi-lo+1,) or None."""
-    s, tp = ctx["s"], ctx["tp"]
-    sl = slice(lo, hi + 1)
-    base = s[lo]
-    grid_local = s[sl] - base
+    d = _window_data(ctx, lo, hi)
+    s, tp = d["s"], ctx["tp"]
+    base = s[0]
+    grid_local = s - base
     grid_local[0] = 0.0
-    sides = {"joint_left": tuple(x[sl] for x in ctx["JL"]), "joint_right": tuple(x[sl] for x in ctx["JR"]),
-             "tip_left": tuple(x[sl] for x in ctx["PL"]), "tip_right": tuple(x[sl] for x in ctx["PR"])}
-    jp = JointPath(tp, ctx["machine"], base, s[hi], ctx["seg_r"][lo], ctx["seg_l"][hi],
+    sides = {"joint_left": d["JL"], "joint_right": d["JR"], "tip_left": d["PL"], "tip_right": d["PR"]}
+    jp = JointPath(tp, ctx["machine"], base, s[-1], d["seg_r"][0], d["seg_l"][-1],
                    grid=grid_local, sides=sides)
-    return _solve(jp, grid_local, ctx["x_up"][sl], ctx["acc"], ctx["tip_acc"], sd_start, 0.0,
-                  ctx["acc_margin"][lo:hi])
+    return _solve(jp, grid_local, d["x_up"], ctx["acc"], ctx["tip_acc"], sd_start, 0.0,
+                  d["acc_margin"])
 
 
 def _infeasible(ctx, i):
@@ -537,22 +597,43 @@ def _solve_parallel(ctx, starts, ends, window_points, overlap_points, workers, p
     return sd_all, windows_raw
 
 
-def _peak_ratios(ctx, sd_all, stop_pt):
-    """Peak joint velocity and acceleration ratios at the gridpoints (both interval ends)."""
-    s, JL, JR = ctx["s"], ctx["JL"], ctx["JR"]
-    acc = ctx["acc"]
-    vj = np.asarray(ctx["machine"].joint_velocity_mm_s, float)
-    x = sd_all * sd_all
-    ds = np.diff(s)
-    at_stop = stop_pt[:-1]
-    vel = max(np.max(np.abs(JR[1]) * sd_all[:, None] / vj), np.max(np.abs(JL[1]) * sd_all[:, None] / vj))
-    u = np.where(at_stop, 0.0, (x[1:] - x[:-1]) / np.where(ds > 0, 2 * ds, 1.0))
-    margin = ctx["acc_margin"]
-    a0 = np.abs(JR[2][:-1] * x[:-1, None] + JR[1][:-1] * u[:, None]) / acc
-    a1 = np.abs(JL[2][1:] * x[1:, None] + JL[1][1:] * u[:, None]) / acc
-    a0 /= margin[:, None]
-    a1 /= margin[:, None]
-    return float(vel), float(max(a0.max(), a1.max()))
+def _peaks(ctx, sd_all, chunk=1 << 16):
+    """Peak ratios at the gridpoints, chunk by chunk: joint velocity (both sides), joint
+    acceleration at both ends of every interval (as enforced, and against the enforced margins),
+    tool speed / F on feed moves, Cartesian acceleration / limit."""
+    tp, machine = ctx["tp"], ctx["machine"]
+    acc, tip_acc = ctx["acc"], ctx["tip_acc"]
+    vj = np.asarray(machine.joint_velocity_mm_s, float)
+    G = len(sd_all)
+    out = {"velocity": 0.0, "acceleration": 0.0, "acceleration_enforced": 0.0, "feed": 0.0,
+           "tip": None if tip_acc is None else 0.0}
+    for lo in range(0, max(G - 1, 1), chunk):
+        hi = min(G - 1, lo + chunk)
+        d = _window_data(ctx, lo, hi)
+        sd = sd_all[lo:hi + 1]
+        x = sd * sd
+        ds = np.diff(d["s"])
+        at_stop = ctx["stop_pt"][lo:hi]
+        u = np.where(at_stop | (ds <= 0), 0.0, (x[1:] - x[:-1]) / np.where(ds > 0, 2 * ds, 1.0))
+        JL, JR, PL, PR = d["JL"], d["JR"], d["PL"], d["PR"]
+        out["velocity"] = max(out["velocity"], float(np.max(np.abs(JR[1]) * sd[:, None] / vj)),
+                              float(np.max(np.abs(JL[1]) * sd[:, None] / vj)))
+        if len(u):
+            a0 = np.max(np.abs(JR[2][:-1] * x[:-1, None] + JR[1][:-1] * u[:, None]) / acc, axis=1)
+            a1 = np.max(np.abs(JL[2][1:] * x[1:, None] + JL[1][1:] * u[:, None]) / acc, axis=1)
+            a = np.maximum(a0, a1)
+            out["acceleration"] = max(out["acceleration"], float(a.max()))
+            out["acceleration_enforced"] = max(out["acceleration_enforced"], float((a / d["acc_margin"]).max()))
+            if tip_acc is not None:
+                ta = np.maximum(np.abs(PR[2][:-1] * x[:-1, None] + PR[1][:-1] * u[:, None]),
+                                np.abs(PL[2][1:] * x[1:, None] + PL[1][1:] * u[:, None]))
+                out["tip"] = max(out["tip"], float(np.max(ta) / tip_acc))
+        seg = d["seg_r"]
+        feed = tp.feed_mm_s[seg]
+        fm = np.isfinite(feed) & ~tp.rapid[seg]
+        if np.any(fm):
+            out["feed"] = max(out["feed"], float(np.max(np.linalg.norm(PR[1][fm], axis=1) * sd[fm] / feed[fm])))
+    return out
 
 
 def plan(motions, machine, *, progress=None, program=None, toolpath=None,
@@ -574,58 +655,31 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
 
     # reachable at all? (on the uniform grid, before anything evaluates the kinematics)
     s, _, seg_r, _ = gridpoints(tp, line_step_mm, arc_step_rad, density)
-    Pu = tp.evaluate(s, seg_r)[0]
-    ok = kin.in_ik_domain(Pu, machine.leg_length_mm)
-    if not np.all(ok):
-        i = int(np.flatnonzero(~ok)[0])
+    bad = _first_unreachable(tp, machine, s, seg_r)
+    if bad is not None:
+        i, P = bad
         raise UnreachableError(
-            f"the tool path leaves the reachable domain at {np.array2string(Pu[i], precision=3)} mm "
+            f"the tool path leaves the reachable domain at {np.array2string(P, precision=3)} mm "
             "(machine frame)", **where(int(seg_r[i])))
     s, seg_l, seg_r, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density, machine)
     G = len(s)
-    PR = tp.evaluate(s, seg_r)
-    JR = machine.joint_path(*PR)
-    two = np.flatnonzero(seg_l != seg_r)
-    PL = tuple(a.copy() for a in PR)
-    JL = tuple(a.copy() for a in JR)
-    if len(two):
-        pl = tp.evaluate(s[two], seg_l[two])
-        jl = machine.joint_path(*pl)
-        for full, part in zip(PL + JL, pl + jl):
-            full[two] = part
-    drho_r, drho_l = JR[1], JL[1]
-    xj_r, xf_r = _x_upper(tp, machine, seg_r, PR[1], drho_r)
-    xj_l, xf_l = _x_upper(tp, machine, seg_l, PL[1], drho_l)
-    x_joint, x_feed = np.minimum(xj_r, xj_l), np.minimum(xf_r, xf_l)
-    # Between gridpoints on an arc the joint rates turn with the tangent: enforce the joint limits
-    # at the gridpoints with the margin the interval's turning angle needs (measured overshoot of
-    # the acceleration ~0.5 delta^2, of |rho'| 1/cos(delta/2)), so they hold between gridpoints too.
-    delta = np.where(tp.kind[seg_r[:-1]] == tpmod.ARC, tp.sweep[seg_r[:-1]] * np.diff(s)
-                     / np.maximum(tp.length[seg_r[:-1]], 1e-300), 0.0)
-    acc_margin = 1.0 / (1.0 + ARC_ACCEL_MARGIN * delta * delta)
-    vel_margin = np.cos(0.5 * np.minimum(delta, 1.0)) ** 2
-    x_joint[:-1] *= vel_margin
-    x_joint[1:] *= vel_margin
-    x_up = np.minimum(x_joint, x_feed)
-    # speed caps at kinked joins
-    capped = np.flatnonzero(np.isfinite(tp.cap_after_mm_s[:-1]))
-    if len(capped):
-        at = np.searchsorted(seg_r, capped + 1, side="left")     # the join gridpoint
-        x_up[at] = np.minimum(x_up[at], tp.cap_after_mm_s[capped] ** 2)
     acc = np.asarray(machine.joint_acceleration_mm_s2, float)
     tip_acc = machine.cartesian_acceleration_mm_s2
     amin = float(acc.min())
     a_brake = 0.25 * amin * machine.design.psi_bounds[0]   # a conservative tip deceleration bound
-
+    # join gridpoints with a kink cap (the s0 index of each capped join -> its gridpoint)
+    capped = np.flatnonzero(np.isfinite(tp.cap_after_mm_s[:-1]))
+    cap_at = np.searchsorted(seg_r, capped + 1, side="left")
+    cap_x = tp.cap_after_mm_s[capped] ** 2
     ends = np.flatnonzero(stop_pt)
     starts = np.concatenate([[0], ends[:-1] + 1])
-    ctx = dict(tp=tp, machine=machine, s=s, seg_l=seg_l, seg_r=seg_r, JL=JL, JR=JR, PL=PL, PR=PR,
-               x_up=x_up, acc=acc, tip_acc=tip_acc, acc_margin=acc_margin, where=where)
+    ctx = dict(tp=tp, machine=machine, s=s, seg_l=seg_l, seg_r=seg_r, stop_pt=stop_pt, acc=acc,
+               tip_acc=tip_acc, cap_at=cap_at, cap_x=cap_x, where=where)
 
     def overlap_points(i, toward):
         """Gridpoints beyond i (toward +1/-1) covering a braking distance from the local top speed."""
         lo, hi = (i, min(G - 1, i + window_points)) if toward > 0 else (max(0, i - window_points), i)
-        vmax = math.sqrt(float(np.max(x_up[lo:hi + 1])))
+        vmax = math.sqrt(float(np.max(_window_data(ctx, lo, hi)["x_up"])))
         ov = max(4 * line_step_mm, OVERLAP_FACTOR * vmax * vmax / (2 * a_brake))
         if toward > 0:
             return int(np.searchsorted(s, s[i] + ov))
@@ -638,8 +692,8 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
         sd_all, windows_raw = _solve_parallel(ctx, starts, ends, window_points, overlap_points,
                                               workers, progress, G)
         if sd_all is not None:
-            vr, ar = _peak_ratios(ctx, sd_all, stop_pt)
-            if vr > 1 + 1e-6 or ar > 1 + 1e-6:
+            pk = _peaks(ctx, sd_all)
+            if pk["velocity"] > 1 + 1e-6 or pk["acceleration_enforced"] > 1 + 1e-6:
                 sd_all = None          # a stitch did not hold: do it the exact sequential way
     if sd_all is None:
         sd_all, windows_raw = _solve_sequential(ctx, starts, ends, window_points, overlap_points,
@@ -684,23 +738,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
     arrival = np.zeros(tp.n_segments + 1)
     arrival[seg_l[ends] + 1] = t_of_grid[ends]
 
-    # ---- peaks at the gridpoints, both sides (acceleration at both ends of every interval)
-    vj = np.asarray(machine.joint_velocity_mm_s, float)
-    vel_ratio = float(max(np.max(np.abs(drho_r) * sd_all[:, None] / vj),
-                          np.max(np.abs(drho_l) * sd_all[:, None] / vj)))
-    u_g = np.where(at_stop, 0.0, (x[1:] - x[:-1]) / np.where(ds > 0, 2 * ds, 1.0))
-    a_start = JR[2][:-1] * x[:-1, None] + JR[1][:-1] * u_g[:, None]
-    a_end = JL[2][1:] * x[1:, None] + JL[1][1:] * u_g[:, None]
-    acc_ratio = float(max(np.max(np.abs(a_start) / acc), np.max(np.abs(a_end) / acc)))
-    feed_seg = tp.feed_mm_s[seg_r]
-    fm = np.isfinite(feed_seg) & ~tp.rapid[seg_r]
-    feed_ratio = float(np.max(np.linalg.norm(PR[1][fm], axis=1) * sd_all[fm] / feed_seg[fm])) \
-        if np.any(fm) else 0.0
-    tip_ratio = None
-    if tip_acc is not None:
-        ta = np.maximum(np.abs(PR[2][:-1] * x[:-1, None] + PR[1][:-1] * u_g[:, None]),
-                        np.abs(PL[2][1:] * x[1:, None] + PL[1][1:] * u_g[:, None]))
-        tip_ratio = float(np.max(ta) / tip_acc)
+    pk = _peaks(ctx, sd_all)
 
     windows = []
     for wi, (i0, i1, ov, dt, stop) in enumerate(windows_raw):
@@ -714,8 +752,8 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
     p = Plan(toolpath=tp, machine=machine, knot_t=knot_t, knot_s=knot_s, knot_sd=knot_sd,
              interval_sdd=u_int, interval_segment=iseg,
              interval_line=interval_line, windows=windows,
-             peak_joint_velocity_ratio=vel_ratio, peak_joint_acceleration_ratio=acc_ratio,
-             peak_feed_ratio=feed_ratio, peak_tip_acceleration_ratio=tip_ratio,
+             peak_joint_velocity_ratio=pk["velocity"], peak_joint_acceleration_ratio=pk["acceleration"],
+             peak_feed_ratio=pk["feed"], peak_tip_acceleration_ratio=pk["tip"],
              line_start_times_s={}, gridpoints=G)
     _line_times(p, arrival)
     p.planning_time_s = _time.perf_counter() - t_begin
