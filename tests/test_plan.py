@@ -183,6 +183,9 @@ def test_corpus_program_full_respects_limits(name, tmp_path):
         p = plan.plan(mot, M, program=prog)
     except UnreachableError:
         pytest.skip(f"{name} does not fit the prototype's cube")
+    if name == "bear.nc":        # 155k samples: the full check, FK deviation and feed included
+        check_stream(p, mot, tmp_path, M.blend_tolerance_mm)
+        return
     r = setpoints.finite_difference_ratios(export(p, tmp_path)[1], RATE, M)
     assert r["peak_joint_velocity_ratio"] <= 1.005 and r["peak_joint_acceleration_ratio"] <= 1.01
 
