@@ -365,3 +365,12 @@ def test_tip_position_in_the_program_frame():
     assert np.allclose(tip, [[0, 0, 0], [10, 10, 5]], atol=1e-9)
     # the controlled point sits a gauge length up the tool axis
     assert np.allclose(p.state(np.array([0.0])).position, m2.to_machine(np.zeros((1, 3)), 25.0), atol=1e-9)
+
+
+def test_very_slow_feed_from_a_stop():
+    """F5 mm/min (rs274's slant_test): the speed-up takes far under a micrometre; no stall."""
+    F = 5.0 / 60.0
+    m = moves([[0, 0, 0], [5, 5, -5], [10, 10, 0]], feed=F)
+    p = plan.plan(m, M)
+    ideal = 2 * math.sqrt(75) / F
+    assert ideal <= p.cycle_time_s < ideal * 1.001
