@@ -67,9 +67,6 @@ PROGRAM_OUT_OF_SCOPE = {
     "lathe_g7x_face_boring.ngc": "lathe cycles G7x", "lathe_g7x_quadrants.ngc": "lathe cycles G7x",
     "lathe_pawn.ngc": "lathe cycles G7x", "systems.ngc": "G5.1 splines",
     "comp-g1.ngc": "cutter radius compensation (rejected by design)",
-    "m70m72-demo.ngc": "M70-M73 modal state save/restore (not implemented)",
-    "m73-demo.ngc": "M70-M73 modal state save/restore (not implemented)",
-    "toplevel.ngc": "M70-M73 modal state save/restore (not implemented)",
 }
 PROGRAM_NOT_DONE: dict[str, str] = {}
 # the expected file holds several rs274 runs (options varied); ours is the first one
@@ -78,7 +75,7 @@ FIRST_RUN_ONLY = {"m98m99__09-disable-fanuc-subs"}
 EXPECTED_ERRORS = {"m98m99__04-M98-but-no-sub": "Failed to find sub 'O1' before EOF"}
 # lower bounds: the in-scope pass counts must not regress (measured when written)
 INTERP_PASS_BASELINE = 46
-PROGRAMS_PASS_BASELINE = 48
+PROGRAMS_PASS_BASELINE = 51
 
 
 def _interp_cases():
@@ -123,6 +120,18 @@ def run_ours(program, tool_table=None, search_path=()):
     return motions, err, it
 
 
+def compare_messages(ours, theirs):
+    """(MSG,...) and (DEBUG,...) texts, in order, against rs274's MESSAGE lines."""
+    mine = [" ".join(m.text.split()) for m in ours if m.kind in ("MSG", "DEBUG")]
+    ref = [" ".join(t.split()) for t in theirs]
+    if mine == ref:
+        return []
+    for i, (a, b) in enumerate(zip(mine, ref)):
+        if a != b:
+            return [f"message {i + 1}: {a!r} vs rs274 {b!r}"]
+    return [f"{len(mine)} messages, rs274 printed {len(ref)}"]
+
+
 def check_against(program, expected_text, tool_table=None, search_path=(), live_args=None):
     """[] when our run agrees with rs274's, else the differences."""
     ref = read_rs274(expected_text)
@@ -130,7 +139,7 @@ def check_against(program, expected_text, tool_table=None, search_path=(), live_
     if ref.ended:
         if err is not None:
             return [f"we rejected what rs274 ran: {err}"]
-        return compare_motions(ours, ref)
+        return compare_motions(ours, ref) + compare_messages(it.messages, ref.messages)
     # rs274 stopped early (error, no M2, or an expected file from another LinuxCNC version)
     if err is None:
         no_end = any(w.text.startswith("File ended with no") for w in it.warnings)

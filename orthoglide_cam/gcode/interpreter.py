@@ -49,7 +49,12 @@ for _g, _codes in {
         G_GROUP[_c] = _g
 
 M_GROUP = {0: 4, 1: 4, 2: 4, 30: 4, 60: 4, 98: 4, 99: 4, 6: 6, 61: 6, 3: 7, 4: 7, 5: 7, 19: 7,
-           7: 8, 8: 8, 9: 8, 48: 9, 49: 9, 50: 9, 51: 9, 52: 9, 53: 9}
+           7: 8, 8: 8, 9: 8, 48: 9, 49: 9, 50: 9, 51: 9, 52: 9, 53: 9,
+           70: 11, 71: 11, 72: 11, 73: 11}
+# M70/M72 save and restore these (LinuxCNC's modal state)
+MODAL_STATE = ("metric", "scale", "plane", "incremental", "arc_incremental", "feed_mode",
+               "feed", "feed_mm_min", "cs", "path_mode", "blend_tol", "naive_tol",
+               "retract_old_z", "spindle_dir", "speed")
 
 CYCLES = (730, 810, 820, 830, 840, 850, 860, 870, 880, 890)
 OUT_OF_SCOPE_MOTION = {
@@ -87,10 +92,11 @@ def _close_for_oword(text: str) -> str:
 class _Frame:
     """A subroutine activation: where to come back to and what it owns."""
     __slots__ = ("name", "source", "return_to", "saved_numbered", "locals", "blocks", "fanuc",
-                 "repeats", "start", "iterations")
+                 "repeats", "start", "iterations", "autorestore")
 
     def __init__(self, name, source, return_to, saved_numbered):
         self.fanuc = False
+        self.autorestore = None
         self.name = name
         self.source = source
         self.return_to = return_to          # (source, (offset, lineno)) of the caller
@@ -152,8 +158,11 @@ class Interpreter:
         self.fast_path = fast_path
         self.tools: dict[int, list[float]] = {}
         for number, t in (tool_table or {}).items():
+            # [z offset, diameter, x offset, y offset], mm
             self.tools[int(number)] = [float(getattr(t, "z_offset_mm", 0.0) or 0.0),
-                                       float(getattr(t, "diameter_mm", 0.0) or 0.0)]
+                                       float(getattr(t, "diameter_mm", 0.0) or 0.0),
+                                       float(getattr(t, "x_offset_mm", 0.0) or 0.0),
+                                       float(getattr(t, "y_offset_mm", 0.0) or 0.0)]
         self.params = Params(self)
         self.main_locals: dict[str, float] = {}
         self.frames: list[_Frame] = []
@@ -261,7 +270,11 @@ class Interpreter:
         if k == 5400:
             return float(self.tool)
         if 5401 <= k <= 5409:
-            return self.tlo[k - 5401] / self.scale if k < 5404 else 0.0
+            # the tool in the spindle's table offsets (LinuxCNC: X and Z; others 0)
+            entry = self.tools.get(self.tool)
+            if not entry or k > 5403:
+                return 0.0
+            return entry[{5401: 2, 5402: 3, 5403: 0}[k]] / self.scale
         return None
 
     def predefined_named(self, name: str):
@@ -286,7 +299,13 @@ class Interpreter:
             "_retract_r_plane": 0.0 if self.retract_old_z else 1.0,
             "_retract_old_z": 1.0 if self.retract_old_z else 0.0,
             "_spindle_on": 1.0 if self.spindle_dir else 0.0,
-            "_spindle_cw": 1.0 if self.spindle_dir >= 0 else 0.0,
+            "_spindle_cw": 1.0 if self.spindle_dir > 0 else 0.0,
+            "_vmajor": 2.9, "_vminor": 0.0,   # the LinuxCNC version whose dialect this follows
+            "_ccomp": 400.0, "_spindle_rpm_mode": 1.0, "_spindle_css_mode": 0.0,
+            "_ijk_absolute_mode": 0.0 if self.arc_incremental else 1.0,
+            "_lathe_diameter_mode": 0.0, "_lathe_radius_mode": 1.0, "_mist": 0.0,
+            "_flood": 0.0, "_speed_override": 1.0, "_feed_override": 1.0,
+            "_adaptive_feed": 0.0, "_feed_hold": 1.0,
             "_speed": self.speed, "_rpm": self.speed,
             "_feed": self.feed if self.feed_mode == 930 else self.feed_mm_min / self.scale,
             "_current_tool": float(self.tool), "_current_pocket": float(self.tool),
@@ -498,18 +517,28 @@ class Interpreter:
                                                        kind.upper(), txt))
                     break
 
-    _PARAM_IN_TEXT = re.compile(r"#(<[^>]+>|\d+)")
+    _PARAM_IN_TEXT = re.compile(r"%(?:d|l?f|\.(\d)l?f) ?|#(<[^>]+>|\d+)")
 
     def _substitute(self, txt):
+        """Parameter values into a message, with LinuxCNC's %d, %f (4 decimals), %.Nf."""
+        fmt = [".6f"]
+
         def repl(m):
-            g = m.group(1)
-            key = g[1:-1].lower() if g.startswith("<") else int(g)
+            g = m.group(2)
+            if g is None:   # a format for the parameters that follow
+                spec = m.group(0).strip()
+                fmt[0] = "d" if spec == "%d" else (f".{m.group(1)}f" if m.group(1) else ".4f")
+                return ""
+            key = g[1:-1].replace(" ", "").lower() if g.startswith("<") else int(g)
             try:
                 if isinstance(key, int) and not 1 <= key <= MAX_PARAMETER:
                     return m.group(0)
-                return f"{self.params.get(key, self.reader):.6f}"
+                v = self.params.get(key, self.reader)
             except GCodeError:
                 return "######"
+            if abs(v) < 5e-7:
+                v = 0.0        # no "-0.000000" from rounding noise
+            return str(int(round(v))) if fmt[0] == "d" else format(v, fmt[0])
         return self._PARAM_IN_TEXT.sub(repl, txt)
 
     # -- codes on the line -------------------------------------------------------------------------
@@ -748,6 +777,8 @@ class Interpreter:
             if not g0_axis or motion_code is not None:
                 self._motion(motion_code_eff, w, 530 in g0)
         # 21. stops
+        if 11 in mgroups:
+            self._modal_state(mgroups[11])
         stop = mgroups.get(4)
         if stop == 98:
             self._m98(w)
@@ -827,7 +858,7 @@ class Interpreter:
             elif h not in self.tools:
                 raise self.error(f"Tool {h} not in the tool table (G43 H{h})")
             else:
-                self.tlo = [0.0, 0.0, self.tools[h][0]]
+                self.tlo = [self.tools[h][2], self.tools[h][3], self.tools[h][0]]
         elif code == 431:
             self.tlo = [w.get(a, 0.0) * self.scale for a in AXES]
         elif code == 432:
@@ -835,6 +866,8 @@ class Interpreter:
             if h not in self.tools:
                 raise self.error(f"Tool {h} not in the tool table (G43.2 H{h})")
             self.tlo[2] += self.tools[h][0]
+            self.tlo[0] += self.tools[h][2]
+            self.tlo[1] += self.tools[h][3]
 
     def _g10(self, w):
         if "l" not in w:
@@ -878,23 +911,41 @@ class Interpreter:
         elif L in (1, 10, 11):
             if p < 1:
                 raise self.error("P value out of range with G10 L1")
-            entry = self.tools.setdefault(p, [0.0, 0.0])
+            entry = self.tools.setdefault(p, [0.0, 0.0, 0.0, 0.0])
+            slot = {"x": 2, "y": 3, "z": 0}
             if L == 1:
-                if "z" in w:
-                    entry[0] = w["z"] * self.scale
+                for a in AXES:
+                    if a in w:
+                        entry[slot[a]] = w[a] * self.scale
                 if "r" in w:
                     entry[1] = 2 * w["r"] * self.scale
             elif L == 10:
-                if "z" in w:
-                    prog_no_tlo = self.to_prog(self.pos)[2] + self.tlo[2]
-                    entry[0] = prog_no_tlo - w["z"] * self.scale
+                # offsets so that, applied, the present point reads the given program values;
+                # offsets are machine-frame vectors, so a rotated system couples X and Y
+                # (the other axes keep the values they read with this tool's present offsets)
+                active = self.tlo
+                self.tlo = [entry[2], entry[3], entry[0]]
+                target = self.to_prog(self.pos)
+                self.tlo = active
+                for i, a in enumerate(AXES):
+                    if a in w:
+                        target[i] = w[a] * self.scale
+                c, sn = self._rot()
+                o = self.origins[self.cs]
+                x, y = target[0] + self.g92[0], target[1] + self.g92[1]
+                rotated = (c * x - sn * y, sn * x + c * y, target[2] + self.g92[2])
+                xy = "x" in w or "y" in w
+                for i, a in enumerate(AXES):
+                    if a in w or (i < 2 and xy and sn != 0.0):
+                        entry[slot[a]] = self.pos[i] - o[i] - rotated[i]
                 if "r" in w:
                     entry[1] = 2 * w["r"] * self.scale
             else:
                 # L11: as L10 but measured in the G59.3 system, ignoring the active one
-                if "z" in w:
-                    o = self.origins[8]
-                    entry[0] = self.pos[2] - o[2] - w["z"] * self.scale
+                o = self.origins[8]
+                for i, a in enumerate(AXES):
+                    if a in w:
+                        entry[slot[a]] = self.pos[i] - o[i] - w[a] * self.scale
                 if "r" in w:
                     entry[1] = 2 * w["r"] * self.scale
         else:
@@ -1436,6 +1487,28 @@ class Interpreter:
             raise self.error(f"File {p} does not define o<{key}> sub")
         return None
 
+    def _modal_state(self, m):
+        if m == 70:
+            self._saved_state = {k: getattr(self, k) for k in MODAL_STATE}
+        elif m == 71:
+            self._saved_state = None
+        elif m == 73:
+            if not self.frames:
+                raise self.error("M73 may only be used inside a subroutine")
+            self.frames[-1].autorestore = {k: getattr(self, k) for k in MODAL_STATE}
+        elif m == 72:
+            saved = getattr(self, "_saved_state", None)
+            if saved is None:
+                raise self.error("Cannot restore modal state: no state saved with M70")
+            self._restore_state(saved)
+
+    def _restore_state(self, saved):
+        spindle = (self.spindle_dir, self.speed)
+        for k, v in saved.items():
+            setattr(self, k, v)
+        if (self.spindle_dir, self.speed) != spindle:
+            self._event(canon.SPINDLE)
+
     def _find_fanuc(self, key):
         """Location after the bare 'O<key>' line, searching forward in the current file."""
         if ("fanuc", key) in self.subs:
@@ -1537,6 +1610,8 @@ class Interpreter:
 
     def _return(self, args):
         frame = self.frames.pop()
+        if frame.autorestore is not None:
+            self._restore_state(frame.autorestore)
         for k in [k for k in self.params.numbered if k <= 30]:
             del self.params.numbered[k]
         self.params.numbered.update(frame.saved_numbered)
@@ -1546,7 +1621,9 @@ class Interpreter:
             self.params.globals["_value"] = args[0]
             self.params.globals["_value_returned"] = 1.0
         else:
+            self.value = 0.0
             self.value_returned = 0.0
+            self.params.globals["_value"] = 0.0
             self.params.globals["_value_returned"] = 0.0
         src, pos = frame.return_to
         self.source = src
