@@ -41,10 +41,11 @@ from .errors import OrthoglideError, UnreachableError
 
 logging.getLogger("toppra").setLevel(logging.ERROR)
 
-LINE_STEP_MM = 2.0        # gridpoint spacing on lines
+LINE_STEP_MM = 5.0        # gridpoint spacing on lines
 ARC_STEP_RAD = 0.1        # gridpoint spacing on arcs and blends (see the arc margins in plan())
 LINE_REFINE_PER_OCTAVE = 1.0  # extra gridpoints near a slow join per doubling of x the line allows
 RELAXED_ARC_STEP_RAD = 0.3  # on arcs that cannot come near a limit (see _line_refinement)
+REFINE_MAX_POINTS = 8     # at most this many refinement points per segment end
 REFINE_MIN_MM = 1e-4      # no gridpoint intervals shorter than this from refinement
 ARC_END_POINTS = 2        # extra gridpoints in the end intervals of curvature-limited arcs
 ARC_ACCEL_MARGIN = 0.6    # acceleration limit at gridpoints on arcs: a / (1 + this delta^2) (measured overshoot without it: up to 0.5 delta^2)
@@ -346,7 +347,7 @@ def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
     for xj in (x_in, x_out):
         x_peak = np.minimum(x_top, xj + a_est * L)      # what the line can reach from that end
         q = x_peak / np.maximum(xj, 1e-9 * np.maximum(x_peak, 1e-300))
-        J = np.where(q < 1.1, 0, np.clip(np.ceil(LINE_REFINE_PER_OCTAVE * np.log2(np.maximum(q, 1.0))), 2, 16)).astype(np.int64)
+        J = np.where(q < 1.1, 0, np.clip(np.ceil(LINE_REFINE_PER_OCTAVE * np.log2(np.maximum(q, 1.0))), 2, REFINE_MAX_POINTS)).astype(np.int64)
         ell = np.minimum(0.5 * L, (x_peak - xj) / (2 * a_est))
         # intervals much under a micrometre make toppra's LPs singular; a speed-up that short
         # gets one point a REFINE_MIN_MM out (it still ends the constant-acceleration interval)
