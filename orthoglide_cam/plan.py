@@ -24,6 +24,7 @@ Between gridpoints the path acceleration is constant (toppra's ``ParametrizeCons
 """
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import multiprocessing as mp
@@ -31,7 +32,9 @@ import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
+import toppra
 import toppra.algorithm as talgo
+import toppra.solverwrapper
 import toppra.constraint as tcon
 from toppra.interpolator import AbstractGeometricPath
 
@@ -40,6 +43,12 @@ from . import toolpath as tpmod
 from .errors import OrthoglideError, UnreachableError
 
 logging.getLogger("toppra").setLevel(logging.ERROR)
+
+# toppra asks importlib which optional solvers are installed on every TOPPRA(...) (about 0.4 ms,
+# more than solving a short stop-to-stop move); the answer cannot change while we run.
+if not hasattr(toppra.solverwrapper.available_solvers, "cache_info"):
+    toppra.solverwrapper.available_solvers = functools.lru_cache(maxsize=None)(
+        toppra.solverwrapper.available_solvers)
 
 LINE_STEP_MM = 5.0        # gridpoint spacing on lines
 ARC_STEP_RAD = 0.1        # gridpoint spacing on arcs and blends (see the arc margins in plan())
@@ -447,10 +456,12 @@ def _x_upper(tp, machine, seg, dP, drho):
 
 
 # ================================================================================ planning
-def _solve(jp, grid_local, x_up, acc_limits, tip_acc, sd_start, sd_end, margin=None):
-    cons = [PathSpeedConstraint(x_up), OneSidedAccelerationConstraint(acc_limits, "joint", margin)]
-    if tip_acc is not None:
-        cons.append(OneSidedAccelerationConstraint(np.full(3, tip_acc), "tip", margin))
+def _solve(jp, grid_local, x_up, accel_constraints, sd_start, sd_end, margin=None):
+    """accel_constraints: OneSidedAccelerationConstraint objects reused across windows (building
+    one formats its limits into a string, which costs more than a short window's solve)."""
+    for c in accel_constraints:
+        c.margin = margin
+    cons = [PathSpeedConstraint(x_up), *accel_constraints]
     algo = talgo.TOPPRA(cons, jp, gridpoints=grid_local, parametrizer="ParametrizeConstAccel",
                         solver_wrapper="seidel")
     for attempt in range(4):
@@ -514,8 +525,12 @@ def _solve_range(ctx, lo, hi, sd_start):
     sides = {"joint_left": d["JL"], "joint_right": d["JR"], "tip_left": d["PL"], "tip_right": d["PR"]}
     jp = JointPath(tp, ctx["machine"], base, s[-1], d["seg_r"][0], d["seg_l"][-1],
                    grid=grid_local, sides=sides)
-    return _solve(jp, grid_local, d["x_up"], ctx["acc"], ctx["tip_acc"], sd_start, 0.0,
-                  d["acc_margin"])
+    if "accel_constraints" not in ctx:
+        cons = [OneSidedAccelerationConstraint(ctx["acc"], "joint")]
+        if ctx["tip_acc"] is not None:
+            cons.append(OneSidedAccelerationConstraint(np.full(3, ctx["tip_acc"]), "tip"))
+        ctx["accel_constraints"] = cons
+    return _solve(jp, grid_local, d["x_up"], ctx["accel_constraints"], sd_start, 0.0, d["acc_margin"])
 
 
 def _infeasible(ctx, i):
