@@ -6,20 +6,23 @@ from the Jacobian (``Machine.joint_path``), not from a spline. Constraints per g
 - joint velocity |rho_i' sdot| <= v_i, and the programmed feed |P'| sdot <= F on feed moves (rapids
   run at the joint limits), both as bounds on x = sdot^2 (one custom toppra linear constraint);
 - joint acceleration |rho_i' sddot + rho_i'' sdot^2| <= a_i, toppra's
-  ``JointAccelerationConstraint`` with Interpolation discretisation (enforced at both ends of every
-  grid interval), plus the optional Cartesian acceleration per axis in the same form;
+  ``JointAccelerationConstraint`` in the Interpolation discretisation (enforced at both ends of
+  every grid interval), plus the optional Cartesian acceleration per axis in the same form;
 - a speed cap at arc joins that are tangent only within rs274's printed precision.
 
 Every geometric join is a gridpoint (rho'' jumps there), and the acceleration constraint is built
-one-sided: in toppra's Interpolation scheme grid interval i is constrained at its start with the
-geometry to the right of gridpoint i and at its end with the geometry to the left of gridpoint i+1,
-so no interval straddles a join and no constraint is evaluated on the wrong side of one. Gridpoints
-are at most ``LINE_STEP_MM`` apart on lines and ``ARC_STEP_RAD`` apart on arcs and blends, so the
-limits hold between gridpoints too. The machine stops at the stops of the tool path; a stop-free stretch longer
-than ``WINDOW_POINTS`` gridpoints is solved in overlapping windows: each window is solved to a stop
-at the end of an overlap longer than the braking distance, only its head is kept, and the next
-window starts at the kept end speed (feasible by construction), so time and memory are linear.
-Between gridpoints the path acceleration is constant (toppra's ``ParametrizeConstAccel``), which
+one-sided: interval i is constrained at its start with the geometry right of gridpoint i and at its
+end with the geometry left of gridpoint i+1, so no constraint is evaluated on the wrong side of a
+join. Gridpoints: at most ``LINE_STEP_MM`` apart on lines and ``ARC_STEP_RAD`` on arcs (coarser on
+arcs where no limit can bind), graded towards slow joins where the speed changes a lot (x = sdot^2
+is linear between gridpoints and must follow the speed-up), with arc margins so the limits hold
+between gridpoints too (checked by sampling the plan 50x denser than the grid).
+
+The machine stops at the tool path's stops; a stop-free stretch longer than ``WINDOW_POINTS``
+gridpoints is solved in overlapping windows: each to a stop at the end of an overlap longer than a
+braking distance, only its head kept, the next starting at the kept end speed (feasible by
+construction). Derivatives are computed per window, so time and memory grow linearly. Between
+gridpoints the path acceleration is constant (toppra's ``ParametrizeConstAccel``), which
 ``Plan.state`` evaluates vectorised.
 """
 from __future__ import annotations

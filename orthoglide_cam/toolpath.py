@@ -398,7 +398,8 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     if np.any(kink):
         kj = np.flatnonzero(kink)
         P = B[kj]
-        dv = np.abs(machine.inverse_jacobian(P) @ (t_start[kj + 1] - t_end[kj])[..., None])[..., 0]
+        with np.errstate(invalid="ignore"):       # unreachable points: the planner reports them
+            dv = np.abs(machine.inverse_jacobian(P) @ (t_start[kj + 1] - t_end[kj])[..., None])[..., 0]
         amin = float(np.min(machine.joint_acceleration_mm_s2))
         cap = KINK_ACCEL_SHARE * amin / (machine.servo_rate_hz * np.max(dv, axis=1))
         scap[3 * kj + 1] = cap
