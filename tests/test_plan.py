@@ -374,3 +374,14 @@ def test_very_slow_feed_from_a_stop():
     p = plan.plan(m, M)
     ideal = p.path_length_mm / F                  # the corner blend shortens the path a little
     assert ideal <= p.cycle_time_s < ideal * 1.001
+
+
+@pytest.mark.parametrize("name", sorted(ADVERSARIAL))
+def test_limits_hold_between_gridpoints(name):
+    """The analytic plan sampled at 50 kHz (many samples in every grid interval) stays within
+    the joint limits: the arc margins and the graded grid leave nothing between gridpoints."""
+    p = plan.plan(ADVERSARIAL[name](), M)
+    t = np.arange(0.0, p.cycle_time_s, 2e-5)
+    st = p.state(t)
+    assert np.max(np.abs(st.rho_dot) / M.joint_velocity_mm_s) <= 1 + 1e-6
+    assert np.max(np.abs(st.rho_ddot) / M.joint_acceleration_mm_s2) <= 1 + 1e-6
