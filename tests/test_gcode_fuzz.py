@@ -112,6 +112,36 @@ def test_corrupted_programs_give_program_or_gcode_error(data):
     _check_corrupted(data)
 
 
+def _outcome(path, fast):
+    try:
+        return _run(path, fast).motions
+    except GCodeError as e:
+        return str(e)
+
+
+def _check_paths_agree(data):
+    path = _write(data)
+    try:
+        a, b = _outcome(path, True), _outcome(path, False)
+        if isinstance(a, str) or isinstance(b, str):
+            assert a == b
+            return
+        assert len(a) == len(b)
+        for name in canon.MOTION_DTYPE.names:
+            if a[name].dtype.kind == "f":
+                np.testing.assert_allclose(a[name], b[name], atol=1e-9, rtol=0, err_msg=name)
+            else:
+                np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    finally:
+        os.unlink(path)
+
+
+@QUICK
+@given(corrupted_programs())
+def test_corrupted_programs_same_outcome_on_both_paths(data):
+    _check_paths_agree(data)
+
+
 @pytest.mark.nightly
 @needs_rs274
 @NIGHTLY

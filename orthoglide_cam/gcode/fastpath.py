@@ -1,31 +1,101 @@
 """Fast path for the lines CAM files are made of: G0/G1/G2/G3 with X Y Z I J K F words.
 
-A run of such lines is taken from the read-ahead block at once: one compiled regular expression
-recognises each line (``map`` over the block, no Python per line beyond that), the captured words
-become one numpy array, and the run is executed with numpy (modal motion and feed carried
-forward, incremental sums, the offset transform, arc centres and LinuxCNC's radius check),
-giving the same records the full interpreter gives. Any line of the run that is not a plain move,
-or that would be an error, is replayed through the full interpreter, so error messages and line
-numbers are the same on both paths (tests compare the two paths on the whole corpus).
+A run of such lines is taken from the read-ahead block at once and read with numpy over the
+block's bytes (no Python per line): spaces dropped and letters raised as LinuxCNC does, each
+word's letter and number located and checked (digits, one point, a sign only in front), the
+numbers converted in one call, and the words scattered into one row per line. The run is then
+executed with numpy (modal motion and feed carried forward, incremental sums, the offset
+transform, arc centres and LinuxCNC's radius check), giving the same records the full
+interpreter gives. A line with anything else (comments, other words, a repeated word, a
+malformed number) ends the run and goes to the full interpreter; a line of the run that would
+be an error or is a rarity is replayed through the full interpreter, so messages and line
+numbers are the same on both paths (tests compare the two paths on the whole corpus and on
+random programs).
 """
 from __future__ import annotations
 
 import math
-import re
 
 import numpy as np
 
 from .. import canon
 
-_NUM = r"([-+]?(?:\d+\.?\d*|\.\d+))"
-_SP = r"[ \t]*"
-# fixed word order, as CAM post-processors write it; other orders take the full path
-FAST_LINE = re.compile(
-    r"[ \t]*(?:[Nn]\d+(?:\.\d*)?[ \t]*)?(?:[Gg]0*([0-3])(?![\d.])" + _SP + ")?"
-    + "".join(f"(?:[{c}{c.lower()}]{_SP}{_NUM}{_SP})?" for c in "XYZIJKF")
-    + r"\Z")
 INCH_MM = 25.4
 _KIND = np.array([canon.RAPID, canon.FEED, canon.ARC, canon.ARC], dtype="i1")
+# column of each word letter in a row; -1: not a fast-path word; N is read and ignored
+_COLUMN = np.full(256, -1, dtype=np.int64)
+for _i, _c in enumerate("GXYZIJKF"):
+    _COLUMN[ord(_c)] = _i
+_COLUMN[ord("N")] = 8
+_DELETE = b" \t\r"
+_TO_SPACE = bytes.maketrans(b"ABCDEFGHIJKLMNOPQRSTUVWXYZ\n", b" " * 27)
+
+
+def read_plain_lines(raws: list[bytes]):
+    """(n, rows): the leading run of plain lines in ``raws`` and their words, one row each
+    (columns G X Y Z I J K F, NaN where absent)."""
+    block = b"".join(raws).translate(None, _DELETE).upper()
+    if not block:
+        return 0, None
+    arr = np.frombuffer(block, dtype=np.uint8)
+    newline = arr == 10
+    line_of = np.cumsum(newline) - newline
+    n_lines = len(raws)
+    is_letter = (arr >= 65) & (arr <= 90)
+    is_digit = (arr >= 48) & (arr <= 57)
+    is_dot = arr == 46
+    is_sign = (arr == 43) | (arr == 45)
+    bad_line = np.zeros(n_lines + 1, dtype=bool)
+    bad_line[line_of[~(is_letter | is_digit | is_dot | is_sign | newline)]] = True
+    letters_at = np.flatnonzero(is_letter)
+    letters = arr[letters_at]
+    column = _COLUMN[letters]
+    bad_line[line_of[letters_at[column < 0]]] = True
+    # every number character belongs to the word whose letter precedes it on its line
+    word_of = np.cumsum(is_letter) - 1
+    body = ~(is_letter | newline)
+    orphan = body & ((word_of < 0) | (line_of != line_of[letters_at[np.maximum(word_of, 0)]]
+                                      if len(letters_at) else True))
+    bad_line[line_of[orphan]] = True
+    if len(letters_at):
+        # a number: at least one digit, at most one point, a sign only right after the letter
+        digits = np.add.reduceat(is_digit, letters_at) if len(letters_at) else 0
+        dots = np.add.reduceat(is_dot, letters_at)
+        bad_word = (digits == 0) | (dots > 1)
+        bad_line[line_of[letters_at[bad_word]]] = True
+        sign_at = np.flatnonzero(is_sign)
+        misplaced = sign_at[(sign_at == 0) | ~is_letter[np.maximum(sign_at - 1, 0)]]
+        bad_line[line_of[misplaced]] = True
+        # one word of a letter per line, N only first on its line
+        key = line_of[letters_at] * 16 + np.where(column >= 0, column, 15)
+        order = np.sort(key)
+        dup = order[1:][order[1:] == order[:-1]] // 16
+        bad_line[dup] = True
+        is_n = column == 8
+        n_at = letters_at[is_n]
+        not_first = (n_at > 0) & ~newline[np.maximum(n_at - 1, 0)]
+        bad_line[line_of[n_at[not_first]]] = True
+    n = int(np.argmax(bad_line)) if bad_line[:n_lines].any() else n_lines
+    if n == 0:
+        return 0, None
+    # the numbers of the run's words, converted at once
+    cut = int(np.searchsorted(line_of, n)) if n < n_lines else len(block)
+    numbers = block[:cut].translate(_TO_SPACE).split()
+    k = int(np.searchsorted(letters_at, cut))
+    if len(numbers) != k:      # pragma: no cover - the checks above make them agree
+        return 0, None
+    values = np.array(numbers, dtype=float)
+    rows = np.full((n, 8), np.nan)
+    col = column[:k]
+    keep = col < 8
+    rows[line_of[letters_at[:k]][keep], col[keep]] = values[keep]
+    # a G word must be G0..G3 for the run
+    g = rows[:, 0]
+    bad_g = ~np.isnan(g) & ~np.isin(g, (0.0, 1.0, 2.0, 3.0))
+    if bad_g.any():
+        n = int(np.argmax(bad_g))
+        rows = rows[:n]
+    return n, rows
 
 
 class FastPath:
@@ -43,24 +113,16 @@ class FastPath:
             return 0
         it = self.interp
         src = it.source
-        texts = src.block()
-        if not texts:
+        raws = src.raw_block()
+        if not raws:
             return 0
-        matches = list(map(FAST_LINE.match, texts))
-        try:
-            n = matches.index(None)
-        except ValueError:
-            n = len(matches)
+        n, data = read_plain_lines(raws)
         if n == 0:
             return 0
+        raws = raws[:n]
         first_line = src.lineno + 1
         src.advance(n)
         it.lines_read += n
-        data = np.array([m.groups("nan") for m in matches[:n]], dtype=float)
-        if data.ndim != 2:
-            data = data.reshape(n, 8)
-        # g "nan" means no G word on the line
-        saved = it.line_no
         start = 0
         while start < n:
             bad = self._run(data[start:], first_line + start)
@@ -68,9 +130,9 @@ class FastPath:
                 break
             # the full interpreter takes this line: it raises or executes it
             it.line_no = first_line + start + bad
-            it.execute_text(texts[start + bad])
+            it.execute_text(raws[start + bad].decode("ascii").rstrip("\r\n"))
             start += bad + 1
-        it.line_no = first_line + n - 1 if n else saved
+        it.line_no = first_line + n - 1
         return n
 
     def _run(self, data: np.ndarray, first_line: int):

@@ -73,6 +73,12 @@ class SourceFile:
                              column=e.start + 1) from None
         return text.rstrip("\r\n")
 
+    def raw_block(self) -> list[bytes]:
+        """The read-ahead raw lines not consumed yet (reading ahead if none are left)."""
+        if not self._fill():
+            return []
+        return self.buf[self.at:] if self.at else self.buf
+
     def block(self) -> list[str]:
         """The read-ahead lines not consumed yet, decoded; [] if they need line-by-line care."""
         if not self._fill():
