@@ -162,14 +162,18 @@ def main():
         big = Path(d) / f"cam_{args.lines // 1000}k.ngc"
         write_cam_program(big, args.lines)
         bench_file(big, args.repeats, slow=False)
-        # memory must not grow with program length: stream a fifth and the whole
+        # memory must not grow with program length: stream a fifth, the whole, and double
         small = Path(d) / "cam_small.ngc"
         write_cam_program(small, args.lines // 5)
+        double = Path(d) / "cam_double.ngc"
+        write_cam_program(double, args.lines * 2)
         _, n_s, rss_s, _, _ = ours("stream", small, 1)
         _, n_b, rss_b, _, _ = ours("stream", big, 1)
-        _, n_i, rss_i, _, _ = ours("interpret", big, 1)
+        _, n_d, rss_d, _, _ = ours("stream", double, 1)
         print(f"\npeak RSS, streaming iter_chunks: {rss_s:.0f} MB for {n_s:,} motions, "
-              f"{rss_b:.0f} MB for {n_b:,} motions")
+              f"{rss_b:.0f} MB for {n_b:,}, {rss_d:.0f} MB for {n_d:,}")
+        double.unlink()
+        _, n_i, rss_i, _, _ = ours("interpret", big, 1)
         print(f"peak RSS, interpret() holding all {n_i:,} motions "
               f"({n_i * 153 / 2**20:.0f} MB of MOTION_DTYPE arrays): {rss_i:.0f} MB")
 

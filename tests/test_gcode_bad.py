@@ -201,6 +201,14 @@ def test_error_in_subroutine_file_names_that_file(tmp_path):
     assert ei.value.file == str(lib / "bad.ngc") and ei.value.line == 2
 
 
+def test_tool_not_in_table(tmp_path):
+    from types import SimpleNamespace
+    p = _write(tmp_path, "G21\nT7 M6\nM2\n")
+    e = _reject(p, tool_table={1: SimpleNamespace(z_offset_mm=0.0, diameter_mm=3.0)})
+    assert e.line == 2 and e.message == "Requested tool 7 not found in the tool table"
+    assert interpret(p).motions["tool"][0] == 7     # no table given: any tool number
+
+
 def test_unknown_code_downgraded_to_warning(tmp_path):
     p = _write(tmp_path, "G21\nG0 X1\nM123\nG12\nG0 X2\nM2\n")
     _reject(p)

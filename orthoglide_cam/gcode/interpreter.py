@@ -643,6 +643,8 @@ class Interpreter:
             t = w["t"]
             if t < 0 or t != int(t):
                 raise self.error("Negative tool id used" if t < 0 else "Tool number not an integer")
+            if self.tools and int(t) and int(t) not in self.tools:
+                raise self.error(f"Requested tool {int(t)} not found in the tool table")
             self.selected_tool = int(t)
         # 6. tool change
         if mgroups.get(6) == 6:
