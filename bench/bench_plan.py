@@ -9,6 +9,7 @@ the best of the repeats (the machine is shared: compare ratios within one run). 
 plans every program on a 4x denser grid and prints the cycle-time ratio (optimality check).
 """
 import argparse
+import math
 import os
 import sys
 import tempfile
@@ -34,13 +35,21 @@ def load(name, use_gcode):
     return read_canon(CORPUS / f"{name}.canon")
 
 
-def best_of(fn, repeats):
-    out, ts = None, []
+CPU = {}
+
+
+def best_of(fn, repeats, key=None):
+    """Best wall time of the repeats; the CPU time of that run goes to CPU[key] (on a loaded
+    machine the CPU time is the fairer figure)."""
+    out, best = None, (math.inf, math.inf)
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         out = fn()
-        ts.append(time.perf_counter() - t)
-    return out, min(ts)
+        run = (time.perf_counter() - t, time.process_time() - c)
+        best = min(best, run)
+    if key is not None:
+        CPU[key] = best[1]
+    return out, best[0]
 
 
 def synthetic_raster(n, seed=0):
@@ -97,16 +106,20 @@ def main(argv=None):
         prog = load(name, a.gcode)
         n_moves = len(prog.moves)
         tp, t_tp = best_of(lambda: toolpath.build(prog.motions, m, program=prog), a.repeats)
-        p, t_plan = best_of(lambda: plan.plan(prog.motions, m, program=prog, workers=a.workers), a.repeats)
+        p, t_plan = best_of(lambda: plan.plan(prog.motions, m, program=prog, workers=a.workers),
+                            a.repeats, key="plan")
         row = {"program": name, "motions": n_moves, "segments": tp.n_segments,
                "gridpoints": p.gridpoints, "windows": len(p.windows),
                "toolpath_s": t_tp, "plan_s": t_plan, "motions_per_s": n_moves / t_plan,
+               "plan_cpu_s": CPU["plan"], "motions_per_cpu_s": n_moves / CPU["plan"],
                "cycle_time_s": p.cycle_time_s, "path_length_mm": p.path_length_mm}
         with tempfile.TemporaryDirectory() as d:
             for fmt in setpoints.FORMATS:
                 out = Path(d) / f"sp.{fmt}"
-                meta, t_w = best_of(lambda: setpoints.write(p, out, fmt=fmt, rate_hz=1000), a.repeats)
+                meta, t_w = best_of(lambda: setpoints.write(p, out, fmt=fmt, rate_hz=1000), a.repeats,
+                                    key=fmt)
                 row[f"{fmt}_samples_per_s"] = meta["samples"] / t_w
+                row[f"{fmt}_samples_per_cpu_s"] = meta["samples"] / CPU[fmt]
                 row["samples"] = meta["samples"]
                 row[f"{fmt}_MB"] = out.stat().st_size / 1e6
             _, rho, _ = setpoints.read(Path(d) / "sp.npz")
@@ -121,21 +134,24 @@ def main(argv=None):
         print(f"\n{name}: {n_moves} motions, {tp.n_segments} segments, {p.gridpoints} gridpoints, "
               f"{len(p.windows)} windows")
         print(f"  tool path {t_tp:.3f} s; planning (incl. tool path) {t_plan:.3f} s = "
-              f"{row['motions_per_s']:,.0f} motions/s")
+              f"{row['motions_per_s']:,.0f} motions/s (CPU {row['plan_cpu_s']:.3f} s = "
+              f"{row['motions_per_cpu_s']:,.0f} motions per CPU second)")
         print(f"  cycle time {p.cycle_time_s:.3f} s over {p.path_length_mm:.1f} mm; "
               f"{row['samples']:,} samples at 1 kHz")
         for fmt in setpoints.FORMATS:
-            print(f"  write {fmt:4s} {row[f'{fmt}_samples_per_s']:>12,.0f} samples/s  ({row[f'{fmt}_MB']:.1f} MB)")
+            print(f"  write {fmt:4s} {row[f'{fmt}_samples_per_s']:>12,.0f} samples/s, "
+                  f"{row[f'{fmt}_samples_per_cpu_s']:>12,.0f} per CPU second  ({row[f'{fmt}_MB']:.1f} MB)")
         print(f"  from the exported positions: peak |rho'|/v = {row['fd_velocity_ratio']:.4f}, "
               f"|rho''|/a = {row['fd_acceleration_ratio']:.4f}; peak speed/F = {p.peak_feed_ratio:.6f}")
         if a.dense:
             print(f"  cycle time / 4x denser grid = {row['cycle_vs_4x_denser']:.5f}")
-    print("\n| program | motions | gridpoints | planning s | motions/s | cycle s | CSV samples/s | "
-          "HAL samples/s | NPZ samples/s | FD v ratio | FD a ratio |")
+    print("\n| program | motions | gridpoints | planning s (CPU s) | motions/s (per CPU s) | cycle s | "
+          "CSV samples/s | HAL samples/s | NPZ samples/s | FD v ratio | FD a ratio |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['program']} | {r['motions']} | {r['gridpoints']} | {r['plan_s']:.2f} | "
-              f"{r['motions_per_s']:,.0f} | {r['cycle_time_s']:.2f} | {r['csv_samples_per_s']:,.0f} | "
+        print(f"| {r['program']} | {r['motions']} | {r['gridpoints']} | {r['plan_s']:.2f} ({r['plan_cpu_s']:.2f}) | "
+              f"{r['motions_per_s']:,.0f} ({r['motions_per_cpu_s']:,.0f}) | {r['cycle_time_s']:.2f} | "
+              f"{r['csv_samples_per_s']:,.0f} | "
               f"{r['hal_samples_per_s']:,.0f} | {r['npz_samples_per_s']:,.0f} | "
               f"{r['fd_velocity_ratio']:.4f} | {r['fd_acceleration_ratio']:.4f} |")
     if a.scaling:

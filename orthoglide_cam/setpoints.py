@@ -52,7 +52,7 @@ def _put_column(out, keep, col0, scaled, ndig, decimals):
     """Print integers ``scaled`` as value / 10**decimals into out[:, col0:...]; mark leading zeros
     (and an unused sign slot) as not kept."""
     neg = scaled < 0
-    dt = np.uint32 if ndig <= 9 else np.uint64
+    dt = np.uint32 if (len(scaled) == 0 or int(np.abs(scaled).max()) < 2 ** 32) else np.uint64
     m = np.abs(scaled).astype(dt)
     n = len(m)
     digits = np.empty((n, ndig // 2), np.uint16)        # digit pairs, most significant first
