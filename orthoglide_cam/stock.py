@@ -237,9 +237,15 @@ class ToolSolid:
     tolerance_mm: float
 
 
+VEE_RELATIVE_TOLERANCE = 0.001   # a cone is one ring: make it fine, engraving cuts are shallow
+
+
 def tool_solid(tool: Tool, tol_mm: float = TOOL_TOLERANCE_MM) -> ToolSolid:
     R = tool.diameter_mm / 2.0
     n = _revolution_count(R, tol_mm)
+    if tool.shape == "vee":
+        # the cut is as wide as the cone at the depth of cut: bound the error relative to it
+        n = max(n, _revolution_count(1.0, VEE_RELATIVE_TOLERANCE))
     cutter = revolve_profile(tool_profile(tool, tol_mm), n)
     Lf = tool.flute_length_mm
     stick = tool.stick_out_mm if tool.stick_out_mm is not None else Lf + 10.0
@@ -800,15 +806,16 @@ class _Timeline:
             self._hulls[g] = h
         return h
 
-    def material_met(self, sweep, lo, hi, before_group: int) -> float:
-        """Volume (mm^3) of stock still there, before group ``before_group``, inside ``sweep``."""
+    def material_met(self, sweep, lo, hi, before_group: int, threshold_mm3: float = 0.0) -> float:
+        """Volume (mm^3) of stock still there, before group ``before_group``, inside ``sweep``;
+        0 when even the uncut stock holds no more than ``threshold_mm3`` of it."""
         import manifold3d as mf
         sb = self.stock.box_mm
         if np.any(hi < sb[:3]) or np.any(lo > sb[3:]):
             return 0.0
         inter = sweep ^ self.stock.solid
         v = inter.volume()
-        if v <= 0:
+        if v <= threshold_mm3:
             return 0.0
         n = before_group
         prior = np.flatnonzero(np.all(self.lo[:n] <= hi, axis=1) & np.all(self.hi[:n] >= lo, axis=1))
@@ -943,7 +950,7 @@ def _moment_checks(seg, gid, keep, solids, timeline: _Timeline, stock: Stock, ma
                 continue
             sweep = _hull_of(pts, path)
             blo, bhi = np.asarray(sweep.bounding_box()[:3]), np.asarray(sweep.bounding_box()[3:])
-            v = timeline.material_met(sweep, blo, bhi, groups_before(s))
+            v = timeline.material_met(sweep, blo, bhi, groups_before(s), _contact_threshold_mm3(sol))
             if v > _contact_threshold_mm3(sol):
                 if int(seg.motion[s]) not in reported_motion:
                     reported_motion.add(int(seg.motion[s]))
@@ -952,33 +959,56 @@ def _moment_checks(seg, gid, keep, solids, timeline: _Timeline, stock: Stock, ma
                         f"to X{seg.end[s][0]:.3f} Y{seg.end[s][1]:.3f} Z{seg.end[s][2]:.3f} meets "
                         f"{v:.3f} mm^3 of material still there (tool T{sol.tool.number})")
                 break
-    # feeds with the spindle stopped: one check per sweep
+    # feeds with the spindle stopped: while it stays stopped, report the first feed that meets
+    # material (one finding per stretch keeps a program that never starts it cheap to check)
+    stopped = seg.spindle_rpm == 0
+    stretch = np.cumsum(np.r_[True, stopped[1:] != stopped[:-1]])
+    done_stretch = set()
     for g in range(G):
         s = int(group_starts[g])
-        if seg.kind[s] == canon.RAPID or seg.spindle_rpm[s] != 0:
+        if seg.kind[s] == canon.RAPID or not stopped[s] or int(stretch[s]) in done_stretch:
             continue
-        sweep = timeline.hull(g)
-        v = timeline.material_met(sweep, timeline.lo[g], timeline.hi[g], g)
-        if v > _contact_threshold_mm3(solids[int(seg.tool[s])]):
-            add("SPINDLE_OFF_CUT", ERROR, s, f"feed removes {v:.3f} mm^3 of material with the spindle stopped")
-    # shank and holder: only where the flutes do not reach above the material
+        thr = _contact_threshold_mm3(solids[int(seg.tool[s])])
+        v = timeline.material_met(timeline.hull(g), timeline.lo[g], timeline.hi[g], g, thr)
+        if v > thr:
+            done_stretch.add(int(stretch[s]))
+            last = int(seg.line[np.flatnonzero(stretch == stretch[s])[-1]])
+            add("SPINDLE_OFF_CUT", ERROR, s, f"feed removes {v:.3f} mm^3 of material with the spindle "
+                                             f"stopped (it stays stopped through line {last})")
+    # shank and holder: only where the flutes do not reach above the material; one finding per
+    # stretch of consecutive sweeps that go deeper than the flutes
+    deep = np.zeros(G, dtype=bool)
     for g in range(G):
+        s = int(group_starts[g])
+        path = timeline.paths[timeline.offsets[g]:timeline.offsets[g + 1]]
+        deep[g] = path[:, 2].min() + solids[int(seg.tool[s])].reach_mm < sb[5] - 1e-9
+    hit_stretch = False
+    for g in range(G):
+        if not deep[g]:
+            hit_stretch = False
+            continue
+        if hit_stretch:
+            continue
         s = int(group_starts[g])
         sol = solids[int(seg.tool[s])]
         path = timeline.paths[timeline.offsets[g]:timeline.offsets[g + 1]]
-        if path[:, 2].min() + sol.reach_mm >= sb[5] - 1e-9:
-            continue
         for name, pts in (("shank", sol.shank_points), ("holder", sol.holder_points)):
             if pts is None:
                 continue
             sweep = _hull_of(pts, path)
             blo, bhi = np.asarray(sweep.bounding_box()[:3]), np.asarray(sweep.bounding_box()[3:])
-            v = timeline.material_met(sweep, blo, bhi, g)
+            v = timeline.material_met(sweep, blo, bhi, g, _contact_threshold_mm3(sol))
             if v > _contact_threshold_mm3(sol):
+                g_end = g
+                while g_end + 1 < G and deep[g_end + 1]:
+                    g_end += 1
+                last = int(seg.line[int(group_starts[g_end])])
                 add("HOLDER_COLLISION", ERROR, s,
-                    f"the {name} of T{sol.tool.number} meets {v:.3f} mm^3 of material (cut at "
-                    f"Z{path[:, 2].min():.3f} deeper than the flute length {sol.reach_mm:.3f} mm "
-                    f"below the stock top Z{sb[5]:.3f})")
+                    f"the {name} of T{sol.tool.number} meets {v:.3f} mm^3 of material: the cut at "
+                    f"Z{path[:, 2].min():.3f} is deeper than the flute length {sol.reach_mm:.3f} mm "
+                    f"below the stock top Z{sb[5]:.3f}" + (f" (and stays so through line {last})"
+                                                          if last != int(seg.line[s]) else ""))
+                hit_stretch = True
                 break
     # flat end mills going down steeper than the machine allows, into material
     d = seg.end - seg.start
@@ -987,13 +1017,17 @@ def _moment_checks(seg, gid, keep, solids, timeline: _Timeline, stock: Stock, ma
     flat_tool = np.array([solids[int(t)].tool.shape == "flat" if int(t) in solids else False for t in seg.tool])
     cand = np.flatnonzero(keep & flat_tool & (seg.kind != canon.RAPID) & (d[:, 2] < 0) & (angle > max_ramp_deg + 1e-9))
     seen = set()
+    unchecked = 0
     for s in cand.tolist():
         if int(seg.motion[s]) in seen:
+            continue
+        if counts["PLUNGE_FLAT"] >= _MAX_FINDINGS_PER_CODE:
+            unchecked += 1              # enough said; each check costs a local boolean
             continue
         sol = solids[int(seg.tool[s])]
         sweep = _hull_of(sol.cutter_points, np.array([seg.start[s], seg.end[s]]))
         blo, bhi = np.asarray(sweep.bounding_box()[:3]), np.asarray(sweep.bounding_box()[3:])
-        v = timeline.material_met(sweep, blo, bhi, groups_before(s))
+        v = timeline.material_met(sweep, blo, bhi, groups_before(s), _contact_threshold_mm3(sol))
         if v > _contact_threshold_mm3(sol):
             seen.add(int(seg.motion[s]))
             add("PLUNGE_FLAT", WARNING, s,
@@ -1005,6 +1039,10 @@ def _moment_checks(seg, gid, keep, solids, timeline: _Timeline, stock: Stock, ma
         if counts[code] > _MAX_FINDINGS_PER_CODE:
             sev = WARNING if code == "PLUNGE_FLAT" else ERROR
             findings.append(Finding(sev, code, None, f"{counts[code] - _MAX_FINDINGS_PER_CODE} more like this"))
+    if unchecked:
+        findings.append(Finding(WARNING, "PLUNGE_FLAT", None,
+                                f"{unchecked} more descents steeper than {max_ramp_deg:g} deg not checked "
+                                f"after the first {_MAX_FINDINGS_PER_CODE} plunges"))
     return findings
 
 
@@ -1013,6 +1051,138 @@ def write_stl(result: SimResult, path) -> None:
     mesh = result.to_trimesh()
     with atomic_path(path) as tmp:
         mesh.export(str(tmp), file_type="stl")
+
+
+# ------------------------------------------------------------------------------ design compare
+def _closest_distance(points: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Exact distance from each point (P, 3) to the nearest of the triangles (T, 3, 3), in chunks
+    (closest point on a triangle by its Voronoi regions, Ericson 5.1.5)."""
+    best = np.full(len(points), np.inf)
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ab, ac = b - a, c - a
+    step = max(1, 2_000_000 // max(len(tri), 1))
+    for i in range(0, len(points), step):
+        p = points[i:i + step, None, :]
+        ap = p - a
+        d1, d2 = np.einsum("ptk,tk->pt", ap, ab), np.einsum("ptk,tk->pt", ap, ac)
+        bp = p - b
+        d3, d4 = np.einsum("ptk,tk->pt", bp, ab), np.einsum("ptk,tk->pt", bp, ac)
+        cp = p - c
+        d5, d6 = np.einsum("ptk,tk->pt", cp, ab), np.einsum("ptk,tk->pt", cp, ac)
+        va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            denom = va + vb + vc
+            v = np.where(denom != 0, vb / denom, 0.0)
+            w = np.where(denom != 0, vc / denom, 0.0)
+            # edges and vertices
+            t_ab = np.clip(np.where(d1 - d3 != 0, d1 / (d1 - d3), 0), 0, 1)
+            t_ac = np.clip(np.where(d2 - d6 != 0, d2 / (d2 - d6), 0), 0, 1)
+            t_bc = np.clip(np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0), 0, 1)
+        inside = (va >= 0) & (vb >= 0) & (vc >= 0)
+        q_in = a + v[..., None] * ab + w[..., None] * ac
+        cands = [q_in, a + t_ab[..., None] * ab, a + t_ac[..., None] * ac,
+                 b + t_bc[..., None] * (c - b)]
+        dist = np.full(p.shape[:2], np.inf)
+        dist = np.where(inside, np.linalg.norm(p - q_in, axis=-1), dist)
+        for q in cands[1:]:
+            dist = np.minimum(dist, np.linalg.norm(p - q, axis=-1))
+        best[i:i + step] = dist.min(axis=1)
+    return best
+
+
+def _face_samples(V, T, count: int) -> np.ndarray:
+    """About ``count`` points on the faces, by area, deterministic (barycentric grids)."""
+    a, b, c = V[T[:, 0]], V[T[:, 1]], V[T[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    if area.sum() <= 0:
+        return np.zeros((0, 3))
+    k = np.clip(np.ceil(np.sqrt(2 * count * area / area.sum())), 1, 40).astype(int)
+    out = []
+    for kk in np.unique(k):
+        sel = k == kk
+        i, j = np.meshgrid(np.arange(kk + 1), np.arange(kk + 1), indexing="ij")
+        keep = (i + j) <= kk
+        u, v = (i[keep] + 1 / 3) / (kk + 1), (j[keep] + 1 / 3) / (kk + 1)
+        out.append((a[sel, None] + u[None, :, None] * (b - a)[sel, None] + v[None, :, None] * (c - a)[sel, None]).reshape(-1, 3))
+    return np.vstack(out)
+
+
+def _pieces_report(solid, design_tris, tol_mm: float, samples: int = 1500):
+    """Components of a difference solid with their depth (the farthest vertex from the design
+    surface), volume and where that vertex is."""
+    pieces = []
+    if solid.is_empty():
+        return pieces
+    for comp in solid.decompose():
+        vol = float(comp.volume())
+        if vol <= 0:
+            continue
+        # a sheet of mean thickness 2V/A far under the tolerance cannot reach it anywhere
+        if 2.0 * vol / max(float(comp.surface_area()), 1e-300) * 4.0 < tol_mm:
+            continue
+        mesh = comp.to_mesh64()
+        V = np.asarray(mesh.vert_properties)[:, :3]
+        T = np.asarray(mesh.tri_verts).astype(np.int64)
+        # the deepest point of a flat face is inside it, not at a vertex: also test points spread
+        # over the faces (a triangular grid per face, finer on big faces)
+        V = np.vstack([V, _face_samples(V, T, samples)])
+        lo, hi = V.min(0), V.max(0)
+        pad = np.linalg.norm(hi - lo) + tol_mm
+        tmin, tmax = design_tris.min(axis=1), design_tris.max(axis=1)
+        near = np.all(tmin <= hi + pad, axis=1) & np.all(tmax >= lo - pad, axis=1)
+        d = _closest_distance(V, design_tris[near]) if np.any(near) else np.zeros(len(V))
+        k = int(np.argmax(d))
+        pieces.append({"depth_mm": float(d[k]), "volume_mm3": vol, "at_mm": V[k].tolist()})
+    pieces.sort(key=lambda x: -x["depth_mm"])
+    return pieces
+
+
+def compare_design(result: SimResult, design_stl, tol_mm: float = 0.05) -> dict:
+    """The machined part against a design model (program frame): gouges = design material cut
+    away, excess = material left outside the design; pieces thinner than ``tol_mm`` are within
+    tolerance. Returns figures, the largest of each (depth, volume, where) and findings."""
+    import trimesh
+    path = Path(design_stl)
+    try:
+        mesh = trimesh.load(str(path), force="mesh")
+    except Exception as e:  # trimesh raises many types for unreadable files
+        raise OrthoglideError(f"cannot read design model: {e}", file=str(path)) from None
+    design = manifold_from_trimesh(mesh)
+    if design.is_empty() or design.volume() <= 0:
+        raise OrthoglideError("design model is not a closed solid (not watertight)", file=str(path))
+    dm = design.to_mesh64()
+    tris = np.asarray(dm.vert_properties)[:, :3][np.asarray(dm.tri_verts).astype(np.int64)]
+    gouge = design - result.part
+    excess = (result.part - design) ^ (result.stock.solid if result.stock.solid is not None else result.part)
+    g_pieces = [p for p in _pieces_report(gouge, tris, tol_mm) if p["depth_mm"] > tol_mm]
+    e_pieces = [p for p in _pieces_report(excess, tris, tol_mm) if p["depth_mm"] > tol_mm]
+    findings = []
+
+    def where(p):
+        x, y, z = p["at_mm"]
+        return f"X{x:.3f} Y{y:.3f} Z{z:.3f}"
+    if g_pieces:
+        g = g_pieces[0]
+        findings.append(Finding(ERROR, "DESIGN_GOUGE", None,
+                                f"{len(g_pieces)} gouge(s) into the design beyond {tol_mm:g} mm; deepest "
+                                f"{g['depth_mm']:.3f} mm at {where(g)} ({g['volume_mm3']:.3f} mm^3)"))
+    if e_pieces:
+        e = e_pieces[0]
+        findings.append(Finding(WARNING, "DESIGN_EXCESS", None,
+                                f"{len(e_pieces)} region(s) of material left beyond {tol_mm:g} mm; thickest "
+                                f"{e['depth_mm']:.3f} mm at {where(e)} ({e['volume_mm3']:.3f} mm^3)"))
+    return {
+        "design": str(path),
+        "tolerance_mm": tol_mm,
+        "design_volume_mm3": float(design.volume()),
+        "gouge_volume_mm3": float(gouge.volume()),
+        "excess_volume_mm3": float(excess.volume()),
+        "gouges": len(g_pieces),
+        "excesses": len(e_pieces),
+        "largest_gouge": g_pieces[0] if g_pieces else None,
+        "largest_excess": e_pieces[0] if e_pieces else None,
+        "findings": findings,
+    }
 
 
 if __name__ == "__main__":

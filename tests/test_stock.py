@@ -311,8 +311,8 @@ def test_holder_collision_when_cut_deeper_than_the_flutes():
     deep = path_moves([[10, 20, 5], [10, 20, -8], [40, 20, -8], [40, 20, 5]])
     r = sim(deep, tool=short)
     hc = [f for f in r.findings if f.code == "HOLDER_COLLISION"]
-    # the plunge is where the shank first meets material; the moves after it rub too
-    assert hc[0].line == 1 and all("shank" in f.message for f in hc)
+    # the plunge is where the shank first meets material; the moves after it are named with it
+    assert len(hc) == 1 and hc[0].line == 1 and "shank" in hc[0].message and "through line 3" in hc[0].message
     shallow = path_moves([[10, 20, 5], [10, 20, -3], [40, 20, -3], [40, 20, 5]])
     assert sim(shallow, tool=short).findings == []
     # holder: stick-out shorter than the depth
@@ -365,3 +365,28 @@ def test_write_stl_is_atomic_and_watertight(tmp_path):
     mesh = trimesh.load(str(out))
     assert mesh.is_watertight and mesh.volume == pytest.approx(r.part_volume_mm3, rel=1e-6)
     assert [p.name for p in tmp_path.iterdir()] == ["part.stl"]
+
+
+def test_compare_design_gouge_and_excess(tmp_path):
+    import trimesh
+    # cut a 40 mm slot 2 mm deep with a 6 mm end mill
+    r = sim(path_moves([[10, 20, 5], [10, 20, -2], [50, 20, -2], [50, 20, 5]]), tool_tolerance_mm=0.01)
+
+    def design_with_pocket(depth, name):
+        import manifold3d as mf
+        # the design: the block less a stadium pocket (round ends, 6 mm wide, x 10..50)
+        pocket = mf.Manifold.batch_hull([mf.Manifold.cylinder(depth + 5, 3.0, 3.0, 256).translate((x, 20, -depth))
+                                         for x in (10, 50)])
+        d = stock.Stock.from_box(BOX).solid - pocket
+        p = tmp_path / name
+        stock.manifold_to_trimesh(d).export(str(p))
+        return p
+    # design pocket only 1.5 deep: the cut goes 0.5 mm too deep (a gouge)
+    c = stock.compare_design(r, design_with_pocket(1.5, "shallow.stl"), tol_mm=0.05)
+    assert c["gouges"] == 1 and c["largest_gouge"]["depth_mm"] == pytest.approx(0.5, abs=0.02)
+    assert [f.code for f in c["findings"]] == ["DESIGN_GOUGE"]
+    # design pocket 3 deep: 1 mm of material left on the floor (excess), no gouge (the 256-gon
+    # design walls and the circumscribed tool differ by less than the tolerance)
+    c = stock.compare_design(r, design_with_pocket(3.0, "deep.stl"), tol_mm=0.05)
+    assert c["excesses"] == 1 and c["largest_excess"]["depth_mm"] == pytest.approx(1.0, abs=0.02)
+    assert [f.code for f in c["findings"]] == ["DESIGN_EXCESS"] and c["gouges"] == 0

@@ -1,0 +1,91 @@
+"""Stock removal speed: bear.nc and flower_mold.nc with their CAMotics tools and stock, the cost
+against the number of cutting motions (1k, 4k, 16k), and peak memory.
+
+    /tmp/venv/bin/python bench/bench_stock.py [--workers 2] [--tolerance 0.05] [--skip-scaling]
+
+Reads the shared corpus (../shared/corpus/programs); prints a table. Times are wall-clock on
+whatever else the machine is doing: compare rows of one run, not runs.
+"""
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from orthoglide_cam import canon, stock  # noqa: E402
+from orthoglide_cam.canon_text import read_canon  # noqa: E402
+from orthoglide_cam.machine import Machine  # noqa: E402
+
+CORPUS = ROOT / ".." / "shared" / "corpus" / "programs"
+
+
+def peak_mb():
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return own, kids
+
+
+def load(name, base):
+    prog = read_canon(CORPUS / f"{name}.canon")
+    tools = stock.tools_from_camotics(CORPUS / f"{base}.camotics.json")
+    st = stock.stock_from_camotics(CORPUS / f"{base}.camotics.json")
+    return prog.motions, tools, st
+
+
+def run(motions, tools, st, args):
+    t0 = time.perf_counter()
+    r = stock.simulate(motions, tools, st, Machine.default(), workers=args.workers,
+                       tool_tolerance_mm=args.tolerance)
+    return r, time.perf_counter() - t0
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--tolerance", type=float, default=stock.TOOL_TOLERANCE_MM)
+    ap.add_argument("--skip-scaling", action="store_true")
+    ap.add_argument("--dexel", action="store_true", help="also the independent height-map volume")
+    args = ap.parse_args()
+    if not CORPUS.exists():
+        print("shared corpus not found; nothing to measure")
+        return
+    print(f"workers {args.workers}, tool tolerance {args.tolerance} mm, arc tolerance "
+          f"{stock.ARC_TOLERANCE_MM} mm")
+    print(f"{'program':<22}{'motions':>8}{'cut segs':>9}{'sweeps':>8}{'time s':>8}{'ms/cut':>8}"
+          f"{'removed mm3':>14}{'part tris':>10}{'findings':>9}")
+    for name, base in (("bear.nc", "bear"), ("flower_mold.nc", "flower_mold")):
+        m, tools, st = load(name, base)
+        r, dt = run(m, tools, st, args)
+        print(f"{name:<22}{len(m):>8}{r.cutting_segments:>9}{r.sweeps:>8}{dt:>8.1f}"
+              f"{1000 * dt / max(r.cutting_segments, 1):>8.2f}{r.removed_volume_mm3:>14.2f}"
+              f"{r.part.num_tri():>10}{len(r.findings):>9}", flush=True)
+        if args.dexel:
+            import dexel
+            t0 = time.perf_counter()
+            dv = dexel.removed_volume(m, tools, st.box_mm, 0.05)
+            print(f"{'  dexel 0.05 mm':<22}{'':>8}{'':>9}{'':>8}{time.perf_counter() - t0:>8.1f}{'':>8}"
+                  f"{dv:>14.2f}   relative difference {r.removed_volume_mm3 / dv - 1:+.4%}", flush=True)
+    if not args.skip_scaling:
+        print("\nscaling with the number of cutting motions (flower_mold.nc prefixes)")
+        m, tools, st = load("flower_mold.nc", "flower_mold")
+        cut_idx = [i for i, k in enumerate(m["kind"]) if k in (canon.FEED, canon.ARC)]
+        base_ms = None
+        for n in (1000, 4000, 16000):
+            upto = cut_idx[min(n, len(cut_idx)) - 1] + 1
+            r, dt = run(m[:upto], tools, st, args)
+            ms = 1000 * dt / max(r.cutting_segments, 1)
+            base_ms = base_ms or ms
+            print(f"  {n:>6} cutting motions: {dt:7.1f} s, {r.sweeps:6} sweeps, {ms:6.2f} ms per cutting "
+                  f"segment ({ms / base_ms:4.2f} x the 1k cost)", flush=True)
+    own, kids = peak_mb()
+    print(f"\npeak resident memory: this process {own:.0f} MB, largest worker {kids:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,46 @@
+"""The shared CAM programs with their own CAMotics tools and stock: the exact (manifold) removed
+volume agrees with an independent fine height map (tests/dexel.py) within 0.5 %, the part is
+watertight, and the checks say what is really there."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from orthoglide_cam import stock
+from orthoglide_cam.machine import Machine
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import dexel  # noqa: E402
+
+CORPUS = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus" / "programs"
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(not (CORPUS / "bear.nc.canon").exists(), reason="shared corpus not present")]
+
+# program, CAMotics project, tool tolerance (mm), dexel cell (mm), the findings it must give
+CASES = [
+    # vcarve.ngc never starts the spindle (no M3 in the file)
+    ("vcarve.ngc", "vcarve", 0.05, 0.01, {"SPINDLE_OFF_CUT"}),
+    # wave.gcode starts the spindle before M6; the tool change stops it (rs274's STOP_SPINDLE_TURNING)
+    # and nothing restarts it. A shallow relief: the tolerance must be small against the depth
+    ("wave.gcode", "wave", 0.02, 0.05, {"SPINDLE_OFF_CUT"}),
+    ("bear.nc", "bear", 0.05, 0.05, set()),
+    # a 1 mm flat end mill rastering down slopes steeper than the 5 deg the machine allows
+    ("flower_mold.nc", "flower_mold", 0.05, 0.05, {"PLUNGE_FLAT"}),
+]
+
+
+@pytest.mark.parametrize("name,base,tol,cell,expected", CASES, ids=[c[0] for c in CASES])
+def test_corpus_removed_volume_matches_height_map(name, base, tol, cell, expected):
+    from orthoglide_cam.canon_text import read_canon
+    motions = read_canon(CORPUS / f"{name}.canon").motions
+    project = CORPUS / f"{base}.camotics.json"
+    tools, raw = stock.tools_from_camotics(project), stock.stock_from_camotics(project)
+    r = stock.simulate(motions, tools, raw, Machine.default(), workers=2, tool_tolerance_mm=tol)
+    reference = dexel.removed_volume(motions, tools, raw.box_mm, cell)
+    assert r.removed_volume_mm3 == pytest.approx(reference, rel=5e-3)
+    assert r.part.status().name == "NoError" and r.to_trimesh().is_watertight
+    assert r.part_volume_mm3 == pytest.approx(r.stock_volume_mm3 - r.removed_volume_mm3)
+    if expected is not None:
+        assert {f.code for f in r.findings} == expected
