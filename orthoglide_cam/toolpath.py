@@ -159,40 +159,34 @@ def _gauge_per_motion(motions, machine) -> np.ndarray:
 def _merge_collinear(motions: np.ndarray, moves: np.ndarray):
     """G64 Q: merge runs of straight feeds within Q of one line. Returns the kept move indices,
     their new end points and, per kept move, the original moves it absorbed."""
+    mv = motions[moves]
+    q = mv["naive_tol_mm"]
+    start, end = mv["start"], mv["end"]
+    mergeable = ((mv["kind"] == canon.FEED) & np.isfinite(q) & (q > 0) & (mv["path_mode"] == canon.BLEND)
+                 & np.isnan(mv["duration_s"]))
+    # move j can extend a run ending at move j-1: same feed and tool, no event between, joined
+    joins = np.zeros(len(mv), bool)
+    joins[1:] = (mergeable[1:] & mergeable[:-1] & (moves[1:] == moves[:-1] + 1)
+                 & (mv["feed_mm_s"][1:] == mv["feed_mm_s"][:-1]) & (mv["tool"][1:] == mv["tool"][:-1])
+                 & np.all(start[1:] == end[:-1], axis=1))
     keep, ends, absorbed = [], [], []
-    i, n = 0, len(moves)
+    i, n = 0, len(mv)
     while i < n:
-        k = moves[i]
-        mk = motions[k]
-        q = mk["naive_tol_mm"]
-        if not (mk["kind"] == canon.FEED and np.isfinite(q) and q > 0 and mk["path_mode"] == canon.BLEND):
-            keep.append(k); ends.append(mk["end"]); absorbed.append([k]); i += 1
-            continue
-        a = mk["start"]
         j = i
-        # extend while the next move is a straight feed of the same feed/tool/mode joined end to start
-        while j + 1 < n and j + 1 - i < Q_MERGE_MAX_POINTS:
-            nx = motions[moves[j + 1]]
-            if not (nx["kind"] == canon.FEED and nx["feed_mm_s"] == mk["feed_mm_s"]
-                    and nx["tool"] == mk["tool"] and nx["path_mode"] == canon.BLEND
-                    and np.isfinite(nx["naive_tol_mm"]) and nx["naive_tol_mm"] > 0
-                    and moves[j + 1] == moves[j] + 1
-                    and np.array_equal(nx["start"], motions[moves[j]]["end"])
-                    and np.isnan(nx["duration_s"])):
-                break
-            b = nx["end"]
-            d = b - a
-            L = np.linalg.norm(d)
-            if L < ZERO_LENGTH_MM:
-                break
-            pts = motions["end"][moves[i:j + 1]]
-            rel = pts - a
-            t = np.clip(rel @ d / (L * L), 0.0, 1.0)
-            dist = np.linalg.norm(rel - t[:, None] * d, axis=1)
-            if np.any(dist > q) or np.any(np.diff(t) < 0):
-                break
-            j += 1
-        keep.append(k); ends.append(motions[moves[j]]["end"]); absorbed.append(list(moves[i:j + 1]))
+        if mergeable[i]:
+            a = start[i]
+            while j + 1 < n and joins[j + 1] and j + 1 - i < Q_MERGE_MAX_POINTS:
+                d = end[j + 1] - a
+                L2 = float(d @ d)
+                if L2 < ZERO_LENGTH_MM ** 2:
+                    break
+                rel = end[i:j + 1] - a                  # the intermediate points stay within Q
+                t = rel @ d / L2
+                dist2 = ((rel - t[:, None] * d) ** 2).sum(1)
+                if np.any(dist2 > q[i] * q[i]) or np.any(np.diff(t) < 0) or t.min() < 0 or t.max() > 1:
+                    break
+                j += 1
+        keep.append(moves[i]); ends.append(end[j]); absorbed.append(list(moves[i:j + 1]))
         i = j + 1
     return np.array(keep, dtype=np.intp), np.array(ends).reshape(-1, 3), absorbed
 
