@@ -43,7 +43,8 @@ def valid_programs(draw, max_blocks: int = 25) -> str:
     for _ in range(n):
         kind = draw(st.sampled_from(["rapid", "feed", "feed", "arc_ijk", "arc_ijk", "arc_r",
                                      "helix", "plane", "distance", "cycle", "offset", "g92",
-                                     "expr", "loop", "blend", "dwell"]))
+                                     "expr", "loop", "blend", "dwell", "g52", "g53", "home",
+                                     "tlo", "inverse", "rotation", "units", "tool"]))
         if kind in ("rapid", "feed"):
             axes = draw(st.lists(st.sampled_from("XYZ"), min_size=1, max_size=3, unique=True))
             words = []
@@ -153,6 +154,52 @@ def valid_programs(draw, max_blocks: int = 25) -> str:
             lines.append(draw(st.sampled_from(["G64 P0.01", "G64", "G61", "G64 P0.05 Q0.01"])))
         elif kind == "dwell":
             lines.append("G4 P0.25")
+        elif kind in ("g52", "g53", "home", "tlo", "rotation"):
+            # each of these leaves program coordinates changed: resynchronise afterwards
+            if kind == "g52":
+                lines.append(f"G52 X{_num(draw(coord))} Y{_num(draw(coord))} Z{_num(draw(coord))}")
+                lines.append(f"G1 X{_num(draw(coord))} Y{_num(draw(coord))}")
+                lines.append("G52 X0 Y0 Z0")
+            elif kind == "g53":
+                lines.append(f"G90 G53 G0 X{_num(draw(coord))} Z{_num(draw(coord))}")
+                lines.append(f"G53 G1 Y{_num(draw(coord))}")
+            elif kind == "home":
+                lines.append(f"G90 G0 X{_num(draw(coord))} Y{_num(draw(coord))}")
+                lines.append(draw(st.sampled_from(["G28.1", "G30.1"])))
+                lines.append(f"G0 X{_num(draw(coord))} Z{_num(draw(coord))}")
+                lines.append(draw(st.sampled_from(["G28", "G30", "G28 Z0", "G30 X1"])))
+            elif kind == "tlo":
+                lines.append(f"G43.1 Z{_num(draw(coord))}")
+                lines.append(f"G90 G1 X{_num(draw(coord))} Z{_num(draw(coord))}")
+                lines.append("G49")
+            else:
+                lines.append(f"G10 L2 P0 R{draw(st.integers(min_value=-90, max_value=90))}")
+                if plane != 17:
+                    lines.append("G17")
+                    plane = 17
+                x, y = draw(coord), draw(coord)
+                lines.append(f"G90 G1 X{_num(x)} Y{_num(y)}")
+                lines.append(f"G3 X{_num(x + 2)} Y{_num(y)} I1 J0")
+                lines.append("G10 L2 P0 R0")
+            lines.append("G90 G0 X0 Y0 Z0" + ("\nG91" if incremental else ""))
+            pos = {"X": 0.0, "Y": 0.0, "Z": 0.0}
+        elif kind == "inverse":
+            x, y = draw(coord), draw(coord)
+            minutes = draw(st.sampled_from([0.5, 1, 2, 4]))
+            lines.append(f"G93 G90 G1 X{_num(x)} Y{_num(y)} F{_num(1 / minutes)}")
+            lines.append(f"G94 F{feed}" + ("\nG91" if incremental else ""))
+            pos["X"], pos["Y"] = x, y
+        elif kind == "units":
+            metric = not metric
+            lines.append("G21" if metric else "G20")
+            f = 25.4 if metric else 1 / 25.4
+            pos = {a: round(v * f, 4) for a, v in pos.items()}
+            lines.append("G90 G0 " + " ".join(f"{a}{_num(v)}" for a, v in pos.items())
+                         + ("\nG91" if incremental else ""))
+        elif kind == "tool":
+            t = draw(st.integers(min_value=1, max_value=3))   # rs274's built-in table: 1-3
+            lines.append(draw(st.sampled_from([f"T{t} M6", f"M61 Q{t}", f"M3 S{100 * t}", "M5",
+                                               "M0", "M1", "M8", "M9"])))
     lines.append("M2")
     return "\n".join(lines) + "\n"
 

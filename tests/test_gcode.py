@@ -130,8 +130,9 @@ def test_work_offsets_g10_g92_g52_g53_g28(tmp_path):
     assert np.allclose(e[2], [105, 50, -20])
     assert np.allclose(e[3], [7, 8, 9])
     assert np.allclose(e[4], [100, 50, -20])
-    assert np.allclose(e[5], [7, 8, 9])
+    assert np.allclose(e[5], [100, 50, -20])   # G28 without words: intermediate is here
     assert np.allclose(e[6], [7, 8, 9])
+    assert np.allclose(e[7], [7, 8, 9])
 
 
 def test_rotated_coordinate_system(tmp_path):

@@ -988,6 +988,8 @@ class Interpreter:
                 if a in w:
                     end[i] = stored[i]
         else:
+            # LinuxCNC still makes the (zero-length) move to the intermediate point
+            self._emit(canon.RAPID, list(self.pos))
             end = list(stored)
         self._emit(canon.RAPID, end)
 

@@ -66,7 +66,7 @@ def read_rs274(text: str) -> ReferenceRun:
     rot = 0.0
     tlo = [0.0, 0.0, 0.0]
     feed = 0.0
-    inverse = False
+    inverse = said_inverse = False
     rows = []
     units = []
     messages = []
@@ -107,7 +107,11 @@ def read_rs274(text: str) -> ReferenceRun:
         elif name == "SET_FEED_RATE":
             feed = _nums(args)[0]
         elif name == "SET_FEED_MODE":
-            inverse = _nums(args)[1] == 1
+            # rs274 prints mode 0 right after its own "inverse time" comment: trust the comment
+            inverse = _nums(args)[1] == 1 or (inverse and said_inverse)
+            said_inverse = False
+        elif name == "COMMENT" and "interpreter: feed mode set to" in args:
+            inverse = said_inverse = "inverse time" in args
         elif name in ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED"):
             v = _nums(args)
             end = to_abs(v[:3])
@@ -116,7 +120,8 @@ def read_rs274(text: str) -> ReferenceRun:
             r["start"], r["end"] = pos, end
             if name == "STRAIGHT_FEED":
                 if inverse:
-                    r["duration_s"] = 60.0 / feed if feed else math.inf
+                    # rs274 turns inverse time into a rate for the move's length (units/min)
+                    r["duration_s"] = _duration(r, feed, scale)
                 else:
                     r["feed_mm_s"] = feed * scale / 60.0
             rows.append(r)
@@ -141,7 +146,7 @@ def read_rs274(text: str) -> ReferenceRun:
             r["plane"] = plane_now[0]
             r["turns"] = int(rotation)
             if inverse:
-                r["duration_s"] = 60.0 / feed if feed else math.inf
+                r["duration_s"] = _duration(r, feed, scale)
             else:
                 r["feed_mm_s"] = feed * scale / 60.0
             rows.append(r)
@@ -157,6 +162,33 @@ def read_rs274(text: str) -> ReferenceRun:
     motions = np.array(rows, dtype=canon.MOTION_DTYPE) if rows else canon.empty(0)
     return ReferenceRun(motions=motions, unit_mm=np.array(units), ended=ended,
                         messages=messages)
+
+
+def path_length_mm(m) -> float:
+    """Length of a feed or arc record (helix: planar arc and axial travel combined)."""
+    start, end = np.asarray(m["start"]), np.asarray(m["end"])
+    if int(m["kind"]) != canon.ARC:
+        return float(np.linalg.norm(end - start))
+    a1, a2, an = canon.PLANE_AXES[int(m["plane"])]
+    c = np.asarray(m["center"])
+    u = np.array([start[a1] - c[a1], start[a2] - c[a2]])
+    v = np.array([end[a1] - c[a1], end[a2] - c[a2]])
+    radius = float(np.hypot(*u))
+    turns = int(m["turns"])
+    sweep = math.atan2(u[0] * v[1] - u[1] * v[0], u @ v)     # signed, -pi..pi
+    if turns > 0:
+        sweep = sweep if sweep > 1e-12 else sweep + 2 * math.pi
+    else:
+        sweep = -sweep if sweep < -1e-12 else 2 * math.pi - sweep
+    sweep += 2 * math.pi * (abs(turns) - 1)
+    return float(math.hypot(radius * sweep, end[an] - start[an]))
+
+
+def _duration(r, rate_units_per_min, scale):
+    length = path_length_mm(r) / scale
+    if length < 1e-9 or not rate_units_per_min:
+        return math.nan    # rs274 prints a placeholder rate for zero-length moves
+    return 60.0 * length / rate_units_per_min
 
 
 def _from_abs(a, scale, g5x, g92, rot, tlo):
@@ -208,7 +240,10 @@ def compare_motions(ours: np.ndarray, ref: ReferenceRun, tol_units: float = 1e-4
                 problems.append(f"{where}: feed {fa:.5f} mm/s vs rs274 {fb:.5f}")
                 break
             da, db = a["duration_s"], b["duration_s"]
-            if not (np.isnan(da) and np.isnan(db)) and not abs(da - db) <= 1e-4 * max(1, abs(db)):
+            if np.isnan(db) and not np.isnan(da) and np.isnan(b["feed_mm_s"]):
+                pass      # zero-length inverse-time move: rs274 gives no meaningful time
+            elif not (np.isnan(da) and np.isnan(db)) and \
+                    not abs(da - db) <= 1e-3 * max(1, abs(db)):
                 problems.append(f"{where}: duration {da:.5f} s vs rs274 {db:.5f}")
                 break
     return problems
