@@ -38,6 +38,7 @@ def sample_count(cycle_time_s: float, rate_hz: float) -> int:
     return int(math.ceil(cycle_time_s * rate_hz - 1e-9)) + 1
 
 
+_POW10 = np.array([10 ** k for k in range(20)], dtype=np.uint64)
 _PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), dtype=np.uint16)
 
 
@@ -54,6 +55,7 @@ def _put_column(out, keep, col0, scaled, ndig, decimals):
     neg = scaled < 0
     dt = np.uint32 if (len(scaled) == 0 or int(np.abs(scaled).max()) < 2 ** 32) else np.uint64
     m = np.abs(scaled).astype(dt)
+    m0 = m
     n = len(m)
     digits = np.empty((n, ndig // 2), np.uint16)        # digit pairs, most significant first
     for k in range(ndig // 2 - 1, -1, -1):
@@ -64,9 +66,15 @@ def _put_column(out, keep, col0, scaled, ndig, decimals):
     out[:, col0] = ord("-")
     keep[:, col0] = neg
     out[:, col0 + 1:col0 + 1 + int_digits] = chars[:, :int_digits]
-    lead = np.maximum.accumulate(chars[:, :int_digits] != ord("0"), axis=1)
-    lead[:, -1] = True
-    keep[:, col0 + 1:col0 + 1 + int_digits] = lead
+    # leading zeros of the integer part: count the digits from the magnitude (one comparison
+    # against powers of ten), and skip the mask when every row has the same count
+    int_part = np.asarray(m0 // dt(10 ** decimals), np.uint64)
+    nd = np.maximum(1, np.searchsorted(_POW10, int_part, side="right"))
+    lo, hi = int(nd.min()), int(nd.max())
+    if lo == hi:                                      # one width for the whole chunk: a slice
+        keep[:, col0 + 1:col0 + 1 + int_digits - lo] = False
+    else:
+        keep[:, col0 + 1:col0 + 1 + int_digits] = np.arange(int_digits)[None, :] >= (int_digits - nd)[:, None]
     if decimals:
         out[:, col0 + 1 + int_digits] = ord(".")
         out[:, col0 + 2 + int_digits:col0 + 2 + ndig] = chars[:, int_digits:]

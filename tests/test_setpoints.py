@@ -165,3 +165,10 @@ def test_finite_difference_ratios():
     r = setpoints.finite_difference_ratios(rho, 1000, M)
     assert math.isclose(r["joint_acceleration_ratio"][0], 1000 / M.joint_acceleration_mm_s2[0], rel_tol=1e-6)
     assert math.isclose(r["peak_joint_velocity_ratio"], 999 / M.joint_velocity_mm_s[0], rel_tol=1e-3)
+
+
+def test_fixed_point_printer_uniform_width_columns():
+    v = np.linspace(126.795, 383.788, 1000)          # every value has three integer digits
+    w = -np.linspace(1.5, 9.5, 1000)                 # one digit, all negative
+    out = setpoints.format_rows([v, w], [6, 3], sep=b" ").decode().splitlines()
+    assert out == [f"{a:.6f} {b:.3f}" for a, b in zip(v, w)]
