@@ -38,11 +38,21 @@ def load(name, base):
     return prog.motions, tools, st
 
 
+def cpu_s():
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)     # workers, once they have exited
+    return me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime
+
+
 def run(motions, tools, st, args):
+    """(result, wall s, CPU s in this process, CPU s in the workers)."""
+    c0 = cpu_s()
     t0 = time.perf_counter()
     r = stock.simulate(motions, tools, st, Machine.default(), workers=args.workers,
                        tool_tolerance_mm=args.tolerance)
-    return r, time.perf_counter() - t0
+    dt = time.perf_counter() - t0
+    c1 = cpu_s()
+    return r, dt, c1[0] - c0[0], c1[1] - c0[1]
 
 
 def main():
@@ -57,20 +67,20 @@ def main():
         return
     print(f"workers {args.workers}, tool tolerance {args.tolerance} mm, arc tolerance "
           f"{stock.ARC_TOLERANCE_MM} mm")
-    print(f"{'program':<22}{'motions':>8}{'cut segs':>9}{'sweeps':>8}{'time s':>8}{'ms/cut':>8}"
-          f"{'removed mm3':>14}{'part tris':>10}{'findings':>9}")
+    print(f"{'program':<16}{'motions':>8}{'cut segs':>9}{'sweeps':>8}{'wall s':>8}{'cpu main':>9}"
+          f"{'cpu wkrs':>9}{'ms/cut':>8}{'removed mm3':>13}{'part tris':>10}{'findings':>9}")
     for name, base in (("bear.nc", "bear"), ("flower_mold.nc", "flower_mold")):
         m, tools, st = load(name, base)
-        r, dt = run(m, tools, st, args)
-        print(f"{name:<22}{len(m):>8}{r.cutting_segments:>9}{r.sweeps:>8}{dt:>8.1f}"
-              f"{1000 * dt / max(r.cutting_segments, 1):>8.2f}{r.removed_volume_mm3:>14.2f}"
+        r, dt, cm, cw = run(m, tools, st, args)
+        print(f"{name:<16}{len(m):>8}{r.cutting_segments:>9}{r.sweeps:>8}{dt:>8.1f}{cm:>9.1f}{cw:>9.1f}"
+              f"{1000 * dt / max(r.cutting_segments, 1):>8.2f}{r.removed_volume_mm3:>13.2f}"
               f"{r.part.num_tri():>10}{len(r.findings):>9}", flush=True)
         if args.dexel:
             import dexel
             t0 = time.perf_counter()
             dv = dexel.removed_volume(m, tools, st.box_mm, 0.05)
-            print(f"{'  dexel 0.05 mm':<22}{'':>8}{'':>9}{'':>8}{time.perf_counter() - t0:>8.1f}{'':>8}"
-                  f"{dv:>14.2f}   relative difference {r.removed_volume_mm3 / dv - 1:+.4%}", flush=True)
+            print(f"  dexel (0.05 mm cells) {dv:.2f} mm3 in {time.perf_counter() - t0:.1f} s: relative "
+                  f"difference {r.removed_volume_mm3 / dv - 1:+.4%}", flush=True)
     if not args.skip_scaling:
         print("\nscaling with the number of cutting motions (flower_mold.nc prefixes)")
         m, tools, st = load("flower_mold.nc", "flower_mold")
@@ -78,11 +88,12 @@ def main():
         base_ms = None
         for n in (1000, 4000, 16000):
             upto = cut_idx[min(n, len(cut_idx)) - 1] + 1
-            r, dt = run(m[:upto], tools, st, args)
-            ms = 1000 * dt / max(r.cutting_segments, 1)
+            r, dt, cm, cw = run(m[:upto], tools, st, args)
+            cpu = cm + cw
+            ms = 1000 * cpu / max(r.cutting_segments, 1)
             base_ms = base_ms or ms
-            print(f"  {n:>6} cutting motions: {dt:7.1f} s, {r.sweeps:6} sweeps, {ms:6.2f} ms per cutting "
-                  f"segment ({ms / base_ms:4.2f} x the 1k cost)", flush=True)
+            print(f"  {n:>6} cutting motions: wall {dt:7.1f} s, CPU {cpu:7.1f} s, {r.sweeps:6} sweeps, "
+                  f"{ms:6.2f} CPU ms per cutting segment ({ms / base_ms:4.2f} x the 1k cost)", flush=True)
     own, kids = peak_mb()
     print(f"\npeak resident memory: this process {own:.0f} MB, largest worker {kids:.0f} MB")
 

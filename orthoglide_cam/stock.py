@@ -35,7 +35,7 @@ from .errors import OrthoglideError
 from .findings import ERROR, INFO, WARNING, Finding
 from .machine import TOOL_SHAPES, Machine, Tool
 
-TOOL_TOLERANCE_MM = 0.02      # polygonal tools: farthest vertex outside the true surface
+TOOL_TOLERANCE_MM = 0.05      # polygonal tools: farthest vertex outside the true surface (mm)
 ARC_TOLERANCE_MM = 0.005      # arcs and helices: chord sagitta
 FACE_NAMES = ("-X", "+X", "-Y", "+Y", "-Z", "+Z")
 _MAX_FINDINGS_PER_CODE = 50   # beyond this, one summary finding says how many more
@@ -209,17 +209,26 @@ def tool_profile(tool: Tool, tol_mm: float = TOOL_TOLERANCE_MM, top_mm: float | 
     return [(r, h) for r, h in prof if h < top - 1e-12] + [(float(np.interp(top, hs, rs)), top)]
 
 
-def revolve_profile(profile, n: int) -> np.ndarray:
-    """Vertices of the n-gon pyramid frustums around a profile; rings scaled by 1/cos(pi/n) so
-    every cross-section circumscribes the true circle."""
-    theta = 2 * np.pi * (np.arange(n) + 0.5) / n
-    ring = np.stack([np.cos(theta), np.sin(theta)], 1) / math.cos(math.pi / n)
+def revolve_profile(profile, n: int, sphere_radius_mm: float | None = None) -> np.ndarray:
+    """Vertices of regular polygons around a profile, each scaled by 1/cos(pi/k) so it
+    circumscribes its circle; the hull of consecutive rings then holds the true frustum between
+    them (a convex combination of two polygons holding two discs holds the interpolated disc).
+    On a sphere (``sphere_radius_mm``) a ring of radius r needs only n r / R sides: its outward
+    step there is mostly along the surface: a vertex at r / cos(pi/k) lies sqrt(rho^2 + r^2
+    tan^2(pi/k)) from the centre, no more than at the equator when r tan(pi/k) <= R tan(pi/n)."""
     pts = []
     for r, h in profile:
         if r <= 1e-12:
             pts.append(np.array([[0.0, 0.0, h]]))
-        else:
-            pts.append(np.column_stack([r * ring, np.full(n, h)]))
+            continue
+        k = n
+        if sphere_radius_mm and r < sphere_radius_mm:
+            # r tan(pi/k) <= R tan(pi/n): the vertex is no farther off the sphere than at the equator
+            k_min = math.pi / math.atan(sphere_radius_mm / r * math.tan(math.pi / n))
+            k = min(n, max(8, 4 * math.ceil(k_min / 4 - 1e-9)))
+        theta = 2 * np.pi * (np.arange(k) + 0.5) / k
+        ring = np.stack([np.cos(theta), np.sin(theta)], 1) / math.cos(math.pi / k)
+        pts.append(np.column_stack([r * ring, np.full(k, h)]))
     return np.vstack(pts)
 
 
@@ -246,7 +255,7 @@ def tool_solid(tool: Tool, tol_mm: float = TOOL_TOLERANCE_MM) -> ToolSolid:
     if tool.shape == "vee":
         # the cut is as wide as the cone at the depth of cut: bound the error relative to it
         n = max(n, _revolution_count(1.0, VEE_RELATIVE_TOLERANCE))
-    cutter = revolve_profile(tool_profile(tool, tol_mm), n)
+    cutter = revolve_profile(tool_profile(tool, tol_mm), n, R if tool.shape == "ball" else None)
     Lf = tool.flute_length_mm
     stick = tool.stick_out_mm if tool.stick_out_mm is not None else Lf + 10.0
     rs = (tool.shank_diameter_mm or tool.diameter_mm) / 2.0
@@ -609,15 +618,6 @@ class SimResult:
         }
 
 
-@dataclass
-class _Groups:
-    """Sweeps after merging: for each, its segment range, tool and path points."""
-    seg_first: np.ndarray      # (G,) first segment index
-    seg_last: np.ndarray       # (G,) last segment index (inclusive)
-    lo: np.ndarray             # (G, 3) bounding box of the cutter sweep
-    hi: np.ndarray
-
-
 def _merge_runs(seg: Segments, keep: np.ndarray, solids: dict, stock_top: float) -> np.ndarray:
     """Group ids for the kept segments. A run merges consecutive, continuous segments of one
     tool and one kind whose tip path lies on one vertical plane, heads one way along it and is
@@ -873,13 +873,11 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
         group_tool = seg.tool[kept[first_of]].astype(int)
         glo = np.minimum.reduceat(lo[kept], first_of, axis=0)
         ghi = np.maximum.reduceat(hi[kept], first_of, axis=0)
-        group_first_seg = kept[first_of]
     else:
         offsets = np.zeros(1, dtype=int)
         paths = np.zeros((0, 3))
         group_tool = np.zeros(0, dtype=int)
         glo = ghi = np.zeros((0, 3))
-        group_first_seg = np.zeros(0, dtype=int)
     # ---- union chunks (chronological: neighbouring sweeps overlap, so unions stay small)
     tool_points = {t: s.cutter_points for t, s in solids.items()}
     clip_lo, clip_hi = sb[:3] - 0.5, sb[3:] + 0.5
