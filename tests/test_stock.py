@@ -390,3 +390,29 @@ def test_compare_design_gouge_and_excess(tmp_path):
     c = stock.compare_design(r, design_with_pocket(3.0, "deep.stl"), tol_mm=0.05)
     assert c["excesses"] == 1 and c["largest_excess"]["depth_mm"] == pytest.approx(1.0, abs=0.02)
     assert [f.code for f in c["findings"]] == ["DESIGN_EXCESS"] and c["gouges"] == 0
+
+
+@pytest.mark.parametrize("plane", [17, 18, 19])
+def test_arcs_in_every_plane_split_on_the_circle(plane):
+    # a half circle of radius 10 about the origin in each plane, counter-clockwise about its normal
+    a, b, n = canon.PLANE_AXES[plane]
+    m = canon.empty(1)
+    start, end = np.zeros(3), np.zeros(3)
+    start[a], end[a] = 10.0, -10.0
+    end[n] = 4.0                               # a helix: the normal coordinate runs 0 -> 4
+    m["kind"], m["plane"], m["turns"], m["start"], m["end"] = canon.ARC, plane, 1, start, end
+    seg = stock.motion_segments(m, arc_tolerance_mm=0.01)
+    pts = np.vstack([seg.start, seg.end[-1:]])
+    assert np.hypot(pts[:, a], pts[:, b]) == pytest.approx(np.full(len(pts), 10.0))
+    assert pts[0] == pytest.approx(start) and pts[-1] == pytest.approx(end)
+    # counter-clockwise about +normal: the first step goes towards +second axis
+    assert pts[1, b] > 0
+    assert np.all(np.diff(pts[:, n]) > 0)
+    # sagitta within the tolerance: chord angle <= 2 acos(1 - tol / r)
+    assert len(seg) == math.ceil(math.pi / (2 * math.acos(1 - 0.01 / 10)))
+
+
+def test_no_cutting_motion_leaves_the_stock_whole():
+    r = sim(path_moves([[0, 0, 50], [10, 10, 50]], kind=canon.RAPID))
+    assert r.removed_volume_mm3 == pytest.approx(0.0, abs=1e-9) and r.sweeps == 0
+    assert stock.check_workspace(canon.empty(0), Machine.default()) == []
