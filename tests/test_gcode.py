@@ -290,7 +290,8 @@ def _same_records(a, b):
 def _both_paths(path, **kw):
     out = []
     for fast in (True, False):
-        it = Interpreter(path, fast_path=fast, **kw)
+        # fast_min_run=1: the fast path takes even one plain line, so it is really exercised
+        it = Interpreter(path, fast_path=fast, fast_min_run=1, **kw)
         try:
             out.append(program_from_chunks(it, it.chunks()).motions)
         except GCodeError as e:

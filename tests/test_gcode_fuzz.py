@@ -39,7 +39,8 @@ def _write(data, suffix=".ngc"):
 
 
 def _run(path, fast=True):
-    it = Interpreter(path, fast_path=fast, max_loop_iterations=2000)
+    # fast_min_run=1 so that short runs of plain lines take the fast path too
+    it = Interpreter(path, fast_path=fast, max_loop_iterations=2000, fast_min_run=1)
     return program_from_chunks(it, it.chunks())
 
 

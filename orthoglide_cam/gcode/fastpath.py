@@ -28,6 +28,8 @@ for _i, _c in enumerate("GXYZIJKF"):
     _COLUMN[ord(_c)] = _i
 _COLUMN[ord("N")] = 8
 _DELETE = b" \t\r"
+MIN_RUN = 16
+_PLAIN_BYTES = b"GXYZIJKFNgxyzijkfn0123456789.+- \t\r\n"
 _TO_SPACE = bytes.maketrans(b"ABCDEFGHIJKLMNOPQRSTUVWXYZ\n", b" " * 27)
 
 
@@ -99,8 +101,10 @@ def read_plain_lines(raws: list[bytes]):
 
 
 class FastPath:
-    def __init__(self, interp):
+    def __init__(self, interp, min_run: int = MIN_RUN):
         self.interp = interp
+        self.window = 64
+        self.min_run = max(1, int(min_run))
 
     def eligible(self) -> bool:
         it = self.interp
@@ -114,9 +118,19 @@ class FastPath:
         it = self.interp
         src = it.source
         raws = src.raw_block()
-        if not raws:
+        # numpy pays off on runs of plain lines; a short run goes through the full path
+        k = 0
+        for raw in raws[:self.min_run]:
+            if raw.translate(None, _PLAIN_BYTES):
+                break
+            k += 1
+        if k < self.min_run:
             return 0
-        n, data = read_plain_lines(raws)
+        # a window that grows while runs go on, so a program alternating plain and other
+        # lines does not re-read the whole read-ahead block for every line
+        window = raws[:self.window]
+        n, data = read_plain_lines(window)
+        self.window = min(self.window * 4, 1 << 20) if n == len(window) else 64
         if n == 0:
             return 0
         raws = raws[:n]

@@ -144,7 +144,8 @@ class Interpreter:
     """Runs one program; ``chunks()`` yields MOTION_DTYPE arrays as the program executes."""
 
     def __init__(self, source, *, tool_table=None, search_path=(), warn_codes=(),
-                 max_loop_iterations=1_000_000, chunk_size=65536, fast_path=True):
+                 max_loop_iterations=1_000_000, chunk_size=65536, fast_path=True,
+                 fast_min_run=16):
         self.path = os.fspath(source)
         self.files: list[str] = []
         self.messages: list[canon.Message] = []
@@ -156,6 +157,7 @@ class Interpreter:
         self.max_loop_iterations = int(max_loop_iterations)
         self.chunk_size = max(1, int(chunk_size))
         self.fast_path = fast_path
+        self.fast_min_run = fast_min_run     # shortest run of plain lines worth numpy
         self.tools: dict[int, list[float]] = {}
         for number, t in (tool_table or {}).items():
             # [z offset, diameter, x offset, y offset], mm
@@ -357,7 +359,7 @@ class Interpreter:
         fast = None
         if self.fast_path:
             from .fastpath import FastPath
-            fast = FastPath(self)
+            fast = FastPath(self, self.fast_min_run)
         percent_mode = False
         first_line = True
         any_line = False

@@ -30,6 +30,8 @@ class ReferenceRun:
     ended: bool                             # PROGRAM_END seen
     messages: list[str] = field(default_factory=list)
     error: str | None = None
+    # extra tolerance per motion, mm: the 4-decimal rounding of the offsets rs274 announced
+    offset_slack_mm: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def rs274_path() -> str | None:
@@ -67,6 +69,8 @@ def read_rs274(text: str) -> ReferenceRun:
     tlo = [0.0, 0.0, 0.0]
     feed = 0.0
     inverse = said_inverse = False
+    slack = {"g5x": 0.0, "g92": 0.0, "tlo": 0.0}
+    slacks = []
     rows = []
     units = []
     messages = []
@@ -98,12 +102,15 @@ def read_rs274(text: str) -> ReferenceRun:
         elif name == "SET_G5X_OFFSET":
             v = _nums(args)
             g5x = v[1:4]
+            slack["g5x"] = 5e-5 * scale if any(g5x) else 0.0
         elif name == "SET_G92_OFFSET":
             g92 = _nums(args)[:3]
+            slack["g92"] = 5e-5 * scale if any(g92) else 0.0
         elif name == "SET_XY_ROTATION":
             rot = _nums(args)[0]
         elif name == "USE_TOOL_LENGTH_OFFSET":
             tlo = _nums(args)[:3]
+            slack["tlo"] = 5e-5 * scale if any(tlo) else 0.0
         elif name == "SET_FEED_RATE":
             feed = _nums(args)[0]
         elif name == "SET_FEED_MODE":
@@ -126,6 +133,7 @@ def read_rs274(text: str) -> ReferenceRun:
                     r["feed_mm_s"] = feed * scale / 60.0
             rows.append(r)
             units.append(scale)
+            slacks.append(sum(slack.values()) + (1e-6 * float(np.max(np.abs(end))) if rot else 0))
             pos = end
         elif name == "ARC_FEED":
             v = _nums(args)
@@ -151,6 +159,7 @@ def read_rs274(text: str) -> ReferenceRun:
                 r["feed_mm_s"] = feed * scale / 60.0
             rows.append(r)
             units.append(scale)
+            slacks.append(sum(slack.values()) + (1e-6 * float(np.max(np.abs(end))) if rot else 0))
             pos = end
         elif name == "SELECT_PLANE":
             plane_now[0] = {"CANON_PLANE_XY": 17, "CANON_PLANE_XZ": 18,
@@ -161,6 +170,7 @@ def read_rs274(text: str) -> ReferenceRun:
             ended = True
     motions = np.array(rows, dtype=canon.MOTION_DTYPE) if rows else canon.empty(0)
     return ReferenceRun(motions=motions, unit_mm=np.array(units), ended=ended,
+                        offset_slack_mm=np.array(slacks),
                         messages=messages)
 
 
@@ -215,6 +225,8 @@ def compare_motions(ours: np.ndarray, ref: ReferenceRun, tol_units: float = 1e-4
     for i in range(min(n, len(mine))):
         a, b = mine[i], theirs[i]
         tol = tol_units * ref.unit_mm[i] * 1.5 + 1e-9
+        if len(ref.offset_slack_mm) > i:
+            tol += ref.offset_slack_mm[i]
         where = f"motion {i + 1} (our line {a['line']})"
         if a["kind"] != b["kind"]:
             problems.append(f"{where}: kind {canon.KIND_NAMES[int(a['kind'])]} vs rs274 "
