@@ -596,7 +596,8 @@ class SimResult:
 
     @property
     def watertight(self) -> bool:
-        return bool(self.part.status().name == "NoError") and (self.part.is_empty() or self.part.genus() >= 0)
+        """manifold3d results are closed oriented 2-manifolds unless it reports an error."""
+        return self.part.status().name == "NoError"
 
     def to_trimesh(self):
         return manifold_to_trimesh(self.part)
@@ -612,6 +613,7 @@ class SimResult:
             "cutting_segments": self.cutting_segments,
             "sweeps": self.sweeps,
             "part_triangles": int(self.part.num_tri()),
+            "part_watertight": self.watertight,
             "tool_tolerance_mm": self.tool_tolerance_mm,
             "arc_tolerance_mm": self.arc_tolerance_mm,
             "elapsed_s": self.elapsed_s,

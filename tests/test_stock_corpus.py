@@ -23,8 +23,10 @@ CASES = [
     # vcarve.ngc never starts the spindle (no M3 in the file)
     ("vcarve.ngc", "vcarve", 0.05, 0.01, {"SPINDLE_OFF_CUT"}),
     # wave.gcode starts the spindle before M6; the tool change stops it (rs274's STOP_SPINDLE_TURNING)
-    # and nothing restarts it. A shallow relief: the tolerance must be small against the depth
-    ("wave.gcode", "wave", 0.02, 0.05, {"SPINDLE_OFF_CUT"}),
+    # and nothing restarts it. A shallow relief (1.1 mm deep on average under a 6.25 mm ball): the
+    # circumscribed tool's excess is a larger share of the volume, about 0.35 % per 0.01 mm of
+    # tolerance here, so it runs at 0.01 mm
+    ("wave.gcode", "wave", 0.01, 0.05, {"SPINDLE_OFF_CUT"}),
     ("bear.nc", "bear", 0.05, 0.05, set()),
     # a 1 mm flat end mill rastering down slopes steeper than the 5 deg the machine allows
     ("flower_mold.nc", "flower_mold", 0.05, 0.05, {"PLUNGE_FLAT"}),
