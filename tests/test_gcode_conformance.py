@@ -8,6 +8,7 @@ pass count and the list of gaps are visible in the test report.
 """
 from __future__ import annotations
 
+import functools
 import shlex
 from pathlib import Path
 
@@ -159,6 +160,7 @@ def _first_run(text):
     return "\n".join(lines[:heads[1]]) if len(heads) > 1 else text
 
 
+@functools.lru_cache(maxsize=None)   # the summary test reuses the per-case runs
 def _interp_result(name, args):
     d = INTERP / name
     if name in EXPECTED_ERRORS:
@@ -183,7 +185,7 @@ def test_linuxcnc_interp_case(name, args):
         pytest.skip(f"out of scope: {OUT_OF_SCOPE[name]}")
     if name in NOT_DONE:
         pytest.xfail(NOT_DONE[name])
-    problems = _interp_result(name, args)
+    problems = list(_interp_result(name, args))
     if name in LINUXCNC_BUGS:
         assert problems, f"{name} now agrees with rs274: drop it from LINUXCNC_BUGS"
         pytest.skip(f"known LinuxCNC defect, we differ on purpose: {LINUXCNC_BUGS[name]}")
@@ -198,6 +200,7 @@ def _program_files():
                   and (PROGRAMS / (p.name + ".canon")).exists())
 
 
+@functools.lru_cache(maxsize=None)
 def _program_result(name):
     tools = read_tbl(PROGRAMS / "tools.tbl", mm_per_unit=RS274_TBL_MM_PER_UNIT)
     return check_against(PROGRAMS / name, (PROGRAMS / (name + ".canon")).read_text(), tools,
