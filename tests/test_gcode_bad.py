@@ -131,6 +131,11 @@ def test_bad_program_text(tmp_path, text, line, words):
     assert words in e.message, e
 
 
+def test_column_points_into_the_source_line(tmp_path):
+    e = _reject(_write(tmp_path, "G21\nG1 (feed) X 1.2.3 F100\nM2\n"))
+    assert (e.line, e.column) == (2, 16)     # the second '.' of "1.2.3"
+
+
 def test_missing_file_and_directory(tmp_path):
     e = _reject(tmp_path / "nothere.ngc")
     assert "Unable to open file" in e.message

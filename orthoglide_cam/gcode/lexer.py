@@ -60,11 +60,33 @@ class LineReader:
 
     def error(self, message: str, col: int | None = None):
         return GCodeError(message, file=self.filename, line=self.lineno,
-                          column=None if col is None else col + 1)
+                          column=None if col is None else self._raw_column(col))
+
+    def _raw_column(self, closed_index: int) -> int | None:
+        """1-based column in the source line of a character of the closed line."""
+        raw = getattr(self, "raw", "")
+        k = 0
+        depth = False
+        for j, ch in enumerate(raw):
+            if depth:
+                depth = ch != ")"
+                continue
+            if ch == "(":
+                depth = True
+                continue
+            if ch == ";":
+                break
+            if ch in " \t\r":
+                continue
+            if k == closed_index:
+                return j + 1
+            k += 1
+        return len(raw) + 1 if raw else None
 
     # -- entry ----------------------------------------------------------------------------
     def read(self, raw: str, lineno: int) -> Line:
         self.lineno = lineno
+        self.raw = raw
         line = Line()
         line.text = raw
         parts = _COMMENT_SPLIT.split(raw)
