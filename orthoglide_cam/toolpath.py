@@ -8,9 +8,12 @@ at many s at once. Corners:
   deviation from the programmed corner is at most the tolerance (G64 P, else the machine file's
   default) and which uses at most half of either line (so neighbouring blends never overlap).
   The blended path is tangent-continuous (its curvature jumps at the tangent points).
-- Corners that involve an arc are not blended: a tangent join (within rs274's printed precision)
+- Corners that involve an arc: a join tangent within rs274's printed precision (up to 5 mrad)
   passes with a speed cap that keeps the residual kink's acceleration spike below 0.5 % of the
-  joint limit at the servo rate; anything sharper stops.
+  joint limit at the servo rate; a sharper one gets a biarc (two circular arcs, tangent at both
+  ends and to each other) between the moves trimmed by the same tangent distance as a line corner
+  (at most half a move, a quarter of an arc's radius), halved until the biarc stays within the
+  tolerance of the corner.
 - G61/G61.1, reversals, and every event (dwell, M0/M1/M60, M2/M30, tool change, spindle change)
   stop the machine.
 - G64 Q: runs of straight feeds at the same feed whose points stay within Q of one straight line
@@ -216,6 +219,65 @@ def _arc_geometry(start, end, center, plane, turns, rotation):
     return (center, e1 @ R.T, e2 @ R.T, nvec @ R.T, r0, r1 - r0, sweep, rise)
 
 
+def _arc_through(P, t, Q):
+    """The circular arc leaving P with unit tangent t and passing through Q (rows): returns
+    (is_line, centre, e1, e2, n, r, sweep, length); nearly straight ones are lines P -> Q."""
+    c = Q - P
+    cl2 = (c * c).sum(1)
+    m = np.cross(t, c)
+    mn = np.linalg.norm(m, axis=1)
+    is_line = mn <= 1e-9 * np.sqrt(cl2)
+    m = m / np.where(is_line, 1.0, mn)[:, None]
+    u = np.cross(m, t)                                 # in-plane, perpendicular to t, towards Q
+    uc = (u * c).sum(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(is_line, 0.0, cl2 / (2 * uc))
+    centre = P + r[:, None] * u
+    e1 = -u
+    e2 = t
+    n = np.cross(e1, e2)
+    w = Q - centre
+    sweep = np.mod(np.arctan2((w * e2).sum(1), (w * e1).sum(1)), 2 * np.pi)
+    length = np.where(is_line, np.sqrt(cl2), r * sweep)
+    return is_line, centre, e1, e2, n, r, sweep, length
+
+
+def _biarc(PA, tA, PB, tB):
+    """Equal-tangent-length biarc from (PA, tA) to (PB, tB): the joint point J and both arcs."""
+    v = PB - PA
+    tt = tA + tB
+    c = 1.0 - (tA * tB).sum(1)
+    vt = (v * tt).sum(1)
+    vv = (v * v).sum(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.where(c > 1e-12, (-vt + np.sqrt(vt * vt + 2 * c * vv)) / (2 * c), vv / (2 * vt))
+    J = 0.5 * (PA + d[:, None] * tA + PB - d[:, None] * tB)
+    tJ = (PB - d[:, None] * tB) - (PA + d[:, None] * tA)
+    tJ /= np.linalg.norm(tJ, axis=1, keepdims=True)
+    return J, _arc_through(PA, tA, J), _arc_through(J, tJ, PB)
+
+
+def _move_point(kind, p0, e1, e2, n, r0, dr, sweep, rise, length, sigma):
+    """Position and unit tangent of moves at arc length sigma from their start (rows)."""
+    P = p0 + sigma[:, None] * e1
+    T = e1.copy()
+    arcs = kind == ARC
+    if np.any(arcs):
+        a = np.flatnonzero(arcs)
+        Th = sweep[a]
+        th = sigma[a] * Th / length[a]
+        drr = dr[a] / Th
+        r = r0[a] + drr * th
+        cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
+        radial = cs * e1[a] + sn * e2[a]
+        tang = cs * e2[a] - sn * e1[a]
+        hr = (rise[a] / Th)[:, None]
+        P[a] = p0[a] + r[:, None] * radial + hr * th[:, None] * n[a]
+        v = drr[:, None] * radial + r[:, None] * tang + hr * n[a]
+        T[a] = v / np.linalg.norm(v, axis=1, keepdims=True)
+    return P, T
+
+
 def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     """Tool path of a canonical motion stream (``canon.MOTION_DTYPE``) on ``machine``."""
     motions = np.asarray(motions)
@@ -334,22 +396,55 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     smooth = phi <= TANGENT_RAD
     blendable = both_lines & ~smooth & (phi < REVERSAL_RAD) & ~forced_stop
     kink = ~both_lines & ~smooth & (phi <= ARC_KINK_RAD) & ~forced_stop
-    # blend sizes: tangent distance d from the corner, at most half of either line
+    arc_blend = ~both_lines & ~smooth & ~kink & (phi < REVERSAL_RAD) & ~forced_stop
+    # blend sizes: tangent distance d from the corner, at most half of either move (and a quarter
+    # of an arc's radius, so the arc is nearly straight over it)
     half = np.tan(0.5 * phi)
+    radius = np.where(kind == ARC, np.minimum(r0, r0 + dr), np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
         R_tol = tol[:-1] / (1.0 / np.cos(0.5 * phi) - 1.0)
-        d = np.where(blendable, np.minimum.reduce([R_tol * half, 0.5 * length[:-1], 0.5 * length[1:]]), 0.0)
+        d_all = np.minimum.reduce([R_tol * half, 0.5 * length[:-1], 0.5 * length[1:],
+                                   0.25 * radius[:-1], 0.25 * radius[1:]])
+        d = np.where(blendable | arc_blend, d_all, 0.0)
         Rb = np.where(blendable, d / np.where(half > 0, half, 1.0), 0.0)
     too_small = blendable & (Rb * phi < 1e-9)        # a tolerance too tight to blend: stop instead
     blendable &= ~too_small
-    d = np.where(blendable, d, 0.0)
-    stop = forced_stop | (~smooth & ~blendable & ~kink)
+    arc_blend &= d > 1e-6
+    d = np.where(blendable | arc_blend, d, 0.0)
+    # arc corners: a biarc between the trimmed ends, shrunk until it stays within the tolerance
+    ab = np.flatnonzero(arc_blend)
+    if len(ab):
+        mv_ = (kind, p0, e1, e2, nrm, r0, dr, sweep, rise, length)
+        for _ in range(8):
+            PA, tA = _move_point(*(x[ab] for x in mv_), length[ab] - d[ab])
+            PB, tB = _move_point(*(x[ab + 1] for x in mv_), d[ab])
+            J, arc1, arc2 = _biarc(PA, tA, PB, tB)
+            samp = []
+            for (isl, cen, a1, a2, _n, r, sw, _L), P0 in ((arc1, PA), (arc2, J)):
+                th = np.linspace(0, 1, 17)[None, :] * sw[:, None]
+                pts = cen[:, None, :] + r[:, None, None] * (np.cos(th)[..., None] * a1[:, None, :]
+                                                            + np.sin(th)[..., None] * a2[:, None, :])
+                samp.append(np.where(isl[:, None, None], P0[:, None, :], pts))
+            dev = np.min(np.linalg.norm(np.concatenate(samp, 1) - B[ab][:, None, :], axis=2), axis=1)
+            ok = (dev <= tol[ab] * (1 + 1e-9)) & (arc1[6] < np.pi) & (arc2[6] < np.pi) \
+                & np.isfinite(arc1[5]) & np.isfinite(arc2[5])
+            if ok.all():
+                break
+            d[ab[~ok]] *= 0.5
+        bad = ab[~ok]
+        arc_blend[bad] = False
+        d[bad] = 0.0
+        good = ok
+        ab, PA, tA, PB, tB, J = ab[good], PA[good], tA[good], PB[good], tB[good], J[good]
+        arc1 = tuple(x[good] for x in arc1)
+        arc2 = tuple(x[good] for x in arc2)
+    stop = forced_stop | (~smooth & ~blendable & ~kink & ~arc_blend)
     d_in = np.concatenate([[0.0], d])         # trimmed from each move's start
     d_out = np.concatenate([d, [0.0]])        # trimmed from each move's end
 
-    # ---- assemble segment list: [connector?] move-remainder [blend] ...
-    # slot layout per move j: 0 connector (rapid) before, 1 the move (trimmed), 2 blend after
-    S = 3 * nk
+    # ---- assemble segment list: [connector?] move-remainder [blend (biarc: two)] ...
+    # slot layout per move j: 0 connector (rapid) before, 1 the move (trimmed), 2-3 blend after
+    S = 4 * nk
     present = np.zeros(S, bool)
     skind = np.zeros(S, np.int8)
     sp0 = np.zeros((S, 3)); se1 = np.zeros((S, 3)); se2 = np.zeros((S, 3)); sn = np.zeros((S, 3))
@@ -359,7 +454,7 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     j = np.arange(nk)
     # connectors
     cj = np.flatnonzero(gap)
-    ci = 3 * cj
+    ci = 4 * cj
     present[ci] = True
     sp0[ci] = B[cj - 1]
     cl = np.linalg.norm(A[cj] - B[cj - 1], axis=1)
@@ -370,24 +465,42 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     srapid[ci] = True
     sstop[ci] = True                       # connector ends in a stop, and the move before stops
     # moves
-    mi = 3 * j + 1
+    mi = 4 * j + 1
     rem = length - d_in - d_out
     is_line = kind == LINE
-    present[mi] = ~is_line | (rem > 1e-9)
+    present[mi] = rem > 1e-9
     skind[mi] = kind
     sp0[mi] = np.where(is_line[:, None], A + d_in[:, None] * e1, p0)
     se1[mi], se2[mi], sn[mi] = e1, e2, nrm
     sr0[mi], sdr[mi], ssw[mi], srise[mi] = r0, dr, sweep, rise
     slen[mi] = np.where(is_line, np.maximum(rem, 0.0), length)
+    # arcs trimmed at either end (arc corners): start later on the circle, end earlier
+    tr = np.flatnonzero(~is_line & ((d_in > 0) | (d_out > 0)))
+    if len(tr):
+        th_in = d_in[tr] * sweep[tr] / length[tr]
+        th_out = d_out[tr] * sweep[tr] / length[tr]
+        drr = dr[tr] / sweep[tr]
+        hr = rise[tr] / sweep[tr]
+        cs, sn_ = np.cos(th_in)[:, None], np.sin(th_in)[:, None]
+        k = mi[tr]
+        sp0[k] = p0[tr] + (hr * th_in)[:, None] * nrm[tr]
+        se1[k] = cs * e1[tr] + sn_ * e2[tr]
+        se2[k] = cs * e2[tr] - sn_ * e1[tr]
+        new_sw = sweep[tr] - th_in - th_out
+        sr0[k] = r0[tr] + drr * th_in
+        sdr[k] = drr * new_sw
+        ssw[k] = new_sw
+        srise[k] = hr * new_sw
+        slen[k] = length[tr] * new_sw / sweep[tr]
     smot[mi] = mot
     sfeed[mi] = feed
     srapid[mi] = mvk["kind"] == canon.RAPID
     stol[mi] = tol
     # joins after move j (j < nk-1): stop / cap / blend
     jj = j[:-1]
-    sstop[3 * jj + 1] = stop
-    scap[3 * jj + 1] = np.inf
-    sstop[3 * (nk - 1) + 1] = True
+    sstop[4 * jj + 1] = stop
+    scap[4 * jj + 1] = np.inf
+    sstop[4 * (nk - 1) + 1] = True
     # kinks: cap the speed so the joint velocity jump over one servo period stays small
     if np.any(kink):
         kj = np.flatnonzero(kink)
@@ -396,13 +509,13 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
             dv = np.abs(machine.inverse_jacobian(P) @ (t_start[kj + 1] - t_end[kj])[..., None])[..., 0]
         amin = float(np.min(machine.joint_acceleration_mm_s2))
         cap = KINK_ACCEL_SHARE * amin / (machine.servo_rate_hz * np.max(dv, axis=1))
-        scap[3 * kj + 1] = cap
+        scap[4 * kj + 1] = cap
     # a connector before move j: the move before it stops too
     if len(cj):
-        sstop[3 * (cj - 1) + 1] = True
+        sstop[4 * (cj - 1) + 1] = True
     # blends
     bj = np.flatnonzero(blendable)
-    bi = 3 * bj + 2
+    bi = 4 * bj + 2
     present[bi] = True
     skind[bi] = ARC
     u1, u2 = e1[bj], e1[bj + 1]
@@ -425,10 +538,29 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     smot[bi] = mot[bj + 1]
     fa, fb = feed[bj], feed[bj + 1]
     sfeed[bi] = np.minimum(fa, fb)
-    srapid[bi] = srapid[3 * bj + 1] & srapid[3 * (bj + 1) + 1]
+    srapid[bi] = srapid[4 * bj + 1] & srapid[4 * (bj + 1) + 1]
     stol[bi] = tol[bj]
     sblend[bi] = True
-    # a trimmed-away line remainder: the join flag moves to the blend before it
+    # biarcs at arc corners
+    if len(ab):
+        for slot, (isl, cen, a1, a2, nn, r, sw, L_), start in ((2, arc1, PA), (3, arc2, J)):
+            k = 4 * ab + slot
+            present[k] = L_ > 0
+            skind[k] = np.where(isl, LINE, ARC)
+            sp0[k] = np.where(isl[:, None], start, cen)
+            chord = np.where(isl[:, None], (J if slot == 2 else PB) - start, 0.0)
+            cn = np.linalg.norm(chord, axis=1, keepdims=True)
+            se1[k] = np.where(isl[:, None], chord / np.where(cn > 0, cn, 1.0), a1)
+            se2[k] = np.where(isl[:, None], 0.0, a2)
+            sn[k] = np.where(isl[:, None], 0.0, nn)
+            sr0[k] = np.where(isl, 0.0, r)
+            ssw[k] = np.where(isl, 0.0, sw)
+            slen[k] = L_
+            smot[k] = mot[ab + 1]
+            sfeed[k] = np.minimum(feed[ab], feed[ab + 1])
+            srapid[k] = srapid[4 * ab + 1] & srapid[4 * (ab + 1) + 1]
+            stol[k] = tol[ab]
+            sblend[k] = True
 
     keep_s = np.flatnonzero(present & (slen > 0))
     order = keep_s
@@ -469,7 +601,7 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
         next_kept = np.searchsorted(mot, ev)             # first kept move after the event
         seg_start_of = np.full(nk + 1, len(order), np.intp)
         # first segment index (in order) belonging to kept move j or its connector
-        slot_of_order = order // 3
+        slot_of_order = order // 4
         first_slot = np.full(nk, len(order), np.intp)
         np.minimum.at(first_slot, slot_of_order, np.arange(len(order)))
         # blends after move j-1 carry slot j-1 but execute move j: the stop is before any blend

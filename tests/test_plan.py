@@ -83,11 +83,27 @@ def zigzag():
     return renumber([a, b])
 
 
+def arc_corners():
+    """Lines and arcs meeting at sharp corners (biarc blends), fast, near the Q2 corner."""
+    c0 = Q2 + 10.0
+    parts, p = [], c0.copy()
+    for k in range(6):
+        q = p + [4.0, 0, 0]
+        parts.append(moves([p, q], feed=200.0))
+        cen = q + [1.5, 0, 0]                      # 90 degree corners into quarter circles
+        end = cen + [0, 1.5 if k % 2 else -1.5, 0]
+        parts.append(arc(q, end, cen, turns=-1 if k % 2 else 1, feed=200.0))
+        p = end + [0, 0, 0.5]                      # then a small step up: another sharp corner
+        parts.append(moves([end, p], feed=200.0))
+    return renumber(parts)
+
+
 def diagonal_rapid():
     return moves([Q2 + 1.0, Q1 - 1.0], kind=canon.RAPID)
 
 
-ADVERSARIAL = {"q2_tight_blends": q2_tight_blends, "tiny_arcs": tiny_arcs, "zigzag": zigzag}
+ADVERSARIAL = {"q2_tight_blends": q2_tight_blends, "tiny_arcs": tiny_arcs, "zigzag": zigzag,
+               "arc_corners": arc_corners}
 
 
 # ------------------------------------------------------------------ helpers

@@ -159,10 +159,43 @@ def test_arc_joins_tangent_pass_sharp_stop():
     a2 = arc([0, 0, 0], [5, 5, 0], [0.0025, 5, 0], line=2)
     tp = toolpath.build(np.concatenate([line_in, a2]), M)
     assert not tp.stop_after[0] and np.isfinite(tp.cap_after_mm_s[0])
-    # sharp: stops
+    # sharp, under G61: stops
     a3 = arc([0, 0, 0], [5, -5, 0], [5, 0, 0], line=2)
-    tp = toolpath.build(np.concatenate([line_in, a3]), M)
-    assert tp.stop_after[0]
+    m3 = np.concatenate([line_in, a3])
+    m3["path_mode"] = canon.EXACT_PATH
+    assert toolpath.build(m3, M).stop_after[0]
+
+
+@pytest.mark.parametrize("second", ["arc", "helix", "line_after_arc", "arc_to_arc"])
+def test_arc_corners_get_biarc_blends_within_tolerance(second):
+    tol = 0.01
+    line_in = moves([[-10, 0, 0], [0, 0, 0]], blend_tol_mm=tol)
+    a = arc([0, 0, 0], [5, -5, 0], [5, 0, 0], line=2)             # leaves the corner heading -y
+    if second == "helix":
+        a = arc([0, 0, 0], [5, -5, 2], [5, 0, 0], line=2)
+    parts = [line_in, a]
+    corners = [np.zeros(3)]
+    if second == "line_after_arc":
+        parts = [a, moves([[5, -5, 0], [5, -15, 0]], blend_tol_mm=tol)]  # arc ends heading +x
+        corners = [np.array([5.0, -5, 0])]
+    if second == "arc_to_arc":
+        b = arc([5, -5, 0], [10, 0, 0], [10, -5, 0], turns=-1, line=3)  # reverse curvature, kinked
+        parts = [line_in, a, b]
+        corners = [np.zeros(3), np.array([5.0, -5, 0])]
+    m = np.concatenate(parts)
+    m["blend_tol_mm"] = tol
+    tp = toolpath.build(m, M)
+    assert not tp.stop_after[:-1].any() and tp.blend.sum() >= 2 * len(corners) - 1
+    k = np.arange(tp.n_segments - 1)
+    Pl, dl, _ = tp.evaluate(tp.s0[1:-1], k)
+    Pr, dr, _ = tp.evaluate(tp.s0[1:-1], k + 1)
+    assert np.allclose(Pl, Pr, atol=1e-9) and np.allclose(dl, dr, atol=1e-7)
+    P = M.to_program(tp.sample_points(step_mm=0.001, arc_step_rad=0.001))
+    for c in corners:
+        dev = np.min(np.linalg.norm(P - c, axis=1))
+        assert 0.2 * tol < dev <= tol + 1e-9
+    # the path still ends where the program does
+    assert np.allclose(P[-1], m["end"][-1], atol=1e-9)
 
 
 def test_naive_cam_merging():
