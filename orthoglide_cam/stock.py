@@ -246,7 +246,7 @@ class ToolSolid:
     tolerance_mm: float
 
 
-VEE_RELATIVE_TOLERANCE = 0.001   # a cone is one ring: make it fine, engraving cuts are shallow
+VEE_RELATIVE_TOLERANCE = 0.003   # a cone is one ring: make it fine, engraving cuts are shallow
 
 
 def tool_solid(tool: Tool, tol_mm: float = TOOL_TOLERANCE_MM) -> ToolSolid:
