@@ -1137,7 +1137,31 @@ def _pieces_report(solid, design_tris, tol_mm: float, samples: int = 1500):
     return pieces
 
 
-def compare_design(result: SimResult, design_stl, tol_mm: float = 0.05) -> dict:
+@dataclass
+class DesignComparison:
+    """The part against a design model: volumes, counts, the largest gouge and excess (each a
+    dict with depth_mm, volume_mm3, at_mm) and the findings. ``c["gouges"]`` works too."""
+    design: str
+    tolerance_mm: float
+    design_volume_mm3: float
+    gouge_volume_mm3: float
+    excess_volume_mm3: float
+    gouges: int
+    excesses: int
+    largest_gouge: dict | None
+    largest_excess: dict | None
+    findings: list
+
+    def __getitem__(self, key):
+        return getattr(self, key)
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "findings"}
+        d["findings"] = [f.to_dict() for f in self.findings]
+        return d
+
+
+def compare_design(result: SimResult, design_stl, tol_mm: float = 0.05) -> DesignComparison:
     """The machined part against a design model (program frame): gouges = design material cut
     away, excess = material left outside the design; pieces thinner than ``tol_mm`` are within
     tolerance. Returns figures, the largest of each (depth, volume, where) and findings."""
@@ -1171,18 +1195,13 @@ def compare_design(result: SimResult, design_stl, tol_mm: float = 0.05) -> dict:
         findings.append(Finding(WARNING, "DESIGN_EXCESS", None,
                                 f"{len(e_pieces)} region(s) of material left beyond {tol_mm:g} mm; thickest "
                                 f"{e['depth_mm']:.3f} mm at {where(e)} ({e['volume_mm3']:.3f} mm^3)"))
-    return {
-        "design": str(path),
-        "tolerance_mm": tol_mm,
-        "design_volume_mm3": float(design.volume()),
-        "gouge_volume_mm3": float(gouge.volume()),
-        "excess_volume_mm3": float(excess.volume()),
-        "gouges": len(g_pieces),
-        "excesses": len(e_pieces),
-        "largest_gouge": g_pieces[0] if g_pieces else None,
-        "largest_excess": e_pieces[0] if e_pieces else None,
-        "findings": findings,
-    }
+    return DesignComparison(design=str(path), tolerance_mm=tol_mm,
+                            design_volume_mm3=float(design.volume()),
+                            gouge_volume_mm3=float(gouge.volume()),
+                            excess_volume_mm3=float(excess.volume()),
+                            gouges=len(g_pieces), excesses=len(e_pieces),
+                            largest_gouge=g_pieces[0] if g_pieces else None,
+                            largest_excess=e_pieces[0] if e_pieces else None, findings=findings)
 
 
 if __name__ == "__main__":

@@ -389,7 +389,8 @@ def test_compare_design_gouge_and_excess(tmp_path):
     # design walls and the circumscribed tool differ by less than the tolerance)
     c = stock.compare_design(r, design_with_pocket(3.0, "deep.stl"), tol_mm=0.05)
     assert c["excesses"] == 1 and c["largest_excess"]["depth_mm"] == pytest.approx(1.0, abs=0.02)
-    assert [f.code for f in c["findings"]] == ["DESIGN_EXCESS"] and c["gouges"] == 0
+    assert [f.code for f in c.findings] == ["DESIGN_EXCESS"] and c.gouges == 0
+    assert c.to_dict()["largest_excess"]["depth_mm"] == pytest.approx(1.0, abs=0.02)
 
 
 @pytest.mark.parametrize("plane", [17, 18, 19])
