@@ -84,6 +84,39 @@ def resolve_tools(opts: JobOptions, path: Path) -> dict[int, Tool]:
     return tools
 
 
+ASSUMED_TOOL = dict(shape="flat", diameter_mm=6.0)
+
+
+def with_assumed_tools(tools: dict[int, Tool], moves: np.ndarray, findings: list) -> dict[int, Tool]:
+    """Tools the program cuts with but nobody described: simulate a 6 mm flat end mill, and say so
+    (a verifier that refuses to run without a tool table helps no one at the machine)."""
+    cutting = moves[np.isin(moves["kind"], (canon.FEED, canon.ARC))]
+    used = sorted({int(t) for t in np.unique(cutting["tool"])})
+    missing = [t for t in used if t not in tools]
+    if missing and len(tools) == 1 and used == missing and len(used) == 1:
+        return tools          # one tool given, one used: the simulation takes the only tool
+    out = dict(tools)
+    for t in missing:
+        out[t] = Tool(number=t, **ASSUMED_TOOL)
+        findings.append(Finding(WARNING, "TOOL_ASSUMED", None,
+                                f"no description of tool T{t}: simulated as a {ASSUMED_TOOL['diameter_mm']:g} mm "
+                                f"flat end mill (give it with --tool {t}:SHAPE:DIAMETER, a machine file or "
+                                f"PART.camotics.json)"))
+    return out
+
+
+def from_first_position(motions: np.ndarray) -> np.ndarray:
+    """For the simulation: the first move starts at its own end point. Where the machine stands
+    before the program runs is unknown (rs274 says 0, 0, 0, the program zero, which is usually on
+    the stock's top face), so sweeping the tool from there would report crashes that are not."""
+    kinds = np.flatnonzero(np.isin(motions["kind"], canon.MOTION_KINDS))
+    if not len(kinds):
+        return motions
+    out = motions.copy()
+    out["start"][kinds[0]] = out["end"][kinds[0]]
+    return out
+
+
 def interpreter_tool_table(opts: JobOptions, tools: dict[int, Tool]) -> dict:
     """What M6/G43 need: every known tool, with the .tbl's length offsets where given."""
     from .tooltable import TableTool
@@ -204,7 +237,8 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
 
     if opts.simulate and stock_obj is not None and len(moves):
         t0 = time.perf_counter()
-        res.sim = stocksim.simulate(motions, tools, stock_obj, machine, files=prog.files,
+        tools = with_assumed_tools(tools, moves, res.findings)
+        res.sim = stocksim.simulate(from_first_position(motions), tools, stock_obj, machine, files=prog.files,
                                     progress=_bind(progress, "simulate"))
         res.findings += res.sim.findings
         if opts.stl:

@@ -18,7 +18,7 @@ from orthoglide_cam.cli import main
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "samples"
 
-SMALL = """G21 G90 G17
+SMALL = """G21 G90 G17 M3 S10000
 G0 Z5
 G0 X-10 Y-10
 G1 Z-1 F300
@@ -221,3 +221,37 @@ def test_random_cli_options(small, tmp_path, opts):
     assert r.exit_code in (0, 1, 2), (args, r.output)
     assert r.exception is None or isinstance(r.exception, SystemExit), (args, repr(r.exception))
     assert "Traceback" not in r.output
+
+
+@pytest.mark.nightly
+@settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                    HealthCheck.too_slow])
+@given(st.dictionaries(st.sampled_from(sorted(OPTION_VALUES)), st.none(), max_size=6).flatmap(
+    lambda keys: st.fixed_dictionaries({k: OPTION_VALUES[k] for k in keys})))
+def test_random_cli_options_nightly(small, tmp_path, opts):
+    test_random_cli_options.hypothesis.inner_test(small, tmp_path, opts)
+
+
+def test_progress_bars_on_a_terminal_only(small, tmp_path):
+    import pty
+    master, slave = pty.openpty()
+    p = subprocess.Popen([sys.executable, "-m", "orthoglide_cam", str(small), "-o", str(tmp_path)],
+                         stdout=subprocess.PIPE, stderr=slave, text=False)
+    os.close(slave)
+    out, _ = p.communicate(timeout=300)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 65536)
+        except OSError:
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.close(master)
+    tty_err = b"".join(chunks).decode(errors="replace")
+    assert p.returncode == 0
+    assert "plan" in tty_err and "%" in tty_err          # a bar per long stage, on the terminal
+    quiet = subprocess.run([sys.executable, "-m", "orthoglide_cam", str(small), "-o", str(tmp_path)],
+                           capture_output=True, text=True, timeout=300)
+    assert quiet.returncode == 0 and quiet.stderr == ""  # not a terminal: no bars

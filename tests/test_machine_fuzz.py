@@ -1,6 +1,8 @@
 """Random machine files: the only outcomes allowed are a Machine or a MachineFileError."""
 import math
 
+import pytest
+
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -77,3 +79,10 @@ def test_random_designs(side, lo, hi):
     _check(m)
     psi_lo, psi_hi = m.psi_range_over_cube(n=9)
     assert psi_lo >= lo * (1 - 1e-6) and psi_hi <= hi * (1 + 1e-6)
+
+
+@pytest.mark.nightly
+@settings(max_examples=20000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(machine_dicts())
+def test_random_machine_dicts_nightly(d):
+    test_random_machine_dicts.hypothesis.inner_test(d)
