@@ -25,10 +25,13 @@ from orthoglide_cam.machine import Machine  # noqa: E402
 CORPUS = ROOT / ".." / "shared" / "corpus" / "programs"
 
 
+WORKER_PEAK_MB = [0.0]
+
+
 def peak_mb():
-    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    return own, kids
+    # RUSAGE_CHILDREN would count the forked copy of this process before exec: the workers
+    # report their own peak instead (SimResult.worker_peak_mb)
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, WORKER_PEAK_MB[0]
 
 
 def load(name, base):
@@ -52,6 +55,7 @@ def run(motions, tools, st, args):
                        tool_tolerance_mm=args.tolerance)
     dt = time.perf_counter() - t0
     c1 = cpu_s()
+    WORKER_PEAK_MB[0] = max(WORKER_PEAK_MB[0], r.worker_peak_mb)
     return r, dt, c1[0] - c0[0], c1[1] - c0[1]
 
 

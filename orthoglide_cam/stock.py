@@ -357,8 +357,10 @@ def parse_stock_option(text, motions=None, tools=None, margin_mm: float = 5.0) -
 
 
 def auto_stock_box(motions, tools=None, margin_mm: float = 5.0) -> np.ndarray:
-    """The box of the cutting moves (tool tip path plus the cutter radius sideways) below the
-    highest cutting level, with ``margin_mm`` around it sideways and below; top = highest cut."""
+    """The box around the feed and arc moves (tool tip path widened by the cutter radius) with
+    ``margin_mm`` sideways and below. Its top is the highest point a feed reaches: a program that
+    feeds down from a clearance plane gets its stock top there, which errs on more material (the
+    rapids are then checked against more, never less)."""
     seg = motion_segments(motions)
     cut = seg.kind != canon.RAPID
     if not np.any(cut):
@@ -593,6 +595,7 @@ class SimResult:
     tool_tolerance_mm: float = TOOL_TOLERANCE_MM
     arc_tolerance_mm: float = ARC_TOLERANCE_MM
     elapsed_s: float = 0.0
+    worker_peak_mb: float = 0.0        # largest resident set of a worker process (0: none ran)
 
     @property
     def watertight(self) -> bool:
@@ -617,6 +620,7 @@ class SimResult:
             "tool_tolerance_mm": self.tool_tolerance_mm,
             "arc_tolerance_mm": self.arc_tolerance_mm,
             "elapsed_s": self.elapsed_s,
+            "worker_peak_mb": self.worker_peak_mb,
         }
 
 
@@ -711,6 +715,7 @@ class _WorkerPool:
     def __init__(self, n: int):
         import subprocess
         import sys
+        self.peak_mb = 0.0
         self.procs = [subprocess.Popen([sys.executable, "-m", "orthoglide_cam.stock", "--union-worker"],
                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE)
                       for _ in range(n)]
@@ -731,8 +736,7 @@ class _WorkerPool:
                 p.kill()
         return False
 
-    @staticmethod
-    def _call(proc, fn, job):
+    def _call(self, proc, fn, job):
         import pickle
         data = pickle.dumps((fn.__name__, job), protocol=pickle.HIGHEST_PROTOCOL)
         proc.stdin.write(len(data).to_bytes(8, "little") + data)
@@ -740,7 +744,8 @@ class _WorkerPool:
         head = proc.stdout.read(8)
         if len(head) < 8:
             raise OrthoglideError("a stock simulation worker process died")
-        ok, value = pickle.loads(proc.stdout.read(int.from_bytes(head, "little")))
+        ok, value, peak_kb = pickle.loads(proc.stdout.read(int.from_bytes(head, "little")))
+        self.peak_mb = max(self.peak_mb, peak_kb / 1024.0)
         if not ok:
             raise OrthoglideError(f"stock simulation worker failed: {value}")
         return value
@@ -764,6 +769,7 @@ class _WorkerPool:
 
 def _worker_main():
     import pickle
+    import resource
     import sys
     fns = {"_union_chunk": _union_chunk}
     inp, out = sys.stdin.buffer, sys.stdout.buffer
@@ -773,9 +779,9 @@ def _worker_main():
             return
         name, job = pickle.loads(inp.read(int.from_bytes(head, "little")))
         try:
-            res = (True, fns[name](job))
+            res = (True, fns[name](job), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
         except Exception as e:  # sent back to the parent, which raises it with context
-            res = (False, f"{type(e).__name__}: {e}")
+            res = (False, f"{type(e).__name__}: {e}", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
         data = pickle.dumps(res, protocol=pickle.HIGHEST_PROTOCOL)
         try:
             out.write(len(data).to_bytes(8, "little") + data)
@@ -889,6 +895,7 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
         jobs.append((paths[offsets[a]:offsets[b]], offsets[a:b + 1] - offsets[a], tool_points,
                      group_tool[a:b], clip_lo, clip_hi))
     pieces = []
+    worker_peak_mb = 0.0
     if jobs:
         if workers > 1 and len(jobs) > 1:
             with _WorkerPool(min(workers, len(jobs))) as pool:
@@ -896,6 +903,7 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
                     pieces.append(_from_arrays(*r))
                     if progress:
                         progress(i + 1, len(jobs) + 1)
+                worker_peak_mb = pool.peak_mb
         else:
             for i, job in enumerate(jobs):
                 pieces.append(_from_arrays(*_union_chunk(job)))
@@ -914,7 +922,7 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
                      removed_volume_mm3=stock_volume - part_volume, part_bbox_mm=bb, findings=findings,
                      segments=K, cutting_segments=int(keep.sum()), sweeps=G,
                      tool_tolerance_mm=tool_tolerance_mm, arc_tolerance_mm=arc_tolerance_mm,
-                     elapsed_s=time.perf_counter() - t_start)
+                     elapsed_s=time.perf_counter() - t_start, worker_peak_mb=worker_peak_mb)
 
 
 def _contact_threshold_mm3(solid: ToolSolid) -> float:
