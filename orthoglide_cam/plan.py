@@ -272,7 +272,7 @@ class Plan:
         P = tp.evaluate(s, seg)[0]
         return self.machine.ik(P), np.where(self.interval_line[i] >= 0, self.interval_line[i], tp.line_at(s))
 
-    def line_of(self, t, s=None) -> np.ndarray:
+    def line_of(self, t) -> np.ndarray:
         """Source line being executed at times t (the dwell's own line while it dwells)."""
         t, i, s_, _, _ = self._locate(t)
         line = self.toolpath.line_at(s_)

@@ -199,8 +199,7 @@ def _write_npz(plan, path, n, rate_hz, meta, chunk, progress):
                             f.write(np.ascontiguousarray(rho, dt).tobytes())
                             done += k1 - k0
                         else:
-                            s, _, _ = plan.path_state(t)
-                            line = plan.line_of(t, s)
+                            line = plan.line_of(t)
                             f.write(np.asarray(line, dt).tobytes())
                             done += k1 - k0
                         if progress and name != "t":
