@@ -104,9 +104,9 @@ def tools_from_camotics(json_path) -> dict[int, Tool]:
     """Tools of a CAMotics project (``cylindrical``, ``ballnose``, ``snubnose``, ``conical``).
 
     CAMotics ``length`` is the cutting length; a conical tool is a cone of that height whose base
-    is the diameter. A snubnose (truncated cone) has no exact shape here: it becomes the vee that
-    contains it (same top diameter and length, sharp tip), so the simulation errs on removing more
-    and a warning-free substitution is not claimed (see ``snub_substitutions``)."""
+    is the diameter. A snubnose (truncated cone) has no shape of its own here: it becomes the flat
+    end mill of its full diameter, the smallest of our shapes that contains it, so the simulation
+    errs on removing more, never less."""
     data = _read_json(json_path)
     raw = data.get("tools")
     if not isinstance(raw, dict) or not raw:
@@ -126,7 +126,9 @@ def tools_from_camotics(json_path) -> dict[int, Tool]:
             tool = Tool(number, "flat", diameter, flute_length_mm=length)
         elif shape == "ballnose":
             tool = Tool(number, "ball", diameter, flute_length_mm=max(length, diameter / 2))
-        elif shape in ("conical", "snubnose"):
+        elif shape == "snubnose":
+            tool = Tool(number, "flat", diameter, flute_length_mm=length)
+        elif shape == "conical":
             # included angle of the cone that reaches the full diameter at the cutting length
             angle = 2.0 * math.degrees(math.atan2(diameter / 2.0, length))
             tool = Tool(number, "vee", diameter, tip_angle_deg=angle, flute_length_mm=length)

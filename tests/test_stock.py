@@ -105,6 +105,8 @@ def test_camotics_tools_and_stock():
     wave = stock.tools_from_camotics(CORPUS / "wave.camotics.json")
     assert wave[1].shape == "vee" and wave[1].tip_angle_deg == pytest.approx(45.0, abs=1e-4)
     assert wave[2].shape == "flat" and wave[3].shape == "ball"
+    snub = stock.tools_from_camotics(CORPUS / "slant_test.camotics.json")[1]
+    assert (snub.shape, snub.diameter_mm) == ("flat", 4.0)     # contains the truncated cone
     s = stock.stock_from_camotics(CORPUS / "bear.camotics.json")
     assert s.box_mm.tolist() == [0, 0, -20, 80, 80, 0]
 
