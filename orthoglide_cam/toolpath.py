@@ -566,7 +566,7 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     order = keep_s
     seg_len = slen[order]
     s0 = np.concatenate([[0.0], np.cumsum(seg_len)])
-    mk = motions[smot[order]]
+    seg_motion = smot[order]
 
     # ---- line marks: every source line at the start of its first segment (merged lines projected)
     uniq, first_idx = np.unique(smot[order], return_index=True)   # first segment of each move
@@ -621,7 +621,8 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     stop_after[-1] = True
     return ToolPath(kind=skind[order], s0=s0, p0=sp0[order], e1=se1[order], e2=se2[order], n=sn[order],
                     r0=sr0[order], dr=sdr[order], sweep=ssw[order], rise=srise[order],
-                    motion=smot[order], line=mk["line"].astype(np.int64), file=mk["file"].astype(np.int64),
+                    motion=seg_motion, line=motions["line"][seg_motion].astype(np.int64),
+                    file=motions["file"][seg_motion].astype(np.int64),
                     feed_mm_s=sfeed[order], rapid=srapid[order], blend=sblend[order],
                     stop_after=stop_after, cap_after_mm_s=scap[order],
                     mark_s=ms[o], mark_line=ml[o], mark_file=mf[o],
