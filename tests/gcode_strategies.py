@@ -130,8 +130,16 @@ def valid_programs(draw, max_blocks: int = 25) -> str:
             lines.append("G90 G0 X0 Y0 Z0" + ("\nG91" if incremental else ""))
             pos = {"X": 0.0, "Y": 0.0, "Z": 0.0}
         elif kind == "g92":
-            lines.append(f"G92 X{_num(draw(coord))} Y{_num(draw(coord))}")
+            lines.append(f"G90 G92 X{_num(draw(coord))} Y{_num(draw(coord))}")
+            lines.append(f"G1 X{_num(draw(coord))} Y{_num(draw(coord))}")
+            if draw(st.booleans()):
+                lines.append("G92.2")          # suspend, keep the stored values
+                lines.append(f"G1 X{_num(draw(coord))}")
+                lines.append("G92.3")          # restore them
+                lines.append(f"G1 Y{_num(draw(coord))}")
             lines.append("G92.1")
+            lines.append("G90 G0 X0 Y0 Z0" + ("\nG91" if incremental else ""))
+            pos = {"X": 0.0, "Y": 0.0, "Z": 0.0}
         elif kind == "expr":
             a, b = draw(coord), draw(small)
             lines.append(f"#1 = [{_num(a)} + {_num(b)} * 2]")
