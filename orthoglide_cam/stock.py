@@ -769,9 +769,22 @@ class _WorkerPool:
             yield from ex.map(run, jobs)
 
 
+def _peak_rss_kb() -> float:
+    """This process's own peak resident set (VmHWM: ru_maxrss would carry the parent's from the
+    fork before exec)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return float(line.split()[1])
+    except OSError:
+        pass
+    import resource
+    return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
 def _worker_main():
     import pickle
-    import resource
     import sys
     fns = {"_union_chunk": _union_chunk}
     inp, out = sys.stdin.buffer, sys.stdout.buffer
@@ -781,9 +794,9 @@ def _worker_main():
             return
         name, job = pickle.loads(inp.read(int.from_bytes(head, "little")))
         try:
-            res = (True, fns[name](job), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+            res = (True, fns[name](job), _peak_rss_kb())
         except Exception as e:  # sent back to the parent, which raises it with context
-            res = (False, f"{type(e).__name__}: {e}", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+            res = (False, f"{type(e).__name__}: {e}", _peak_rss_kb())
         data = pickle.dumps(res, protocol=pickle.HIGHEST_PROTOCOL)
         try:
             out.write(len(data).to_bytes(8, "little") + data)
