@@ -54,6 +54,7 @@ if not hasattr(toppra.solverwrapper.available_solvers, "cache_info"):
         toppra.solverwrapper.available_solvers)
 
 LINE_STEP_MM = 5.0        # gridpoint spacing on lines
+JOINT_BOUND_LINE_STEP_MM = 1.0  # ... on lines where the joint velocity can bind (rapids, fast feeds)
 ARC_STEP_RAD = 0.1        # gridpoint spacing on arcs and blends (see the arc margins in plan())
 LINE_REFINE_PER_OCTAVE = 1.0  # extra gridpoints near a slow join per doubling of x the line allows
 RELAXED_ARC_STEP_RAD = 0.3  # on arcs that cannot come near a limit (see _line_refinement)
@@ -403,7 +404,13 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
     (``_line_refinement``)."""
     K = tp.n_segments
     L = tp.length
-    n = np.maximum(1, np.ceil(L / line_step_mm)).astype(np.int64)
+    step = np.full(K, float(line_step_mm))
+    if machine is not None:
+        # where the joint velocity can bind (rapids, fast feeds) the speed limit varies along a
+        # line with the kinematics: x = sdot^2 linear between gridpoints cuts it, so a finer grid
+        joint_bound = tp.feed_mm_s > float(np.min(machine.joint_velocity_mm_s)) * machine.design.psi_bounds[0]
+        step[joint_bound] = min(line_step_mm, JOINT_BOUND_LINE_STEP_MM)
+    n = np.maximum(1, np.ceil(L / step)).astype(np.int64)
     arcs = tp.kind == tpmod.ARC
     n_arc = np.ceil(tp.sweep / arc_step_rad)
     if machine is not None:
