@@ -102,8 +102,8 @@ def wall(cmd, repeats, cwd=None):
         dt = time.perf_counter() - t
         if p.returncode != 0 and "rs274" not in cmd[0]:
             raise RuntimeError(p.stderr[-2000:])
-        out = p.stdout
-        best = dt if best is None else min(best, dt)
+        if best is None or dt < best:
+            best, out = dt, p.stdout     # the figures printed by the fastest run
     return best, out
 
 
