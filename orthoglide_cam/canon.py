@@ -48,6 +48,10 @@ MOTION_DTYPE = np.dtype([
     ("spindle_rpm", "f8"),   # > 0 clockwise (M3), < 0 counter-clockwise (M4), 0 stopped
     ("tool", "i4"),          # tool in the spindle (0 = none)
     ("tool_offset", "f8", 3),  # active tool length offset (already included in the positions)
+    # rs274's printed (program) frame, so the stream can be shown as LinuxCNC prints it:
+    # absolute = R(xy_rotation_deg) @ program + work_offset + tool_offset
+    ("work_offset", "f8", 3),  # program zero in the absolute frame: G5x origin + rotated G92/G52, mm
+    ("xy_rotation_deg", "f8"),  # G10 L2 R rotation of the active coordinate system about z
 ])
 
 PLANE_NORMAL = {17: np.array([0.0, 0.0, 1.0]), 18: np.array([0.0, 1.0, 0.0]),
@@ -57,7 +61,7 @@ PLANE_AXES = {17: (0, 1, 2), 18: (2, 0, 1), 19: (1, 2, 0)}
 
 
 def empty(n: int = 0) -> np.ndarray:
-    """An array of n motions with neutral fields (NaN where a value does not apply)."""
+    """An array of n motions with neutral fields (NaN where a value does not apply; no offsets)."""
     a = np.zeros(n, dtype=MOTION_DTYPE)
     for f in ("feed_mm_s", "duration_s", "blend_tol_mm", "naive_tol_mm"):
         a[f] = np.nan

@@ -1,15 +1,26 @@
 """LinuxCNC's canonical text: print our motion stream in rs274's shape, and read rs274's output.
 
-Printing (``--canon``): one motion a line, mm, 6 decimals, the frame rs274 uses; state changes the
-planner needs (feed, plane, path mode, tool, spindle, dwell, stops) as ``#`` lines.
+Printing (``--canon``): one motion a line, ``STRAIGHT_TRAVERSE`` / ``STRAIGHT_FEED`` / ``ARC_FEED``
+with rs274's arguments, in **rs274's frame**: the program coordinates before the work offset
+(G5x, G92/G52, XY rotation) and the tool length offset, as ``rs274 -g`` prints them, but always in
+mm with 6 decimals (the leading ``USE_LENGTH_UNITS(CANON_UNITS_MM)`` says so; an inch program's
+numbers are its inch numbers times 25.4). Every other line starts with ``#``: the offsets in force
+(``# SET_G5X_OFFSET`` carries the whole work offset, G5x origin plus the rotated G92/G52 offset),
+feed rates (mm/min; an inverse-time move's rate for its length, as rs274 prints it), plane, path
+mode, tool, spindle, dwell and stops. The text is made with numpy a chunk of motions at a time.
 
-Reading: ``rs274 -g`` output (``../shared/corpus/**/*.canon``, ``expected``) into a ``canon.Program``
-in mm, so later stages can be fed and checked from LinuxCNC's own interpretation of a program.
-rs274 prints no source line numbers; ``line`` is the output line instead.
+Reading (``read_canon``): ``rs274 -g`` output (``../shared/corpus/**/*.canon``, ``expected``) or our
+own ``--canon`` text into a ``canon.Program`` in absolute mm: the offsets rs274 announces are
+applied the way LinuxCNC's canon layer applies them (G92, rotation about z, G5x, tool offset), so
+later stages can be fed and checked from LinuxCNC's own interpretation of a program. This is the
+project's one reader of rs274 output (``gcode.reference`` uses it too). rs274 prints no source
+line numbers; ``line`` is the output line instead.
 """
 from __future__ import annotations
 
+import math
 import re
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -17,75 +28,400 @@ import numpy as np
 from . import canon
 from .errors import OrthoglideError
 
-_CALL = re.compile(r"^\s*(?:\d+\s+)?(?:N\S*\s+)?([A-Z_]+)\((.*)\)\s*$")
+_CALL = re.compile(r"^\s*(?:\d+\s+)?(?:N\S*\s+)?([A-Z_0-9]+)\((.*)\)\s*$")
 _PLANES = {"CANON_PLANE_XY": 17, "CANON_PLANE_XZ": 18, "CANON_PLANE_YZ": 19}
 _MODES = {"CANON_EXACT_STOP": canon.EXACT_STOP, "CANON_EXACT_PATH": canon.EXACT_PATH,
           "CANON_CONTINUOUS": canon.BLEND}
+_UNITS_MM = {"CANON_UNITS_INCHES": 25.4, "CANON_UNITS_CM": 10.0, "CANON_UNITS_MM": 1.0}
+INVERSE_TIME_COMMENT = 'COMMENT("interpreter: feed mode set to inverse time")'
+UNITS_PER_MINUTE_COMMENT = 'COMMENT("interpreter: feed mode set to units per minute")'
+
+# -- printing -----------------------------------------------------------------------------------
+# Every template takes exactly six values ("%.0s" swallows the unused ones), so a whole chunk of
+# lines is one "%" formatting call over a flat tuple.
+_SKIP = "%.0s"
+_ZERO3 = "0.000000, 0.000000, 0.000000"
+_T_RAPID, _T_FEED, _T_ARC, _T_DWELL, _T_PAUSE, _T_END, _T_TOOL = range(7)
+_T_STOP, _T_CW, _T_CCW = 7, 8, 9
+_T_RATE, _T_INVERSE, _T_PER_MINUTE = 10, 11, 12
+_T_MODE = 13          # + path_mode (0, 1, 2)
+_T_PLANE = 16         # + 0, 1, 2 for G17, G18, G19
+_T_G5X, _T_ROT, _T_TLO = 19, 20, 21
+_TEMPLATES = np.array([
+    f"STRAIGHT_TRAVERSE(%.6f, %.6f, %.6f, {_ZERO3}){_SKIP * 3}",
+    f"STRAIGHT_FEED(%.6f, %.6f, %.6f, {_ZERO3}){_SKIP * 3}",
+    f"ARC_FEED(%.6f, %.6f, %.6f, %.6f, %d, %.6f, {_ZERO3})",
+    f"# DWELL(%.4f){_SKIP * 5}",
+    f"# PROGRAM_STOP(){_SKIP * 6}",
+    f"# PROGRAM_END(){_SKIP * 6}",
+    f"# CHANGE_TOOL(%d){_SKIP * 5}",
+    f"# STOP_SPINDLE_TURNING(0){_SKIP * 6}",
+    f"# SET_SPINDLE_SPEED(0, %.4f)\n# START_SPINDLE_CLOCKWISE(0){_SKIP * 5}",
+    f"# SET_SPINDLE_SPEED(0, %.4f)\n# START_SPINDLE_COUNTERCLOCKWISE(0){_SKIP * 5}",
+    f"# SET_FEED_RATE(%.6f){_SKIP * 5}",
+    f"# {INVERSE_TIME_COMMENT}{_SKIP * 6}",
+    f"# {UNITS_PER_MINUTE_COMMENT}{_SKIP * 6}",
+    f"# SET_MOTION_CONTROL_MODE(CANON_EXACT_STOP, %.6f)\n# SET_NAIVECAM_TOLERANCE(%.6f){_SKIP * 4}",
+    f"# SET_MOTION_CONTROL_MODE(CANON_EXACT_PATH, %.6f)\n# SET_NAIVECAM_TOLERANCE(%.6f){_SKIP * 4}",
+    f"# SET_MOTION_CONTROL_MODE(CANON_CONTINUOUS, %.6f)\n# SET_NAIVECAM_TOLERANCE(%.6f){_SKIP * 4}",
+    f"# SELECT_PLANE(CANON_PLANE_XY){_SKIP * 6}",
+    f"# SELECT_PLANE(CANON_PLANE_XZ){_SKIP * 6}",
+    f"# SELECT_PLANE(CANON_PLANE_YZ){_SKIP * 6}",
+    f"# SET_G5X_OFFSET(1, %.6f, %.6f, %.6f, {_ZERO3}){_SKIP * 3}",
+    f"# SET_XY_ROTATION(%.6f){_SKIP * 5}",
+    "# USE_TOOL_LENGTH_OFFSET(%.6f %.6f %.6f, 0.000000 0.000000 0.000000, "
+    f"0.000000 0.000000 0.000000){_SKIP * 3}",
+], dtype=object)
+# the line types before a motion, in the order they are printed (sub-key of the motion's index)
+_ORDER_G5X, _ORDER_ROT, _ORDER_TLO, _ORDER_FEED_MODE, _ORDER_PLANE, _ORDER_MODE, _ORDER_RATE, \
+    _ORDER_SELF = range(8)
+_AXES = np.zeros((20, 3), dtype=np.int64)
+for _p, _ax in canon.PLANE_AXES.items():
+    _AXES[_p] = _ax
 
 
-def _f(v: float) -> str:
-    return f"{v:.6f}"
+def to_program_frame(points_mm: np.ndarray, motions: np.ndarray) -> np.ndarray:
+    """(N,3) absolute points of ``motions`` back in rs274's frame (before offsets), mm."""
+    d = np.asarray(points_mm, dtype=float) - motions["work_offset"] - motions["tool_offset"]
+    a = np.radians(motions["xy_rotation_deg"])
+    c, s = np.cos(a), np.sin(a)
+    out = np.empty_like(d)
+    out[:, 0] = c * d[:, 0] + s * d[:, 1]
+    out[:, 1] = -s * d[:, 0] + c * d[:, 1]
+    out[:, 2] = d[:, 2]
+    return out
 
 
-def format_canon(program: canon.Program):
-    """Yield the stream as text lines (no newlines), motions in rs274's canonical shape."""
+def path_length_mm(motions: np.ndarray) -> np.ndarray:
+    """(N,) length of each motion, mm (arcs and helices along the curve; events 0)."""
+    start, end = motions["start"], motions["end"]
+    length = np.linalg.norm(end - start, axis=1)
+    arc = np.flatnonzero(motions["kind"] == canon.ARC)
+    if len(arc):
+        m = motions[arc]
+        ax = _AXES[m["plane"].astype(np.int64)]
+        rows = np.arange(len(m))
+        s, e, c = m["start"], m["end"], m["center"]
+        u1, u2 = s[rows, ax[:, 0]] - c[rows, ax[:, 0]], s[rows, ax[:, 1]] - c[rows, ax[:, 1]]
+        v1, v2 = e[rows, ax[:, 0]] - c[rows, ax[:, 0]], e[rows, ax[:, 1]] - c[rows, ax[:, 1]]
+        sweep = np.arctan2(u1 * v2 - u2 * v1, u1 * v1 + u2 * v2)     # signed, -pi..pi
+        turns = m["turns"].astype(float)
+        sweep = np.where(turns > 0, np.where(sweep > 1e-12, sweep, sweep + 2 * np.pi),
+                         np.where(sweep < -1e-12, -sweep, 2 * np.pi - sweep))
+        sweep += 2 * np.pi * (np.abs(turns) - 1)
+        axial = e[rows, ax[:, 2]] - s[rows, ax[:, 2]]
+        length[arc] = np.hypot(np.hypot(u1, u2) * sweep, axial)
+    length[~np.isin(motions["kind"], canon.MOTION_KINDS)] = 0.0
+    return length
+
+
+def _changed(values: np.ndarray, previous) -> np.ndarray:
+    """(N,) True where a row differs from the row before (NaN equal to NaN); ``previous`` is the
+    value before the first row (None: always changed)."""
+    v = values.reshape(len(values), -1)
+    if previous is None:
+        before = np.full((1, v.shape[1]), np.inf)
+        first_new = True
+    else:
+        before = np.asarray(previous, dtype=float).reshape(1, -1)
+        first_new = False
+    prev = np.vstack([before, v[:-1]]) if len(v) else before[:0]
+    same = (v == prev) | (np.isnan(v) & np.isnan(prev))
+    out = ~same.all(axis=1)
+    if first_new and len(out):
+        out[0] = True
+    return out
+
+
+class _PrintState:
+    """What the lines printed so far have set (carried from chunk to chunk)."""
+
+    def __init__(self):
+        self.offsets = np.zeros(7)      # work offset, rotation, tool offset
+        self.inverse = False
+        self.rate = None
+        self.mode = None
+        self.plane = None
+
+
+def _chunk_text(m: np.ndarray, st: _PrintState) -> str:
+    n = len(m)
+    kind = m["kind"].astype(np.int64)
+    index = np.arange(n)
+    keys, tids, vals = [], [], []
+
+    def add(where, order, tid, values=None):
+        if not len(where):
+            return
+        keys.append(where * 8 + order)
+        tids.append(np.broadcast_to(np.asarray(tid), where.shape))
+        v = np.zeros((len(where), 6))
+        if values is not None:
+            values = np.asarray(values, dtype=float).reshape(len(where), -1)
+            v[:, :values.shape[1]] = values
+        vals.append(v)
+
+    # offsets in force (printed before the first motion they apply to)
+    off = np.column_stack([m["work_offset"], m["xy_rotation_deg"], m["tool_offset"]])
+    for cols, order, tid in ((slice(0, 3), _ORDER_G5X, _T_G5X), (slice(3, 4), _ORDER_ROT, _T_ROT),
+                             (slice(4, 7), _ORDER_TLO, _T_TLO)):
+        w = np.flatnonzero(_changed(off[:, cols], st.offsets[cols]))
+        add(w, order, tid, off[w, cols])
+    st.offsets = off[-1].copy()
+
+    moves = np.isin(kind, canon.MOTION_KINDS)
+    fed = np.flatnonzero(moves & (kind != canon.RAPID))
+    if len(fed):
+        f = m[fed]
+        inverse = np.isfinite(f["duration_s"])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rate = np.where(inverse, 60.0 * path_length_mm(f) / f["duration_s"],
+                            60.0 * f["feed_mm_s"])
+        flip = _changed(inverse.astype(float), float(st.inverse))
+        w = fed[flip]
+        add(w, _ORDER_FEED_MODE, np.where(inverse[flip], _T_INVERSE, _T_PER_MINUTE))
+        # rs274 prints the rate again after a feed mode change
+        new_rate = _changed(rate, st.rate) | flip
+        add(fed[new_rate], _ORDER_RATE, _T_RATE, rate[new_rate])
+        st.inverse, st.rate = bool(inverse[-1]), float(rate[-1])
+    mv = np.flatnonzero(moves)
+    if len(mv):
+        mode = np.column_stack([m["path_mode"][mv].astype(float), m["blend_tol_mm"][mv],
+                                m["naive_tol_mm"][mv]])
+        ch = _changed(mode, st.mode)
+        w = mv[ch]
+        add(w, _ORDER_MODE, _T_MODE + mode[ch, 0].astype(np.int64),
+            np.nan_to_num(mode[ch, 1:], nan=0.0))
+        st.mode = mode[-1].copy()
+    arcs = np.flatnonzero(kind == canon.ARC)
+    if len(arcs):
+        plane = m["plane"][arcs].astype(float)
+        ch = _changed(plane, st.plane)
+        add(arcs[ch], _ORDER_PLANE, _T_PLANE + (plane[ch].astype(np.int64) - 17))
+        st.plane = float(plane[-1])
+
+    # the motions themselves, in rs274's frame
+    values = np.zeros((n, 6))
+    values[:, :3] = to_program_frame(m["end"], m)
+    if len(arcs):
+        a = m[arcs]
+        ax = _AXES[a["plane"].astype(np.int64)]
+        rows = np.arange(len(a))
+        e = values[arcs, :3]
+        c = to_program_frame(a["center"], a)
+        values[arcs] = np.column_stack([e[rows, ax[:, 0]], e[rows, ax[:, 1]], c[rows, ax[:, 0]],
+                                        c[rows, ax[:, 1]], a["turns"], e[rows, ax[:, 2]]])
+    tid = np.full(n, -1, dtype=np.int64)
+    tid[kind == canon.RAPID] = _T_RAPID
+    tid[kind == canon.FEED] = _T_FEED
+    tid[kind == canon.ARC] = _T_ARC
+    ev = {canon.DWELL: (_T_DWELL, "duration_s"), canon.PAUSE: (_T_PAUSE, None),
+          canon.END: (_T_END, None), canon.TOOL_CHANGE: (_T_TOOL, "tool")}
+    for k, (t, fname) in ev.items():
+        w = kind == k
+        tid[w] = t
+        if fname is not None:
+            values[w, 0] = m[fname][w]
+    sp = kind == canon.SPINDLE
+    rpm = m["spindle_rpm"]
+    tid[sp] = np.where(rpm[sp] > 0, _T_CW, np.where(rpm[sp] < 0, _T_CCW, _T_STOP))
+    values[sp, 0] = np.abs(rpm[sp])
+    known = tid >= 0
+    add(index[known], _ORDER_SELF, tid[known], values[known])
+
+    key = np.concatenate(keys)
+    order = np.argsort(key, kind="stable")
+    t = np.concatenate(tids)[order]
+    v = np.concatenate(vals)[order]
+    fmt = "\n".join(_TEMPLATES[t].tolist())
+    return fmt % tuple(v.ravel().tolist())
+
+
+def format_canon(program: canon.Program, chunk_size: int = 65536):
+    """Yield the stream as blocks of text lines (``"\\n"``-joined, no final newline), motions in
+    rs274's canonical shape and frame, mm. ``"\\n".join(format_canon(p))`` is the whole text."""
     yield "USE_LENGTH_UNITS(CANON_UNITS_MM)"
-    feed = plane = mode = None
-    feed_inverse = False
-    for m in program.motions:
-        k = int(m["kind"])
-        if k in canon.MOTION_KINDS and k != canon.RAPID:
-            inverse = bool(np.isfinite(m["duration_s"]))
-            if inverse != feed_inverse:
-                feed_inverse, feed = inverse, None
-                yield f"SET_FEED_MODE(0, {int(inverse)})"
-            value = 60.0 / m["duration_s"] if inverse else m["feed_mm_s"] * 60.0   # per minute
-            if value != feed:
-                feed = value
-                yield f"SET_FEED_RATE({_f(feed)})"
-        if k in canon.MOTION_KINDS:
-            pm = (int(m["path_mode"]), float(m["blend_tol_mm"]), float(m["naive_tol_mm"]))
-            if pm != mode and not (mode is not None and all(
-                    a == b or (np.isnan(a) and np.isnan(b)) for a, b in zip(pm, mode))):
-                mode = pm
-                name = {v: n for n, v in _MODES.items()}[pm[0]]
-                tol = 0.0 if np.isnan(pm[1]) else pm[1]
-                yield f"# SET_MOTION_CONTROL_MODE({name}, {_f(tol)})"
-                yield f"# SET_NAIVECAM_TOLERANCE({_f(0.0 if np.isnan(pm[2]) else pm[2])})"
-        x, y, z = m["end"]
-        if k == canon.RAPID:
-            yield f"STRAIGHT_TRAVERSE({_f(x)}, {_f(y)}, {_f(z)}, 0.0000, 0.0000, 0.0000)"
-        elif k == canon.FEED:
-            yield f"STRAIGHT_FEED({_f(x)}, {_f(y)}, {_f(z)}, 0.0000, 0.0000, 0.0000)"
-        elif k == canon.ARC:
-            p = int(m["plane"])
-            if p != plane:
-                plane = p
-                yield "SELECT_PLANE(" + {17: "CANON_PLANE_XY", 18: "CANON_PLANE_XZ", 19: "CANON_PLANE_YZ"}[p] + ")"
-            a, b, n = canon.PLANE_AXES[p]
-            e, c = m["end"], m["center"]
-            yield (f"ARC_FEED({_f(e[a])}, {_f(e[b])}, {_f(c[a])}, {_f(c[b])}, {int(m['turns'])}, "
-                   f"{_f(e[n])}, 0.0000, 0.0000, 0.0000)")
-        elif k == canon.DWELL:
-            yield f"DWELL({m['duration_s']:.4f})"
-        elif k == canon.PAUSE:
-            yield "PROGRAM_STOP()"
-        elif k == canon.END:
-            yield "PROGRAM_END()"
-        elif k == canon.TOOL_CHANGE:
-            yield f"CHANGE_TOOL({int(m['tool'])})"
-        elif k == canon.SPINDLE:
-            rpm = float(m["spindle_rpm"])
-            yield ("STOP_SPINDLE_TURNING(0)" if rpm == 0 else
-                   f"# SPINDLE({'CLOCKWISE' if rpm > 0 else 'COUNTERCLOCKWISE'}, {abs(rpm):.4f})")
+    st = _PrintState()
+    motions = program.motions
+    for i in range(0, len(motions), max(1, int(chunk_size))):
+        text = _chunk_text(motions[i:i + chunk_size], st)
+        if text:
+            yield text
 
 
+# -- reading ------------------------------------------------------------------------------------
 def _numbers(args: str) -> list[float]:
-    return [float(v) for v in args.replace(",", " ").split()]
+    return [float(v) for v in re.split(r"[,\s]+", args.strip()) if v]
+
+
+@dataclass
+class CanonRun:
+    """What an rs274 run printed: the program (absolute mm) and, per record, what comparisons
+    need to know about how it was printed."""
+    program: canon.Program
+    unit_mm: np.ndarray            # (N,) mm per printed unit when the record was printed
+    offset_slack_mm: np.ndarray    # (N,) rounding of the offsets rs274 printed with 4 decimals
+    ended: bool                    # PROGRAM_END (or FINISH) seen
+    comments: list[str] = field(default_factory=list)
+
+
+def read_canon_run(text: str, name: str = "<canon>") -> CanonRun:
+    """Parse rs274 canonical output (or ours) into absolute mm; see the module docstring."""
+    rows, units, slacks, comments = [], [], [], []
+    messages: list[canon.Message] = []
+    unit = 1.0
+    g5x = np.zeros(3)
+    g92 = np.zeros(3)
+    rot_deg, cos_r, sin_r = 0.0, 1.0, 0.0
+    tlo = (0.0, 0.0, 0.0)
+    work = (0.0, 0.0, 0.0)
+    slack = {"g5x": 0.0, "g92": 0.0, "tlo": 0.0}
+    plane = 17
+    feed_mm_min = math.nan
+    per_rev = False          # SET_FEED_MODE(0, 1): units per revolution
+    inverse = False          # rs274 says so in a comment and prints a rate for the move's length
+    mode, ptol, qtol = canon.BLEND, math.nan, math.nan
+    rpm_set = rpm = 0.0
+    tool = 0
+    pos = (0.0, 0.0, 0.0)
+    ended = False
+
+    def to_abs(p):    # p in mm, program frame
+        x, y, z = p[0] + g92[0], p[1] + g92[1], p[2] + g92[2]
+        return (cos_r * x - sin_r * y + g5x[0] + tlo[0], sin_r * x + cos_r * y + g5x[1] + tlo[1],
+                z + g5x[2] + tlo[2])
+
+    def to_prog(a):
+        x, y, z = a[0] - tlo[0] - g5x[0], a[1] - tlo[1] - g5x[1], a[2] - tlo[2] - g5x[2]
+        return [cos_r * x + sin_r * y - g92[0], -sin_r * x + cos_r * y - g92[1], z - g92[2]]
+
+    def offsets_changed():
+        nonlocal work
+        work = (cos_r * g92[0] - sin_r * g92[1] + g5x[0], sin_r * g92[0] + cos_r * g92[1] + g5x[1],
+                g92[2] + g5x[2])
+
+    nan3 = (math.nan, math.nan, math.nan)
+
+    def event(kind, lineno, duration=math.nan):
+        rows.append((kind, 0, lineno, pos, pos, nan3, plane, 0, math.nan, duration, mode, ptol,
+                     qtol, rpm, tool, tlo, work, rot_deg))
+        units.append(unit)
+        slacks.append(0.0)
+
+    lines = text.splitlines()
+    for lineno, raw in enumerate(lines, 1):
+        mt = _CALL.match(raw.lstrip("# "))
+        if not mt:
+            continue
+        call, args = mt.group(1), mt.group(2)
+        if call in ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED", "ARC_FEED", "STRAIGHT_PROBE"):
+            nums = _numbers(args)
+            centre = nan3
+            turns = 0
+            if call == "ARC_FEED":
+                a1, a2, an = canon.PLANE_AXES[plane]
+                e1, e2, c1, c2, rotation, en = nums[:6]
+                prog_end = [0.0, 0.0, 0.0]
+                prog_end[a1], prog_end[a2], prog_end[an] = e1 * unit, e2 * unit, en * unit
+                end = to_abs(prog_end)
+                # the centre is in-plane; it gets the start's normal coordinate
+                prog_c = to_prog(pos)
+                prog_c[a1], prog_c[a2] = c1 * unit, c2 * unit
+                centre = to_abs(prog_c)
+                kind, turns = canon.ARC, int(rotation)
+            else:
+                end = to_abs((nums[0] * unit, nums[1] * unit, nums[2] * unit))
+                kind = canon.RAPID if call == "STRAIGHT_TRAVERSE" else canon.FEED
+            feed_mm_s = duration = math.nan
+            if kind != canon.RAPID:
+                if inverse:
+                    rec = canon.empty(1)
+                    rec["kind"], rec["start"], rec["end"] = kind, pos, end
+                    rec["center"], rec["plane"], rec["turns"] = centre, plane, turns
+                    length = float(path_length_mm(rec)[0])
+                    if length > 1e-9 and feed_mm_min > 0:
+                        duration = 60.0 * length / feed_mm_min
+                    # else: rs274 prints a placeholder rate for zero-length moves
+                elif per_rev:
+                    feed_mm_s = feed_mm_min * abs(rpm) / 60.0
+                else:
+                    feed_mm_s = feed_mm_min / 60.0
+            rows.append((kind, 0, lineno, pos, end, centre, plane, turns, feed_mm_s, duration,
+                         mode, ptol, qtol, rpm, tool, tlo, work, rot_deg))
+            units.append(unit)
+            slacks.append(sum(slack.values()) + (1e-6 * max(map(abs, end)) if rot_deg else 0.0))
+            pos = end
+        elif call == "SET_FEED_RATE":
+            feed_mm_min = _numbers(args)[0] * unit
+        elif call == "USE_LENGTH_UNITS":
+            unit = _UNITS_MM.get(args.strip(), 1.0)
+        elif call == "SELECT_PLANE":
+            plane = _PLANES.get(args.strip(), 17)
+        elif call == "SET_G5X_OFFSET":
+            g5x = np.array(_numbers(args)[1:4]) * unit
+            slack["g5x"] = 5e-5 * unit if g5x.any() else 0.0
+            offsets_changed()
+        elif call == "SET_G92_OFFSET":
+            g92 = np.array(_numbers(args)[:3]) * unit
+            slack["g92"] = 5e-5 * unit if g92.any() else 0.0
+            offsets_changed()
+        elif call == "SET_XY_ROTATION":
+            rot_deg = _numbers(args)[0]
+            cos_r, sin_r = ((1.0, 0.0) if rot_deg == 0 else
+                            (math.cos(math.radians(rot_deg)), math.sin(math.radians(rot_deg))))
+            offsets_changed()
+        elif call == "USE_TOOL_LENGTH_OFFSET":
+            nums = _numbers(args)
+            tlo = tuple(v * unit for v in nums[:3]) if len(nums) >= 3 else (0.0, 0.0, 0.0)
+            slack["tlo"] = 5e-5 * unit if any(tlo) else 0.0
+        elif call == "SET_FEED_MODE":
+            per_rev = int(_numbers(args)[-1]) == 1
+        elif call == "COMMENT":
+            comments.append(args.strip().strip('"'))
+            if "interpreter: feed mode set to" in args:
+                inverse = "inverse time" in args
+        elif call == "SET_MOTION_CONTROL_MODE":
+            parts = [p.strip() for p in args.split(",")]
+            mode = _MODES.get(parts[0], canon.BLEND)
+            ptol = float(parts[1]) * unit if len(parts) > 1 and mode == canon.BLEND else math.nan
+            if ptol == 0:
+                ptol = math.nan
+        elif call == "SET_NAIVECAM_TOLERANCE":
+            q = _numbers(args)[0] * unit
+            qtol = q if q > 0 else math.nan
+        elif call == "SET_SPINDLE_SPEED":
+            rpm_set = _numbers(args)[-1]
+            if rpm != 0:
+                rpm = math.copysign(rpm_set, rpm)
+        elif call in ("START_SPINDLE_CLOCKWISE", "START_SPINDLE_COUNTERCLOCKWISE",
+                      "STOP_SPINDLE_TURNING"):
+            rpm = 0.0 if call.startswith("STOP") else (-rpm_set if "COUNTER" in call else rpm_set)
+            event(canon.SPINDLE, lineno)
+        elif call == "CHANGE_TOOL":
+            nums = _numbers(args)
+            if nums:
+                tool = int(nums[0])
+            event(canon.TOOL_CHANGE, lineno)
+        elif call == "DWELL":
+            event(canon.DWELL, lineno, duration=_numbers(args)[0])
+        elif call in ("PROGRAM_STOP", "OPTIONAL_PROGRAM_STOP", "PALLET_SHUTTLE"):
+            event(canon.PAUSE, lineno)
+        elif call == "PROGRAM_END":
+            event(canon.END, lineno)
+            ended = True
+        elif call == "FINISH":
+            ended = True
+        elif call == "MESSAGE":
+            messages.append(canon.Message(0, lineno, "MSG", args.strip().strip('"')))
+    motions = np.array(rows, dtype=canon.MOTION_DTYPE) if rows else canon.empty(0)
+    program = canon.Program(motions=motions, files=[name], messages=messages,
+                            lines_read=len(lines))
+    return CanonRun(program=program, unit_mm=np.array(units, dtype=float),
+                    offset_slack_mm=np.array(slacks, dtype=float), ended=ended, comments=comments)
 
 
 def read_canon(source, name: str | None = None) -> canon.Program:
-    """Parse rs274 canonical output (a path or the text itself) into a Program in mm."""
+    """Parse rs274 canonical output (a path or the text itself) into a Program in absolute mm."""
     if isinstance(source, Path) or (isinstance(source, str) and "\n" not in source
                                     and Path(source).exists()):
         name = name or str(source)
@@ -93,108 +429,7 @@ def read_canon(source, name: str | None = None) -> canon.Program:
     else:
         text = str(source)
         name = name or "<canon>"
-    rows = []
-    unit = 1.0
-    plane = 17
-    feed = np.nan        # units/min as printed
-    feed_mode = 0        # 0 units/min, 1 inverse time, 2 units/rev
-    mode, ptol, qtol = canon.BLEND, np.nan, np.nan
-    rpm_set, rpm = 0.0, 0.0
-    tool = 0
-    tlo = np.zeros(3)
-    pos = np.zeros(3)
-    for lineno, raw in enumerate(text.splitlines(), 1):
-        line = raw.lstrip("# ").rstrip()
-        mt = _CALL.match(line)
-        if not mt:
-            continue
-        call, args = mt.group(1), mt.group(2)
-        if call == "USE_LENGTH_UNITS":
-            unit = 25.4 if "INCH" in args else (10.0 if "CM" in args else 1.0)
-            continue
-        if call == "SELECT_PLANE":
-            plane = _PLANES.get(args.strip(), 17)
-            continue
-        if call == "SET_FEED_RATE":
-            feed = _numbers(args)[0]
-            continue
-        if call == "SET_FEED_MODE":
-            nums = _numbers(args)
-            feed_mode = int(nums[-1])
-            continue
-        if call == "SET_MOTION_CONTROL_MODE":
-            parts = [p.strip() for p in args.split(",")]
-            mode = _MODES.get(parts[0], canon.BLEND)
-            ptol = float(parts[1]) * unit if len(parts) > 1 and mode == canon.BLEND else np.nan
-            if ptol == 0:
-                ptol = np.nan
-            continue
-        if call == "SET_NAIVECAM_TOLERANCE":
-            q = _numbers(args)[0] * unit
-            qtol = q if q > 0 else np.nan
-            continue
-        if call == "SET_SPINDLE_SPEED":
-            rpm_set = _numbers(args)[-1]
-            if rpm != 0:
-                rpm = np.copysign(rpm_set, rpm)
-            continue
-        if call in ("START_SPINDLE_CLOCKWISE", "START_SPINDLE_COUNTERCLOCKWISE", "STOP_SPINDLE_TURNING"):
-            rpm = 0.0 if call.startswith("STOP") else (rpm_set if "COUNTER" not in call else -rpm_set)
-            rows.append(_event(canon.SPINDLE, lineno, pos, rpm=rpm, tool=tool))
-            continue
-        if call == "CHANGE_TOOL":
-            nums = _numbers(args)
-            if nums:
-                tool = int(nums[0])
-            rows.append(_event(canon.TOOL_CHANGE, lineno, pos, rpm=rpm, tool=tool))
-            continue
-        if call == "USE_TOOL_LENGTH_OFFSET":
-            nums = _numbers(args)
-            tlo = np.array(nums[:3]) * unit if len(nums) >= 3 else np.zeros(3)
-            continue
-        if call == "DWELL":
-            rows.append(_event(canon.DWELL, lineno, pos, duration=_numbers(args)[0], rpm=rpm, tool=tool))
-            continue
-        if call in ("PROGRAM_STOP", "OPTIONAL_PROGRAM_STOP", "PALLET_SHUTTLE"):
-            rows.append(_event(canon.PAUSE, lineno, pos, rpm=rpm, tool=tool))
-            continue
-        if call == "PROGRAM_END":
-            rows.append(_event(canon.END, lineno, pos, rpm=rpm, tool=tool))
-            continue
-        if call not in ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED", "ARC_FEED", "STRAIGHT_PROBE"):
-            continue
-        nums = _numbers(args)
-        r = canon.empty(1)[0]
-        r["line"], r["start"] = lineno, pos
-        r["path_mode"], r["blend_tol_mm"], r["naive_tol_mm"] = mode, ptol, qtol
-        r["spindle_rpm"], r["tool"], r["tool_offset"] = rpm, tool, tlo
-        if call == "ARC_FEED":
-            a, b, n = canon.PLANE_AXES[plane]
-            end = pos.copy()
-            end[a], end[b], end[n] = nums[0] * unit, nums[1] * unit, nums[5] * unit
-            c = pos.copy()
-            c[a], c[b] = nums[2] * unit, nums[3] * unit
-            r["kind"], r["end"], r["center"], r["plane"], r["turns"] = canon.ARC, end, c, plane, int(nums[4])
-        else:
-            end = np.array(nums[:3]) * unit
-            r["kind"], r["end"] = (canon.RAPID if call == "STRAIGHT_TRAVERSE" else canon.FEED), end
-        if r["kind"] != canon.RAPID:
-            if feed_mode == 1:
-                r["duration_s"] = 60.0 / feed if feed > 0 else np.nan
-            elif feed_mode == 2:
-                r["feed_mm_s"] = feed * unit * abs(rpm) / 60.0
-            else:
-                r["feed_mm_s"] = feed * unit / 60.0
-        rows.append(r)
-        pos = end
-    motions = np.array(rows, dtype=canon.MOTION_DTYPE) if rows else canon.empty(0)
-    if not len(motions) and not text.strip():
+    run = read_canon_run(text, name)
+    if not len(run.program.motions) and not text.strip():
         raise OrthoglideError("empty canonical output", file=name)
-    return canon.Program(motions=motions, files=[name], lines_read=len(text.splitlines()))
-
-
-def _event(kind, lineno, pos, duration=np.nan, rpm=0.0, tool=0):
-    r = canon.empty(1)[0]
-    r["kind"], r["line"], r["start"], r["end"] = kind, lineno, pos, pos
-    r["duration_s"], r["spindle_rpm"], r["tool"] = duration, rpm, tool
-    return r
+    return run.program

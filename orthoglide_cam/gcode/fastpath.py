@@ -241,6 +241,8 @@ class FastPath:
             out["spindle_rpm"] = it.spindle_dir * it.speed
             out["tool"] = it.tool
             out["tool_offset"] = it.tlo
+            out["work_offset"] = it.work_offset()
+            out["xy_rotation_deg"] = it.origins[it.cs][3]
             it.add_records(out)
             it.pos = [float(v) for v in end_abs[-1]]
         # modal state as the last executed row leaves it

@@ -240,6 +240,13 @@ class Interpreter:
         return [c * x - s * y + o[0] + self.tlo[0], s * x + c * y + o[1] + self.tlo[1],
                 z + o[2] + self.tlo[2]]
 
+    def work_offset(self):
+        """Program zero in the absolute frame (G5x origin + rotated G92/G52), mm; tool excluded."""
+        c, s = self._rot()
+        o = self.origins[self.cs]
+        g = self.g92
+        return (c * g[0] - s * g[1] + o[0], s * g[0] + c * g[1] + o[1], g[2] + o[2])
+
     def to_prog(self, a):
         c, s = self._rot()
         o = self.origins[self.cs]
@@ -333,7 +340,8 @@ class Interpreter:
                          self.plane if plane is None else plane, turns, feed, duration,
                          self.path_mode if path_mode is None else path_mode, self.blend_tol,
                          self.naive_tol, self.spindle_dir * self.speed, self.tool,
-                         (self.tlo[0], self.tlo[1], self.tlo[2])))
+                         (self.tlo[0], self.tlo[1], self.tlo[2]), self.work_offset(),
+                         self.origins[self.cs][3]))
         self.pos = list(end)
 
     def _event(self, kind, duration=math.nan):
@@ -341,7 +349,8 @@ class Interpreter:
         self.out.append((kind, self.file_index, self.line_no, p, p,
                          (math.nan, math.nan, math.nan), self.plane, 0, math.nan, duration,
                          self.path_mode, self.blend_tol, self.naive_tol,
-                         self.spindle_dir * self.speed, self.tool, tuple(self.tlo)))
+                         self.spindle_dir * self.speed, self.tool, tuple(self.tlo),
+                         self.work_offset(), self.origins[self.cs][3]))
 
     def error(self, message, column=None):
         return GCodeError(message, file=self.files[self.file_index] if self.files else self.path,
@@ -985,10 +994,14 @@ class Interpreter:
         if any(a in w for a in AXES):
             mid = self._target(w)
             self._emit(canon.RAPID, mid)
-            end = list(self.pos)
+            # like LinuxCNC, per axis in the program frame: with an XY rotation the axes not
+            # named keep their program coordinate, not their machine one
+            end_prog = self.to_prog(self.pos)
+            home_prog = self.to_prog(stored)
             for i, a in enumerate(AXES):
                 if a in w:
-                    end[i] = stored[i]
+                    end_prog[i] = home_prog[i]
+            end = self.to_abs(end_prog)
         else:
             # LinuxCNC still makes the (zero-length) move to the intermediate point
             self._emit(canon.RAPID, list(self.pos))

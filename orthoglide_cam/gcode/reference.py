@@ -1,13 +1,12 @@
-"""LinuxCNC's ``rs274`` as a reference: run it, read its canonical output into our frame.
+"""LinuxCNC's ``rs274`` as a reference: run it, compare its motions with ours.
 
 rs274 prints positions in *program* coordinates of the active units and announces the offsets
-separately (SET_G5X_OFFSET, SET_G92_OFFSET, SET_XY_ROTATION, USE_TOOL_LENGTH_OFFSET); LinuxCNC's
-canon layer then applies them (G92, rotation about Z, G5x, tool offset). This module applies them
-the same way, so rs274's motions can be compared with ours, which are absolute and in mm.
+separately (SET_G5X_OFFSET, SET_G92_OFFSET, SET_XY_ROTATION, USE_TOOL_LENGTH_OFFSET);
+``canon_text.read_canon_run`` (the project's one reader of rs274 output) applies them the way
+LinuxCNC's canon layer does, so rs274's motions can be compared with ours (absolute, mm).
 """
 from __future__ import annotations
 
-import math
 import os
 import re
 import shutil
@@ -17,8 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import canon
+from ..canon_text import read_canon_run
 
-INCH_MM = 25.4
 _CALL = re.compile(r"^\s*(?:\d+\s+)?N\S*\s+([A-Z_0-9]+)\((.*)\)\s*$")
 
 
@@ -57,156 +56,14 @@ def run_rs274(program, *, tool_table=None, cwd=None, extra_args=(), timeout=60) 
     return run
 
 
-def _nums(args: str) -> list[float]:
-    return [float(x) for x in re.split(r"[,\s]+", args.strip()) if x]
-
-
 def read_rs274(text: str) -> ReferenceRun:
-    scale = 1.0
-    g5x = [0.0, 0.0, 0.0]
-    g92 = [0.0, 0.0, 0.0]
-    rot = 0.0
-    tlo = [0.0, 0.0, 0.0]
-    feed = 0.0
-    inverse = said_inverse = False
-    slack = {"g5x": 0.0, "g92": 0.0, "tlo": 0.0}
-    slacks = []
-    rows = []
-    units = []
-    messages = []
-    ended = False
-    pos = [0.0, 0.0, 0.0]
-    plane_now = [17]
-
-    def to_abs(p):
-        x, y, z = (p[0] + g92[0]) * scale, (p[1] + g92[1]) * scale, (p[2] + g92[2]) * scale
-        c, s = math.cos(math.radians(rot)), math.sin(math.radians(rot))
-        return [c * x - s * y + g5x[0] * scale + tlo[0] * scale,
-                s * x + c * y + g5x[1] * scale + tlo[1] * scale,
-                z + g5x[2] * scale + tlo[2] * scale]
-
-    for ln in text.splitlines():
-        m = _CALL.match(ln)
-        if not m:
-            continue
-        name, args = m.group(1), m.group(2)
-        if name == "USE_LENGTH_UNITS":
-            new = INCH_MM if "INCHES" in args else 1.0
-            # offsets are announced in the active units; keep them as lengths
-            f = scale / new
-            g5x = [v * f for v in g5x]
-            g92 = [v * f for v in g92]
-            tlo = [v * f for v in tlo]
-            feed *= f
-            scale = new
-        elif name == "SET_G5X_OFFSET":
-            v = _nums(args)
-            g5x = v[1:4]
-            slack["g5x"] = 5e-5 * scale if any(g5x) else 0.0
-        elif name == "SET_G92_OFFSET":
-            g92 = _nums(args)[:3]
-            slack["g92"] = 5e-5 * scale if any(g92) else 0.0
-        elif name == "SET_XY_ROTATION":
-            rot = _nums(args)[0]
-        elif name == "USE_TOOL_LENGTH_OFFSET":
-            tlo = _nums(args)[:3]
-            slack["tlo"] = 5e-5 * scale if any(tlo) else 0.0
-        elif name == "SET_FEED_RATE":
-            feed = _nums(args)[0]
-        elif name == "SET_FEED_MODE":
-            # rs274 prints mode 0 right after its own "inverse time" comment: trust the comment
-            inverse = _nums(args)[1] == 1 or (inverse and said_inverse)
-            said_inverse = False
-        elif name == "COMMENT" and "interpreter: feed mode set to" in args:
-            inverse = said_inverse = "inverse time" in args
-        elif name in ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED"):
-            v = _nums(args)
-            end = to_abs(v[:3])
-            r = canon.empty(1)[0]
-            r["kind"] = canon.RAPID if name == "STRAIGHT_TRAVERSE" else canon.FEED
-            r["start"], r["end"] = pos, end
-            if name == "STRAIGHT_FEED":
-                if inverse:
-                    # rs274 turns inverse time into a rate for the move's length (units/min)
-                    r["duration_s"] = _duration(r, feed, scale)
-                else:
-                    r["feed_mm_s"] = feed * scale / 60.0
-            rows.append(r)
-            units.append(scale)
-            slacks.append(sum(slack.values()) + (1e-6 * float(np.max(np.abs(end))) if rot else 0))
-            pos = end
-        elif name == "ARC_FEED":
-            v = _nums(args)
-            e1, e2, c1, c2, rotation, en = v[:6]
-            # the plane follows from which SELECT_PLANE was last seen
-            a1, a2, an = canon.PLANE_AXES[plane_now[0]]
-            prog_end = [0.0, 0.0, 0.0]
-            prog_end[a1], prog_end[a2], prog_end[an] = e1, e2, en
-            end = to_abs(prog_end)
-            # the centre is in-plane; give it the start's normal coordinate
-            start_prog = _from_abs(pos, scale, g5x, g92, rot, tlo)
-            prog_c = list(start_prog)
-            prog_c[a1], prog_c[a2] = c1, c2
-            centre = to_abs(prog_c)
-            r = canon.empty(1)[0]
-            r["kind"] = canon.ARC
-            r["start"], r["end"], r["center"] = pos, end, centre
-            r["plane"] = plane_now[0]
-            r["turns"] = int(rotation)
-            if inverse:
-                r["duration_s"] = _duration(r, feed, scale)
-            else:
-                r["feed_mm_s"] = feed * scale / 60.0
-            rows.append(r)
-            units.append(scale)
-            slacks.append(sum(slack.values()) + (1e-6 * float(np.max(np.abs(end))) if rot else 0))
-            pos = end
-        elif name == "SELECT_PLANE":
-            plane_now[0] = {"CANON_PLANE_XY": 17, "CANON_PLANE_XZ": 18,
-                            "CANON_PLANE_YZ": 19}.get(args.strip(), 17)
-        elif name == "MESSAGE":
-            messages.append(args.strip().strip('"'))
-        elif name in ("PROGRAM_END", "FINISH"):
-            ended = True
-    motions = np.array(rows, dtype=canon.MOTION_DTYPE) if rows else canon.empty(0)
-    return ReferenceRun(motions=motions, unit_mm=np.array(units), ended=ended,
-                        offset_slack_mm=np.array(slacks),
-                        messages=messages)
-
-
-def path_length_mm(m) -> float:
-    """Length of a feed or arc record (helix: planar arc and axial travel combined)."""
-    start, end = np.asarray(m["start"]), np.asarray(m["end"])
-    if int(m["kind"]) != canon.ARC:
-        return float(np.linalg.norm(end - start))
-    a1, a2, an = canon.PLANE_AXES[int(m["plane"])]
-    c = np.asarray(m["center"])
-    u = np.array([start[a1] - c[a1], start[a2] - c[a2]])
-    v = np.array([end[a1] - c[a1], end[a2] - c[a2]])
-    radius = float(np.hypot(*u))
-    turns = int(m["turns"])
-    sweep = math.atan2(u[0] * v[1] - u[1] * v[0], u @ v)     # signed, -pi..pi
-    if turns > 0:
-        sweep = sweep if sweep > 1e-12 else sweep + 2 * math.pi
-    else:
-        sweep = -sweep if sweep < -1e-12 else 2 * math.pi - sweep
-    sweep += 2 * math.pi * (abs(turns) - 1)
-    return float(math.hypot(radius * sweep, end[an] - start[an]))
-
-
-def _duration(r, rate_units_per_min, scale):
-    length = path_length_mm(r) / scale
-    if length < 1e-9 or not rate_units_per_min:
-        return math.nan    # rs274 prints a placeholder rate for zero-length moves
-    return 60.0 * length / rate_units_per_min
-
-
-def _from_abs(a, scale, g5x, g92, rot, tlo):
-    x = a[0] / scale - tlo[0] - g5x[0]
-    y = a[1] / scale - tlo[1] - g5x[1]
-    z = a[2] / scale - tlo[2] - g5x[2]
-    c, s = math.cos(math.radians(rot)), math.sin(math.radians(rot))
-    return [c * x + s * y - g92[0], -s * x + c * y - g92[1], z - g92[2]]
+    """rs274's output in our frame, through the project's one reader (``canon_text``)."""
+    run = read_canon_run(text, "<rs274>")
+    m = run.program.motions
+    moves = np.isin(m["kind"], canon.MOTION_KINDS)
+    return ReferenceRun(motions=m[moves], unit_mm=run.unit_mm[moves], ended=run.ended,
+                        messages=[msg.text for msg in run.program.messages],
+                        offset_slack_mm=run.offset_slack_mm[moves])
 
 
 def compare_motions(ours: np.ndarray, ref: ReferenceRun, tol_units: float = 1e-4,
