@@ -13,8 +13,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import brentq
-from scipy.spatial.transform import Rotation
+# scipy is imported where it is used: it costs ~0.5 s of every command's start-up
 
 from . import kinematics as kin
 from .errors import MachineFileError, UnreachableError
@@ -88,6 +87,7 @@ def derive_design(cube_side_mm: float, psi_bounds=(0.5, 2.0)) -> Design:
         raise MachineFileError(f"cube side must be a positive number of mm, got {cube_side_mm}")
     if not (0 < lo < 1 < hi and math.isfinite(hi)):
         raise MachineFileError(f"psi bounds must satisfy 0 < low < 1 < high, got [{lo}, {hi}]")
+    from scipy.optimize import brentq
     eps = 1e-12
     # Unit leg: psi along +diagonal diverges at u = 1/sqrt(6), across -diagonal at u = -1/sqrt(3).
     u1 = brentq(_diagonal_margin, eps, 1 / math.sqrt(6) - eps, args=(lo, hi), xtol=1e-15)
@@ -257,6 +257,7 @@ class Machine:
             tool = tool_from_dict(t, where)
             tools[tool.number] = tool
         r.reject_unknown()
+        from scipy.spatial.transform import Rotation
         m = cls(name=name, design=d, leg_length_mm=L, joint_min_mm=jmin, joint_max_mm=jmax,
                 joint_velocity_mm_s=vel, joint_acceleration_mm_s2=acc, joint_jerk_mm_s3=jerk,
                 joint_offset_mm=offset, origin_mm=origin,
