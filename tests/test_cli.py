@@ -255,3 +255,25 @@ def test_progress_bars_on_a_terminal_only(small, tmp_path):
     quiet = subprocess.run([sys.executable, "-m", "orthoglide_cam", str(small), "-o", str(tmp_path)],
                            capture_output=True, text=True, timeout=300)
     assert quiet.returncode == 0 and quiet.stderr == ""  # not a terminal: no bars
+
+
+@pytest.mark.slow
+def test_machine_report_for_a_new_design(tmp_path):
+    out = tmp_path / "design.html"
+    code, text = run("machine", "--design", "180", "--psi", "0.4,2.5", "--report", out, "--resolution", "8")
+    assert code == 0 and out.exists()
+    page = out.read_text()
+    assert "data:image/png;base64," in page
+    assert f"{180:.0f}" in page and "Orthoglide prototype" in page      # the new design beside the prototype
+
+
+def test_per_program_outputs_need_name_placeholder(tmp_path):
+    a, b = tmp_path / "a.nc", tmp_path / "b.nc"
+    a.write_text(SMALL)
+    b.write_text(SMALL)
+    code, out = run(a, b, "--no-sim", "--check", "--json", tmp_path / "r.json")
+    assert code == 2 and "{name}" in out
+    code, out = run(a, b, "--no-sim", "--check", "--json", str(tmp_path / "{name}.json"))
+    assert code == 0
+    assert json.loads((tmp_path / "a.nc.json").read_text())["program"].endswith("a.nc")
+    assert json.loads((tmp_path / "b.nc.json").read_text())["program"].endswith("b.nc")
