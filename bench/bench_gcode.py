@@ -9,6 +9,8 @@ program (G0/G1/G2/G3 with X Y Z I J F words, the shape CAM posts write). For eac
 * ``rs274 -g FILE`` with its output to /dev/null,
 * ours: ``interpret(FILE)`` (parse + canonical motion arrays),
 * ours: ``interpret`` + ``canon_text.format_canon`` written to /dev/null (the ``--canon`` text),
+  and the formatting alone,
+* ours: the command ``python -m orthoglide_cam FILE --canon > /dev/null`` (start-up included),
 * the full interpreter only (fast path off), to show what the fast path buys,
 
 and the peak RSS of a streaming run (``iter_chunks``, arrays dropped) at two program lengths, to
@@ -80,16 +82,19 @@ elif mode == "slow":
 elif mode == "stream":
     for c in iter_chunks(path):
         n += len(c)
-elif mode == "canon":
+fmt_s = 0.0
+if mode == "canon":
     from orthoglide_cam.canon_text import format_canon
     prog = interpret(path)
+    t2 = time.perf_counter()
     with open(os.devnull, "w") as f:
-        for line in format_canon(prog):
-            f.write(line)
+        for block in format_canon(prog):   # blocks of lines, as --canon joins them
+            f.write(block)
             f.write("\n")
+    fmt_s = time.perf_counter() - t2
     n = len(prog.motions)
 rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-print(n, rss_mb, time.perf_counter() - t1, t1 - t0)
+print(n, rss_mb, time.perf_counter() - t1, t1 - t0, fmt_s)
 """
 
 
@@ -107,10 +112,24 @@ def wall(cmd, repeats, cwd=None):
     return best, out
 
 
-def ours(mode, path, repeats):
+def ours(mode, path, repeats, with_format=False):
     dt, out = wall([sys.executable, "-c", CHILD, mode, str(path)], repeats, cwd=ROOT)
-    n, rss, inner, imports = out.split()
+    n, rss, inner, imports, fmt_s = out.split()
+    if with_format:
+        return dt, int(n), float(rss), float(inner), float(imports), float(fmt_s)
     return dt, int(n), float(rss), float(inner), float(imports)
+
+
+def cli_canon(path, repeats):
+    """The command itself: ``python -m orthoglide_cam FILE --canon > /dev/null``."""
+    cmd = f"{sys.executable} -m orthoglide_cam {path} --canon > /dev/null"
+    return wall(["sh", "-c", cmd], repeats, cwd=ROOT)[0]
+
+
+def motion_itemsize():
+    sys.path.insert(0, str(ROOT))
+    from orthoglide_cam import canon
+    return canon.MOTION_DTYPE.itemsize
 
 
 def count_lines(path):
@@ -140,12 +159,19 @@ def bench_file(path: Path, repeats: int, slow: bool):
     if slow:
         rows.append(("full interpreter only", "slow"))
     for label, mode in rows:
-        dt, n, rss, inner, imports = ours(mode, path, repeats)
+        dt, n, rss, inner, imports, fmt_s = ours(mode, path, repeats, with_format=True)
         ratio = f"  {dt / t_rs:5.2f}x rs274 wall, {inner / t_rs:5.2f}x without imports" \
             if t_rs else ""
         print(f"  {label:28s} {dt:7.3f} s  {n_lines / dt / 1e3:7.0f} k lines/s  "
               f"(after imports {inner:.3f} s = {n_lines / inner / 1e3:.0f} k lines/s; imports "
               f"{imports:.2f} s; peak RSS {rss:.0f} MB){ratio}")
+        if mode == "canon":
+            print(f"  {'  of which format_canon':28s} {fmt_s:7.3f} s  "
+                  f"{n / fmt_s / 1e3:7.0f} k motions/s")
+    dt = cli_canon(path, repeats)
+    ratio = f"  {dt / t_rs:5.2f}x rs274 wall" if t_rs else ""
+    print(f"  {'orthoglide-post FILE --canon':28s} {dt:7.3f} s  {n_lines / dt / 1e3:7.0f} k lines/s  "
+          f"(the command, start-up included){ratio}")
     return n_lines
 
 
@@ -174,8 +200,10 @@ def main():
               f"{rss_b:.0f} MB for {n_b:,}, {rss_d:.0f} MB for {n_d:,}")
         double.unlink()
         _, n_i, rss_i, _, _ = ours("interpret", big, 1)
+        size = motion_itemsize()
         print(f"peak RSS, interpret() holding all {n_i:,} motions "
-              f"({n_i * 153 / 2**20:.0f} MB of MOTION_DTYPE arrays): {rss_i:.0f} MB")
+              f"({n_i * size / 2**20:.0f} MB of MOTION_DTYPE arrays, {size} B each): "
+              f"{rss_i:.0f} MB")
 
 
 if __name__ == "__main__":

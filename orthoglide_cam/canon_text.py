@@ -37,9 +37,8 @@ INVERSE_TIME_COMMENT = 'COMMENT("interpreter: feed mode set to inverse time")'
 UNITS_PER_MINUTE_COMMENT = 'COMMENT("interpreter: feed mode set to units per minute")'
 
 # -- printing -----------------------------------------------------------------------------------
-# Every template takes exactly six values ("%.0s" swallows the unused ones), so a whole chunk of
-# lines is one "%" formatting call over a flat tuple.
-_SKIP = "%.0s"
+# A whole chunk of lines is one "%" formatting call over a flat tuple: each line's template and
+# as many of its (up to six) values as the template takes, picked with a mask.
 _ZERO3 = "0.000000, 0.000000, 0.000000"
 _T_RAPID, _T_FEED, _T_ARC, _T_DWELL, _T_PAUSE, _T_END, _T_TOOL = range(7)
 _T_STOP, _T_CW, _T_CCW = 7, 8, 9
@@ -48,30 +47,31 @@ _T_MODE = 13          # + path_mode (0, 1, 2)
 _T_PLANE = 16         # + 0, 1, 2 for G17, G18, G19
 _T_G5X, _T_ROT, _T_TLO = 19, 20, 21
 _TEMPLATES = np.array([
-    f"STRAIGHT_TRAVERSE(%.6f, %.6f, %.6f, {_ZERO3}){_SKIP * 3}",
-    f"STRAIGHT_FEED(%.6f, %.6f, %.6f, {_ZERO3}){_SKIP * 3}",
+    f"STRAIGHT_TRAVERSE(%.6f, %.6f, %.6f, {_ZERO3})",
+    f"STRAIGHT_FEED(%.6f, %.6f, %.6f, {_ZERO3})",
     f"ARC_FEED(%.6f, %.6f, %.6f, %.6f, %d, %.6f, {_ZERO3})",
-    f"# DWELL(%.4f){_SKIP * 5}",
-    f"# PROGRAM_STOP(){_SKIP * 6}",
-    f"# PROGRAM_END(){_SKIP * 6}",
-    f"# CHANGE_TOOL(%d){_SKIP * 5}",
-    f"# STOP_SPINDLE_TURNING(0){_SKIP * 6}",
-    f"# SET_SPINDLE_SPEED(0, %.4f)\n# START_SPINDLE_CLOCKWISE(0){_SKIP * 5}",
-    f"# SET_SPINDLE_SPEED(0, %.4f)\n# START_SPINDLE_COUNTERCLOCKWISE(0){_SKIP * 5}",
-    f"# SET_FEED_RATE(%.6f){_SKIP * 5}",
-    f"# {INVERSE_TIME_COMMENT}{_SKIP * 6}",
-    f"# {UNITS_PER_MINUTE_COMMENT}{_SKIP * 6}",
-    f"# SET_MOTION_CONTROL_MODE(CANON_EXACT_STOP, %.6f)\n# SET_NAIVECAM_TOLERANCE(%.6f){_SKIP * 4}",
-    f"# SET_MOTION_CONTROL_MODE(CANON_EXACT_PATH, %.6f)\n# SET_NAIVECAM_TOLERANCE(%.6f){_SKIP * 4}",
-    f"# SET_MOTION_CONTROL_MODE(CANON_CONTINUOUS, %.6f)\n# SET_NAIVECAM_TOLERANCE(%.6f){_SKIP * 4}",
-    f"# SELECT_PLANE(CANON_PLANE_XY){_SKIP * 6}",
-    f"# SELECT_PLANE(CANON_PLANE_XZ){_SKIP * 6}",
-    f"# SELECT_PLANE(CANON_PLANE_YZ){_SKIP * 6}",
-    f"# SET_G5X_OFFSET(1, %.6f, %.6f, %.6f, {_ZERO3}){_SKIP * 3}",
-    f"# SET_XY_ROTATION(%.6f){_SKIP * 5}",
+    "# DWELL(%.4f)",
+    "# PROGRAM_STOP()",
+    "# PROGRAM_END()",
+    "# CHANGE_TOOL(%d)",
+    "# STOP_SPINDLE_TURNING(0)",
+    "# SET_SPINDLE_SPEED(0, %.4f)\n# START_SPINDLE_CLOCKWISE(0)",
+    "# SET_SPINDLE_SPEED(0, %.4f)\n# START_SPINDLE_COUNTERCLOCKWISE(0)",
+    "# SET_FEED_RATE(%.6f)",
+    f"# {INVERSE_TIME_COMMENT}",
+    f"# {UNITS_PER_MINUTE_COMMENT}",
+    "# SET_MOTION_CONTROL_MODE(CANON_EXACT_STOP, %.6f)\n# SET_NAIVECAM_TOLERANCE(%.6f)",
+    "# SET_MOTION_CONTROL_MODE(CANON_EXACT_PATH, %.6f)\n# SET_NAIVECAM_TOLERANCE(%.6f)",
+    "# SET_MOTION_CONTROL_MODE(CANON_CONTINUOUS, %.6f)\n# SET_NAIVECAM_TOLERANCE(%.6f)",
+    "# SELECT_PLANE(CANON_PLANE_XY)",
+    "# SELECT_PLANE(CANON_PLANE_XZ)",
+    "# SELECT_PLANE(CANON_PLANE_YZ)",
+    f"# SET_G5X_OFFSET(1, %.6f, %.6f, %.6f, {_ZERO3})",
+    "# SET_XY_ROTATION(%.6f)",
     "# USE_TOOL_LENGTH_OFFSET(%.6f %.6f %.6f, 0.000000 0.000000 0.000000, "
-    f"0.000000 0.000000 0.000000){_SKIP * 3}",
+    "0.000000 0.000000 0.000000)",
 ], dtype=object)
+_NVALUES = np.array([t.count("%") for t in _TEMPLATES])
 # the line types before a motion, in the order they are printed (sub-key of the motion's index)
 _ORDER_G5X, _ORDER_ROT, _ORDER_TLO, _ORDER_FEED_MODE, _ORDER_PLANE, _ORDER_MODE, _ORDER_RATE, \
     _ORDER_SELF = range(8)
@@ -234,7 +234,8 @@ def _chunk_text(m: np.ndarray, st: _PrintState) -> str:
     t = np.concatenate(tids)[order]
     v = np.concatenate(vals)[order]
     fmt = "\n".join(_TEMPLATES[t].tolist())
-    return fmt % tuple(v.ravel().tolist())
+    used = np.arange(6) < _NVALUES[t][:, None]
+    return fmt % tuple(v[used].tolist())
 
 
 def format_canon(program: canon.Program, chunk_size: int = 65536):
