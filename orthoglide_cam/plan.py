@@ -63,6 +63,7 @@ REFINE_MIN_MM = 1e-4      # no gridpoint intervals shorter than this from refine
 ARC_END_POINTS = 2        # extra gridpoints in the end intervals of curvature-limited arcs
 ARC_ACCEL_MARGIN = 0.6    # acceleration limit at gridpoints on arcs: a / (1 + this delta^2) (measured overshoot without it: up to 0.5 delta^2)
 WINDOW_POINTS = 2000      # gridpoints kept per window on long stop-free stretches
+MIN_WINDOW_POINTS = 50    # shortest window tried when toppra fails numerically on a longer one
 OVERLAP_FACTOR = 2.0      # overlap = this x a braking-distance bound
 
 
@@ -555,14 +556,22 @@ def _solve_sequential(ctx, starts, ends, window_points, overlap_points, progress
     done = 0
     for a, b in zip(starts, ends):
         i0, sd0 = a, 0.0
+        wp = window_points
         while True:
-            i1 = i0 + window_points
+            i1 = i0 + wp
             e = b if i1 >= b else int(min(b, max(i1 + 2, overlap_points(i1, +1))))
             final = e >= b
             t0 = _time.perf_counter()
             sd = _solve_range(ctx, i0, e, sd0)
             if sd is None:
+                # toppra's LP can fail numerically on a long, feasible window (its controllable
+                # sets accumulate rounding): retry the same start with shorter windows before
+                # calling the stretch infeasible
+                if wp > MIN_WINDOW_POINTS:
+                    wp = max(MIN_WINDOW_POINTS, wp // 4)
+                    continue
                 raise _infeasible(ctx, i0)
+            wp = window_points
             dt = _time.perf_counter() - t0
             if final:
                 sd_all[i0:b + 1] = sd

@@ -38,6 +38,7 @@ ARC_KINK_RAD = 5e-3          # arc-involved joins up to this pass with a kink sp
 REVERSAL_RAD = math.pi - 1e-4  # line corners sharper than this stop instead of blending
 KINK_ACCEL_SHARE = 0.005     # a kink's velocity jump may cost this share of a_max over one period
 Q_MERGE_MAX_POINTS = 200     # G64 Q: longest run merged into one line
+REMAINDER_MIN_MM = 1e-3      # a move left between two blends is either used up or at least this
 
 
 @dataclass
@@ -278,6 +279,24 @@ def _move_point(kind, p0, e1, e2, n, r0, dr, sweep, rise, length, sigma):
     return P, T
 
 
+def _no_sliver_remainders(d, length):
+    """Blend sizes d (per join) so that every move's remainder between its two blends is either
+    used up or at least REMAINDER_MIN_MM (a quarter of the move if shorter). On CAM rasters of
+    short moves each blend takes half of the shorter neighbour, which leaves slivers of rounding
+    size (1e-7..1e-4 mm) between blends; their gridpoint intervals make toppra's LPs singular.
+    A sliver's two blends shrink by the larger target of their two moves, so a move used up before
+    gets at least its target too (one pass, no cascade); a blend shrinks by at most half."""
+    if len(d) == 0:
+        return d
+    rem = length - np.concatenate([[0.0], d]) - np.concatenate([d, [0.0]])
+    target = np.minimum(REMAINDER_MIN_MM, 0.25 * length)
+    sliver = (rem > 1e-9 * (1.0 + length)) & (rem < target)
+    if not np.any(sliver):
+        return d
+    shrink = np.where(sliver[:-1] | sliver[1:], np.maximum(target[:-1], target[1:]), 0.0)
+    return d - np.minimum(shrink, 0.5 * d)
+
+
 def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     """Tool path of a canonical motion stream (``canon.MOTION_DTYPE``) on ``machine``."""
     motions = np.asarray(motions)
@@ -411,6 +430,9 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     blendable &= ~too_small
     arc_blend &= d > 1e-6
     d = np.where(blendable | arc_blend, d, 0.0)
+    d = _no_sliver_remainders(d, length)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        Rb = np.where(blendable, d / np.where(half > 0, half, 1.0), 0.0)
     # arc corners: a biarc between the trimmed ends, shrunk until it stays within the tolerance
     ab = np.flatnonzero(arc_blend)
     if len(ab):

@@ -401,3 +401,35 @@ def test_limits_hold_between_gridpoints(name):
     st = p.state(t)
     assert np.max(np.abs(st.rho_dot) / M.joint_velocity_mm_s) <= 1 + 1e-6
     assert np.max(np.abs(st.rho_ddot) / M.joint_acceleration_mm_s2) <= 1 + 1e-6
+
+
+def cam_raster_row(path, points=1993):
+    """One row of bench_large's CAM raster: G1 moves 0.04 mm apart over a wavy surface under
+    G64 P0.01, printed to 4 decimals (so neighbouring moves differ in length by ~1e-4 mm)."""
+    with open(path, "w") as f:
+        f.write("G21 G90 G17 G64 P0.01\nT1 M6\nS12000 M3\nG0 Z10\nG0 X-40 Y-40\nG1 Z-1 F300\nF2400\n")
+        y = -40.0
+        for i in range(points):
+            x = -40.0 + 80.0 * i / 1999
+            z = -1.0 - 0.5 * math.sin(x / 7.0) * math.cos(y / 9.0)
+            f.write(f"X{x:.4f} Y{y:.4f} Z{z:.4f}\n")
+        f.write("M2\n")
+
+
+def test_cam_raster_of_short_blended_moves_plans(tmp_path):
+    """Regression: blends taking half of each 0.04 mm move left slivers of 1e-7..1e-4 mm between
+    them, and toppra failed on them ("no feasible timing") wherever the windows fell."""
+    from orthoglide_cam import gcode
+    nc = tmp_path / "raster.nc"
+    cam_raster_row(nc)
+    prog = gcode.interpret(nc)
+    tp = toolpath.build(prog.motions, M, program=prog)
+    assert tp.length.min() >= toolpath.REMAINDER_MIN_MM * (1 - 1e-9)
+    times = []
+    for wp in (200, 1000, plan.WINDOW_POINTS):
+        p = plan.plan(prog.motions, M, program=prog, toolpath=tp, window_points=wp)
+        assert p.peak_joint_velocity_ratio <= 1 + 1e-6 and p.peak_joint_acceleration_ratio <= 1 + 1e-6
+        assert p.peak_feed_ratio <= 1 + 1e-6
+        times.append(p.cycle_time_s)
+    assert max(times) - min(times) <= 1e-3 * min(times)
+    assert p.line_start_times_s[8] < p.line_start_times_s[2000] <= p.cycle_time_s

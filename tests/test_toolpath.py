@@ -234,3 +234,29 @@ def test_gauge_length_change_inserts_connecting_rapid():
     tp = toolpath.build(np.concatenate([a, tc, b]), m2)
     assert tp.n_segments == 3 and tp.rapid[1] and math.isclose(tp.length[1], 30.0)
     assert tp.stop_after[:2].all()
+
+
+def test_no_sliver_segments_between_blends_of_short_moves():
+    """Blends on 0.04 mm moves whose lengths differ by ~1e-4 mm (rs274's 4 decimals): every move
+    is either used up by its two blends or leaves at least REMAINDER_MIN_MM; no zero-length
+    segment; the path stays continuous and within the tolerance of the corners."""
+    x = np.arange(400) * 0.04
+    x = np.round(x + 1e-4 * (np.arange(400) % 3 == 0), 4)
+    z = np.round(0.3 * np.sin(x / 0.7), 4)
+    pts = np.column_stack([x - 8, np.zeros_like(x), z])
+    m = moves(pts, feed=40.0, path_mode=canon.BLEND, blend_tol_mm=0.01)
+    tp = toolpath.build(m, M)
+    L = tp.length
+    assert L.min() >= toolpath.REMAINDER_MIN_MM * (1 - 1e-9)
+    # continuity at every join
+    k = np.arange(1, tp.n_segments)
+    left = tp.evaluate(tp.s0[k], k - 1)[0]
+    right = tp.evaluate(tp.s0[k], k)[0]
+    assert np.max(np.linalg.norm(left - right, axis=1)) < 1e-9
+    # within tolerance of the programmed polyline
+    P = M.to_program(tp.sample_points(0.002))
+    a, b = pts[:-1], pts[1:]
+    ab = b - a
+    t = np.clip(((P[:, None, :] - a) * ab).sum(2) / (ab * ab).sum(1), 0, 1)
+    dist = np.linalg.norm(P[:, None, :] - (a + t[..., None] * ab), axis=2).min(1)
+    assert dist.max() <= 0.01 + 1e-9
