@@ -281,7 +281,8 @@ class Plan:
         return np.where(self.interval_line[i] >= 0, self.interval_line[i], line)
 
     def tip_position(self, t) -> np.ndarray:
-        """Tool tip in the program frame (mm) at times t."""
+        """Tool tip in the program frame (mm) at times t: the canonical position minus the tool
+        length offset (G43), as ``toolpath.build`` maps it."""
         t, i, s, _, _ = self._locate(t)
         tp = self.toolpath
         seg = self.interval_segment[i]

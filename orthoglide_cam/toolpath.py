@@ -327,7 +327,13 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     if np.any(np.isfinite(mv["naive_tol_mm"]) & (mv["kind"] == canon.FEED)):
         moves, ends_prog, absorbed = _merge_collinear(motions, moves)
         mv = motions[moves]
-    starts_prog = mv["start"]
+    # the canonical positions include the tool length offset (G43): the tool tip is position -
+    # tool_offset, and the controlled point the tip plus the tool's gauge length along the tool
+    # axis (the rule stock.check_workspace uses too)
+    offset = mv["tool_offset"]
+    starts_prog = mv["start"] - offset
+    ends_prog = ends_prog - offset
+    centres_prog = mv["center"] - offset
 
     gauge = _gauge_per_motion(mv, machine)
     R = machine.rotation
@@ -352,7 +358,7 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     if np.any(is_arc):
         ai = np.flatnonzero(is_arc)
         c, ae1, ae2, an, ar0, adr, asw, arise = _arc_geometry(
-            starts_prog[ai], ends_prog[ai], mv["center"][ai], mv["plane"][ai], mv["turns"][ai], R)
+            starts_prog[ai], ends_prog[ai], centres_prog[ai], mv["plane"][ai], mv["turns"][ai], R)
         ok = ar0 > ZERO_LENGTH_MM
         ai_ok = ai[ok]
         p0[ai_ok] = machine.to_machine(c[ok], gauge[ai_ok])

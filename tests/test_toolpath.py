@@ -260,3 +260,33 @@ def test_no_sliver_segments_between_blends_of_short_moves():
     t = np.clip(((P[:, None, :] - a) * ab).sum(2) / (ab * ab).sum(1), 0, 1)
     dist = np.linalg.norm(P[:, None, :] - (a + t[..., None] * ab), axis=2).min(1)
     assert dist.max() <= 0.01 + 1e-9
+
+
+def test_tool_length_offset_is_taken_off_the_canonical_positions():
+    """G43: the canonical positions include the tool length offset; the controlled point is the
+    tip (position - tool_offset) plus the gauge length along the tool axis, as in
+    stock.check_workspace."""
+    from dataclasses import replace
+    from orthoglide_cam.machine import Tool
+    m2 = replace(M, tools={2: Tool(2, gauge_length_mm=30.0)})
+    offset = np.array([0.0, 0.0, 12.5])
+    tips = np.array([[0, 0, 0], [10, 0, 0], [10, 10, -3]], float)
+    a = moves(tips + offset, tool=2, tool_offset=offset)
+    c = arc(tips[-1] + offset, [0, 10, -3] + offset, [5, 10, -3] + offset, turns=1)
+    c["tool"], c["tool_offset"], c["line"] = 2, offset, 99
+    m = np.concatenate([a, c])
+    tp = toolpath.build(m, m2)
+    plain = m.copy()
+    for f in ("start", "end", "center"):
+        plain[f] -= offset
+    plain["tool_offset"] = 0.0
+    ref = toolpath.build(plain, m2)
+    s = np.linspace(0, tp.path_length_mm, 200)
+    assert math.isclose(tp.path_length_mm, ref.path_length_mm, rel_tol=1e-12)
+    assert np.allclose(tp.position(s), ref.position(s), atol=1e-9)
+    # the programmed end points, as tips, plus the gauge length
+    P = tp.position(np.array([0.0, tp.path_length_mm]))
+    want = m2.to_machine(np.array([tips[0], [0, 10, -3]]), 30.0)
+    assert np.allclose(P, want, atol=1e-9)
+    # and not the offset position itself (the old rule was 12.5 mm off along the tool axis)
+    assert np.linalg.norm(P[0] - m2.to_machine(tips[0] + offset, 30.0)) > 12.0
