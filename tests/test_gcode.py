@@ -311,3 +311,32 @@ def test_fast_path_equals_full_interpreter(tmp_path):
     p.write_text("G21 F300\nG1 X1\nG1 X2\nG2 X10 Y0 I1 J0\nG1 X3\nM2\n")
     fast, full = _both_paths(p)
     assert isinstance(fast, str) and fast == full and ":4: error: Radius to end" in fast
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_motions_carry_rs274s_frame(tmp_path, fast):
+    """work_offset and xy_rotation_deg give back the programmed coordinates on both paths."""
+    from orthoglide_cam.canon_text import to_program_frame
+    plain = "".join(f"G1 X{i} Y{i % 3}\n" for i in range(20))
+    text = ("G21 G90 G10 L2 P1 X10 Y20 Z5 R30\nG54 G0 X0 Y0 Z1\nG92 X2 Y-1\nG52 Z0.5\n"
+            "G43.1 Z-3 F600\n" + plain + "G2 X3 Y1 I-8 J0\nM2\n")
+    p = tmp_path / "frame.ngc"
+    p.write_text(text)
+    it = Interpreter(p, fast_path=fast, fast_min_run=1)
+    prog = program_from_chunks(it, it.chunks())
+    mv = prog.moves
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    # G92 X2 Y-1 at program (0, 0): offset (-2, 1, 0); G52 Z0.5 on top
+    g92 = np.array([-2.0, 1.0, 0.5])
+    want = np.array([c * g92[0] - s * g92[1] + 10, s * g92[0] + c * g92[1] + 20, g92[2] + 5])
+    last = mv[-21:]
+    np.testing.assert_allclose(last["work_offset"], np.broadcast_to(want, (21, 3)), atol=1e-12)
+    assert np.all(last["xy_rotation_deg"] == 30) and np.all(last["tool_offset"][:, 2] == -3)
+    prog_xyz = to_program_frame(last["end"], last)
+    np.testing.assert_allclose(prog_xyz[:20, :2], [[i, i % 3] for i in range(20)], atol=1e-9)
+    # G43.1 Z-3 leaves the tool where it is: program z goes from 0.5 to 3.5, as in rs274
+    np.testing.assert_allclose(prog_xyz[-1], [3, 1, 3.5], atol=1e-9)
+    # events and the first rapid: the frame of their time
+    assert mv[0]["xy_rotation_deg"] == 30 and np.allclose(mv[0]["work_offset"], [10, 20, 5])
+    empty = canon.empty(2)
+    assert np.all(empty["work_offset"] == 0) and np.all(empty["xy_rotation_deg"] == 0)

@@ -17,12 +17,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 
 from orthoglide_cam import canon
+from orthoglide_cam.canon_text import format_canon
 from orthoglide_cam.errors import GCodeError
 from orthoglide_cam.gcode import Interpreter, interpret
 from orthoglide_cam.gcode.interpreter import program_from_chunks
 from orthoglide_cam.gcode.reference import compare_motions, rs274_path, run_rs274
 
 from gcode_strategies import corrupted_programs, valid_programs
+from test_canon_text import assert_same_motions
 
 QUICK = settings(max_examples=40, deadline=None,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -70,6 +72,8 @@ def _check_against_rs274(text):
         assert ref.ended, f"rs274 rejected a generated program: {ref.error}\n{text}"
         problems = compare_motions(prog.motions, ref)
         assert not problems, "\n".join(problems) + "\n" + text
+        # and --canon's text in rs274's own frame, number by number
+        assert_same_motions("\n".join(format_canon(prog)), ref.text)
     finally:
         os.unlink(path)
 

@@ -31,6 +31,7 @@ class ReferenceRun:
     error: str | None = None
     # extra tolerance per motion, mm: the 4-decimal rounding of the offsets rs274 announced
     offset_slack_mm: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    text: str = ""                          # what rs274 printed (run_rs274)
 
 
 def rs274_path() -> str | None:
@@ -49,6 +50,7 @@ def run_rs274(program, *, tool_table=None, cwd=None, extra_args=(), timeout=60) 
     p = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=cwd,
                        stdin=subprocess.DEVNULL, errors="replace")
     run = read_rs274(p.stdout)
+    run.text = p.stdout
     tail = [ln for ln in (p.stdout + "\n" + p.stderr).splitlines()
             if ln.strip() and not _CALL.match(ln) and ln.strip() != "executing"]
     if not run.ended:
