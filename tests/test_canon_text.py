@@ -137,16 +137,20 @@ def test_corpus_canon_round_trip(name):
 
 
 # -- --canon against rs274 -g, motion by motion ----------------------------------------------------
-def rs274_motions(text):
-    """(kinds, values in mm, mm per printed unit) of rs274's motion lines, as printed."""
-    kinds, rows, units = [], [], []
+def rs274_motions(text, with_feeds=False):
+    """(kinds, values in mm, mm per printed unit) of rs274's motion lines, as printed; with
+    ``with_feeds`` also the feed rate in force for each (mm/min, NaN for rapids)."""
+    kinds, rows, units, feeds = [], [], [], []
     unit = 1.0
+    rate = np.nan
     for ln in text.splitlines():
-        m = _LINE.match(ln)
+        m = _LINE.match(ln.lstrip("# "))
         if not m:
             continue
         call, args = m.groups()
-        if call == "USE_LENGTH_UNITS":
+        if call == "SET_FEED_RATE":
+            rate = float(args) * unit
+        elif call == "USE_LENGTH_UNITS":
             unit = 25.4 if "INCHES" in args else (10.0 if "CM" in args else 1.0)
         elif call in MOTION_CALLS:
             v = [float(x) for x in re.split(r"[,\s]+", args.strip()) if x]
@@ -157,7 +161,9 @@ def rs274_motions(text):
             kinds.append(call)
             rows.append(np.array(v) * scale)
             units.append(unit)
-    return kinds, np.array(rows).reshape(-1, 6), np.array(units)
+            feeds.append(np.nan if call == "STRAIGHT_TRAVERSE" else rate)
+    out = kinds, np.array(rows).reshape(-1, 6), np.array(units)
+    return out + (np.array(feeds),) if with_feeds else out
 
 
 def canon_cli(program, *args):
@@ -171,9 +177,9 @@ def canon_cli(program, *args):
     return r.output
 
 
-def assert_same_motions(ours_text, rs274_text, limit=None):
-    ka, va, _ = rs274_motions(ours_text)
-    kb, vb, ub = rs274_motions(rs274_text)
+def assert_same_motions(ours_text, rs274_text, limit=None, feeds=False):
+    ka, va, _, fa = rs274_motions(ours_text, with_feeds=True)
+    kb, vb, ub, fb = rs274_motions(rs274_text, with_feeds=True)
     if limit is None:
         assert len(ka) == len(kb), f"{len(ka)} motions, rs274 printed {len(kb)}"
     n = min(len(ka), len(kb))
@@ -184,6 +190,13 @@ def assert_same_motions(ours_text, rs274_text, limit=None):
     bad = np.flatnonzero((np.abs(va[:n] - vb[:n]) > tol).any(axis=1))
     assert not len(bad), (f"motion {bad[0] + 1}: ours {va[bad[0]]} rs274 {vb[bad[0]]} "
                           f"({len(bad)} differ)")
+    if feeds:
+        # mm/min; rs274 prints 4 decimals in its units
+        off = np.abs(fa[:n] - fb[:n]) > 1e-4 * ub[:n] + 1e-6 * np.abs(fb[:n])
+        off &= ~(np.isnan(fa[:n]) & np.isnan(fb[:n]))
+        bad = np.flatnonzero(off)
+        assert not len(bad), (f"motion {bad[0] + 1}: feed {fa[bad[0]]} mm/min, rs274 "
+                              f"{fb[bad[0]]}")
 
 
 OFFSET_PROGRAMS = {
@@ -242,7 +255,7 @@ def test_canon_matches_live_rs274_with_offsets(name, tmp_path):
                          stdin=subprocess.DEVNULL, cwd=tmp_path).stdout
     assert "PROGRAM_END" in ref
     ours = canon_cli(src)
-    assert_same_motions(ours, ref)
+    assert_same_motions(ours, ref, feeds=True)
     # and the offsets really were in force (the test is not about a frame with none)
     prog = interpret(src)
     assert np.abs(prog.motions["work_offset"]).max() > 0.5
@@ -293,7 +306,7 @@ def test_canon_matches_corpus_canon_files(name):
     if not prog.exists():
         pytest.skip(f"{name} not in the corpus")
     ours = canon_cli(prog, "--tool-table", PROGRAMS / "tools.tbl")
-    assert_same_motions(ours, (PROGRAMS / f"{name}.canon").read_text())
+    assert_same_motions(ours, (PROGRAMS / f"{name}.canon").read_text(), feeds=True)
 
 
 @pytest.mark.skipif(not INTERP.is_dir(), reason="shared corpus absent")
