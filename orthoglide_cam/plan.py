@@ -63,6 +63,7 @@ REFINE_MIN_MM = 1e-4      # no gridpoint intervals shorter than this from refine
 ARC_END_POINTS = 2        # extra gridpoints in the end intervals of curvature-limited arcs
 ARC_ACCEL_MARGIN = 0.6    # acceleration limit at gridpoints on arcs: a / (1 + this delta^2) (measured overshoot without it: up to 0.5 delta^2)
 WINDOW_POINTS = 2000      # gridpoints kept per window on long stop-free stretches
+SOLVE_SCALES = (1.0, 10.0, 0.1, 100.0)  # path-coordinate scalings tried in turn (see _solve_range)
 MIN_WINDOW_POINTS = 50    # shortest window tried when toppra fails numerically on a longer one
 OVERLAP_FACTOR = 2.0      # overlap = this x a braking-distance bound
 
@@ -74,9 +75,12 @@ class JointPath(AbstractGeometricPath):
     ``__call__`` gives the side that starts at a join (toppra's convention); ``sides`` gives both
     one-sided derivatives at the window's own gridpoints, precomputed once per program."""
 
-    def __init__(self, toolpath, machine, s_start, s_end, seg_lo, seg_hi, grid=None, sides=None):
+    def __init__(self, toolpath, machine, s_start, s_end, seg_lo, seg_hi, grid=None, sides=None,
+                 interval_end=None):
         self.toolpath, self.machine = toolpath, machine
         self.s_start, self.s_end = float(s_start), float(s_end)
+        # toppra wants the last gridpoint to equal the interval's end exactly (rescaled grids)
+        self._interval_end = self.s_end - self.s_start if interval_end is None else float(interval_end)
         self.seg_lo, self.seg_hi = int(seg_lo), int(seg_hi)
         self._grid, self._sides = grid, sides
 
@@ -117,7 +121,7 @@ class JointPath(AbstractGeometricPath):
 
     @property
     def path_interval(self):
-        return np.array([0.0, self.s_end - self.s_start])
+        return np.array([0.0, self._interval_end])
 
     @property
     def waypoints(self):
@@ -527,22 +531,44 @@ def _window_data(ctx, lo, hi):
                 acc_margin=acc_margin)
 
 
-def _solve_range(ctx, lo, hi, sd_start):
-    """toppra on gridpoints lo..hi (inclusive), ending at rest; sd (hi-lo+1,) or None."""
+def _solve_range(ctx, lo, hi, sd_start, scale=1.0):
+    """toppra on gridpoints lo..hi (inclusive), ending at rest; sd (hi-lo+1,) or None.
+
+    ``scale`` != 1 solves the same problem in the path coordinate sigma / scale (derivatives times
+    scale and scale^2, x = sdot^2 divided by scale^2): toppra's seidel LP has absolute tolerances,
+    and a rescaled instance is the fallback when it fails numerically on a feasible one."""
     d = _window_data(ctx, lo, hi)
     s, tp = d["s"], ctx["tp"]
     base = s[0]
     grid_local = s - base
     grid_local[0] = 0.0
-    sides = {"joint_left": d["JL"], "joint_right": d["JR"], "tip_left": d["PL"], "tip_right": d["PR"]}
+    k = float(scale)
+
+    def scaled(side):
+        return side if k == 1.0 else (side[0], side[1] * k, side[2] * (k * k))
+    sides = {"joint_left": scaled(d["JL"]), "joint_right": scaled(d["JR"]),
+             "tip_left": scaled(d["PL"]), "tip_right": scaled(d["PR"])}
+    if k != 1.0:
+        grid_local = grid_local / k
     jp = JointPath(tp, ctx["machine"], base, s[-1], d["seg_r"][0], d["seg_l"][-1],
-                   grid=grid_local, sides=sides)
+                   grid=grid_local, sides=sides, interval_end=grid_local[-1])
     if "accel_constraints" not in ctx:
         cons = [OneSidedAccelerationConstraint(ctx["acc"], "joint")]
         if ctx["tip_acc"] is not None:
             cons.append(OneSidedAccelerationConstraint(np.full(3, ctx["tip_acc"]), "tip"))
         ctx["accel_constraints"] = cons
-    return _solve(jp, grid_local, d["x_up"], ctx["accel_constraints"], sd_start, 0.0, d["acc_margin"])
+    sd = _solve(jp, grid_local, d["x_up"] / (k * k), ctx["accel_constraints"], sd_start / k, 0.0,
+                d["acc_margin"])
+    return None if sd is None else sd * k
+
+
+def _solve_range_robust(ctx, lo, hi, sd_start):
+    """_solve_range, retried on rescaled instances when toppra fails numerically."""
+    for scale in SOLVE_SCALES:
+        sd = _solve_range(ctx, lo, hi, sd_start, scale)
+        if sd is not None:
+            return sd
+    return None
 
 
 def _infeasible(ctx, i):
@@ -563,7 +589,7 @@ def _solve_sequential(ctx, starts, ends, window_points, overlap_points, progress
             e = b if i1 >= b else int(min(b, max(i1 + 2, overlap_points(i1, +1))))
             final = e >= b
             t0 = _time.perf_counter()
-            sd = _solve_range(ctx, i0, e, sd0)
+            sd = _solve_range_robust(ctx, i0, e, sd0)
             if sd is None:
                 # toppra's LP can fail numerically on a long, feasible window (its controllable
                 # sets accumulate rounding): retry the same start with shorter windows before
@@ -597,7 +623,7 @@ _CTX = None
 def _worker(task):
     lo, hi = task
     t0 = _time.perf_counter()
-    sd = _solve_range(_CTX, lo, hi, 0.0)
+    sd = _solve_range_robust(_CTX, lo, hi, 0.0)
     return sd, _time.perf_counter() - t0
 
 

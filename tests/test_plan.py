@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import canon, plan, setpoints, toolpath
-from orthoglide_cam.errors import UnreachableError
+from orthoglide_cam.errors import OrthoglideError, UnreachableError
 from orthoglide_cam.machine import Machine
 
 M = Machine.default()
@@ -403,17 +403,27 @@ def test_limits_hold_between_gridpoints(name):
     assert np.max(np.abs(st.rho_ddot) / M.joint_acceleration_mm_s2) <= 1 + 1e-6
 
 
-def cam_raster_row(path, points=1993):
-    """One row of bench_large's CAM raster: G1 moves 0.04 mm apart over a wavy surface under
-    G64 P0.01, printed to 4 decimals (so neighbouring moves differ in length by ~1e-4 mm)."""
+def cam_raster(path, rows=1, first_row=0, n_rows=None, points=2000):
+    """Rows of bench_large's CAM raster (``write_program``): G1 moves 0.04 mm apart over a wavy
+    surface under G64 P0.01, printed to 4 decimals (so neighbouring moves differ in length by
+    ~1e-4 mm), rows ``first_row``.. of an ``n_rows`` raster, ``points`` per row."""
+    n_rows = rows if n_rows is None else n_rows
     with open(path, "w") as f:
-        f.write("G21 G90 G17 G64 P0.01\nT1 M6\nS12000 M3\nG0 Z10\nG0 X-40 Y-40\nG1 Z-1 F300\nF2400\n")
-        y = -40.0
-        for i in range(points):
-            x = -40.0 + 80.0 * i / 1999
-            z = -1.0 - 0.5 * math.sin(x / 7.0) * math.cos(y / 9.0)
-            f.write(f"X{x:.4f} Y{y:.4f} Z{z:.4f}\n")
+        f.write("G21 G90 G17 G64 P0.01\nT1 M6\nS12000 M3\nG0 Z10\n")
+        for j in range(first_row, first_row + rows):
+            y = -40.0 + 80.0 * j / max(n_rows - 1, 1)
+            for i in range(points):
+                k = i if j % 2 == 0 else 1999 - i
+                x = -40.0 + 80.0 * k / 1999
+                z = -1.0 - 0.5 * math.sin(x / 7.0) * math.cos(y / 9.0)
+                if j == first_row and i == 0:
+                    f.write(f"G0 X{x:.4f} Y{y:.4f}\nG1 Z-1 F300\nF2400\n")
+                f.write(f"X{x:.4f} Y{y:.4f} Z{z:.4f}\n")
         f.write("M2\n")
+
+
+def cam_raster_row(path, points=1993):
+    cam_raster(path, points=points)
 
 
 def test_cam_raster_of_short_blended_moves_plans(tmp_path):
@@ -433,3 +443,34 @@ def test_cam_raster_of_short_blended_moves_plans(tmp_path):
         times.append(p.cycle_time_s)
     assert max(times) - min(times) <= 1e-3 * min(times)
     assert p.line_start_times_s[8] < p.line_start_times_s[2000] <= p.cycle_time_s
+
+
+def test_cam_raster_where_seidel_fails_numerically_plans(tmp_path, monkeypatch):
+    """Rows 122-124 of the 300,000-line raster: toppra's seidel LP returns no solution for a
+    feasible stage there (whatever the window length); the rescaled instance solves it."""
+    from orthoglide_cam import gcode
+    nc = tmp_path / "rows.nc"
+    cam_raster(nc, rows=3, first_row=122, n_rows=149)
+    prog = gcode.interpret(nc)
+    tp = toolpath.build(prog.motions, M, program=prog)
+    p = plan.plan(prog.motions, M, program=prog, toolpath=tp)
+    assert p.peak_joint_velocity_ratio <= 1 + 1e-6 and p.peak_joint_acceleration_ratio <= 1 + 1e-6
+    assert p.peak_feed_ratio <= 1 + 1e-6
+    # the same instances unscaled fail: the fallback is what plans this program
+    monkeypatch.setattr(plan, "SOLVE_SCALES", (1.0,))
+    with pytest.raises(OrthoglideError):
+        plan.plan(prog.motions, M, program=prog, toolpath=tp)
+
+
+def test_rescaled_solve_is_the_same_profile():
+    tp = toolpath.build(zigzag(), M)
+    p = plan.plan(zigzag(), M, toolpath=tp)
+    assert p.cycle_time_s > 0
+    s, seg_l, seg_r, stop_pt = plan.gridpoints(tp, machine=M)
+    ctx = dict(tp=tp, machine=M, s=s, seg_l=seg_l, seg_r=seg_r, stop_pt=stop_pt,
+               acc=np.asarray(M.joint_acceleration_mm_s2, float), tip_acc=None,
+               cap_at=np.zeros(0, np.intp), cap_x=np.zeros(0), where=None)
+    hi = int(np.flatnonzero(stop_pt)[0])
+    ref = plan._solve_range(ctx, 0, hi, 0.0)
+    for k in (10.0, 0.1):
+        assert np.allclose(plan._solve_range(ctx, 0, hi, 0.0, k), ref, rtol=1e-6, atol=1e-9)
