@@ -56,9 +56,19 @@ def _diagonal_factors(u: float) -> tuple[float, float]:
     return s / abs(s - 2.0 * u), s / abs(s + u)
 
 
-def _diagonal_margin(u: float, lo: float, hi: float) -> float:
-    fa, fb = _diagonal_factors(u)
-    return min(math.log(hi) - math.log(max(fa, fb)), math.log(min(fa, fb)) - math.log(lo))
+def _diagonal_limits(lo: float, hi: float) -> tuple[float, float]:
+    """Where, on a unit leg, psi first leaves [lo, hi] along the diagonal p = u (1,1,1).
+
+    With s = sqrt(1 - 2u^2), the factor along the diagonal is f_a = s / (s - 2u) and the double one
+    across it f_b = s / (s + u). Towards +u, f_a grows from 1 to infinity and f_b falls from 1;
+    towards -u, f_b grows and f_a falls. Each "factor = bound" equation squares to a quadratic in
+    u^2: f_a = f gives s (f - 1) = 2 f u, f_b = f gives s (1 - f) = f u. Q1 is the nearer of the
+    two positive roots, Q2 the nearer of the two negative ones (closed form: no root finding)."""
+    def root(f: float, k: float) -> float:     # the u with s (1 - f) = k f u
+        return (1.0 - f) / math.sqrt(k * k * f * f + 2.0 * (1.0 - f) ** 2)
+    u1 = min(root(hi, -2.0), root(lo, 1.0))     # f_a = hi, f_b = lo
+    u2 = max(root(hi, 1.0), root(lo, -2.0))     # f_b = hi, f_a = lo
+    return u1, u2
 
 
 def cube_joint_range(cube_min, cube_max, L: float) -> tuple[np.ndarray, np.ndarray]:
@@ -87,11 +97,7 @@ def derive_design(cube_side_mm: float, psi_bounds=(0.5, 2.0)) -> Design:
         raise MachineFileError(f"cube side must be a positive number of mm, got {cube_side_mm}")
     if not (0 < lo < 1 < hi and math.isfinite(hi)):
         raise MachineFileError(f"psi bounds must satisfy 0 < low < 1 < high, got [{lo}, {hi}]")
-    from scipy.optimize import brentq
-    eps = 1e-12
-    # Unit leg: psi along +diagonal diverges at u = 1/sqrt(6), across -diagonal at u = -1/sqrt(3).
-    u1 = brentq(_diagonal_margin, eps, 1 / math.sqrt(6) - eps, args=(lo, hi), xtol=1e-15)
-    u2 = brentq(_diagonal_margin, -1 / math.sqrt(3) + eps, -eps, args=(lo, hi), xtol=1e-15)
+    u1, u2 = _diagonal_limits(lo, hi)
     L = cube_side_mm / (u1 - u2)
     t1, t2 = u1 * L, u2 * L
     jmin, jmax = cube_joint_range(np.full(3, t2), np.full(3, t1), L)
