@@ -65,7 +65,7 @@ def _diagonal_limits(lo: float, hi: float) -> tuple[float, float]:
     u^2: f_a = f gives s (f - 1) = 2 f u, f_b = f gives s (1 - f) = f u. Q1 is the nearer of the
     two positive roots, Q2 the nearer of the two negative ones (closed form: no root finding)."""
     def root(f: float, k: float) -> float:     # the u with s (1 - f) = k f u
-        return (1.0 - f) / math.sqrt(k * k * f * f + 2.0 * (1.0 - f) ** 2)
+        return (1.0 - f) / math.copysign(math.sqrt(k * k * f * f + 2.0 * (1.0 - f) ** 2), k)
     u1 = min(root(hi, -2.0), root(lo, 1.0))     # f_a = hi, f_b = lo
     u2 = max(root(hi, 1.0), root(lo, -2.0))     # f_b = hi, f_a = lo
     return u1, u2
