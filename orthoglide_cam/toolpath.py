@@ -53,15 +53,14 @@ class ToolPath:
     s0: np.ndarray            # (K+1,) start of each segment along the path, mm; s0[-1] = total
     p0: np.ndarray            # (K,3) line start / arc centre
     e1: np.ndarray            # (K,3) line direction / arc start radial direction
-    e2: np.ndarray            # (K,3) arc in-plane direction of motion at theta = 0
-    n: np.ndarray             # (K,3) arc axis (motion is counter-clockwise about it)
+    n: np.ndarray             # (K,3) arc axis (motion is counter-clockwise about it); 0 on lines
     r0: np.ndarray            # (K,) arc start radius
     dr: np.ndarray            # (K,) arc end radius - start radius
     sweep: np.ndarray         # (K,) arc angle Theta, rad (> 0)
     rise: np.ndarray          # (K,) helix rise along n over the arc, mm
-    motion: np.ndarray        # (K,) index into ``motions`` this segment executes (blends: next)
-    line: np.ndarray          # (K,) source line
-    file: np.ndarray          # (K,) source file index
+    motion: np.ndarray        # (K,) int32 index into ``motions`` this segment executes (blends: next)
+    line: np.ndarray          # (K,) int32 source line
+    file: np.ndarray          # (K,) int16 source file index
     feed_mm_s: np.ndarray     # (K,) tool-tip speed limit, inf for rapids
     rapid: np.ndarray         # (K,) bool
     blend: np.ndarray         # (K,) bool, a G64 corner blend
@@ -74,7 +73,12 @@ class ToolPath:
     event_motion: np.ndarray  # (E,) index into ``motions``
     event_duration_s: np.ndarray  # (E,) dwell time (0 for events without one)
     motions: np.ndarray = field(repr=False, default=None)
-    blend_tolerance_mm: np.ndarray = field(repr=False, default=None)  # (K,) tolerance used per seg
+    blend_tolerance_mm: np.ndarray = field(repr=False, default=None)  # (K,) float32 tolerance used
+
+    @property
+    def e2(self) -> np.ndarray:
+        """(K,3) arc in-plane direction of motion at theta = 0: n x e1 (derived, not stored)."""
+        return np.cross(self.n, self.e1)
 
     # ------------------------------------------------------------------ basic figures
     @property
@@ -126,7 +130,8 @@ class ToolPath:
         drr = self.dr[k] / Th                         # dr/dtheta
         r = self.r0[k] + drr * th
         c, sn = np.cos(th)[:, None], np.sin(th)[:, None]
-        e1, e2, nn = self.e1[k], self.e2[k], self.n[k]
+        e1, nn = self.e1[k], self.n[k]
+        e2 = np.cross(nn, e1)
         radial = c * e1 + sn * e2
         tang = c * e2 - sn * e1
         hr = (self.rise[k] / Th)[:, None]
@@ -152,6 +157,22 @@ class ToolPath:
 
 
 # ================================================================================= building
+class _Rows:
+    """Fields of some rows of a motion array, taken one field at a time (a structured-row copy
+    would hold all ~180 B of every row at once)."""
+
+    def __init__(self, motions, index):
+        self.motions, self.index = motions, index
+
+    def __getitem__(self, key):
+        if isinstance(key, str):
+            return self.motions[key][self.index]
+        return self.motions[self.index[key]]
+
+    def __len__(self):
+        return len(self.index)
+
+
 def _gauge_per_motion(motions, machine) -> np.ndarray:
     tools = motions["tool"]
     g = np.zeros(len(motions))
@@ -313,7 +334,7 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
         raise OrthoglideError("the program has no motion", file=fname(0))
 
     # feeds: programmed F, or length/duration for inverse-time moves
-    mv = motions[moves]
+    mv = _Rows(motions, moves)
     bad = (mv["kind"] != canon.RAPID) & ~(np.isfinite(mv["feed_mm_s"]) & (mv["feed_mm_s"] > 0)) \
         & ~(np.isfinite(mv["duration_s"]) & (mv["duration_s"] > 0))
     if np.any(bad):
@@ -326,7 +347,7 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     ends_prog = mv["end"].copy()
     if np.any(np.isfinite(mv["naive_tol_mm"]) & (mv["kind"] == canon.FEED)):
         moves, ends_prog, absorbed = _merge_collinear(motions, moves)
-        mv = motions[moves]
+        mv = _Rows(motions, moves)
     # the canonical positions include the tool length offset (G43): the tool tip is position -
     # tool_offset, and the controlled point the tip plus the tool's gauge length along the tool
     # axis (the rule stock.check_workspace uses too)
@@ -385,7 +406,7 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
         take, (kind, p0, e1, e2, nrm, r0, dr, sweep, rise, length, feed))
     A, B = A[idx], B[idx]
     mot = moves[idx]
-    mvk = motions[mot]
+    mvk = _Rows(motions, mot)
     ev_k = ev_before[idx]
     nk = len(idx)
 
@@ -471,37 +492,58 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     d_out = np.concatenate([d, [0.0]])        # trimmed from each move's end
 
     # ---- assemble segment list: [connector?] move-remainder [blend (biarc: two)] ...
-    # slot layout per move j: 0 connector (rapid) before, 1 the move (trimmed), 2-3 blend after
-    S = 4 * nk
-    present = np.zeros(S, bool)
-    skind = np.zeros(S, np.int8)
-    sp0 = np.zeros((S, 3)); se1 = np.zeros((S, 3)); se2 = np.zeros((S, 3)); sn = np.zeros((S, 3))
-    sr0 = np.zeros(S); sdr = np.zeros(S); ssw = np.zeros(S); srise = np.zeros(S); slen = np.zeros(S)
-    smot = np.zeros(S, np.intp); sfeed = np.zeros(S); srapid = np.zeros(S, bool); sblend = np.zeros(S, bool)
-    sstop = np.zeros(S, bool); scap = np.full(S, np.inf); stol = np.zeros(S)
+    # slot layout per move j: 0 connector (rapid) before, 1 the move (trimmed), 2-3 blend after.
+    # Which slots exist is decided first, then every field is written straight into the final
+    # (K,) arrays (no 4-slots-per-move staging copy of the geometry: peak memory).
     j = np.arange(nk)
-    # connectors
     cj = np.flatnonzero(gap)
-    ci = 4 * cj
-    present[ci] = True
-    sp0[ci] = B[cj - 1]
-    cl = np.linalg.norm(A[cj] - B[cj - 1], axis=1)
-    se1[ci] = (A[cj] - B[cj - 1]) / cl[:, None]
-    slen[ci] = cl
-    smot[ci] = mot[cj]
-    sfeed[ci] = np.inf
-    srapid[ci] = True
-    sstop[ci] = True                       # connector ends in a stop, and the move before stops
-    # moves
-    mi = 4 * j + 1
     rem = length - d_in - d_out
     is_line = kind == LINE
-    present[mi] = rem > 1e-9
-    skind[mi] = kind
-    sp0[mi] = np.where(is_line[:, None], A + d_in[:, None] * e1, p0)
-    se1[mi], se2[mi], sn[mi] = e1, e2, nrm
-    sr0[mi], sdr[mi], ssw[mi], srise[mi] = r0, dr, sweep, rise
-    slen[mi] = np.where(is_line, np.maximum(rem, 0.0), length)
+    bj = np.flatnonzero(blendable)
+    present = np.zeros((nk, 4), bool)
+    present[cj, 0] = True
+    present[:, 1] = rem > 1e-9
+    present[bj, 2] = True
+    if len(ab):
+        present[ab, 2] = arc1[7] > 0
+        present[ab, 3] = arc2[7] > 0
+    present = present.ravel()
+    order = np.flatnonzero(present)              # slot of each segment
+    K = len(order)
+    rank = np.cumsum(present) - 1                # segment index of each present slot
+
+    def put(out, slots, values):
+        ok = present[slots]
+        v = np.asarray(values)
+        if v.ndim and len(v) == len(slots):
+            v = v[ok]
+        out[rank[slots[ok]]] = v
+
+    skind = np.zeros(K, np.int8)
+    sp0 = np.zeros((K, 3)); se1 = np.zeros((K, 3)); sn = np.zeros((K, 3))
+    sr0 = np.zeros(K); sdr = np.zeros(K); ssw = np.zeros(K); srise = np.zeros(K); slen = np.zeros(K)
+    smot = np.zeros(K, np.int32); sfeed = np.zeros(K); srapid = np.zeros(K, bool)
+    sblend = np.zeros(K, bool); sstop = np.zeros(K, bool); scap = np.full(K, np.inf)
+    stol = np.zeros(K, np.float32)
+    move_rapid = mvk["kind"] == canon.RAPID
+    # connectors
+    ci = 4 * cj
+    put(sp0, ci, B[cj - 1])
+    cl = np.linalg.norm(A[cj] - B[cj - 1], axis=1)
+    put(se1, ci, (A[cj] - B[cj - 1]) / cl[:, None])
+    put(slen, ci, cl)
+    put(smot, ci, mot[cj])
+    put(sfeed, ci, np.inf)
+    put(srapid, ci, True)
+    put(sstop, ci, True)                   # connector ends in a stop, and the move before stops
+    # moves
+    mi = 4 * j + 1
+    put(skind, mi, kind)
+    put(sp0, mi, np.where(is_line[:, None], A + d_in[:, None] * e1, p0))
+    put(se1, mi, e1)
+    put(sn, mi, nrm)
+    put(sr0, mi, r0); put(sdr, mi, dr); put(ssw, mi, sweep); put(srise, mi, rise)
+    put(slen, mi, np.where(is_line, np.maximum(rem, 0.0), length))
     # arcs trimmed at either end (arc corners): start later on the circle, end earlier
     tr = np.flatnonzero(~is_line & ((d_in > 0) | (d_out > 0)))
     if len(tr):
@@ -511,24 +553,22 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
         hr = rise[tr] / sweep[tr]
         cs, sn_ = np.cos(th_in)[:, None], np.sin(th_in)[:, None]
         k = mi[tr]
-        sp0[k] = p0[tr] + (hr * th_in)[:, None] * nrm[tr]
-        se1[k] = cs * e1[tr] + sn_ * e2[tr]
-        se2[k] = cs * e2[tr] - sn_ * e1[tr]
+        put(sp0, k, p0[tr] + (hr * th_in)[:, None] * nrm[tr])
+        put(se1, k, cs * e1[tr] + sn_ * e2[tr])
         new_sw = sweep[tr] - th_in - th_out
-        sr0[k] = r0[tr] + drr * th_in
-        sdr[k] = drr * new_sw
-        ssw[k] = new_sw
-        srise[k] = hr * new_sw
-        slen[k] = length[tr] * new_sw / sweep[tr]
-    smot[mi] = mot
-    sfeed[mi] = feed
-    srapid[mi] = mvk["kind"] == canon.RAPID
-    stol[mi] = tol
+        put(sr0, k, r0[tr] + drr * th_in)
+        put(sdr, k, drr * new_sw)
+        put(ssw, k, new_sw)
+        put(srise, k, hr * new_sw)
+        put(slen, k, length[tr] * new_sw / sweep[tr])
+    put(smot, mi, mot)
+    put(sfeed, mi, feed)
+    put(srapid, mi, move_rapid)
+    put(stol, mi, tol)
     # joins after move j (j < nk-1): stop / cap / blend
     jj = j[:-1]
-    sstop[4 * jj + 1] = stop
-    scap[4 * jj + 1] = np.inf
-    sstop[4 * (nk - 1) + 1] = True
+    put(sstop, 4 * jj + 1, stop)
+    put(sstop, np.array([4 * (nk - 1) + 1]), True)
     # kinks: cap the speed so the joint velocity jump over one servo period stays small
     if np.any(kink):
         kj = np.flatnonzero(kink)
@@ -537,67 +577,57 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
             dv = np.abs(machine.inverse_jacobian(P) @ (t_start[kj + 1] - t_end[kj])[..., None])[..., 0]
         amin = float(np.min(machine.joint_acceleration_mm_s2))
         cap = KINK_ACCEL_SHARE * amin / (machine.servo_rate_hz * np.max(dv, axis=1))
-        scap[4 * kj + 1] = cap
+        put(scap, 4 * kj + 1, cap)
     # a connector before move j: the move before it stops too
     if len(cj):
-        sstop[4 * (cj - 1) + 1] = True
+        put(sstop, 4 * (cj - 1) + 1, True)
     # blends
-    bj = np.flatnonzero(blendable)
     bi = 4 * bj + 2
-    present[bi] = True
-    skind[bi] = ARC
-    u1, u2 = e1[bj], e1[bj + 1]
+    put(skind, bi, ARC)
+    u1 = e1[bj]
     corner = B[bj]
     Ta = corner - d[bj][:, None] * u1                 # tangent point on the incoming line
-    inward = u2 - u1
+    inward = e1[bj + 1] - u1
     inward /= np.linalg.norm(inward, axis=1, keepdims=True)
     # centre: from Ta perpendicular to u1 towards the inside of the corner
     perp = inward - (inward * u1).sum(1, keepdims=True) * u1
     perp /= np.linalg.norm(perp, axis=1, keepdims=True)
     Rbj = Rb[bj]
-    cen = Ta + Rbj[:, None] * perp
-    sp0[bi] = cen
-    se1[bi] = -perp
-    se2[bi] = u1
-    sn[bi] = np.cross(-perp, u1)
-    sr0[bi] = Rbj
-    ssw[bi] = phi[bj]
-    slen[bi] = Rbj * phi[bj]
-    smot[bi] = mot[bj + 1]
-    fa, fb = feed[bj], feed[bj + 1]
-    sfeed[bi] = np.minimum(fa, fb)
-    srapid[bi] = srapid[4 * bj + 1] & srapid[4 * (bj + 1) + 1]
-    stol[bi] = tol[bj]
-    sblend[bi] = True
+    put(sp0, bi, Ta + Rbj[:, None] * perp)
+    put(se1, bi, -perp)
+    put(sn, bi, np.cross(-perp, u1))
+    put(sr0, bi, Rbj)
+    put(ssw, bi, phi[bj])
+    put(slen, bi, Rbj * phi[bj])
+    put(smot, bi, mot[bj + 1])
+    put(sfeed, bi, np.minimum(feed[bj], feed[bj + 1]))
+    put(srapid, bi, move_rapid[bj] & move_rapid[bj + 1])
+    put(stol, bi, tol[bj])
+    put(sblend, bi, True)
     # biarcs at arc corners
     if len(ab):
         for slot, (isl, cen, a1, a2, nn, r, sw, L_), start in ((2, arc1, PA), (3, arc2, J)):
             k = 4 * ab + slot
-            present[k] = L_ > 0
-            skind[k] = np.where(isl, LINE, ARC)
-            sp0[k] = np.where(isl[:, None], start, cen)
+            put(skind, k, np.where(isl, LINE, ARC))
+            put(sp0, k, np.where(isl[:, None], start, cen))
             chord = np.where(isl[:, None], (J if slot == 2 else PB) - start, 0.0)
             cn = np.linalg.norm(chord, axis=1, keepdims=True)
-            se1[k] = np.where(isl[:, None], chord / np.where(cn > 0, cn, 1.0), a1)
-            se2[k] = np.where(isl[:, None], 0.0, a2)
-            sn[k] = np.where(isl[:, None], 0.0, nn)
-            sr0[k] = np.where(isl, 0.0, r)
-            ssw[k] = np.where(isl, 0.0, sw)
-            slen[k] = L_
-            smot[k] = mot[ab + 1]
-            sfeed[k] = np.minimum(feed[ab], feed[ab + 1])
-            srapid[k] = srapid[4 * ab + 1] & srapid[4 * (ab + 1) + 1]
-            stol[k] = tol[ab]
-            sblend[k] = True
+            put(se1, k, np.where(isl[:, None], chord / np.where(cn > 0, cn, 1.0), a1))
+            put(sn, k, np.where(isl[:, None], 0.0, nn))
+            put(sr0, k, np.where(isl, 0.0, r))
+            put(ssw, k, np.where(isl, 0.0, sw))
+            put(slen, k, L_)
+            put(smot, k, mot[ab + 1])
+            put(sfeed, k, np.minimum(feed[ab], feed[ab + 1]))
+            put(srapid, k, move_rapid[ab] & move_rapid[ab + 1])
+            put(stol, k, tol[ab])
+            put(sblend, k, True)
 
-    keep_s = np.flatnonzero(present & (slen > 0))
-    order = keep_s
-    seg_len = slen[order]
-    s0 = np.concatenate([[0.0], np.cumsum(seg_len)])
-    seg_motion = smot[order]
+    s0 = np.concatenate([[0.0], np.cumsum(slen)])
+    seg_motion = smot
 
     # ---- line marks: every source line at the start of its first segment (merged lines projected)
-    uniq, first_idx = np.unique(smot[order], return_index=True)   # first segment of each move
+    uniq, first_idx = np.unique(smot, return_index=True)   # first segment of each move
     pos = np.clip(np.searchsorted(uniq, mot), 0, len(uniq) - 1)
     first_seg_of_kept = np.where(uniq[pos] == mot, first_idx[pos], -1)
     mark_s, mark_line, mark_file = [], [], []
@@ -645,14 +675,13 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     mf = np.concatenate(mark_file).astype(np.int64)
     o = np.argsort(ms, kind="stable")
 
-    stop_after = sstop[order].copy()
+    stop_after = sstop
     stop_after[-1] = True
-    return ToolPath(kind=skind[order], s0=s0, p0=sp0[order], e1=se1[order], e2=se2[order], n=sn[order],
-                    r0=sr0[order], dr=sdr[order], sweep=ssw[order], rise=srise[order],
-                    motion=seg_motion, line=motions["line"][seg_motion].astype(np.int64),
-                    file=motions["file"][seg_motion].astype(np.int64),
-                    feed_mm_s=sfeed[order], rapid=srapid[order], blend=sblend[order],
-                    stop_after=stop_after, cap_after_mm_s=scap[order],
+    return ToolPath(kind=skind, s0=s0, p0=sp0, e1=se1, n=sn, r0=sr0, dr=sdr, sweep=ssw, rise=srise,
+                    motion=seg_motion, line=motions["line"][seg_motion].astype(np.int32),
+                    file=motions["file"][seg_motion].astype(np.int16),
+                    feed_mm_s=sfeed, rapid=srapid, blend=sblend,
+                    stop_after=stop_after, cap_after_mm_s=scap,
                     mark_s=ms[o], mark_line=ml[o], mark_file=mf[o],
                     event_stop=ev_stop, event_motion=ev, event_duration_s=ev_dur,
-                    motions=motions, blend_tolerance_mm=stol[order])
+                    motions=motions, blend_tolerance_mm=stol)
