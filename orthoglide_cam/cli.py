@@ -173,7 +173,7 @@ def _run_one(part, kw, show_progress):
         if kw["canon"]:
             from .canon_text import format_canon
             from . import gcode
-            from .job import interpreter_tool_table, resolve_tools
+            from .tooling import interpreter_tool_table, resolve_tools
             prog = gcode.interpret(part, tool_table=interpreter_tool_table(opts, resolve_tools(opts, Path(part))),
                                    search_path=opts.search_path, warn_codes=opts.warn_codes,
                                    max_loop_iterations=opts.max_loop_iterations)

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import canon, gcode, plan as planning, setpoints, stock as stocksim
+from . import canon, gcode, stock as stocksim
 from .errors import OrthoglideError
 from .findings import ERROR, INFO, WARNING, Finding, has_errors
-from .machine import Machine, Tool
-from .tooltable import read_tbl
+from .machine import Machine
+from .tooling import interpreter_tool_table, resolve_tools, sidecar, with_assumed_tools
 
 SETPOINT_SUFFIX = {"csv": ".setpoints.csv", "hal": ".setpoints.hal", "npz": ".setpoints.npz"}
 
@@ -62,49 +62,6 @@ class JobResult:
         return not has_errors(self.findings)
 
 
-def sidecar(path: Path) -> Path | None:
-    """``PART.camotics.json`` beside a program: the tools and stock its author used."""
-    p = path.with_name(path.stem + ".camotics.json")
-    return p if p.exists() else None
-
-
-def resolve_tools(opts: JobOptions, path: Path) -> dict[int, Tool]:
-    """Machine tool table, then the sidecar, the .tbl (diameters), then --tool, later ones winning."""
-    tools = dict(opts.machine.tools)
-    side = sidecar(path)
-    if side is not None:
-        tools.update(stocksim.tools_from_camotics(side))
-    if opts.tool_table:
-        for n, t in read_tbl(opts.tool_table).items():
-            if n not in tools and t.diameter_mm > 0:
-                tools[n] = Tool(number=n, shape="flat", diameter_mm=t.diameter_mm)
-    for spec in opts.tools:
-        t = stocksim.parse_tool_option(spec)
-        tools[t.number] = t
-    return tools
-
-
-ASSUMED_TOOL = dict(shape="flat", diameter_mm=6.0)
-
-
-def with_assumed_tools(tools: dict[int, Tool], moves: np.ndarray, findings: list) -> dict[int, Tool]:
-    """Tools the program cuts with but nobody described: simulate a 6 mm flat end mill, and say so
-    (a verifier that refuses to run without a tool table helps no one at the machine)."""
-    cutting = moves[np.isin(moves["kind"], (canon.FEED, canon.ARC))]
-    used = sorted({int(t) for t in np.unique(cutting["tool"])})
-    missing = [t for t in used if t not in tools]
-    if missing and len(tools) == 1 and used == missing and len(used) == 1:
-        return tools          # one tool given, one used: the simulation takes the only tool
-    out = dict(tools)
-    for t in missing:
-        out[t] = Tool(number=t, **ASSUMED_TOOL)
-        findings.append(Finding(WARNING, "TOOL_ASSUMED", None,
-                                f"no description of tool T{t}: simulated as a {ASSUMED_TOOL['diameter_mm']:g} mm "
-                                f"flat end mill (give it with --tool {t}:SHAPE:DIAMETER, a machine file or "
-                                f"PART.camotics.json)"))
-    return out
-
-
 def from_first_position(motions: np.ndarray) -> np.ndarray:
     """For the simulation: the first move starts at its own end point. Where the machine stands
     before the program runs is unknown (rs274 says 0, 0, 0, the program zero, which is usually on
@@ -115,15 +72,6 @@ def from_first_position(motions: np.ndarray) -> np.ndarray:
     out = motions.copy()
     out["start"][kinds[0]] = out["end"][kinds[0]]
     return out
-
-
-def interpreter_tool_table(opts: JobOptions, tools: dict[int, Tool]) -> dict:
-    """What M6/G43 need: every known tool, with the .tbl's length offsets where given."""
-    from .tooltable import TableTool
-    table = {n: TableTool(number=n, pocket=n, diameter_mm=t.diameter_mm) for n, t in tools.items()}
-    if opts.tool_table:
-        table.update(read_tbl(opts.tool_table))
-    return table
 
 
 def program_extent(motions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -171,6 +119,9 @@ def setpoint_path(path: Path, opts: JobOptions) -> Path:
 def run_job(program_path, opts: JobOptions) -> JobResult:
     """Parse, check, plan, export and simulate one program. Raises OrthoglideError only for input
     that cannot be read (exit 2); everything about the program itself is a finding."""
+    # The planner pulls in toppra (about a second): imported here, not at module level, so that
+    # `--canon` and library users who only parse stay quick.
+    from . import plan as planning, setpoints
     path = Path(program_path)
     res = JobResult(program_path=str(path), machine=opts.machine)
     progress = opts.progress
