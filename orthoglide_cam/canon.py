@@ -4,8 +4,11 @@ Like LinuxCNC's canonical machining calls (STRAIGHT_TRAVERSE, STRAIGHT_FEED, ARC
 later stage (tool path, planning, stock removal, reports) reads only this: a numpy structured array
 of motions and events, produced in chunks by the interpreter so long programs stream.
 
-Positions are in the absolute program frame after every offset (G5x, G52/G92, rotation, tool length
-offset), in mm, exactly the frame rs274 prints. ``Machine.to_machine`` places them on the machine.
+Positions are absolute, in mm, after every offset (G5x, G52/G92, XY rotation, tool length offset):
+what LinuxCNC calls machine coordinates, and what the planner needs. rs274 prints program
+coordinates instead and announces the offsets separately; ``work_offset`` and ``xy_rotation_deg``
+(absolute = R(rot) p + work_offset + tool_offset) let ``canon_text`` print its frame.
+``Machine.to_machine`` places the absolute positions on the machine.
 """
 from __future__ import annotations
 
