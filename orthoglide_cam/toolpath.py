@@ -143,17 +143,28 @@ class ToolPath:
     def position(self, s, seg=None) -> np.ndarray:
         return self.evaluate(s, seg)[0]
 
-    def sample_points(self, step_mm: float = 0.05, arc_step_rad: float = 0.02) -> np.ndarray:
-        """Dense points on the path (machine frame) for distance checks."""
+    def sample_points(self, step_mm: float = 0.05, arc_step_rad: float = 0.02,
+                      chunk: int = 1 << 18) -> np.ndarray:
+        """Dense points on the path (machine frame) for distance checks: every segment start, at
+        most ``step_mm`` / ``arc_step_rad`` apart, and the path's end. The path is continuous, so a
+        segment's end is the next one's start and is not repeated; positions only, evaluated in
+        chunks (no derivative temporaries)."""
         L = self.length
         n = np.maximum(1, np.ceil(L / step_mm)).astype(np.int64)
         arcs = self.kind == ARC
         n[arcs] = np.maximum(n[arcs], np.ceil(self.sweep[arcs] / arc_step_rad)).astype(np.int64)
-        seg = np.repeat(np.arange(self.n_segments), n + 1)
-        start = np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)
-        j = np.arange(len(seg)) - start
-        s = self.s0[seg] + L[seg] * j / np.repeat(n, n + 1)
-        return self.evaluate(s, seg)[0]
+        first = np.cumsum(n) - n
+        total = int(n.sum())
+        out = np.empty((total + 1, 3))
+        for lo in range(0, total, chunk):
+            hi = min(total, lo + chunk)
+            idx = np.arange(lo, hi)
+            seg = np.searchsorted(first, idx, side="right") - 1
+            s = self.s0[seg] + L[seg] * ((idx - first[seg]) / n[seg])
+            out[lo:hi] = self.evaluate(s, seg)[0]
+        last = self.n_segments - 1
+        out[total] = self.evaluate(np.array([self.s0[-1]]), np.array([last]))[0][0]
+        return out
 
 
 # ================================================================================= building
