@@ -26,7 +26,8 @@ DEFAULT_SERVO_RATE_HZ = 1000.0
 DEFAULT_BLEND_TOLERANCE_MM = 0.01
 DEFAULT_MAX_RAMP_ANGLE_DEG = 5.0
 
-TOOL_SHAPES = ("flat", "ball", "bull", "vee")
+TOOL_SHAPES = ("flat", "ball", "bull", "vee", "drill")   # drill: cylinder with a conical point
+DRILL_TIP_ANGLE_DEG = 118.0   # a twist drill's point, when a drill is given without its angle
 
 
 # ----------------------------------------------------------------------------------------- design
@@ -112,7 +113,7 @@ class Tool:
     shape: str = "flat"                 # flat, ball, bull, vee
     diameter_mm: float = 6.0
     corner_radius_mm: float = 0.0       # bull nose only
-    tip_angle_deg: float = 90.0         # vee only: included angle
+    tip_angle_deg: float = 90.0         # vee and drill: included angle (a drill is usually 118)
     flute_length_mm: float = 20.0
     gauge_length_mm: float = 0.0        # controlled point P = tip + gauge along the tool axis
     shank_diameter_mm: float | None = None
@@ -130,7 +131,7 @@ class Tool:
                 raise MachineFileError(f"{where}: {name} must be > 0, got {v}")
         if self.shape == "bull" and not (0 < self.corner_radius_mm <= self.diameter_mm / 2):
             raise MachineFileError(f"{where}: corner_radius_mm must be in (0, diameter/2]")
-        if self.shape == "vee" and not (0 < self.tip_angle_deg < 180):
+        if self.shape in ("vee", "drill") and not (0 < self.tip_angle_deg < 180):
             raise MachineFileError(f"{where}: tip_angle_deg must be in (0, 180)")
         if not math.isfinite(self.gauge_length_mm) or self.gauge_length_mm < 0:
             raise MachineFileError(f"{where}: gauge_length_mm must be >= 0")
@@ -472,6 +473,8 @@ def tool_from_dict(t: dict, where: str = "tool") -> Tool:
                 raise MachineFileError(f"{where}.{k} must be a number, got {v!r}")
             v = float(v)
         kw[k] = v
+    if kw.get("shape") == "drill":
+        kw.setdefault("tip_angle_deg", DRILL_TIP_ANGLE_DEG)
     return Tool(**kw).validate(f"{where} (T{kw['number']})")
 
 

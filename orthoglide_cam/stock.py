@@ -33,22 +33,25 @@ from . import canon
 from .atomic import atomic_path
 from .errors import OrthoglideError
 from .findings import ERROR, INFO, WARNING, Finding
-from .machine import TOOL_SHAPES, Machine, Tool
+from .machine import DRILL_TIP_ANGLE_DEG, TOOL_SHAPES, Machine, Tool
 
 TOOL_TOLERANCE_MM = 0.05      # polygonal tools: farthest vertex outside the true surface (mm)
 ARC_TOLERANCE_MM = 0.005      # arcs and helices: chord sagitta
 FACE_NAMES = ("-X", "+X", "-Y", "+Y", "-Z", "+Z")
 _MAX_FINDINGS_PER_CODE = 50   # beyond this, one summary finding says how many more
+_UNION_FAN_IN = 4              # solids per batch in the union tree (bench: 3-4 best on bear.nc)
 
 # ------------------------------------------------------------------------------------------ tools
 _SHAPE_ALIASES = {"flat": "flat", "cylindrical": "flat", "endmill": "flat", "end": "flat",
                   "ball": "ball", "ballnose": "ball", "bull": "bull", "bullnose": "bull",
-                  "vee": "vee", "v": "vee", "conical": "vee", "engrave": "vee"}
+                  "vee": "vee", "v": "vee", "conical": "vee", "engrave": "vee",
+                  "drill": "drill", "twist": "drill"}
 
 
 def parse_tool_option(text: str) -> Tool:
     """``--tool N:SHAPE:DIAMETER[:CORNER]`` (mm). CORNER is the corner radius of a bull nose or the
-    included tip angle (degrees) of a vee bit."""
+    included tip angle (degrees) of a vee bit or a drill (``N:drill:DIAMETER[:ANGLE]``, 118 deg
+    when not given)."""
     parts = [p.strip() for p in str(text).split(":")]
     where = f"--tool {text}"
     if len(parts) not in (3, 4):
@@ -68,10 +71,13 @@ def parse_tool_option(text: str) -> Tool:
     if extra is not None:
         if shape == "bull":
             kw["corner_radius_mm"] = extra
-        elif shape == "vee":
+        elif shape in ("vee", "drill"):
             kw["tip_angle_deg"] = extra
         else:
-            raise OrthoglideError(f"{where}: a fourth field is only for bull (corner radius) or vee (tip angle)")
+            raise OrthoglideError(f"{where}: a fourth field is only for bull (corner radius), vee or "
+                                  f"drill (tip angle)")
+    elif shape == "drill":
+        kw["tip_angle_deg"] = DRILL_TIP_ANGLE_DEG
     elif shape == "bull":
         raise OrthoglideError(f"{where}: a bull nose needs its corner radius: N:bull:DIAMETER:CORNER")
     flute = max(4.0 * diameter, 20.0)
@@ -101,7 +107,8 @@ def _mm_per_unit(units, where) -> float:
 
 
 def tools_from_camotics(json_path) -> dict[int, Tool]:
-    """Tools of a CAMotics project (``cylindrical``, ``ballnose``, ``snubnose``, ``conical``).
+    """Tools of a CAMotics project (``cylindrical``, ``ballnose``, ``snubnose``, ``conical``; and
+    ``drill`` with an optional ``angle`` in degrees, default 118, which CAMotics itself lacks).
 
     CAMotics ``length`` is the cutting length; a conical tool is a cone of that height whose base
     is the diameter. A snubnose (truncated cone) has no shape of its own here: it becomes the flat
@@ -132,9 +139,18 @@ def tools_from_camotics(json_path) -> dict[int, Tool]:
             # included angle of the cone that reaches the full diameter at the cutting length
             angle = 2.0 * math.degrees(math.atan2(diameter / 2.0, length))
             tool = Tool(number, "vee", diameter, tip_angle_deg=angle, flute_length_mm=length)
+        elif shape == "drill":
+            # not a CAMotics shape (CAMotics has none for drills): our sidecar extension,
+            # optional "angle" = included point angle in degrees
+            try:
+                angle = float(t.get("angle", DRILL_TIP_ANGLE_DEG))
+            except (TypeError, ValueError):
+                raise OrthoglideError(f"{where}: drill angle must be a number (degrees)",
+                                      file=str(json_path)) from None
+            tool = Tool(number, "drill", diameter, tip_angle_deg=angle, flute_length_mm=length)
         else:
             raise OrthoglideError(f"{where}: unknown CAMotics shape {shape!r} (cylindrical, ballnose, "
-                                  f"snubnose, conical)", file=str(json_path))
+                                  f"snubnose, conical, or our drill)", file=str(json_path))
         tools[number] = tool.validate(where)
     return tools
 
@@ -182,6 +198,37 @@ def _circumscribed_arc(cr, ch, rho, phi0, phi1, m):
     return pts
 
 
+def _ball_division(radius_mm: float, tol_mm: float) -> tuple[int, int]:
+    """(meridian segments over the quarter circle, sides of the equator ring) with the fewest
+    vertices whose farthest vertex is within tol of the sphere: the bound is
+    R / (cos(d/2) cos(pi/n)) <= R + tol, and an even split between the two (``_segments_for``)
+    rounds badly once n is a multiple of 4 (R 1.5875, tol 0.05: 99 vertices instead of 117)."""
+    limit = radius_mm / (radius_mm + tol_mm)
+    best = None
+    for m in range(1, 64):
+        cm = math.cos(math.pi / (4 * m))
+        if cm <= limit:
+            continue
+        n = max(8, 4 * math.ceil(math.pi / math.acos(limit / cm) / 4 - 1e-9))
+        d = math.pi / 2 / m
+        rings = [radius_mm * math.sin(d * (i + 0.5)) / math.cos(d / 2) for i in range(m)]
+        count = 1 + sum(_ring_sides(r, n, radius_mm) for r in rings) + 2 * n
+        if best is None or count < best[0]:
+            best = (count, m, n)
+        if n == 8:
+            break
+    return best[1], best[2]
+
+
+def _ring_sides(r: float, n: int, sphere_radius_mm: float | None) -> int:
+    """Sides of a ring of radius r: n, or on a sphere fewer where r tan(pi/k) <= R tan(pi/n)
+    (the vertex is then no farther off the sphere than at the equator, see revolve_profile)."""
+    if not sphere_radius_mm or r >= sphere_radius_mm:
+        return n
+    k_min = math.pi / math.atan(sphere_radius_mm / r * math.tan(math.pi / n))
+    return min(n, max(4, math.ceil(k_min - 1e-9)))
+
+
 def tool_profile(tool: Tool, tol_mm: float = TOOL_TOLERANCE_MM, top_mm: float | None = None):
     """Circumscribed (radius, height above tip) profile of the cutting part, bottom to top,
     radius non-decreasing; ``top_mm`` defaults to the flute length."""
@@ -190,13 +237,14 @@ def tool_profile(tool: Tool, tol_mm: float = TOOL_TOLERANCE_MM, top_mm: float | 
     if tool.shape == "flat":
         prof = [(R, 0.0)]
     elif tool.shape == "ball":
-        m = _segments_for(R, tol_mm, math.pi / 2)
+        m, _ = _ball_division(R, tol_mm)
         prof = _circumscribed_arc(0.0, R, R, 0.0, math.pi / 2, m)
     elif tool.shape == "bull":
         rc = tool.corner_radius_mm
         m = _segments_for(rc, tol_mm, math.pi / 2)
         prof = _circumscribed_arc(R - rc, rc, rc, 0.0, math.pi / 2, m)
-    elif tool.shape == "vee":
+    elif tool.shape in ("vee", "drill"):
+        # a drill is a cylinder with a conical point: the same profile, the cone shorter
         cone_h = R / math.tan(math.radians(tool.tip_angle_deg) / 2.0)
         prof = [(0.0, 0.0), (R, cone_h)]
     else:
@@ -223,11 +271,8 @@ def revolve_profile(profile, n: int, sphere_radius_mm: float | None = None) -> n
         if r <= 1e-12:
             pts.append(np.array([[0.0, 0.0, h]]))
             continue
-        k = n
-        if sphere_radius_mm and r < sphere_radius_mm:
-            # r tan(pi/k) <= R tan(pi/n): the vertex is no farther off the sphere than at the equator
-            k_min = math.pi / math.atan(sphere_radius_mm / r * math.tan(math.pi / n))
-            k = min(n, max(8, 4 * math.ceil(k_min / 4 - 1e-9)))
+        # r tan(pi/k) <= R tan(pi/n): the vertex is no farther off the sphere than at the equator
+        k = _ring_sides(r, n, sphere_radius_mm)
         theta = 2 * np.pi * (np.arange(k) + 0.5) / k
         ring = np.stack([np.cos(theta), np.sin(theta)], 1) / math.cos(math.pi / k)
         pts.append(np.column_stack([r * ring, np.full(k, h)]))
@@ -253,7 +298,7 @@ VEE_RELATIVE_TOLERANCE = 0.003   # a cone is one ring: make it fine, engraving c
 
 def tool_solid(tool: Tool, tol_mm: float = TOOL_TOLERANCE_MM) -> ToolSolid:
     R = tool.diameter_mm / 2.0
-    n = _revolution_count(R, tol_mm)
+    n = _ball_division(R, tol_mm)[1] if tool.shape == "ball" else _revolution_count(R, tol_mm)
     if tool.shape == "vee":
         # the cut is as wide as the cone at the depth of cut: bound the error relative to it
         n = max(n, _revolution_count(1.0, VEE_RELATIVE_TOLERANCE))
@@ -359,20 +404,38 @@ def parse_stock_option(text, motions=None, tools=None, margin_mm: float = 5.0) -
 
 
 def auto_stock_box(motions, tools=None, margin_mm: float = 5.0) -> np.ndarray:
-    """The box around the feed and arc moves (tool tip path widened by the cutter radius) with
-    ``margin_mm`` sideways and below. Its top is the highest point a feed reaches: a program that
-    feeds down from a clearance plane gets its stock top there, which errs on more material (the
-    rapids are then checked against more, never less)."""
+    """The box of the cutting moves (feeds and arcs; tool tip path widened by the cutter radius)
+    with ``margin_mm`` sideways and below. Its top is the highest level at which the tool cuts
+    laterally (a feed or arc with an XY component, at its higher end), not the highest point a
+    feed reaches: a plunge ``G1 Z-1`` from Z5 starts in the air, and a stock up to Z5 would make
+    every rapid down to the clearance plane a crash. A program that only drills (vertical feeds
+    only) gets its top at the highest start of its vertical feeds: the R plane of canned cycles,
+    the highest level the program treats as clear of the work. Cutting moves wholly above the top
+    (a lateral feed there cannot be, a retract can) do not widen the box."""
     seg = motion_segments(motions)
     cut = seg.kind != canon.RAPID
     if not np.any(cut):
         raise OrthoglideError("--stock auto: the program has no cutting moves")
-    pts = np.vstack([seg.start[cut], seg.end[cut]])
+    d = seg.end - seg.start
+    lateral = cut & (np.hypot(d[:, 0], d[:, 1]) > 1e-6)
+    if np.any(lateral):
+        top = float(np.maximum(seg.start[lateral, 2], seg.end[lateral, 2]).max())
+    else:
+        top = float(seg.start[cut, 2].max())       # drilling only: the R plane
+    # the part of each cutting segment at or below the top (a plunge from above the R plane)
+    cut &= np.minimum(seg.start[:, 2], seg.end[:, 2]) <= top + 1e-9
+    s, e = seg.start[cut].copy(), seg.end[cut].copy()
+    for p, q in ((s, e), (e, s)):
+        above = p[:, 2] > top
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (p[above, 2] - top) / (p[above, 2] - q[above, 2])
+        p[above] = p[above] + t[:, None] * (q[above] - p[above])
+    pts = np.vstack([s, e])
     radii = np.array([_tool_for(tools or {}, t).diameter_mm / 2 if tools else 0.0
                       for t in seg.tool[cut]])
     r = np.concatenate([radii, radii])
     lo = np.array([np.min(pts[:, 0] - r), np.min(pts[:, 1] - r), pts[:, 2].min()])
-    hi = np.array([np.max(pts[:, 0] + r), np.max(pts[:, 1] + r), pts[:, 2].max()])
+    hi = np.array([np.max(pts[:, 0] + r), np.max(pts[:, 1] + r), top])
     if hi[2] - lo[2] < 1e-6:     # a single-level engraving still needs some thickness
         lo[2] -= max(margin_mm, 1.0)
     lo[:2] -= margin_mm
@@ -694,6 +757,20 @@ def _hull_of(points: np.ndarray, path: np.ndarray):
     return mf.Manifold.hull_points((path[:, None, :] + points[None, :, :]).reshape(-1, 3))
 
 
+def _union_tree(solids, fan_in: int = _UNION_FAN_IN):
+    """Union of a chronological list of solids by a tree of small batches, each level evaluated
+    before the next: neighbours in time are neighbours in space, so their overlaps vanish early
+    and the higher levels handle smaller meshes (about 15 % less CPU on bear.nc than one
+    ``batch_boolean`` over the chunk, whose size-ordered reduction pairs far-apart sweeps)."""
+    import manifold3d as mf
+    while len(solids) > 1:
+        solids = [mf.Manifold.batch_boolean(solids[i:i + fan_in], mf.OpType.Add)
+                  if len(solids) - i > 1 else solids[i] for i in range(0, len(solids), fan_in)]
+        for s in solids:
+            s.status()                  # evaluate now: a lazy tree would be flattened again
+    return solids[0]
+
+
 def _union_chunk(job):
     """Worker: union of the hulls of one chunk of sweeps, clipped to (a margin around) the stock.
     Returns float64 vertices and triangles so the exact result crosses the process boundary."""
@@ -702,7 +779,7 @@ def _union_chunk(job):
     hulls = []
     for k in range(len(offsets) - 1):
         hulls.append(_hull_of(tool_points[tool_of[k]], paths[offsets[k]:offsets[k + 1]]))
-    u = mf.Manifold.batch_boolean(hulls, mf.OpType.Add) if len(hulls) > 1 else hulls[0]
+    u = _union_tree(hulls)
     u = u ^ _box_manifold(clip_lo, clip_hi)
     m = u.to_mesh64()
     return np.array(m.vert_properties, dtype=np.float64), np.array(m.tri_verts, dtype=np.uint64)

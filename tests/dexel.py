@@ -5,7 +5,8 @@ grid column keeps the lowest height any tool reached over it. For the true (roun
 cutter the lowest point of a straight sweep over a column has a closed form: a flat end mill is a
 disc swept along the segment (lowest end of the covering interval), a ball end mill a capsule
 (end spheres or the lateral cylinder), a vee a cone (convex in the parameter, minimiser in closed
-form); a bull nose is minimised by golden section (convex). Valid for 3-axis cutters whose flutes
+form; a drill is the same cone, its body above it lowers no column); a bull nose is
+minimised by golden section (convex). Valid for 3-axis cutters whose flutes
 reach above the stock top (material above the lowest point of a column is all removed).
 """
 from __future__ import annotations
@@ -179,7 +180,7 @@ def height_map(motions, tools: dict, box, cell_mm: float = 0.1):
             z = _lowest_flat(qx, qy, a, d, R)
         elif tool.shape == "ball":
             z = _lowest_ball(qx, qy, a, d, R)
-        elif tool.shape == "vee":
+        elif tool.shape in ("vee", "drill"):   # a drill: the cone within its radius, body above
             z = _lowest_vee(qx, qy, a, d, R, 1.0 / math.tan(math.radians(tool.tip_angle_deg) / 2))
         elif tool.shape == "bull":
             z = _lowest_bull(qx, qy, a, d, R, tool.corner_radius_mm)

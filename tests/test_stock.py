@@ -69,7 +69,7 @@ def test_parse_tool_option_shapes_and_errors():
     v = stock.parse_tool_option("4:vee:3:60")
     assert v.shape == "vee" and v.tip_angle_deg == 60.0
     assert stock.parse_tool_option("1:ballnose:3.175").shape == "ball"
-    for bad in ("1:flat", "x:flat:6", "1:drill:6", "1:bull:6", "1:flat:-2", "1:bull:6:4"):
+    for bad in ("1:flat", "x:flat:6", "1:spade:6", "1:bull:6", "1:flat:-2", "1:bull:6:4", "1:ball:6:2"):
         with pytest.raises(OrthoglideError):
             stock.parse_tool_option(bad)
 
@@ -79,8 +79,10 @@ def test_parse_stock_option_box_auto_and_errors():
     assert s.box_mm.tolist() == BOX and s.volume_mm3 == pytest.approx(60 * 40 * 10)
     m = path_moves([[10, 20, 5], [10, 20, -2], [50, 20, -2], [50, 20, 5]])
     auto = stock.parse_stock_option("auto", m, {1: FLAT6}, margin_mm=5.0)
-    # cutting moves span x 10..50, y 20, z -2..5 (the plunge and the retract are feeds too)
-    assert auto.box_mm.tolist() == pytest.approx([2, 12, -7, 58, 28, 5])
+    # cutting moves span x 10..50, y 20, z -2..5, but the tool cuts laterally only at Z-2: the top
+    # is there, not at Z5 where the plunge starts in the air; one level only, so the bottom is
+    # a further max(margin, 1 mm) down
+    assert auto.box_mm.tolist() == pytest.approx([2, 12, -12, 58, 28, -2])
     for bad in ("1,2,3", "0,0,0,-1,1,1", "a,b,c,d,e,f"):
         with pytest.raises(OrthoglideError):
             stock.parse_stock_option(bad)

@@ -1,0 +1,123 @@
+"""The automatic stock box (its top at the highest lateral cut) and the drill tool shape: its
+solid, its option and sidecar spelling, its removal against the height map, and no PLUNGE_FLAT."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orthoglide_cam import canon, stock
+from orthoglide_cam.errors import OrthoglideError
+from orthoglide_cam.machine import Machine, Tool, tool_from_dict
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import dexel  # noqa: E402
+from test_stock import FLAT6, join, path_moves, sim  # noqa: E402
+
+
+# ------------------------------------------------------------------------------ auto stock box
+def test_auto_stock_top_is_the_highest_lateral_cut_not_the_plunge_start():
+    # plunge G1 Z-1 from Z5, a slot at Z-1, a second pass at Z-3, retract by feed to Z5
+    m = join(path_moves([[0, 0, 5], [0, 0, -1], [30, 0, -1]]),
+             path_moves([[30, 0, -1], [30, 0, -3], [0, 0, -3], [0, 0, 5]]))
+    box = stock.auto_stock_box(m, {1: FLAT6}, margin_mm=2.0)
+    assert box.tolist() == pytest.approx([-5, -5, -5, 35, 5, -1])
+
+
+def test_auto_stock_top_of_a_ramp_and_a_helix_is_their_higher_end():
+    ramp = path_moves([[0, 0, 1], [20, 0, -2], [40, 0, -2]])
+    assert stock.auto_stock_box(ramp, {1: FLAT6}, 1.0)[5] == pytest.approx(1.0)
+    m = canon.empty(1)
+    m["kind"], m["plane"], m["turns"] = canon.ARC, 17, 2
+    m["start"], m["end"], m["center"] = [5, 0, 0.5], [5, 0, -2.0], [0, 0, 0.5]
+    m["spindle_rpm"], m["tool"], m["feed_mm_s"] = 1000.0, 1, 10.0
+    box = stock.auto_stock_box(m, {1: FLAT6}, 1.0)
+    # chords stand inside the circle: the box is within the arc sagitta of the true one
+    assert box[5] == pytest.approx(0.5) and box[:3].tolist() == pytest.approx([-9, -9, -3], abs=0.01)
+
+
+def test_auto_stock_of_a_drilling_only_program_tops_at_the_r_plane():
+    # what G81 R1 Z-8 gives at three holes: rapid to R, feed down, rapid out (Z10 clearance)
+    parts = []
+    for x in (10.0, 20.0, 30.0):
+        parts += [path_moves([[x, 5, 10], [x, 5, 1]], kind=canon.RAPID),
+                  path_moves([[x, 5, 1], [x, 5, -8]]),
+                  path_moves([[x, 5, -8], [x, 5, 10]], kind=canon.RAPID)]
+    m = join(*parts)
+    drill = stock.parse_tool_option("1:drill:5")
+    box = stock.auto_stock_box(m, {1: drill}, margin_mm=3.0)
+    assert box.tolist() == pytest.approx([4.5, -0.5, -11, 35.5, 10.5, 1])
+
+
+def test_auto_stock_feeds_wholly_above_the_top_do_not_widen_it():
+    # a vertical feed in the air at X60 Y60, then a single-level cut at Z-1 (1 mm extra thickness)
+    m = join(path_moves([[60, 60, 3], [60, 60, 2]]), path_moves([[0, 0, -1], [10, 0, -1]]))
+    box = stock.auto_stock_box(m, {1: FLAT6}, margin_mm=1.0)
+    assert box.tolist() == pytest.approx([-4, -4, -3, 14, 4, -1])
+
+
+# ---------------------------------------------------------------------------------------- drill
+def test_drill_option_sidecar_and_machine_file_spellings(tmp_path):
+    t = stock.parse_tool_option("3:drill:5")
+    assert (t.shape, t.diameter_mm, t.tip_angle_deg) == ("drill", 5.0, 118.0)
+    assert stock.parse_tool_option("3:drill:5:135").tip_angle_deg == 135.0
+    with pytest.raises(OrthoglideError):
+        stock.parse_tool_option("3:drill:5:180")
+    project = tmp_path / "p.camotics.json"
+    project.write_text(json.dumps({"units": "metric", "tools": {
+        "1": {"shape": "drill", "diameter": 4, "length": 30},
+        "2": {"shape": "drill", "diameter": 0.25, "length": 1, "angle": 135, "units": "imperial"}},
+        "workpiece": {"bounds": {"min": [0, 0, -10], "max": [10, 10, 0]}}}))
+    tools = stock.tools_from_camotics(project)
+    assert (tools[1].shape, tools[1].tip_angle_deg, tools[1].flute_length_mm) == ("drill", 118.0, 30.0)
+    assert (tools[2].diameter_mm, tools[2].tip_angle_deg) == (pytest.approx(6.35), 135.0)
+    assert tool_from_dict({"number": 4, "shape": "drill", "diameter_mm": 3.0}).tip_angle_deg == 118.0
+
+
+def test_drill_solid_circumscribes_the_point_and_the_body():
+    from scipy.spatial import ConvexHull
+    tool = Tool(1, "drill", 5.0, tip_angle_deg=118.0, flute_length_mm=15.0)
+    solid = stock.tool_solid(tool, 0.05)
+    hull = ConvexHull(solid.cutter_points)
+    R, k = 2.5, 1.0 / math.tan(math.radians(59.0))
+    h = np.linspace(0, 15.0, 300)
+    r = np.minimum(h / k, R)
+    th = np.linspace(0, 2 * np.pi, 721)
+    true = np.column_stack([np.outer(r, np.cos(th)).ravel(), np.outer(r, np.sin(th)).ravel(),
+                            np.repeat(h, len(th))])
+    assert (true @ hull.equations[:, :3].T + hull.equations[:, 3]).max() <= 1e-9
+    assert solid.cutter_points[:, 2].min() == 0.0      # the point is at the tip
+    assert np.hypot(solid.cutter_points[:, 0], solid.cutter_points[:, 1]).max() <= R + 0.05 + 1e-9
+
+
+def test_drilled_hole_volume_cylinder_and_cone():
+    R, depth = 2.5, 6.0
+    drill = Tool(1, "drill", 2 * R, tip_angle_deg=118.0, flute_length_mm=20.0)
+    r = sim(path_moves([[20, 20, 2], [20, 20, -depth], [20, 20, 2]]), tool=drill)
+    cone_h = R / math.tan(math.radians(59.0))
+    exact = math.pi * R * R * (depth - cone_h) + math.pi * R * R * cone_h / 3
+    assert r.removed_volume_mm3 == pytest.approx(exact, rel=2e-3)
+    assert r.watertight and r.to_trimesh().is_watertight
+
+
+def test_drill_removal_matches_the_height_map_and_never_warns_plunge_flat():
+    drill = Tool(1, "drill", 4.0, tip_angle_deg=118.0, flute_length_mm=20.0)
+    parts = []
+    for i, x in enumerate((10.0, 14.0, 30.0)):       # two overlapping holes and a lone one
+        parts += [path_moves([[x, 10 + i, 5], [x, 10 + i, 1]], kind=canon.RAPID),
+                  path_moves([[x, 10 + i, 1], [x, 10 + i, -4 - i]]),
+                  path_moves([[x, 10 + i, -4 - i], [x, 10 + i, 5]], kind=canon.RAPID)]
+    m = join(*parts)
+    box = [0.0, 0.0, -10.0, 40.0, 20.0, 0.0]
+    r = sim(m, tool=drill, box=box, machine=Machine.default(), tool_tolerance_mm=0.01)
+    reference = dexel.removed_volume(m, {1: drill}, np.array(box), 0.02)
+    assert r.removed_volume_mm3 == pytest.approx(reference, rel=5e-3)
+    assert "PLUNGE_FLAT" not in {f.code for f in r.findings}
+    # the same plunges with a flat end mill of that diameter do warn
+    flat = Tool(1, "flat", 4.0, flute_length_mm=20.0)
+    r_flat = sim(m, tool=flat, box=box, machine=Machine.default())
+    assert "PLUNGE_FLAT" in {f.code for f in r_flat.findings}
