@@ -843,14 +843,12 @@ def time_at_s(p: Plan, s_query) -> np.ndarray:
 
 def _line_times(p: Plan, arrival: np.ndarray):
     """First start time of every source line: moves where their first segment starts, events at
-    the arrival at their stop plus the dwells before them there."""
+    the arrival at their stop plus the dwells before them there. Minimum per (file, line) by a
+    sort, not a Python loop over a million marks."""
     tp = p.toolpath
-    t = time_at_s(p, tp.mark_s)
-    by_file = {}
-    for f, l, tt in zip(tp.mark_file.tolist(), tp.mark_line.tolist(), t.tolist()):
-        key = (f, l)
-        if key not in by_file or tt < by_file[key]:
-            by_file[key] = tt
+    files = [tp.mark_file.astype(np.int64)]
+    lines = [tp.mark_line.astype(np.int64)]
+    times = [time_at_s(p, tp.mark_s)]
     if len(tp.event_stop):
         order = np.lexsort((tp.event_motion, tp.event_stop))
         ev_t = np.zeros(len(order))
@@ -860,9 +858,15 @@ def _line_times(p: Plan, arrival: np.ndarray):
                 prev_stop, acc = tp.event_stop[k], 0.0
             ev_t[k] = arrival[tp.event_stop[k]] + acc
             acc += tp.event_duration_s[k]
-        ev_line = tp.motions["line"][tp.event_motion]
-        ev_file = tp.motions["file"][tp.event_motion]
-        for f, l, tt in zip(ev_file.tolist(), ev_line.tolist(), ev_t.tolist()):
-            by_file[(f, l)] = min(by_file.get((f, l), tt), tt)
-    p.line_start_times_by_file = dict(sorted(by_file.items()))
-    p.line_start_times_s = {l: tt for (f, l), tt in p.line_start_times_by_file.items() if f == 0}
+        files.append(tp.motions["file"][tp.event_motion].astype(np.int64))
+        lines.append(tp.motions["line"][tp.event_motion].astype(np.int64))
+        times.append(ev_t)
+    f, l, t = np.concatenate(files), np.concatenate(lines), np.concatenate(times)
+    o = np.lexsort((t, l, f))
+    f, l, t = f[o], l[o], t[o]
+    first = np.ones(len(f), bool)
+    first[1:] = (f[1:] != f[:-1]) | (l[1:] != l[:-1])
+    f, l, t = f[first], l[first], t[first]
+    p.line_start_times_by_file = dict(zip(zip(f.tolist(), l.tolist()), t.tolist()))
+    main = f == 0
+    p.line_start_times_s = dict(zip(l[main].tolist(), t[main].tolist()))

@@ -416,6 +416,8 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     kind, p0, e1, e2, nrm, r0, dr, sweep, rise, length, feed = map(
         take, (kind, p0, e1, e2, nrm, r0, dr, sweep, rise, length, feed))
     A, B = A[idx], B[idx]
+    # program-frame copies and per-move chords are not needed past here (peak memory)
+    del starts_prog, ends_prog, centres_prog, offset, gauge, chord, Lc
     mot = moves[idx]
     mvk = _Rows(motions, mot)
     ev_k = ev_before[idx]
