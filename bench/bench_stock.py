@@ -1,7 +1,15 @@
 """Stock removal speed: bear.nc and flower_mold.nc with their CAMotics tools and stock, the cost
 against the number of cutting motions (1k, 4k, 16k), and peak memory.
 
-    /tmp/venv/bin/python bench/bench_stock.py [--workers 2] [--tolerance 0.05] [--skip-scaling]
+    /tmp/venv/bin/python bench/bench_stock.py [--workers 2] [--tolerance MM] [--skip-scaling] [--dexel]
+
+Without --tolerance each program runs at its own default (stock.tool_tolerance_for: mean cut
+depth / 150, 0.005..0.05 mm), as the CLI does.
+
+Measured (2-core machine shared with other sessions; wall times move with their load, CPU less):
+before (1a826d1^): bear.nc 20.2 s wall / 36.8 s CPU on a quiet machine, 32.6 s under load;
+after: bear.nc 20.8 s wall / 28.1 s CPU with load average 2.8 (CPU -25 %: union tree of evaluated
+batches of 4, ball polyhedron 99 vertices instead of 117 for the same 0.05 mm bound).
 
 Reads the shared corpus (../shared/corpus/programs); prints a table. Times are wall-clock on
 whatever else the machine is doing: compare rows of one run, not runs.
@@ -9,6 +17,7 @@ whatever else the machine is doing: compare rows of one run, not runs.
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import sys
 import time
@@ -62,22 +71,23 @@ def run(motions, tools, st, args):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--tolerance", type=float, default=stock.TOOL_TOLERANCE_MM)
+    ap.add_argument("--tolerance", type=float, default=None,
+                    help="tool tolerance (mm); default: each program's own (tool_tolerance_for)")
     ap.add_argument("--skip-scaling", action="store_true")
     ap.add_argument("--dexel", action="store_true", help="also the independent height-map volume")
     args = ap.parse_args()
     if not CORPUS.exists():
         print("shared corpus not found; nothing to measure")
         return
-    print(f"workers {args.workers}, tool tolerance {args.tolerance} mm, arc tolerance "
-          f"{stock.ARC_TOLERANCE_MM} mm")
-    print(f"{'program':<16}{'motions':>8}{'cut segs':>9}{'sweeps':>8}{'wall s':>8}{'cpu main':>9}"
+    print(f"workers {args.workers}, tool tolerance {args.tolerance or 'per program'} mm, arc tolerance "
+          f"{stock.ARC_TOLERANCE_MM} mm; load average {os.getloadavg()[0]:.1f}")
+    print(f"{'program':<16}{'motions':>8}{'cut segs':>9}{'sweeps':>8}{'tol mm':>8}{'wall s':>8}{'cpu main':>9}"
           f"{'cpu wkrs':>9}{'ms/cut':>8}{'removed mm3':>13}{'part tris':>10}{'findings':>9}")
-    for name, base in (("bear.nc", "bear"), ("flower_mold.nc", "flower_mold")):
+    for name, base in (("bear.nc", "bear"), ("flower_mold.nc", "flower_mold"), ("wave.gcode", "wave")):
         m, tools, st = load(name, base)
         r, dt, cm, cw = run(m, tools, st, args)
-        print(f"{name:<16}{len(m):>8}{r.cutting_segments:>9}{r.sweeps:>8}{dt:>8.1f}{cm:>9.1f}{cw:>9.1f}"
-              f"{1000 * dt / max(r.cutting_segments, 1):>8.2f}{r.removed_volume_mm3:>13.2f}"
+        print(f"{name:<16}{len(m):>8}{r.cutting_segments:>9}{r.sweeps:>8}{r.tool_tolerance_mm:>8.4f}{dt:>8.1f}"
+              f"{cm:>9.1f}{cw:>9.1f}{1000 * dt / max(r.cutting_segments, 1):>8.2f}{r.removed_volume_mm3:>13.2f}"
               f"{r.part.num_tri():>10}{len(r.findings):>9}", flush=True)
         if args.dexel:
             import dexel
@@ -99,6 +109,7 @@ def main():
             print(f"  {n:>6} cutting motions: wall {dt:7.1f} s, CPU {cpu:7.1f} s, {r.sweeps:6} sweeps, "
                   f"{ms:6.2f} CPU ms per cutting segment ({ms / base_ms:4.2f} x the 1k cost)", flush=True)
     own, kids = peak_mb()
+    print(f"load average now {os.getloadavg()[0]:.1f}")
     print(f"\npeak resident memory: this process {own:.0f} MB, largest worker {kids:.0f} MB")
 
 

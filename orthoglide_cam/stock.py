@@ -35,7 +35,9 @@ from .errors import OrthoglideError
 from .findings import ERROR, INFO, WARNING, Finding
 from .machine import DRILL_TIP_ANGLE_DEG, TOOL_SHAPES, Machine, Tool
 
-TOOL_TOLERANCE_MM = 0.05      # polygonal tools: farthest vertex outside the true surface (mm)
+TOOL_TOLERANCE_MM = 0.05      # polygonal tools: farthest vertex outside the true surface (mm), at most
+MIN_TOOL_TOLERANCE_MM = 0.005  # the finest the automatic choice goes (cost grows about as 1/tol)
+RELIEF_DEPTH_PER_TOLERANCE = 150.0   # automatic tolerance = mean cut depth / this (see below)
 ARC_TOLERANCE_MM = 0.005      # arcs and helices: chord sagitta
 FACE_NAMES = ("-X", "+X", "-Y", "+Y", "-Z", "+Z")
 _MAX_FINDINGS_PER_CODE = 50   # beyond this, one summary finding says how many more
@@ -442,6 +444,26 @@ def auto_stock_box(motions, tools=None, margin_mm: float = 5.0) -> np.ndarray:
     hi[:2] += margin_mm
     lo[2] -= margin_mm
     return np.concatenate([lo, hi])
+
+
+def tool_tolerance_for(motions, stock_box, arc_tolerance_mm: float = ARC_TOLERANCE_MM) -> float:
+    """The tool tolerance (mm) the simulation uses by default: the mean cut depth / 150, between
+    0.005 and 0.05 mm. Why: a circumscribed tool removes a skin of extra material over the cut
+    surface whose mean thickness is a fixed share of the tolerance (about 0.25-0.3 of it for ball
+    ends: bear.nc +0.11 % at 0.05 mm over 13.5 mm mean depth, wave.gcode +0.98 % over 1.25 mm),
+    while the removed volume is the cut area times the mean depth: the relative excess is
+    about 0.3 tol / depth. depth / 150 keeps it near 0.2 %, well inside the 0.5 % the height-map
+    check allows, for shallow reliefs as for deep ones. The mean depth is that of the cutting
+    path below the stock top, weighted by its XY length (a relief's mean height under the top)."""
+    seg = motions if isinstance(motions, Segments) else motion_segments(motions, arc_tolerance_mm)
+    top = float(np.asarray(stock_box, float).reshape(6)[5])
+    d = seg.end - seg.start
+    z_mid = 0.5 * (seg.start[:, 2] + seg.end[:, 2])
+    w = np.hypot(d[:, 0], d[:, 1]) * ((seg.kind != canon.RAPID) & (z_mid < top))
+    if w.sum() <= 0:
+        return TOOL_TOLERANCE_MM
+    depth = float(np.sum(w * (top - z_mid)) / w.sum())
+    return float(np.clip(depth / RELIEF_DEPTH_PER_TOLERANCE, MIN_TOOL_TOLERANCE_MM, TOOL_TOLERANCE_MM))
 
 
 # --------------------------------------------------------------------------- motions to segments
@@ -926,13 +948,14 @@ class _Timeline:
 
 
 def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None, *, progress=None,
-             workers: int = 2, tool_tolerance_mm: float = TOOL_TOLERANCE_MM,
+             workers: int = 2, tool_tolerance_mm: float | None = None,
              arc_tolerance_mm: float = ARC_TOLERANCE_MM, files=None,
              chunk_sweeps: int = 256) -> SimResult:
     """Cut ``stock`` with every motion and check the moments that matter. ``tools`` maps tool
     number -> ``machine.Tool`` (a program without M6 uses the only tool given). ``progress`` is
     called as ``progress(done, total)`` while chunks finish. ``workers`` processes share the
-    unions (1 = in this process)."""
+    unions (1 = in this process). ``tool_tolerance_mm`` None: ``tool_tolerance_for`` the
+    program (finer for shallow reliefs)."""
     import manifold3d as mf
     t_start = time.perf_counter()
     if isinstance(motions, canon.Program):
@@ -942,6 +965,8 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
         stock = Stock.from_box(stock)
     max_ramp = machine.max_ramp_angle_deg if machine is not None else 5.0
     seg = motion_segments(motions, arc_tolerance_mm)
+    if tool_tolerance_mm is None:
+        tool_tolerance_mm = tool_tolerance_for(seg, stock.box_mm)
     used = sorted({int(t) for t in np.unique(seg.tool)}) if len(seg) else []
     solids = {t: tool_solid(_tool_for(tools, t), tool_tolerance_mm) for t in used}
     sb = stock.box_mm

@@ -18,28 +18,34 @@ CORPUS = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus" / "pro
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(not (CORPUS / "bear.nc.canon").exists(), reason="shared corpus not present")]
 
-# program, CAMotics project, tool tolerance (mm), dexel cell (mm), the findings it must give
+# program, CAMotics project, dexel cell (mm), the findings it must give. The simulation runs at
+# the defaults the CLI uses: the tool tolerance comes from the program (stock.tool_tolerance_for:
+# mean cut depth / 150, 0.005..0.05 mm), so the shallow wave relief is checked as finely as it needs
 CASES = [
     # vcarve.ngc never starts the spindle (no M3 in the file)
-    ("vcarve.ngc", "vcarve", 0.05, 0.01, {"SPINDLE_OFF_CUT"}),
+    ("vcarve.ngc", "vcarve", 0.01, {"SPINDLE_OFF_CUT"}),
     # wave.gcode starts the spindle before M6; the tool change stops it (rs274's STOP_SPINDLE_TURNING)
-    # and nothing restarts it. A shallow relief (1.1 mm deep on average under a 6.25 mm ball): the
-    # circumscribed tool's excess is a larger share of the volume, about 0.35 % per 0.01 mm of
-    # tolerance here, so it runs at 0.01 mm
-    ("wave.gcode", "wave", 0.01, 0.05, {"SPINDLE_OFF_CUT"}),
-    ("bear.nc", "bear", 0.05, 0.05, set()),
+    # and nothing restarts it. A shallow relief (1.25 mm mean depth under a 6.25 mm ball): at a
+    # fixed 0.05 mm tolerance the circumscribed tool's skin is +0.98 %; its own 0.0084 mm, +0.37 %
+    ("wave.gcode", "wave", 0.05, {"SPINDLE_OFF_CUT"}),
+    ("bear.nc", "bear", 0.05, set()),
     # a 1 mm flat end mill rastering down slopes steeper than the 5 deg the machine allows
-    ("flower_mold.nc", "flower_mold", 0.05, 0.05, {"PLUNGE_FLAT"}),
+    ("flower_mold.nc", "flower_mold", 0.05, {"PLUNGE_FLAT"}),
 ]
 
+# the tolerance each program gets by default (mean depth / 150, clipped)
+EXPECTED_TOLERANCE_MM = {"vcarve.ngc": 0.005, "wave.gcode": 0.0084, "bear.nc": 0.05,
+                         "flower_mold.nc": 0.0373}
 
-@pytest.mark.parametrize("name,base,tol,cell,expected", CASES, ids=[c[0] for c in CASES])
-def test_corpus_removed_volume_matches_height_map(name, base, tol, cell, expected):
+
+@pytest.mark.parametrize("name,base,cell,expected", CASES, ids=[c[0] for c in CASES])
+def test_corpus_removed_volume_matches_height_map(name, base, cell, expected):
     from orthoglide_cam.canon_text import read_canon
     motions = read_canon(CORPUS / f"{name}.canon").motions
     project = CORPUS / f"{base}.camotics.json"
     tools, raw = stock.tools_from_camotics(project), stock.stock_from_camotics(project)
-    r = stock.simulate(motions, tools, raw, Machine.default(), workers=2, tool_tolerance_mm=tol)
+    r = stock.simulate(motions, tools, raw, Machine.default())
+    assert r.tool_tolerance_mm == pytest.approx(EXPECTED_TOLERANCE_MM[name], abs=1e-4)
     reference = dexel.removed_volume(motions, tools, raw.box_mm, cell)
     assert r.removed_volume_mm3 == pytest.approx(reference, rel=5e-3)
     assert r.part.status().name == "NoError" and r.to_trimesh().is_watertight

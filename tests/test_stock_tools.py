@@ -121,3 +121,23 @@ def test_drill_removal_matches_the_height_map_and_never_warns_plunge_flat():
     flat = Tool(1, "flat", 4.0, flute_length_mm=20.0)
     r_flat = sim(m, tool=flat, box=box, machine=Machine.default())
     assert "PLUNGE_FLAT" in {f.code for f in r_flat.findings}
+
+
+# ------------------------------------------------------------------------- default tolerance
+def test_default_tool_tolerance_follows_the_mean_cut_depth():
+    box = [0.0, 0.0, -20.0, 60.0, 40.0, 0.0]
+    deep = path_moves([[10, 20, 5], [10, 20, -15], [50, 20, -15], [50, 20, 5]])
+    shallow = path_moves([[10, 20, 5], [10, 20, -0.9], [50, 20, -0.9], [50, 20, 5]])
+    relief = path_moves([[10, 20, -0.5], [30, 20, -1.5], [50, 20, -0.5]])   # mean depth 1 mm
+    assert stock.tool_tolerance_for(deep, box) == stock.TOOL_TOLERANCE_MM      # capped
+    assert stock.tool_tolerance_for(shallow, box) == pytest.approx(0.9 / 150)  # plunge: no XY
+    assert stock.tool_tolerance_for(relief, box) == pytest.approx(1.0 / 150)
+    assert stock.tool_tolerance_for(path_moves([[0, 0, -0.1], [9, 0, -0.1]]), box) == \
+        stock.MIN_TOOL_TOLERANCE_MM
+    above = path_moves([[0, 0, 2], [9, 0, 2]])                                 # nothing below the top
+    assert stock.tool_tolerance_for(above, box) == stock.TOOL_TOLERANCE_MM
+    # simulate uses it when given none, and says so in its result
+    ball = Tool(1, "ball", 4.0, flute_length_mm=20.0)
+    r = stock.simulate(relief, {1: ball}, stock.Stock.from_box(box), workers=1)
+    assert r.tool_tolerance_mm == pytest.approx(1.0 / 150)
+    assert r.summary()["tool_tolerance_mm"] == pytest.approx(1.0 / 150)
