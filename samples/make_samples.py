@@ -101,7 +101,7 @@ def drill_canned():
          "G98 G82 X-20 Y20 Z-5 R2 P0.5 F200", "X0", "X20", "G80",
          "G0 Z10", "M5", "M30"]
     write("drill-canned.nc", L)
-    project("drill-canned.nc", {3: ("cylindrical", 5.0, 30.0)}, (-30, -30, -20), (30, 30, 0))
+    project("drill-canned.nc", {3: ("drill", 5.0, 30.0)}, (-30, -30, -20), (30, 30, 0))
 
 
 def arcs_three_planes():
