@@ -4,15 +4,14 @@ against the number of cutting motions (1k, 4k, 16k), and peak memory.
     /tmp/venv/bin/python bench/bench_stock.py [--workers 2] [--tolerance MM] [--skip-scaling] [--dexel]
 
 Without --tolerance each program runs at its own default (stock.tool_tolerance_for: mean cut
-depth / 150, 0.005..0.05 mm), as the CLI does.
+depth / 150, 0.005..0.1 mm), as the CLI does.
 
-Measured (2-core machine shared with other sessions; wall times move with their load, CPU less):
-before (1a826d1^): bear.nc 20.2 s wall / 36.8 s CPU on a quiet machine, 32.6 s under load;
-after: bear.nc 20.8 s wall / 28.1 s CPU with load average 2.8 (CPU -25 %: union tree of evaluated
-batches of 4, ball polyhedron 99 vertices instead of 117 for the same 0.05 mm bound).
-
-Reads the shared corpus (../shared/corpus/programs); prints a table. Times are wall-clock on
-whatever else the machine is doing: compare rows of one run, not runs.
+Measured on the 2-core machine shared with other sessions (wall times move with their load; the
+CPU seconds less so). bear.nc before (ce49f47, fixed 0.05 mm, one batch_boolean per chunk,
+117-vertex ball): 20.2 s wall / 36.8 s CPU at load 1.5, 32.6 s wall under load. After: union tree
+of evaluated batches of 4 and a 99-vertex ball for the same 0.05 mm bound, 28.1 s CPU (-25 %);
+with its own tolerance (13.5 mm mean depth -> 0.09 mm, 60-vertex ball) 11.2 s wall / 19.8 s CPU,
++0.22 % against the 0.05 mm height map.
 """
 from __future__ import annotations
 

@@ -35,8 +35,9 @@ from .errors import OrthoglideError
 from .findings import ERROR, INFO, WARNING, Finding
 from .machine import DRILL_TIP_ANGLE_DEG, TOOL_SHAPES, Machine, Tool
 
-TOOL_TOLERANCE_MM = 0.05      # polygonal tools: farthest vertex outside the true surface (mm), at most
-MIN_TOOL_TOLERANCE_MM = 0.005  # the finest the automatic choice goes (cost grows about as 1/tol)
+TOOL_TOLERANCE_MM = 0.05      # polygonal tools: farthest vertex outside the true surface (mm)
+MIN_TOOL_TOLERANCE_MM = 0.005  # the automatic choice (tool_tolerance_for) goes no finer (cost ~ 1/tol)
+MAX_TOOL_TOLERANCE_MM = 0.1    # and no coarser (a third of CAMotics's own 0.29 mm grid on bear.nc)
 RELIEF_DEPTH_PER_TOLERANCE = 150.0   # automatic tolerance = mean cut depth / this (see below)
 ARC_TOLERANCE_MM = 0.005      # arcs and helices: chord sagitta
 FACE_NAMES = ("-X", "+X", "-Y", "+Y", "-Z", "+Z")
@@ -448,13 +449,15 @@ def auto_stock_box(motions, tools=None, margin_mm: float = 5.0) -> np.ndarray:
 
 def tool_tolerance_for(motions, stock_box, arc_tolerance_mm: float = ARC_TOLERANCE_MM) -> float:
     """The tool tolerance (mm) the simulation uses by default: the mean cut depth / 150, between
-    0.005 and 0.05 mm. Why: a circumscribed tool removes a skin of extra material over the cut
+    0.005 and 0.1 mm. Why: a circumscribed tool removes a skin of extra material over the cut
     surface whose mean thickness is a fixed share of the tolerance (about 0.25-0.3 of it for ball
     ends: bear.nc +0.11 % at 0.05 mm over 13.5 mm mean depth, wave.gcode +0.98 % over 1.25 mm),
     while the removed volume is the cut area times the mean depth: the relative excess is
     about 0.3 tol / depth. depth / 150 keeps it near 0.2 %, well inside the 0.5 % the height-map
     check allows, for shallow reliefs as for deep ones. The mean depth is that of the cutting
-    path below the stock top, weighted by its XY length (a relief's mean height under the top)."""
+    path below the stock top, weighted by its XY length (a relief's mean height under the top).
+    Deep cuts get a coarser tool and run faster: bear.nc (13.5 mm) at 0.09 mm is +0.22 % against
+    the height map (+0.13 % at 0.05 mm) with 60 vertices per ball instead of 99, ~30 % less CPU."""
     seg = motions if isinstance(motions, Segments) else motion_segments(motions, arc_tolerance_mm)
     top = float(np.asarray(stock_box, float).reshape(6)[5])
     d = seg.end - seg.start
@@ -463,7 +466,7 @@ def tool_tolerance_for(motions, stock_box, arc_tolerance_mm: float = ARC_TOLERAN
     if w.sum() <= 0:
         return TOOL_TOLERANCE_MM
     depth = float(np.sum(w * (top - z_mid)) / w.sum())
-    return float(np.clip(depth / RELIEF_DEPTH_PER_TOLERANCE, MIN_TOOL_TOLERANCE_MM, TOOL_TOLERANCE_MM))
+    return float(np.clip(depth / RELIEF_DEPTH_PER_TOLERANCE, MIN_TOOL_TOLERANCE_MM, MAX_TOOL_TOLERANCE_MM))
 
 
 # --------------------------------------------------------------------------- motions to segments

@@ -20,7 +20,7 @@ pytestmark = [pytest.mark.slow,
 
 # program, CAMotics project, dexel cell (mm), the findings it must give. The simulation runs at
 # the defaults the CLI uses: the tool tolerance comes from the program (stock.tool_tolerance_for:
-# mean cut depth / 150, 0.005..0.05 mm), so the shallow wave relief is checked as finely as it needs
+# mean cut depth / 150, 0.005..0.1 mm), so the shallow wave relief is checked as finely as it needs
 CASES = [
     # vcarve.ngc never starts the spindle (no M3 in the file)
     ("vcarve.ngc", "vcarve", 0.01, {"SPINDLE_OFF_CUT"}),
@@ -34,7 +34,7 @@ CASES = [
 ]
 
 # the tolerance each program gets by default (mean depth / 150, clipped)
-EXPECTED_TOLERANCE_MM = {"vcarve.ngc": 0.005, "wave.gcode": 0.0084, "bear.nc": 0.05,
+EXPECTED_TOLERANCE_MM = {"vcarve.ngc": 0.005, "wave.gcode": 0.0084, "bear.nc": 0.0899,
                          "flower_mold.nc": 0.0373}
 
 

@@ -126,10 +126,12 @@ def test_drill_removal_matches_the_height_map_and_never_warns_plunge_flat():
 # ------------------------------------------------------------------------- default tolerance
 def test_default_tool_tolerance_follows_the_mean_cut_depth():
     box = [0.0, 0.0, -20.0, 60.0, 40.0, 0.0]
-    deep = path_moves([[10, 20, 5], [10, 20, -15], [50, 20, -15], [50, 20, 5]])
+    deep = path_moves([[10, 20, 5], [10, 20, -18], [50, 20, -18], [50, 20, 5]])
+    medium = path_moves([[10, 20, 5], [10, 20, -6], [50, 20, -6], [50, 20, 5]])
     shallow = path_moves([[10, 20, 5], [10, 20, -0.9], [50, 20, -0.9], [50, 20, 5]])
     relief = path_moves([[10, 20, -0.5], [30, 20, -1.5], [50, 20, -0.5]])   # mean depth 1 mm
-    assert stock.tool_tolerance_for(deep, box) == stock.TOOL_TOLERANCE_MM      # capped
+    assert stock.tool_tolerance_for(deep, box) == stock.MAX_TOOL_TOLERANCE_MM  # capped
+    assert stock.tool_tolerance_for(medium, box) == pytest.approx(6.0 / 150)
     assert stock.tool_tolerance_for(shallow, box) == pytest.approx(0.9 / 150)  # plunge: no XY
     assert stock.tool_tolerance_for(relief, box) == pytest.approx(1.0 / 150)
     assert stock.tool_tolerance_for(path_moves([[0, 0, -0.1], [9, 0, -0.1]]), box) == \
