@@ -149,22 +149,26 @@ class ToolPath:
         most ``step_mm`` / ``arc_step_rad`` apart, and the path's end. The path is continuous, so a
         segment's end is the next one's start and is not repeated; positions only, evaluated in
         chunks (no derivative temporaries)."""
+        parts = list(self.iter_sample_points(step_mm, arc_step_rad, chunk))
+        return np.concatenate(parts) if len(parts) > 1 else parts[0]
+
+    def iter_sample_points(self, step_mm: float = 0.05, arc_step_rad: float = 0.02,
+                           chunk: int = 1 << 18):
+        """``sample_points`` in pieces of at most ``chunk`` points, in path order (for checks over
+        millions of points whose temporaries should not all exist at once)."""
         L = self.length
         n = np.maximum(1, np.ceil(L / step_mm)).astype(np.int64)
         arcs = self.kind == ARC
         n[arcs] = np.maximum(n[arcs], np.ceil(self.sweep[arcs] / arc_step_rad)).astype(np.int64)
         first = np.cumsum(n) - n
         total = int(n.sum())
-        out = np.empty((total + 1, 3))
         for lo in range(0, total, chunk):
             hi = min(total, lo + chunk)
             idx = np.arange(lo, hi)
             seg = np.searchsorted(first, idx, side="right") - 1
             s = self.s0[seg] + L[seg] * ((idx - first[seg]) / n[seg])
-            out[lo:hi] = self.evaluate(s, seg)[0]
-        last = self.n_segments - 1
-        out[total] = self.evaluate(np.array([self.s0[-1]]), np.array([last]))[0][0]
-        return out
+            yield self.evaluate(s, seg)[0]
+        yield self.evaluate(np.array([self.s0[-1]]), np.array([self.n_segments - 1]))[0]
 
 
 # ================================================================================= building

@@ -290,3 +290,15 @@ def test_tool_length_offset_is_taken_off_the_canonical_positions():
     assert np.allclose(P, want, atol=1e-9)
     # and not the offset position itself (the old rule was 12.5 mm off along the tool axis)
     assert np.linalg.norm(P[0] - m2.to_machine(tips[0] + offset, 30.0)) > 12.0
+
+
+def test_sample_points_in_chunks_are_the_same_points():
+    m = moves([[0, 0, 0], [3, 0, 0], [3, 2, 1], [0, 2, 1]], feed=40.0, path_mode=canon.BLEND, blend_tol_mm=0.05)
+    tp = toolpath.build(m, M)
+    P = tp.sample_points(0.01)
+    parts = list(tp.iter_sample_points(0.01, chunk=97))
+    assert max(len(p) for p in parts) <= 97
+    assert np.array_equal(np.concatenate(parts), P)
+    # at most a step apart, from the path's start to its end
+    assert np.max(np.linalg.norm(np.diff(P, axis=0), axis=1)) <= 0.01 + 1e-12
+    assert np.allclose(P[0], tp.position(np.array([0.0]))[0]) and np.allclose(P[-1], tp.position(np.array([tp.path_length_mm]))[0])
