@@ -21,7 +21,9 @@ between gridpoints too (checked by sampling the plan 50x denser than the grid).
 The machine stops at the tool path's stops; a stop-free stretch longer than ``WINDOW_POINTS``
 gridpoints is solved in overlapping windows: each to a stop at the end of an overlap longer than a
 braking distance, only its head kept, the next starting at the kept end speed (feasible by
-construction). Derivatives are computed per window, so time and memory grow linearly. Between
+construction). Derivatives are computed per window, so time and memory grow linearly. toppra's
+seidel LP can fail numerically on a feasible window: the window is then re-solved rescaled in the
+path coordinate (``SOLVE_SCALES``), then in shorter windows, before the stretch is reported. Between
 gridpoints the path acceleration is constant (toppra's ``ParametrizeConstAccel``), which
 ``Plan.state`` evaluates vectorised.
 """

@@ -7,7 +7,11 @@ at many s at once. Corners:
 - G64 (BLEND): a corner between two lines is replaced by the circular arc tangent to both whose
   deviation from the programmed corner is at most the tolerance (G64 P, else the machine file's
   default) and which uses at most half of either line (so neighbouring blends never overlap).
-  The blended path is tangent-continuous (its curvature jumps at the tangent points).
+  The blended path is tangent-continuous (its curvature jumps at the tangent points). A move
+  left between two blends is either used up or at least REMAINDER_MIN_MM long (the blends shrink
+  a little otherwise): CAM rasters of short moves would leave rounding-size slivers.
+- The controlled point is the tool tip (canonical position - tool_offset, G43) plus the tool's
+  gauge length along the tool axis.
 - Corners that involve an arc: a join tangent within rs274's printed precision (up to 5 mrad)
   passes with a speed cap that keeps the residual kink's acceleration spike below 0.5 % of the
   joint limit at the servo rate; a sharper one gets a biarc (two circular arcs, tangent at both
