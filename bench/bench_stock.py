@@ -12,6 +12,10 @@ CPU seconds less so). bear.nc before (ce49f47, fixed 0.05 mm, one batch_boolean 
 of evaluated batches of 4 and a 99-vertex ball for the same 0.05 mm bound, 28.1 s CPU (-25 %);
 with its own tolerance (13.5 mm mean depth -> 0.09 mm, 60-vertex ball) 11.2 s wall / 19.8 s CPU,
 +0.22 % against the 0.05 mm height map.
+Full run at fa70df2 (load average 3.2 -> 4.3, --dexel): bear.nc 13.7 s (tol 0.0899, +0.224 %),
+flower_mold.nc 16.4 s (0.0373, +0.062 %), wave.gcode 10.5 s (0.0084, +0.365 %); flower_mold
+prefixes 1k / 4k / 16k cutting motions 2.1 / 3.7 / 14.4 s wall, 4.31 / 1.62 / 1.27 CPU ms per
+cutting segment; peak memory 290 MB main, 196 MB per worker.
 """
 from __future__ import annotations
 
