@@ -509,6 +509,7 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
         arc1 = tuple(x[good] for x in arc1)
         arc2 = tuple(x[good] for x in arc2)
     stop = forced_stop | (~smooth & ~blendable & ~kink & ~arc_blend)
+    mv_ = R_tol = d_all = radius = cosphi = None       # join temporaries (peak memory)
     d_in = np.concatenate([[0.0], d])         # trimmed from each move's start
     d_out = np.concatenate([d, [0.0]])        # trimmed from each move's end
 
@@ -531,7 +532,7 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     present = present.ravel()
     order = np.flatnonzero(present)              # slot of each segment
     K = len(order)
-    rank = np.cumsum(present) - 1                # segment index of each present slot
+    rank = (np.cumsum(present) - 1).astype(np.int32 if K < 2 ** 31 else np.int64)  # slot -> segment
 
     def put(out, slots, values):
         ok = present[slots]
@@ -586,6 +587,7 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
     put(sfeed, mi, feed)
     put(srapid, mi, move_rapid)
     put(stol, mi, tol)
+    p0 = e2 = nrm = r0 = dr = sweep = rise = None       # moves written (peak memory)
     # joins after move j (j < nk-1): stop / cap / blend
     jj = j[:-1]
     put(sstop, 4 * jj + 1, stop)
