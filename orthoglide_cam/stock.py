@@ -429,9 +429,9 @@ def auto_stock_box(motions, tools=None, margin_mm: float = 5.0) -> np.ndarray:
     cut &= np.minimum(seg.start[:, 2], seg.end[:, 2]) <= top + 1e-9
     s, e = seg.start[cut].copy(), seg.end[cut].copy()
     for p, q in ((s, e), (e, s)):
-        above = p[:, 2] > top
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (p[above, 2] - top) / (p[above, 2] - q[above, 2])
+        # the same slack as the filter: then q is at or below top + 1e-9 < p, no 0 / 0
+        above = p[:, 2] > top + 1e-9
+        t = (p[above, 2] - top) / (p[above, 2] - q[above, 2])
         p[above] = p[above] + t[:, None] * (q[above] - p[above])
     pts = np.vstack([s, e])
     radii = np.array([_tool_for(tools or {}, t).diameter_mm / 2 if tools else 0.0

@@ -53,6 +53,15 @@ def test_auto_stock_of_a_drilling_only_program_tops_at_the_r_plane():
     assert box.tolist() == pytest.approx([4.5, -0.5, -11, 35.5, 10.5, 1])
 
 
+def test_auto_stock_with_rounding_noise_at_the_top_level_is_finite():
+    # arcs split into chords put some ends a hair above the level they cut at (samples/engrave.nc)
+    top = -0.3
+    m = path_moves([[0, 0, top], [5, 0, top + 4e-10], [5, 5, top + 2e-10], [0, 5, top - 1e-3]])
+    box = stock.auto_stock_box(m, {1: FLAT6}, margin_mm=1.0)
+    assert np.all(np.isfinite(box)) and box[5] == pytest.approx(top + 4e-10, abs=1e-12)
+    assert box[:2].tolist() == pytest.approx([-4, -4]) and box[3:5].tolist() == pytest.approx([9, 9])
+
+
 def test_auto_stock_feeds_wholly_above_the_top_do_not_widen_it():
     # a vertical feed in the air at X60 Y60, then a single-level cut at Z-1 (1 mm extra thickness)
     m = join(path_moves([[60, 60, 3], [60, 60, 2]]), path_moves([[0, 0, -1], [10, 0, -1]]))
