@@ -21,19 +21,25 @@ MAX_PLOT_SAMPLES = 20000
 # ------------------------------------------------------------------------------------ figures
 def workspace_along_path(machine, toolpath, step_mm: float = 1.0) -> dict:
     """How the path sits in the machine: inside the cube and strokes, the smallest margin to the
-    cube's faces, psi and kappa met along it (points in the IK domain only)."""
+    cube's faces, psi and kappa met along it (points in the IK domain only). Chunked, so a
+    million-motion program never holds all its sample points' temporaries at once."""
     from . import kinematics as kin
+    out = {"inside": True, "min_margin_mm": None, "psi_min": None, "psi_max": None, "kappa_max": None}
     if toolpath is None or toolpath.n_segments == 0:
-        return {"inside": True, "min_margin_mm": None, "psi_min": None, "psi_max": None, "kappa_max": None}
-    P = toolpath.sample_points(step_mm=step_mm, arc_step_rad=0.05)
-    flags = machine.reachability(P)
-    dom = kin.in_ik_domain(P, machine.leg_length)
-    out = {"inside": bool(np.all(flags == 0)), "min_margin_mm": float(machine.cube_margin(P).min()),
-           "psi_min": None, "psi_max": None, "kappa_max": None}
-    if np.any(dom):
-        psi = machine.velocity_factors(P[dom])
-        out.update(psi_min=float(psi[:, 2].min()), psi_max=float(psi[:, 0].max()),
-                   kappa_max=float((psi[:, 0] / psi[:, 2]).max()))
+        return out
+    margin, psi_lo, psi_hi, kappa = np.inf, np.inf, -np.inf, -np.inf
+    for P in toolpath.iter_sample_points(step_mm=step_mm, arc_step_rad=0.05):
+        out["inside"] &= bool(np.all(machine.reachability(P) == 0))
+        margin = min(margin, float(machine.cube_margin(P).min()))
+        dom = kin.in_ik_domain(P, machine.leg_length)
+        if np.any(dom):
+            psi = machine.velocity_factors(P[dom])
+            psi_lo = min(psi_lo, float(psi[:, 2].min()))
+            psi_hi = max(psi_hi, float(psi[:, 0].max()))
+            kappa = max(kappa, float((psi[:, 0] / psi[:, 2]).max()))
+    out["min_margin_mm"] = margin if np.isfinite(margin) else None
+    if np.isfinite(psi_lo):
+        out.update(psi_min=psi_lo, psi_max=psi_hi, kappa_max=kappa)
     return out
 
 
