@@ -447,7 +447,11 @@ def auto_stock_box(motions, tools=None, margin_mm: float = 5.0) -> np.ndarray:
     return np.concatenate([lo, hi])
 
 
-def tool_tolerance_for(motions, stock_box, arc_tolerance_mm: float = ARC_TOLERANCE_MM) -> float:
+MIN_RELATIVE_TOOL_TOLERANCE = 0.0025   # of the cutter radius: finer, a ball needs > 800 vertices
+
+
+def tool_tolerance_for(motions, stock_box, tools: dict | None = None,
+                       arc_tolerance_mm: float = ARC_TOLERANCE_MM) -> float:
     """The tool tolerance (mm) the simulation uses by default: the mean cut depth / 150, between
     0.005 and 0.1 mm. Why: a circumscribed tool removes a skin of extra material over the cut
     surface whose mean thickness is a fixed share of the tolerance (about 0.25-0.3 of it for ball
@@ -457,7 +461,11 @@ def tool_tolerance_for(motions, stock_box, arc_tolerance_mm: float = ARC_TOLERAN
     check allows, for shallow reliefs as for deep ones. The mean depth is that of the cutting
     path below the stock top, weighted by its XY length (a relief's mean height under the top).
     Deep cuts get a coarser tool and run faster: bear.nc (13.5 mm) at 0.09 mm is +0.22 % against
-    the height map (+0.13 % at 0.05 mm) with 60 vertices per ball instead of 99, ~30 % less CPU."""
+    the height map (+0.13 % at 0.05 mm) with 60 vertices per ball instead of 99, ~30 % less CPU.
+    With ``tools``, never finer than 0.25 % of the largest cutter radius used below the top: a
+    ball's vertex count grows as radius / tol (730 for wave's 6.25 mm ball at 0.0084 mm), so a
+    big ball on a very shallow relief is simulated coarser than the 0.2 % aim rather than for
+    minutes."""
     seg = motions if isinstance(motions, Segments) else motion_segments(motions, arc_tolerance_mm)
     top = float(np.asarray(stock_box, float).reshape(6)[5])
     d = seg.end - seg.start
@@ -466,7 +474,11 @@ def tool_tolerance_for(motions, stock_box, arc_tolerance_mm: float = ARC_TOLERAN
     if w.sum() <= 0:
         return TOOL_TOLERANCE_MM
     depth = float(np.sum(w * (top - z_mid)) / w.sum())
-    return float(np.clip(depth / RELIEF_DEPTH_PER_TOLERANCE, MIN_TOOL_TOLERANCE_MM, MAX_TOOL_TOLERANCE_MM))
+    floor = MIN_TOOL_TOLERANCE_MM
+    if tools:
+        radius = max(_tool_for(tools, t).diameter_mm / 2 for t in np.unique(seg.tool[w > 0]))
+        floor = max(floor, MIN_RELATIVE_TOOL_TOLERANCE * radius)
+    return float(np.clip(depth / RELIEF_DEPTH_PER_TOLERANCE, floor, max(floor, MAX_TOOL_TOLERANCE_MM)))
 
 
 # --------------------------------------------------------------------------- motions to segments
@@ -969,7 +981,7 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
     max_ramp = machine.max_ramp_angle_deg if machine is not None else 5.0
     seg = motion_segments(motions, arc_tolerance_mm)
     if tool_tolerance_mm is None:
-        tool_tolerance_mm = tool_tolerance_for(seg, stock.box_mm)
+        tool_tolerance_mm = tool_tolerance_for(seg, stock.box_mm, tools)
     used = sorted({int(t) for t in np.unique(seg.tool)}) if len(seg) else []
     solids = {t: tool_solid(_tool_for(tools, t), tool_tolerance_mm) for t in used}
     sb = stock.box_mm

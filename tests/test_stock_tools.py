@@ -147,6 +147,10 @@ def test_default_tool_tolerance_follows_the_mean_cut_depth():
         stock.MIN_TOOL_TOLERANCE_MM
     above = path_moves([[0, 0, 2], [9, 0, 2]])                                 # nothing below the top
     assert stock.tool_tolerance_for(above, box) == stock.TOOL_TOLERANCE_MM
+    # never finer than 0.25 % of the largest cutter radius cutting below the top
+    big_ball = {1: Tool(1, "ball", 12.0, flute_length_mm=30.0)}
+    assert stock.tool_tolerance_for(relief, box, big_ball) == pytest.approx(0.0025 * 6.0)
+    assert stock.tool_tolerance_for(relief, box, {1: Tool(1, "ball", 2.0)}) == pytest.approx(1.0 / 150)
     # simulate uses it when given none, and says so in its result
     ball = Tool(1, "ball", 4.0, flute_length_mm=20.0)
     r = stock.simulate(relief, {1: ball}, stock.Stock.from_box(box), workers=1)
