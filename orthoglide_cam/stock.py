@@ -9,8 +9,12 @@ circumscribe the real cutter (every face at or outside the true surface, the far
 Scaling: consecutive segments on one vertical plane whose path is convex seen from below (a
 valley, a plunge-across-retract slot) are one hull, because a tool whose cross-sections grow
 upwards sweeps exactly the hull of its positions there (``_merge_runs`` says why). Motions that
-touch no stock are culled; hulls are unioned in chronological chunks in worker processes with
-``Manifold.batch_boolean`` and the chunk unions are subtracted from the stock in one batch.
+touch no stock are culled; hulls are unioned in chronological chunks in worker processes, each
+by a tree of small evaluated ``Manifold.batch_boolean`` batches, and the chunk unions are
+subtracted from the stock in one batch. (Spatial tiles were measured and rejected: on a quarter
+of bear.nc each tile's box-minus-sweeps cost 2.2 times the CPU per sweep of the chunks, sweeps
+crossing tiles counted 1.7 times.) The default tool tolerance follows the program's mean cut
+depth (``tool_tolerance_for``).
 
 Checks that depend on the moment (a rapid into material, a cut with the spindle stopped, the
 holder rubbing, a flat plunge) test the motion's sweep against the stock minus the cuts made
