@@ -421,3 +421,16 @@ def test_no_cutting_motion_leaves_the_stock_whole():
     r = sim(path_moves([[0, 0, 50], [10, 10, 50]], kind=canon.RAPID))
     assert r.removed_volume_mm3 == pytest.approx(0.0, abs=1e-9) and r.sweeps == 0
     assert stock.check_workspace(canon.empty(0), Machine.default()) == []
+
+
+def test_check_workspace_in_chunks_says_the_same():
+    """Chunked checking (bounded memory on huge programs) gives the same findings in the same order."""
+    from orthoglide_cam import gcode
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    prog = gcode.interpret(root / "samples" / "leaves-workspace.nc")
+    m = Machine.default()
+    whole = [str(f) for f in stock.check_workspace(prog.motions, m, files=prog.files)]
+    for chunk in (1, 2, 3, 5):
+        assert [str(f) for f in stock.check_workspace(prog.motions, m, files=prog.files, chunk_motions=chunk)] == whole
+    assert len(whole) == 3 and all("OUT_OF_WORKSPACE" in f for f in whole)
