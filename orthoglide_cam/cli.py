@@ -227,6 +227,9 @@ def _run_one(part, kw, show_progress):
 @click.option("--report", metavar="FILE.html", help="Write the HTML report (figures embedded).")
 @click.option("--stl", metavar="FILE.stl", help="Write the machined part as STL.")
 @click.option("--design", "design_stl", metavar="FILE.stl", help="Compare the machined part with a design model.")
+@click.option("--tool-tolerance", type=click.FloatRange(0.001, 1.0), metavar="MM",
+              help="How far the simulated (polygonal, enclosing) tools may exceed the real ones. "
+                   "Default: mean cut depth / 150, within 0.005..0.1 mm.")
 @click.option("--check", is_flag=True, help="Verify only: write no setpoints.")
 @click.option("--no-sim", is_flag=True, help="Skip the stock-removal simulation (fit and workspace checks still run).")
 @click.option("--canon", is_flag=True, help="Print the canonical motion stream (LinuxCNC's shape) and stop.")
@@ -240,8 +243,8 @@ def _run_one(part, kw, show_progress):
 @click.option("-v", "--verbose", is_flag=True, help="Also print per-stage timings.")
 @click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
 def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out_dir, json_file,
-            report, stl, design_stl, check, no_sim, canon, warn_codes, search_path, max_loop_iterations,
-            quiet, verbose, debug):
+            report, stl, design_stl, tool_tolerance, check, no_sim, canon, warn_codes, search_path,
+            max_loop_iterations, quiet, verbose, debug):
     """Check, retime and export PART (G-code): orthoglide-post part.nc"""
     # '--json part.nc' would read the program as the file name: take it back as a program.
     if json_file not in (None, "-") and not json_file.endswith(".json"):
@@ -257,7 +260,7 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
                    tool_table=tool_table, rate_hz=rate, fmt=fmt, out_dir=out_dir,
                    write_setpoints=not check, simulate=not no_sim, design_stl=design_stl,
                    warn_codes=tuple(warn_codes), search_path=tuple(search_path),
-                   max_loop_iterations=max_loop_iterations)
+                   max_loop_iterations=max_loop_iterations, tool_tolerance_mm=tool_tolerance)
         for p in parts:
             if not os.path.exists(p):
                 raise OrthoglideError("Unable to open file: No such file or directory", file=p)

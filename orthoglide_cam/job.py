@@ -40,6 +40,7 @@ class JobOptions:
     warn_codes: tuple[str, ...] = ()
     search_path: tuple[str, ...] = ()
     max_loop_iterations: int = 1_000_000       # a loop jumping back more often is a runaway: error
+    tool_tolerance_mm: float | None = None     # simulated tools' polygon tolerance; None: from the cut depth
     progress: object = None                    # callable(stage, done, total) or None
 
 
@@ -190,6 +191,7 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
         t0 = time.perf_counter()
         tools = with_assumed_tools(tools, moves, res.findings)
         res.sim = stocksim.simulate(from_first_position(motions), tools, stock_obj, machine, files=prog.files,
+                                    tool_tolerance_mm=opts.tool_tolerance_mm,
                                     progress=_bind(progress, "simulate"))
         res.findings += res.sim.findings
         if opts.stl:

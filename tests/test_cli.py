@@ -206,6 +206,7 @@ OPTION_VALUES = {
         st.floats(-1, 20))),
     "--machine": st.sampled_from(["prototype", "paper", "nothere.toml"]),
     "--warn-code": st.sampled_from(["M100", "G12", "x"]),
+    "--tool-tolerance": st.one_of(st.floats(-1, 2).map(lambda v: f"{v:g}"), st.text(max_size=3)),
 }
 
 
