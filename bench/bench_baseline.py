@@ -145,7 +145,6 @@ def compare(name, motions, m, program=None):
     ours = plan.plan(motions, m, program=program)
     n = setpoints.sample_count(ours.cycle_time_s, RATE)
     ro = {"peak_joint_velocity_ratio": 0.0, "peak_joint_acceleration_ratio": 0.0}
-    prev = None
     for k0 in range(0, n, 1 << 18):   # chunked, with one sample of overlap for the differences
         t = np.arange(max(0, k0 - 2), min(n, k0 + (1 << 18))) / RATE
         r = setpoints.finite_difference_ratios(ours.joint_positions(t)[0], RATE, m)

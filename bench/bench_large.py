@@ -7,7 +7,6 @@ child process and reports its wall time and peak resident memory (getrusage of t
 the size of the motion array (MOTION_DTYPE bytes per motion), which is what memory may grow with.
 """
 import math
-import os
 import resource
 import subprocess
 import sys

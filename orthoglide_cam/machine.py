@@ -461,7 +461,6 @@ def tool_from_dict(t: dict, where: str = "tool") -> Tool:
         raise MachineFileError(f"{where}: missing key 'number'")
     kw = {}
     for k, v in t.items():
-        f = Tool.__dataclass_fields__[k]
         if k == "number":
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise MachineFileError(f"{where}.number must be a non-negative integer, got {v!r}")

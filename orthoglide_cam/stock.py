@@ -26,9 +26,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +35,7 @@ import numpy as np
 from . import canon
 from .atomic import atomic_path
 from .errors import OrthoglideError
-from .findings import ERROR, INFO, WARNING, Finding
+from .findings import ERROR, WARNING, Finding
 from .machine import DRILL_TIP_ANGLE_DEG, TOOL_SHAPES, Machine, Tool
 
 TOOL_TOLERANCE_MM = 0.05      # polygonal tools: farthest vertex outside the true surface (mm)
@@ -345,21 +344,27 @@ class Stock:
 
     @classmethod
     def from_mesh(cls, path) -> "Stock":
-        import trimesh
         path = Path(path)
-        try:
-            mesh = trimesh.load(str(path), force="mesh")
-        except Exception as e:  # trimesh raises many types for bad files
-            raise OrthoglideError(f"cannot read stock mesh: {e}", file=str(path)) from None
-        solid = manifold_from_trimesh(mesh)
-        if solid.is_empty() or solid.volume() <= 0:
-            raise OrthoglideError("stock mesh is not a closed solid (not watertight)", file=str(path))
+        solid = read_solid(path, "stock mesh")
         lo, hi = solid.bounding_box()[:3], solid.bounding_box()[3:]
         return cls(np.array([*lo, *hi], float), solid, str(path))
 
     @property
     def volume_mm3(self) -> float:
         return float(self.solid.volume())
+
+
+def read_solid(path: Path, what: str):
+    """A mesh file (STL/OBJ/3MF/...) as a manifold solid; errors name the file and what it was for."""
+    import trimesh
+    try:
+        mesh = trimesh.load(str(path), force="mesh")
+    except Exception as e:  # trimesh raises many types for unreadable files
+        raise OrthoglideError(f"cannot read {what}: {e}", file=str(path)) from None
+    solid = manifold_from_trimesh(mesh)
+    if solid.is_empty() or solid.volume() <= 0:
+        raise OrthoglideError(f"{what} is not a closed solid (not watertight)", file=str(path))
+    return solid
 
 
 def manifold_from_trimesh(mesh):
@@ -813,7 +818,6 @@ def _union_tree(solids, fan_in: int = _UNION_FAN_IN):
 def _union_chunk(job):
     """Worker: union of the hulls of one chunk of sweeps, clipped to (a margin around) the stock.
     Returns float64 vertices and triangles so the exact result crosses the process boundary."""
-    import manifold3d as mf
     paths, offsets, tool_points, tool_of, clip_lo, clip_hi = job
     hulls = []
     for k in range(len(offsets) - 1):
@@ -1065,7 +1069,6 @@ def _contact_threshold_mm3(solid: ToolSolid) -> float:
 
 
 def _moment_checks(seg, gid, keep, solids, timeline: _Timeline, stock: Stock, max_ramp_deg, files):
-    import manifold3d as mf
     out = {"RAPID_INTO_STOCK": [], "SPINDLE_OFF_CUT": [], "HOLDER_COLLISION": [], "PLUNGE_FLAT": []}
     counts = {k: 0 for k in out}
     sb = stock.box_mm
@@ -1307,15 +1310,8 @@ def compare_design(result: SimResult, design_stl, tol_mm: float = 0.05) -> Desig
     """The machined part against a design model (program frame): gouges = design material cut
     away, excess = material left outside the design; pieces thinner than ``tol_mm`` are within
     tolerance. Returns figures, the largest of each (depth, volume, where) and findings."""
-    import trimesh
     path = Path(design_stl)
-    try:
-        mesh = trimesh.load(str(path), force="mesh")
-    except Exception as e:  # trimesh raises many types for unreadable files
-        raise OrthoglideError(f"cannot read design model: {e}", file=str(path)) from None
-    design = manifold_from_trimesh(mesh)
-    if design.is_empty() or design.volume() <= 0:
-        raise OrthoglideError("design model is not a closed solid (not watertight)", file=str(path))
+    design = read_solid(path, "design model")
     dm = design.to_mesh64()
     tris = np.asarray(dm.vert_properties)[:, :3][np.asarray(dm.tri_verts).astype(np.int64)]
     gouge = design - result.part

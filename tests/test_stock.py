@@ -372,7 +372,6 @@ def test_write_stl_is_atomic_and_watertight(tmp_path):
 
 
 def test_compare_design_gouge_and_excess(tmp_path):
-    import trimesh
     # cut a 40 mm slot 2 mm deep with a 6 mm end mill
     r = sim(path_moves([[10, 20, 5], [10, 20, -2], [50, 20, -2], [50, 20, 5]]), tool_tolerance_mm=0.01)
 
