@@ -234,7 +234,13 @@ def velocity_factors(P, L: float) -> np.ndarray:
     m13 = x * z * i2 - z * s1 - x * s3
     m23 = y * z * i1 - z * s2 - y * s3
     xi2 = _sym3_eigvals(m11, m22, m33, m12, m13, m23)    # descending
-    return 1.0 / np.sqrt(np.maximum(xi2[:, ::-1], 0.0))  # ascending xi -> descending psi
+    # The smallest eigenvalue of M loses all accuracy near a singularity (M's spread passes 1e16);
+    # det(J^-1)^2 / (xi_1^2 xi_2^2) keeps it, because the two large eigenvalues and the determinant
+    # stay accurate there. Exactly singular points give det = 0 and psi_1 = inf, as they should.
+    det = 1.0 - y * z * s2 * s3 - x * y * s1 * s2 - x * z * s1 * s3 - 2.0 * x * y * z * s1 * s2 * s3
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xi2[:, 2] = det * det / (xi2[:, 0] * xi2[:, 1])
+        return 1.0 / np.sqrt(xi2[:, ::-1])                # ascending xi -> descending psi
 
 
 def condition_number(P, L: float) -> np.ndarray:

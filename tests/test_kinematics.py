@@ -163,3 +163,25 @@ def test_psi_accurate_where_two_factors_coincide():
         P = np.array([m.cube_min, m.cube_max, m.cube_min + [0, 1e-6, 0]])
         svd = np.linalg.svd(m.jacobian(P), compute_uv=False)
         assert np.abs(m.velocity_factors(P) - svd).max() <= 1e-12 * hi
+
+
+def test_near_singular_points_stay_finite_and_are_flagged():
+    # Approach the serial singularity of leg 1 (p_y^2 + p_z^2 -> L^2) from inside the domain.
+    gaps = np.array([1.0, 1e-3, 1e-6, 1e-9])
+    r = L - gaps
+    P = np.stack([np.zeros_like(r), r / np.sqrt(2), r / np.sqrt(2)], 1)
+    assert np.all(kin.in_ik_domain(P, L))
+    psi = M.velocity_factors(P)
+    rates = np.einsum("nij,j->ni", M.inverse_jacobian(P), [0.0, 1.0, 0.0])
+    assert np.all(np.isfinite(psi)) and np.all(np.isfinite(rates))
+    # these points are near a parallel singularity too: psi_1 matches the SVD, even at 1e16
+    svd = 1.0 / np.linalg.svd(M.inverse_jacobian(P), compute_uv=False)[:, ::-1]
+    assert np.allclose(psi, svd, rtol=2e-4)
+    assert np.all(np.diff(psi[:, 2]) < 0)                 # psi_3 -> 0: joint 1 races
+    assert np.all(M.reachability(P) & kin.PSI_OUT_OF_BOUNDS)
+    # just past it: flagged, and never a NaN handed on
+    past = np.array([[0.0, (L + 1e-3) / np.sqrt(2), (L + 1e-3) / np.sqrt(2)]])
+    assert np.all(M.reachability(past) & kin.OUTSIDE_IK_DOMAIN)
+    # and at the cube's faces psi stays inside the bounds (to rounding)
+    face = np.array([[M.cube_max[0], 0, 0], [M.cube_min[0], M.cube_min[1], 0], [0, 0, M.cube_min[2]]])
+    assert np.all(M.reachability(face) == 0)
