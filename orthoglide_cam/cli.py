@@ -165,11 +165,10 @@ def _run_one(part, kw, show_progress):
     from .job import JobOptions, run_job
     progress = _Progress(show_progress)
     try:
-        opts = JobOptions(**kw["job"], progress=progress)
         several = kw["several"]
-        opts.json_path = _per_program(kw["json_file"], part, several)
-        opts.report_path = _per_program(kw["report"], part, several)
-        opts.stl = _per_program(kw["stl"], part, several)
+        json_path = _per_program(kw["json_file"], part, several)
+        report_path = _per_program(kw["report"], part, several)
+        opts = JobOptions(**kw["job"], stl=_per_program(kw["stl"], part, several), progress=progress)
         if kw["canon"]:
             from .canon_text import format_canon
             from . import gcode
@@ -184,14 +183,14 @@ def _run_one(part, kw, show_progress):
         res = run_job(part, opts)
         progress.close()
         report = rep.build_json(res)
-        if opts.report_path:
-            rep.write_html(res, report, opts.report_path)
-            res.outputs["report"] = opts.report_path
-        if opts.json_path:
-            res.outputs["json"] = opts.json_path
+        if report_path:
+            rep.write_html(res, report, report_path)
+            res.outputs["report"] = report_path
+        if json_path:
+            res.outputs["json"] = json_path
         report = rep.build_json(res, workspace=report["workspace"])
-        if opts.json_path:
-            rep.write_json(report, opts.json_path)
+        if json_path:
+            rep.write_json(report, json_path)
         return (0 if res.ok else 1), rep.summary_text(res, report), report
     except OrthoglideError as e:
         progress.close()

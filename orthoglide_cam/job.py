@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 
 from . import canon, gcode, stock as stocksim
-from .errors import OrthoglideError
 from .findings import ERROR, INFO, WARNING, Finding, has_errors
 from .machine import Machine
 from .tooling import interpreter_tool_table, resolve_tools, sidecar, with_assumed_tools
@@ -35,8 +34,6 @@ class JobOptions:
     simulate: bool = True                      # False with --no-sim
     stl: str | None = None
     design_stl: str | None = None
-    json_path: str | None = None
-    report_path: str | None = None
     warn_codes: tuple[str, ...] = ()
     search_path: tuple[str, ...] = ()
     max_loop_iterations: int = 1_000_000       # a loop jumping back more often is a runaway: error
@@ -118,8 +115,8 @@ def setpoint_path(path: Path, opts: JobOptions) -> Path:
 
 
 def run_job(program_path, opts: JobOptions) -> JobResult:
-    """Parse, check, plan, export and simulate one program. Raises OrthoglideError only for input
-    that cannot be read (exit 2); everything about the program itself is a finding."""
+    """Parse, check, plan, export and simulate one program. Raises ``errors.OrthoglideError`` only
+    for input that cannot be read (exit 2); everything about the program itself is a finding."""
     # The planner pulls in toppra (about a second): imported here, not at module level, so that
     # `--canon` and library users who only parse stay quick.
     from . import plan as planning, setpoints
@@ -218,4 +215,4 @@ def _bind(progress, stage):
     return lambda done, total: progress(stage, done, total)
 
 
-__all__ = ["JobOptions", "JobResult", "run_job", "OrthoglideError", "place_program", "program_extent"]
+__all__ = ["JobOptions", "JobResult", "run_job", "place_program", "program_extent"]
