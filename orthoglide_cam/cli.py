@@ -182,13 +182,12 @@ def _run_one(part, kw, show_progress):
             return 0, "\n".join(lines), None
         res = run_job(part, opts)
         progress.close()
+        for key, out in (("report", report_path), ("json", json_path)):
+            if out:
+                res.outputs[key] = out
         report = rep.build_json(res)
         if report_path:
             rep.write_html(res, report, report_path)
-            res.outputs["report"] = report_path
-        if json_path:
-            res.outputs["json"] = json_path
-        report = rep.build_json(res, workspace=report["workspace"])
         if json_path:
             rep.write_json(report, json_path)
         return (0 if res.ok else 1), rep.summary_text(res, report), report
