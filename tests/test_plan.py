@@ -1,6 +1,7 @@
 """TOPP-RA retiming: limits hold on the exported stream, optimality, windows, timing of lines."""
 import math
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,9 @@ import pytest
 from orthoglide_cam import canon, plan, setpoints, toolpath
 from orthoglide_cam.errors import OrthoglideError, UnreachableError
 from orthoglide_cam.machine import Machine
+from motions import arc, moves as _moves
+
+moves = partial(_moves, line_step=1)
 
 M = Machine.default()
 ROOT = Path(__file__).resolve().parents[1]
@@ -16,26 +20,6 @@ CORPUS = ROOT.parent / "shared" / "corpus" / "programs"
 RATE = 1000.0
 Q2 = M.to_program(M.cube_min)[0]          # the cube's worst corner, program frame
 Q1 = M.to_program(M.cube_max)[0]
-
-
-def moves(points, kind=canon.FEED, feed=50.0, **fields):
-    pts = np.asarray(points, float)
-    a = canon.empty(len(pts) - 1)
-    a["kind"] = kind
-    a["line"] = np.arange(1, len(a) + 1)
-    a["start"], a["end"] = pts[:-1], pts[1:]
-    a["feed_mm_s"] = np.nan if kind == canon.RAPID else feed
-    for k, v in fields.items():
-        a[k] = v
-    return a
-
-
-def arc(start, end, center, plane=17, turns=1, feed=20.0, line=1):
-    a = canon.empty(1)
-    a["kind"], a["line"] = canon.ARC, line
-    a["start"], a["end"], a["center"] = start, end, center
-    a["plane"], a["turns"], a["feed_mm_s"] = plane, turns, feed
-    return a
 
 
 def renumber(m):

@@ -1,24 +1,18 @@
 """Setpoint streams: exact sampling, the three formats, chunking, atomic output, the printer."""
 import json
 import math
+from functools import partial
 
 import numpy as np
 import pytest
 
 from orthoglide_cam import canon, plan, setpoints
 from orthoglide_cam.machine import Machine
+from motions import moves as _moves
+
+moves = partial(_moves, feed=60.0)
 
 M = Machine.default()
-
-
-def moves(points, kind=canon.FEED, feed=60.0):
-    pts = np.asarray(points, float)
-    a = canon.empty(len(pts) - 1)
-    a["kind"] = kind
-    a["line"] = np.arange(1, len(a) + 1) * 10
-    a["start"], a["end"] = pts[:-1], pts[1:]
-    a["feed_mm_s"] = np.nan if kind == canon.RAPID else feed
-    return a
 
 
 @pytest.fixture(scope="module")

@@ -7,30 +7,9 @@ import pytest
 from orthoglide_cam import canon, toolpath
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine
+from motions import arc, moves
 
 M = Machine.default()
-
-
-def moves(points, kind=canon.FEED, feed=50.0, **fields):
-    """Consecutive straight moves through program-frame points."""
-    pts = np.asarray(points, float)
-    a = canon.empty(len(pts) - 1)
-    a["kind"] = kind
-    a["line"] = np.arange(1, len(a) + 1) * 10
-    a["start"], a["end"] = pts[:-1], pts[1:]
-    a["feed_mm_s"] = np.nan if kind == canon.RAPID else feed
-    for k, v in fields.items():
-        a[k] = v
-    return a
-
-
-def arc(start, end, center, plane=17, turns=1, feed=20.0, line=1):
-    a = canon.empty(1)
-    a["kind"] = canon.ARC
-    a["line"] = line
-    a["start"], a["end"], a["center"] = start, end, center
-    a["plane"], a["turns"], a["feed_mm_s"] = plane, turns, feed
-    return a
 
 
 def prog(P):
