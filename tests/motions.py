@@ -24,3 +24,13 @@ def arc(start, end, center, plane=17, turns=1, feed=20.0, line=1):
     a["start"], a["end"], a["center"] = start, end, center
     a["plane"], a["turns"], a["feed_mm_s"] = plane, turns, feed
     return a
+
+
+def assert_same_records(a, b):
+    """Two motion arrays field by field: floats to 1e-9 mm (NaN equal to NaN), the rest exactly."""
+    assert len(a) == len(b)
+    for name in a.dtype.names:
+        if a[name].dtype.kind == "f":
+            np.testing.assert_allclose(a[name], b[name], atol=1e-9, rtol=0, err_msg=name)
+        else:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)

@@ -11,6 +11,7 @@ from orthoglide_cam import canon
 from orthoglide_cam.errors import GCodeError
 from orthoglide_cam.gcode import Interpreter, interpret, iter_chunks
 from orthoglide_cam.gcode.interpreter import program_from_chunks
+from motions import assert_same_records
 
 
 def run(tmp_path, text, name="p.ngc", **kw):
@@ -274,17 +275,8 @@ def test_iter_chunks_streams_the_same_motions(tmp_path):
     chunks = list(iter_chunks(p, chunk_size=500))
     assert all(len(c) <= 500 for c in chunks) and len(chunks) >= 6
     whole = interpret(p).motions
-    _same_records(np.concatenate(chunks), whole)
+    assert_same_records(np.concatenate(chunks), whole)
     assert len(whole) == 3001
-
-
-def _same_records(a, b):
-    assert len(a) == len(b)
-    for name in a.dtype.names:
-        if a[name].dtype.kind == "f":
-            np.testing.assert_allclose(a[name], b[name], atol=1e-9, rtol=0, err_msg=name)
-        else:
-            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
 
 
 def _both_paths(path, **kw):
@@ -306,7 +298,7 @@ def test_fast_path_equals_full_interpreter(tmp_path):
     p = tmp_path / "mix.ngc"
     p.write_text(text)
     fast, full = _both_paths(p)
-    _same_records(fast, full)
+    assert_same_records(fast, full)
     # a bad arc in a run of plain lines: same error, same line, from both paths
     p.write_text("G21 F300\nG1 X1\nG1 X2\nG2 X10 Y0 I1 J0\nG1 X3\nM2\n")
     fast, full = _both_paths(p)

@@ -24,6 +24,7 @@ from orthoglide_cam.gcode.interpreter import program_from_chunks
 from orthoglide_cam.gcode.reference import compare_motions, rs274_path, run_rs274
 
 from gcode_strategies import corrupted_programs, valid_programs
+from motions import assert_same_records
 from test_canon_text import assert_same_motions
 
 QUICK = settings(max_examples=40, deadline=None,
@@ -131,12 +132,7 @@ def _check_paths_agree(data):
         if isinstance(a, str) or isinstance(b, str):
             assert a == b
             return
-        assert len(a) == len(b)
-        for name in canon.MOTION_DTYPE.names:
-            if a[name].dtype.kind == "f":
-                np.testing.assert_allclose(a[name], b[name], atol=1e-9, rtol=0, err_msg=name)
-            else:
-                np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+        assert_same_records(a, b)
     finally:
         os.unlink(path)
 
