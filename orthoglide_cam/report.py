@@ -271,7 +271,8 @@ def fig_toolpath(res):
         pts = np.empty((2 * len(mv), 3))
         pts[0::2], pts[1::2] = mv["start"], mv["end"]
         P = m.to_machine(pts, 0.0)
-    rap = m.to_machine(np.stack([mv["start"][mv["kind"] == canon.RAPID], mv["end"][mv["kind"] == canon.RAPID]], 1).reshape(-1, 3), 0.0) if np.any(mv["kind"] == canon.RAPID) else np.zeros((0, 3))
+    rapids = mv[mv["kind"] == canon.RAPID]
+    rap = m.to_machine(np.stack([rapids["start"], rapids["end"]], 1).reshape(-1, 3), 0.0)   # pairs
     cube = _box_edges(m.cube_min, m.cube_max)
     stock = None
     if res.stock is not None:

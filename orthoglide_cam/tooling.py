@@ -22,15 +22,15 @@ def sidecar(path: Path) -> Path | None:
 
 
 def resolve_tools(opts, path: Path) -> dict[int, Tool]:
-    """Machine tool table, then the sidecar, the .tbl (diameters), then --tool, later ones winning."""
+    """Machine tool table, then the sidecar, the .tbl (flat cutters of its diameters, for tools not
+    known yet), then --tool, later ones winning."""
     tools = dict(opts.machine.tools)
     side = sidecar(path)
     if side is not None:
         tools.update(stocksim.tools_from_camotics(side))
     if opts.tool_table:
-        for n, t in read_tbl(opts.tool_table).items():
-            if n not in tools and t.diameter_mm > 0:
-                tools[n] = Tool(number=n, shape="flat", diameter_mm=t.diameter_mm)
+        for n, t in stocksim.tools_from_tbl(opts.tool_table).items():
+            tools.setdefault(n, t)
     for spec in opts.tools:
         t = stocksim.parse_tool_option(spec)
         tools[t.number] = t
