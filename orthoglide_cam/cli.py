@@ -171,11 +171,8 @@ def _run_one(part, kw, show_progress):
         opts = JobOptions(**kw["job"], stl=_per_program(kw["stl"], part, several), progress=progress)
         if kw["canon"]:
             from .canon_text import format_canon
-            from . import gcode
-            from .tooling import interpreter_tool_table, resolve_tools
-            prog = gcode.interpret(part, tool_table=interpreter_tool_table(opts, resolve_tools(opts, Path(part))),
-                                   search_path=opts.search_path, warn_codes=opts.warn_codes,
-                                   max_loop_iterations=opts.max_loop_iterations)
+            from .job import interpret
+            prog = interpret(part, opts)
             lines = [f"# {prog.files[w.file] if w.file < len(prog.files) else part}:{w.line}: warning: {w.text}"
                      for w in prog.warnings]
             lines += list(format_canon(prog))

@@ -114,6 +114,14 @@ def setpoint_path(path: Path, opts: JobOptions) -> Path:
     return out_dir / (path.name + SETPOINT_SUFFIX[opts.fmt])
 
 
+def interpret(path, opts: JobOptions, tools=None):
+    """The program as canonical motions, with the job's tool table, search path and bounds."""
+    tools = resolve_tools(opts, Path(path)) if tools is None else tools
+    return gcode.interpret(path, tool_table=interpreter_tool_table(opts, tools),
+                           search_path=opts.search_path, warn_codes=opts.warn_codes,
+                           max_loop_iterations=opts.max_loop_iterations)
+
+
 def run_job(program_path, opts: JobOptions) -> JobResult:
     """Parse, check, plan, export and simulate one program. Raises ``errors.OrthoglideError`` only
     for input that cannot be read (exit 2); everything about the program itself is a finding."""
@@ -127,9 +135,7 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
     t0 = time.perf_counter()
     tools = resolve_tools(opts, path)
     res.tools = tools
-    prog = gcode.interpret(path, tool_table=interpreter_tool_table(opts, tools),
-                           search_path=opts.search_path, warn_codes=opts.warn_codes,
-                           max_loop_iterations=opts.max_loop_iterations)
+    prog = interpret(path, opts, tools)
     res.program = prog
     for w in prog.warnings:
         res.findings.append(Finding(WARNING, "GCODE_WARNING", w.line, w.text, _file(prog, w.file)))
@@ -215,4 +221,4 @@ def _bind(progress, stage):
     return lambda done, total: progress(stage, done, total)
 
 
-__all__ = ["JobOptions", "JobResult", "run_job", "place_program", "program_extent"]
+__all__ = ["JobOptions", "JobResult", "interpret", "run_job", "place_program", "program_extent"]
