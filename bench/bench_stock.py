@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from orthoglide_cam import canon, stock  # noqa: E402
+from orthoglide_cam import canon, stock, tooling  # noqa: E402
 from orthoglide_cam.canon_text import read_canon  # noqa: E402
 from orthoglide_cam.machine import Machine  # noqa: E402
 
@@ -48,7 +48,7 @@ def peak_mb():
 
 def load(name, base):
     prog = read_canon(CORPUS / f"{name}.canon")
-    tools = stock.tools_from_camotics(CORPUS / f"{base}.camotics.json")
+    tools = tooling.tools_from_camotics(CORPUS / f"{base}.camotics.json")
     st = stock.stock_from_camotics(CORPUS / f"{base}.camotics.json")
     return prog.motions, tools, st
 

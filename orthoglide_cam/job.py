@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import canon, gcode, stock as stocksim
+from . import canon, gcode
 from .findings import ERROR, INFO, WARNING, Finding, has_errors
 from .machine import Machine
 from .tooling import interpreter_tool_table, resolve_tools, sidecar, with_assumed_tools
@@ -125,9 +125,9 @@ def interpret(path, opts: JobOptions, tools=None):
 def run_job(program_path, opts: JobOptions) -> JobResult:
     """Parse, check, plan, export and simulate one program. Raises ``errors.OrthoglideError`` only
     for input that cannot be read (exit 2); everything about the program itself is a finding."""
-    # The planner pulls in toppra (about a second): imported here, not at module level, so that
-    # `--canon` and library users who only parse stay quick.
-    from . import plan as planning, setpoints
+    # The planner pulls in toppra (about a second) and the simulation manifold3d: imported here,
+    # not at module level, so that `--canon` and library users who only parse stay quick.
+    from . import plan as planning, setpoints, stock as stocksim
     path = Path(program_path)
     res = JobResult(program_path=str(path), machine=opts.machine)
     progress = opts.progress

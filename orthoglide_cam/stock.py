@@ -24,7 +24,6 @@ The fit (STOCK_OUTSIDE_CUBE) and workspace (OUT_OF_WORKSPACE) checks need no sim
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -36,7 +35,8 @@ from . import canon
 from .atomic import atomic_path
 from .errors import OrthoglideError
 from .findings import ERROR, WARNING, Finding
-from .machine import DRILL_TIP_ANGLE_DEG, TOOL_SHAPES, Machine, Tool
+from .machine import Machine, Tool
+from .tooling import camotics_mm_per_unit, read_camotics_project
 
 TOOL_TOLERANCE_MM = 0.05      # polygonal tools: farthest vertex outside the true surface (mm)
 MIN_TOOL_TOLERANCE_MM = 0.005  # the automatic choice (tool_tolerance_for) goes no finer (cost ~ 1/tol)
@@ -46,133 +46,6 @@ ARC_TOLERANCE_MM = 0.005      # arcs and helices: chord sagitta
 FACE_NAMES = ("-X", "+X", "-Y", "+Y", "-Z", "+Z")
 _MAX_FINDINGS_PER_CODE = 50   # beyond this, one summary finding says how many more
 _UNION_FAN_IN = 4              # solids per batch in the union tree (bench: 3-4 best on bear.nc)
-
-# ------------------------------------------------------------------------------------------ tools
-_SHAPE_ALIASES = {"flat": "flat", "cylindrical": "flat", "endmill": "flat", "end": "flat",
-                  "ball": "ball", "ballnose": "ball", "bull": "bull", "bullnose": "bull",
-                  "vee": "vee", "v": "vee", "conical": "vee", "engrave": "vee",
-                  "drill": "drill", "twist": "drill"}
-
-
-def parse_tool_option(text: str) -> Tool:
-    """``--tool N:SHAPE:DIAMETER[:CORNER]`` (mm). CORNER is the corner radius of a bull nose or the
-    included tip angle (degrees) of a vee bit or a drill (``N:drill:DIAMETER[:ANGLE]``, 118 deg
-    when not given)."""
-    parts = [p.strip() for p in str(text).split(":")]
-    where = f"--tool {text}"
-    if len(parts) not in (3, 4):
-        raise OrthoglideError(f"{where}: expected N:SHAPE:DIAMETER[:CORNER], e.g. 1:flat:6 or 2:bull:6:1")
-    try:
-        number = int(parts[0])
-        diameter = float(parts[2])
-        extra = float(parts[3]) if len(parts) == 4 else None
-    except ValueError:
-        raise OrthoglideError(f"{where}: tool number must be an integer and sizes numbers (mm)") from None
-    shape = _SHAPE_ALIASES.get(parts[1].lower())
-    if shape is None:
-        raise OrthoglideError(f"{where}: shape must be one of {', '.join(TOOL_SHAPES)}")
-    if number < 0:
-        raise OrthoglideError(f"{where}: tool number must be >= 0")
-    kw = {}
-    if extra is not None:
-        if shape == "bull":
-            kw["corner_radius_mm"] = extra
-        elif shape in ("vee", "drill"):
-            kw["tip_angle_deg"] = extra
-        else:
-            raise OrthoglideError(f"{where}: a fourth field is only for bull (corner radius), vee or "
-                                  f"drill (tip angle)")
-    elif shape == "drill":
-        kw["tip_angle_deg"] = DRILL_TIP_ANGLE_DEG
-    elif shape == "bull":
-        raise OrthoglideError(f"{where}: a bull nose needs its corner radius: N:bull:DIAMETER:CORNER")
-    flute = max(4.0 * diameter, 20.0)
-    try:
-        return Tool(number=number, shape=shape, diameter_mm=diameter, flute_length_mm=flute,
-                    **kw).validate(where)
-    except OrthoglideError as e:
-        raise OrthoglideError(str(e.message)) from None
-
-
-def _read_json(path) -> dict:
-    path = Path(path)
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise OrthoglideError(f"cannot read: {e.strerror}", file=str(path)) from None
-    except json.JSONDecodeError as e:
-        raise OrthoglideError(f"not valid JSON: {e.msg}", file=str(path), line=e.lineno) from None
-
-
-def _mm_per_unit(units, where) -> float:
-    if units in (None, "metric", "mm"):
-        return 1.0
-    if units in ("imperial", "inch", "in"):
-        return 25.4
-    raise OrthoglideError(f"{where}: units must be 'metric' or 'imperial', got {units!r}")
-
-
-def tools_from_camotics(json_path) -> dict[int, Tool]:
-    """Tools of a CAMotics project (``cylindrical``, ``ballnose``, ``snubnose``, ``conical``; and
-    ``drill`` with an optional ``angle`` in degrees, default 118, which CAMotics itself lacks).
-
-    CAMotics ``length`` is the cutting length; a conical tool is a cone of that height whose base
-    is the diameter. A snubnose (truncated cone) has no shape of its own here: it becomes the flat
-    end mill of its full diameter, the smallest of our shapes that contains it, so the simulation
-    errs on removing more, never less."""
-    data = _read_json(json_path)
-    raw = data.get("tools")
-    if not isinstance(raw, dict) or not raw:
-        raise OrthoglideError("no 'tools' table", file=str(json_path))
-    tools = {}
-    for key, t in raw.items():
-        where = f"{json_path}: tool {key}"
-        try:
-            number = int(key)
-            k = _mm_per_unit(t.get("units", data.get("units")), where)
-            shape = str(t["shape"]).lower()
-            diameter = float(t["diameter"]) * k
-            length = float(t["length"]) * k
-        except (KeyError, ValueError, TypeError, AttributeError):
-            raise OrthoglideError(f"{where}: needs shape, diameter and length", file=str(json_path)) from None
-        if shape == "cylindrical":
-            tool = Tool(number, "flat", diameter, flute_length_mm=length)
-        elif shape == "ballnose":
-            tool = Tool(number, "ball", diameter, flute_length_mm=max(length, diameter / 2))
-        elif shape == "snubnose":
-            tool = Tool(number, "flat", diameter, flute_length_mm=length)
-        elif shape == "conical":
-            # included angle of the cone that reaches the full diameter at the cutting length
-            angle = 2.0 * math.degrees(math.atan2(diameter / 2.0, length))
-            tool = Tool(number, "vee", diameter, tip_angle_deg=angle, flute_length_mm=length)
-        elif shape == "drill":
-            # not a CAMotics shape (CAMotics has none for drills): our sidecar extension,
-            # optional "angle" = included point angle in degrees
-            try:
-                angle = float(t.get("angle", DRILL_TIP_ANGLE_DEG))
-            except (TypeError, ValueError):
-                raise OrthoglideError(f"{where}: drill angle must be a number (degrees)",
-                                      file=str(json_path)) from None
-            tool = Tool(number, "drill", diameter, tip_angle_deg=angle, flute_length_mm=length)
-        else:
-            raise OrthoglideError(f"{where}: unknown CAMotics shape {shape!r} (cylindrical, ballnose, "
-                                  f"snubnose, conical, or our drill)", file=str(json_path))
-        tools[number] = tool.validate(where)
-    return tools
-
-
-def tools_from_tbl(path, mm_per_unit: float = 1.0, shape: str = "flat") -> dict[int, Tool]:
-    """LinuxCNC ``.tbl`` tools (the lead's reader); a table gives only diameters, so every tool is
-    a ``shape`` cutter; the Z offset becomes the gauge length."""
-    from .tooltable import read_tbl
-    out = {}
-    for n, t in read_tbl(path, mm_per_unit).items():
-        if t.diameter_mm <= 0:
-            continue
-        out[n] = Tool(n, shape, t.diameter_mm, flute_length_mm=max(4 * t.diameter_mm, 20.0),
-                      gauge_length_mm=abs(t.z_offset_mm)).validate(f"{path}: T{n}")
-    return out
-
 
 # -------------------------------------------------------------------------------- tool polyhedra
 def _segments_for(radius_mm: float, tol_mm: float, span_rad: float) -> int:
@@ -383,9 +256,9 @@ def manifold_to_trimesh(solid):
 
 def stock_from_camotics(json_path) -> Stock:
     """The ``workpiece.bounds`` box of a CAMotics project (in the project's units)."""
-    data = _read_json(json_path)
+    data = read_camotics_project(json_path)
     try:
-        k = _mm_per_unit(data.get("units"), str(json_path))
+        k = camotics_mm_per_unit(data.get("units"), str(json_path))
         b = data["workpiece"]["bounds"]
         box = np.array([*b["min"], *b["max"]], float) * k
     except (KeyError, TypeError, ValueError):

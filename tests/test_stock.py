@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthoglide_cam import canon, stock
+from orthoglide_cam import canon, stock, tooling
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine, Tool
 
@@ -62,16 +62,16 @@ def codes(findings):
 
 # ------------------------------------------------------------------------------------- options
 def test_parse_tool_option_shapes_and_errors():
-    t = stock.parse_tool_option("3:flat:6")
+    t = tooling.parse_tool_option("3:flat:6")
     assert (t.number, t.shape, t.diameter_mm) == (3, "flat", 6.0)
-    b = stock.parse_tool_option("2:bull:8:1.5")
+    b = tooling.parse_tool_option("2:bull:8:1.5")
     assert b.shape == "bull" and b.corner_radius_mm == 1.5
-    v = stock.parse_tool_option("4:vee:3:60")
+    v = tooling.parse_tool_option("4:vee:3:60")
     assert v.shape == "vee" and v.tip_angle_deg == 60.0
-    assert stock.parse_tool_option("1:ballnose:3.175").shape == "ball"
+    assert tooling.parse_tool_option("1:ballnose:3.175").shape == "ball"
     for bad in ("1:flat", "x:flat:6", "1:spade:6", "1:bull:6", "1:flat:-2", "1:bull:6:4", "1:ball:6:2"):
         with pytest.raises(OrthoglideError):
-            stock.parse_tool_option(bad)
+            tooling.parse_tool_option(bad)
 
 
 def test_parse_stock_option_box_auto_and_errors():
@@ -101,13 +101,13 @@ def test_stock_from_mesh_file(tmp_path):
 
 @pytest.mark.skipif(not CORPUS.exists(), reason="shared corpus not present")
 def test_camotics_tools_and_stock():
-    bear = stock.tools_from_camotics(CORPUS / "bear.camotics.json")
+    bear = tooling.tools_from_camotics(CORPUS / "bear.camotics.json")
     assert bear[1].shape == "ball" and bear[1].diameter_mm == pytest.approx(3.175)
     assert bear[1].flute_length_mm == pytest.approx(25.4)
-    wave = stock.tools_from_camotics(CORPUS / "wave.camotics.json")
+    wave = tooling.tools_from_camotics(CORPUS / "wave.camotics.json")
     assert wave[1].shape == "vee" and wave[1].tip_angle_deg == pytest.approx(45.0, abs=1e-4)
     assert wave[2].shape == "flat" and wave[3].shape == "ball"
-    snub = stock.tools_from_camotics(CORPUS / "slant_test.camotics.json")[1]
+    snub = tooling.tools_from_camotics(CORPUS / "slant_test.camotics.json")[1]
     assert (snub.shape, snub.diameter_mm) == ("flat", 4.0)     # contains the truncated cone
     s = stock.stock_from_camotics(CORPUS / "bear.camotics.json")
     assert s.box_mm.tolist() == [0, 0, -20, 80, 80, 0]

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthoglide_cam import canon, stock
+from orthoglide_cam import canon, stock, tooling
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine, Tool, tool_from_dict
 
@@ -48,7 +48,7 @@ def test_auto_stock_of_a_drilling_only_program_tops_at_the_r_plane():
                   path_moves([[x, 5, 1], [x, 5, -8]]),
                   path_moves([[x, 5, -8], [x, 5, 10]], kind=canon.RAPID)]
     m = join(*parts)
-    drill = stock.parse_tool_option("1:drill:5")
+    drill = tooling.parse_tool_option("1:drill:5")
     box = stock.auto_stock_box(m, {1: drill}, margin_mm=3.0)
     assert box.tolist() == pytest.approx([4.5, -0.5, -11, 35.5, 10.5, 1])
 
@@ -71,17 +71,17 @@ def test_auto_stock_feeds_wholly_above_the_top_do_not_widen_it():
 
 # ---------------------------------------------------------------------------------------- drill
 def test_drill_option_sidecar_and_machine_file_spellings(tmp_path):
-    t = stock.parse_tool_option("3:drill:5")
+    t = tooling.parse_tool_option("3:drill:5")
     assert (t.shape, t.diameter_mm, t.tip_angle_deg) == ("drill", 5.0, 118.0)
-    assert stock.parse_tool_option("3:drill:5:135").tip_angle_deg == 135.0
+    assert tooling.parse_tool_option("3:drill:5:135").tip_angle_deg == 135.0
     with pytest.raises(OrthoglideError):
-        stock.parse_tool_option("3:drill:5:180")
+        tooling.parse_tool_option("3:drill:5:180")
     project = tmp_path / "p.camotics.json"
     project.write_text(json.dumps({"units": "metric", "tools": {
         "1": {"shape": "drill", "diameter": 4, "length": 30},
         "2": {"shape": "drill", "diameter": 0.25, "length": 1, "angle": 135, "units": "imperial"}},
         "workpiece": {"bounds": {"min": [0, 0, -10], "max": [10, 10, 0]}}}))
-    tools = stock.tools_from_camotics(project)
+    tools = tooling.tools_from_camotics(project)
     assert (tools[1].shape, tools[1].tip_angle_deg, tools[1].flute_length_mm) == ("drill", 118.0, 30.0)
     assert (tools[2].diameter_mm, tools[2].tip_angle_deg) == (pytest.approx(6.35), 135.0)
     assert tool_from_dict({"number": 4, "shape": "drill", "diameter_mm": 3.0}).tip_angle_deg == 118.0
