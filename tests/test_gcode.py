@@ -10,6 +10,7 @@ import pytest
 from orthoglide_cam import canon
 from orthoglide_cam.errors import GCodeError
 from orthoglide_cam.gcode import Interpreter, interpret, iter_chunks
+from orthoglide_cam.gcode.fastpath import read_plain_lines
 from orthoglide_cam.gcode.interpreter import program_from_chunks
 from motions import assert_same_records
 
@@ -332,3 +333,37 @@ def test_motions_carry_rs274s_frame(tmp_path, fast):
     assert mv[0]["xy_rotation_deg"] == 30 and np.allclose(mv[0]["work_offset"], [10, 20, 5])
     empty = canon.empty(2)
     assert np.all(empty["work_offset"] == 0) and np.all(empty["xy_rotation_deg"] == 0)
+
+
+# Lines the fast path reads itself, and lines it must leave to the full interpreter (which
+# executes them or raises LinuxCNC's error): its number rules are checked on a few positions.
+PLAIN_LINES = [b"N1G1", b"G1X1.", b"G1X.5", b"G1X+.5", b"N1.5G1X1", b"g1 x 1", b"", b"  \r",
+               b"G1X1\t", b"G01X1", b"G1.0X1", b"X-1Y+2", b"G3X1Y1I-.5J0"]
+NOT_PLAIN_LINES = [b"G1X1.2.3", b"G1X", b"G1X-", b"G1X1-2", b"X+.", b"G1N1", b"G1X1X2", b"1G1",
+                   b"G1 (c)", b"G1X1E2", b"G1X.", b"G1X+-1", b"G1X-.Y1", b"G1X-.5Y.", b"G4",
+                   b"G1X1..", b"G1X.1.", b"+1", b".5", b"G1XY", b"M3", b"G1 X1 ;c", b"X1 X1",
+                   b"G1G2", b"G2.5", b"N1N2", b"G1X1N", b"X1.5.", b"G1X1Y2Z", b"X1-", b"X-",
+                   b"-1", b"G1X#1", b"G1X[1]"]
+
+
+@pytest.mark.parametrize("line", PLAIN_LINES + NOT_PLAIN_LINES)
+def test_fast_path_reads_exactly_the_plain_lines(line):
+    good = b"G1X1Y2\n"
+    n, rows = read_plain_lines([good, good, line + b"\n", good])
+    if line in PLAIN_LINES:
+        assert n == 4 and rows.shape == (4, 8)
+    else:
+        assert n == 2 and rows.shape == (2, 8)
+    # a bad first line: nothing for the fast path
+    if line not in PLAIN_LINES:
+        assert read_plain_lines([line + b"\n", good])[0] == 0
+
+
+def test_fast_path_rows_hold_the_words():
+    n, rows = read_plain_lines([b"G1 X-1 Y+2.5\n", b"\n", b"n10 g3 x.5 i-.25 j0 f1200\n", b"Z3"])
+    assert n == 4
+    nan = np.nan
+    np.testing.assert_array_equal(rows, [[1, -1, 2.5, nan, nan, nan, nan, nan],
+                                         [nan] * 8,
+                                         [3, 0.5, nan, nan, -0.25, 0, nan, 1200],
+                                         [nan, nan, nan, 3, nan, nan, nan, nan]])

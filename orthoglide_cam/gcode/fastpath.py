@@ -30,6 +30,10 @@ _COLUMN[ord("N")] = 8
 _DELETE = b" \t\r"
 MIN_RUN = 16
 _PLAIN_BYTES = b"GXYZIJKFNgxyzijkfn0123456789.+- \t\r\n"
+_PLAIN_UPPER = b"GXYZIJKFN0123456789.+-\n"          # what is left of them in the upper-cased block
+_IS_PLAIN = np.zeros(256, dtype=bool)
+_IS_PLAIN[np.frombuffer(_PLAIN_UPPER, dtype=np.uint8)] = True
+_THREE_NEWLINES = np.frombuffer(b"\n\n\n", dtype=np.uint8)
 _TO_SPACE = bytes.maketrans(b"ABCDEFGHIJKLMNOPQRSTUVWXYZ\n", b" " * 27)
 
 
@@ -39,49 +43,58 @@ def read_plain_lines(raws: list[bytes]):
     block = b"".join(raws).translate(None, _DELETE).upper()
     if not block:
         return 0, None
+    # Whole-block passes are what this costs (each a fresh array the size of the file), so there
+    # are few: bytes no plain line has are looked for by ``translate``, and only the letters,
+    # newlines, signs and points are located; every rule is checked on those positions.
     arr = np.frombuffer(block, dtype=np.uint8)
-    newline = arr == 10
-    line_of = np.cumsum(newline) - newline
     n_lines = len(raws)
-    is_letter = (arr >= 65) & (arr <= 90)
-    is_digit = (arr >= 48) & (arr <= 57)
-    is_dot = arr == 46
-    is_sign = (arr == 43) | (arr == 45)
-    bad_line = np.zeros(n_lines + 1, dtype=bool)
-    bad_line[line_of[~(is_letter | is_digit | is_dot | is_sign | newline)]] = True
-    letters_at = np.flatnonzero(is_letter)
-    letters = arr[letters_at]
-    column = _COLUMN[letters]
-    bad_line[line_of[letters_at[column < 0]]] = True
-    # every number character belongs to the word whose letter precedes it on its line
-    word_of = np.cumsum(is_letter) - 1
-    body = ~(is_letter | newline)
-    orphan = body & ((word_of < 0) | (line_of != line_of[letters_at[np.maximum(word_of, 0)]]
-                                      if len(letters_at) else True))
-    bad_line[line_of[orphan]] = True
+    nl_at = np.flatnonzero(arr == 10)
+
+    def line_of(pos):
+        return np.searchsorted(nl_at, pos)
+
+    bad = []
+    if block.translate(None, _PLAIN_UPPER):
+        bad.append(line_of(np.flatnonzero(~_IS_PLAIN[arr])))
+    # other bytes from "A" up are letters (or not plain: their lines are bad already)
+    letters_at = np.flatnonzero(arr >= 65)
+    column = _COLUMN[arr[letters_at]]
+    letter_line = line_of(letters_at)
+    bad.append(letter_line[column < 0])
+    # a line's first character is a letter (or it is empty): no number without its word
+    starts = np.concatenate(([0], nl_at + 1))
+    first = arr[starts[starts < len(arr)]]
+    bad.append(np.flatnonzero((first < 65) & (first != 10)))
     if len(letters_at):
-        # a number: at least one digit, at most one point, a sign only right after the letter
-        digits = np.add.reduceat(is_digit, letters_at) if len(letters_at) else 0
-        dots = np.add.reduceat(is_dot, letters_at)
-        bad_word = (digits == 0) | (dots > 1)
-        bad_line[line_of[letters_at[bad_word]]] = True
-        sign_at = np.flatnonzero(is_sign)
-        misplaced = sign_at[(sign_at == 0) | ~is_letter[np.maximum(sign_at - 1, 0)]]
-        bad_line[line_of[misplaced]] = True
-        # one word of a letter per line, N only first on its line
-        key = line_of[letters_at] * 16 + np.where(column >= 0, column, 15)
-        order = np.sort(key)
-        dup = order[1:][order[1:] == order[:-1]] // 16
-        bad_line[dup] = True
-        is_n = column == 8
-        n_at = letters_at[is_n]
-        not_first = (n_at > 0) & ~newline[np.maximum(n_at - 1, 0)]
-        bad_line[line_of[n_at[not_first]]] = True
-    n = int(np.argmax(bad_line)) if bad_line[:n_lines].any() else n_lines
+        before = lambda at: arr[np.maximum(at - 1, 0)]               # noqa: E731
+        # a sign only right after the letter
+        sign_at = np.flatnonzero((arr == 43) | (arr == 45))
+        bad.append(line_of(sign_at[(before(sign_at) < 65) | (sign_at == 0)]))
+        # at most one point in a word
+        dot_at = np.flatnonzero(arr == 46)
+        word_of_dot = np.searchsorted(letters_at, dot_at) - 1
+        bad.append(line_of(dot_at[1:][word_of_dot[1:] == word_of_dot[:-1]]))
+        # at least one digit: with the two rules above, a word without one is its letter
+        # followed by nothing, a sign, a point, or a sign and a point
+        padded = np.concatenate((arr, _THREE_NEWLINES))
+        c1, c2, c3 = (padded[letters_at + k] for k in (1, 2, 3))
+        ends = lambda c: (c >= 65) | (c == 10)                       # noqa: E731
+        sign_or_dot = lambda c: (c == 43) | (c == 45) | (c == 46)    # noqa: E731
+        no_digit = ends(c1) | (sign_or_dot(c1) & ends(c2)) | \
+            ((c1 != 46) & sign_or_dot(c1) & (c2 == 46) & ends(c3))
+        bad.append(letter_line[no_digit])
+        # one word of a letter per line
+        key = letter_line * 16 + np.where(column >= 0, column, 15)
+        bad.append(np.flatnonzero(np.bincount(key) > 1) // 16)
+        # N only first on its line
+        n_at = letters_at[column == 8]
+        bad.append(line_of(n_at[(n_at > 0) & (before(n_at) != 10)]))
+    bad = np.concatenate(bad)
+    n = min(int(bad.min()), n_lines) if len(bad) else n_lines
     if n == 0:
         return 0, None
     # the numbers of the run's words, converted at once
-    cut = int(np.searchsorted(line_of, n)) if n < n_lines else len(block)
+    cut = int(nl_at[n - 1]) + 1 if n < n_lines else len(block)
     numbers = block[:cut].translate(_TO_SPACE).split()
     k = int(np.searchsorted(letters_at, cut))
     if len(numbers) != k:      # pragma: no cover - the checks above make them agree
@@ -90,7 +103,7 @@ def read_plain_lines(raws: list[bytes]):
     rows = np.full((n, 8), np.nan)
     col = column[:k]
     keep = col < 8
-    rows[line_of[letters_at[:k]][keep], col[keep]] = values[keep]
+    rows[letter_line[:k][keep], col[keep]] = values[keep]
     # a G word must be G0..G3 for the run
     g = rows[:, 0]
     bad_g = ~np.isnan(g) & ~np.isin(g, (0.0, 1.0, 2.0, 3.0))
