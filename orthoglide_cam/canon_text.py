@@ -83,6 +83,8 @@ for _p, _ax in canon.PLANE_AXES.items():
 def to_program_frame(points_mm: np.ndarray, motions: np.ndarray) -> np.ndarray:
     """(N,3) absolute points of ``motions`` back in rs274's frame (before offsets), mm."""
     d = np.asarray(points_mm, dtype=float) - motions["work_offset"] - motions["tool_offset"]
+    if not motions["xy_rotation_deg"].any():
+        return d
     a = np.radians(motions["xy_rotation_deg"])
     c, s = np.cos(a), np.sin(a)
     out = np.empty_like(d)
@@ -172,11 +174,13 @@ def _chunk_text(m: np.ndarray, st: _PrintState) -> str:
     moves = np.isin(kind, canon.MOTION_KINDS)
     fed = np.flatnonzero(moves & (kind != canon.RAPID))
     if len(fed):
-        f = m[fed]
-        inverse = np.isfinite(f["duration_s"])
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rate = np.where(inverse, 60.0 * path_length_mm(f) / f["duration_s"],
-                            60.0 * f["feed_mm_s"])
+        # fields, then rows: indexing the whole records first would copy every field
+        inverse = np.isfinite(m["duration_s"][fed])
+        rate = 60.0 * m["feed_mm_s"][fed]
+        if inverse.any():      # G93: the rate rs274 prints is the length over the duration
+            inv = m[fed[inverse]]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rate[inverse] = 60.0 * path_length_mm(inv) / inv["duration_s"]
         flip = _changed(inverse.astype(float), float(st.inverse))
         w = fed[flip]
         add(w, _ORDER_FEED_MODE, np.where(inverse[flip], _T_INVERSE, _T_PER_MINUTE))
