@@ -5,8 +5,6 @@ import json
 import os
 import re
 import sys
-import traceback
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import click
@@ -161,7 +159,6 @@ class _Progress:
 
 def _run_one(part, kw, show_progress):
     """One program, in a worker process when there are several: (exit code, text, report)."""
-    from . import report as rep
     from .job import JobOptions, run_job
     progress = _Progress(show_progress)
     try:
@@ -177,6 +174,7 @@ def _run_one(part, kw, show_progress):
                      for w in prog.warnings]
             lines += list(format_canon(prog))
             return 0, "\n".join(lines), None
+        from . import report as rep   # not needed by --canon, which must start fast
         res = run_job(part, opts)
         progress.close()
         for key, out in (("report", report_path), ("json", json_path)):
@@ -192,7 +190,11 @@ def _run_one(part, kw, show_progress):
         progress.close()
         if not e.file:
             e.file = part
-        text = str(e) + ("\n" + traceback.format_exc() if kw["debug"] else "")
+        if kw["debug"]:
+            import traceback
+            text = str(e) + "\n" + traceback.format_exc()
+        else:
+            text = str(e)
         return 2, text, None
     except KeyboardInterrupt:
         progress.close()
@@ -268,6 +270,8 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
     if len(parts) == 1:
         results = [_run_one(parts[0], kw, show_progress)]
     else:
+        # Imported here: it costs a fifth of a --canon run's start-up and one program never needs it.
+        from concurrent.futures import ProcessPoolExecutor
         with ProcessPoolExecutor(max_workers=min(len(parts), os.cpu_count() or 2)) as pool:
             results = list(pool.map(_run_one, parts, [kw] * len(parts), [False] * len(parts)))
     reports = []
@@ -284,3 +288,25 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
     if stdout_json:
         click.echo(json.dumps(reports[0] if len(parts) == 1 and reports else reports, indent=2))
     sys.exit(max(code for code, _, _ in results))
+
+
+def console_main():
+    """The ``orthoglide-post`` console script: ``main``, then the process ends without Python's
+    teardown of numpy and the other extensions, which costs about 20 ms and is work the OS does
+    anyway (a tenth of a ``--canon`` run). Every output is written and closed by then: files by
+    their ``with`` blocks, worker pools by theirs, stdout and stderr flushed here."""
+    try:
+        main()
+        code = 0
+    except SystemExit as e:
+        if e.code is None or isinstance(e.code, int):
+            code = e.code or 0
+        else:
+            print(e.code, file=sys.stderr)
+            code = 1
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (BrokenPipeError, ValueError):   # the reader went away (| head), or closed
+            code = code or 1
+    os._exit(code)

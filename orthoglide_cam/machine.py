@@ -8,7 +8,6 @@ the whole cube. Everything scales with L, so the design is solved once on a unit
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -200,6 +199,7 @@ class Machine:
 
     @classmethod
     def from_toml(cls, path) -> "Machine":
+        import tomllib   # here, not at the top: only machine files need it, and start-up counts
         path = Path(path)
         try:
             raw = path.read_bytes()
