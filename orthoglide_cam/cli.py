@@ -289,24 +289,3 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
         click.echo(json.dumps(reports[0] if len(parts) == 1 and reports else reports, indent=2))
     sys.exit(max(code for code, _, _ in results))
 
-
-def console_main():
-    """The ``orthoglide-post`` console script: ``main``, then the process ends without Python's
-    teardown of numpy and the other extensions, which costs about 20 ms and is work the OS does
-    anyway (a tenth of a ``--canon`` run). Every output is written and closed by then: files by
-    their ``with`` blocks, worker pools by theirs, stdout and stderr flushed here."""
-    try:
-        main()
-        code = 0
-    except SystemExit as e:
-        if e.code is None or isinstance(e.code, int):
-            code = e.code or 0
-        else:
-            print(e.code, file=sys.stderr)
-            code = 1
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (BrokenPipeError, ValueError):   # the reader went away (| head), or closed
-            code = code or 1
-    os._exit(code)

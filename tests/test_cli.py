@@ -278,3 +278,23 @@ def test_per_program_outputs_need_name_placeholder(tmp_path):
     assert code == 0
     assert json.loads((tmp_path / "a.nc.json").read_text())["program"].endswith("a.nc")
     assert json.loads((tmp_path / "b.nc.json").read_text())["program"].endswith("b.nc")
+
+
+def test_console_script_flushes_everything_and_passes_exit_codes(tmp_path):
+    """The console script ends the process with os._exit: every byte must still arrive, and the
+    exit codes must be click's and ours."""
+    from orthoglide_cam.canon_text import format_canon
+    from orthoglide_cam.gcode import interpret
+    prog = tmp_path / "long.nc"
+    prog.write_text("G21 G90 F900\n" + "".join(f"G1 X{i % 97} Y{i % 13}.5\n" for i in range(20000))
+                    + "M2\n")
+    cmd = [sys.executable, "-m", "orthoglide_cam"]
+    r = subprocess.run(cmd + [str(prog), "--canon"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == "\n".join(format_canon(interpret(prog))) + "\n"
+    missing = subprocess.run(cmd + [str(tmp_path / "none.nc")], capture_output=True, text=True,
+                             timeout=120)
+    assert missing.returncode == 2 and "none.nc: error: Unable to open file" in missing.stderr
+    usage = subprocess.run(cmd + ["--no-such-option", str(prog)], capture_output=True, text=True,
+                           timeout=120)
+    assert usage.returncode == 2 and "No such option" in usage.stderr

@@ -1,0 +1,34 @@
+"""The ``orthoglide-post`` console script: the process around ``cli.main``.
+
+Kept out of ``cli`` because it must act before numpy is imported, and numpy comes with ``cli``.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+
+def main():
+    """Run the command line, then end the process without Python's teardown of numpy and the
+    other extensions: about 20 ms that the OS does anyway, a tenth of a ``--canon`` run. Every
+    output is complete by then (files by their ``with`` blocks, worker pools by theirs); stdout
+    and stderr are flushed here."""
+    # One BLAS thread unless the user says otherwise: our arrays are long and the matrices 3x3,
+    # so BLAS threads only cost start-up and, beside our worker processes, oversubscribe the cores.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from .cli import main as cli_main
+    try:
+        cli_main()
+        code = 0
+    except SystemExit as e:
+        if e.code is None or isinstance(e.code, int):
+            code = e.code or 0
+        else:
+            print(e.code, file=sys.stderr)
+            code = 1
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (BrokenPipeError, ValueError):   # the reader went away (| head), or closed
+            code = code or 1
+    os._exit(code)
