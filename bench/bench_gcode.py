@@ -10,8 +10,13 @@ program (G0/G1/G2/G3 with X Y Z I J F words, the shape CAM posts write). For eac
 * ours: ``interpret(FILE)`` (parse + canonical motion arrays),
 * ours: ``interpret`` + ``canon_text.format_canon`` written to /dev/null (the ``--canon`` text),
   and the formatting alone,
-* ours: the command ``python -m orthoglide_cam FILE --canon > /dev/null`` (start-up included),
+* ours: the command ``orthoglide-post FILE --canon > /dev/null`` (start-up included), run
+  alternately with ``rs274 -g`` so that both see the same machine load; the ratio is the median
+  of the pairs' ratios, and best against best,
 * the full interpreter only (fast path off), to show what the fast path buys,
+
+The package is byte-compiled first: an installed package has its ``.pyc`` files, and compiling
+on every start (``PYTHONDONTWRITEBYTECODE`` is set in some shells) would be timed otherwise.
 
 and the peak RSS of a streaming run (``iter_chunks``, arrays dropped) at two program lengths, to
 show memory does not grow with the program, next to ``interpret`` holding all motion arrays.
@@ -19,6 +24,7 @@ show memory does not grow with the program, next to ``interpret`` holding all mo
 from __future__ import annotations
 
 import argparse
+import compileall
 import os
 import shutil
 import subprocess
@@ -120,10 +126,30 @@ def ours(mode, path, repeats, with_format=False):
     return dt, int(n), float(rss), float(inner), float(imports)
 
 
+def console_script() -> list[str]:
+    """``orthoglide-post`` as installed beside this Python, else ``python -m orthoglide_cam``."""
+    script = Path(sys.executable).with_name("orthoglide-post")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "orthoglide_cam"]
+
+
+def cli_canon_vs_rs274(path, rs274_file, repeats):
+    """(ours best, rs274 best, median of per-pair ratios): the command itself,
+    ``orthoglide-post FILE --canon > /dev/null``, alternating with ``rs274 -g``."""
+    ours_cmd = console_script() + [str(path), "--canon"]
+    ours_t, rs_t = [], []
+    for _ in range(repeats):
+        for cmd, out in ((ours_cmd, ours_t), (["rs274", "-g", str(rs274_file)], rs_t)):
+            t = time.perf_counter()
+            p = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+            out.append(time.perf_counter() - t)
+            if p.returncode != 0 and cmd is ours_cmd:
+                raise RuntimeError(f"{cmd} failed")
+    ratios = sorted(a / b for a, b in zip(ours_t, rs_t))
+    return min(ours_t), min(rs_t), ratios[len(ratios) // 2]
+
+
 def cli_canon(path, repeats):
-    """The command itself: ``python -m orthoglide_cam FILE --canon > /dev/null``."""
-    cmd = f"{sys.executable} -m orthoglide_cam {path} --canon > /dev/null"
-    return wall(["sh", "-c", cmd], repeats, cwd=ROOT)[0]
+    return wall(console_script() + [str(path), "--canon"], repeats, cwd=ROOT)[0]
 
 
 def motion_itemsize():
@@ -142,16 +168,16 @@ def bench_file(path: Path, repeats: int, slow: bool):
     print(f"\n{path.name}: {n_lines:,} lines")
     rs = shutil.which("rs274")
     t_rs = None
+    tmp = tempfile.TemporaryDirectory()
     if rs:
-        with tempfile.TemporaryDirectory() as d:
-            # rs274 wants M2 and no '%' lines: give it the same program in the shape it takes
-            text = path.read_text().splitlines()
-            body = [ln for ln in text if ln.strip() != "%"]
-            if not any(ln.strip().upper() in ("M2", "M30", "M02") for ln in body[-5:]):
-                body.append("M2")
-            q = Path(d) / path.name
-            q.write_text("\n".join(body) + "\n")
-            t_rs, _ = wall(["sh", "-c", f"{rs} -g {q} > /dev/null"], repeats)
+        # rs274 wants M2 and no '%' lines: give it the same program in the shape it takes
+        text = path.read_text().splitlines()
+        body = [ln for ln in text if ln.strip() != "%"]
+        if not any(ln.strip().upper() in ("M2", "M30", "M02") for ln in body[-5:]):
+            body.append("M2")
+        rs_file = Path(tmp.name) / path.name
+        rs_file.write_text("\n".join(body) + "\n")
+        t_rs, _ = wall(["sh", "-c", f"{rs} -g {rs_file} > /dev/null"], repeats)
         print(f"  rs274 -g                     {t_rs:7.3f} s  {n_lines / t_rs / 1e3:7.0f} k lines/s")
     else:
         print("  rs274 not installed: no side-by-side figure")
@@ -168,10 +194,17 @@ def bench_file(path: Path, repeats: int, slow: bool):
         if mode == "canon":
             print(f"  {'  of which format_canon':28s} {fmt_s:7.3f} s  "
                   f"{n / fmt_s / 1e3:7.0f} k motions/s")
-    dt = cli_canon(path, repeats)
-    ratio = f"  {dt / t_rs:5.2f}x rs274 wall" if t_rs else ""
+    if t_rs:
+        # the command and rs274 alternately, more pairs on short files (their times are noisier)
+        pairs = max(repeats, 15 if n_lines < 100_000 else repeats)
+        dt, t_rs_pair, median_ratio = cli_canon_vs_rs274(path, rs_file, pairs)
+        ratio = (f"  best {dt / t_rs_pair:4.2f}x rs274's best ({t_rs_pair:.3f} s), median of "
+                 f"{pairs} alternating pairs {median_ratio:4.2f}x")
+    else:
+        dt, ratio = cli_canon(path, repeats), ""
     print(f"  {'orthoglide-post FILE --canon':28s} {dt:7.3f} s  {n_lines / dt / 1e3:7.0f} k lines/s  "
           f"(the command, start-up included){ratio}")
+    tmp.cleanup()
     return n_lines
 
 
@@ -180,6 +213,7 @@ def main():
     ap.add_argument("--lines", type=int, default=500_000)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
+    compileall.compile_dir(str(ROOT / "orthoglide_cam"), quiet=1)
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} cpus; wall times include "
           "process start and imports")
     if CORPUS_FILE.exists():
