@@ -34,6 +34,11 @@ class GCodeError(OrthoglideError):
     """A program that cannot be interpreted; worded like LinuxCNC's messages."""
 
 
+class PlanningError(OrthoglideError):
+    """A readable program the retiming cannot time (toppra finds no feasible speed profile):
+    a finding about the program, not bad input."""
+
+
 class UnreachableError(OrthoglideError):
     """Points the mechanism cannot reach (outside the IK domain)."""
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from . import canon, gcode
+from .errors import PlanningError, UnreachableError
 from .findings import ERROR, INFO, WARNING, Finding, has_errors
 from .machine import Machine
 from .tooling import interpreter_tool_table, resolve_tools, sidecar, with_assumed_tools
@@ -114,6 +115,13 @@ def setpoint_path(path: Path, opts: JobOptions) -> Path:
     return out_dir / (path.name + SETPOINT_SUFFIX[opts.fmt])
 
 
+def _stale_note(path: Path, opts: JobOptions) -> str:
+    """When no setpoints are written, say so of an earlier run's file in their place: a machinist
+    must not stream it believing it is this program's."""
+    sp = setpoint_path(path, opts)
+    return f" ({sp} is from an earlier run)" if opts.write_setpoints and sp.exists() else ""
+
+
 def interpret(path, opts: JobOptions, tools=None):
     """The program as canonical motions, with the job's tool table, search path and bounds."""
     tools = resolve_tools(opts, Path(path)) if tools is None else tools
@@ -177,9 +185,14 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
     unreachable = any(f.code == "OUT_OF_WORKSPACE" and f.severity == ERROR for f in ws_findings)
     if moving and not unreachable:
         t0 = time.perf_counter()
-        res.plan = planning.plan(motions, machine, program=prog, progress=_bind(progress, "plan"))
+        try:
+            res.plan = planning.plan(motions, machine, program=prog, progress=_bind(progress, "plan"))
+        except (PlanningError, UnreachableError) as e:
+            # the program is readable but cannot be timed: a finding (exit 1), not bad input
+            res.findings.append(Finding(ERROR, "NOT_RETIMED", e.line, e.message + "; no setpoints written"
+                                        + _stale_note(path, opts), e.file))
         _stage(res, "plan", t0)
-        if opts.write_setpoints:
+        if opts.write_setpoints and res.plan is not None:
             t0 = time.perf_counter()
             sp = setpoint_path(path, opts)
             setpoints.write(res.plan, sp, fmt=opts.fmt, rate_hz=machine.servo_rate_hz,
@@ -188,7 +201,8 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
             _stage(res, "export", t0)
     elif unreachable:
         res.findings.append(Finding(INFO, "NOT_PLANNED", None,
-                                    "not retimed and no setpoints written: the path leaves the machine's reach"))
+                                    "not retimed and no setpoints written: the path leaves the machine's reach"
+                                    + _stale_note(path, opts)))
 
     if opts.simulate and stock_obj is not None and len(moves):
         t0 = time.perf_counter()

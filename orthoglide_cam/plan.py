@@ -45,7 +45,7 @@ from toppra.interpolator import AbstractGeometricPath
 
 from . import kinematics as kin
 from . import toolpath as tpmod
-from .errors import OrthoglideError, UnreachableError
+from .errors import PlanningError, UnreachableError
 
 logging.getLogger("toppra").setLevel(logging.ERROR)
 
@@ -574,7 +574,7 @@ def _solve_range_robust(ctx, lo, hi, sd_start):
 
 
 def _infeasible(ctx, i):
-    return OrthoglideError("no feasible timing found for this stretch (toppra failed); the path may "
+    return PlanningError("no feasible timing found for this stretch (toppra failed); the path may "
                            "pass too close to a singularity", **ctx["where"](int(ctx["seg_r"][i])))
 
 
@@ -788,7 +788,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
     dt_int[at_stop] = dwell_at[stop_s0_index]
     if not np.all(np.isfinite(dt_int)):
         bad = int(seg_r[np.flatnonzero(~np.isfinite(dt_int))[0]])
-        raise OrthoglideError("the timing stalls (zero speed inside a stretch)", **where(bad))
+        raise PlanningError("the timing stalls (zero speed inside a stretch)", **where(bad))
     interval_line = np.full(G - 1, -1, np.int64)
     interval_line[at_stop] = dwell_line[stop_s0_index]
     iseg = seg_r[:-1].copy()                     # an interval lies inside the segment right of its start

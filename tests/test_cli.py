@@ -298,3 +298,24 @@ def test_console_script_flushes_everything_and_passes_exit_codes(tmp_path):
     usage = subprocess.run(cmd + ["--no-such-option", str(prog)], capture_output=True, text=True,
                            timeout=120)
     assert usage.returncode == 2 and "No such option" in usage.stderr
+
+
+def test_a_program_the_retiming_cannot_time_is_a_finding_not_an_input_error(tmp_path, monkeypatch):
+    """toppra failing on every window (injected here; seen on real rasters before the rescaled
+    re-solve) must give an error finding naming the line, exit 1, and no new setpoints, while an
+    earlier run's setpoint file is left as it was and pointed out."""
+    from orthoglide_cam import plan
+    from orthoglide_cam.job import JobOptions, run_job
+    prog = tmp_path / "part.nc"
+    prog.write_text(SMALL)
+    old = tmp_path / "part.nc.setpoints.csv"
+    old.write_text("from an earlier run\n")
+    monkeypatch.setattr(plan, "_solve_range_robust", lambda *a, **k: None)
+    res = run_job(prog, JobOptions(simulate=False))
+    [f] = [f for f in res.findings if f.code == "NOT_RETIMED"]
+    assert f.severity == "error" and f.line == 2 and f.file == str(prog)
+    assert "no feasible timing" in f.message and "from an earlier run" in f.message
+    assert not res.ok and res.plan is None and "setpoints" not in res.outputs
+    assert old.read_text() == "from an earlier run\n"
+    r = CliRunner().invoke(main, [str(prog), "--no-sim"])
+    assert r.exit_code == 1 and "NOT_RETIMED" in r.output and "Traceback" not in r.output
