@@ -18,8 +18,9 @@ program (G0/G1/G2/G3 with X Y Z I J F words, the shape CAM posts write). For eac
 The package is byte-compiled first: an installed package has its ``.pyc`` files, and compiling
 on every start (``PYTHONDONTWRITEBYTECODE`` is set in some shells) would be timed otherwise.
 
-and the peak RSS of a streaming run (``iter_chunks``, arrays dropped) at two program lengths, to
-show memory does not grow with the program, next to ``interpret`` holding all motion arrays.
+and the peak RSS of a streaming run (``iter_chunks``, arrays dropped) and of the ``--canon``
+command at three program lengths, to show memory does not grow with the program, next to
+``interpret`` holding all motion arrays.
 """
 from __future__ import annotations
 
@@ -148,6 +149,14 @@ def cli_canon_vs_rs274(path, rs274_file, repeats):
     return min(ours_t), min(rs_t), ratios[len(ratios) // 2]
 
 
+def command_peak_rss_mb(cmd) -> float:
+    """Peak RSS of one run of ``cmd`` (its own, measured by a parent that runs nothing else)."""
+    code = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL);"
+            " print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)")
+    out = subprocess.run([sys.executable, "-c", code, *cmd], capture_output=True, text=True, cwd=ROOT)
+    return float(out.stdout)
+
+
 def cli_canon(path, repeats):
     return wall(console_script() + [str(path), "--canon"], repeats, cwd=ROOT)[0]
 
@@ -232,6 +241,9 @@ def main():
         _, n_d, rss_d, _, _ = ours("stream", double, 1)
         print(f"\npeak RSS, streaming iter_chunks: {rss_s:.0f} MB for {n_s:,} motions, "
               f"{rss_b:.0f} MB for {n_b:,}, {rss_d:.0f} MB for {n_d:,}")
+        rss_cmd = [command_peak_rss_mb(console_script() + [str(p), "--canon"]) for p in (small, big, double)]
+        print(f"peak RSS, orthoglide-post FILE --canon (streamed): {rss_cmd[0]:.0f} MB for "
+              f"{n_s:,} motions, {rss_cmd[1]:.0f} MB for {n_b:,}, {rss_cmd[2]:.0f} MB for {n_d:,}")
         double.unlink()
         _, n_i, rss_i, _, _ = ours("interpret", big, 1)
         size = motion_itemsize()

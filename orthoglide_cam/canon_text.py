@@ -242,16 +242,23 @@ def _chunk_text(m: np.ndarray, st: _PrintState) -> str:
     return fmt % tuple(v[used].tolist())
 
 
-def format_canon(program: canon.Program, chunk_size: int = 65536):
-    """Yield the stream as blocks of text lines (``"\\n"``-joined, no final newline), motions in
-    rs274's canonical shape and frame, mm. ``"\\n".join(format_canon(p))`` is the whole text."""
+def format_canon_stream(chunks):
+    """Yield the text of a stream of motion arrays (``gcode.Interpreter.chunks()``) as blocks of
+    lines (``"\\n"``-joined, no final newline), motions in rs274's canonical shape and frame, mm.
+    What a block prints depends on the blocks before it (feed rate, modes, offsets in force)."""
     yield "USE_LENGTH_UNITS(CANON_UNITS_MM)"
     st = _PrintState()
-    motions = program.motions
-    for i in range(0, len(motions), max(1, int(chunk_size))):
-        text = _chunk_text(motions[i:i + chunk_size], st)
+    for motions in chunks:
+        text = _chunk_text(motions, st) if len(motions) else ""
         if text:
             yield text
+
+
+def format_canon(program: canon.Program, chunk_size: int = 65536):
+    """``format_canon_stream`` of a whole program: ``"\\n".join(format_canon(p))`` is its text."""
+    m = program.motions
+    step = max(1, int(chunk_size))
+    return format_canon_stream(m[i:i + step] for i in range(0, len(m), step))
 
 
 # -- reading ------------------------------------------------------------------------------------

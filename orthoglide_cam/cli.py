@@ -167,13 +167,13 @@ def _run_one(part, kw, show_progress):
         report_path = _per_program(kw["report"], part, several)
         opts = JobOptions(**kw["job"], stl=_per_program(kw["stl"], part, several), progress=progress)
         if kw["canon"]:
-            from .canon_text import format_canon
-            from .job import interpret
-            prog = interpret(part, opts)
-            lines = [f"# {prog.files[w.file] if w.file < len(prog.files) else part}:{w.line}: warning: {w.text}"
-                     for w in prog.warnings]
-            lines += list(format_canon(prog))
-            return 0, "\n".join(lines), None
+            from .job import canon_text_blocks
+            blocks = canon_text_blocks(part, opts)
+            if several:    # printed in program order once all are done
+                return 0, "\n".join(blocks), None
+            for block in blocks:      # streamed: memory does not grow with the program
+                click.echo(block)
+            return 0, None, None
         from . import report as rep   # not needed by --canon, which must start fast
         res = run_job(part, opts)
         progress.close()
@@ -281,7 +281,7 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
             continue
         if stdout_json and rep is not None:
             reports.append(rep)
-        elif not quiet or code != 0:
+        elif text is not None and (not quiet or code != 0):
             click.echo(text)
             if verbose and rep is not None:
                 click.echo("  timings: " + ", ".join(f"{k} {v:.3f} s" for k, v in rep["timings_s"].items()))
