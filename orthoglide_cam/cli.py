@@ -158,7 +158,8 @@ class _Progress:
 
 
 def _run_one(part, kw, show_progress):
-    """One program, in a worker process when there are several: (exit code, text, report)."""
+    """One program, in a worker process when there are several: (exit code, text, report);
+    text is None when it was printed already (``--canon`` of one program streams)."""
     from .job import JobOptions, run_job
     progress = _Progress(show_progress)
     try:
@@ -270,7 +271,7 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
     if len(parts) == 1:
         results = [_run_one(parts[0], kw, show_progress)]
     else:
-        # Imported here: it costs a fifth of a --canon run's start-up and one program never needs it.
+        # Imported here: about 15 ms of start-up that one program never needs.
         from concurrent.futures import ProcessPoolExecutor
         with ProcessPoolExecutor(max_workers=min(len(parts), os.cpu_count() or 2)) as pool:
             results = list(pool.map(_run_one, parts, [kw] * len(parts), [False] * len(parts)))
@@ -288,4 +289,3 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
     if stdout_json:
         click.echo(json.dumps(reports[0] if len(parts) == 1 and reports else reports, indent=2))
     sys.exit(max(code for code, _, _ in results))
-
