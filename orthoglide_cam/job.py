@@ -168,9 +168,12 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
         res.findings.append(Finding(WARNING, "GCODE_WARNING", w.line, w.text, _file(prog, w.file)))
     _stage(res, "parse", t0)
     motions = prog.motions
-    moves = motions[np.isin(motions["kind"], canon.MOTION_KINDS)]
-    moving = bool(np.any((np.linalg.norm(moves["end"] - moves["start"], axis=1) > 1e-9)
-                         | (moves["kind"] == canon.ARC)))
+    # masks, not a filtered copy: the records are 185 B each, a million of them 185 MB
+    kind = motions["kind"]
+    is_move = np.isin(kind, canon.MOTION_KINDS)
+    cutting = np.isin(kind, (canon.FEED, canon.ARC))
+    moving = bool(np.any(((np.linalg.norm(motions["end"] - motions["start"], axis=1) > 1e-9)
+                          | (kind == canon.ARC)) & is_move))
     if not moving:
         res.findings.append(Finding(WARNING, "NO_MOTION", None, "the program makes no motion of non-zero length"))
 
@@ -188,7 +191,7 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
         stock_obj = stocksim.stock_from_camotics(side)
     elif machine.stock_box_mm is not None:
         stock_obj = stocksim.Stock.from_box(machine.stock_box_mm, source="machine file")
-    elif np.any(np.isin(moves["kind"], (canon.FEED, canon.ARC))):
+    elif cutting.any():
         stock_obj = stocksim.parse_stock_option("auto", motions, tools)
     else:
         stock_obj = None
@@ -197,7 +200,7 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
     res.stock = stock_obj
     if stock_obj is not None:
         res.findings += stocksim.check_fit(stock_obj, machine)
-    ws_findings = stocksim.check_workspace(motions, machine, files=prog.files) if len(moves) else []
+    ws_findings = stocksim.check_workspace(motions, machine, files=prog.files) if is_move.any() else []
     res.findings += ws_findings
     _stage(res, "checks", t0)
 
@@ -223,9 +226,9 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
                                     "not retimed and no setpoints written: the path leaves the machine's reach"
                                     + _stale_note(path, opts)))
 
-    if opts.simulate and stock_obj is not None and len(moves):
+    if opts.simulate and stock_obj is not None and is_move.any():
         t0 = time.perf_counter()
-        tools = with_assumed_tools(tools, moves, res.findings)
+        tools = with_assumed_tools(tools, motions, res.findings)
         res.sim = stocksim.simulate(from_first_position(motions), tools, stock_obj, machine, files=prog.files,
                                     tool_tolerance_mm=opts.tool_tolerance_mm,
                                     progress=_bind(progress, "simulate"))

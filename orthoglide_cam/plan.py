@@ -227,10 +227,17 @@ class Plan:
     peak_joint_acceleration_ratio: float
     peak_feed_ratio: float
     peak_tip_acceleration_ratio: float | None
-    line_start_times_s: dict    # line -> first start time (main file)
-    line_start_times_by_file: dict = field(default_factory=dict)  # (file, line) -> time
+    # lines of the main file in order, and when each first starts (arrays: a dict of a million
+    # lines would hold 250 MB of Python objects through the rest of the job)
+    line_numbers: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    line_start_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     planning_time_s: float = 0.0
     gridpoints: int = 0
+
+    @property
+    def line_start_times_s(self) -> dict:
+        """line -> first start time (s), main file."""
+        return dict(zip(self.line_numbers.tolist(), self.line_start_s.tolist()))
 
     @property
     def cycle_time_s(self) -> float:
@@ -824,8 +831,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None,
              interval_sdd=u_int, interval_segment=iseg,
              interval_line=interval_line, windows=windows,
              peak_joint_velocity_ratio=pk["velocity"], peak_joint_acceleration_ratio=pk["acceleration"],
-             peak_feed_ratio=pk["feed"], peak_tip_acceleration_ratio=pk["tip"],
-             line_start_times_s={}, gridpoints=G)
+             peak_feed_ratio=pk["feed"], peak_tip_acceleration_ratio=pk["tip"], gridpoints=G)
     _line_times(p, arrival)
     p.planning_time_s = _time.perf_counter() - t_begin
     return p
@@ -869,6 +875,5 @@ def _line_times(p: Plan, arrival: np.ndarray):
     first = np.ones(len(f), bool)
     first[1:] = (f[1:] != f[:-1]) | (l[1:] != l[:-1])
     f, l, t = f[first], l[first], t[first]
-    p.line_start_times_by_file = dict(zip(zip(f.tolist(), l.tolist()), t.tolist()))
     main = f == 0
-    p.line_start_times_s = dict(zip(l[main].tolist(), t[main].tolist()))
+    p.line_numbers, p.line_start_s = l[main], t[main]

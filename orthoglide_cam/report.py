@@ -88,7 +88,8 @@ def build_json(res, workspace: dict | None = None) -> dict:
             "peak_joint_velocity_ratio": _finite(p.peak_joint_velocity_ratio) if p is not None else None,
             "peak_joint_acceleration_ratio": _finite(p.peak_joint_acceleration_ratio) if p is not None else None,
             "peak_feed_ratio": _finite(p.peak_feed_ratio) if p is not None else None,
-            "line_start_times_s": ({str(k): round(float(v), 6) for k, v in sorted(p.line_start_times_s.items())}
+            "line_start_times_s": (dict(zip(map(str, p.line_numbers.tolist()),
+                                            np.round(p.line_start_s, 6).tolist()))
                                    if p is not None else {}),
         },
         "workspace": workspace,

@@ -170,11 +170,11 @@ def resolve_tools(opts, path: Path) -> dict[int, Tool]:
 ASSUMED_TOOL = dict(shape="flat", diameter_mm=6.0)
 
 
-def with_assumed_tools(tools: dict[int, Tool], moves: np.ndarray, findings: list) -> dict[int, Tool]:
+def with_assumed_tools(tools: dict[int, Tool], motions: np.ndarray, findings: list) -> dict[int, Tool]:
     """Tools the program cuts with but nobody described: simulate a 6 mm flat end mill, and say so
     (a verifier that refuses to run without a tool table helps no one at the machine)."""
-    cutting = moves[np.isin(moves["kind"], (canon.FEED, canon.ARC))]
-    used = sorted({int(t) for t in np.unique(cutting["tool"])})
+    cutting = np.isin(motions["kind"], (canon.FEED, canon.ARC))
+    used = sorted(int(t) for t in np.unique(motions["tool"][cutting]))
     missing = [t for t in used if t not in tools]
     if missing and len(tools) == 1 and used == missing and len(used) == 1:
         return tools          # one tool given, one used: the simulation takes the only tool
