@@ -343,7 +343,7 @@ NOT_PLAIN_LINES = [b"G1X1.2.3", b"G1X", b"G1X-", b"G1X1-2", b"X+.", b"G1N1", b"G
                    b"G1 (c)", b"G1X1E2", b"G1X.", b"G1X+-1", b"G1X-.Y1", b"G1X-.5Y.", b"G4",
                    b"G1X1..", b"G1X.1.", b"+1", b".5", b"G1XY", b"M3", b"G1 X1 ;c", b"X1 X1",
                    b"G1G2", b"G2.5", b"N1N2", b"G1X1N", b"X1.5.", b"G1X1Y2Z", b"X1-", b"X-",
-                   b"-1", b"G1X#1", b"G1X[1]"]
+                   b"-1", b"G1X#1", b"G1X[1]", b"N-1G1X1", b"N+1"]
 
 
 @pytest.mark.parametrize("line", PLAIN_LINES + NOT_PLAIN_LINES)

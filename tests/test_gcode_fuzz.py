@@ -15,6 +15,7 @@ import tempfile
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from orthoglide_cam import canon
 from orthoglide_cam.canon_text import format_canon
@@ -140,6 +141,33 @@ def _check_paths_agree(data):
 @QUICK
 @given(corrupted_programs())
 def test_corrupted_programs_same_outcome_on_both_paths(data):
+    _check_paths_agree(data)
+
+
+# Lines made only of the bytes plain lines are made of, valid or not (signs, points and words in
+# every order): the fast path must take exactly those the full interpreter executes the same way,
+# and leave the others to it (same error, same line).
+_PLAIN_WORD = st.builds(lambda letter, body: letter + body, st.sampled_from(list("GXYZIJKFNgxM \t")),
+                        st.text(alphabet="0123456789.+- \r", max_size=8))
+_PLAIN_ALPHABET_LINE = st.lists(_PLAIN_WORD, min_size=0, max_size=5).map("".join)
+
+
+@st.composite
+def plain_alphabet_programs(draw) -> bytes:
+    body = draw(st.lists(_PLAIN_ALPHABET_LINE, min_size=1, max_size=30))
+    return ("G21 G90 G17 F600\n" + "\n".join(body) + "\nM2\n").encode()
+
+
+@QUICK
+@given(plain_alphabet_programs())
+def test_plain_alphabet_lines_same_outcome_on_both_paths(data):
+    _check_paths_agree(data)
+
+
+@pytest.mark.nightly
+@NIGHTLY
+@given(plain_alphabet_programs())
+def test_plain_alphabet_lines_nightly(data):
     _check_paths_agree(data)
 
 

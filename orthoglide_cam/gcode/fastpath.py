@@ -86,9 +86,10 @@ def read_plain_lines(raws: list[bytes]):
         # one word of a letter per line
         key = letter_line * 16 + np.where(column >= 0, column, 15)
         bad.append(np.flatnonzero(np.bincount(key) > 1) // 16)
-        # N only first on its line
+        # N only first on its line, and its number unsigned
         n_at = letters_at[column == 8]
-        bad.append(line_of(n_at[(n_at > 0) & (before(n_at) != 10)]))
+        after_n = padded[n_at + 1]
+        bad.append(line_of(n_at[((n_at > 0) & (before(n_at) != 10)) | (after_n == 43) | (after_n == 45)]))
     bad = np.concatenate(bad)
     n = min(int(bad.min()), n_lines) if len(bad) else n_lines
     if n == 0:
