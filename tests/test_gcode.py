@@ -367,3 +367,26 @@ def test_fast_path_rows_hold_the_words():
                                          [nan] * 8,
                                          [3, 0.5, nan, nan, -0.25, 0, nan, 1200],
                                          [nan, nan, nan, 3, nan, nan, nan, nan]])
+
+
+def test_fast_path_attempts_stay_bounded_on_lines_of_other_kinds(tmp_path, monkeypatch):
+    """Before every line the full interpreter takes, the fast path looks ahead; that look must
+    not copy the read-ahead block (it made a 100k-line program with comments take 12 s instead
+    of 2). Counted as raw lines handed out, not timed."""
+    from orthoglide_cam.gcode import source
+    handed = []
+    real = source.SourceFile.raw_block
+
+    def counting(self, limit):
+        out = real(self, limit)
+        handed.append(len(out))
+        return out
+    monkeypatch.setattr(source.SourceFile, "raw_block", counting)
+    n = 6000
+    p = tmp_path / "comments.ngc"
+    p.write_text("G21 G90 F600\n" + "".join(f"G1 X{i % 50} Y{i % 7} (c{i})\n" for i in range(n))
+                 + "".join(f"G1 X{i % 50} Y{i % 7}\n" for i in range(n)) + "M2\n")
+    prog = interpret(p)
+    assert len(prog.moves) == 2 * n
+    assert max(handed) <= 4 * n           # the plain half is read in growing windows
+    assert sum(handed) <= 16 * 2 * n + 8 * n, "look-ahead work grew faster than the program"

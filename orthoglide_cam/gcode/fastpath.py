@@ -131,23 +131,22 @@ class FastPath:
             return 0
         it = self.interp
         src = it.source
-        raws = src.raw_block()
-        # numpy pays off on runs of plain lines; a short run goes through the full path
-        k = 0
-        for raw in raws[:self.min_run]:
-            if raw.translate(None, _PLAIN_BYTES):
-                break
-            k += 1
-        if k < self.min_run:
+        # numpy pays off on runs of plain lines; a short run goes through the full path (and
+        # this check is all a line of another kind costs here)
+        head = src.raw_block(self.min_run)
+        if len(head) < self.min_run or head[0].translate(None, _PLAIN_BYTES):
             return 0
+        for raw in head:
+            if raw.translate(None, _PLAIN_BYTES):
+                return 0
         # a window that grows while runs go on, so a program alternating plain and other
         # lines does not re-read the whole read-ahead block for every line
-        window = raws[:self.window]
+        window = src.raw_block(self.window)
         n, data = read_plain_lines(window)
         self.window = min(self.window * 4, 1 << 20) if n == len(window) else 64
         if n == 0:
             return 0
-        raws = raws[:n]
+        raws = window[:n]
         first_line = src.lineno + 1
         src.advance(n)
         it.lines_read += n

@@ -2,7 +2,7 @@
 back (as LinuxCNC does) without holding the whole program in memory.
 
 Lines are read ahead in blocks of about a megabyte; the fast path takes whole runs of plain lines
-from the block (``block`` / ``advance``), the full interpreter one line at a time (``readline``).
+from the block (``raw_block`` / ``advance``), the full interpreter one line at a time (``readline``).
 """
 from __future__ import annotations
 
@@ -73,32 +73,13 @@ class SourceFile:
                              column=e.start + 1) from None
         return text.rstrip("\r\n")
 
-    def raw_block(self) -> list[bytes]:
-        """The read-ahead raw lines not consumed yet (reading ahead if none are left)."""
+    def raw_block(self, limit: int) -> list[bytes]:
+        """Up to ``limit`` read-ahead raw lines not consumed yet (reading ahead if none are left).
+        Bounded: the fast path asks before every line the full interpreter takes, and a copy of
+        the whole read-ahead block each time made long programs of other lines quadratic."""
         if not self._fill():
             return []
-        return self.buf[self.at:] if self.at else self.buf
-
-    def block(self) -> list[str]:
-        """The read-ahead lines not consumed yet, decoded; [] if they need line-by-line care."""
-        if not self._fill():
-            return []
-        raws = self.buf[self.at:] if self.at else self.buf
-        joined = b"".join(raws)
-        if b"\x00" in joined:
-            return []
-        try:
-            text = joined.decode("utf-8")
-        except UnicodeDecodeError:
-            return []
-        if "\r" in text:
-            text = text.replace("\r\n", "\n")
-            if "\r" in text:
-                return []
-        lines = text.split("\n")
-        if lines and lines[-1] == "":
-            lines.pop()
-        return lines if len(lines) == len(raws) else []
+        return self.buf[self.at:self.at + limit]
 
     def advance(self, n: int) -> None:
         """Consume n lines of the block (already handled by the caller)."""
