@@ -323,7 +323,8 @@ def test_a_program_the_retiming_cannot_time_is_a_finding_not_an_input_error(tmp_
 
 def test_canon_streams_motions_before_an_error(tmp_path):
     """--canon prints block by block as the interpreter goes (memory does not grow with the
-    program), so an error late in a long program comes after the motions before it, as in rs274."""
+    program), and an error late in a long program comes after all the motions before it, as in
+    rs274."""
     prog = tmp_path / "late.nc"
     n = 70000     # more than one interpreter chunk (65536 motions)
     prog.write_text("G21 G90 F600\n" + "".join(f"G1 X{i % 50} Y{i % 7}\n" for i in range(n))
@@ -332,5 +333,4 @@ def test_canon_streams_motions_before_an_error(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     assert f"late.nc:{n + 2}: error:" in r.stderr and "Traceback" not in r.stderr
-    printed = r.stdout.count("STRAIGHT_FEED(")
-    assert 65536 <= printed <= n
+    assert r.stdout.count("STRAIGHT_FEED(") == n     # every motion before the error

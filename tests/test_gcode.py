@@ -338,12 +338,16 @@ def test_motions_carry_rs274s_frame(tmp_path, fast):
 # Lines the fast path reads itself, and lines it must leave to the full interpreter (which
 # executes them or raises LinuxCNC's error): its number rules are checked on a few positions.
 PLAIN_LINES = [b"N1G1", b"G1X1.", b"G1X.5", b"G1X+.5", b"N1.5G1X1", b"g1 x 1", b"", b"  \r",
-               b"G1X1\t", b"G01X1", b"G1.0X1", b"X-1Y+2", b"G3X1Y1I-.5J0"]
+               b"G1X1\t", b"G01X1", b"G1.0X1", b"X-1Y+2", b"G3X1Y1I-.5J0", b"G1 (c)",
+               b"G1 X1 ;c", b"(a;b) G1 X1", b"G1 X1 ; (msg,no: a comment of a comment)",
+               b"(Message)", b"(comment only)"]
 NOT_PLAIN_LINES = [b"G1X1.2.3", b"G1X", b"G1X-", b"G1X1-2", b"X+.", b"G1N1", b"G1X1X2", b"1G1",
-                   b"G1 (c)", b"G1X1E2", b"G1X.", b"G1X+-1", b"G1X-.Y1", b"G1X-.5Y.", b"G4",
-                   b"G1X1..", b"G1X.1.", b"+1", b".5", b"G1XY", b"M3", b"G1 X1 ;c", b"X1 X1",
+                   b"G1X1E2", b"G1X.", b"G1X+-1", b"G1X-.Y1", b"G1X-.5Y.", b"G4",
+                   b"G1X1..", b"G1X.1.", b"+1", b".5", b"G1XY", b"M3", b"X1 X1",
                    b"G1G2", b"G2.5", b"N1N2", b"G1X1N", b"X1.5.", b"G1X1Y2Z", b"X1-", b"X-",
-                   b"-1", b"G1X#1", b"G1X[1]", b"N-1G1X1", b"N+1"]
+                   b"-1", b"G1X#1", b"G1X[1]", b"N-1G1X1", b"N+1", b"G1 X1 (msg,hi)",
+                   b"G1 (DEBUG, #1)", b"(print,x) G1", b"(abort,stop)", b"G1 (a(b)c)",
+                   b"G1 (open", b"G1 )", "G1 (Fr\u00e4ser)".encode()]
 
 
 @pytest.mark.parametrize("line", PLAIN_LINES + NOT_PLAIN_LINES)

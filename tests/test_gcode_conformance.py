@@ -106,7 +106,7 @@ def _parse_args(args: str):
 
 
 def run_ours(program, tool_table=None, search_path=()):
-    """Our motions up to the end or the first error (streamed, so a late error keeps them)."""
+    """Our motions up to the end or the first error (the stream yields those before an error)."""
     it = Interpreter(program, tool_table=tool_table, search_path=search_path, chunk_size=256)
     out = []
     err = None
@@ -115,8 +115,6 @@ def run_ours(program, tool_table=None, search_path=()):
             out.append(c)
     except GCodeError as e:
         err = e
-        if it.out:
-            out.append(np.array(it.out, dtype=canon.MOTION_DTYPE))
     motions = np.concatenate(out) if out else canon.empty(0)
     return motions, err, it
 

@@ -121,7 +121,7 @@ def test_corrupted_programs_give_program_or_gcode_error(data):
 
 def _outcome(path, fast):
     try:
-        return _run(path, fast).motions
+        return _run(path, fast)
     except GCodeError as e:
         return str(e)
 
@@ -133,7 +133,8 @@ def _check_paths_agree(data):
         if isinstance(a, str) or isinstance(b, str):
             assert a == b
             return
-        assert_same_records(a, b)
+        assert_same_records(a.motions, b.motions)
+        assert a.messages == b.messages and a.warnings == b.warnings
     finally:
         os.unlink(path)
 
@@ -145,11 +146,15 @@ def test_corrupted_programs_same_outcome_on_both_paths(data):
 
 
 # Lines made only of the bytes plain lines are made of, valid or not (signs, points and words in
-# every order): the fast path must take exactly those the full interpreter executes the same way,
-# and leave the others to it (same error, same line).
+# every order), with comments plain and special: the fast path must take exactly those the full
+# interpreter executes the same way, and leave the others to it (same error, same line).
 _PLAIN_WORD = st.builds(lambda letter, body: letter + body, st.sampled_from(list("GXYZIJKFNgxM \t")),
                         st.text(alphabet="0123456789.+- \r", max_size=8))
-_PLAIN_ALPHABET_LINE = st.lists(_PLAIN_WORD, min_size=0, max_size=5).map("".join)
+_COMMENT_PIECE = st.sampled_from(["(c)", "( msg,hi)", "(MSG,x)", "(debug,#1)", "(print,a)",
+                                  "(abort,no)", "(a;b)", ";x", "; (msg,y)", "(a(b)c)", "(", ")",
+                                  "(\u00e4)", "(Message)", "(open", ";"])
+_PLAIN_ALPHABET_LINE = st.lists(st.one_of(_PLAIN_WORD, _PLAIN_WORD, _PLAIN_WORD, _COMMENT_PIECE),
+                                min_size=0, max_size=5).map("".join)
 
 
 @st.composite

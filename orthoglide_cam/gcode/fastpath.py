@@ -1,4 +1,5 @@
-"""Fast path for the lines CAM files are made of: G0/G1/G2/G3 with X Y Z I J K F words.
+"""Fast path for the lines CAM files are made of: G0/G1/G2/G3 with X Y Z I J K F words, and
+comments without effect.
 
 A run of such lines is taken from the read-ahead block at once and read with numpy over the
 block's bytes (no Python per line): spaces dropped and letters raised as LinuxCNC does, each
@@ -6,7 +7,7 @@ word's letter and number located and checked (digits, one point, a sign only in 
 numbers converted in one call, and the words scattered into one row per line. The run is then
 executed with numpy (modal motion and feed carried forward, incremental sums, the offset
 transform, arc centres and LinuxCNC's radius check), giving the same records the full
-interpreter gives. A line with anything else (comments, other words, a repeated word, a
+interpreter gives. A line with anything else (messages, other words, a repeated word, a
 malformed number) ends the run and goes to the full interpreter; a line of the run that would
 be an error or is a rarity is replayed through the full interpreter, so messages and line
 numbers are the same on both paths (tests compare the two paths on the whole corpus and on
@@ -15,6 +16,7 @@ random programs).
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
@@ -35,12 +37,27 @@ _IS_PLAIN = np.zeros(256, dtype=bool)
 _IS_PLAIN[np.frombuffer(_PLAIN_UPPER, dtype=np.uint8)] = True
 _THREE_NEWLINES = np.frombuffer(b"\n\n\n", dtype=np.uint8)
 _TO_SPACE = bytes.maketrans(b"ABCDEFGHIJKLMNOPQRSTUVWXYZ\n", b" " * 27)
+# Comments without effect, which CAM posts put on motion lines: "(...)" closed on its line, not
+# nested, ASCII, not a message (MSG, DEBUG, PRINT, ABORT), and ";" to the end of the line,
+# whichever opens first. Any other comment leaves a byte no plain line has, so the line goes to
+# the full interpreter, which executes it or raises LinuxCNC's error.
+_COMMENT = re.compile(rb"(?i)\((?!\s*(?:abort|msg|debug|print))[\x01-\x09\x0b-\x27\x2a-\x7f]*\)"
+                      rb"|;[\x01-\x09\x0b-\x7f]*")
+
+
+def _without_comments(data: bytes) -> bytes:
+    return _COMMENT.sub(b"", data) if b"(" in data or b";" in data else data
+
+
+def is_plain(raw: bytes) -> bool:
+    """A line the fast path can read: only plain bytes once its plain comments are gone."""
+    return not _without_comments(raw).translate(None, _PLAIN_BYTES)
 
 
 def read_plain_lines(raws: list[bytes]):
     """(n, rows): the leading run of plain lines in ``raws`` and their words, one row each
     (columns G X Y Z I J K F, NaN where absent)."""
-    block = b"".join(raws).translate(None, _DELETE).upper()
+    block = _without_comments(b"".join(raws)).translate(None, _DELETE).upper()
     if not block:
         return 0, None
     # Whole-block passes are what this costs (each a fresh array the size of the file), so there
@@ -134,10 +151,10 @@ class FastPath:
         # numpy pays off on runs of plain lines; a short run goes through the full path (and
         # this check is all a line of another kind costs here)
         head = src.raw_block(self.min_run)
-        if len(head) < self.min_run or head[0].translate(None, _PLAIN_BYTES):
+        if len(head) < self.min_run or not is_plain(head[0]):
             return 0
         for raw in head:
-            if raw.translate(None, _PLAIN_BYTES):
+            if not is_plain(raw):
                 return 0
         # a window that grows while runs go on, so a program alternating plain and other
         # lines does not re-read the whole read-ahead block for every line

@@ -360,7 +360,8 @@ class Interpreter:
 
     # -- running ---------------------------------------------------------------------------------
     def chunks(self):
-        """Execute the program, yielding motion arrays of at most ``chunk_size`` records."""
+        """Execute the program, yielding motion arrays of at most ``chunk_size`` records. On a
+        G-code error, the records before it are yielded, then the error is raised."""
         main = self._open(self.path)
         self.source = main
         self.reader = LineReader(self.params, main.path)
@@ -415,6 +416,10 @@ class Interpreter:
                 self.execute_text(text)
                 if len(self.out) + self.out_pending >= self.chunk_size:
                     yield from self._drain(final=False)
+        except GCodeError:
+            # what ran before the error comes out first, as rs274 prints it, then the error
+            yield from self._drain(final=True)
+            raise
         finally:
             for f in self._open_files.values():
                 f.close()
