@@ -2,8 +2,9 @@
 
     python bench/bench_gcode.py [--lines 500000] [--repeats 3]
 
-Files: ``../shared/corpus/programs/flower_mold.nc`` (if present) and a generated CAM-style
-program (G0/G1/G2/G3 with X Y Z I J F words, the shape CAM posts write). For each, wall times
+Files: ``../shared/corpus/programs/flower_mold.nc`` (if present), a generated CAM-style
+program (G0/G1/G2/G3 with X Y Z I J F words, the shape CAM posts write), and a fifth of it with a
+comment on every motion line. For each, wall times
 (best of N, fresh processes, Python start-up and imports included) of:
 
 * ``rs274 -g FILE`` with its output to /dev/null,
@@ -38,8 +39,9 @@ ROOT = Path(__file__).resolve().parents[1]
 CORPUS_FILE = ROOT / ".." / "shared" / "corpus" / "programs" / "flower_mold.nc"
 
 
-def write_cam_program(path: Path, n_lines: int) -> None:
-    """A deterministic pocketing-like program: zig-zag feeds, rounded corners, rapids, plunges."""
+def write_cam_program(path: Path, n_lines: int, comments: bool = False) -> None:
+    """A deterministic pocketing-like program: zig-zag feeds, rounded corners, rapids, plunges;
+    with ``comments``, a comment at the end of every motion line (as some posts write)."""
     lines = ["%", "(generated CAM-style program)", "G21 G90 G17 G94", "G0 Z5.000", "M3 S12000",
              "G0 X0.000 Y0.000", "G1 Z-1.000 F300.0", "F1200.0"]
     i = 0
@@ -70,6 +72,8 @@ def write_cam_program(path: Path, n_lines: int) -> None:
         else:
             lines.append(f"X{x:.3f} Y{y:.3f} Z{z:.3f}")
     lines += ["G0 Z5.000", "M5", "M30"]
+    if comments:
+        lines = [ln + f" (move {i})" if ln[:1] in "GX" else ln for i, ln in enumerate(lines)]
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -231,6 +235,9 @@ def main():
         big = Path(d) / f"cam_{args.lines // 1000}k.ngc"
         write_cam_program(big, args.lines)
         bench_file(big, args.repeats, slow=False)
+        commented = Path(d) / f"cam_{args.lines // 5000}k_commented.ngc"
+        write_cam_program(commented, args.lines // 5, comments=True)
+        bench_file(commented, args.repeats, slow=True)
         # memory must not grow with program length: stream a fifth, the whole, and double
         small = Path(d) / "cam_small.ngc"
         write_cam_program(small, args.lines // 5)
