@@ -290,20 +290,31 @@ def parse_stock_option(text, motions=None, tools=None, margin_mm: float = 5.0) -
 
 def auto_stock_box(motions, tools=None, margin_mm: float = 5.0) -> np.ndarray:
     """The box of the cutting moves (feeds and arcs; tool tip path widened by the cutter radius)
-    with ``margin_mm`` sideways and below. Its top is the highest level at which the tool cuts
-    laterally (a feed or arc with an XY component, at its higher end), not the highest point a
-    feed reaches: a plunge ``G1 Z-1`` from Z5 starts in the air, and a stock up to Z5 would make
-    every rapid down to the clearance plane a crash. A program that only drills (vertical feeds
-    only) gets its top at the highest start of its vertical feeds: the R plane of canned cycles,
-    the highest level the program treats as clear of the work. Cutting moves wholly above the top
-    (a lateral feed there cannot be, a retract can) do not widen the box."""
+    with ``margin_mm`` sideways and below.
+
+    Its top is program Z0 when the program cuts below Z0 and every rapid ends at or above it:
+    CAM systems put program zero at the top of the stock by default, and feeds above it are then
+    in the air (lead-ins, or the G1 repositioning moves some posts write instead of G0).
+    Otherwise the top is the highest level at which the tool cuts laterally (a feed or arc with
+    an XY component, at its higher end), not the highest point a feed reaches: a plunge
+    ``G1 Z-1`` from Z5 starts in the air, and a stock up to Z5 would make every rapid down to
+    the clearance plane a crash. A program that only drills (vertical feeds only) then gets its
+    top at the highest start of its vertical feeds: the R plane of canned cycles, the highest
+    level the program treats as clear of the work. Cutting moves wholly above the top (a
+    lateral feed there cannot be, a retract can) do not widen the box."""
     seg = motion_segments(motions)
     cut = seg.kind != canon.RAPID
     if not np.any(cut):
         raise OrthoglideError("--stock auto: the program has no cutting moves")
     d = seg.end - seg.start
     lateral = cut & (np.hypot(d[:, 0], d[:, 1]) > 1e-6)
-    if np.any(lateral):
+    # every rapid ends at or above Z0 (a retract from the cut depth starts below it)
+    rapid = ~cut
+    rapids_clear = not np.any(rapid) or float(seg.end[rapid, 2].min()) >= -1e-9
+    cuts_below_zero = float(np.minimum(seg.start[cut, 2], seg.end[cut, 2]).min()) < -1e-9
+    if cuts_below_zero and rapids_clear:
+        top = 0.0
+    elif np.any(lateral):
         top = float(np.maximum(seg.start[lateral, 2], seg.end[lateral, 2]).max())
     else:
         top = float(seg.start[cut, 2].max())       # drilling only: the R plane

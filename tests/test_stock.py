@@ -79,10 +79,9 @@ def test_parse_stock_option_box_auto_and_errors():
     assert s.box_mm.tolist() == BOX and s.volume_mm3 == pytest.approx(60 * 40 * 10)
     m = path_moves([[10, 20, 5], [10, 20, -2], [50, 20, -2], [50, 20, 5]])
     auto = stock.parse_stock_option("auto", m, {1: FLAT6}, margin_mm=5.0)
-    # cutting moves span x 10..50, y 20, z -2..5, but the tool cuts laterally only at Z-2: the top
-    # is there, not at Z5 where the plunge starts in the air; one level only, so the bottom is
-    # a further max(margin, 1 mm) down
-    assert auto.box_mm.tolist() == pytest.approx([2, 12, -12, 58, 28, -2])
+    # cutting moves span x 10..50, y 20, z -2..5; the program cuts below Z0 and has no rapid
+    # below it, so program zero is the stock top (CAM's convention)
+    assert auto.box_mm.tolist() == pytest.approx([2, 12, -7, 58, 28, 0])
     for bad in ("1,2,3", "0,0,0,-1,1,1", "a,b,c,d,e,f"):
         with pytest.raises(OrthoglideError):
             stock.parse_stock_option(bad)

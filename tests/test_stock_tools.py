@@ -1,5 +1,6 @@
-"""The automatic stock box (its top at the highest lateral cut) and the drill tool shape: its
-solid, its option and sidecar spelling, its removal against the height map, and no PLUNGE_FLAT."""
+"""The automatic stock box (its top at program Z0 under CAM's usual convention, else at the
+highest lateral cut) and the drill tool shape: its solid, its option and sidecar spelling, its
+removal against the height map, and no PLUNGE_FLAT."""
 from __future__ import annotations
 
 import json
@@ -20,28 +21,56 @@ from test_stock import FLAT6, join, path_moves, sim  # noqa: E402
 
 
 # ------------------------------------------------------------------------------ auto stock box
+def lifted(m, dz):
+    """The same motions dz higher: program zero at the table, all cuts above Z0, where the
+    stock top is found from the cuts themselves."""
+    m = m.copy()
+    for f in ("start", "end", "center"):
+        m[f][:, 2] += dz
+    return m
+
+
+def test_auto_stock_top_is_program_zero_when_cam_convention_holds():
+    # a Fusion-like contour: rapid down to Z5, feed to Z1 and plunge to Z-3, a lateral G1 at Z15
+    # in the air (a post's G1 instead of G0), contour at Z-3, rapid retract from Z-3 to Z15
+    m = join(path_moves([[0, 0, 15], [0, 0, 5]], kind=canon.RAPID),
+             path_moves([[0, 0, 5], [0, 0, 1], [0, 0, -3], [30, 0, -3]]),
+             path_moves([[30, 0, -3], [30, 0, 15]], kind=canon.RAPID),
+             path_moves([[30, 0, 15], [60, 40, 15]]))
+    box = stock.auto_stock_box(m, {1: FLAT6}, margin_mm=2.0)
+    assert box.tolist() == pytest.approx([-5, -5, -5, 35, 5, 0])
+    # a rapid that ends below Z0 breaks the convention: the top is the highest lateral cut
+    # (here the feed at Z15 in the air, which shows why the convention is tried first)
+    low = join(m, path_moves([[60, 40, 15], [60, 40, -1]], kind=canon.RAPID))
+    assert stock.auto_stock_box(low, {1: FLAT6}, margin_mm=2.0)[5] == pytest.approx(15)
+    # a program that never cuts below Z0 (zero at the table) finds its top from the cuts
+    assert stock.auto_stock_box(lifted(m, 20), {1: FLAT6}, margin_mm=2.0)[5] == pytest.approx(35)
+
+
 def test_auto_stock_top_is_the_highest_lateral_cut_not_the_plunge_start():
-    # plunge G1 Z-1 from Z5, a slot at Z-1, a second pass at Z-3, retract by feed to Z5
+    # plunge G1 Z-1 from Z5, a slot at Z-1, a second pass at Z-3, retract by feed to Z5; all
+    # 20 mm up (zero at the table)
     m = join(path_moves([[0, 0, 5], [0, 0, -1], [30, 0, -1]]),
              path_moves([[30, 0, -1], [30, 0, -3], [0, 0, -3], [0, 0, 5]]))
-    box = stock.auto_stock_box(m, {1: FLAT6}, margin_mm=2.0)
-    assert box.tolist() == pytest.approx([-5, -5, -5, 35, 5, -1])
+    box = stock.auto_stock_box(lifted(m, 20), {1: FLAT6}, margin_mm=2.0)
+    assert box.tolist() == pytest.approx([-5, -5, 15, 35, 5, 19])
 
 
 def test_auto_stock_top_of_a_ramp_and_a_helix_is_their_higher_end():
     ramp = path_moves([[0, 0, 1], [20, 0, -2], [40, 0, -2]])
-    assert stock.auto_stock_box(ramp, {1: FLAT6}, 1.0)[5] == pytest.approx(1.0)
+    assert stock.auto_stock_box(lifted(ramp, 20), {1: FLAT6}, 1.0)[5] == pytest.approx(21.0)
     m = canon.empty(1)
     m["kind"], m["plane"], m["turns"] = canon.ARC, 17, 2
-    m["start"], m["end"], m["center"] = [5, 0, 0.5], [5, 0, -2.0], [0, 0, 0.5]
+    m["start"], m["end"], m["center"] = [5, 0, 20.5], [5, 0, 18.0], [0, 0, 20.5]
     m["spindle_rpm"], m["tool"], m["feed_mm_s"] = 1000.0, 1, 10.0
     box = stock.auto_stock_box(m, {1: FLAT6}, 1.0)
     # chords stand inside the circle: the box is within the arc sagitta of the true one
-    assert box[5] == pytest.approx(0.5) and box[:3].tolist() == pytest.approx([-9, -9, -3], abs=0.01)
+    assert box[5] == pytest.approx(20.5) and box[:3].tolist() == pytest.approx([-9, -9, 17], abs=0.01)
 
 
 def test_auto_stock_of_a_drilling_only_program_tops_at_the_r_plane():
-    # what G81 R1 Z-8 gives at three holes: rapid to R, feed down, rapid out (Z10 clearance)
+    # what G81 R1 Z-8 gives at three holes: rapid to R, feed down, rapid out (Z10 clearance),
+    # with zero at the table (all 20 mm up); with zero at the top, the top is Z0
     parts = []
     for x in (10.0, 20.0, 30.0):
         parts += [path_moves([[x, 5, 10], [x, 5, 1]], kind=canon.RAPID),
@@ -49,13 +78,14 @@ def test_auto_stock_of_a_drilling_only_program_tops_at_the_r_plane():
                   path_moves([[x, 5, -8], [x, 5, 10]], kind=canon.RAPID)]
     m = join(*parts)
     drill = tooling.parse_tool_option("1:drill:5")
-    box = stock.auto_stock_box(m, {1: drill}, margin_mm=3.0)
-    assert box.tolist() == pytest.approx([4.5, -0.5, -11, 35.5, 10.5, 1])
+    box = stock.auto_stock_box(lifted(m, 20), {1: drill}, margin_mm=3.0)
+    assert box.tolist() == pytest.approx([4.5, -0.5, 9, 35.5, 10.5, 21])
+    assert stock.auto_stock_box(m, {1: drill}, margin_mm=3.0)[5] == 0.0
 
 
 def test_auto_stock_with_rounding_noise_at_the_top_level_is_finite():
     # arcs split into chords put some ends a hair above the level they cut at (samples/engrave.nc)
-    top = -0.3
+    top = 19.7
     m = path_moves([[0, 0, top], [5, 0, top + 4e-10], [5, 5, top + 2e-10], [0, 5, top - 1e-3]])
     box = stock.auto_stock_box(m, {1: FLAT6}, margin_mm=1.0)
     assert np.all(np.isfinite(box)) and box[5] == pytest.approx(top + 4e-10, abs=1e-12)
@@ -65,8 +95,11 @@ def test_auto_stock_with_rounding_noise_at_the_top_level_is_finite():
 def test_auto_stock_feeds_wholly_above_the_top_do_not_widen_it():
     # a vertical feed in the air at X60 Y60, then a single-level cut at Z-1 (1 mm extra thickness)
     m = join(path_moves([[60, 60, 3], [60, 60, 2]]), path_moves([[0, 0, -1], [10, 0, -1]]))
-    box = stock.auto_stock_box(m, {1: FLAT6}, margin_mm=1.0)
-    assert box.tolist() == pytest.approx([-4, -4, -3, 14, 4, -1])
+    box = stock.auto_stock_box(lifted(m, 20), {1: FLAT6}, margin_mm=1.0)
+    assert box.tolist() == pytest.approx([-4, -4, 17, 14, 4, 19])
+    # with zero at the top the same holds: the feed in the air does not widen the box
+    assert stock.auto_stock_box(m, {1: FLAT6}, margin_mm=1.0).tolist() == \
+        pytest.approx([-4, -4, -2, 14, 4, 0])
 
 
 # ---------------------------------------------------------------------------------------- drill
@@ -156,3 +189,47 @@ def test_default_tool_tolerance_follows_the_mean_cut_depth():
     r = stock.simulate(relief, {1: ball}, stock.Stock.from_box(box), workers=1)
     assert r.tool_tolerance_mm == pytest.approx(1.0 / 150)
     assert r.summary()["tool_tolerance_mm"] == pytest.approx(1.0 / 150)
+
+
+FUSION_STYLE = """%
+(T1 D=6. CR=0. - ZMIN=-3. - flat end mill)
+G90 G94 G17 G91.1
+G21
+G28 G91 Z0.
+G90
+T1 M6
+S12000 M3
+G54
+G0 X10. Y5.
+G43 Z15. H1
+G0 Z5.
+G1 Z1. F1000.
+G1 Z-3. F300.
+G1 X20. F1200.
+G3 X25. Y10. I0. J5.
+G1 Y20.
+G3 X20. Y25. I-5. J0.
+G1 X10.
+G3 X5. Y20. I0. J-5.
+G1 Y10.
+G3 X10. Y5. I5. J0.
+G0 Z15.
+M5
+G28 G91 Z0.
+G90
+M30
+%
+"""
+
+
+def test_auto_stock_of_a_cam_contour_removes_its_groove(tmp_path):
+    """Program zero at the stock top, as CAM posts write it: the contour's groove is removed
+    (6 mm wide, 3 mm deep along a 20 mm square with R5 corners), and the plunge is flagged."""
+    from orthoglide_cam.job import JobOptions, run_job
+    p = tmp_path / "contour.nc"
+    p.write_text(FUSION_STYLE)
+    res = run_job(p, JobOptions(tools=("1:flat:6",), write_setpoints=False))
+    assert res.stock.box_mm[5] == 0.0
+    length = 4 * 10 + 2 * math.pi * 5
+    assert res.sim.removed_volume_mm3 == pytest.approx(2 * 3 * length * 3, rel=2e-3)
+    assert [f.line for f in res.findings if f.code == "PLUNGE_FLAT"] == [14]
