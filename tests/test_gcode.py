@@ -394,3 +394,24 @@ def test_fast_path_attempts_stay_bounded_on_lines_of_other_kinds(tmp_path, monke
     assert len(prog.moves) == 2 * n
     assert max(handed) <= 4 * n           # the plain half is read in growing windows
     assert sum(handed) <= 16 * 2 * n + 8 * n, "look-ahead work grew faster than the program"
+
+
+def test_cam_header_codes_that_linuxcnc_accepts(tmp_path):
+    """A Mastercam-style header: G80 shares a line with G0 (LinuxCNC ignores the G80, and lets
+    another motion code replace it), and A0 on a 3-axis machine is no motion (dropped with one
+    warning); a moving A stays an error, and two real motion codes still are."""
+    p = tmp_path / "mc.nc"
+    p.write_text("G20\nG0 G17 G40 G49 G80 G90\nG0 G90 G54 X-.5 Y-.5 A0. S5000 M3\n"
+                 "G80 G1 X1 F10\nG91 G28 Z0.\nG28 X0. Y0. A0.\nM30\n")
+    prog = interpret(p)
+    mv = prog.moves
+    # as rs274 prints it: "G0 G80" alone is a traverse to where the tool is (line 2)
+    assert mv["line"].tolist()[:3] == [2, 3, 4]
+    assert mv["kind"].tolist()[:3] == [canon.RAPID, canon.RAPID, canon.FEED]
+    assert np.allclose(mv["end"][1], [-12.7, -12.7, 0]) and np.allclose(mv["end"][2], [25.4, -12.7, 0])
+    assert [(w.line, w.text) for w in prog.warnings] == [(3, "A0 ignored: this machine has no A axis")]
+    for text, needle in (("G21\nG0 X1 A5\nM2\n", "A axis word"),
+                         ("G21\nG0 G80 G1 X1 F10\nM2\n", "Two G codes used from same modal group")):
+        p.write_text(text)
+        with pytest.raises(GCodeError, match=needle):
+            interpret(p)

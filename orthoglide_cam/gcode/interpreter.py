@@ -149,6 +149,7 @@ class Interpreter:
         self.files: list[str] = []
         self.messages: list[canon.Message] = []
         self.warnings: list[canon.Warning_] = []
+        self._zero_axes_warned: set[str] = set()   # A0, B0 ... accepted once with a warning
         self.lines_read = 0
         self.search_path = [os.fspath(p) for p in search_path]
         self.search_path.append(os.path.dirname(os.path.abspath(self.path)))
@@ -569,8 +570,13 @@ class Interpreter:
                     continue
                 raise self.error(f"Unknown g code used: {name}")
             grp = G_GROUP[g]
-            if grp in groups and not (grp == 0 and {groups[grp], g} <= {530, 40}):
-                raise self.error("Two G codes used from same modal group")
+            if grp in groups:
+                # as LinuxCNC: G80 may share a line with one other code of its group (CAM
+                # headers write "G0 G17 G40 G49 G80 G90"); the G80 is then ignored
+                if g == 800:
+                    continue
+                if groups[grp] != 800 and not (grp == 0 and {groups[grp], g} <= {530, 40}):
+                    raise self.error("Two G codes used from same modal group")
             groups[grp] = g
         g0 = [g for g in line.gcodes if G_GROUP.get(g) == 0]
         mgroups = {}
@@ -602,8 +608,17 @@ class Interpreter:
             active = motion_code if motion_code is not None else self.motion
             if active in CYCLES:
                 raise self.error(f"Cannot put an {rotary[0]} in canned cycle")
-            raise self.error(f"{rotary[0].upper()} axis word: this machine has only X, Y and Z "
-                             "axes")
+            moving = [a for a in rotary if w[a] != 0.0]
+            if moving:
+                raise self.error(f"{moving[0].upper()} axis word: this machine has only X, Y and Z "
+                                 "axes")
+            # posts for 4-axis mills write A0 in every header and G28 line: an axis that stays
+            # at zero is no motion, so it is dropped (with a warning, once per letter)
+            for a in rotary:
+                del w[a]
+                if a not in self._zero_axes_warned:
+                    self._zero_axes_warned.add(a)
+                    self.warn(f"{a.upper()}0 ignored: this machine has no {a.upper()} axis")
         if motion_code is not None and g0_axis and axis_given and motion_code != 800:
             raise self.error("Cannot use two G codes that both use axis values")
         if 40 in g0 and 530 in g0:
