@@ -26,6 +26,9 @@ DEFAULT_BLEND_TOLERANCE_MM = 0.01
 DEFAULT_MAX_RAMP_ANGLE_DEG = 5.0
 
 TOOL_SHAPES = ("flat", "ball", "bull", "vee", "drill")   # drill: cylinder with a conical point
+MAX_SIZE_MM = 1e5   # cube sides and leg lengths beyond 100 m are typing errors (and overflow squares)
+PSI_LIMITS = (0.01, 100.0)   # velocity-factor bounds outside these are no design (and overflow)
+MAX_MAGNITUDE = 1e12   # any number in a machine file (mm, mm/s, mm/s^2, Hz): beyond, a typing error
 DRILL_TIP_ANGLE_DEG = 118.0   # a twist drill's point, when a drill is given without its angle
 
 
@@ -93,12 +96,17 @@ def cube_joint_range(cube_min, cube_max, L: float) -> tuple[np.ndarray, np.ndarr
 def derive_design(cube_side_mm: float, psi_bounds=(0.5, 2.0)) -> Design:
     """L, cube placement and joint range from a cube side and bounds [lo, hi] on psi."""
     lo, hi = float(psi_bounds[0]), float(psi_bounds[1])
-    if not (cube_side_mm > 0 and math.isfinite(cube_side_mm)):
-        raise MachineFileError(f"cube side must be a positive number of mm, got {cube_side_mm}")
-    if not (0 < lo < 1 < hi and math.isfinite(hi)):
-        raise MachineFileError(f"psi bounds must satisfy 0 < low < 1 < high, got [{lo}, {hi}]")
+    if not (0 < cube_side_mm <= MAX_SIZE_MM):
+        raise MachineFileError(f"cube side must be a positive number of mm up to {MAX_SIZE_MM:g}, "
+                               f"got {cube_side_mm}")
+    if not (PSI_LIMITS[0] <= lo < 1 < hi <= PSI_LIMITS[1]):
+        raise MachineFileError(f"psi bounds must satisfy {PSI_LIMITS[0]:g} <= low < 1 < high <= "
+                               f"{PSI_LIMITS[1]:g}, got [{lo}, {hi}]")
     u1, u2 = _diagonal_limits(lo, hi)
     L = cube_side_mm / (u1 - u2)
+    if not L <= MAX_SIZE_MM:
+        raise MachineFileError(f"a {cube_side_mm:g} mm cube with psi in [{lo:.10g}, {hi:.10g}] needs "
+                               f"{L:.4g} mm legs: widen the psi bounds")
     t1, t2 = u1 * L, u2 * L
     jmin, jmax = cube_joint_range(np.full(3, t2), np.full(3, t1), L)
     return Design(cube_side_mm, (lo, hi), L, t1, t2, float(jmin[0]), float(jmax[0]))
@@ -234,8 +242,8 @@ class Machine:
         bounds = tuple(r.get_vec("design.psi_bounds", bounds, n=2))
         d = derive_design(side, bounds)
         L = r.get("design.leg_length_mm", float, d.leg_length_mm)
-        if not (L > 0 and math.isfinite(L)):
-            raise MachineFileError(f"design.leg_length_mm must be > 0, got {L}")
+        if not (0 < L <= MAX_SIZE_MM):
+            raise MachineFileError(f"design.leg_length_mm must be > 0 and at most {MAX_SIZE_MM:g}, got {L}")
         if L != d.leg_length_mm:
             # A hand-set L keeps the cube as derived; its strokes must still cover that cube.
             jmin, jmax = cube_joint_range(d.cube_min, d.cube_max, L)
@@ -514,8 +522,8 @@ class _Reader:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise MachineFileError(f"{key} must be a number, got {v!r}")
             v = float(v)
-            if not math.isfinite(v):
-                raise MachineFileError(f"{key} must be finite, got {v}")
+            if not abs(v) <= MAX_MAGNITUDE:
+                raise MachineFileError(f"{key} must be finite and at most {MAX_MAGNITUDE:g} in size, got {v}")
             return v
         if not isinstance(v, typ):
             raise MachineFileError(f"{key} must be a {typ.__name__}, got {v!r}")
@@ -532,8 +540,8 @@ class _Reader:
             raise MachineFileError(f"{key} must be a list of {n} numbers"
                                    f"{' (or one number)' if n == 3 else ''}, got {v!r}")
         arr = np.asarray(v, float)
-        if not np.all(np.isfinite(arr)):
-            raise MachineFileError(f"{key} must be finite, got {v!r}")
+        if not np.all(np.abs(arr) <= MAX_MAGNITUDE):
+            raise MachineFileError(f"{key} must be finite and at most {MAX_MAGNITUDE:g} in size, got {v!r}")
         return arr
 
     def reject_unknown(self):

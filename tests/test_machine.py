@@ -1,5 +1,6 @@
 """Machine model: the reference page's design table, TOML loading and its errors."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -114,3 +115,15 @@ def test_missing_and_binary_machine_file(tmp_path):
     f.write_bytes(b"\xff\xfe\x00\x01")
     with pytest.raises(MachineFileError, match="UTF-8"):
         Machine.from_toml(f)
+
+
+@pytest.mark.parametrize("side,bounds,needle", [
+    (2.1e154, (0.5, 2.0), "cube side must be a positive number of mm up to 100000"),
+    (200.0, (0.5, 1e300), "psi bounds must satisfy 0.01 <= low < 1 < high <= 100"),
+    (200.0, (1e-300, 2.0), "psi bounds must satisfy"),
+    (200.0, (0.999999999, 1.0000001), "needs 1.333e+11 mm legs"),
+])
+def test_designs_beyond_any_machine_are_machine_file_errors(side, bounds, needle):
+    """Found by the nightly fuzz: such values overflowed into NaN strokes, or an OverflowError."""
+    with pytest.raises(MachineFileError, match=re.escape(needle)):
+        Machine.from_design(side, bounds)
