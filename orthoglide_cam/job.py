@@ -115,6 +115,21 @@ def setpoint_path(path: Path, opts: JobOptions) -> Path:
     return out_dir / (path.name + SETPOINT_SUFFIX[opts.fmt])
 
 
+def _jerk_finding(plan, machine) -> Finding:
+    """A jerk limit in the machine file is checked, not planned for (TOPP-RA limits velocity and
+    acceleration): say how far the stream goes past it, so nobody believes it was honoured."""
+    from .setpoints import peak_joint_jerk_mm_s3
+    peak = peak_joint_jerk_mm_s3(plan, machine.servo_rate_hz)
+    ratio = float(np.max(peak / np.asarray(machine.joint_jerk_mm_s3, float)))
+    text = (f"peak joint jerk in the stream {float(peak.max()):.4g} mm/s^3 at {machine.servo_rate_hz:g} Hz, "
+            f"{ratio:.3g}x joints.jerk_mm_s3")
+    if ratio <= 1.0:
+        return Finding(INFO, "JERK_WITHIN_LIMIT", None, text)
+    return Finding(WARNING, "JERK_NOT_LIMITED", None,
+                   text + ": the retiming limits joint velocity and acceleration, not jerk; the "
+                   "drives' own jerk filtering will lag the stream at every change of acceleration")
+
+
 def _stale_note(path: Path, opts: JobOptions) -> str:
     """When no setpoints are written, say so of an earlier run's file in their place: a machinist
     must not stream it believing it is this program's."""
@@ -214,6 +229,8 @@ def run_job(program_path, opts: JobOptions) -> JobResult:
             res.findings.append(Finding(ERROR, "NOT_RETIMED", e.line, e.message + "; no setpoints written"
                                         + _stale_note(path, opts), e.file))
         _stage(res, "plan", t0)
+        if machine.joint_jerk_mm_s3 is not None and res.plan is not None:
+            res.findings.append(_jerk_finding(res.plan, machine))
         if opts.write_setpoints and res.plan is not None:
             t0 = time.perf_counter()
             sp = setpoint_path(path, opts)

@@ -224,6 +224,21 @@ def read(path):
     return None, a[:, :3], None
 
 
+def peak_joint_jerk_mm_s3(plan, rate_hz: float, chunk_samples: int = CHUNK_SAMPLES) -> np.ndarray:
+    """(3,) peak |third difference| of the joint setpoints times rate^3: the jerk a drive sees
+    in the stream (TOPP-RA limits velocity and acceleration, not jerk). Chunked, with the three
+    samples before each chunk carried so no difference is missed at a boundary."""
+    rate_hz = float(rate_hz)
+    n = sample_count(plan.cycle_time_s, rate_hz)
+    peak = np.zeros(3)
+    for k0 in range(0, n, chunk_samples):
+        k = np.arange(max(0, k0 - 3), min(n, k0 + chunk_samples))
+        rho, _ = plan.joint_positions(np.minimum(k / rate_hz, plan.cycle_time_s))
+        if len(rho) > 3:
+            peak = np.maximum(peak, np.abs(np.diff(rho, 3, axis=0)).max(axis=0) * rate_hz ** 3)
+    return peak
+
+
 def finite_difference_ratios(rho, rate_hz: float, machine) -> dict:
     """Peak |rho-dot| / v_max and |rho-ddot| / a_max per joint from positions alone (first and
     second differences at the sample rate), the way a drive would see the stream."""

@@ -166,3 +166,32 @@ def test_fixed_point_printer_uniform_width_columns():
     w = -np.linspace(1.5, 9.5, 1000)                 # one digit, all negative
     out = setpoints.format_rows([v, w], [6, 3], sep=b" ").decode().splitlines()
     assert out == [f"{a:.6f} {b:.3f}" for a, b in zip(v, w)]
+
+
+def test_peak_joint_jerk_is_the_streams_third_difference(small_plan, tmp_path):
+    """Chunked over the whole stream (chunks of 7 samples here), it equals the third difference
+    of the exported positions, which TOPP-RA's piecewise-constant accelerations make large."""
+    p = small_plan
+    path = tmp_path / "out.npz"
+    setpoints.write(p, path, fmt="npz", rate_hz=1000)
+    with np.load(path) as z:
+        rho = z["rho"]
+    direct = np.abs(np.diff(rho, 3, axis=0)).max(axis=0) * 1e9
+    chunked = setpoints.peak_joint_jerk_mm_s3(p, 1000, chunk_samples=7)
+    assert np.allclose(chunked, direct, rtol=1e-6)
+    # an acceleration that jumps by up to 2 a_max between samples: of order 2 a_max * rate
+    assert 1e6 < chunked.max() <= 2.01 * M.joint_acceleration_mm_s2.max() * 1000
+
+
+def test_a_jerk_limit_is_checked_and_said_not_planned(tmp_path):
+    from dataclasses import replace
+    from orthoglide_cam.job import JobOptions, run_job
+    prog = tmp_path / "p.nc"
+    prog.write_text("G21 G90 G0 X0 Y0 Z0\nG1 X40 F3000\nY20\nX0\nM2\n")
+    for jerk, code in ((5e5, "JERK_NOT_LIMITED"), (1e11, "JERK_WITHIN_LIMIT")):
+        m = replace(M, joint_jerk_mm_s3=np.full(3, jerk))
+        res = run_job(prog, JobOptions(machine=m, write_setpoints=False, simulate=False))
+        [f] = [f for f in res.findings if f.code.startswith("JERK")]
+        assert f.code == code and "peak joint jerk in the stream" in f.message
+    res = run_job(prog, JobOptions(machine=M, write_setpoints=False, simulate=False))
+    assert not [f for f in res.findings if f.code.startswith("JERK")]
