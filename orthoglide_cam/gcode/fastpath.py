@@ -151,11 +151,8 @@ class FastPath:
         # numpy pays off on runs of plain lines; a short run goes through the full path (and
         # this check is all a line of another kind costs here)
         head = src.raw_block(self.min_run)
-        if len(head) < self.min_run or not is_plain(head[0]):
+        if len(head) < self.min_run or not all(map(is_plain, head)):
             return 0
-        for raw in head:
-            if not is_plain(raw):
-                return 0
         # a window that grows while runs go on, so a program alternating plain and other
         # lines does not re-read the whole read-ahead block for every line
         window = src.raw_block(self.window)
