@@ -639,16 +639,12 @@ class Interpreter:
         if 15 in groups:
             raise self.error(f"{_fmt_g(groups[15])} lathe diameter/radius mode is not supported")
         self._check_unused(line, groups, g0, ms, motion_code_eff)
-        if 64 in ms and False:  # pragma: no cover
-            pass
         if 19 in ms and 640 in line.gcodes and "r" in w:
             raise self.error("R word is ambiguous on a line with both G64 and M19 - use "
                              "separate lines")
         # 2. feed mode; 3. F; 4. S
         if 5 in groups:
             self.feed_mode = groups[5]
-            if self.feed_mode == 930 and "f" not in w and motion_code_eff in (10, 20, 30):
-                pass
         if self.feed_mode == 930 and "f" not in w and motion_code_eff in (10, 20, 30) \
                 and (axis_given or motion_code_eff in (20, 30)):
             raise self.error("F word missing with inverse time " +
@@ -666,8 +662,6 @@ class Interpreter:
                 self.speed = w["s"]
                 if self.spindle_dir:
                     self._event(canon.SPINDLE)
-                else:
-                    self.speed = w["s"]
         # 5. T select
         if "t" in w:
             t = w["t"]

@@ -89,7 +89,8 @@ class LineReader:
         self.raw = raw
         line = Line()
         line.text = raw
-        parts = _COMMENT_SPLIT.split(raw)
+        # most lines have no comment: nothing to split
+        parts = _COMMENT_SPLIT.split(raw) if ("(" in raw or ";" in raw or ")" in raw) else [raw]
         closed = []
         for k, part in enumerate(parts):
             if k % 2:
