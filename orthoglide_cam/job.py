@@ -137,18 +137,16 @@ def _stale_note(path: Path, opts: JobOptions) -> str:
     return f" ({sp} is from an earlier run)" if opts.write_setpoints and sp.exists() else ""
 
 
-def _interpreter(path, opts: JobOptions, tools=None) -> gcode.Interpreter:
-    """An interpreter of the program with the job's tool table, search path and bounds."""
+def _interpreter_options(path, opts: JobOptions, tools=None) -> dict:
+    """The job's tool table, search path and bounds, as the interpreter takes them."""
     tools = resolve_tools(opts, Path(path)) if tools is None else tools
-    return gcode.Interpreter(path, tool_table=interpreter_tool_table(opts, tools),
-                             search_path=opts.search_path, warn_codes=opts.warn_codes,
-                             max_loop_iterations=opts.max_loop_iterations)
+    return dict(tool_table=interpreter_tool_table(opts, tools), search_path=opts.search_path,
+                warn_codes=opts.warn_codes, max_loop_iterations=opts.max_loop_iterations)
 
 
 def interpret(path, opts: JobOptions, tools=None) -> canon.Program:
     """The program as canonical motions (all of them, in memory)."""
-    interp = _interpreter(path, opts, tools)
-    return gcode.program_from_chunks(interp, interp.chunks())
+    return gcode.interpret(path, **_interpreter_options(path, opts, tools))
 
 
 def canon_text_blocks(path, opts: JobOptions):
@@ -157,7 +155,7 @@ def canon_text_blocks(path, opts: JobOptions):
     ``#`` lines. A G-code error is raised where the interpreter meets it (rs274 too prints the
     motions before the error)."""
     from .canon_text import format_canon_stream
-    interp = _interpreter(path, opts)
+    interp = gcode.Interpreter(path, **_interpreter_options(path, opts))
     yield from format_canon_stream(interp.chunks())
     for w in interp.warnings:
         name = interp.files[w.file] if w.file < len(interp.files) else str(path)

@@ -129,17 +129,6 @@ def valid_programs(draw, max_blocks: int = 25) -> str:
             lines.append(f"G{53 + p}" if p <= 6 else "G54")
             lines.append("G90 G0 X0 Y0 Z0" + ("\nG91" if incremental else ""))
             pos = {"X": 0.0, "Y": 0.0, "Z": 0.0}
-        elif kind == "g92":
-            lines.append(f"G90 G92 X{_num(draw(coord))} Y{_num(draw(coord))}")
-            lines.append(f"G1 X{_num(draw(coord))} Y{_num(draw(coord))}")
-            if draw(st.booleans()):
-                lines.append("G92.2")          # suspend, keep the stored values
-                lines.append(f"G1 X{_num(draw(coord))}")
-                lines.append("G92.3")          # restore them
-                lines.append(f"G1 Y{_num(draw(coord))}")
-            lines.append("G92.1")
-            lines.append("G90 G0 X0 Y0 Z0" + ("\nG91" if incremental else ""))
-            pos = {"X": 0.0, "Y": 0.0, "Z": 0.0}
         elif kind == "expr":
             a, b = draw(coord), draw(small)
             lines.append(f"#1 = [{_num(a)} + {_num(b)} * 2]")
@@ -162,9 +151,18 @@ def valid_programs(draw, max_blocks: int = 25) -> str:
             lines.append(draw(st.sampled_from(["G64 P0.01", "G64", "G61", "G64 P0.05 Q0.01"])))
         elif kind == "dwell":
             lines.append("G4 P0.25")
-        elif kind in ("g52", "g53", "home", "tlo", "rotation"):
+        elif kind in ("g92", "g52", "g53", "home", "tlo", "rotation"):
             # each of these leaves program coordinates changed: resynchronise afterwards
-            if kind == "g52":
+            if kind == "g92":
+                lines.append(f"G90 G92 X{_num(draw(coord))} Y{_num(draw(coord))}")
+                lines.append(f"G1 X{_num(draw(coord))} Y{_num(draw(coord))}")
+                if draw(st.booleans()):
+                    lines.append("G92.2")          # suspend, keep the stored values
+                    lines.append(f"G1 X{_num(draw(coord))}")
+                    lines.append("G92.3")          # restore them
+                    lines.append(f"G1 Y{_num(draw(coord))}")
+                lines.append("G92.1")
+            elif kind == "g52":
                 lines.append(f"G52 X{_num(draw(coord))} Y{_num(draw(coord))} Z{_num(draw(coord))}")
                 lines.append(f"G1 X{_num(draw(coord))} Y{_num(draw(coord))}")
                 lines.append("G52 X0 Y0 Z0")

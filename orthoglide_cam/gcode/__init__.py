@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from .interpreter import Interpreter, program_from_chunks
 
-__all__ = ["interpret", "iter_chunks", "Interpreter", "program_from_chunks"]
+__all__ = ["interpret", "iter_chunks", "Interpreter"]
 
 
 def iter_chunks(source, *, tool_table=None, search_path=(), warn_codes=(),
