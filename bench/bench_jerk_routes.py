@@ -35,13 +35,15 @@ servo rate 1 kHz. Columns, per path:
   lowered by a backward and a forward pass so every piece can change speed in its length at its
   limits (the S-curve from a = 0 to a = 0 over dv needs (v0 + v1) / 2 (dv / A + A / J), or
   (v0 + v1) sqrt(dv / J) when dv < A^2 / J); ruckig then plans each piece from (0, v0, 0) to
-  (d, v1, 0) with min_velocity 0 (s never runs back). Checked and shrunk per run as above.
+  (d, v1, 0) with min_velocity 0 (s never runs back). A cut on a segment join (TOPP-RA's minima
+  often are) leaves the join's jumps of rho', rho'' out of both pieces' bounds: they cost only
+  at the cut's own speed, which is capped so that 0.75 D2 v^2 rate + D1 v rate^2 stays within a
+  budget (what the jump costs at the cut's speed cap, at most ``JUMP_BUDGET`` = 0.3 of j), and
+  the two pieces either side plan with the rest of j. Checked and shrunk per run as above.
 - ``rk-join``: as rk-split, also cut at every segment join whose jump of rho'' (or rho') would
   cost more than ``JOIN_SHARE`` of the jerk limit at TOPP-RA's speed there (a blend's ends, a
-  corner between an arc and a line): the jump then costs only at the cut's own speed, capped so
-  that it takes at most ``JUMP_BUDGET`` of j (0.75 D2 v^2 rate + D1 v rate^2 <= 0.3 j), and the
-  two pieces either side plan with the rest of j. A straight between two blends runs at its own
-  limits and only slows for the corners near them.
+  corner between an arc and a line): a straight between two blends then runs at its own limits
+  and slows only for the corners at its ends.
 - ``LP``: ``discrete_time_optimum`` of tests/test_plan.py (fewest servo periods for a straight
   rapid within v, a, j on the sampled joints; an LP, scipy HiGHS): only for rapids short enough
   (``LP_MAX_MM``); the ``/LP`` columns divide each jerk-limited route's stream length
@@ -367,50 +369,61 @@ def join_jumps(tp, m, k):
     return np.abs(b1 - a1), np.abs(b2 - a2)
 
 
-def plan_run_split(tp, m, lim, s_lo, s_hi, raw, joins=False, pieces_mm=None):
+def _jump_speed(D1, D2, budget):
+    """Largest speed at which the jumps D1, D2 (per joint) cost at most ``budget`` (per joint) of
+    third differences: 0.75 D2 v^2 rate + D1 v rate^2 <= budget."""
+    c2, c1 = JUMP_JERK * D2 * RATE, D1 * RATE ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.where(c2 > 0, (-c1 + np.sqrt(c1 * c1 + 4 * c2 * budget)) / (2 * c2),
+                     np.where(c1 > 0, budget / c1, np.inf))
+    return v.min(axis=-1)
+
+
+def plan_run_split(tp, m, lim, s_lo, s_hi, raw, joins=False):
     """State-to-state pieces: cut at TOPP-RA's speed minima; with ``joins`` also at the joins
     where rho'' or rho' jumps by more than would cost JOIN_SHARE of the jerk limit at TOPP-RA's
-    speed there (a jump at a cut costs only at the cut's own speed: the speed there is capped so
-    the jump's third differences stay within JUMP_BUDGET of j, and the pieces either side keep
-    1 - JUMP_BUDGET of j for their own jerk); ``pieces_mm`` also cuts pieces longer than that."""
+    speed there. A jump at a cut (TOPP-RA's minima often fall on joins too) is in neither piece's
+    bounds: it costs at the cut's own speed, which is capped so its third differences stay
+    within a budget (what they cost at the cut's speed cap, at most JUMP_BUDGET of j), and the
+    pieces either side keep the rest of j for their own jerk."""
     v, a, j = lim
     cuts, v_cut = split_points(raw, s_lo, s_hi)
-    jump_cut = np.zeros(len(cuts), bool)
-    if joins:
-        k = np.flatnonzero((tp.s0 > s_lo + 1e-9) & (tp.s0 < s_hi - 1e-9))
-        k = k[k < tp.n_segments]
-        if len(k):
-            D1, D2 = join_jumps(tp, m, k)
-            vj = topp_speed_at(raw, tp.s0[k])[:, None]
-            cost = (JUMP_JERK * D2 * vj * vj * RATE + D1 * vj * RATE ** 2) / j
-            big = (cost > JOIN_SHARE).any(1)
-            if big.any():
-                kb = k[big]
-                # the speed at which the jump costs JUMP_BUDGET of j (and at most TOPP-RA's)
-                c2, c1 = (JUMP_JERK * D2[big] * RATE).max(1), (D1[big] * RATE ** 2).max(1)
-                jb = JUMP_BUDGET * float(np.min(j))
-                vmax = np.where(c2 > 0, (-c1 + np.sqrt(c1 * c1 + 4 * c2 * jb)) / (2 * np.maximum(c2, 1e-300)),
-                                jb / np.maximum(c1, 1e-300))
-                cuts = np.concatenate([cuts, tp.s0[kb]])
-                v_cut = np.concatenate([v_cut, np.minimum(vj[big, 0], vmax)])
-                jump_cut = np.concatenate([jump_cut, np.ones(len(kb), bool)])
-    if pieces_mm:
-        n = int(math.ceil((s_hi - s_lo) / pieces_mm))
-        extra = s_lo + (s_hi - s_lo) * np.arange(1, n) / n
-        cuts = np.concatenate([cuts, extra])
-        v_cut = np.concatenate([v_cut, topp_speed_at(raw, extra)])
-        jump_cut = np.concatenate([jump_cut, np.zeros(len(extra), bool)])
-    o = np.argsort(cuts, kind="stable")
-    cuts, v_cut, jump_cut = cuts[o], v_cut[o], jump_cut[o]
-    keep = np.concatenate([[True], np.diff(cuts) > 1e-6]) if len(cuts) else np.zeros(0, bool)
-    cuts, v_cut, jump_cut = cuts[keep], v_cut[keep], jump_cut[keep]
+    inner = np.flatnonzero((tp.s0 > s_lo + 1e-9) & (tp.s0 < s_hi - 1e-9))
+    if joins and len(inner):
+        D1, D2 = join_jumps(tp, m, inner)
+        vj = topp_speed_at(raw, tp.s0[inner])[:, None]
+        cost = (JUMP_JERK * D2 * vj * vj * RATE + D1 * vj * RATE ** 2) / j
+        big = (cost > JOIN_SHARE).any(1)
+        cuts = np.concatenate([cuts, tp.s0[inner[big]]])
+        v_cut = np.concatenate([v_cut, vj[big, 0]])
+    o = np.argsort(cuts)
+    cuts, v_cut = cuts[o], v_cut[o]
+    if len(cuts):                 # cuts closer than 1e-6 mm are one (the lower speed)
+        group = np.cumsum(np.concatenate([[True], np.diff(cuts) > 1e-6])) - 1
+        low = np.full(group[-1] + 1, np.inf)
+        np.minimum.at(low, group, v_cut)
+        first = np.flatnonzero(np.concatenate([[True], np.diff(group) > 0]))
+        cuts, v_cut = cuts[first], low
+    # cuts on a join: the jump's budget and the speed cap it sets
+    budget = np.zeros(len(cuts))
+    if len(cuts) and len(inner):
+        i = np.clip(np.searchsorted(tp.s0[inner], cuts), 0, len(inner) - 1)
+        near = np.abs(tp.s0[inner][i] - cuts) <= 1e-9
+        if near.any():
+            D1, D2 = join_jumps(tp, m, inner[i[near]])
+            vc = v_cut[near][:, None]
+            need = ((JUMP_JERK * D2 * vc * vc * RATE + D1 * vc * RATE ** 2) / j).max(1) * 1.01
+            b = np.minimum(need, JUMP_BUDGET)
+            v_cut[near] = np.minimum(v_cut[near], _jump_speed(D1, D2, b[:, None] * j))
+            cuts[near] = tp.s0[inner][i[near]]
+            budget[near] = b
     edges = np.concatenate([[s_lo], cuts, [s_hi]])
     caps = np.concatenate([[0.0], v_cut, [0.0]])
-    at_jump = np.concatenate([[False], jump_cut, [False]])
+    share = np.concatenate([[0.0], budget, [0.0]])
     pieces = []
     for q in range(len(edges) - 1):
         bd = bounds(tp, m, edges[q], edges[q + 1])
-        lim_q = (v, a, j * (1 - JUMP_BUDGET)) if (at_jump[q] or at_jump[q + 1]) else lim
+        lim_q = (v, a, j * (1 - max(share[q], share[q + 1])))
         x = choose_limits(bd, lim_q, edges[q + 1] - edges[q], caps[q], caps[q + 1])
         if x is None:
             return None
