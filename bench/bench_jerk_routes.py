@@ -3,7 +3,8 @@ space (``orthoglide_cam.jerk``) against ruckig planning the arc length s(t) alon
 the discrete-time optimum where it is cheap.
 
     .venv/bin/pip install -e '.[bench]'          (ruckig, the free version: 1-DOF state-to-state)
-    nice -n 10 .venv/bin/python bench/bench_jerk_routes.py [PATH ...]   (default: all paths)
+    nice -n 10 .venv/bin/python bench/bench_jerk_routes.py [--more] [PATH ...]   (default: all paths;
+                                          PATH: substrings of their names, e.g. zigzag "first 300")
 
 Prototype machine, assumed limits (1000 mm/s, 10000 mm/s^2, jerk 5e5 mm/s^3, tolerance 0.01 mm),
 servo rate 1 kHz. Columns, per path:
@@ -89,11 +90,12 @@ JOIN_SHARE = 0.05           # rk-join: joins whose jump would cost more of j tha
 JUMP_BUDGET = 0.3           # ... and the jump may use this share of j at the cut
 CORPUS = ROOT.parent / "shared" / "corpus" / "programs"
 BEAR_MOTIONS = 300
+MORE = {"bear.nc": [1500], "flower_mold.nc": [60, 300]}   # --more
 
 
 # ================================================================================ paths
-def paths(m):
-    """name -> (motions, program, LP endpoints or None)."""
+def paths(m, more=False):
+    """name -> (motions, program, LP endpoints or None); ``more``: longer corpus subsets too."""
     out = {}
     for k, (a, b) in enumerate([([0.0, 0.0, 0.0], [6.0, 2.0, -3.0]), (Q2 + 2.0, Q2 + [14.0, 4.0, 6.0])]):
         name = "rapid 7 mm at the centre" if k == 0 else "rapid 15 mm near Q2"
@@ -105,11 +107,14 @@ def paths(m):
     out["feed 50 mm F3000 near Q2"] = (moves([Q2 + 1.0, Q2 + [51.0, 1.0, 1.0]], feed=F, line_step=1), None, None)
     for name, f in ADVERSARIAL.items():
         out[name] = (f(), None, None)
-    f = CORPUS / "bear.nc.canon"
-    if f.exists():
-        from orthoglide_cam.canon_text import read_canon
-        prog = read_canon(f)
-        out[f"bear.nc first {BEAR_MOTIONS}"] = (prog.motions[:BEAR_MOTIONS], prog, None)
+    from orthoglide_cam.canon_text import read_canon
+    for name, counts in [("bear.nc", [BEAR_MOTIONS] + MORE["bear.nc"] * more),
+                         ("flower_mold.nc", MORE["flower_mold.nc"] * more)]:
+        f = CORPUS / f"{name}.canon"
+        if counts and f.exists():
+            prog = read_canon(f)
+            for n in counts:
+                out[f"{name} first {n}"] = (prog.motions[:n], prog, None)
     return out
 
 
@@ -508,9 +513,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("paths", nargs="*", help="names (substrings) of the paths to run; default all")
     ap.add_argument("--no-lp", action="store_true", help="skip the discrete-time optimum")
+    ap.add_argument("--more", action="store_true", help="also bear.nc's first 1500 motions and flower_mold.nc's "
+                    "first 60 and 300 (a few minutes)")
     args = ap.parse_args(argv)
     m = Machine.default()
-    allp = paths(m)
+    allp = paths(m, args.more)
     names = [n for n in allp if not args.paths or any(a in n for a in args.paths)]
     rk = [r[0] for r in ROUTES]
     print(f"{'path':26s} {'TOPP-RA':>8s} {'filter':>8s} " + " ".join(f"{n:>9s} {'k':>5s}" for n in rk)
