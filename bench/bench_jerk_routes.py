@@ -23,7 +23,7 @@ servo rate 1 kHz. Columns, per path:
   peak), a jump of joint velocity as second and third differences D rate, D rate^2. Of that
   feasible set the (V, A, J) with the shortest ruckig duration is taken (a grid, then a finer
   one around the best). The stream (P(s(t)), IK) is then sampled at 4 kHz and checked as four
-  1 kHz streams (every phase of the servo clock, 3 held samples at either end) as
+  1 kHz streams (four phases of the servo clock, 3 held samples at either end) as
   tests/test_plan.py's ``check_stream`` does: first/second/third differences within 1.005 /
   1.01 / 1.01 of the limits, tool speed within 1.005 F; a run that fails gets its limits v, a, j
   all times k, k found by bisection (``k`` columns: the smallest k over the runs; 1 = the bounds
@@ -80,7 +80,7 @@ from motions import moves  # noqa: E402
 from test_plan import ADVERSARIAL, Q2, diagonal_rapid, discrete_time_optimum  # noqa: E402
 
 RATE = 1000.0
-OVERSAMPLE = 4              # check every phase of the servo clock: 4 kHz sampled, 4 streams of 1 kHz
+OVERSAMPLE = 4              # four phases of the servo clock checked: 4 kHz sampled, 4 streams of 1 kHz
 TOL = (1.005, 1.01, 1.01)   # first / second / third differences over v / a / j (tests/test_plan.py)
 FEED_TOL = 1.005
 JUMP_JERK = 0.75            # peak third difference of a joint acceleration step D: 0.75 D rate
@@ -454,7 +454,7 @@ def plan_run_split(tp, m, lim, s_lo, s_hi, raw, joins=False):
 
 def plan_ruckig(tp, m, planner, **kw):
     """Every run planned with the limits times k, k bisected down per run until its stream holds
-    at every servo phase. Returns the whole profile and the smallest k used."""
+    at four phases of the servo clock. Returns the whole profile and the smallest k used."""
     lim0 = [np.asarray(x, float) for x in (m.joint_velocity_mm_s, m.joint_acceleration_mm_s2, m.jerk_limit_mm_s3)]
     whole, k_min = SProfile(), 1.0
     for s_lo, s_hi in zip(*runs_of(tp)):
