@@ -1,6 +1,12 @@
 """The cost of the joint jerk limit: cycle time with and without it, and planning time.
 
     python bench/bench_jerk.py [PROGRAM ...]      (default: the samples and some corpus programs)
+    python bench/bench_jerk.py --corpus [FOLDER ...]   (default folder: programs)
+
+``--corpus`` runs each G-code program of ../shared/corpus/FOLDER as the command's default run
+does (``run_job`` with --check --no-sim: program zero placed where the program fits when it does
+not at the cube centre, the jerk limit at the assumed 5e5 mm/s^3) and prints the same columns from
+the job's plan (``plan.raw`` is the TOPP-RA profile the filter starts from), then the totals.
 
 Per program (prototype machine, assumed limits: 1000 mm/s, 10000 mm/s^2, jerk 50 x a per second
 = 5e5 mm/s^3, blend tolerance 0.01 mm, 1 kHz): TOPP-RA's cycle time (velocity and acceleration
@@ -68,5 +74,42 @@ def main(names):
               flush=True)
 
 
+def corpus(folders):
+    from orthoglide_cam.job import JobOptions, run_job
+    from orthoglide_cam.cli import GCODE_SUFFIXES
+    print(f"{'program':44s} {'motions':>8s} {'TOPP-RA s':>10s} {'jerk-lim. s':>11s} {'ratio':>6s} "
+          f"{'jerk/lim':>8s} {'rounds':>6s} {'plan s':>7s} {'jerk plan s':>11s}")
+    tot = np.zeros(4)
+    ratios = []
+    for folder in folders or ["programs"]:
+        for path in sorted((ROOT.parent / "shared" / "corpus" / folder).iterdir()):
+            if not path.name.lower().endswith(GCODE_SUFFIXES):
+                continue
+            try:
+                res = run_job(path, JobOptions(write_setpoints=False, simulate=False))
+            except OrthoglideError as e:
+                print(f"{folder + '/' + path.name:44s} skipped: {str(e).splitlines()[0][:60]}")
+                continue
+            p = res.plan
+            if not isinstance(p, jerk.JerkLimitedPlan):
+                print(f"{folder + '/' + path.name:44s} not retimed")
+                continue
+            raw = p.raw
+            n = int(np.sum(np.isin(res.program.motions["kind"], canon.MOTION_KINDS)))
+            tot += [raw.cycle_time_s, p.cycle_time_s, raw.planning_time_s, res.timings_s["plan"]]
+            ratios.append(p.cycle_time_s / raw.cycle_time_s)
+            print(f"{folder + '/' + path.name:44s} {n:8d} {raw.cycle_time_s:10.2f} {p.cycle_time_s:11.2f} "
+                  f"{ratios[-1]:6.2f} {p.peak_joint_jerk_ratio:8.3f} {p.rounds * p.attempts:6d} "
+                  f"{raw.planning_time_s:7.2f} {res.timings_s['plan']:11.2f}{'' if p.ok else '  NOT OK'}",
+                  flush=True)
+    if ratios:
+        r = np.array(ratios)
+        print(f"{len(r)} programs: cycle time {tot[0]:.1f} s -> {tot[1]:.1f} s ({tot[1] / tot[0]:.2f} x in all); "
+              f"per program median {np.median(r):.2f} x, max {r.max():.2f} x; planning {tot[2]:.1f} s -> {tot[3]:.1f} s")
+
+
 if __name__ == "__main__":
-    main(sys.argv[1:] or DEFAULT)
+    if sys.argv[1:2] == ["--corpus"]:
+        corpus(sys.argv[2:])
+    else:
+        main(sys.argv[1:] or DEFAULT)

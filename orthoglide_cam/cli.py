@@ -12,7 +12,8 @@ import click
 from .errors import OrthoglideError
 from .machine import SERVO_RATE_RANGE_HZ, Machine
 
-ASSUMPTION_NOTE = ("Joint velocity and acceleration defaults (1000 mm/s, 10000 mm/s^2) are "
+ASSUMPTION_NOTE = ("Joint velocity, acceleration and jerk defaults (1000 mm/s, 10000 mm/s^2, "
+                   "5e5 mm/s^3 = 50 x the acceleration per second) are "
                    "ASSUMPTIONS: no published figure for the prototype's actuators was found. "
                    "Give your drives' limits in a machine file (--machine).")
 
@@ -109,6 +110,8 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
                + ("  (assumed)" if s["limits_assumed"] else ""))
     click.echo(f"  joint acceleration  {f3(s['joint_acceleration_mm_s2'])} mm/s^2"
                + ("  (assumed)" if s["limits_assumed"] else ""))
+    click.echo(f"  joint jerk          {f3(s['joint_jerk_mm_s3'])} mm/s^3"
+               + ("  (assumed)" if s["jerk_limit_assumed"] else ""))
     click.echo(f"  psi over the cube   [{s['psi_over_cube'][0]:.4f}, {s['psi_over_cube'][1]:.4f}]")
     click.echo(f"  program origin      {f3(s['origin_mm'])} mm (machine frame)")
     if report:
@@ -307,6 +310,8 @@ def _planned_outputs(parts, kw, check: bool) -> None:
               help="Refuse, before any work, a program whose arcs make more full turns than this beyond "
                    "their first (G2/G3 P): the work grows with the turns.")
 @click.option("--check", is_flag=True, help="Verify only: write no setpoints.")
+@click.option("--no-jerk-limit", is_flag=True,
+              help="Retime for joint velocity and acceleration only (TOPP-RA), without the joint jerk limit.")
 @click.option("--force", is_flag=True,
               help="Write the setpoints even when the verdict is NOT OK (the file's header names the errors).")
 @click.option("--no-sim", is_flag=True, help="Skip the stock-removal simulation (fit and workspace checks still run).")
@@ -323,7 +328,7 @@ def _planned_outputs(parts, kw, check: bool) -> None:
 @click.option("-v", "--verbose", is_flag=True, help="Also print per-stage timings and peak memory.")
 @click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
 def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out_dir, json_file,
-            report, stl, design_stl, tool_tolerance, max_stream_gb, max_arc_turns, check, force, no_sim,
+            report, stl, design_stl, tool_tolerance, max_stream_gb, max_arc_turns, check, no_jerk_limit, force, no_sim,
             canon, warn_codes, search_path, max_loop_iterations, max_lines, quiet, verbose, debug):
     """Check, retime and export PART (G-code): orthoglide-post part.nc"""
     # '--json part.nc' would read the program as the file name: take it back as a program.
@@ -348,7 +353,7 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
                    warn_codes=tuple(warn_codes), search_path=tuple(search_path),
                    max_loop_iterations=max_loop_iterations, max_lines=max_lines,
                    tool_tolerance_mm=tool_tolerance, max_stream_gb=max_stream_gb,
-                   max_arc_turns=max_arc_turns)
+                   max_arc_turns=max_arc_turns, jerk_limit=not no_jerk_limit)
         for p in parts:
             if not os.path.exists(p):
                 raise OrthoglideError("Unable to open file: No such file or directory", file=p)

@@ -48,13 +48,14 @@ DEVIATION_WATCH = 0.8     # windows past this share of the tolerance get a speed
 SMALL_EXCESS = 1.05      # a limit passed by less than this share is derated, not capped
 CAP_MARGIN = 0.97       # a capped window aims this far under the limit it passed
 MIN_CAP_MM_S = 0.1      # never cap a window's speed below this (a zero cap would stall)
+FEED_NOISE = 1e-9       # tool speed over F by less than this share is rounding (a cruise at F exactly)
 
 
 class JerkLimitedPlan:
     """A TOPP-RA plan (``raw``) with each stop-to-stop run filtered by a moving average of width
     ``T[r]`` s. Same interface as ``plan.Plan`` for the writers and the report."""
 
-    def __init__(self, raw: planmod.Plan, machine, T):
+    def __init__(self, raw: planmod.Plan, machine, T, rate_hz: float | None = None):
         self.raw, self.machine, self.toolpath = raw, machine, raw.toolpath
         self.windows, self.gridpoints = raw.windows, raw.gridpoints
         self.run_i0, self.run_i1 = _run_knots(raw)
@@ -63,9 +64,10 @@ class JerkLimitedPlan:
         self.T = np.asarray(T, float).copy()
         if len(self.T) != len(self.run_i0):
             raise ValueError("one filter width per run")
-        cum = np.cumsum(self.T)
-        self.shift_before = cum - self.T
-        self.shift_after = cum
+        self.hold = _holds(self.raw_t0, self.raw_t1, self.T, rate_hz)
+        cum, held = np.cumsum(self.T), np.cumsum(self.hold)
+        self.shift_before = cum - self.T + held
+        self.shift_after = cum + held
         self.out_t0 = self.raw_t0 + self.shift_before
         self.out_t1 = self.raw_t1 + self.shift_after
         self.ref = np.asarray(machine.cube_centre, float)
@@ -140,11 +142,13 @@ class JerkLimitedPlan:
     # ------------------------------------------------------------------ time maps
     @property
     def cycle_time_s(self) -> float:
-        return float(self.raw.cycle_time_s + self.T.sum())
+        return float(self.raw.cycle_time_s + self.T.sum() + self.hold.sum())
 
     @property
     def cycle_time_s_without_jerk_limit(self) -> float:
-        return float(self.raw.cycle_time_s)
+        """TOPP-RA's cycle time at the full limits (``plan``'s ``unlimited``; before it is set,
+        that of the profile the filter starts from)."""
+        return float(self.cycle_time_without_jerk_limit_s)
 
     @property
     def path_length_mm(self):
@@ -182,8 +186,10 @@ class JerkLimitedPlan:
         moving = (r >= 0) & (t < self.out_t1[rc])
         tau = t - self.out_t0[rc]
         D = self.raw_t1[rc] - self.raw_t0[rc]
+        # at rest: the raw time of the rest (a hold is longer than the raw rest it extends)
+        rest_end = np.append(self.raw_t0, np.inf)[r + 1]
         centre = np.where(moving, self.raw_t0[rc] + np.clip(tau - 0.5 * self.T[rc], 0, D),
-                          t - np.where(r >= 0, self.shift_after[rc], 0.0))
+                          np.minimum(t - np.where(r >= 0, self.shift_after[rc], 0.0), rest_end))
         return np.where(moving, rc, -1), tau, centre
 
     def tip_state(self, t, derivatives=True):
@@ -257,7 +263,7 @@ class JerkLimitedPlan:
 
     def summary(self) -> dict:
         d = self.raw.summary()
-        d.update(cycle_time_s=self.cycle_time_s, cycle_time_without_jerk_limit_s=self.raw.cycle_time_s,
+        d.update(cycle_time_s=self.cycle_time_s, cycle_time_without_jerk_limit_s=self.cycle_time_s_without_jerk_limit,
                  peak_joint_velocity_ratio=self.peak_joint_velocity_ratio,
                  peak_joint_acceleration_ratio=self.peak_joint_acceleration_ratio,
                  peak_joint_jerk_ratio=self.peak_joint_jerk_ratio, peak_feed_ratio=self.peak_feed_ratio,
@@ -318,8 +324,9 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
     tol = np.where(np.isfinite(tp.blend_tolerance_mm) & (tp.blend_tolerance_mm > 0),
                    tp.blend_tolerance_mm, m.blend_tolerance_mm).astype(float)
     R = len(p.T)
-    for k0 in range(0, n, chunk):
-        k = np.arange(max(0, k0 - 3), min(n, k0 + chunk))
+    ks = moving_samples(p, rate_hz, n)
+    for c0 in range(0, len(ks), chunk):
+        k = ks[max(0, c0 - 3):c0 + chunk]
         t = np.minimum(k / rate_hz, p.cycle_time_s)
         P, _, _, r, centre = p.tip_state(t, derivatives=False)
         rho = m.ik(P)
@@ -334,12 +341,13 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
             s_lo = s_hi = p.raw.path_state(np.clip(centre, 0, p.raw.cycle_time_s))[0]
         spd = np.maximum.reduce([p.raw.path_state(np.clip(centre + o * 0.5 * p.T[rc] if R else centre, 0, p.raw.cycle_time_s))[1]
                                  for o in (-1.0, 0.0, 1.0)])
-        skip = k0 - k[0]                     # rows already seen in the previous chunk
+        skip = c0 - max(0, c0 - 3)           # rows already seen in the previous chunk
         for order in (1, 2, 3):
             if len(rho) <= order:
                 continue
             share = JERK_TARGET if order == 3 else 1.0
             d = np.abs(np.diff(rho, order, axis=0)) * rate_hz ** order / lims[order - 1]
+            d[k[order:] - k[:-order] != order] = 0.0        # across a rest left out: no difference
             first = max(0, skip - order)
             d = d[first:]
             end = np.arange(order, len(rho))[first:]
@@ -354,12 +362,12 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
         feed = tp.feed_mm_s[seg]
         speed = np.linalg.norm(np.diff(P, axis=0), axis=1) * rate_hz
         f = np.minimum(feed[1:], feed[:-1])
-        fm = np.isfinite(f) & ~tp.rapid[seg[1:]] & ~tp.rapid[seg[:-1]]
+        fm = np.isfinite(f) & ~tp.rapid[seg[1:]] & ~tp.rapid[seg[:-1]] & (np.diff(k) == 1)
         fm[:max(0, skip - 1)] = False
         if fm.any():
             ratio = np.where(fm, speed / np.where(fm, f, 1.0), 0.0)
             feed_ratio = max(feed_ratio, float(ratio.max()))
-            bad = np.flatnonzero(ratio > 1.0)
+            bad = np.flatnonzero(ratio > 1.0 + FEED_NOISE)
             if len(bad):
                 over.append(np.column_stack([s_lo[bad], s_hi[bad + 1], np.maximum(spd[bad], spd[bad + 1]),
                                              ratio[bad], np.full(len(bad), 4)]))
@@ -382,6 +390,25 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
                 deviation_ratio=dev_ratio, over=np.concatenate(over) if over else np.zeros((0, 5)))
 
 
+def moving_samples(p: JerkLimitedPlan, rate_hz: float, n: int) -> np.ndarray:
+    """Sample indices of the stream where it moves: each run's and three samples either side
+    (what its first to third differences see). Between runs the stream holds still (a stop,
+    a dwell), so a 10,000-hour dwell costs nothing to check."""
+    if not len(p.T):
+        return np.zeros(0, np.int64)
+    lo = np.maximum(np.floor(p.out_t0 * rate_hz).astype(np.int64) - 3, 0)
+    hi = np.minimum(np.ceil(p.out_t1 * rate_hz).astype(np.int64) + 3, n - 1)
+    start = np.ones(len(lo), bool)
+    start[1:] = lo[1:] > np.maximum.accumulate(hi)[:-1] + 1
+    g = np.cumsum(start) - 1
+    lo_m = lo[start]
+    hi_m = np.full(len(lo_m), -1, np.int64)
+    np.maximum.at(hi_m, g, hi)
+    size = hi_m - lo_m + 1
+    offsets = np.repeat(lo_m - np.concatenate([[0], np.cumsum(size)[:-1]]), size)
+    return np.arange(int(size.sum()), dtype=np.int64) + offsets
+
+
 def _initial_widths(raw, machine, rate_hz, runs):
     """T per run from TOPP-RA's peak joint acceleration in it: 2 A / j (an acceleration that
     swings from +A to -A needs that long at jerk j)."""
@@ -395,6 +422,28 @@ def _initial_widths(raw, machine, rate_hz, runs):
             st = raw.state(np.minimum(t[lo:lo + (1 << 16)], runs[1][r]))
             A[r] = np.maximum(A[r], np.abs(st.rho_ddot).max(axis=0))
     return np.max(2.0 * A / j, axis=1) / JERK_TARGET + 1e-9
+
+
+def _holds(raw_t0, raw_t1, T, rate_hz):
+    """Extra rest (s) before each run, so that the stream at ``rate_hz`` holds every stop for at
+    least two samples (zero first and second differences there, and the stop's exact point in
+    the file) and each run starts on a sample: less than two periods per stop. None: no holds."""
+    R = len(T)
+    hold = np.zeros(R)
+    if rate_hz is None or not R:
+        return hold
+    eps = 1e-9
+    shift = 0.0                        # T and holds so far
+    arrive = None                      # the previous run's end, held timeline
+    for r in range(R):
+        start = raw_t0[r] + shift      # the run's start without a hold of its own
+        k = np.ceil(start * rate_hz - eps)
+        if arrive is not None:
+            k = max(k, np.ceil(arrive * rate_hz - eps) + 1.0)
+        hold[r] = max(0.0, k / rate_hz - start)
+        shift += hold[r] + T[r]
+        arrive = raw_t1[r] + shift
+    return hold
 
 
 def _run_knots(raw):
@@ -455,7 +504,7 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
                            speed_caps=caps, acceleration_shares=shares, **plan_kw)
         progress = None
         T = _initial_widths(raw, machine, rate_hz, _runs(raw)) * t_scale
-        p = JerkLimitedPlan(raw, machine, T)
+        p = JerkLimitedPlan(raw, machine, T, rate_hz)
         chk = check_stream(p, rate_hz, programmed)
         p.check, p.rounds = chk, rnd
         o = chk["over"]
@@ -493,16 +542,19 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
 
 
 def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_hz=None,
-         max_rounds=MAX_ROUNDS, **plan_kw) -> JerkLimitedPlan:
+         max_rounds=MAX_ROUNDS, unlimited: planmod.Plan | None = None, **plan_kw) -> JerkLimitedPlan:
     """TOPP-RA, then the jerk-limiting filter, checked on the stream at ``rate_hz`` (the machine's
     servo rate by default) and redone until the stream is within every limit (``ok``). Runs with
     arcs or blends get ``corner_acceleration_mm_s2`` of the acceleration limit (at most all of
     it), straight runs all of it; a run the rounds cannot bring inside the tolerance gets half
     as much again (the pull of a window across a sharp corner the profile slows for grows with
-    A T^2 ~ A^3)."""
+    A T^2 ~ A^3). ``unlimited``: TOPP-RA's plan of the same path at the full limits (planned here
+    when not given), whose cycle time is the one "without the jerk limit"."""
     t_begin = _time.perf_counter()
     rate_hz = float(machine.servo_rate_hz if rate_hz is None else rate_hz)
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
+    if unlimited is None:
+        unlimited = planmod.plan(motions, machine, program=program, toolpath=tp, **plan_kw)
     a_min = float(np.min(machine.joint_acceleration_mm_s2))
     corner_share = min(1.0, corner_acceleration_mm_s2(machine) / a_min)
     programmed = ProgrammedPath(motions, machine, program)
@@ -520,9 +572,10 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
         p, ok, bad = _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress,
                              max_rounds, plan_kw)
         progress = None
-        if ok or attempts >= MAX_ATTEMPTS:
+        lo, hi = (None, None) if ok else bad
+        # another attempt lowers the shares of the runs outside the tolerance: none, none left
+        if ok or attempts >= MAX_ATTEMPTS or not len(lo):
             break
-        lo, hi = bad
         cur = np.ones(len(lo))
         for k, (a, b) in enumerate(zip(lo, hi)):
             hit = (shares[0] <= b) & (shares[1] >= a)
@@ -530,6 +583,7 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
         shares = [np.concatenate([shares[0], lo]), np.concatenate([shares[1], hi]),
                   np.concatenate([shares[2], 0.5 * cur])]
     p.ok, p.rate_hz, p.attempts = ok, rate_hz, attempts
+    p.cycle_time_without_jerk_limit_s = unlimited.cycle_time_s
     chk = p.check
     p.peak_joint_velocity_ratio = float(chk["velocity"].max())
     p.peak_joint_acceleration_ratio = float(chk["acceleration"].max())

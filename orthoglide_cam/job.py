@@ -16,6 +16,7 @@ from . import arcs, canon, filekind, frames, gcode
 from .atomic import OutputSet
 from .errors import GCodeError, OrthoglideError, PlanningError, UnreachableError
 from .findings import ERROR, INFO, WARNING, Finding, has_errors
+from . import machine as machine_mod
 from .machine import Machine
 from .processes import cleaning_up, peak_rss_mb
 from .tooling import (interpreter_tool_table, known_tools, resolve_tools, sidecar, undescribed_tools,
@@ -49,6 +50,7 @@ class JobOptions:
     tool_tolerance_mm: float | None = None     # simulated tools' polygon tolerance; None: from the cut depth
     max_stream_gb: float = MAX_STREAM_GB       # a longer setpoint stream is refused before it is written
     max_arc_turns: int = MAX_ARC_TURNS         # more extra turns in all (G2/G3 P) are refused before any work
+    jerk_limit: bool = True                    # False with --no-jerk-limit: TOPP-RA's velocity and acceleration only
     progress: object = None                    # callable(stage, done, total) or None
 
 
@@ -68,6 +70,7 @@ class JobResult:
     timings_s: dict = field(default_factory=dict)
     peak_rss_mb: dict = field(default_factory=dict)   # stage -> this process's peak so far, MB
     origin_note: str = ""
+    jerk_limited: bool = True                  # the stream is timed for the joint jerk limit too
 
     @property
     def ok(self) -> bool:
@@ -120,16 +123,39 @@ def _stream_finding(plan, machine) -> Finding:
     second and third differences of the joint setpoints at the servo rate, the tool speed against
     F and the distance to the programmed path (``jerk.check_stream``)."""
     jerk = machine.jerk_limit_mm_s3
+    source = (f"ASSUMED: {machine_mod.ASSUMED_JERK_PER_S:g} x the acceleration limit per second, "
+              "joints.jerk_mm_s3 not in the machine file" if machine.jerk_assumed else "joints.jerk_mm_s3")
     text = (f"setpoints at {plan.rate_hz:g} Hz: peak joint velocity {100 * plan.peak_joint_velocity_ratio:.1f} %, "
             f"acceleration {100 * plan.peak_joint_acceleration_ratio:.1f} %, jerk "
-            f"{100 * plan.peak_joint_jerk_ratio:.1f} % of the limits (joints.jerk_mm_s3 up to "
-            f"{float(np.max(jerk)):.4g} mm/s^3); tool speed {100 * plan.peak_feed_ratio:.1f} % of F, path deviation "
+            f"{100 * plan.peak_joint_jerk_ratio:.1f} % of the limits (jerk up to "
+            f"{float(np.max(jerk)):.4g} mm/s^3, {source}); tool speed {100 * plan.peak_feed_ratio:.1f} % of F, path deviation "
             f"{100 * plan.deviation_ratio:.1f} % of the tolerance; cycle time {plan.cycle_time_s:.2f} s, "
             f"{plan.cycle_time_s_without_jerk_limit:.2f} s without the jerk limit")
     if plan.ok:
         return Finding(INFO, "STREAM_WITHIN_LIMITS", None, text)
     return Finding(ERROR, "STREAM_OVER_LIMITS", None, text + ": the jerk-limited timing did not "
                    "converge; no setpoints written")
+
+
+def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, prog, max_line: int):
+    """The jerk-limited plan from TOPP-RA's (``res.plan``), or TOPP-RA's with a warning when the
+    moving part of the stream is more than ``--max-stream-gb`` would hold (the filter and its
+    check sample every moving sample; --check verifies such a program without them)."""
+    from . import jerk
+    from .setpoints import stream_size
+    raw = res.plan
+    t0, t1 = jerk._runs(raw)
+    moving_s = float(np.sum(t1 - t0))
+    _, size = stream_size(opts.fmt, machine, machine.servo_rate_hz, moving_s, max_line)
+    if size > opts.max_stream_gb * 1e9:
+        res.jerk_limited = False
+        res.findings.append(Finding(WARNING, "JERK_LIMIT_NOT_APPLIED", None,
+                                    f"the program moves for {moving_s:.4g} s, {size / 1e9:.4g} GB of setpoints at "
+                                    f"{machine.servo_rate_hz:g} Hz, over the {opts.max_stream_gb:g} GB limit: "
+                                    "retimed for the joints' velocity and acceleration only"))
+        return raw
+    return jerk.plan(motions, machine, program=prog, reach=res.reach, toolpath=raw.toolpath,
+                     unlimited=raw, progress=_bind(opts.progress, "jerk"))
 
 
 def _withdraw_stale(sp: Path, opts: JobOptions, outs: OutputSet) -> str:
@@ -259,7 +285,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     # not at module level, so that `--canon` and library users who only parse stay quick.
     from . import jerk, plan as planning, reach, setpoints, stock as stocksim
     path = Path(program_path)
-    res = JobResult(program_path=str(path), machine=opts.machine)
+    res = JobResult(program_path=str(path), machine=opts.machine, jerk_limited=opts.jerk_limit)
     progress = opts.progress
 
     t0 = time.perf_counter()
@@ -346,11 +372,14 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     if moving and res.reach.inside:
         t0 = time.perf_counter()
         try:
-            # jerk limiting when the machine file gives joints.jerk_mm_s3 (README "Jerk limits":
-            # on blended CAM paths it costs up to 3x the cycle time at a 0.01 mm tolerance)
-            planner = jerk.plan if machine.joint_jerk_mm_s3 is not None else planning.plan
-            res.plan = planner(motions, machine, program=prog, reach=res.reach,
-                               progress=_bind(progress, "plan"))
+            res.plan = planning.plan(motions, machine, program=prog, reach=res.reach,
+                                     progress=_bind(progress, "plan"))
+            # TOPP-RA's cycle time bounds the jerk-limited one from below: a stream too large is
+            # refused before the filter samples it
+            if opts.write_setpoints and opts.jerk_limit:
+                check_stream_size(path, opts, machine, res.plan.cycle_time_s, max_line, "at least the retimed ")
+            if opts.jerk_limit:
+                res.plan = _jerk_limited(res, opts, machine, motions, prog, max_line)
         except (PlanningError, UnreachableError) as e:
             # the program is readable but cannot be timed: a finding (exit 1), not bad input
             res.findings.append(Finding(ERROR, "NOT_RETIMED", e.line, e.message + "; no setpoints written"
@@ -360,6 +389,15 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
             check_stream_size(path, opts, machine, res.plan.cycle_time_s, max_line, "")
         if isinstance(res.plan, jerk.JerkLimitedPlan):
             res.findings.append(_stream_finding(res.plan, machine))
+            if not res.plan.ok and machine.jerk_assumed:
+                # a limit we assumed is no ground for an error: TOPP-RA's stream (every stated
+                # limit, the feed and the tolerance held) is written, and the warning says why
+                res.findings[-1] = Finding(WARNING, "JERK_LIMIT_NOT_MET", None, res.findings[-1].message.replace(
+                    ": the jerk-limited timing did not converge; no setpoints written",
+                    ": the timing for the assumed jerk limit did not converge, so the stream is "
+                    "TOPP-RA's, for the joints' velocity and acceleration only (state the drives' "
+                    "joints.jerk_mm_s3 in the machine file)"))
+                res.plan, res.jerk_limited = res.plan.raw, False
     elif not res.reach.inside:
         res.findings.append(Finding(INFO, "NOT_PLANNED", None,
                                     "not retimed and no setpoints written: the path leaves the machine's reach"

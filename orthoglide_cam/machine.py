@@ -93,7 +93,7 @@ class Drives:
     """What the actuators can do, per joint."""
     joint_velocity_mm_s: np.ndarray
     joint_acceleration_mm_s2: np.ndarray
-    joint_jerk_mm_s3: np.ndarray | None = None    # checked, not planned for
+    joint_jerk_mm_s3: np.ndarray | None = None    # None: ASSUMED_JERK_PER_S x the acceleration
     limits_assumed: bool = True                   # velocity/acceleration are our assumptions
 
     @classmethod
@@ -139,8 +139,8 @@ MACHINE_KEYS = (
     Key("joints.acceleration_mm_s2", VECTOR, "joint acceleration limits (ASSUMED defaults)",
         default=(ASSUMED_JOINT_ACCELERATION_MM_S2,) * 3, bound=schema.positive,
         attr="joint_acceleration_mm_s2"),
-    Key("joints.jerk_mm_s3", VECTOR, "joint jerk limits: when given, the stream is jerk-limited and "
-        "checked against them (STREAM_WITHIN_LIMITS)", bound=schema.positive, attr="joint_jerk_mm_s3"),
+    Key("joints.jerk_mm_s3", VECTOR, "joint jerk limits the stream honours and is checked against "
+        "(STREAM_WITHIN_LIMITS); ASSUMED default: 50 x the acceleration limit per second", bound=schema.positive, attr="joint_jerk_mm_s3"),
     Key("joints.offset_mm", VECTOR, "constant added to every joint coordinate (platform/encoder offsets)",
         default=(0.0, 0.0, 0.0)),
     Key("program.origin_mm", VECTOR, "program zero in the machine frame (stated: the workspace checks rest on it; "
@@ -457,7 +457,8 @@ class Machine:
             "joint_max_mm": self.joint_max_mm.tolist(),
             "joint_velocity_mm_s": self.joint_velocity_mm_s.tolist(),
             "joint_acceleration_mm_s2": self.joint_acceleration_mm_s2.tolist(),
-            "joint_jerk_mm_s3": None if self.joint_jerk_mm_s3 is None else self.jerk_limit_mm_s3.tolist(),
+            "joint_jerk_mm_s3": self.jerk_limit_mm_s3.tolist(),
+            "jerk_limit_assumed": self.jerk_assumed,
             "limits_assumed": self.limits_assumed,
             "origin_mm": self.program_origin.tolist(),
             "psi_over_cube": [lo, hi],

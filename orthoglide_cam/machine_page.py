@@ -21,6 +21,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from . import htmlpage
 from . import workspace as W
 from .atomic import atomic_write
+from .machine import ASSUMED_JERK_PER_S
 
 AXES = "xyz"
 RENDER_CELLS = 64            # the 3D views draw the workspace on at most this many cells per axis
@@ -130,6 +131,8 @@ def derived_rows(a: MachineAnalysis) -> list[tuple[str, str]]:
         ("joint velocity / acceleration", f"{_vec(m.joint_velocity_mm_s, '{:.0f}')} mm/s, "
                                           f"{_vec(m.joint_acceleration_mm_s2, '{:.0f}')} mm/s^2"
                                           + (" (assumed, not published)" if m.limits_assumed else "")),
+        ("joint jerk", f"{_vec(m.jerk_limit_mm_s3, '{:.4g}')} mm/s^3"
+                       + (f" (assumed: {ASSUMED_JERK_PER_S:g} x the acceleration per second)" if m.jerk_assumed else "")),
     ]
     return rows
 

@@ -50,7 +50,8 @@ def build_json(res) -> dict:
             "joint_min_mm": m.joint_min_mm.tolist(), "joint_max_mm": m.joint_max_mm.tolist(),
             "joint_velocity_mm_s": m.joint_velocity_mm_s.tolist(),
             "joint_acceleration_mm_s2": m.joint_acceleration_mm_s2.tolist(),
-            "joint_jerk_mm_s3": None if m.joint_jerk_mm_s3 is None else m.jerk_limit_mm_s3.tolist(),
+            "joint_jerk_mm_s3": m.jerk_limit_mm_s3.tolist() if res.jerk_limited else None,
+            "jerk_limit_assumed": m.jerk_assumed,
             "limits_assumed": m.limits_assumed,
             "origin_mm": m.program_origin.tolist(),
             "rate_hz": m.servo_rate_hz,
@@ -126,7 +127,10 @@ def summary_text(res, report: dict) -> str:
                    + (f", jerk {100 * mo['peak_joint_jerk_ratio']:.1f} %" if mo["peak_joint_jerk_ratio"] is not None else "")
                    + f"; feed {100 * mo['peak_feed_ratio']:.1f} % of F")
         if mo["cycle_time_without_jerk_limit_s"] is not None:
-            out.append(f"  jerk limited ({_hms(mo['cycle_time_without_jerk_limit_s'])} without the jerk limit)")
+            jl = report["machine"]["joint_jerk_mm_s3"]
+            out.append(f"  jerk limited to {max(jl):.4g} mm/s^3"
+                       + (" (assumed)" if report["machine"]["jerk_limit_assumed"] else "")
+                       + f"; {_hms(mo['cycle_time_without_jerk_limit_s'])} without the jerk limit")
     else:
         out.append("  not retimed (see findings)")
     if not ws["inside"]:
@@ -413,7 +417,9 @@ def render_html(res, report: dict) -> str:
             ("machine", f"{report['machine']['name']}; "
                         + (f"L = {report['machine']['leg_length_mm']:.3f} mm; "
                            if report['machine']['leg_length_mm'] is not None else "")
-                        + f"limits {'ASSUMED' if report['machine']['limits_assumed'] else 'from the machine file'}"),
+                        + f"limits {'ASSUMED' if report['machine']['limits_assumed'] else 'from the machine file'}"
+                        + (f"; jerk limit {'ASSUMED' if report['machine']['jerk_limit_assumed'] else 'from the machine file'}"
+                           if report['machine']['joint_jerk_mm_s3'] is not None else "; not jerk-limited (--no-jerk-limit)")),
             ("program origin (machine frame)", ", ".join(f"{v:.3f}" for v in report["machine"]["origin_mm"]) + " mm")]
     sections.append(("Summary", htmlpage.table(rows)))
     frows = [(f.severity, f.code, f.line if f.line is not None else "", f.message) for f in res.findings]

@@ -226,7 +226,20 @@ def metadata(plan, rate_hz: float, program_name: str | None, n: int, fmt: str, e
             "joint_acceleration_mm_s2": np.asarray(m.joint_acceleration_mm_s2).tolist(),
             "joint_jerk_mm_s3": (np.asarray(m.jerk_limit_mm_s3).tolist()
                                  if hasattr(plan, "peak_joint_jerk_ratio") else None),
+            "jerk_limit_assumed": bool(m.jerk_assumed) if hasattr(plan, "peak_joint_jerk_ratio") else None,
             "limits_assumed": bool(m.limits_assumed)}
+
+
+def limits_line(plan) -> str:
+    """The joint limits the stream was timed for, and which of them are assumptions (HAL header)."""
+    m = plan.machine
+    vec = lambda v, f: ", ".join(f.format(x) for x in np.asarray(v, float))  # noqa: E731
+    text = (f"velocity {vec(m.joint_velocity_mm_s, '{:g}')} mm/s, acceleration "
+            f"{vec(m.joint_acceleration_mm_s2, '{:g}')} mm/s^2" + (" ASSUMED" if m.limits_assumed else ""))
+    if hasattr(plan, "peak_joint_jerk_ratio"):
+        return text + f", jerk limit {vec(m.jerk_limit_mm_s3, '{:g}')} mm/s^3" + (
+            " ASSUMED (joints.jerk_mm_s3 not in the machine file)" if m.jerk_assumed else "")
+    return text + ", not jerk-limited (--no-jerk-limit)"
 
 
 def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_columns: bool = False,
@@ -270,6 +283,7 @@ def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_column
                     f"# machine: {plan.machine.name}\n"
                     f"# program zero: {frames.at_machine(plan.machine.program_origin)}\n"
                     f"# program: {program_name or '-'}\n"
+                    f"# limits: {limits_line(plan)}\n"
                     f"# columns: rho1 rho2 rho3 (mm)\n".encode())
         for k0 in range(0, n, chunk_samples):
             k1 = min(n, k0 + chunk_samples)
@@ -341,37 +355,6 @@ def read(path):
         return a[:, 0], a[:, 1:4], a[:, 4].astype(np.int64)
     a = np.loadtxt(path, comments="#", ndmin=2)
     return None, a[:, :3], None
-
-
-def peak_joint_jerk_mm_s3(plan, rate_hz: float, chunk_samples: int = CHUNK_SAMPLES) -> np.ndarray:
-    """(3,) peak |third difference| of the joint setpoints times rate^3: the jerk a drive sees
-    in the stream. Chunked, with the three
-    samples before each chunk carried so no difference is missed at a boundary. Samples inside a
-    dwell hold one position (zero differences) and are skipped, so a long dwell costs nothing."""
-    rate_hz = float(rate_hz)
-    n = sample_count(plan.cycle_time_s, rate_hz)
-    peak = np.zeros(3)
-    for ka, kb in _moving_sample_ranges(plan, rate_hz, n):
-        for k0 in range(ka, kb, chunk_samples):
-            k = np.arange(max(ka, k0 - 3), min(kb, k0 + chunk_samples))
-            rho, _ = plan.joint_positions(np.minimum(k / rate_hz, plan.cycle_time_s))
-            if len(rho) > 3:
-                peak = np.maximum(peak, np.abs(np.diff(rho, 3, axis=0)).max(axis=0) * rate_hz ** 3)
-    return peak
-
-
-def _moving_sample_ranges(plan, rate_hz: float, n: int) -> list[tuple[int, int]]:
-    """Sample index ranges [a, b) that reach within 3 samples of a time the machine moves
-    (intervals that are not dwells), merged."""
-    moving = np.asarray(plan.interval_line) < 0
-    if not moving.any():
-        return []
-    a = np.maximum(np.floor(plan.knot_t[:-1][moving] * rate_hz).astype(np.int64) - 3, 0)
-    b = np.minimum(np.ceil(plan.knot_t[1:][moving] * rate_hz).astype(np.int64) + 4, n)
-    reach = np.maximum.accumulate(b)
-    start = np.flatnonzero(np.r_[True, a[1:] > reach[:-1]])
-    end = np.r_[start[1:], len(a)] - 1
-    return list(zip(a[start].tolist(), reach[end].tolist()))
 
 
 def finite_difference_ratios(rho, rate_hz: float, machine) -> dict:

@@ -92,21 +92,29 @@ def test_machine_rate_is_bounded_like_the_option(tmp_path, small):
         assert code == 2 and "error: --rate must be in [1, 1e+06] Hz" in out
     m.write_text("[joints]\nvelocity_mm_s = 1e-6\n")   # tiny limits: refused after the plan
     code, out = run(small, "--machine", m, "--no-sim")
+    # from TOPP-RA's cycle time, before the jerk filter samples 2.7e10 s of stream
+    assert code == 2 and "the setpoint stream would be" in out and "of at least the retimed 2.697e+07 s" in out
+    code, out = run(small, "--machine", m, "--no-sim", "--no-jerk-limit")
     assert code == 2 and "the setpoint stream would be" in out and "at least" not in out
+    # --check writes no stream: verified, retimed for velocity and acceleration only, and said
+    code, out = run(small, "--machine", m, "--no-sim", "--check")
+    assert code == 0 and "JERK_LIMIT_NOT_APPLIED" in out, out
 
 
 def test_jerk_check_skips_dwells_and_agrees_with_every_sample(tmp_path):
+    """The stream check samples only where the stream moves (a dwell holds one position), and
+    finds the same peak third difference as every sample of the stream."""
+    from orthoglide_cam import jerk
     p = tmp_path / "d.nc"
     p.write_text("G21 G90\nG0 X0 Y0 Z5\nG1 X10 F600\nG4 P2.5\nG1 Y10\nG4 P1\nG0 Z20\nM30\n")
     res = run_job(p, JobOptions(simulate=False, write_setpoints=False))
     plan, rate = res.plan, 1000.0
+    assert isinstance(plan, jerk.JerkLimitedPlan)
     n = setpoints.sample_count(plan.cycle_time_s, rate)
     rho, _ = plan.joint_positions(np.minimum(np.arange(n) / rate, plan.cycle_time_s))
-    every = np.abs(np.diff(rho, 3, axis=0)).max(axis=0) * rate ** 3
-    np.testing.assert_allclose(setpoints.peak_joint_jerk_mm_s3(plan, rate, chunk_samples=700), every,
-                               rtol=1e-12)
-    ranges = setpoints._moving_sample_ranges(plan, rate, n)
-    assert sum(b - a for a, b in ranges) < n - 3000        # the 3.5 s of dwell are skipped
+    every = np.abs(np.diff(rho, 3, axis=0)).max(axis=0) * rate ** 3 / plan.machine.jerk_limit_mm_s3
+    np.testing.assert_allclose(jerk.check_stream(plan, rate, chunk=700)["jerk"], every, rtol=1e-9)
+    assert len(jerk.moving_samples(plan, rate, n)) < n - 3000     # the 3.5 s of dwell are skipped
 
 
 # ---------------------------------------------------------------------------- options, side files

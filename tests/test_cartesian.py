@@ -95,7 +95,7 @@ def test_straight_rapid_takes_the_closed_form_trapezoid(tmp_path, move, delta):
     a = float(np.min(m.joint_acceleration_mm_s2[nz] / u[nz]))
     f = tmp_path / "rapid.nc"
     f.write_text(f"G21 G90 G61\nG0 X0 Y0 Z0\n{move}\nM2\n")
-    res = run_job(f, JobOptions(machine=m, write_setpoints=False, simulate=False))
+    res = run_job(f, JobOptions(machine=m, write_setpoints=False, simulate=False, jerk_limit=False))
     assert res.ok and res.plan is not None
     assert res.plan.cycle_time_s == pytest.approx(_trapezoid_s(D, v, a), rel=1e-5)
     assert res.plan.peak_joint_velocity_ratio <= 1.0 + 1e-6

@@ -62,7 +62,8 @@ def test_help_states_the_assumed_limits():
 def test_main_form_writes_setpoints_and_summary(small, tmp_path):
     code, out = run(small, "--no-sim", "-o", tmp_path / "out", "--json", tmp_path / "r.json")
     assert code == 0, out
-    assert "cycle time" in out and "findings: none" in out
+    assert "cycle time" in out and "findings: 0 error(s), 0 warning(s)" in out
+    assert "info: STREAM_WITHIN_LIMITS" in out and "jerk limited to 5e+05 mm/s^3 (assumed)" in out
     csv = tmp_path / "out" / "small.nc.setpoints.csv"
     lines = csv.read_text().splitlines()
     assert lines[0] == "t,rho1,rho2,rho3,line"
@@ -177,9 +178,11 @@ def test_interrupted_export_keeps_previous_output(tmp_path, sig):
     final = out / "surface-finish.nc.setpoints.csv"
     final.write_text("t,rho1,rho2,rho3,line\nprevious good output\n")
     before = final.read_bytes()
-    # 200 kHz: ~21 million samples, long enough to interrupt midway.
+    # 200 kHz: ~21 million samples, long enough to interrupt midway (TOPP-RA's stream: the jerk
+    # filter would check each of them several times before the export starts)
     p = subprocess.Popen([sys.executable, "-m", "orthoglide_cam", str(prog), "--no-sim", "-o", str(out),
-                          "--rate", "200000", "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                          "--rate", "200000", "--no-jerk-limit", "-q"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
     try:
         def partial_growing():
             parts = [f for f in out.iterdir() if f.name.endswith(".part")]

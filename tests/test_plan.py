@@ -67,6 +67,21 @@ def zigzag():
     return renumber([a, b])
 
 
+def micro_zigzag():
+    """A zigzag of 0.01 mm moves (alternating 90 degree turns, a staircase at 45 degrees) near the
+    cube's corner Q1, at a feed its blends cannot reach, then back by a rapid."""
+    n = 600
+    steps = np.where(np.arange(n) % 2 == 0, 0, 1)
+    d = np.zeros((n, 3))
+    d[steps == 0, 0] = 0.01
+    d[steps == 1, 1] = 0.01
+    start = Q1 - 8.0
+    pts = start + np.vstack([np.zeros(3), np.cumsum(d, axis=0)])
+    a = moves(pts, feed=200.0)
+    b = moves([pts[-1], start], kind=canon.RAPID)
+    return renumber([a, b])
+
+
 def arc_corners():
     """Lines and arcs meeting at sharp corners (biarc blends), fast, near the Q2 corner."""
     c0 = Q2 + 10.0
@@ -94,6 +109,7 @@ def diagonal_rapid():
 
 
 ADVERSARIAL = {"q2_tight_blends": q2_tight_blends, "tiny_arcs": tiny_arcs, "zigzag": zigzag,
+               "micro_zigzag": micro_zigzag,
                "arc_corners": arc_corners, "psi_skim": psi_skim}
 
 
@@ -564,3 +580,49 @@ def test_jerk_limited_rapid_against_the_discrete_time_optimum(a, b):
           f"TOPP-RA without jerk {p.cycle_time_s_without_jerk_limit:.4f} s")
     assert ref <= ours + 1e-9
     assert ours <= 1.5 * ref
+
+
+def test_jerk_limited_stream_keeps_exact_stops_and_every_segment(tmp_path):
+    """The default (jerk-limited) stream at a dwell, M0, M1, a tool change and the program end:
+    the stream holds the stop's exact point for at least two samples (zero first and second
+    differences, the dwell its whole time), and every programmed line is executed (its number
+    in the stream, its end within the tolerance)."""
+    from orthoglide_cam.job import JobOptions, run_job
+    prog = tmp_path / "stops.nc"
+    prog.write_text("G21 G90 G64 P0.01\nT1 M6\nG0 X0 Y0 Z0\nG1 X20 F3000\nG4 P0.5\nG1 Y20\nM0\n"
+                    "G1 X0\nM1\nG1 X-10 Y-5\nT2 M6\nG1 Y0\nG1 X5 Y5\nM2\n")
+    res = run_job(prog, JobOptions(machine=M, simulate=False, fmt="npz", out_dir=tmp_path))
+    assert res.ok and isinstance(res.plan, jerk.JerkLimitedPlan)
+    t, rho, line = setpoints.read(res.outputs["setpoints"])
+    P = M.fk(rho) - M.program_origin
+    stops = {5: [20, 0, 0], 7: [20, 20, 0], 9: [0, 20, 0], 11: [-10, -5, 0]}   # line of the stop
+    for ln, q in stops.items():
+        at = np.flatnonzero(np.linalg.norm(P - q, axis=1) < 1e-9)
+        assert len(at) >= 2 and np.all(np.diff(at) == 1), (ln, at)
+        assert np.all(rho[at] == rho[at[0]])                     # held: zero differences
+    dwell = np.flatnonzero(np.linalg.norm(P - stops[5], axis=1) < 1e-9)
+    assert (len(dwell) - 1) / RATE >= 0.5
+    assert np.linalg.norm(P[-1] - [5, 5, 0]) < 1e-9                # the program's end
+    for ln in (4, 6, 8, 10, 12, 13):
+        assert ln in set(line.tolist()), ln
+    r = setpoints.finite_difference_ratios(rho, RATE, M)
+    assert r["peak_joint_jerk_ratio"] <= 1.01 and r["peak_joint_acceleration_ratio"] <= 1.01
+
+
+SAMPLES = ROOT / "samples"
+
+
+@pytest.mark.parametrize("name", ["pocket-helical.nc", "drill-canned.nc", "engrave.nc", "arcs-3planes.nc",
+                                  pytest.param("surface-finish.nc", marks=pytest.mark.slow)])
+def test_samples_default_streams_respect_every_limit(name, tmp_path):
+    """The command's default run of each shipped sample: its jerk-limited stream, written and
+    read back as CSV, HAL and NPZ, within 1.005 v, 1.01 a and 1.01 of the (assumed) jerk limit
+    per joint, FK within the tolerance + 1 um of the programmed path, tool speed within 1.005 F."""
+    from orthoglide_cam.job import JobOptions, run_job
+    res = run_job(SAMPLES / name, JobOptions(machine=M, simulate=False, write_setpoints=False))
+    assert isinstance(res.plan, jerk.JerkLimitedPlan) and res.plan.ok
+    mot = res.program.motions
+    tol = np.nanmax(np.where(np.isfinite(mot["blend_tol_mm"]) & (mot["blend_tol_mm"] > 0),
+                             mot["blend_tol_mm"], M.blend_tolerance_mm))
+    for fmt in setpoints.FORMATS:
+        check_stream(res.plan, mot, tmp_path, tol, fmt)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import canon, plan, setpoints
+from orthoglide_cam import jerk as jerklib
 from orthoglide_cam.machine import Machine
 from motions import moves as _moves
 
@@ -183,19 +184,15 @@ def test_fixed_point_printer_uniform_width_columns():
     assert out == [f"{a:.6f} {b:.3f}" for a, b in zip(v, w)]
 
 
-def test_peak_joint_jerk_is_the_streams_third_difference(small_plan, tmp_path):
-    """Chunked over the whole stream (chunks of 7 samples here), it equals the third difference
-    of the exported positions, which TOPP-RA's piecewise-constant accelerations make large."""
-    p = small_plan
+def test_topp_ra_stream_has_a_bang_bang_jerk(small_plan, tmp_path):
+    """TOPP-RA's stream (--no-jerk-limit): accelerations constant per grid interval jump by up to
+    2 a_max between samples, so the third difference is of order 2 a_max x rate."""
     path = tmp_path / "out.npz"
-    setpoints.write(p, path, fmt="npz", rate_hz=1000)
+    setpoints.write(small_plan, path, fmt="npz", rate_hz=1000)
     with np.load(path) as z:
         rho = z["rho"]
     direct = np.abs(np.diff(rho, 3, axis=0)).max(axis=0) * 1e9
-    chunked = setpoints.peak_joint_jerk_mm_s3(p, 1000, chunk_samples=7)
-    assert np.allclose(chunked, direct, rtol=1e-6)
-    # an acceleration that jumps by up to 2 a_max between samples: of order 2 a_max * rate
-    assert 1e6 < chunked.max() <= 2.01 * M.joint_acceleration_mm_s2.max() * 1000
+    assert 1e6 < direct.max() <= 2.01 * M.joint_acceleration_mm_s2.max() * 1000
 
 
 def test_a_jerk_limit_is_honoured_and_the_stream_checked(tmp_path):
@@ -216,6 +213,92 @@ def test_a_jerk_limit_is_honoured_and_the_stream_checked(tmp_path):
         r = setpoints.finite_difference_ratios(rho, m.servo_rate_hz, m)
         assert r["peak_joint_jerk_ratio"] <= 1.01 and r["peak_joint_acceleration_ratio"] <= 1.01
         assert res.plan.cycle_time_s > res.plan.cycle_time_s_without_jerk_limit
-    # no jerk limit in the machine file: TOPP-RA's stream, no jerk finding about our own output
-    res = run_job(prog, JobOptions(machine=M, write_setpoints=False, simulate=False))
+    # --no-jerk-limit: TOPP-RA's stream, no jerk finding about our own output
+    res = run_job(prog, JobOptions(machine=M, write_setpoints=False, simulate=False, jerk_limit=False))
     assert not [f for f in res.findings if f.code.startswith(("JERK", "STREAM"))]
+    assert not isinstance(res.plan, jerklib.JerkLimitedPlan)
+
+
+def test_the_default_stream_is_jerk_limited_at_an_assumed_limit_that_says_so(tmp_path):
+    """No joints.jerk_mm_s3 in the machine file: the stream still honours a jerk limit, the
+    assumed 50 x the acceleration per second, and every place that shows it says it is assumed
+    (the finding, the summary, the JSON, the CSV/HAL header and the NPZ metadata); with
+    --no-jerk-limit the command writes TOPP-RA's stream, whose third differences pass it."""
+    import json
+    from click.testing import CliRunner
+    from orthoglide_cam.cli import main
+    prog = tmp_path / "p.nc"
+    prog.write_text("G21 G90 G0 X0 Y0 Z0\nG1 X40 F3000\nY20\nG0 X-30 Y-30 Z20\nM2\n")
+    assert M.jerk_assumed and np.allclose(M.jerk_limit_mm_s3, 50 * M.joint_acceleration_mm_s2)
+    runner = CliRunner()
+    ratios = {}
+    for fmt in ("csv", "hal", "npz"):
+        out = tmp_path / fmt
+        r = runner.invoke(main, [str(prog), "--no-sim", "--format", fmt, "-o", str(out),
+                                 "--json", str(tmp_path / f"{fmt}.json")])
+        assert r.exit_code == 0, r.output
+        assert "jerk limited to 5e+05 mm/s^3 (assumed)" in r.output
+        rep = json.loads((tmp_path / f"{fmt}.json").read_text())
+        assert rep["machine"]["jerk_limit_assumed"] is True
+        assert rep["machine"]["joint_jerk_mm_s3"] == [5e5] * 3
+        [f] = [f for f in rep["findings"] if f["code"] == "STREAM_WITHIN_LIMITS"]
+        assert "ASSUMED: 50 x the acceleration limit per second" in f["message"]
+        assert rep["motion"]["peak_joint_jerk_ratio"] <= 1.0
+        sp = out / f"p.nc.setpoints.{fmt}"
+        if fmt == "npz":
+            with np.load(sp) as d:
+                meta = json.loads(str(d["metadata"]))
+            assert meta["joint_jerk_mm_s3"] == [5e5] * 3 and meta["jerk_limit_assumed"] is True
+        elif fmt == "hal":
+            head = [ln for ln in sp.read_text().splitlines() if ln.startswith("#")]
+            assert any("jerk limit 500000, 500000, 500000 mm/s^3 ASSUMED" in ln for ln in head), head
+        _, rho, _ = setpoints.read(sp)
+        ratios[fmt] = setpoints.finite_difference_ratios(rho, M.servo_rate_hz, M)
+        assert ratios[fmt]["peak_joint_jerk_ratio"] <= 1.01, ratios[fmt]
+        assert ratios[fmt]["peak_joint_acceleration_ratio"] <= 1.01
+        assert ratios[fmt]["peak_joint_velocity_ratio"] <= 1.005
+    out = tmp_path / "topp"
+    r = runner.invoke(main, [str(prog), "--no-sim", "--no-jerk-limit", "-o", str(out), "--json",
+                             str(tmp_path / "t.json")])
+    assert r.exit_code == 0, r.output
+    rep = json.loads((tmp_path / "t.json").read_text())
+    assert rep["machine"]["joint_jerk_mm_s3"] is None and rep["motion"]["peak_joint_jerk_ratio"] is None
+    assert "STREAM_WITHIN_LIMITS" not in {f["code"] for f in rep["findings"]}
+    _, rho, _ = setpoints.read(out / "p.nc.setpoints.csv")
+    topp = setpoints.finite_difference_ratios(rho, M.servo_rate_hz, M)
+    assert topp["peak_joint_jerk_ratio"] > 10, topp      # bang-bang acceleration: jerk ~ 2 a rate
+    assert rep["motion"]["cycle_time_s"] < json.loads((tmp_path / "csv.json").read_text())["motion"]["cycle_time_s"]
+
+
+def test_an_assumed_jerk_limit_not_met_is_a_warning_and_a_stated_one_an_error(tmp_path, monkeypatch):
+    """When the jerk-limited timing does not converge (injected: the stream check reports every
+    sample 2 % over the jerk limit), an assumed jerk limit gives the warning JERK_LIMIT_NOT_MET and
+    TOPP-RA's stream, within every limit that was stated; the machine file's own jerk limit gives
+    the error STREAM_OVER_LIMITS and no setpoint file."""
+    from dataclasses import replace
+    from orthoglide_cam.job import JobOptions, run_job
+    prog = tmp_path / "p.nc"
+    prog.write_text("G21 G90 G0 X0 Y0 Z0\nG1 X40 F3000\nY20\nX0\nM2\n")
+    real = jerklib.check_stream
+
+    def over_the_jerk_limit(p, *a, **k):
+        chk = real(p, *a, **k)
+        chk["jerk"] = np.maximum(chk["jerk"], 1.02)
+        chk["over"] = np.vstack([chk["over"], [[0.0, p.toolpath.s0[-1], 100.0, 1.02, 3]]])
+        return chk
+    monkeypatch.setattr(jerklib, "check_stream", over_the_jerk_limit)
+    res = run_job(prog, JobOptions(machine=M, simulate=False, out_dir=tmp_path / "a"))
+    codes = ("STREAM_WITHIN_LIMITS", "STREAM_OVER_LIMITS", "JERK_LIMIT_NOT_MET")
+    [f] = [f for f in res.findings if f.code in codes]
+    assert (f.code, f.severity) == ("JERK_LIMIT_NOT_MET", "warning"), f
+    assert "ASSUMED" in f.message and "TOPP-RA" in f.message
+    assert res.ok and not isinstance(res.plan, jerklib.JerkLimitedPlan) and not res.jerk_limited
+    _, rho, _ = setpoints.read(res.outputs["setpoints"])
+    r = setpoints.finite_difference_ratios(rho, M.servo_rate_hz, M)
+    assert r["peak_joint_velocity_ratio"] <= 1.005 and r["peak_joint_acceleration_ratio"] <= 1.01
+    stated = replace(M, joint_jerk_mm_s3=M.jerk_limit_mm_s3)
+    res = run_job(prog, JobOptions(machine=stated, simulate=False, out_dir=tmp_path / "b"))
+    [f] = [f for f in res.findings if f.code in codes]
+    assert (f.code, f.severity) == ("STREAM_OVER_LIMITS", "error"), f
+    assert not res.ok and "setpoints" not in res.outputs
+    assert not (tmp_path / "b" / "p.nc.setpoints.csv").exists()
