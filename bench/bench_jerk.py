@@ -6,7 +6,8 @@
 ``--corpus`` runs each G-code program of ../shared/corpus/FOLDER as the command's default run
 does (``run_job`` with --check --no-sim: program zero placed where the program fits when it does
 not at the cube centre, the jerk limit at the assumed 5e5 mm/s^3) and prints the same columns from
-the job's plan (``plan.raw`` is the TOPP-RA profile the filter starts from), then the totals.
+the job's plan (TOPP-RA at the full limits against the jerk-limited stream; "plan s" is one
+TOPP-RA solve, "jerk plan s" the job's whole planning stage), then the totals.
 
 Per program (prototype machine, assumed limits: 1000 mm/s, 10000 mm/s^2, jerk 50 x a per second
 = 5e5 mm/s^3, blend tolerance 0.01 mm, 1 kHz): TOPP-RA's cycle time (velocity and acceleration
@@ -94,13 +95,13 @@ def corpus(folders):
             if not isinstance(p, jerk.JerkLimitedPlan):
                 print(f"{folder + '/' + path.name:44s} not retimed")
                 continue
-            raw = p.raw
+            topp = p.cycle_time_s_without_jerk_limit       # TOPP-RA at the full limits
             n = int(np.sum(np.isin(res.program.motions["kind"], canon.MOTION_KINDS)))
-            tot += [raw.cycle_time_s, p.cycle_time_s, raw.planning_time_s, res.timings_s["plan"]]
-            ratios.append(p.cycle_time_s / raw.cycle_time_s)
-            print(f"{folder + '/' + path.name:44s} {n:8d} {raw.cycle_time_s:10.2f} {p.cycle_time_s:11.2f} "
+            tot += [topp, p.cycle_time_s, p.raw.planning_time_s, res.timings_s["plan"]]
+            ratios.append(p.cycle_time_s / topp)
+            print(f"{folder + '/' + path.name:44s} {n:8d} {topp:10.2f} {p.cycle_time_s:11.2f} "
                   f"{ratios[-1]:6.2f} {p.peak_joint_jerk_ratio:8.3f} {p.rounds * p.attempts:6d} "
-                  f"{raw.planning_time_s:7.2f} {res.timings_s['plan']:11.2f}{'' if p.ok else '  NOT OK'}",
+                  f"{p.raw.planning_time_s:7.2f} {res.timings_s['plan']:11.2f}{'' if p.ok else '  NOT OK'}",
                   flush=True)
     if ratios:
         r = np.array(ratios)

@@ -14,12 +14,13 @@ the raw speed over the offending window's arc-length range; a run that still lea
 gets half the acceleration share (T shrinks with A). Runs with arcs or blends start at the share
 ``corner_acceleration_mm_s2`` gives, straight runs at the full limit. Each run starts and ends at
 rest with zero acceleration (the average of a position held still), so exact stops stay exact; no
-segment is shortened or skipped; each run takes T longer than its TOPP-RA profile.
+segment is shortened or skipped; each run takes T longer than its TOPP-RA profile, and the stream
+holds each stop for at least two samples at its exact point (``_holds``: under two periods).
 
 Positions are exact integrals: the prefix integral of P(t) is summed over TOPP-RA's knot intervals
-(constant path acceleration, one tool-path segment each) by 5-point Gauss-Legendre quadrature,
-exact on lines and accurate to ~1e-12 mm on the arcs' short intervals, so the third differences of
-the stream are not quadrature noise.
+(constant path acceleration, one tool-path segment each) by Gauss-Legendre quadrature, 2 points on
+lines (exact: P is quadratic in t there) and 5 on arcs (accurate to ~1e-12 mm on their short
+intervals), so the third differences of the stream are not quadrature noise.
 
 Measured against the other route tried, a filter of the path parameter s(t) (exact path by
 construction): it must slow every G1-continuous blend so that the jump of curvature at its ends
@@ -38,10 +39,11 @@ from . import plan as planmod
 from . import toolpath as tpmod
 
 GL_X, GL_W = np.polynomial.legendre.leggauss(5)
+GL2 = np.polynomial.legendre.leggauss(2)
 CHUNK = 1 << 15
 JERK_TARGET = 0.995        # aim the measured jerk this far under the limit (the printed stream's
                            # rounding adds its own third differences)
-MAX_ROUNDS = 4
+MAX_ROUNDS = 6           # a feed passed where a window reaches into a faster move needs up to 5
 MAX_ATTEMPTS = 5
 CORNER_FACTOR = 0.25
 DEVIATION_WATCH = 0.8     # windows past this share of the tolerance get a speed cap (held, or lowered)
@@ -93,17 +95,24 @@ class JerkLimitedPlan:
         return P, dP * sd[:, None], ddP * (sd * sd)[:, None] + dP * u[:, None]
 
     def _partial(self, i, t_end):
-        """Integral of P - ref over [knot_t[i], t_end] (inside interval i), (N,3): 5-point
-        Gauss-Legendre, exact on lines (P is quadratic in t there)."""
+        """Integral of P - ref over [knot_t[i], t_end] (inside interval i), (N,3): Gauss-Legendre,
+        2 points on lines (P is quadratic in t there: exact), 5 on arcs."""
         raw, tp = self.raw, self.toolpath
-        h = t_end - raw.knot_t[i]
-        tau = 0.5 * h[:, None] * (GL_X + 1.0)
-        v0, u = raw.knot_sd[i][:, None], raw.interval_sdd[i][:, None]
-        s = np.clip(raw.knot_s[i][:, None] + v0 * tau + 0.5 * u * tau * tau,
-                    raw.knot_s[i][:, None], raw.knot_s[i + 1][:, None])
-        P = tp.position(s.ravel(), np.repeat(raw.interval_segment[i], len(GL_X)))
-        P = P.reshape(len(i), len(GL_X), 3) - self.ref
-        return 0.5 * h[:, None] * np.einsum("g,ngk->nk", GL_W, P)
+        out = np.empty((len(i), 3))
+        arc = tp.kind[raw.interval_segment[i]] != tpmod.LINE
+        for rows, (x, w) in ((np.flatnonzero(~arc), GL2), (np.flatnonzero(arc), (GL_X, GL_W))):
+            if not len(rows):
+                continue
+            ii = i[rows]
+            h = t_end[rows] - raw.knot_t[ii]
+            tau = 0.5 * h[:, None] * (x + 1.0)
+            v0, u = raw.knot_sd[ii][:, None], raw.interval_sdd[ii][:, None]
+            s = np.clip(raw.knot_s[ii][:, None] + v0 * tau + 0.5 * u * tau * tau,
+                        raw.knot_s[ii][:, None], raw.knot_s[ii + 1][:, None])
+            P = tp.position(s.ravel(), np.repeat(raw.interval_segment[ii], len(x)))
+            P = P.reshape(len(ii), len(x), 3) - self.ref
+            out[rows] = 0.5 * h[:, None] * np.einsum("g,ngk->nk", w, P)
+        return out
 
     def _prefix(self):
         raw = self.raw

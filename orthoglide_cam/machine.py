@@ -140,7 +140,8 @@ MACHINE_KEYS = (
         default=(ASSUMED_JOINT_ACCELERATION_MM_S2,) * 3, bound=schema.positive,
         attr="joint_acceleration_mm_s2"),
     Key("joints.jerk_mm_s3", VECTOR, "joint jerk limits the stream honours and is checked against "
-        "(STREAM_WITHIN_LIMITS); ASSUMED default: 50 x the acceleration limit per second", bound=schema.positive, attr="joint_jerk_mm_s3"),
+        "(STREAM_WITHIN_LIMITS); the assumed default is said wherever it shows (--no-jerk-limit: none)",
+        default_text=f"ASSUMED: {ASSUMED_JERK_PER_S:g} x `joints.acceleration_mm_s2` per second", bound=schema.positive, attr="joint_jerk_mm_s3"),
     Key("joints.offset_mm", VECTOR, "constant added to every joint coordinate (platform/encoder offsets)",
         default=(0.0, 0.0, 0.0)),
     Key("program.origin_mm", VECTOR, "program zero in the machine frame (stated: the workspace checks rest on it; "

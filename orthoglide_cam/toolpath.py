@@ -26,6 +26,7 @@ at many s at once. Corners:
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -80,9 +81,10 @@ class ToolPath:
     motions: np.ndarray = field(repr=False, default=None)
     blend_tolerance_mm: np.ndarray = field(repr=False, default=None)  # (K,) float32 tolerance used
 
-    @property
+    @functools.cached_property
     def e2(self) -> np.ndarray:
-        """(K,3) arc in-plane direction of motion at theta = 0: n x e1 (derived, not stored)."""
+        """(K,3) arc in-plane direction of motion at theta = 0: n x e1 (derived once; the
+        evaluations index it rather than take a cross product per point)."""
         return np.cross(self.n, self.e1)
 
     # ------------------------------------------------------------------ basic figures
@@ -154,8 +156,7 @@ class ToolPath:
         th = sigma * kk
         drr = self.dr[k] / Th                         # dr/dtheta
         r = self.r0[k] + drr * th
-        e1, nn = self.e1[k], self.n[k]
-        e2 = np.cross(nn, e1)
+        e1, nn, e2 = self.e1[k], self.n[k], self.e2[k]
         radial = np.cos(th)[:, None] * e1 + np.sin(th)[:, None] * e2
         hr = (self.rise[k] / Th)[:, None]
         P = self.p0[k] + r[:, None] * radial + (hr * th[:, None]) * nn

@@ -88,7 +88,7 @@ def test_registered_kinematics_runs_a_program(tmp_path, geared):
     assert owner["design.gear_ratio"] == "geared" and "`design.gear_ratio`" in keys_markdown()
     prog = tmp_path / "p.nc"
     prog.write_text("G21 G90 G61\nG0 X0 Y0 Z0\nG0 X90\nG1 Y20 F600\nM2\n")
-    res = run_job(prog, JobOptions(machine=m, out_dir=str(tmp_path), simulate=False))
+    res = run_job(prog, JobOptions(machine=m, out_dir=str(tmp_path), simulate=False, jerk_limit=False))
     assert res.ok and res.plan is not None
     # joints at 4 mm per tool mm: the rapid is limited to 250 mm/s and 2500 mm/s^2 of tool motion
     v, a = 1000.0 / 4, 10000.0 / 4

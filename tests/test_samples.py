@@ -44,5 +44,6 @@ def test_samples_as_readme_says(tmp_path):
         assert (out / (name + ".setpoints.csv")).exists() == written == rep["ok"], name
         assert ("setpoints" in rep["outputs"]) == written, name
         for f in rep["findings"]:
-            if f["code"] not in ("STOCK_OUTSIDE_CUBE", "NOT_PLANNED", "PLACEMENT_ADVICE", "SETPOINTS_WITHHELD"):
+            if f["code"] not in ("STOCK_OUTSIDE_CUBE", "NOT_PLANNED", "PLACEMENT_ADVICE", "SETPOINTS_WITHHELD",
+                                 "STREAM_WITHIN_LIMITS"):
                 assert isinstance(f["line"], int) and f["line"] > 0, f
