@@ -93,7 +93,9 @@ def corpus(folders):
                 continue
             p = res.plan
             if not isinstance(p, jerk.JerkLimitedPlan):
-                print(f"{folder + '/' + path.name:44s} not retimed")
+                why = [f.code for f in res.findings if f.code in ("NOT_PLANNED", "NOT_RETIMED", "JERK_LIMIT_NOT_MET",
+                                                                  "JERK_LIMIT_NOT_APPLIED")]
+                print(f"{folder + '/' + path.name:44s} not jerk-limited: {', '.join(why) or 'no motion'}")
                 continue
             topp = p.cycle_time_s_without_jerk_limit       # TOPP-RA at the full limits
             n = int(np.sum(np.isin(res.program.motions["kind"], canon.MOTION_KINDS)))

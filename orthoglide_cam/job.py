@@ -138,12 +138,24 @@ def _stream_finding(plan, machine) -> Finding:
 
 
 def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, prog, max_line: int):
-    """The jerk-limited plan from TOPP-RA's (``res.plan``), or TOPP-RA's with a warning when the
-    moving part of the stream is more than ``--max-stream-gb`` would hold (the filter and its
-    check sample every moving sample; --check verifies such a program without them)."""
+    """The jerk-limited plan from TOPP-RA's (``res.plan``), or TOPP-RA's with JERK_LIMIT_NOT_APPLIED:
+    an info when the checks so far judge the program NOT OK (no stream will be written, unless
+    --force), a warning when the moving part of the stream is more than ``--max-stream-gb`` would
+    hold (the filter and its check sample every moving sample; --check verifies such a program
+    without them)."""
     from . import jerk
     from .setpoints import stream_size
     raw = res.plan
+    errors = sorted({f.code for f in res.findings if f.severity == ERROR})
+    if errors and not opts.force:
+        # the filter and its checked rounds cost 10-20x TOPP-RA's time (minutes on hours of
+        # probing) for a stream that will not be written
+        res.jerk_limited = False
+        res.findings.append(Finding(INFO, "JERK_LIMIT_NOT_APPLIED", None,
+                                    f"not jerk-limited: the verdict is already NOT OK ({', '.join(errors)}) and "
+                                    "no stream is written; the cycle time is TOPP-RA's, for the joints' "
+                                    "velocity and acceleration only"))
+        return raw
     t0, t1 = jerk._runs(raw)
     moving_s = float(np.sum(t1 - t0))
     _, size = stream_size(opts.fmt, machine, machine.servo_rate_hz, moving_s, max_line)

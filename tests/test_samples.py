@@ -45,5 +45,5 @@ def test_samples_as_readme_says(tmp_path):
         assert ("setpoints" in rep["outputs"]) == written, name
         for f in rep["findings"]:
             if f["code"] not in ("STOCK_OUTSIDE_CUBE", "NOT_PLANNED", "PLACEMENT_ADVICE", "SETPOINTS_WITHHELD",
-                                 "STREAM_WITHIN_LIMITS"):
+                                 "STREAM_WITHIN_LIMITS", "JERK_LIMIT_NOT_APPLIED"):
                 assert isinstance(f["line"], int) and f["line"] > 0, f
