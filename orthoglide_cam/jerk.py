@@ -50,7 +50,8 @@ DEVIATION_WATCH = 0.8     # windows past this share of the tolerance get a speed
 SMALL_EXCESS = 1.05      # a limit passed by less than this share is derated, not capped
 CAP_MARGIN = 0.97       # a capped window aims this far under the limit it passed
 MIN_CAP_MM_S = 0.1      # never cap a window's speed below this (a zero cap would stall)
-FEED_NOISE = 1e-9       # tool speed over F by less than this share is rounding (a cruise at F exactly)
+FEED_NOISE = 1e-6       # tool speed over F by less than this share is rounding (a cruise at F
+                        # exactly; the positions are differences of prefix integrals, ~1e-10 mm)
 
 
 class JerkLimitedPlan:
