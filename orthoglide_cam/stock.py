@@ -38,6 +38,7 @@ from .atomic import atomic_path
 from .errors import OrthoglideError
 from .findings import ERROR, WARNING, Finding
 from .machine import Machine, Tool
+from .material_top import MaterialTop
 from .processes import cleaning_up, peak_rss_mb
 from .tooling import read_camotics_project
 
@@ -1002,6 +1003,18 @@ class _Timeline:
         self.stock, self.paths, self.offsets = stock, paths, offsets
         self.group_tool, self.solids, self.lo, self.hi = group_tool, solids, lo, hi
         self._hulls = {}
+        self.top = MaterialTop(paths, offsets, [solids[int(t)].tool for t in group_tool], stock.box_mm)
+
+    def clear(self, lo, hi, before_group: int) -> bool:
+        """The box [lo, hi] provably holds no material before group ``before_group``
+        (``material_top``: no boolean needed); False in the exhaustive reference."""
+        return not self.exhaustive and self.top.clear(lo, hi, before_group)
+
+    def clear_many(self, lo, hi, before_group) -> np.ndarray:
+        """``clear`` for boxes (Q, 3), each before its own group (Q,)."""
+        if self.exhaustive:
+            return np.zeros(len(lo), dtype=bool)
+        return self.top.clear_many(np.asarray(lo, float), np.asarray(hi, float), np.asarray(before_group))
 
     def hull(self, g):
         h = self._hulls.get(g)
@@ -1024,7 +1037,7 @@ class _Timeline:
         the rapids cross machined areas.) Where material is met, every overlapping cut has been
         subtracted: the volume reported is the exact one."""
         sb = self.stock.box_mm
-        if np.any(hi < sb[:3]) or np.any(lo > sb[3:]):
+        if np.any(hi < sb[:3]) or np.any(lo > sb[3:]) or self.clear(lo, hi, before_group):
             return 0.0
         inter = sweep ^ self.stock.solid
         v = inter.volume()
@@ -1075,8 +1088,11 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
     stock_top = float(sb[5])
     # ---- cull: cutter sweep bounding box against the stock box
     K = len(seg)
-    R = np.array([solids[int(t)].cutter_points[:, :2].max() for t in seg.tool]) if K else np.zeros(0)
-    reach = np.array([solids[int(t)].reach_mm for t in seg.tool]) if K else np.zeros(0)
+    # per tool, then per segment (a Python loop over the segments costs seconds on 1M motions)
+    numbers = np.array(used, dtype=np.int64)
+    of_seg = np.searchsorted(numbers, seg.tool) if K else np.zeros(0, np.int64)
+    R = np.array([solids[t].cutter_points[:, :2].max() for t in used])[of_seg] if K else np.zeros(0)
+    reach = np.array([solids[t].reach_mm for t in used])[of_seg] if K else np.zeros(0)
     lo = np.minimum(seg.start, seg.end) - np.column_stack([R, R, np.zeros(K)])
     hi = np.maximum(seg.start, seg.end) + np.column_stack([R, R, reach])
     eps = 1e-9
@@ -1106,14 +1122,19 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
         paths = np.zeros((0, 3))
         group_tool = np.zeros(0, dtype=int)
         glo = ghi = np.zeros((0, 3))
+    # ---- the cuts in program order, for the moment checks and the screen (material_top): a
+    # sweep that provably meets no material removes nothing, and is left out of the union
+    timeline = _Timeline(stock, paths, offsets, group_tool, solids, glo, ghi)
+    cutting = np.flatnonzero(~timeline.top.clear_many(glo, ghi, np.arange(G))) if G else np.zeros(0, int)
     # ---- union chunks (chronological: neighbouring sweeps overlap, so unions stay small)
     tool_points = {t: s.cutter_points for t, s in solids.items()}
     clip_lo, clip_hi = sb[:3] - 0.5, sb[3:] + 0.5
     jobs = []
-    for a in range(0, G, chunk_sweeps):
-        b = min(G, a + chunk_sweeps)
-        jobs.append((paths[offsets[a]:offsets[b]], offsets[a:b + 1] - offsets[a], tool_points,
-                     group_tool[a:b], clip_lo, clip_hi))
+    for a in range(0, len(cutting), chunk_sweeps):
+        groups = cutting[a:a + chunk_sweeps]
+        n_pts = offsets[groups + 1] - offsets[groups]
+        rows = np.repeat(offsets[groups] - np.r_[0, np.cumsum(n_pts)[:-1]], n_pts) + np.arange(n_pts.sum())
+        jobs.append((paths[rows], np.r_[0, np.cumsum(n_pts)], tool_points, group_tool[groups], clip_lo, clip_hi))
     pieces = []
     worker_peak_mb = 0.0
     if jobs:
@@ -1135,7 +1156,6 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
     if progress:
         progress(len(jobs) + 1, len(jobs) + 1)
     # ---- the moment checks
-    timeline = _Timeline(stock, paths, offsets, group_tool, solids, glo, ghi)
     findings = _moment_checks(seg, gid, keep, solids, timeline, stock, max_ramp, files, tool_sources or {})
     findings += probe_findings(probes, stock, files, tool_sources)
     bb = np.asarray(part.bounding_box(), float) if not part.is_empty() else np.full(6, np.nan)
@@ -1199,10 +1219,10 @@ def _moment_checks(seg, gid, keep, solids, timeline: _Timeline, stock: Stock, ma
     reported_motion = set()
     # sweeps deeper below the stock top than their flutes reach (the shank and holder check)
     deep = np.zeros(G, dtype=bool)
-    for g in range(G):
-        s = int(group_starts[g])
-        path = timeline.paths[timeline.offsets[g]:timeline.offsets[g + 1]]
-        deep[g] = path[:, 2].min() + solids[int(seg.tool[s])].reach_mm < sb[5] - 1e-9
+    if G:
+        zmin = np.minimum.reduceat(timeline.paths[:, 2], timeline.offsets[:-1])
+        reach = np.array([solids[int(t)].reach_mm for t in np.unique(timeline.group_tool)])
+        deep = zmin + reach[np.searchsorted(np.unique(timeline.group_tool), timeline.group_tool)] < sb[5] - 1e-9
     first_deep_assumed = next((g for g in np.flatnonzero(deep).tolist()
                                if "flute length" in getattr(tool_sources.get(int(seg.tool[group_starts[g]])),
                                                             "assumed", ("flute length",))), None)
@@ -1210,13 +1230,27 @@ def _moment_checks(seg, gid, keep, solids, timeline: _Timeline, stock: Stock, ma
     def groups_before(s):
         return int(gid[s])
 
-    # rapids: the whole tool (cutter, shank, holder) against material still there
-    for s in np.flatnonzero((seg.kind == canon.RAPID) & keep).tolist():
+    # rapids: the whole tool (cutter, shank, holder) against material still there; first the
+    # screen for all of them at once (the boxes of the sweeps, from the points they are hulls of)
+    rapids = np.flatnonzero((seg.kind == canon.RAPID) & keep)
+    r_lo = np.minimum(seg.start[rapids], seg.end[rapids])
+    r_hi = np.maximum(seg.start[rapids], seg.end[rapids])
+    screened = {}
+    for part in ("cutter", "shank", "holder"):
+        p_lo, p_hi = r_lo.copy(), r_hi.copy()
+        for t, sol in solids.items():
+            pts = getattr(sol, f"{part}_points")
+            if pts is not None:
+                on = seg.tool[rapids] == t
+                p_lo[on] += pts.min(0)
+                p_hi[on] += pts.max(0)
+        screened[part] = timeline.clear_many(p_lo, p_hi, gid[rapids])
+    for i, s in enumerate(rapids.tolist()):
         sol = solids[int(seg.tool[s])]
         path = np.array([seg.start[s], seg.end[s]])
         for part, pts in (("cutter", sol.cutter_points), ("shank", sol.shank_points),
                           ("holder", sol.holder_points)):
-            if pts is None:
+            if pts is None or screened[part][i]:
                 continue
             sweep = _hull_of(pts, path)
             blo, bhi = np.asarray(sweep.bounding_box()[:3]), np.asarray(sweep.bounding_box()[3:])
@@ -1287,7 +1321,7 @@ def _moment_checks(seg, gid, keep, solids, timeline: _Timeline, stock: Stock, ma
     d = seg.end - seg.start
     horiz = np.hypot(d[:, 0], d[:, 1])
     angle = np.degrees(np.arctan2(-d[:, 2], horiz))
-    flat_tool = np.array([solids[int(t)].tool.shape == "flat" if int(t) in solids else False for t in seg.tool])
+    flat_tool = np.isin(seg.tool, [t for t, sol in solids.items() if sol.tool.shape == "flat"])
     cand = np.flatnonzero(keep & flat_tool & (seg.kind != canon.RAPID) & (d[:, 2] < 0) & (angle > max_ramp_deg + 1e-9))
     seen = set()
     unchecked = 0
