@@ -827,6 +827,46 @@ def _merge_runs(seg: Segments, keep: np.ndarray, solids: dict, stock_top: float)
     return gid
 
 
+def _within_top_section(points: np.ndarray) -> bool:
+    """Every point of the polyhedron lies, seen from above, inside its top face (the highest
+    points' polygon): then its horizontal sections never shrink upwards (the section at any
+    height holds every lower one, by convexity), so the tool moved straight up from p sweeps,
+    up to its top, nothing outside the tool at p."""
+    z = points[:, 2]
+    top = points[z >= z.max() - 1e-12, :2]
+    if len(top) < 3:
+        return False
+    c = top.mean(axis=0)
+    ring = top[np.argsort(np.arctan2(top[:, 1] - c[1], top[:, 0] - c[0]))]
+    edge = np.roll(ring, -1, axis=0) - ring
+    rel = points[:, None, :2] - ring[None, :, :]
+    cross = edge[None, :, 0] * rel[..., 1] - edge[None, :, 1] * rel[..., 0]
+    return bool(np.all(cross >= -1e-12))
+
+
+def _retracts_inside_previous(paths, offsets, group_tool, solids, stock_top: float) -> np.ndarray:
+    """Per group: it is one straight move up from where the group before it ended, with the same
+    tool, whose cutter's sections never shrink upwards (``_within_top_section``) and whose flutes
+    reach the stock top from the start. In the stock, its cutter sweep is then inside the tool
+    at that start, which the group before has already cut: it meets no material and removes none.
+    (The material-top screen cannot see this: the retract's bottom is the cut's own.)"""
+    G = len(offsets) - 1
+    out = np.zeros(G, dtype=bool)
+    if G < 2:
+        return out
+    grows = {t: _within_top_section(sol.cutter_points) for t, sol in solids.items()}
+    n_pts = np.diff(offsets)
+    a, b = paths[offsets[:-1]], paths[offsets[:-1] + 1]
+    prev_end = paths[offsets[:-1] - 1]
+    reach = np.array([solids[int(t)].reach_mm for t in group_tool])
+    out[1:] = ((n_pts[1:] == 2) & (group_tool[1:] == group_tool[:-1])
+               & np.all(np.abs(a[1:, :2] - b[1:, :2]) <= 1e-12, axis=1) & (b[1:, 2] > a[1:, 2])
+               & np.all(np.abs(a[1:] - prev_end[1:]) <= 1e-9, axis=1)
+               & (a[1:, 2] + reach[1:] >= stock_top)
+               & np.array([grows[int(t)] for t in group_tool[1:]], dtype=bool))
+    return out
+
+
 def _box_manifold(lo, hi):
     import manifold3d as mf
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
@@ -1004,6 +1044,7 @@ class _Timeline:
         self.group_tool, self.solids, self.lo, self.hi = group_tool, solids, lo, hi
         self._hulls = {}
         self.top = MaterialTop(paths, offsets, [solids[int(t)].tool for t in group_tool], stock.box_mm)
+        self.inside_previous = _retracts_inside_previous(paths, offsets, group_tool, solids, float(stock.box_mm[5]))
 
     def clear(self, lo, hi, before_group: int) -> bool:
         """The box [lo, hi] provably holds no material before group ``before_group``
@@ -1125,7 +1166,8 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
     # ---- the cuts in program order, for the moment checks and the screen (material_top): a
     # sweep that provably meets no material removes nothing, and is left out of the union
     timeline = _Timeline(stock, paths, offsets, group_tool, solids, glo, ghi)
-    cutting = np.flatnonzero(~timeline.top.clear_many(glo, ghi, np.arange(G))) if G else np.zeros(0, int)
+    cutting = np.flatnonzero(~(timeline.top.clear_many(glo, ghi, np.arange(G)) | timeline.inside_previous)) \
+        if G else np.zeros(0, int)
     # ---- union chunks (chronological: neighbouring sweeps overlap, so unions stay small)
     tool_points = {t: s.cutter_points for t, s in solids.items()}
     clip_lo, clip_hi = sb[:3] - 0.5, sb[3:] + 0.5
@@ -1245,6 +1287,8 @@ def _moment_checks(seg, gid, keep, solids, timeline: _Timeline, stock: Stock, ma
                 p_lo[on] += pts.min(0)
                 p_hi[on] += pts.max(0)
         screened[part] = timeline.clear_many(p_lo, p_hi, gid[rapids])
+    if not timeline.exhaustive:
+        screened["cutter"] |= timeline.inside_previous[gid[rapids]]
     for i, s in enumerate(rapids.tolist()):
         sol = solids[int(seg.tool[s])]
         path = np.array([seg.start[s], seg.end[s]])

@@ -1,7 +1,8 @@
-"""The material-top screen (``orthoglide_cam.material_top``): a sweep it clears meets no material,
-by the exact measure (the stock minus every earlier cut, in manifold3d), on random programs and
-every tool shape; and the part made with the cleared sweeps left out of the union is the part of
-the plain union of every sweep."""
+"""The material-top screen (``orthoglide_cam.material_top``) and the retracts from the cut just made
+(``stock._retracts_inside_previous``): a sweep they clear meets no material, by the exact measure
+(the stock minus every earlier cut, in manifold3d), on random programs and every tool shape; and
+the part made with the cleared sweeps left out of the union is the part of the plain union of
+every sweep."""
 from __future__ import annotations
 
 import numpy as np
@@ -77,6 +78,9 @@ def test_a_cleared_sweep_meets_no_material_and_the_part_is_the_plain_unions(tool
     G = len(tl.offsets) - 1
     hulls = [tl.hull(g) for g in range(G)]
     cleared = tl.top.clear_many(tl.lo, tl.hi, np.arange(G))
+    # and the retracts straight up from the cut just made (stock._retracts_inside_previous)
+    assert np.any(tl.inside_previous & ~cleared)
+    cleared |= tl.inside_previous
     # the shank's sweep of each rapid too (the moment checks screen it the same way)
     sol = tl.solids[1]
     assert cleared.sum() < G
@@ -85,13 +89,15 @@ def test_a_cleared_sweep_meets_no_material_and_the_part_is_the_plain_unions(tool
     material = stock.Stock.from_box(BOX).solid
     for g in range(G):
         if cleared[g]:
-            assert (hulls[g] ^ material).volume() <= 1e-9, f"sweep {g} cleared but meets material"
+            # (coincident faces of the retract and the cut it leaves round to ~1e-7 mm^3 in manifold3d;
+            # the contact threshold is 1e-4 mm^3 or more)
+            assert (hulls[g] ^ material).volume() <= 1e-6, f"sweep {g} cleared but meets material"
         if sol.shank_points is not None:
             path = tl.paths[tl.offsets[g]:tl.offsets[g + 1]]
             lo = path.min(0) + sol.shank_points.min(0)
             hi = path.max(0) + sol.shank_points.max(0)
             if tl.top.clear(lo, hi, g):
-                assert (stock._hull_of(sol.shank_points, path) ^ material).volume() <= 1e-9
+                assert (stock._hull_of(sol.shank_points, path) ^ material).volume() <= 1e-6
         material = material - hulls[g]
     plain = stock.Stock.from_box(BOX).solid - mf.Manifold.batch_boolean(hulls, mf.OpType.Add)
     assert r.part_volume_mm3 == pytest.approx(plain.volume(), rel=1e-7)
@@ -122,6 +128,16 @@ def test_lower_surface_of_each_shape():
     # flutes shorter than the curve: no cover claimed above them
     short = Tool(1, "ball", 4.0, flute_length_mm=1.0)
     assert np.isinf(lower_surface_mm(short, np.array([1.9]))[0])
+
+
+def test_sections_grow_upwards_for_the_tools_and_not_for_a_waisted_one():
+    for tool in TOOLS:
+        assert stock._within_top_section(stock.tool_solid(tool, 0.05).cutter_points)
+    # a ball cut below its equator by short flutes: its top ring is no longer the widest section
+    short = Tool(1, "ball", 6.35, flute_length_mm=2.0)
+    assert not stock._within_top_section(stock.tool_solid(short, 0.03).cutter_points)
+    waist = np.array([[2, 0, 0], [0, 2, 0], [-2, 0, 0], [0, -2, 0], [1, 0, 1], [0, 1, 1], [-1, 0, 1], [0, -1, 1]], float)
+    assert not stock._within_top_section(waist)
 
 
 def test_no_cut_leaves_the_stock_top():
