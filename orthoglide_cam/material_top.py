@@ -203,16 +203,19 @@ class MaterialTop:
 
     def clear_many(self, lo: np.ndarray, hi: np.ndarray, before_cut: np.ndarray) -> np.ndarray:
         """``clear`` for many boxes (Q, 3) at once, each before its own cut (Q,)."""
+        return lo[:, 2] >= self.highest_before(lo, hi, before_cut)
+
+    def highest_before(self, lo: np.ndarray, hi: np.ndarray, before_cut: np.ndarray) -> np.ndarray:
+        """Per box (Q, 3): the highest the material can reach under it before its cut (Q,); -inf
+        for a box beside the stock."""
         i0, i1, j0, j1 = self._rect(lo[:, :2], hi[:, :2])
         ni, nj = np.maximum(i1 - i0 + 1, 0), np.maximum(j1 - j0 + 1, 0)
         count = ni * nj
-        out = np.ones(len(lo), dtype=bool)
+        highest = np.full(len(lo), -np.inf)
         if not count.sum():
-            return out
+            return highest
         q = np.repeat(np.arange(len(lo)), count)
         local = np.arange(len(q)) - np.repeat(np.cumsum(count) - count, count)
         idx = (i0[q] + local // nj[q]) * self.ny + j0[q] + local % nj[q]
-        top = self.top_before(idx, before_cut[q])
-        highest = np.full(len(lo), -np.inf)
-        np.maximum.at(highest, q, top)
-        return np.where(count > 0, lo[:, 2] >= highest, True)
+        np.maximum.at(highest, q, self.top_before(idx, np.asarray(before_cut)[q]))
+        return highest

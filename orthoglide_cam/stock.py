@@ -867,6 +867,35 @@ def _retracts_inside_previous(paths, offsets, group_tool, solids, stock_top: flo
     return out
 
 
+CUTTER_CUT_STEP_MM = 0.05    # the heights the union's cutters are cut off at (fewer distinct solids)
+
+
+def _cutters_below(solids, tools: np.ndarray, need_mm: np.ndarray):
+    """The cutter of each sweep for the union, cut off by a horizontal plane at least ``need_mm``
+    above its tip (rounded up to CUTTER_CUT_STEP_MM), when that is below its top. Exact for the
+    part: every point of hull(tool + path) at a height z is t + c with c in the hull of the path
+    (c_z >= its lowest tip), so where z is at most the material's highest under the sweep, t lies
+    in the cut-off tool, and the cut-off hull is inside the full one. The rest of the sweep is in
+    the air: fewer triangles (15 % on the generated relief) for the same part.
+    Returns (point sets, index of each sweep's)."""
+    import manifold3d as mf
+    sets, index, variant = [], {}, np.zeros(len(tools), dtype=np.int64)
+    steps = np.ceil(np.asarray(need_mm, float) / CUTTER_CUT_STEP_MM - 1e-9).astype(np.int64)
+    for i, (t, k) in enumerate(zip(np.asarray(tools).tolist(), steps.tolist())):
+        sol = solids[int(t)]
+        height = k * CUTTER_CUT_STEP_MM
+        key = (int(t), k) if 0 < height < sol.reach_mm else (int(t), None)
+        if key not in index:
+            pts = sol.cutter_points
+            if key[1] is not None:
+                cut = mf.Manifold.hull_points(pts).trim_by_plane((0.0, 0.0, -1.0), -height)
+                pts = np.array(cut.to_mesh64().vert_properties, dtype=np.float64)[:, :3]
+            index[key] = len(sets)
+            sets.append(pts)
+        variant[i] = index[key]
+    return sets, variant
+
+
 def _box_manifold(lo, hi):
     import manifold3d as mf
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
@@ -1166,17 +1195,20 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
     # ---- the cuts in program order, for the moment checks and the screen (material_top): a
     # sweep that provably meets no material removes nothing, and is left out of the union
     timeline = _Timeline(stock, paths, offsets, group_tool, solids, glo, ghi)
-    cutting = np.flatnonzero(~(timeline.top.clear_many(glo, ghi, np.arange(G)) | timeline.inside_previous)) \
-        if G else np.zeros(0, int)
-    # ---- union chunks (chronological: neighbouring sweeps overlap, so unions stay small)
-    tool_points = {t: s.cutter_points for t, s in solids.items()}
+    highest = timeline.top.highest_before(glo, ghi, np.arange(G)) if G else np.zeros(0)
+    cutting = np.flatnonzero(~((glo[:, 2] >= highest) | timeline.inside_previous)) if G else np.zeros(0, int)
+    # ---- union chunks (chronological: neighbouring sweeps overlap, so unions stay small), each
+    # sweep's cutter cut off above the highest the material can be under it (_cutters_below)
+    cutters, variant = _cutters_below(solids, group_tool[cutting], highest[cutting] - glo[cutting, 2])
     clip_lo, clip_hi = sb[:3] - 0.5, sb[3:] + 0.5
     jobs = []
     for a in range(0, len(cutting), chunk_sweeps):
         groups = cutting[a:a + chunk_sweeps]
         n_pts = offsets[groups + 1] - offsets[groups]
         rows = np.repeat(offsets[groups] - np.r_[0, np.cumsum(n_pts)[:-1]], n_pts) + np.arange(n_pts.sum())
-        jobs.append((paths[rows], np.r_[0, np.cumsum(n_pts)], tool_points, group_tool[groups], clip_lo, clip_hi))
+        used_here = variant[a:a + chunk_sweeps]
+        jobs.append((paths[rows], np.r_[0, np.cumsum(n_pts)], {int(v): cutters[v] for v in np.unique(used_here)},
+                     used_here, clip_lo, clip_hi))
     pieces = []
     worker_peak_mb = 0.0
     if jobs:
