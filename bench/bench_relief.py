@@ -37,8 +37,11 @@ def run(python: str, program: Path, extra: list[str], timeout: float, tmp: Path)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     try:
+        # run in the temporary folder: ``python -m`` puts the working folder first on the path,
+        # and from a checkout the other installation would run this checkout's code
         r = subprocess.run([python, "-m", "orthoglide_cam", str(program), *extra, "--json", str(rep),
-                            "-o", str(tmp), "-q"], capture_output=True, text=True, env=env, timeout=timeout)
+                            "-o", str(tmp), "-q"], capture_output=True, text=True, env=env, timeout=timeout,
+                           cwd=str(tmp))
         code = r.returncode
     except subprocess.TimeoutExpired:
         code = None
