@@ -43,7 +43,8 @@ GL2 = np.polynomial.legendre.leggauss(2)
 CHUNK = 1 << 15
 JERK_TARGET = 0.995        # aim the measured jerk this far under the limit (the printed stream's
                            # rounding adds its own third differences)
-MAX_ROUNDS = 6           # a feed passed where a window reaches into a faster move needs up to 5
+MAX_ROUNDS = 6
+FEED_AT_F_ROUND = 3      # from this round on a feed passed is capped at F over the window's range
 MAX_ATTEMPTS = 5
 CORNER_FACTOR = 0.25
 DEVIATION_WATCH = 0.8     # windows past this share of the tolerance get a speed cap (held, or lowered)
@@ -321,8 +322,8 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
     segment at the window's centre, and (with ``programmed``) the distance to the programmed path
     over the tolerance where the window averages more than one straight segment (elsewhere it
     averages collinear points and stays on the line). ``over`` lists where a limit is passed: the
-    raw arc-length range the window averaged, the raw path speed there, the ratio and which limit
-    (1 velocity, 2 acceleration, 3 jerk, 4 feed, 5 path deviation)."""
+    raw arc-length range the window averaged, the raw path speed there, the ratio, which limit
+    (1 velocity, 2 acceleration, 3 jerk, 4 feed, 5 path deviation) and, for the feed, F (mm/s)."""
     m = p.machine
     lims = [np.asarray(x, float) for x in (m.joint_velocity_mm_s, m.joint_acceleration_mm_s2,
                                             m.jerk_limit_mm_s3)]
@@ -367,7 +368,8 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
             if len(bad):
                 e = end[bad]
                 over.append(np.column_stack([s_lo[e - order], s_hi[e], np.maximum(spd[e], spd[e - order]),
-                                             worst[bad] / share, np.full(len(bad), order)]))
+                                             worst[bad] / share, np.full(len(bad), order),
+                                             np.full(len(bad), np.nan)]))
         seg = p.segment_at(t)
         feed = tp.feed_mm_s[seg]
         speed = np.linalg.norm(np.diff(P, axis=0), axis=1) * rate_hz
@@ -380,7 +382,7 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
             bad = np.flatnonzero(ratio > 1.0 + FEED_NOISE)
             if len(bad):
                 over.append(np.column_stack([s_lo[bad], s_hi[bad + 1], np.maximum(spd[bad], spd[bad + 1]),
-                                             ratio[bad], np.full(len(bad), 4)]))
+                                             ratio[bad], np.full(len(bad), 4), f[bad]]))
         if programmed is not None and R:
             a_seg, b_seg = tp.segment_at(s_lo), tp.segment_at(s_hi)
             b_seg = np.where((b_seg > a_seg) & (s_hi <= tp.s0[b_seg] + 1e-12), b_seg - 1, b_seg)
@@ -395,9 +397,10 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
                 bad = ratio > DEVIATION_WATCH
                 if bad.any():
                     b = ci[bad]
-                    over.append(np.column_stack([s_lo[b], s_hi[b], spd[b], ratio[bad], np.full(len(b), 5)]))
+                    over.append(np.column_stack([s_lo[b], s_hi[b], spd[b], ratio[bad], np.full(len(b), 5),
+                                                 np.full(len(b), np.nan)]))
     return dict(velocity=peak[0], acceleration=peak[1], jerk=peak[2], feed_ratio=feed_ratio,
-                deviation_ratio=dev_ratio, over=np.concatenate(over) if over else np.zeros((0, 5)))
+                deviation_ratio=dev_ratio, over=np.concatenate(over) if over else np.zeros((0, 6)))
 
 
 def moving_samples(p: JerkLimitedPlan, rate_hz: float, n: int) -> np.ndarray:
@@ -488,6 +491,24 @@ def _merge_ranges(lo, hi, v):
     return lo[start], out_hi, out_v
 
 
+def _feed_join_caps(tp, machine):
+    """Speed caps (s_lo, s_hi, v) at every join between two feeds (a rapid into a cut, a plunge
+    into a faster cut) the path passes without stopping: the raw speed within F T of the join, on
+    either side, at the lower F. A window of width T centred on the slower move then averages
+    no faster sample, so the filtered tool keeps to its F there; without them the rounds chased
+    excesses of a few tenths of a percent from join to join as the samples' phase moved."""
+    feed = np.asarray(tp.feed_mm_s, float)
+    k = np.flatnonzero(~tp.stop_after[:-1] & (feed[:-1] != feed[1:]))
+    if not len(k):
+        return [np.zeros(0), np.zeros(0), np.zeros(0)]
+    low = np.minimum(feed[k], feed[k + 1])
+    keep = np.isfinite(low)
+    k, low = k[keep], low[keep]
+    t_max = 2.0 * float(np.max(machine.joint_acceleration_mm_s2)) / float(np.min(machine.jerk_limit_mm_s3)) / JERK_TARGET
+    join = tp.s0[k + 1]
+    return [join - low * t_max, join + low * t_max, low.copy()]
+
+
 def corner_acceleration_mm_s2(machine) -> float:
     """The joint acceleration that makes blended corners fastest under the filter: a corner's
     pull a_n T^2 / 24 with T = 2 A / j stays within the tolerance for a_n <= 6 tol j^2 / A^2, which
@@ -507,7 +528,7 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
     v0 = np.asarray(machine.joint_velocity_mm_s, float)
     a0 = np.asarray(machine.joint_acceleration_mm_s2, float)
     v_scale = a_scale = t_scale = 1.0
-    caps = [np.zeros(0), np.zeros(0), np.zeros(0)]
+    caps = _feed_join_caps(tp, machine)
     for rnd in range(1, max_rounds + 1):
         m_plan = replace(machine, joint_velocity_mm_s=v0 * v_scale, joint_acceleration_mm_s2=a0 * a_scale)
         raw = planmod.plan(motions, m_plan, program=program, toolpath=tp, progress=progress,
@@ -537,6 +558,11 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
             power = np.where(ob[:, 4] == 2, 2.0, np.where(ob[:, 4] == 3, 2.0, 1.0))
             margin = np.where(ob[:, 4] == 5, 0.95 * DEVIATION_WATCH, CAP_MARGIN)
             v_cap = ob[:, 2] * np.minimum(1.0, margin / ob[:, 3]) ** (1.0 / power)
+            if rnd >= FEED_AT_F_ROUND:
+                # a feed still passed: the raw speed over the window's range at F itself, so its
+                # average keeps to F (scaling the raw speed converges slowly where a window
+                # reaches into a faster move: a plunge into a cut, a rapid into a feed)
+                v_cap = np.where(ob[:, 4] == 4, np.minimum(v_cap, CAP_MARGIN * ob[:, 5]), v_cap)
             lo, hi, vc = _merge_ranges(ob[:, 0], ob[:, 1], np.maximum(v_cap, MIN_CAP_MM_S))
             caps = [np.concatenate([caps[0], lo]), np.concatenate([caps[1], hi]), np.concatenate([caps[2], vc])]
     # the runs still outside the tolerance

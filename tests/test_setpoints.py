@@ -284,7 +284,7 @@ def test_an_assumed_jerk_limit_not_met_is_a_warning_and_a_stated_one_an_error(tm
     def over_the_jerk_limit(p, *a, **k):
         chk = real(p, *a, **k)
         chk["jerk"] = np.maximum(chk["jerk"], 1.02)
-        chk["over"] = np.vstack([chk["over"], [[0.0, p.toolpath.s0[-1], 100.0, 1.02, 3]]])
+        chk["over"] = np.vstack([chk["over"], [[0.0, p.toolpath.s0[-1], 100.0, 1.02, 3, np.nan]]])
         return chk
     monkeypatch.setattr(jerklib, "check_stream", over_the_jerk_limit)
     res = run_job(prog, JobOptions(machine=M, simulate=False, out_dir=tmp_path / "a"))
