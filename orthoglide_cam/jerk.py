@@ -336,6 +336,10 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
                    tp.blend_tolerance_mm, m.blend_tolerance_mm).astype(float)
     R = len(p.T)
     ks = moving_samples(p, rate_hz, n)
+    # a position is a difference of prefix integrals over T: its rounding grows with the
+    # integrals (the cycle time), ~1e-9 mm after 760 s, and shows in a slow feed's speed
+    pos_noise = 8.0 * np.finfo(float).eps * float(np.abs(p.Ck).max(initial=0.0)) / max(float(p.T.min(initial=1.0)), 1e-9)
+    speed_noise = 2.0 * pos_noise * rate_hz
     for c0 in range(0, len(ks), chunk):
         k = ks[max(0, c0 - 3):c0 + chunk]
         t = np.minimum(k / rate_hz, p.cycle_time_s)
@@ -379,7 +383,7 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
         if fm.any():
             ratio = np.where(fm, speed / np.where(fm, f, 1.0), 0.0)
             feed_ratio = max(feed_ratio, float(ratio.max()))
-            bad = np.flatnonzero(ratio > 1.0 + FEED_NOISE)
+            bad = np.flatnonzero(fm & (speed > f * (1.0 + FEED_NOISE) + speed_noise))
             if len(bad):
                 over.append(np.column_stack([s_lo[bad], s_hi[bad + 1], np.maximum(spd[bad], spd[bad + 1]),
                                              ratio[bad], np.full(len(bad), 4), f[bad]]))
