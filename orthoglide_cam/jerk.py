@@ -48,6 +48,9 @@ FEED_AT_F_ROUND = 3      # from this round on a feed passed is capped at F over 
 MAX_ATTEMPTS = 5
 CORNER_FACTOR = 0.25
 DEVIATION_WATCH = 0.8     # windows past this share of the tolerance get a speed cap (held, or lowered)
+DEVIATION_SLACK_MM = 1e-3  # the stream may pass the tolerance by 1 um (the allowance): a blend
+                          # the tool path already puts at the tolerance otherwise leaves no room
+                          # for any pull, and the rounds only approach it from above
 SMALL_EXCESS = 1.05      # a limit passed by less than this share is derated, not capped
 CAP_MARGIN = 0.97       # a capped window aims this far under the limit it passed
 MIN_CAP_MM_S = 0.1      # never cap a window's speed below this (a zero cap would stall)
@@ -395,7 +398,7 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
             ci = np.flatnonzero(curved)
             if len(ci):
                 dev = programmed.distance(P[ci])
-                allowed = np.minimum(tol[a_seg[ci]], tol[b_seg[ci]])
+                allowed = np.minimum(tol[a_seg[ci]], tol[b_seg[ci]]) + DEVIATION_SLACK_MM
                 ratio = dev / allowed
                 dev_ratio = max(dev_ratio, float(ratio.max()))
                 bad = ratio > DEVIATION_WATCH

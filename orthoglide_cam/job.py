@@ -129,7 +129,7 @@ def _stream_finding(plan, machine) -> Finding:
             f"acceleration {100 * plan.peak_joint_acceleration_ratio:.1f} %, jerk "
             f"{100 * plan.peak_joint_jerk_ratio:.1f} % of the limits (jerk up to "
             f"{float(np.max(jerk)):.4g} mm/s^3, {source}); tool speed {100 * plan.peak_feed_ratio:.1f} % of F, path deviation "
-            f"{100 * plan.deviation_ratio:.1f} % of the tolerance; cycle time {plan.cycle_time_s:.2f} s, "
+            f"{100 * plan.deviation_ratio:.1f} % of the tolerance + 1 um; cycle time {plan.cycle_time_s:.2f} s, "
             f"{plan.cycle_time_s_without_jerk_limit:.2f} s without the jerk limit")
     if plan.ok:
         return Finding(INFO, "STREAM_WITHIN_LIMITS", None, text)
