@@ -16,8 +16,7 @@ from . import arcs, canon, filekind, frames, gcode
 from .atomic import OutputSet
 from .errors import GCodeError, OrthoglideError, PlanningError, UnreachableError
 from .findings import ERROR, INFO, WARNING, Finding, has_errors
-from . import machine as machine_mod
-from .machine import Machine
+from .machine import ASSUMED_JERK_PER_S, Machine
 from .processes import cleaning_up, peak_rss_mb
 from .tooling import (interpreter_tool_table, known_tools, resolve_tools, sidecar, undescribed_tools,
                       with_assumed_tools)
@@ -123,7 +122,7 @@ def _stream_finding(plan, machine) -> Finding:
     second and third differences of the joint setpoints at the servo rate, the tool speed against
     F and the distance to the programmed path (``jerk.check_stream``)."""
     jerk = machine.jerk_limit_mm_s3
-    source = (f"ASSUMED: {machine_mod.ASSUMED_JERK_PER_S:g} x the acceleration limit per second, "
+    source = (f"ASSUMED: {ASSUMED_JERK_PER_S:g} x the acceleration limit per second, "
               "joints.jerk_mm_s3 not in the machine file" if machine.jerk_assumed else "joints.jerk_mm_s3")
     text = (f"setpoints at {plan.rate_hz:g} Hz: peak joint velocity {100 * plan.peak_joint_velocity_ratio:.1f} %, "
             f"acceleration {100 * plan.peak_joint_acceleration_ratio:.1f} %, jerk "
@@ -148,7 +147,7 @@ def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, p
     raw = res.plan
     errors = sorted({f.code for f in res.findings if f.severity == ERROR})
     if errors and not opts.force:
-        # the filter and its checked rounds cost 10-20x TOPP-RA's time (minutes on hours of
+        # the filter and its checked rounds cost about 13x TOPP-RA's time on the corpus (minutes on hours of
         # probing) for a stream that will not be written
         res.jerk_limited = False
         res.findings.append(Finding(INFO, "JERK_LIMIT_NOT_APPLIED", None,
