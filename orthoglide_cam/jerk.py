@@ -31,6 +31,7 @@ tight-blend adversarial path where this filter takes 3.7x (README "Jerk limits")
 from __future__ import annotations
 
 import time as _time
+from itertools import chain
 from dataclasses import replace
 
 import numpy as np
@@ -288,33 +289,43 @@ class JerkLimitedPlan:
 # ================================================================================ path deviation
 class ProgrammedPath:
     """Distance (mm) from machine-frame points to the programmed path with its corners sharp (no
-    blends): a k-d tree over dense points of it (arcs at 0.002 rad), refined against the chords
-    around the nearest ones (exact for lines)."""
+    blends): the polyline through dense points of it (arcs at 0.002 rad, chords of at most
+    0.05 mm), exact for lines. The nearest dense point bounds the distance from above; every
+    chord that could be closer has its midpoint within that bound plus half the longest chord,
+    so a ball query over the midpoints finds them all, however often the program passes the
+    same point (a nearest-neighbour search alone stops at the copies of a point every retract
+    returns to, and measured the blends there 0.015 mm off a path they lie on)."""
 
     def __init__(self, motions, machine, program=None):
         from scipy.spatial import cKDTree
         tp0 = tpmod.build(motions, replace(machine, blend_tolerance_mm=1e-300), program=program)
         self.dense = tp0.sample_points(step_mm=0.05, arc_step_rad=0.002)
         self.tree = cKDTree(self.dense)
+        self.a = self.dense[:-1]
+        self.ab = np.diff(self.dense, axis=0)
+        self.ab_len2 = np.maximum((self.ab * self.ab).sum(1), 1e-300)
+        self.half_chord_mm = 0.5 * float(np.sqrt(self.ab_len2.max(initial=0.0)))
+        self.mid_tree = cKDTree(self.a + 0.5 * self.ab) if len(self.a) else None
 
-    def distance(self, points, k=6):
+    def distance(self, points, chunk=1 << 14):
         points = np.asarray(points, float).reshape(-1, 3)
-        dense = self.dense
-        if not len(points) or len(dense) < 2:
+        if not len(points) or len(self.dense) < 2:
             return np.zeros(len(points))
-        k = min(k, len(dense))
-        d, idx = self.tree.query(points, k=k)
-        d, idx = d.reshape(len(points), -1), idx.reshape(len(points), -1)
-        best = d[:, 0].copy()
-        for c in range(idx.shape[1]):
-            for o in (-1, 0):
-                i0 = np.clip(idx[:, c] + o, 0, len(dense) - 2)
-                a, b = dense[i0], dense[i0 + 1]
-                ab = b - a
-                L2 = np.maximum((ab * ab).sum(1), 1e-300)
-                t = np.clip(((points - a) * ab).sum(1) / L2, 0, 1)
-                best = np.minimum(best, np.linalg.norm(points - (a + t[:, None] * ab), axis=1))
-        return best
+        out = np.empty(len(points))
+        for lo in range(0, len(points), chunk):
+            P = points[lo:lo + chunk]
+            bound = self.tree.query(P)[0]
+            near = self.mid_tree.query_ball_point(P, bound + self.half_chord_mm + 1e-12)
+            counts = np.fromiter(map(len, near), np.int64, len(near))
+            chord = np.fromiter(chain.from_iterable(near), np.int64, int(counts.sum()))
+            row = np.repeat(np.arange(len(P)), counts)
+            a, ab = self.a[chord], self.ab[chord]
+            t = np.clip(((P[row] - a) * ab).sum(1) / self.ab_len2[chord], 0.0, 1.0)
+            d = np.linalg.norm(P[row] - (a + t[:, None] * ab), axis=1)
+            best = bound.copy()
+            np.minimum.at(best, row, d)
+            out[lo:lo + chunk] = best
+        return out
 
 
 # ================================================================================ the check

@@ -104,13 +104,29 @@ def psi_skim():
     return renumber(moves(a, feed=300.0))
 
 
+def retract_star():
+    """A CAM habit: every pass starts at one clearance point, rapid in and feed out, 24 times from
+    as many directions: blended corners at a point the path passes 24 times (tort.ngc's
+    X0 Y0 Z20, where a nearest-neighbour distance found only the other passes' chords)."""
+    rng = np.random.default_rng(7)
+    c = Q2 + 40.0
+    d = rng.normal(size=(24, 2, 3))
+    d /= np.linalg.norm(d, axis=2, keepdims=True)
+    parts = []
+    for k in range(24):
+        far, cut = c + 12.0 * d[k, 0], c + 6.0 * d[k, 1]
+        parts.append(moves([far, c], kind=canon.RAPID))
+        parts.append(moves([c, cut], feed=120.0))
+    return renumber(parts)
+
+
 def diagonal_rapid():
     return moves([Q2 + 1.0, Q1 - 1.0], kind=canon.RAPID)
 
 
 ADVERSARIAL = {"q2_tight_blends": q2_tight_blends, "tiny_arcs": tiny_arcs, "zigzag": zigzag,
                "micro_zigzag": micro_zigzag,
-               "arc_corners": arc_corners, "psi_skim": psi_skim}
+               "arc_corners": arc_corners, "psi_skim": psi_skim, "retract_star": retract_star}
 
 
 # ------------------------------------------------------------------ helpers
@@ -126,17 +142,20 @@ def distance_to_programmed(points, motions, machine):
     from scipy.spatial import cKDTree
     tp0 = toolpath.build(motions, replace(machine, blend_tolerance_mm=1e-300))  # corners kept sharp
     dense = tp0.sample_points(step_mm=0.01, arc_step_rad=0.002)
-    d, idx = cKDTree(dense).query(points, k=6)
-    # refine against the chords around the nearest samples (exact for lines)
-    best = d[:, 0].copy()
-    for c in range(idx.shape[1]):
-        for o in (-1, 0):
-            i0 = np.clip(idx[:, c] + o, 0, len(dense) - 2)
-            a, b = dense[i0], dense[i0 + 1]
-            ab = b - a
-            L2 = np.maximum((ab * ab).sum(1), 1e-300)
-            t = np.clip(((points - a) * ab).sum(1) / L2, 0, 1)
-            best = np.minimum(best, np.linalg.norm(points - (a + t[:, None] * ab), axis=1))
+    tree = cKDTree(dense)
+    best = tree.query(points)[0]
+    # every chord closer than the nearest sample has an end within that distance plus half the
+    # longest chord: refine against the chords either side of each such sample (exact for lines)
+    half = 0.5 * np.sqrt((np.diff(dense, axis=0) ** 2).sum(1).max())
+    near = tree.query_ball_point(points, best + half + 1e-12)
+    row = np.repeat(np.arange(len(points)), [len(c) for c in near])
+    hit = np.concatenate([np.asarray(c, np.int64) for c in near]) if len(near) else np.zeros(0, np.int64)
+    for o in (-1, 0):
+        i0 = np.clip(hit + o, 0, len(dense) - 2)
+        a, ab = dense[i0], dense[i0 + 1] - dense[i0]
+        L2 = np.maximum((ab * ab).sum(1), 1e-300)
+        t = np.clip(((points[row] - a) * ab).sum(1) / L2, 0, 1)
+        np.minimum.at(best, row, np.linalg.norm(points[row] - (a + t[:, None] * ab), axis=1))
     return best
 
 
@@ -183,9 +202,24 @@ def test_adversarial_paths_respect_limits(name, tmp_path):
     assert raw.peak_joint_velocity_ratio <= 1 + 1e-6 and raw.peak_joint_acceleration_ratio <= 1 + 1e-6
     assert raw.peak_feed_ratio <= 1 + 1e-6
     p = jerk.plan(m, M, rate_hz=RATE)
+    assert p.ok, (p.rounds, p.attempts, p.deviation_ratio)
     tol = np.nanmax(np.where(np.isfinite(m["blend_tol_mm"]), m["blend_tol_mm"], M.blend_tolerance_mm))
     for fmt in setpoints.FORMATS:
         check_stream(p, m, tmp_path, tol, fmt)
+
+
+def test_programmed_path_distance_is_exact_where_the_path_returns_to_a_point():
+    """Points on the programmed lines next to a point the path passes 24 times measure no distance,
+    and points off them their distance to the nearest line (the product's measure of the stream)."""
+    m = retract_star()
+    pp = jerk.ProgrammedPath(m, M)
+    P0, P1 = M.to_machine(m["start"]), M.to_machine(m["end"])
+    u = np.linspace(0.0, 0.01, 7)[:, None, None] / np.linalg.norm(P1 - P0, axis=1)[None, :, None]
+    on = (P1 + u * (P0 - P1)).reshape(-1, 3)[:len(m) * 7]             # the last 0.01 mm of each move
+    assert pp.distance(on).max() < 1e-9
+    off = P1[::2] + np.array([0.0, 0.0, 0.004])                      # 4 um above the clearance point
+    assert np.allclose(pp.distance(off), distance_to_programmed(off, m, M), atol=1e-9)
+    assert pp.distance(off).max() <= 0.004 + 1e-12
 
 
 def test_limits_bind_somewhere():
@@ -222,7 +256,7 @@ def test_corpus_program_subset_jerk_limited(name, n, tmp_path):
 
 
 @pytest.mark.nightly
-@pytest.mark.parametrize("name", ["bear.nc", "3dtest.ngc"])
+@pytest.mark.parametrize("name", ["bear.nc", "3dtest.ngc", "tort.ngc"])
 def test_corpus_program_full_jerk_limited(name, tmp_path):
     prog, mot = _corpus_subset(name, None)
     try:
