@@ -389,6 +389,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
             # refused before the filter samples it
             if opts.write_setpoints and opts.jerk_limit:
                 check_stream_size(path, opts, machine, res.plan.cycle_time_s, max_line, "at least the retimed ")
+            topp_ra = res.plan
             if opts.jerk_limit:
                 res.plan = _jerk_limited(res, opts, machine, motions, prog, max_line)
         except (PlanningError, UnreachableError) as e:
@@ -408,7 +409,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
                     ": the timing for the assumed jerk limit did not converge, so the stream is "
                     "TOPP-RA's, for the joints' velocity and acceleration only (state the drives' "
                     "joints.jerk_mm_s3 in the machine file)"))
-                res.plan, res.jerk_limited = res.plan.raw, False
+                res.plan, res.jerk_limited = topp_ra, False
     elif not res.reach.inside:
         res.findings.append(Finding(INFO, "NOT_PLANNED", None,
                                     "not retimed and no setpoints written: the path leaves the machine's reach"

@@ -272,7 +272,7 @@ def test_the_default_stream_is_jerk_limited_at_an_assumed_limit_that_says_so(tmp
 
 def test_an_assumed_jerk_limit_not_met_is_a_warning_and_a_stated_one_an_error(tmp_path, monkeypatch):
     """When the jerk-limited timing does not converge (injected: the stream check reports every
-    sample 2 % over the jerk limit), an assumed jerk limit gives the warning JERK_LIMIT_NOT_MET and
+    sample 50 % over the jerk limit), an assumed jerk limit gives the warning JERK_LIMIT_NOT_MET and
     TOPP-RA's stream, within every limit that was stated; the machine file's own jerk limit gives
     the error STREAM_OVER_LIMITS and no setpoint file."""
     from dataclasses import replace
@@ -283,8 +283,9 @@ def test_an_assumed_jerk_limit_not_met_is_a_warning_and_a_stated_one_an_error(tm
 
     def over_the_jerk_limit(p, *a, **k):
         chk = real(p, *a, **k)
-        chk["jerk"] = np.maximum(chk["jerk"], 1.02)
-        chk["over"] = np.vstack([chk["over"], [[0.0, p.toolpath.s0[-1], 100.0, 1.02, 3, np.nan]]])
+        chk["jerk"] = np.maximum(chk["jerk"], 1.5)
+        # over the whole path at 20 mm/s: each round caps the raw speed further below the feed
+        chk["over"] = np.vstack([chk["over"], [[0.0, p.toolpath.s0[-1], 20.0, 1.5, 3, np.nan]]])
         return chk
     monkeypatch.setattr(jerklib, "check_stream", over_the_jerk_limit)
     res = run_job(prog, JobOptions(machine=M, simulate=False, out_dir=tmp_path / "a"))
@@ -293,6 +294,9 @@ def test_an_assumed_jerk_limit_not_met_is_a_warning_and_a_stated_one_an_error(tm
     assert (f.code, f.severity) == ("JERK_LIMIT_NOT_MET", "warning"), f
     assert "ASSUMED" in f.message and "TOPP-RA" in f.message
     assert res.ok and not isinstance(res.plan, jerklib.JerkLimitedPlan) and not res.jerk_limited
+    # TOPP-RA's plan at the full limits, not the capped one the last attempt filtered
+    assert f", {res.plan.cycle_time_s:.2f} s without the jerk limit" in f.message
+    assert res.plan.peak_feed_ratio > 0.999
     _, rho, _ = setpoints.read(res.outputs["setpoints"])
     r = setpoints.finite_difference_ratios(rho, M.servo_rate_hz, M)
     assert r["peak_joint_velocity_ratio"] <= 1.005 and r["peak_joint_acceleration_ratio"] <= 1.01
