@@ -330,14 +330,15 @@ class ProgrammedPath:
 
 # ================================================================================ the check
 def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath | None = None,
-                 chunk=1 << 17) -> dict:
+                 chunk=1 << 17, progress=None) -> dict:
     """The stream as a drive sees it, sampled at ``rate_hz``: per joint the peak first, second and
     third differences over the machine's limits, the tool speed over the programmed feed of the
     segment at the window's centre, and (with ``programmed``) the distance to the programmed path
     over the tolerance where the window averages more than one straight segment (elsewhere it
     averages collinear points and stays on the line). ``over`` lists where a limit is passed: the
     raw arc-length range the window averaged, the raw path speed there, the ratio, which limit
-    (1 velocity, 2 acceleration, 3 jerk, 4 feed, 5 path deviation) and, for the feed, F (mm/s)."""
+    (1 velocity, 2 acceleration, 3 jerk, 4 feed, 5 path deviation) and, for the feed, F (mm/s).
+    ``progress(done, total)``: after each chunk of samples."""
     m = p.machine
     lims = [np.asarray(x, float) for x in (m.joint_velocity_mm_s, m.joint_acceleration_mm_s2,
                                             m.jerk_limit_mm_s3)]
@@ -354,7 +355,10 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
     # integrals (the cycle time), ~1e-9 mm after 760 s, and shows in a slow feed's speed
     pos_noise = 8.0 * np.finfo(float).eps * float(np.abs(p.Ck).max(initial=0.0)) / max(float(p.T.min(initial=1.0)), 1e-9)
     speed_noise = 2.0 * pos_noise * rate_hz
+    n_chunks = -(-len(ks) // chunk)
     for c0 in range(0, len(ks), chunk):
+        if progress is not None:
+            progress(c0 // chunk, n_chunks)
         k = ks[max(0, c0 - 3):c0 + chunk]
         t = np.minimum(k / rate_hz, p.cycle_time_s)
         P, _, _, r, centre = p.tip_state(t, derivatives=False)
@@ -417,6 +421,8 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
                     b = ci[bad]
                     over.append(np.column_stack([s_lo[b], s_hi[b], spd[b], ratio[bad], np.full(len(b), 5),
                                                  np.full(len(b), np.nan)]))
+    if progress is not None:
+        progress(n_chunks, n_chunks)
     return dict(velocity=peak[0], acceleration=peak[1], jerk=peak[2], feed_ratio=feed_ratio,
                 deviation_ratio=dev_ratio, over=np.concatenate(over) if over else np.zeros((0, 6)))
 
@@ -535,7 +541,18 @@ def corner_acceleration_mm_s2(machine) -> float:
     return CORNER_FACTOR * (6.0 * machine.blend_tolerance_mm * j * j) ** (1.0 / 3.0)
 
 
-def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress, max_rounds, plan_kw):
+def _round_progress(progress, label):
+    """One bar per round for ``progress(stage, done, total)``: its TOPP-RA solve fills the first
+    half, the stream check the second (about their shares of a round's time on bear.nc)."""
+    if progress is None:
+        return None, None
+    def part(lo):
+        return lambda done, total: progress(label, lo + (50 * done) // max(total, 1), 100)
+    return part(0), part(50)
+
+
+def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress, max_rounds, plan_kw,
+            attempt=1):
     """TOPP-RA with the given acceleration shares, filtered and checked, redone until the stream
     holds (True) or the rounds run out (False). A joint limit passed by a little (the Jacobian
     changing across a window) derates that limit for TOPP-RA, or widens the window for jerk; a
@@ -549,12 +566,13 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
     caps = _feed_join_caps(tp, machine)
     for rnd in range(1, max_rounds + 1):
         m_plan = replace(machine, joint_velocity_mm_s=v0 * v_scale, joint_acceleration_mm_s2=a0 * a_scale)
-        raw = planmod.plan(motions, m_plan, program=program, toolpath=tp, progress=progress,
+        solve_bar, check_bar = _round_progress(
+            progress, f"jerk {rnd}" if attempt == 1 else f"jerk {attempt}.{rnd}")
+        raw = planmod.plan(motions, m_plan, program=program, toolpath=tp, progress=solve_bar,
                            speed_caps=caps, acceleration_shares=shares, **plan_kw)
-        progress = None
         T = _initial_widths(raw, machine, rate_hz, _runs(raw)) * t_scale
         p = JerkLimitedPlan(raw, machine, T, rate_hz)
-        chk = check_stream(p, rate_hz, programmed)
+        chk = check_stream(p, rate_hz, programmed, progress=check_bar)
         p.check, p.rounds = chk, rnd
         o = chk["over"]
         if not len(o) or (chk["deviation_ratio"] <= 1.0 and not np.any(o[:, 4] < 5)):
@@ -603,7 +621,9 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     it), straight runs all of it; a run the rounds cannot bring inside the tolerance gets half
     as much again (the pull of a window across a sharp corner the profile slows for grows with
     A T^2 ~ A^3). ``unlimited``: TOPP-RA's plan of the same path at the full limits (planned here
-    when not given), whose cycle time is the one "without the jerk limit"."""
+    when not given), whose cycle time is the one "without the jerk limit". ``progress(stage, done,
+    total)``: a bar per round, its stage "jerk 1", "jerk 2", ... ("jerk 2.1" in a second attempt),
+    since how many rounds a path needs is known only when its stream holds."""
     t_begin = _time.perf_counter()
     rate_hz = float(machine.servo_rate_hz if rate_hz is None else rate_hz)
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
@@ -624,8 +644,7 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     while True:
         attempts += 1
         p, ok, bad = _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress,
-                             max_rounds, plan_kw)
-        progress = None
+                             max_rounds, plan_kw, attempts)
         lo, hi = (None, None) if ok else bad
         # another attempt lowers the shares of the runs outside the tolerance: none, none left
         if ok or attempts >= MAX_ATTEMPTS or not len(lo):

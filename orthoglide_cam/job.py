@@ -166,7 +166,7 @@ def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, p
                                     "retimed for the joints' velocity and acceleration only"))
         return raw
     return jerk.plan(motions, machine, program=prog, reach=res.reach, toolpath=raw.toolpath,
-                     unlimited=raw, progress=_bind(opts.progress, "jerk"))
+                     unlimited=raw, progress=opts.progress)
 
 
 def _withdraw_stale(sp: Path, opts: JobOptions, outs: OutputSet) -> str:

@@ -265,6 +265,7 @@ def test_progress_bars_on_a_terminal_only(small, tmp_path):
     assert p.returncode == 0
     assert "plan" in tty_err and "%" in tty_err          # a bar per long stage, on the terminal
     assert "parse" in tty_err
+    assert "jerk 1" in tty_err                           # the jerk stage: a bar per round
     quiet = subprocess.run([sys.executable, "-m", "orthoglide_cam", str(small), "-o", str(tmp_path)],
                            capture_output=True, text=True, timeout=300)
     assert quiet.returncode == 0 and quiet.stderr == ""  # not a terminal: no bars

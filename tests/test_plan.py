@@ -425,6 +425,20 @@ def test_progress_is_reported():
     assert len(seen) > 2 and seen[-1][0] == seen[-1][1]
 
 
+def test_jerk_limited_planning_reports_a_bar_per_round():
+    """Each round (TOPP-RA, then the stream check) fills its own bar to the end, in order, so a
+    long jerk stage never sits on a finished bar while later rounds run."""
+    seen = {}
+    p = jerk.plan(zigzag(), M, rate_hz=RATE,
+                  progress=lambda stage, done, total: seen.setdefault(stage, []).append((done, total)))
+    assert p.rounds >= 2 and p.attempts == 1          # this path needs more than one round
+    assert list(seen) == [f"jerk {k}" for k in range(1, p.rounds + 1)]
+    for stage, calls in seen.items():
+        done = [d for d, _ in calls]
+        assert done == sorted(done) and calls[-1] == (100, 100), (stage, calls)
+        assert any(0 < d < 50 for d in done) and any(50 <= d < 100 for d in done)
+
+
 def test_feed_limited_moves_run_at_the_feed_from_a_stop():
     """Slow feeds (where acceleration hardly matters) must take length / F, arcs included, also
     when every move starts and ends in a stop (G61) -- no coarse-grid crawl after a stop."""
