@@ -63,3 +63,19 @@ def test_outputs_equal_golden(recorded, folder):
                   name + ".setpoints", diffs)
             _diff(sp_a["sampled"], sp_b["sampled"], name + ".setpoints.sampled", diffs, 0.0, 1.5e-6)
     assert not diffs, f"{len(diffs)} differences from the golden outputs:\n" + "\n".join(diffs[:60])
+
+
+def test_every_retimed_program_is_jerk_limited(recorded):
+    """The jerk limit holds on every sample and corpus program the command retimes (#14): each
+    recorded run with a retimed stream says STREAM_WITHIN_LIMITS, none fell back to TOPP-RA's
+    stream (JERK_LIMIT_NOT_MET) or failed (STREAM_OVER_LIMITS). ``test_outputs_equal_golden``
+    makes the recording today's behaviour, so a round that stops converging fails here by name."""
+    retimed, fell_back = 0, []
+    for folder, programs in recorded.items():
+        for name, run in programs.items():
+            codes = {f["code"] for f in (run.get("report") or {}).get("findings", [])}
+            if codes & {"JERK_LIMIT_NOT_MET", "STREAM_OVER_LIMITS"}:
+                fell_back.append(f"{folder}/{name}")
+            retimed += "STREAM_WITHIN_LIMITS" in codes
+    assert not fell_back, fell_back
+    assert retimed >= 8                  # the samples at least; with the corpus, about 70
