@@ -55,6 +55,7 @@ DEVIATION_SLACK_MM = 1e-3  # the stream may pass the tolerance by 1 um (the issu
 SMALL_EXCESS = 1.05      # a limit passed by less than this share is derated, not capped
 CAP_MARGIN = 0.97       # a capped window aims this far under the limit it passed
 MIN_CAP_MM_S = 0.1      # never cap a window's speed below this (a zero cap would stall)
+ARC_SAG_MM = 1e-5        # the programmed path's chords stay this close to its arcs (1 % of the slack)
 FEED_NOISE = 1e-6       # tool speed over F by less than this share is rounding (a cruise at F
                         # exactly; the positions are differences of prefix integrals, ~1e-10 mm)
 
@@ -289,23 +290,34 @@ class JerkLimitedPlan:
 # ================================================================================ path deviation
 class ProgrammedPath:
     """Distance (mm) from machine-frame points to the programmed path with its corners sharp (no
-    blends): the polyline through dense points of it (arcs at 0.002 rad, chords of at most
-    0.05 mm), exact for lines. The nearest dense point bounds the distance from above; every
-    chord that could be closer has its midpoint within that bound plus half the longest chord,
-    so a ball query over the midpoints finds them all, however often the program passes the
-    same point (a nearest-neighbour search alone stops at the copies of a point every retract
-    returns to, and measured the blends there 0.015 mm off a path they lie on)."""
+    blends): the polyline through dense points of it, chords of at most 0.05 mm and, on arcs,
+    within ``ARC_SAG_MM`` of the arc (a fixed angle step put 1.6 M points on a pcb outline's
+    0.025 mm corner arcs), exact for lines.
+
+    The nearest dense point bounds the distance from above; a chord that could be closer has its
+    midpoint within that bound plus its half length, so a ball query over the midpoints finds
+    every one, however often the program passes the same point (a nearest-neighbour search alone
+    stopped at the copies of a clearance point every retract returns to, and measured blends
+    there 0.015 mm off a path they lie on). The chords are grouped by length (factors of 4), each
+    group queried with its own half length, so a line's 0.05 mm chords do not make the query
+    sweep up every chord of a tiny arc nearby."""
 
     def __init__(self, motions, machine, program=None):
         from scipy.spatial import cKDTree
         tp0 = tpmod.build(motions, replace(machine, blend_tolerance_mm=1e-300), program=program)
-        self.dense = tp0.sample_points(step_mm=0.05, arc_step_rad=0.002)
+        self.dense = tp0.sample_points(step_mm=0.05, arc_sag_mm=ARC_SAG_MM)
         self.tree = cKDTree(self.dense)
         self.a = self.dense[:-1]
         self.ab = np.diff(self.dense, axis=0)
         self.ab_len2 = np.maximum((self.ab * self.ab).sum(1), 1e-300)
-        self.half_chord_mm = 0.5 * float(np.sqrt(self.ab_len2.max(initial=0.0)))
-        self.mid_tree = cKDTree(self.a + 0.5 * self.ab) if len(self.a) else None
+        half = 0.5 * np.sqrt(self.ab_len2)
+        group = np.floor(np.log(np.maximum(half.max(initial=0.0), 1e-300) / np.maximum(half, 1e-300))
+                         / np.log(4.0)).clip(0, 5).astype(int) if len(half) else np.zeros(0, int)
+        mid = self.a + 0.5 * self.ab
+        self.groups = []
+        for g in np.unique(group):
+            idx = np.flatnonzero(group == g)
+            self.groups.append((idx, float(half[idx].max()), cKDTree(mid[idx])))
 
     def distance(self, points, chunk=1 << 14):
         points = np.asarray(points, float).reshape(-1, 3)
@@ -314,16 +326,15 @@ class ProgrammedPath:
         out = np.empty(len(points))
         for lo in range(0, len(points), chunk):
             P = points[lo:lo + chunk]
-            bound = self.tree.query(P)[0]
-            near = self.mid_tree.query_ball_point(P, bound + self.half_chord_mm + 1e-12)
-            counts = np.fromiter(map(len, near), np.int64, len(near))
-            chord = np.fromiter(chain.from_iterable(near), np.int64, int(counts.sum()))
-            row = np.repeat(np.arange(len(P)), counts)
-            a, ab = self.a[chord], self.ab[chord]
-            t = np.clip(((P[row] - a) * ab).sum(1) / self.ab_len2[chord], 0.0, 1.0)
-            d = np.linalg.norm(P[row] - (a + t[:, None] * ab), axis=1)
-            best = bound.copy()
-            np.minimum.at(best, row, d)
+            best = self.tree.query(P)[0]
+            for idx, half, tree in self.groups:
+                near = tree.query_ball_point(P, best + half + 1e-12)
+                counts = np.fromiter(map(len, near), np.int64, len(near))
+                chord = idx[np.fromiter(chain.from_iterable(near), np.int64, int(counts.sum()))]
+                row = np.repeat(np.arange(len(P)), counts)
+                a, ab = self.a[chord], self.ab[chord]
+                t = np.clip(((P[row] - a) * ab).sum(1) / self.ab_len2[chord], 0.0, 1.0)
+                np.minimum.at(best, row, np.linalg.norm(P[row] - (a + t[:, None] * ab), axis=1))
             out[lo:lo + chunk] = best
         return out
 

@@ -163,22 +163,30 @@ class ToolPath:
         return P, kk, th, drr, r, radial, e2, hr
 
     def sample_points(self, step_mm: float = 0.05, arc_step_rad: float = 0.02,
-                      chunk: int = 1 << 18) -> np.ndarray:
+                      chunk: int = 1 << 18, arc_sag_mm: float | None = None) -> np.ndarray:
         """Dense points on the path (machine frame) for distance checks: every segment start, at
-        most ``step_mm`` / ``arc_step_rad`` apart, and the path's end. The path is continuous, so a
-        segment's end is the next one's start and is not repeated; positions only, evaluated in
-        chunks (no derivative temporaries)."""
-        parts = list(self.iter_sample_points(step_mm, arc_step_rad, chunk))
+        most ``step_mm`` / ``arc_step_rad`` apart (or, with ``arc_sag_mm``, as far apart on arcs
+        as keeps each chord within that of its arc), and the path's end. The path is continuous,
+        so a segment's end is the next one's start and is not repeated; positions only,
+        evaluated in chunks (no derivative temporaries)."""
+        parts = list(self.iter_sample_points(step_mm, arc_step_rad, chunk, arc_sag_mm))
         return np.concatenate(parts) if len(parts) > 1 else parts[0]
 
     def iter_sample_points(self, step_mm: float = 0.05, arc_step_rad: float = 0.02,
-                           chunk: int = 1 << 18):
+                           chunk: int = 1 << 18, arc_sag_mm: float | None = None):
         """``sample_points`` in pieces of at most ``chunk`` points, in path order (for checks over
         millions of points whose temporaries should not all exist at once)."""
         L = self.length
         n = np.maximum(1, np.ceil(L / step_mm)).astype(np.int64)
         on_arc = self.kind == ARC
-        n[on_arc] = np.maximum(n[on_arc], np.ceil(self.sweep[on_arc] / arc_step_rad)).astype(np.int64)
+        if arc_sag_mm is None:
+            step_rad = np.full(int(on_arc.sum()), float(arc_step_rad))
+        else:
+            # a chord of angle a sags r (1 - cos(a / 2)) from its arc: the widest angle within
+            # arc_sag_mm on the arc's smallest radius (a spiral's radius changes along it)
+            r = np.maximum(np.minimum(self.r0[on_arc], self.r0[on_arc] + self.dr[on_arc]), 1e-12)
+            step_rad = 2.0 * np.arccos(np.clip(1.0 - arc_sag_mm / r, -1.0, 1.0))
+        n[on_arc] = np.maximum(n[on_arc], np.ceil(self.sweep[on_arc] / step_rad)).astype(np.int64)
         first = np.cumsum(n) - n
         total = int(n.sum())
         for lo in range(0, total, chunk):

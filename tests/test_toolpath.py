@@ -281,3 +281,22 @@ def test_sample_points_in_chunks_are_the_same_points():
     # at most a step apart, from the path's start to its end
     assert np.max(np.linalg.norm(np.diff(P, axis=0), axis=1)) <= 0.01 + 1e-12
     assert np.allclose(P[0], tp.position(np.array([0.0]))[0]) and np.allclose(P[-1], tp.position(np.array([tp.path_length_mm]))[0])
+
+
+@pytest.mark.parametrize("radius", [0.025, 0.5, 20.0])
+def test_sample_points_keep_arc_chords_within_the_sag(radius):
+    """With ``arc_sag_mm`` every chord of an arc stays within it of the arc, and no finer than it
+    needs (a 0.025 mm corner arc gets tens of points, not thousands at a fixed 0.002 rad)."""
+    sag = 1e-5
+    c = np.array([10.0, 10.0, 0.0])
+    p = c - [radius, 0.0, 0.0]
+    tp = toolpath.build(arc(p, p, c, feed=20.0), M)
+    P = tp.sample_points(step_mm=0.05, arc_sag_mm=sag)
+    centre = M.to_machine(c)[0]
+    mids = 0.5 * (P[1:] + P[:-1])
+    chord_sag = radius - np.linalg.norm(mids - centre, axis=1)
+    assert chord_sag.max() <= sag * (1 + 1e-6)
+    angle = 2 * math.pi / (len(P) - 1)
+    by_sag = 2 * math.acos(1 - sag / radius)
+    by_step = 0.05 / radius
+    assert angle == pytest.approx(min(by_sag, by_step), rel=0.05)
