@@ -9,6 +9,12 @@ kinematics module, it is chosen by name in the machine file; no other stage know
 Subclasses are frozen dataclasses holding the mechanism's design (strokes, offsets, the prescribed
 workspace box, geometry) and implement the methods marked "to implement". The number of joints is
 ``len(joint_names)``, not fixed at 3.
+
+Controlled coordinates: by default the three of P (``coordinate_names`` x, y, z, mm). A kinematics
+with more (a rotary table's angles: ``table.py``) declares them in ``coordinate_names`` /
+``coordinate_units``; its methods then take (N, n_coordinates) arrays wherever the 3-D ones take
+P, and ``tool_point`` gives the machine-frame point the tool must reach (what the cube test
+applies to; P itself for the 3-D kinematics).
 """
 from __future__ import annotations
 
@@ -33,13 +39,13 @@ REASON_TEXT = {
 }
 
 
-def points(P) -> np.ndarray:
-    """(N, 3) float array from one point or many."""
+def points(P, n: int = 3) -> np.ndarray:
+    """(N, n) float array from one point or many (n = 3: points; more: controlled coordinates)."""
     P = np.asarray(P, dtype=float)
     if P.ndim == 1:
         P = P[None, :]
-    if P.shape[-1] != 3:
-        raise ValueError(f"expected points of shape (N, 3), got {P.shape}")
+    if P.shape[-1] != n:
+        raise ValueError(f"expected points of shape (N, {n}), got {P.shape}")
     return P
 
 
@@ -51,6 +57,8 @@ class Kinematics:
     name: ClassVar[str] = ""                        # the registry name (machine file's `kinematics`)
     joint_names: ClassVar[tuple[str, ...]] = ()
     joint_units: ClassVar[tuple[str, ...]] = ()
+    coordinate_names: ClassVar[tuple[str, ...]] = ("x", "y", "z")   # what a program controls
+    coordinate_units: ClassVar[tuple[str, ...]] = ("mm", "mm", "mm")
     keys: ClassVar[tuple] = ()                      # machine-file keys only this kinematics reads
 
     # ------------------------------------------------------------------ to implement
@@ -78,12 +86,12 @@ class Kinematics:
         raise NotImplementedError
 
     def inverse_jacobian(self, P) -> np.ndarray:
-        """J^-1 (N, n_joints, 3): joint rates = J^-1 @ tool velocity."""
+        """J^-1 (N, n_joints, n_coordinates): joint rates = J^-1 @ tool velocity."""
         raise NotImplementedError
 
     def joint_path(self, P, dP, ddP):
         """rho (offsets included), rho' and rho'' (N, n_joints) along a path given P(s), P'(s),
-        P''(s) (N, 3): rho' = J^-1 P', rho'' = J^-1 P'' + (d J^-1 / ds) P'."""
+        P''(s) (N, n_coordinates): rho' = J^-1 P', rho'' = J^-1 P'' + (d J^-1 / ds) P'."""
         raise NotImplementedError
 
     def velocity_factors(self, P) -> np.ndarray:
@@ -130,10 +138,23 @@ class Kinematics:
     def n_joints(self) -> int:
         return len(self.joint_names)
 
+    @property
+    def n_coordinates(self) -> int:
+        return len(self.coordinate_names)
+
+    def coordinates(self, X) -> np.ndarray:
+        """(N, n_coordinates) float array of controlled coordinates from one or many."""
+        return points(X, self.n_coordinates)
+
+    def tool_point(self, X) -> np.ndarray:
+        """Machine-frame points (N, 3) the tool must reach for controlled coordinates X: X itself
+        when the controlled coordinates are P."""
+        return points(X)
+
     def ik(self, P) -> np.ndarray:
         """Joint coordinates (N, n_joints); raises ``UnreachableError`` naming the first points
         outside the domain instead of returning NaN."""
-        P = points(P)
+        P = self.coordinates(P)
         ok = self.in_domain(P)
         if not np.all(ok):
             bad = np.flatnonzero(~ok)
@@ -143,7 +164,8 @@ class Kinematics:
         return self.joints_of(P)
 
     def fk(self, R) -> np.ndarray:
-        """Machine-frame points (N, 3) from joint coordinates; raises ``UnreachableError``."""
+        """Controlled coordinates (N, n_coordinates; machine-frame points for the 3-D kinematics)
+        from joint coordinates; raises ``UnreachableError``."""
         R = np.atleast_2d(np.asarray(R, float))
         ok = self.assembles(R)
         if not np.all(ok):
@@ -153,7 +175,7 @@ class Kinematics:
         return self.points_of(R)
 
     def jacobian(self, P) -> np.ndarray:
-        """J = (J^-1)^-1 (N, 3, 3): tool velocity = J @ joint rates (square kinematics)."""
+        """J = (J^-1)^-1 (N, n, n): tool velocity = J @ joint rates (square kinematics)."""
         return np.linalg.inv(self.inverse_jacobian(P))
 
     def condition_number(self, P) -> np.ndarray:
@@ -163,19 +185,21 @@ class Kinematics:
 
     def joint_rate_amplification(self, P, direction) -> np.ndarray:
         """|J^-1 u| for a unit direction u (3,) or (N, 3): joint speed per unit tool speed."""
-        P = points(P)
+        P = self.coordinates(P)
         u = np.broadcast_to(np.asarray(direction, dtype=float), P.shape)
         u = u / np.linalg.norm(u, axis=1, keepdims=True)
         return np.linalg.norm(np.einsum("nij,nj->ni", self.inverse_jacobian(P), u), axis=1)
 
     def reachability(self, P, cube_tolerance_mm: float = 1e-6) -> np.ndarray:
-        """Bit flags per machine-frame point (OUTSIDE_*, PSI_OUT_OF_BOUNDS); 0 means fine."""
-        P = points(P)
+        """Bit flags per machine-frame point (OUTSIDE_*, PSI_OUT_OF_BOUNDS); 0 means fine. With
+        more controlled coordinates than P, the cube test applies to ``tool_point``."""
+        P = self.coordinates(P)
         flags = np.zeros(len(P), dtype=np.int8)
         dom = self.in_domain(P)
         flags[~dom] |= OUTSIDE_IK_DOMAIN
-        outside_cube = np.any((P < self.cube_min - cube_tolerance_mm) |
-                              (P > self.cube_max + cube_tolerance_mm), axis=1)
+        T = self.tool_point(P)
+        outside_cube = np.any((T < self.cube_min - cube_tolerance_mm) |
+                              (T > self.cube_max + cube_tolerance_mm), axis=1)
         flags[outside_cube] |= OUTSIDE_CUBE
         if np.any(dom):
             Pd = P[dom]
@@ -188,6 +212,6 @@ class Kinematics:
         return flags
 
     def cube_margin(self, P) -> np.ndarray:
-        """Signed distance (mm) from machine-frame points to the nearest cube face; < 0 outside."""
-        P = points(P)
-        return np.min(np.minimum(P - self.cube_min, self.cube_max - P), axis=1)
+        """Signed distance (mm) from the tool point to the nearest cube face; < 0 outside."""
+        T = self.tool_point(P)
+        return np.min(np.minimum(T - self.cube_min, self.cube_max - T), axis=1)
