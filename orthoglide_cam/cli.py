@@ -39,7 +39,9 @@ def load_machine(machine_opt: str | None) -> Machine:
         return Machine.default()
     if machine_opt in Machine.PRESETS:
         return Machine.preset(machine_opt)
-    return Machine.from_toml(machine_opt)
+    m = Machine.from_toml(machine_opt)
+    m.check_runs_programs()
+    return m
 
 
 def _fail(e: OrthoglideError, debug: bool):

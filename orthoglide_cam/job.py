@@ -295,6 +295,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     # The planner pulls in toppra (about a second) and the simulation manifold3d: imported here,
     # not at module level, so that `--canon` and library users who only parse stay quick.
     from . import jerk, plan as planning, reach, setpoints, stock as stocksim
+    opts.machine.check_runs_programs()
     path = Path(program_path)
     res = JobResult(program_path=str(path), machine=opts.machine, jerk_limited=opts.jerk_limit)
     progress = opts.progress

@@ -126,8 +126,9 @@ MACHINE_KEYS = (
         default_text='"Orthoglide (machine file)" (the kinematics\' title)'),
     Key("machine.preset", STRING, 'start from a built-in machine: "prototype" ([0.5, 2]), "paper" '
         '([1/3, 3]) or "cartesian" (a PPP machine with the prototype\'s cube)'),
-    Key("machine.kinematics", STRING, 'the mechanism: "orthoglide" or "cartesian" (the serial PPP '
-        'machine: joint i = tool coordinate i, its workspace the strokes\' box)',
+    Key("machine.kinematics", STRING, 'the mechanism: "orthoglide", "cartesian" (the serial PPP '
+        'machine: joint i = tool coordinate i, its workspace the strokes\' box) or "orthoglide-table" '
+        '(the Orthoglide with a rotary table on the base, [table]; programs cannot run on it yet)',
         default_text="the preset's, else orthoglide", bound=schema.one_of(kin.names)),
     Key("design.cube_side_mm", NUMBER, "side of the prescribed workspace cube (cartesian: scales the "
         "preset's cube about machine zero)", default=200.0, default_text="200 (or the preset's)"),
@@ -169,11 +170,15 @@ MACHINE_KEYS = (
 
 def machine_keys() -> tuple[tuple[Key, ...], dict[str, str]]:
     """Every machine-file key in file order (the machine's own, each registered kinematics' next
-    to its section), and the kinematics owning each kinematics-specific key."""
+    to its section), and the kinematics owning each kinematics-specific key (comma-separated when
+    several declare it, e.g. orthoglide-table reads the Orthoglide's own)."""
     keys, owner = list(MACHINE_KEYS), {}
     for name, kcls in kin.REGISTRY.items():
         for k in kcls.keys:
-            if k.name in owner or any(k.name == m.name for m in MACHINE_KEYS):
+            if any(k.name == m.name for m in MACHINE_KEYS):
+                continue
+            if k.name in owner:
+                owner[k.name] += f", {name}"
                 continue
             owner[k.name] = name
             last = max((i for i, m in enumerate(keys) if m.section == k.section), default=len(keys) - 1)
@@ -343,8 +348,9 @@ class Machine:
         v, given = schema.read(data, keys)
         base = cls.preset(v["machine.preset"]) if v["machine.preset"] is not None else cls.default()
         kcls = kin.get(v["machine.kinematics"] or base.kinematics.name)
+        own = {k.name for k in kcls.keys}
         for k in keys:
-            if k.name in given and owner.get(k.name, kcls.name) != kcls.name:
+            if k.name in given and k.name in owner and k.name not in own:
                 raise MachineFileError(f"{k.name} applies to the {owner[k.name]} kinematics, "
                                        f"not to {kcls.name}")
         kinematics = kcls.from_config(v, given, base.kinematics)
@@ -375,6 +381,18 @@ class Machine:
                 k.check(getattr(self, k.attr))
         self.kinematics.validate()
         return self.replace(tool_axis=self.tool_axis / np.linalg.norm(self.tool_axis))
+
+    def check_runs_programs(self) -> None:
+        """MachineFileError when the kinematics controls more than x, y, z (a rotary table): no
+        stage past the kinematics (interpreter, planner, streams, stock, summaries) handles the
+        angles yet, so such a machine is refused before any of them, not deep inside."""
+        k = self.kinematics
+        if k.n_coordinates != 3:
+            raise MachineFileError(
+                f"the {k.name} kinematics controls {', '.join(k.coordinate_names)}: only its "
+                "kinematics and machine file exist, programs cannot run on it yet (A/B/C words are "
+                "refused, there is no 5-D retiming)",
+                file=self.source if self.source not in ("built-in", "dict") else None)
 
     # ----------------------------------------------------------------- geometry
     @property

@@ -112,6 +112,6 @@ def test_keys_of_a_kinematics_are_refused_elsewhere(tmp_path, geared):
 def test_unregistered_kinematics_is_refused(tmp_path):
     f = tmp_path / "m.toml"
     f.write_text('[machine]\nkinematics = "geared"\n')
-    with pytest.raises(MachineFileError, match=r"machine.kinematics must be one of orthoglide, cartesian, got 'geared'"):
+    with pytest.raises(MachineFileError, match=r"machine.kinematics must be one of orthoglide, cartesian, orthoglide-table, got 'geared'"):
         Machine.from_toml(f)
     assert math.isfinite(Machine.default().kinematics.speed_bound_factor)

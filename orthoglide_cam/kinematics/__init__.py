@@ -10,12 +10,14 @@ from .base import (OK, OUTSIDE_CUBE, OUTSIDE_IK_DOMAIN, OUTSIDE_STROKE, PSI_OUT_
                    REASON_TEXT, Kinematics, points)
 from .cartesian import Cartesian
 from .orthoglide import Orthoglide
+from .table import OrthoglideTable
 
 _points = points
 
 REGISTRY: dict[str, type[Kinematics]] = {
     "orthoglide": Orthoglide,
     "cartesian": Cartesian,
+    "orthoglide-table": OrthoglideTable,
 }
 
 
@@ -37,5 +39,5 @@ def names() -> tuple[str, ...]:
 
 
 __all__ = ["OK", "OUTSIDE_CUBE", "OUTSIDE_IK_DOMAIN", "OUTSIDE_STROKE", "PSI_OUT_OF_BOUNDS",
-           "REASON_TEXT", "Kinematics", "Orthoglide", "Cartesian", "REGISTRY", "register", "get",
+           "REASON_TEXT", "Kinematics", "Orthoglide", "Cartesian", "OrthoglideTable", "REGISTRY", "register", "get",
            "names", "points"]
