@@ -3,10 +3,11 @@
 
 Layouts and formulas follow LinuxCNC's table rotary/tilting kinematics exactly:
 ``src/emc/kinematics/trtfuncs.c`` (``xyzac_inverse`` / ``xyzac_forward`` for "AC", the
-``xyzbc_*`` functions for "BC"; the same formulas as the stand-alone ``xyzac-trt-kins.c``) and
-``docs/src/motion/5-axis-kinematics.adoc`` ("Transformations for a xyzac-trt machine with rotary
-axis offsets"). LinuxCNC's tool-offset pin is not used: the gauge length belongs to the program
-frame here (``Machine.to_machine``), so LinuxCNC's ``dt`` is 0.
+``xyzbc_*`` functions for "BC"; ``xyzac-trt-kins.c`` and ``xyzbc-trt-kins.c`` are the modules
+that call them) and ``docs/src/motion/5-axis-kinematics.adoc`` ("Transformations for a xyzac-trt
+machine with rotary axis offsets"). LinuxCNC's tool-offset (``dt``, which it adds to z-offset) is
+taken as 0: the controlled point is the tool point itself, and how a tool's gauge length enters
+on this machine is left to the stage that will run programs on it.
 
 * "AC": A tilts the table about the machine X axis, C turns the part about the table's normal
   (machine Z at A = 0), as ``xyzac-trt-kins``.
