@@ -352,3 +352,27 @@ def _toml(data: dict) -> str:
             return "[" + ", ".join(val(x) for x in v) + "]"
         return "nan" if v != v else repr(v)
     return "".join(f"[{sec}]\n" + "".join(f"{k} = {val(v)}\n" for k, v in t.items()) for sec, t in data.items())
+
+
+def test_random_table_sections_give_a_machine_or_a_machine_file_error():
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+    numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**6, 10**6))
+    values = st.one_of(numbers, st.text(max_size=3), st.sampled_from(["AC", "BC", "A"]), st.booleans(),
+                       st.lists(numbers, max_size=4))
+    names = [k.name.split(".", 1)[1] for k in OrthoglideTable.keys if k.section == "table"] + ["bogus"]
+
+    @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(st.dictionaries(st.sampled_from(names), values, max_size=8), st.booleans())
+    def check(change, from_base):
+        t = {**BASE, **change} if from_base else change
+        try:
+            m = Machine.from_dict({"machine": {"kinematics": "orthoglide-table"}, "table": t})
+        except MachineFileError as e:
+            assert str(e)
+            return
+        k = m.kinematics
+        assert all(a.range_deg[0] < a.range_deg[1] and a.velocity_deg_s > 0 for a in k.axes)
+        X = np.zeros((1, k.n_coordinates))
+        assert np.all(np.isfinite(k.tool_point(X)))
+    check()
