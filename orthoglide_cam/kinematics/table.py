@@ -102,12 +102,12 @@ def _layout_bound(name, v) -> None:
 def _axis_keys(ax: str) -> tuple[Key, ...]:
     A = ax.upper()
     return (
-        Key(f"table.{ax}_range_deg", VECTOR, f"{A} axis travel [lowest, highest] (deg; required "
-            f"when the layout has {A})", size=2, bound=_range_bound),
-        Key(f"table.{ax}_velocity_deg_s", NUMBER, f"{A} axis velocity limit (deg/s; required when "
-            f"the layout has {A})", bound=positive),
-        Key(f"table.{ax}_acceleration_deg_s2", NUMBER, f"{A} axis acceleration limit (deg/s^2; "
-            f"required when the layout has {A})", bound=positive),
+        Key(f"table.{ax}_range_deg", VECTOR, f"{A} axis travel [lowest, highest] (deg)", size=2,
+            bound=_range_bound, default_text=f"required when the layout has {A}"),
+        Key(f"table.{ax}_velocity_deg_s", NUMBER, f"{A} axis velocity limit (deg/s)", bound=positive,
+            default_text=f"required when the layout has {A}"),
+        Key(f"table.{ax}_acceleration_deg_s2", NUMBER, f"{A} axis acceleration limit (deg/s^2)",
+            bound=positive, default_text=f"required when the layout has {A}"),
         Key(f"table.{ax}_jerk_deg_s3", NUMBER, f"{A} axis jerk limit (deg/s^3)", bound=positive,
             default_text=f"ASSUMED: {ASSUMED_JERK_PER_S:g} x `table.{ax}_acceleration_deg_s2` per second"),
     )
@@ -116,12 +116,12 @@ def _axis_keys(ax: str) -> tuple[Key, ...]:
 TABLE_KEYS = (
     Key("table.layout", STRING, 'the rotary table on the base: "AC" (A tilts about X, then C about '
         'the table normal: LinuxCNC xyzac-trt), "BC" (B about Y, then C: xyzbc-trt) or "A" (one '
-        'tilting axis: 4 axes)', bound=_layout_bound),
+        'tilting axis: 4 axes)', bound=_layout_bound, default_text="required"),
     *_axis_keys("a"), *_axis_keys("b"), *_axis_keys("c"),
     Key("table.x_rot_point_mm", NUMBER, "LinuxCNC x-rot-point: the rotation point r in the machine "
-        "frame at all angles 0 (mm); the C axis passes through (x, y)"),
-    Key("table.y_rot_point_mm", NUMBER, "LinuxCNC y-rot-point (mm)"),
-    Key("table.z_rot_point_mm", NUMBER, "LinuxCNC z-rot-point (mm)"),
+        "frame at all angles 0 (mm); the C axis passes through (x, y)", default_text="required"),
+    Key("table.y_rot_point_mm", NUMBER, "LinuxCNC y-rot-point (mm)", default_text="required"),
+    Key("table.z_rot_point_mm", NUMBER, "LinuxCNC z-rot-point (mm)", default_text="required"),
     Key("table.x_offset_mm", NUMBER, "LinuxCNC x-offset (BC only): the B axis passes through r + "
         "(x_offset, 0, z_offset)", default=0.0),
     Key("table.y_offset_mm", NUMBER, "LinuxCNC y-offset (AC, A): the A axis passes through r + "
