@@ -376,3 +376,23 @@ def test_random_table_sections_give_a_machine_or_a_machine_file_error():
         X = np.zeros((1, k.n_coordinates))
         assert np.all(np.isfinite(k.tool_point(X)))
     check()
+
+
+def test_the_3d_kinematics_keep_three_controlled_coordinates():
+    for m in (Machine.default(), Machine.cartesian()):
+        k = m.kinematics
+        assert k.n_coordinates == 3 and k.coordinate_names == ("x", "y", "z")
+        P = np.array([[1.0, -2.0, 3.0]])
+        assert np.array_equal(k.tool_point(P), P)
+        with pytest.raises(ValueError, match=r"\(N, 3\)"):
+            k.ik([[0.0, 0.0, 0.0, 0.0, 0.0]])
+
+
+def test_a_pose_whose_tool_point_no_leg_reaches_raises_naming_it():
+    from orthoglide_cam.errors import UnreachableError
+    k = table_machine("AC", rot=(0, 0, 0)).kinematics
+    far = [0.0, 400.0, 0.0, 90.0, 0.0]           # A = 90 carries it to machine (0, 0, 400): beyond L
+    assert not k.in_domain(far)[0]
+    with pytest.raises(UnreachableError, match=r"1 point\(s\) outside the reachable domain, first at \[  0. 400.   0.  90.   0.\]"):
+        k.ik([[0.0, 0.0, 0.0, 0.0, 0.0], far])
+    assert k.reachability([far])[0] & K.OUTSIDE_IK_DOMAIN
