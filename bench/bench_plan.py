@@ -1,12 +1,14 @@
 """Planning and setpoint-export speed on the shared CAM programs (targets: >= 10,000 motions/s
 planned, >= 1e6 setpoint samples/s written), plus the quality figures of the same runs.
 
-    python bench/bench_plan.py [--repeats 3] [--dense] [PROGRAM.canon ...]
+    python bench/bench_plan.py [--repeats 3] [--dense] [--jerk] [PROGRAM.canon ...]
 
 Reads rs274's canonical output beside the corpus programs (../shared/corpus/programs/*.canon);
 uses the G-code interpreter instead when it is importable and ``--gcode`` is given. Times are
 the best of the repeats (the machine is shared: compare ratios within one run). ``--dense`` also
 plans every program on a 4x denser grid and prints the cycle-time ratio (optimality check).
+``--jerk`` also times the jerk-limited plan the command makes by default (``jerk.plan`` from the
+TOPP-RA plan, one run) and the export of its stream in each format.
 """
 import argparse
 import math
@@ -19,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 
-from orthoglide_cam import plan, setpoints, toolpath
+from orthoglide_cam import jerk, plan, setpoints, toolpath
 from orthoglide_cam.canon_text import read_canon
 from orthoglide_cam.machine import Machine
 
@@ -96,6 +98,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dense", action="store_true")
     ap.add_argument("--gcode", action="store_true")
+    ap.add_argument("--jerk", action="store_true", help="also the jerk-limited plan and its export")
     ap.add_argument("--scaling", action="store_true", help="also plan 10k/40k/160k synthetic motions")
     ap.add_argument("--workers", type=int, default=1, help="forked planning workers (default 1)")
     a = ap.parse_args(argv)
@@ -145,6 +148,19 @@ def main(argv=None):
               f"|rho''|/a = {row['fd_acceleration_ratio']:.4f}; peak speed/F = {p.peak_feed_ratio:.6f}")
         if a.dense:
             print(f"  cycle time / 4x denser grid = {row['cycle_vs_4x_denser']:.5f}")
+        if a.jerk:
+            pj, t_j = best_of(lambda: jerk.plan(prog.motions, m, program=prog, toolpath=p.toolpath,
+                                                unlimited=p), 1, key="jerk")
+            print(f"  jerk-limited: {t_j:.2f} s wall ({CPU['jerk']:.2f} s CPU) in {pj.rounds} round(s), "
+                  f"cycle time {pj.cycle_time_s:.3f} s, ok {pj.ok}")
+            with tempfile.TemporaryDirectory() as d:
+                for fmt in setpoints.FORMATS:
+                    out = Path(d) / f"sp.{fmt}"
+                    meta, t_w = best_of(lambda: setpoints.write(pj, out, fmt=fmt, rate_hz=1000),
+                                        a.repeats, key=fmt)
+                    row[f"jerk_{fmt}_samples_per_s"] = meta["samples"] / t_w
+                    print(f"  jerk-limited write {fmt:4s} {meta['samples'] / t_w:>12,.0f} samples/s, "
+                          f"{meta['samples'] / CPU[fmt]:>12,.0f} per CPU second")
     print("\n| program | motions | gridpoints | planning s (CPU s) | motions/s (per CPU s) | cycle s | "
           "CSV samples/s | HAL samples/s | NPZ samples/s | FD v ratio | FD a ratio |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")

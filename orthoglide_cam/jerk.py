@@ -101,6 +101,11 @@ class JerkLimitedPlan:
         P, dP, ddP = tp.evaluate(s, raw.interval_segment[i])
         return P, dP * sd[:, None], ddP * (sd * sd)[:, None] + dP * u[:, None]
 
+    def _raw_position(self, t):
+        raw = self.raw
+        _, i, s, _, _ = raw._locate(t)
+        return self.toolpath.position(s, raw.interval_segment[i])
+
     def _partial(self, i, t_end):
         """Integral of P - ref over [knot_t[i], t_end] (inside interval i), (N,3): Gauss-Legendre,
         2 points on lines (P is quadratic in t there: exact), 5 on arcs."""
@@ -213,10 +218,17 @@ class JerkLimitedPlan:
         the raw time of the window's centre."""
         t = np.asarray(t, float).ravel()
         r, tau, centre = self._where(t)
-        P, V, A = self._raw_tip(np.clip(centre, 0, self.raw.cycle_time_s))
         mv = np.flatnonzero(r >= 0)
-        V = np.zeros_like(P) if derivatives else None
-        A = np.zeros_like(P) if derivatives else None
+        if derivatives:
+            P = self._raw_tip(np.clip(centre, 0, self.raw.cycle_time_s))[0]
+            V, A = np.zeros_like(P), np.zeros_like(P)
+        else:
+            # positions only (the export, the check): the raw tip is needed at rest alone, where
+            # the stream holds it; a moving sample is the window's average
+            P, V, A = np.empty((len(t), 3)), None, None
+            rest = np.flatnonzero(r < 0)
+            if len(rest):
+                P[rest] = self._raw_position(np.clip(centre[rest], 0, self.raw.cycle_time_s))
         if len(mv):
             rr, tt = r[mv], tau[mv]
             T = self.T[rr]
