@@ -64,6 +64,8 @@ class JerkLimitedPlan:
     """A TOPP-RA plan (``raw``) with each stop-to-stop run filtered by a moving average of width
     ``T[r]`` s. Same interface as ``plan.Plan`` for the writers and the report."""
 
+    jerk_limited = True
+
     def __init__(self, raw: planmod.Plan, machine, T, rate_hz: float | None = None):
         self.raw, self.machine, self.toolpath = raw, machine, raw.toolpath
         self.windows, self.gridpoints = raw.windows, raw.gridpoints
@@ -518,7 +520,8 @@ def _run_knots(raw):
     return np.flatnonzero(first), np.flatnonzero(last) + 1
 
 
-def _runs(raw):
+def run_times(raw):
+    """Start and end times (s) of each stop-to-stop run of a TOPP-RA plan."""
     i0, i1 = _run_knots(raw)
     return raw.knot_t[i0], raw.knot_t[i1]
 
@@ -593,7 +596,7 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
             progress, f"jerk {rnd}" if attempt == 1 else f"jerk {attempt}.{rnd}")
         raw = planmod.plan(motions, m_plan, program=program, toolpath=tp, progress=solve_bar,
                            speed_caps=caps, acceleration_shares=shares, **plan_kw)
-        T = _initial_widths(raw, machine, rate_hz, _runs(raw)) * t_scale
+        T = _initial_widths(raw, machine, rate_hz, run_times(raw)) * t_scale
         p = JerkLimitedPlan(raw, machine, T, rate_hz)
         chk = check_stream(p, rate_hz, programmed, progress=check_bar)
         p.check, p.rounds = chk, rnd

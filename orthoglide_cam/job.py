@@ -155,7 +155,7 @@ def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, p
                                     "no stream is written; the cycle time is TOPP-RA's, for the joints' "
                                     "velocity and acceleration only"))
         return raw
-    t0, t1 = jerk._runs(raw)
+    t0, t1 = jerk.run_times(raw)
     moving_s = float(np.sum(t1 - t0))
     _, size = stream_size(opts.fmt, machine, machine.servo_rate_hz, moving_s, max_line)
     if size > opts.max_stream_gb * 1e9:

@@ -35,6 +35,7 @@ import math
 import multiprocessing as mp
 import time as _time
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import toppra
@@ -215,6 +216,7 @@ class JointState:
 
 @dataclass
 class Plan:
+    jerk_limited: ClassVar[bool] = False   # TOPP-RA: velocity and acceleration only
     toolpath: tpmod.ToolPath
     machine: object
     knot_t: np.ndarray          # (I+1,) time at each knot

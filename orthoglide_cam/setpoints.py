@@ -224,9 +224,8 @@ def metadata(plan, rate_hz: float, program_name: str | None, n: int, fmt: str, e
             "units": {"t": "s", "rho": "mm"},
             "joint_velocity_mm_s": np.asarray(m.joint_velocity_mm_s).tolist(),
             "joint_acceleration_mm_s2": np.asarray(m.joint_acceleration_mm_s2).tolist(),
-            "joint_jerk_mm_s3": (np.asarray(m.jerk_limit_mm_s3).tolist()
-                                 if hasattr(plan, "peak_joint_jerk_ratio") else None),
-            "jerk_limit_assumed": bool(m.jerk_assumed) if hasattr(plan, "peak_joint_jerk_ratio") else None,
+            "joint_jerk_mm_s3": np.asarray(m.jerk_limit_mm_s3).tolist() if plan.jerk_limited else None,
+            "jerk_limit_assumed": bool(m.jerk_assumed) if plan.jerk_limited else None,
             "limits_assumed": bool(m.limits_assumed)}
 
 
@@ -236,7 +235,7 @@ def limits_line(plan) -> str:
     vec = lambda v, f: ", ".join(f.format(x) for x in np.asarray(v, float))  # noqa: E731
     text = (f"velocity {vec(m.joint_velocity_mm_s, '{:g}')} mm/s, acceleration "
             f"{vec(m.joint_acceleration_mm_s2, '{:g}')} mm/s^2" + (" ASSUMED" if m.limits_assumed else ""))
-    if hasattr(plan, "peak_joint_jerk_ratio"):
+    if plan.jerk_limited:
         return text + f", jerk limit {vec(m.jerk_limit_mm_s3, '{:g}')} mm/s^3" + (
             " ASSUMED (joints.jerk_mm_s3 not in the machine file)" if m.jerk_assumed else "")
     return text + ", not jerk-limited (--no-jerk-limit)"
@@ -262,7 +261,7 @@ def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_column
         error_codes, plan.machine.program_origin if origin_assumed else None)).encode()
     t_dec = time_decimals(rate_hz)
     # a jerk-limited stream prints enough decimals for its third differences
-    r_dec = rho_decimals(rate_hz, plan.machine) if hasattr(plan, "peak_joint_jerk_ratio") else RHO_DECIMALS
+    r_dec = rho_decimals(rate_hz, plan.machine) if plan.jerk_limited else RHO_DECIMALS
     path = Path(path)
     if fmt == "npz":
         _write_npz(plan, path, n, rate_hz, meta, chunk_samples, progress, staged)
