@@ -306,6 +306,27 @@ def test_fast_path_equals_full_interpreter(tmp_path):
     assert isinstance(fast, str) and fast == full and ":4: error: Radius to end" in fast
 
 
+def test_fast_path_spindle_speeds_equal_full_interpreter(tmp_path):
+    """S on motion lines (laser rasters): the spindle records, before their line's move and at
+    the point reached, the speed the moves carry, and a repeated speed giving no record; then
+    a negative S inside a run: the full path's error on both."""
+    text = ("G21 G90 F300\nS500\nG0 X0 Y0 Z5\nG1 X1 S100\nS200\nG1 X2 S200\nX3 S300\n"
+            "M3\nG1 X4 S400\nS400\nS450\nG1 X5 Y1 S0\nG2 X7 Y1 I1 J0 S10\nG1 X8\nS20\n"
+            "M5\nG1 X9 S30\nM4 S40\nG1 X1 S50\nG20\nG1 X1 S60\nM2\n")
+    p = tmp_path / "laser.ngc"
+    p.write_text(text)
+    fast, full = _both_paths(p)
+    assert_same_records(fast, full)
+    spindle = full[full["kind"] == canon.SPINDLE]
+    # M3 at 300; new speeds while it turns; M5; S30 while stopped: none; M4 S40; S50; S60
+    assert list(spindle["spindle_rpm"]) == [300, 400, 450, 0, 10, 20, 0, -40, -50, -60]
+    assert not np.isin([4, 5, 6, 7, 10, 17], spindle["line"]).any()
+    assert list(full["spindle_rpm"][full["line"] == 9]) == [400, 400]
+    p.write_text("G21 F300\nM3 S1\nG1 X1 S2\nG1 X2 S-3\nG1 X3\nM2\n")
+    fast, full = _both_paths(p)
+    assert isinstance(fast, str) and fast == full and ":4: error: Negative spindle speed" in fast
+
+
 @pytest.mark.parametrize("fast", [True, False])
 def test_motions_carry_rs274s_frame(tmp_path, fast):
     """work_offset and xy_rotation_deg give back the programmed coordinates on both paths."""
@@ -340,14 +361,15 @@ def test_motions_carry_rs274s_frame(tmp_path, fast):
 PLAIN_LINES = [b"N1G1", b"G1X1.", b"G1X.5", b"G1X+.5", b"N1.5G1X1", b"g1 x 1", b"", b"  \r",
                b"G1X1\t", b"G01X1", b"G1.0X1", b"X-1Y+2", b"G3X1Y1I-.5J0", b"G1 (c)",
                b"G1 X1 ;c", b"(a;b) G1 X1", b"G1 X1 ; (msg,no: a comment of a comment)",
-               b"(Message)", b"(comment only)"]
+               b"(Message)", b"(comment only)", b"G1X1S1000", b"s12000", b"S-1"]
 NOT_PLAIN_LINES = [b"G1X1.2.3", b"G1X", b"G1X-", b"G1X1-2", b"X+.", b"G1N1", b"G1X1X2", b"1G1",
                    b"G1X1E2", b"G1X.", b"G1X+-1", b"G1X-.Y1", b"G1X-.5Y.", b"G4",
                    b"G1X1..", b"G1X.1.", b"+1", b".5", b"G1XY", b"M3", b"X1 X1",
                    b"G1G2", b"G2.5", b"N1N2", b"G1X1N", b"X1.5.", b"G1X1Y2Z", b"X1-", b"X-",
                    b"-1", b"G1X#1", b"G1X[1]", b"N-1G1X1", b"N+1", b"G1 X1 (msg,hi)",
                    b"G1 (DEBUG, #1)", b"(print,x) G1", b"(abort,stop)", b"G1 (a(b)c)",
-                   b"G1 (open", b"G1 )", "G1 (Fr\u00e4ser)".encode()]
+                   b"G1 (open", b"G1 )", "G1 (Fr\u00e4ser)".encode(),
+                   b"G1X1S", b"S1S2", b"G1X1S1000M3"]
 
 
 @pytest.mark.parametrize("line", PLAIN_LINES + NOT_PLAIN_LINES)
@@ -355,22 +377,23 @@ def test_fast_path_reads_exactly_the_plain_lines(line):
     good = b"G1X1Y2\n"
     n, rows = read_plain_lines([good, good, line + b"\n", good])
     if line in PLAIN_LINES:
-        assert n == 4 and rows.shape == (4, 8)
+        assert n == 4 and rows.shape == (4, 9)
     else:
-        assert n == 2 and rows.shape == (2, 8)
+        assert n == 2 and rows.shape == (2, 9)
     # a bad first line: nothing for the fast path
     if line not in PLAIN_LINES:
         assert read_plain_lines([line + b"\n", good])[0] == 0
 
 
 def test_fast_path_rows_hold_the_words():
-    n, rows = read_plain_lines([b"G1 X-1 Y+2.5\n", b"\n", b"n10 g3 x.5 i-.25 j0 f1200\n", b"Z3"])
+    n, rows = read_plain_lines([b"G1 X-1 Y+2.5\n", b"\n", b"n10 g3 x.5 i-.25 j0 f1200 s9\n",
+                                b"Z3"])
     assert n == 4
     nan = np.nan
-    np.testing.assert_array_equal(rows, [[1, -1, 2.5, nan, nan, nan, nan, nan],
-                                         [nan] * 8,
-                                         [3, 0.5, nan, nan, -0.25, 0, nan, 1200],
-                                         [nan, nan, nan, 3, nan, nan, nan, nan]])
+    np.testing.assert_array_equal(rows, [[1, -1, 2.5, nan, nan, nan, nan, nan, nan],
+                                         [nan] * 9,
+                                         [3, 0.5, nan, nan, -0.25, 0, nan, 1200, 9],
+                                         [nan, nan, nan, 3, nan, nan, nan, nan, nan]])
 
 
 def test_fast_path_attempts_stay_bounded_on_lines_of_other_kinds(tmp_path, monkeypatch):

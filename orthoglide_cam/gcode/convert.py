@@ -215,8 +215,7 @@ def convert_feed_rate(it, b: Block) -> None:
         if f < 0:
             raise it.error("Negative F word used")
         s.feed = f
-        # a rate is a length per minute: it keeps its size across G20/G21, as in LinuxCNC
-        s.feed_mm_min = f * s.scale
+        s.feed_mm_min = feed_mm_min(f, s.scale)
 
 
 def convert_speed(it, b: Block) -> None:
@@ -225,10 +224,24 @@ def convert_speed(it, b: Block) -> None:
         v = b.words["s"]
         if v < 0:
             raise it.error("Negative spindle speed used")
-        if v != s.speed:
-            s.speed = v
-            if s.spindle_dir:
-                it.out.event(canon.SPINDLE)
+        event = speed_event(s.speed, v, s.spindle_dir)
+        s.speed = v
+        if event:
+            it.out.event(canon.SPINDLE)
+
+
+# The rules of F and S, written once: on a line's numbers here, on a run's columns in the fast
+# path (``fastpath``), so both paths compute them with the same code.
+def feed_mm_min(f, scale):
+    """F as a length rate: a rate is a length per minute, it keeps its size across G20/G21 (as
+    in LinuxCNC)."""
+    return f * scale
+
+
+def speed_event(speed_before, s_word, spindle_dir):
+    """Whether an S word gives a spindle record: LinuxCNC issues SET_SPINDLE_SPEED only for a
+    new speed, and the records show it only while the spindle turns."""
+    return (s_word != speed_before) & (spindle_dir != 0)
 
 
 def convert_tool_select(it, b: Block) -> None:

@@ -1,13 +1,14 @@
-"""Fast path for the lines CAM files are made of: G0/G1/G2/G3 with X Y Z I J K F words, and
+"""Fast path for the lines CAM files are made of: G0/G1/G2/G3 with X Y Z I J K F S words, and
 comments without effect.
 
 A run of such lines is taken from the read-ahead block at once and read with numpy over the
 block's bytes (no Python per line): spaces dropped and letters raised as LinuxCNC does, each
 word's letter and number located and checked (digits, one point, a sign only in front), the
 numbers converted in one call, and the words scattered into one row per line. The run is then
-executed with numpy (modal motion and feed carried forward, incremental sums, the offset
-transform, arc centres and LinuxCNC's radius check), giving the same records the full
-interpreter gives. A line with anything else (messages, other words, a repeated word, a
+executed with numpy (modal motion, feed and spindle speed carried forward, incremental sums,
+the offset transform, arc centres and LinuxCNC's radius check), giving the same records the full
+interpreter gives; the rules of F and S (``convert.feed_mm_min``, ``convert.speed_event``) and of
+arcs (``arc.radius_mismatch``) are the full interpreter's own functions, applied to columns. A line with anything else (messages, other words, a repeated word, a
 malformed number) ends the run and goes to the full interpreter; a line of the run that would
 be an error or is a rarity is replayed through the full interpreter, so messages and line
 numbers are the same on both paths (tests compare the two paths on the whole corpus and on
@@ -21,6 +22,8 @@ import numpy as np
 
 from .. import canon
 from .arc import radius_mismatch
+from .convert import feed_mm_min as feed_rate_mm_min
+from .convert import speed_event
 from .output import Records
 from .source import SourceFile
 from .state import MAX_ABS_VALUE, Setup
@@ -28,13 +31,14 @@ from .state import MAX_ABS_VALUE, Setup
 _KIND = np.array([canon.RAPID, canon.FEED, canon.ARC, canon.ARC], dtype="i1")
 # column of each word letter in a row; -1: not a fast-path word; N is read and ignored
 _COLUMN = np.full(256, -1, dtype=np.int64)
-for _i, _c in enumerate("GXYZIJKF"):
+for _i, _c in enumerate("GXYZIJKFS"):
     _COLUMN[ord(_c)] = _i
-_COLUMN[ord("N")] = 8
+_N = 9
+_COLUMN[ord("N")] = _N
 _DELETE = b" \t\r"
 MIN_RUN = 16
-_PLAIN_BYTES = b"GXYZIJKFNgxyzijkfn0123456789.+- \t\r\n"
-_PLAIN_UPPER = b"GXYZIJKFN0123456789.+-\n"          # what is left of them in the upper-cased block
+_PLAIN_BYTES = b"GXYZIJKFSNgxyzijkfsn0123456789.+- \t\r\n"
+_PLAIN_UPPER = b"GXYZIJKFSN0123456789.+-\n"          # what is left of them in the upper-cased block
 _IS_PLAIN = np.zeros(256, dtype=bool)
 _IS_PLAIN[np.frombuffer(_PLAIN_UPPER, dtype=np.uint8)] = True
 _THREE_NEWLINES = np.frombuffer(b"\n\n\n", dtype=np.uint8)
@@ -62,7 +66,7 @@ def is_plain(raw: bytes) -> bool:
 
 def read_plain_lines(raws: list[bytes]):
     """(n, rows): the leading run of plain lines in ``raws`` and their words, one row each
-    (columns G X Y Z I J K F, NaN where absent)."""
+    (columns G X Y Z I J K F S, NaN where absent)."""
     joined = b"".join(raws)
     block = _without_comments(joined).translate(None, _DELETE).upper()
     if not block:
@@ -113,7 +117,7 @@ def read_plain_lines(raws: list[bytes]):
         key = letter_line * 16 + np.where(column >= 0, column, 15)
         bad.append(np.flatnonzero(np.bincount(key) > 1) // 16)
         # N only first on its line, and its number unsigned
-        n_at = letters_at[column == 8]
+        n_at = letters_at[column == _N]
         after_n = padded[n_at + 1]
         bad.append(line_of(n_at[((n_at > 0) & (before(n_at) != 10)) | (after_n == 43) | (after_n == 45)]))
     bad = np.concatenate(bad)
@@ -127,9 +131,9 @@ def read_plain_lines(raws: list[bytes]):
     if len(numbers) != k:      # pragma: no cover - the checks above make them agree
         return 0, None
     values = np.array(numbers, dtype=float)
-    rows = np.full((n, 8), np.nan)
+    rows = np.full((n, _N), np.nan)
     col = column[:k]
-    keep = col < 8
+    keep = col < _N
     rows[letter_line[:k][keep], col[keep]] = values[keep]
     # a G word must be G0..G3 for the run
     g = rows[:, 0]
@@ -209,7 +213,14 @@ class FastPath:
         np.maximum.accumulate(fidx, out=fidx)
         f_last = fcol[np.maximum(fidx, 0)]
         feed_raw = np.where(fidx >= 0, f_last, s.feed)
-        feed_mm_min = np.where(fidx >= 0, f_last * scale, s.feed_mm_min)
+        feed_mm_min = np.where(fidx >= 0, feed_rate_mm_min(f_last, scale), s.feed_mm_min)
+        scol = data[:, 8]
+        has_s = ~np.isnan(scol)
+        sidx = np.where(has_s, rows, -1)
+        np.maximum.accumulate(sidx, out=sidx)
+        speed = np.where(sidx >= 0, scol[np.maximum(sidx, 0)], s.speed)
+        speed_before = np.concatenate(([s.speed], speed[:-1]))
+        events = has_s & speed_event(speed_before, scol, s.spindle_dir)
         xyz = data[:, 1:4] * scale
         has_axis = ~np.all(np.isnan(xyz), axis=1)
         ijk = data[:, 4:7]
@@ -221,8 +232,8 @@ class FastPath:
         problems |= has_centre & ~arcs
         problems |= arcs & (~has_centre | ~has_axis | ~np.isnan(ijk[:, 2]))
         problems |= moves & (motion >= 1) & ~(feed_mm_min > 0)
-        problems |= (np.abs(np.nan_to_num(data[:, 1:8])) >= MAX_ABS_VALUE).any(axis=1)
-        problems |= np.nan_to_num(fcol) < 0
+        problems |= (np.abs(np.nan_to_num(data[:, 1:9])) >= MAX_ABS_VALUE).any(axis=1)
+        problems |= (np.nan_to_num(fcol) < 0) | (np.nan_to_num(scol) < 0)
         p0 = s.to_prog(s.pos)
         if s.incremental:
             prog = np.cumsum(np.nan_to_num(xyz), axis=0) + p0
@@ -247,9 +258,12 @@ class FastPath:
                 return 0
             n = first_bad
             motion, feed_raw, feed_mm_min = motion[:n], feed_raw[:n], feed_mm_min[:n]
+            speed, events = speed[:n], events[:n]
             prog, prev, moves, arcs, centre = prog[:n], prev[:n], moves[:n], arcs[:n], centre[:n]
         sel = np.flatnonzero(moves)
+        ev = np.flatnonzero(events)
         k = len(sel)
+        end_abs = None
         if k:
             out = np.empty(k, dtype=canon.MOTION_DTYPE)
             end_abs = s.to_abs_rows(prog[sel])
@@ -258,8 +272,6 @@ class FastPath:
             start_abs[1:] = end_abs[:-1]
             mk = motion[sel].astype(np.int64)
             out["kind"] = _KIND[mk]
-            out["file"] = s.file_index
-            out["line"] = first_line + sel
             out["start"] = start_abs
             out["end"] = end_abs
             c = np.full((k, 3), np.nan)
@@ -269,20 +281,49 @@ class FastPath:
                 cp[:, :2] = centre[sel][is_arc]
                 c[is_arc] = s.to_abs_rows(cp)
             out["center"] = c
-            out["plane"] = 17
             out["turns"] = np.where(mk == 2, -1, np.where(mk == 3, 1, 0))
             out["feed_mm_s"] = np.where(mk >= 1, feed_mm_min[sel] / 60.0, np.nan)
+        if len(ev):
+            # a line's spindle record comes before its move (S is executed before the motion),
+            # at the point the moves before it reached
+            per_row = moves.astype(np.int64) + events
+            first = np.cumsum(per_row) - per_row
+            spindle = np.empty(len(ev), dtype=canon.MOTION_DTYPE)
+            last_move = (np.cumsum(moves) - 1 - moves)[ev]
+            at = np.array(s.pos, dtype=float)[None, :].repeat(len(ev), axis=0)
+            if k:
+                moved = last_move >= 0
+                at[moved] = end_abs[last_move[moved]]
+            spindle["kind"] = canon.SPINDLE
+            spindle["start"] = at
+            spindle["end"] = at
+            spindle["center"] = np.nan
+            spindle["turns"] = 0
+            spindle["feed_mm_s"] = np.nan
+            if k:
+                merged = np.empty(k + len(ev), dtype=canon.MOTION_DTYPE)
+                merged[first[sel] + events[sel]] = out
+                merged[first[ev]] = spindle
+                # the row of each record, in order
+                out, sel = merged, np.repeat(np.flatnonzero(per_row), per_row[per_row > 0])
+            else:
+                out, sel = spindle, ev
+        if len(sel):
+            out["file"] = s.file_index
+            out["line"] = first_line + sel
+            out["plane"] = 17
             out["duration_s"] = np.nan
             out["spline"] = 0
             out["path_mode"] = s.path_mode
             out["blend_tol_mm"] = s.blend_tol
             out["naive_tol_mm"] = s.naive_tol
-            out["spindle_rpm"] = s.spindle_dir * s.speed
+            out["spindle_rpm"] = s.spindle_dir * speed[sel]
             out["tool"] = s.tool
             out["tool_offset"] = s.tlo
             out["work_offset"] = s.work_offset()
             out["xy_rotation_deg"] = s.origins[s.cs][3]
             self.records.add(out)
+        if k:
             s.pos = [float(v) for v in end_abs[-1]]
             s.motion_frame = s.frame()
         # modal state as the last executed row leaves it
@@ -291,4 +332,5 @@ class FastPath:
             s.motion = int(motion[last]) * 10
         s.feed = float(feed_raw[last])
         s.feed_mm_min = float(feed_mm_min[last])
+        s.speed = float(speed[last])
         return first_bad

@@ -7,6 +7,7 @@ from the block (``raw_block`` / ``advance``), the full interpreter one line at a
 from __future__ import annotations
 
 import io
+import itertools
 import os
 
 from ..errors import GCodeError
@@ -43,6 +44,8 @@ class SourceFile:
         self.lineno = 0
         self.buf: list[bytes] = []      # read-ahead raw lines
         self.at = 0                     # next unread index in buf
+        self.buf_start = (self.offset, 0)   # (byte offset, lines before) of buf[0]
+        self.buf_offsets: list[int] | None = None   # byte offset of each line of buf, on demand
         self.carry = b""                # bytes read after the last newline of the block
         self.refused: GCodeError | None = None    # a line too long, met reading ahead
 
@@ -51,9 +54,20 @@ class SourceFile:
         return self.offset, self.lineno
 
     def seek(self, where: tuple[int, int]) -> None:
-        self.offset, self.lineno = where
+        offset, lineno = where
+        k = lineno - self.buf_start[1]
+        if 0 <= k < len(self.buf):
+            # a loop jumping back into the lines read ahead: no re-reading of the file
+            if self.buf_offsets is None:
+                self.buf_offsets = list(itertools.accumulate(map(len, self.buf),
+                                                             initial=self.buf_start[0]))
+            if self.buf_offsets[k] == offset:
+                self.offset, self.lineno, self.at = offset, lineno, k
+                return
+        self.offset, self.lineno = offset, lineno
         self.handle.seek(self.offset)
         self.buf, self.at, self.carry, self.refused = [], 0, b"", None
+        self.buf_start, self.buf_offsets = (offset, lineno), None
 
     def rewind(self) -> None:
         """Back to the first line (a subroutine file searched for its sub)."""
@@ -66,6 +80,7 @@ class SourceFile:
         if self.refused is not None:
             raise self.refused
         self.buf, self.at = [], 0
+        self.buf_start, self.buf_offsets = (self.offset, self.lineno), None
         while not self.buf:
             data = self.handle.read(READ_AHEAD_BYTES)
             if not data:                # end of file: a last line without its newline
