@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -576,3 +577,44 @@ def test_the_interpreter_and_canon_command_do_not_import_scipy(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"
+
+
+# LinuxCNC evaluates while it reads: an error of evaluation before unreadable text is the one
+# reported (rs274's messages for these lines), the first time a line is read and from its kept
+# form after
+@pytest.mark.parametrize("line, message", [
+    ("G1 X[1/0] Y[", "Attempt to divide by zero"),
+    ("G1 X[1/0 + ]", "Attempt to divide by zero"),
+    ("G1 X[#<nope> + 1/0]", "Named parameter #<nope> not defined"),
+    ("#1=[1/0] #2=", "Attempt to divide by zero"),
+    ("G1 X[2 * [3 - #<zz>] Y", "Named parameter #<zz> not defined"),
+    ("o[1/0] if [1]", "Attempt to divide by zero"),
+    ("o100 if [1/0] junk", "Attempt to divide by zero"),
+    ("G[1/0] X1 Y", "Attempt to divide by zero"),
+    ("G1 X[exists[#[1/0]]", "Attempt to divide by zero"),
+    ("G1 X[sqrt[-1] +", "Negative argument to sqrt"),
+    ("G1 X#[1/0", "Unclosed expression"),
+])
+def test_reading_errors_come_in_linuxcncs_order(line, message):
+    from orthoglide_cam.gcode.parameters import Params
+    from orthoglide_cam.gcode.read import LineReader
+    from orthoglide_cam.gcode.state import Setup
+    reader = LineReader(Params(Setup(), None), "t.ngc")
+    for _ in range(2):
+        with pytest.raises(GCodeError, match=re.escape(message)):
+            reader.read(line, 2)
+
+
+def test_a_kept_line_form_reads_the_parameters_of_each_pass(tmp_path):
+    p = tmp_path / "passes.ngc"
+    p.write_text("G21 F100\n#<z> = 1\no1 repeat [3]\nG1 X[1/#<z>] Y#<z> Z-#<z>\n"
+                 "#<z> = [#<z> * 4]\no1 endrepeat\n#<z> = 2\no2 repeat [2]\nG1 X[1/#<z>]\n"
+                 "#<z> = [#<z> - 2]\no2 endrepeat\nM2\n")
+    # the second pass of line 9 divides by zero: its kept form evaluates, it is not a copy
+    with pytest.raises(GCodeError, match=r":9: error: Attempt to divide by zero"):
+        interpret(p)
+    p.write_text(p.read_text().replace("#<z> = 2\n", "#<z> = 4\n"))
+    mv = interpret(p).motions
+    np.testing.assert_allclose(mv["end"][mv["kind"] == canon.FEED],
+                               [[1, 1, -1], [0.25, 4, -4], [1 / 16, 16, -16],
+                                [0.25, 16, -16], [0.5, 16, -16]])

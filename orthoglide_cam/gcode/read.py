@@ -2,8 +2,16 @@
 O-words, expressions.
 
 The line is first "closed" as LinuxCNC does (spaces and tabs dropped, letters lowered outside
-comments), then read left to right. Word values are evaluated while reading, against the
-parameters as they were before the line (assignments on a line take effect after it is read).
+comments), then read left to right into its *form*: one step per word, assignment or O-word, each
+value a constant or a function of the parameters. Running the form gives the :class:`Line`, its
+values evaluated against the parameters as they were before the line (assignments on a line take
+effect after it is read). A line's form is kept by its text, so a loop or subroutine body is read
+once and only evaluated on every pass.
+
+Errors come in LinuxCNC's order: LinuxCNC evaluates while it reads, so a form that meets a
+malformed piece of text holds, as its last step, the evaluation of everything read before it (in
+the order the evaluating reader computes it: each operand, each reduction as the next operator
+is read) and then the reading error.
 """
 from __future__ import annotations
 
@@ -17,6 +25,9 @@ MAX_PARAMETER = 5601
 # brackets and parameter references nested deeper than this are refused (each level is a
 # recursion of the reader; real programs nest a few levels)
 MAX_EXPRESSION_DEPTH = 100
+# forms kept by line text; beyond this many different lines the store starts again (a long
+# program of distinct lines gains nothing from it, a loop body is read again once)
+MAX_FORMS = 1 << 16
 # a carriage return with more of the line after it: the file's lines end with CR only
 _INNER_CR = re.compile(r"\r[ \t]*[^\s]")
 CR_ONLY_MESSAGE = ("Carriage return (CR) inside the line: the file's lines end with a CR only "
@@ -57,6 +68,37 @@ class Line:
         self.text = ""
 
 
+class _Unreadable(Exception):
+    """Text the reader cannot read, at ``col`` of the closed line; ``before``: the values read
+    before it that are not constants (evaluated first when the line runs, as LinuxCNC would)."""
+
+    def __init__(self, message: str, col: int | None = None):
+        super().__init__(message)
+        self.message = message
+        self.col = col
+        self.before: list = []
+
+
+def _is_const(v) -> bool:
+    return not callable(v)
+
+
+def _evaluator(v):
+    """A value of a form as a function of nothing (constants wrapped)."""
+    return v if callable(v) else (lambda: v)
+
+
+class _Form:
+    """A line's reading: what does not depend on parameters, and the steps that evaluate the
+    rest into a fresh :class:`Line`."""
+    __slots__ = ("comments", "block_delete", "steps")
+
+    def __init__(self):
+        self.comments: list[str] = []
+        self.block_delete = False
+        self.steps: list = []            # functions of the Line being made, in reading order
+
+
 class LineReader:
     """Parses lines; ``params`` is the interpreter's parameter store (get_number/get_named)."""
 
@@ -64,8 +106,9 @@ class LineReader:
         self.params = params
         self.filename = filename
         self.lineno = 0
-        self.col = 0
+        self.raw = ""
         self.depth = 0          # nesting of expressions and parameter references
+        self.forms: dict[str, _Form] = {}
 
     def error(self, message: str, col: int | None = None):
         return GCodeError(message, file=self.filename, line=self.lineno,
@@ -73,7 +116,7 @@ class LineReader:
 
     def _raw_column(self, closed_index: int) -> int | None:
         """1-based column in the source line of a character of the closed line."""
-        raw = getattr(self, "raw", "")
+        raw = self.raw
         k = 0
         depth = False
         for j, ch in enumerate(raw):
@@ -96,11 +139,42 @@ class LineReader:
     def read(self, raw: str, lineno: int) -> Line:
         self.lineno = lineno
         self.raw = raw
-        self.depth = 0
-        if "\r" in raw and _INNER_CR.search(raw):
-            raise self.error(CR_ONLY_MESSAGE)
+        form = self.forms.get(raw)
+        if form is None:
+            form = self._form(raw)
+            if len(self.forms) >= MAX_FORMS:
+                self.forms.clear()
+            self.forms[raw] = form
         line = Line()
         line.text = raw
+        if form.comments:
+            line.comments = list(form.comments)
+        line.block_delete = form.block_delete
+        for step in form.steps:
+            step(line)
+        return line
+
+    def _form(self, raw: str) -> _Form:
+        form = _Form()
+        self.depth = 0
+        try:
+            self._read_line(raw, form)
+        except _Unreadable as e:
+            form.steps.append(self._fail_step(e))
+        return form
+
+    def _fail_step(self, e: _Unreadable):
+        before = [v for v in e.before if callable(v)]
+
+        def fail(line):
+            for v in before:
+                v()
+            raise self.error(e.message, e.col)
+        return fail
+
+    def _read_line(self, raw: str, form: _Form) -> None:
+        if "\r" in raw and _INNER_CR.search(raw):
+            raise _Unreadable(CR_ONLY_MESSAGE)
         # most lines have no comment: nothing to split
         parts = _COMMENT_SPLIT.split(raw) if ("(" in raw or ";" in raw or ")" in raw) else [raw]
         closed = []
@@ -108,153 +182,231 @@ class LineReader:
             if k % 2:
                 if part.startswith("("):
                     if not part.endswith(")"):
-                        raise self.error("Unclosed comment found")
+                        raise _Unreadable("Unclosed comment found")
                     body = part[1:-1]
                     if "(" in body:
-                        raise self.error("Nested comment found")
-                    line.comments.append(body)
+                        raise _Unreadable("Nested comment found")
+                    form.comments.append(body)
                 else:
-                    line.comments.append(part[1:])
+                    form.comments.append(part[1:])
             else:
                 if ")" in part:
-                    raise self.error("Unopened comment found" if "(" not in part
-                                     else "Nested comment found")
+                    raise _Unreadable("Unopened comment found" if "(" not in part
+                                      else "Nested comment found")
                 closed.append(part)
         s = "".join(closed).replace(" ", "").replace("\t", "").replace("\r", "").lower()
         self.s = s
         i = 0
         n = len(s)
         if i < n and s[i] == "/":
-            line.block_delete = True
+            form.block_delete = True
             i += 1
         if i < n and s[i] == "n":
             m = _NUMBER.match(s, i + 1)
             if not m or m.group(0)[0] in "+-":
-                raise self.error("Bad format line number", i)
+                raise _Unreadable("Bad format line number", i)
             i = m.end()
         if i < n and s[i] == "o":
-            self._read_oword(line, i + 1)
-            return line
+            self._read_oword(form, i + 1)
+            return
+        steps = form.steps
         while i < n:
             c = s[i]
             if c == "#":
-                i = self._read_assignment(line, i)
+                i = self._read_assignment(steps, i)
                 continue
             if not ("a" <= c <= "z" or c in "@^"):
-                raise self.error(f"Bad character used: {c}", i)
+                raise _Unreadable(f"Bad character used: {c}", i)
             if c == "n":
-                raise self.error("Line number N not at start of line", i)
+                raise _Unreadable("Line number N not at start of line", i)
             if c not in "abcdefghijklmpqrstuvwxyz@^":
-                raise self.error(f"Unknown word starting with {c}", i)
+                raise _Unreadable(f"Unknown word starting with {c}", i)
+            # (unreadable text from here on: ``_form`` ends the steps with its error)
             value, i = self.real_value(i + 1)
+            steps.append(self._word_step(c, value))
+
+    def _word_step(self, c: str, value):
+        if c in "gm":
+            if _is_const(value):
+                try:
+                    code = self._code(c, value)
+                except GCodeError:
+                    pass
+                else:
+                    if c == "g":
+                        return lambda line: line.gcodes.append(code)
+                    return lambda line: line.mcodes.append(code)
+            code_of, v = self._code, _evaluator(value)
             if c == "g":
-                code = round(value * 10)
-                if abs(value * 10 - code) > 1e-6:
-                    raise self.error(f"Unknown g code used: G{value:g}")
-                line.gcodes.append(code)
-            elif c == "m":
-                code = round(value)
-                if abs(value - code) > 1e-6 or code < 0:
-                    raise self.error(f"Unknown m code used: M{value:g}")
-                line.mcodes.append(code)
-            else:
+                return lambda line: line.gcodes.append(code_of("g", v()))
+            return lambda line: line.mcodes.append(code_of("m", v()))
+        error = self.error
+        message = f"Multiple {c.upper()} words on one line"
+
+        if _is_const(value):
+            def word(line):
                 if c in line.words:
-                    raise self.error(f"Multiple {c.upper()} words on one line")
+                    raise error(message)
                 line.words[c] = value
-        return line
+        else:
+            def word(line):
+                v = value()
+                if c in line.words:
+                    raise error(message)
+                line.words[c] = v
+        return word
+
+    def _code(self, c: str, value: float) -> int:
+        """A G (times 10) or M code from its word's value."""
+        if c == "g":
+            code = round(value * 10)
+            if abs(value * 10 - code) > 1e-6:
+                raise self.error(f"Unknown g code used: G{value:g}")
+            return code
+        code = round(value)
+        if abs(value - code) > 1e-6 or code < 0:
+            raise self.error(f"Unknown m code used: M{value:g}")
+        return code
 
     # -- pieces ---------------------------------------------------------------------------
-    def _read_oword(self, line: Line, i: int):
+    def _read_oword(self, form: _Form, i: int):
         s = self.s
         if i < len(s) and s[i] == "<":
             j = s.find(">", i)
             if j < 0:
-                raise self.error("Named parameter not terminated", i)
+                raise _Unreadable("Named parameter not terminated", i)
             label = s[i + 1:j]
             i = j + 1
         elif i < len(s) and s[i] in "[#":
             v, i = self.real_value(i)
-            label = int(round(v))
+            label = int(round(v)) if _is_const(v) else (lambda v=v: int(round(v())))
         else:
             m = _INT.match(s, i)
             if not m:
-                raise self.error("Bad o-word number", i)
+                raise _Unreadable("Bad o-word number", i)
             label = int(m.group(0))
             i = m.end()
         m = _NAME_OP.match(s, i)
         if not m or m.group(0) not in O_KEYWORDS:
             if i >= len(s):
                 # a bare "O1000" line opens a Fanuc-style (M98) program block
-                line.oword = (label, "fanuc", [])
-                return
-            raise self.error("Unknown word where unary operation could be", i)
-        kw = m.group(0)
-        i = m.end()
-        args = []
-        if kw in ("call", "if", "elseif", "while", "return", "endsub", "repeat"):
-            while i < len(self.s) and self.s[i] == "[":
-                v, i = self.expression(i)
-                args.append(v)
-        if i < len(self.s):
-            raise self.error(f"Unexpected text after o-word '{kw}': {self.s[i:]}", i)
-        if kw in ("if", "elseif", "while", "repeat") and not args:
-            raise self.error(f"Left bracket missing after '{kw}'")
-        line.oword = (label, kw, args)
+                kw, args = "fanuc", []
+            else:
+                e = _Unreadable("Unknown word where unary operation could be", i)
+                e.before.append(label)
+                raise e
+        else:
+            kw = m.group(0)
+            i = m.end()
+            args = []
+            if kw in ("call", "if", "elseif", "while", "return", "endsub", "repeat"):
+                while i < len(self.s) and self.s[i] == "[":
+                    try:
+                        v, i = self.expression(i)
+                    except _Unreadable as e:
+                        e.before[:0] = [label] + args
+                        raise
+                    args.append(v)
+            if i < len(self.s) or (kw in ("if", "elseif", "while", "repeat") and not args):
+                e = _Unreadable(f"Unexpected text after o-word '{kw}': {self.s[i:]}", i)
+                if i >= len(self.s):
+                    e = _Unreadable(f"Left bracket missing after '{kw}'")
+                e.before[:0] = [label] + args
+                raise e
+        if _is_const(label) and all(map(_is_const, args)):
+            oword = (label, kw, args)
+            form.steps.append(lambda line: setattr(line, "oword", (oword[0], kw, list(args))))
+            return
+        lab, vals = _evaluator(label), [_evaluator(a) for a in args]
+        form.steps.append(lambda line: setattr(line, "oword",
+                                               (lab(), kw, [v() for v in vals])))
 
-    def _read_assignment(self, line: Line, i: int) -> int:
+    def _read_assignment(self, steps: list, i: int) -> int:
         key, i = self._param_ref(i + 1)
         if i >= len(self.s) or self.s[i] != "=":
-            raise self.error("Equal sign missing in parameter setting", i)
-        value, i = self.real_value(i + 1)
-        line.assignments.append((key, value))
+            e = _Unreadable("Equal sign missing in parameter setting", i)
+            e.before.append(key)
+            raise e
+        try:
+            value, i = self.real_value(i + 1)
+        except _Unreadable as e:
+            e.before.insert(0, key)
+            raise
+        if _is_const(key) and _is_const(value):
+            pair = (key, value)
+            steps.append(lambda line: line.assignments.append(pair))
+        else:
+            k, v = _evaluator(key), _evaluator(value)
+
+            def assign(line):
+                kv = k()
+                line.assignments.append((kv, v()))
+            steps.append(assign)
         return i
 
     def _param_ref(self, i: int, check_range: bool = True):
-        """After '#': returns the parameter key (int or name) and the new index."""
+        """After '#': the parameter key (int or name, or a function giving it) and the new
+        index."""
         s = self.s
         if i < len(s) and s[i] == "<":
             j = s.find(">", i)
             if j < 0:
-                raise self.error("Named parameter not terminated", i)
+                raise _Unreadable("Named parameter not terminated", i)
             name = s[i + 1:j]
             if not name:
-                raise self.error("Named parameter not terminated", i)
+                raise _Unreadable("Named parameter not terminated", i)
             return name, j + 1
         if i >= len(s):
-            raise self.error("bad number format (conversion failed) parsing ''", i)
+            raise _Unreadable("bad number format (conversion failed) parsing ''", i)
         self._nest(i)
         try:
             v, i = self.real_value(i)
         finally:
             self.depth -= 1
-        k = int(round(v))
-        if abs(v - k) > 1e-6:
-            raise self.error("Parameter number not integer", i)
-        if check_range and (k < 1 or k > MAX_PARAMETER):
-            raise self.error("Parameter number out of range", i)
-        return k, i
+        end = i
+
+        def key_of(v):
+            k = int(round(v))
+            if abs(v - k) > 1e-6:
+                raise self.error("Parameter number not integer", end)
+            if check_range and (k < 1 or k > MAX_PARAMETER):
+                raise self.error("Parameter number out of range", end)
+            return k
+        if _is_const(v):
+            try:
+                return key_of(v), i
+            except GCodeError:
+                pass
+        f = _evaluator(v)
+        return (lambda: key_of(f())), i
 
     def real_value(self, i: int):
+        """The value at s[i]: a constant, or a function of the parameters; and the new index."""
         s = self.s
         if i >= len(s):
-            raise self.error("bad number format (conversion failed) parsing ''", i)
+            raise _Unreadable("bad number format (conversion failed) parsing ''", i)
         c = s[i]
         if c == "[":
             return self.expression(i)
         if c == "#":
             key, i = self._param_ref(i + 1)
-            return self.params.get(key, self), i
+            get, reader = self.params.get, self
+            if _is_const(key):
+                return (lambda: get(key, reader)), i
+            return (lambda: get(key(), reader)), i
         if "a" <= c <= "z":
             return self._unary(i)
         if c in "+-" and i + 1 < len(s) and s[i + 1] in "[#abcdefghijklmnopqrstuvwxyz":
             v, j = self.real_value(i + 1)
-            return (-v if c == "-" else v), j
+            if c == "+":
+                return v, j
+            return (-v if _is_const(v) else (lambda: -v())), j
         m = _NUMBER.match(s, i)
         if not m:
             end = i
             while end < len(s) and s[end] in "0123456789.+-":
                 end += 1
-            raise self.error(f"bad number format (conversion failed) parsing '{s[i:end]}'", i)
+            raise _Unreadable(f"bad number format (conversion failed) parsing '{s[i:end]}'", i)
         return float(m.group(0)), m.end()
 
     def _unary(self, i: int):
@@ -267,39 +419,60 @@ class LineReader:
             if name.startswith(cand) and (op is None or len(cand) > len(op)):
                 op = cand
         if op is None:
-            raise self.error(f"Unknown word starting with {s[i]}", i)
+            raise _Unreadable(f"Unknown word starting with {s[i]}", i)
         i += len(op)
         if i >= len(s) or s[i] != "[":
-            raise self.error("Left bracket missing after unary operation name", i)
+            raise _Unreadable("Left bracket missing after unary operation name", i)
         if op == "exists":
             return self._exists(i + 1)
         v, i = self.expression(i)
         if op == "atan":
-            if i >= len(s) or s[i] != "/":
-                raise self.error("Slash missing after first atan argument", i)
-            if i + 1 >= len(s) or s[i + 1] != "[":
-                raise self.error("Left bracket missing after slash with atan", i)
-            v2, i = self.expression(i + 1)
-            return math.degrees(math.atan2(v, v2)), i
-        return self._apply_unary(op, v), i
+            if i >= len(s) or s[i] != "/" or i + 1 >= len(s) or s[i + 1] != "[":
+                e = _Unreadable("Slash missing after first atan argument" if
+                                i >= len(s) or s[i] != "/" else
+                                "Left bracket missing after slash with atan", i)
+                e.before.append(v)
+                raise e
+            try:
+                v2, i = self.expression(i + 1)
+            except _Unreadable as e:
+                e.before.insert(0, v)
+                raise
+            if _is_const(v) and _is_const(v2):
+                return math.degrees(math.atan2(v, v2)), i
+            f1, f2 = _evaluator(v), _evaluator(v2)
+            return (lambda: math.degrees(math.atan2(f1(), f2()))), i
+        apply = self._apply_unary
+        if _is_const(v):
+            try:
+                return apply(op, v), i
+            except GCodeError:
+                pass
+        f = _evaluator(v)
+        return (lambda: apply(op, f())), i
 
     def _exists(self, i: int):
         s = self.s
         if i >= len(s) or s[i] != "#":
-            raise self.error("Expected # reading parameter", i)
+            raise _Unreadable("Expected # reading parameter", i)
         if i + 1 < len(s) and s[i + 1] == "<":
             j = s.find(">", i + 1)
             if j < 0:
-                raise self.error("Named parameter not terminated", i)
+                raise _Unreadable("Named parameter not terminated", i)
             name = s[i + 2:j]
             i = j + 1
             if i >= len(s) or s[i] != "]":
-                raise self.error("Expected ] reading bracketed parameter", i)
-            return (1.0 if self.params.exists(name) else 0.0), i + 1
+                raise _Unreadable("Expected ] reading bracketed parameter", i)
+            exists = self.params.exists
+            return (lambda: 1.0 if exists(name) else 0.0), i + 1
         key, i = self._param_ref(i + 1, check_range=False)
         if i >= len(s) or s[i] != "]":
-            raise self.error("Expected ] reading bracketed parameter", i)
-        return (1.0 if 1 <= key <= MAX_PARAMETER else 0.0), i + 1
+            e = _Unreadable("Expected ] reading bracketed parameter", i)
+            e.before.append(key)
+            raise e
+        if _is_const(key):
+            return (1.0 if 1 <= key <= MAX_PARAMETER else 0.0), i + 1
+        return (lambda: 1.0 if 1 <= key() <= MAX_PARAMETER else 0.0), i + 1
 
     def _apply_unary(self, op: str, v: float) -> float:
         if op == "abs":
@@ -340,7 +513,7 @@ class LineReader:
         raise self.error(f"Unknown operation {op}")
 
     def expression(self, i: int):
-        """A bracketed expression starting at s[i] == '['; operator-precedence evaluation."""
+        """A bracketed expression starting at s[i] == '['; operator precedence as LinuxCNC."""
         self._nest(i)
         try:
             return self._expression(i)
@@ -350,8 +523,8 @@ class LineReader:
     def _nest(self, i: int) -> None:
         self.depth += 1
         if self.depth > MAX_EXPRESSION_DEPTH:
-            raise self.error(f"Expression nested more than {MAX_EXPRESSION_DEPTH} levels deep "
-                             "(brackets or parameter references)", i)
+            raise _Unreadable(f"Expression nested more than {MAX_EXPRESSION_DEPTH} levels deep "
+                              "(brackets or parameter references)", i)
 
     def _expression(self, i: int):
         s = self.s
@@ -359,27 +532,45 @@ class LineReader:
         i += 1
         values = []
         ops = []
-        v, i = self.real_value(i)
-        values.append(v)
-        while True:
-            if i >= len(s):
-                raise self.error("Unclosed expression", i)
-            if s[i] == "]":
-                i += 1
-                break
-            op, i = self._binary_op(i)
-            while ops and _BINARY[ops[-1]] >= _BINARY[op]:
-                b = values.pop()
-                a = values.pop()
-                values.append(self._apply_binary(ops.pop(), a, b))
-            ops.append(op)
+        try:
             v, i = self.real_value(i)
             values.append(v)
+            while True:
+                if i >= len(s):
+                    raise _Unreadable("Unclosed expression", i)
+                if s[i] == "]":
+                    i += 1
+                    break
+                op, i = self._binary_op(i)
+                # reduced as the operator is read, as LinuxCNC evaluates
+                while ops and _BINARY[ops[-1]] >= _BINARY[op]:
+                    b = values.pop()
+                    a = values.pop()
+                    values.append(self._binary(ops.pop(), a, b))
+                ops.append(op)
+                v, i = self.real_value(i)
+                values.append(v)
+        except _Unreadable as e:
+            e.before[:0] = values
+            raise
         while ops:
             b = values.pop()
             a = values.pop()
-            values.append(self._apply_binary(ops.pop(), a, b))
+            values.append(self._binary(ops.pop(), a, b))
         return values[0], i
+
+    def _binary(self, op: str, a, b):
+        """``a op b``: a constant when both are and it is defined, else a function."""
+        apply = self._apply_binary
+        if _is_const(a) and _is_const(b):
+            try:
+                return apply(op, a, b)
+            except GCodeError:
+                pass
+        fa, fb = _evaluator(a), _evaluator(b)
+        if _is_const(b):
+            return lambda: apply(op, fa(), b)
+        return lambda: apply(op, fa(), fb())
 
     def _binary_op(self, i: int):
         s = self.s
@@ -393,7 +584,7 @@ class LineReader:
         for w in _WORD_OPS:
             if s.startswith(w, i):
                 return w, i + len(w)
-        raise self.error("Unknown operation", i)
+        raise _Unreadable("Unknown operation", i)
 
     def _apply_binary(self, op: str, a: float, b: float) -> float:
         if op == "+":
