@@ -72,6 +72,8 @@ class Block:
 
 def execute_block(it, line: Line) -> None:
     """Execute one line of G and M codes and words (no O-word)."""
+    if not (line.words or line.gcodes or line.mcodes):
+        return      # assignments or comments only: every step would find nothing to do
     block = check_block(it, line)
     for step in STEPS:
         step(it, block)
@@ -126,10 +128,10 @@ def check_block(it, line: Line) -> Block:
         if not (-MAX_ABS_VALUE < v < MAX_ABS_VALUE):
             raise it.error(f"{letter.upper()} value {v:g} is out of range")
     motion_code = groups.get(1)
-    axis_given = any(a in w for a in "xyz@^")
-    g0_axis = [g for g in g0 if g in G0_AXIS_CODES]
-    rotary = [a for a in "abcuvw" if a in w]
-    if rotary:
+    axis_given = not _AXIS_WORDS.isdisjoint(w)
+    g0_axis = [g for g in g0 if g in G0_AXIS_CODES] if g0 else []
+    if not _ROTARY_WORDS.isdisjoint(w):
+        rotary = [a for a in "abcuvw" if a in w]
         active = motion_code if motion_code is not None else s.motion
         if active in CYCLES:
             raise it.error(f"Cannot put an {rotary[0]} in canned cycle")
@@ -172,8 +174,16 @@ def check_block(it, line: Line) -> Block:
     return block
 
 
+_AXIS_WORDS = frozenset("xyz@^")
+_ROTARY_WORDS = frozenset("abcuvw")
+# the words that only some codes use (the axes, F, S, T and the rest are always accepted)
+_USED_BY_CODES = frozenset("ijkrpqlhde")
+
+
 def check_unused_words(it, line: Line, ms, motion) -> None:
     w = line.words
+    if _USED_BY_CODES.isdisjoint(w):
+        return
     codes = set(line.gcodes)
     arc = motion in (20, 30)
     cycle = motion in CYCLES
@@ -514,6 +524,10 @@ def convert_motion(it, b: Block) -> None:
 
 
 def convert_g(it, b: Block) -> None:
+    if b.groups.keys() <= {1}:
+        # no G code, or a motion code only: the other steps act on their groups alone
+        convert_motion(it, b)
+        return
     for step in G_STEPS:
         step(it, b)
 

@@ -209,8 +209,10 @@ class Interpreter:
                                  or line.oword is not None)
         if line.block_delete:
             return
-        self._messages(line)
-        self.params.assign(line.assignments)
+        if line.comments:
+            self._messages(line)
+        if line.assignments:
+            self.params.assign(line.assignments)
         if line.oword is not None:
             self.owords.execute(line)
         else:
