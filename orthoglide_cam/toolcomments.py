@@ -21,6 +21,8 @@ tool cuts with the one in the spindle (T0), which the only such description then
 """
 from __future__ import annotations
 
+import bisect
+import itertools
 import re
 from dataclasses import dataclass
 from fractions import Fraction
@@ -46,6 +48,9 @@ _COMMENT = re.compile(r"\(([^()]*)\)|;(.*)$")
 _T_WORD = re.compile(r"(?<![A-Z#<_])T\s*(\d+)", re.I)
 _UNITS_WORD = re.compile(r"(?<![A-Z#<_.\d])G\s*0*(2[01])(?![\d.])", re.I)
 _CUT_WORD = re.compile(r"(?<![A-Z#<_.\d])G\s*0*([123])(?![\d.])", re.I)
+# a units word or something like one (looser than _UNITS_WORD, so never missing one), looked for
+# over the whole text at once: per line, three searches took 0.6 s on a 180k-line raster
+_MAY_BE_UNITS = re.compile(r"[gG]\s*0*2[01]")
 
 _FUSION = re.compile(rf"^\s*T(\d+)\s+D=({_NUM})(?:\s+CR=({_NUM}))?(?:\s+TAPER=({_NUM})\s*deg)?"
                      rf"(?:.*-\s*([A-Za-z][A-Za-z ]*?))?\s*$", re.I)
@@ -172,7 +177,16 @@ def read_tool_comments(text: str) -> dict[int, CommentTool]:
     pending: list[dict] = []   # descriptions waiting for the next T word
     any_t = False
     after_required = False
-    for lineno, raw in enumerate(text.splitlines(), 1):
+    lines = text.splitlines()
+    units_lines = set()
+    if _MAY_BE_UNITS.search(text):
+        starts = list(itertools.accumulate(map(len, text.splitlines(True))))
+        units_lines = {bisect.bisect_right(starts, m.start()) + 1
+                       for m in _MAY_BE_UNITS.finditer(text)}
+    for lineno, raw in enumerate(lines, 1):
+        if selected is None and not after_required and lineno not in units_lines and not (
+                "(" in raw or ";" in raw or "t" in raw or "T" in raw):
+            continue        # no comment, T word or units word: nothing below would change
         has_comment = "(" in raw or ";" in raw
         code = _COMMENT.sub(" ", raw) if has_comment else raw
         u = _UNITS_WORD.search(code)

@@ -262,70 +262,66 @@ class FastPath:
             prog, prev, moves, arcs, centre = prog[:n], prev[:n], moves[:n], arcs[:n], centre[:n]
         sel = np.flatnonzero(moves)
         ev = np.flatnonzero(events)
-        k = len(sel)
-        end_abs = None
-        if k:
-            out = np.empty(k, dtype=canon.MOTION_DTYPE)
-            end_abs = s.to_abs_rows(prog[sel])
-            start_abs = np.empty_like(end_abs)
-            start_abs[0] = s.pos
-            start_abs[1:] = end_abs[:-1]
-            mk = motion[sel].astype(np.int64)
-            out["kind"] = _KIND[mk]
-            out["start"] = start_abs
-            out["end"] = end_abs
-            c = np.full((k, 3), np.nan)
-            is_arc = arcs[sel]
-            if is_arc.any():
-                cp = prev[sel][is_arc].copy()
-                cp[:, :2] = centre[sel][is_arc]
-                c[is_arc] = s.to_abs_rows(cp)
-            out["center"] = c
-            out["turns"] = np.where(mk == 2, -1, np.where(mk == 3, 1, 0))
-            out["feed_mm_s"] = np.where(mk >= 1, feed_mm_min[sel] / 60.0, np.nan)
-        if len(ev):
-            # a line's spindle record comes before its move (S is executed before the motion),
-            # at the point the moves before it reached
-            per_row = moves.astype(np.int64) + events
-            first = np.cumsum(per_row) - per_row
-            spindle = np.empty(len(ev), dtype=canon.MOTION_DTYPE)
-            last_move = (np.cumsum(moves) - 1 - moves)[ev]
-            at = np.array(s.pos, dtype=float)[None, :].repeat(len(ev), axis=0)
-            if k:
-                moved = last_move >= 0
-                at[moved] = end_abs[last_move[moved]]
-            spindle["kind"] = canon.SPINDLE
-            spindle["start"] = at
-            spindle["end"] = at
-            spindle["center"] = np.nan
-            spindle["turns"] = 0
-            spindle["feed_mm_s"] = np.nan
-            if k:
-                merged = np.empty(k + len(ev), dtype=canon.MOTION_DTYPE)
-                merged[first[sel] + events[sel]] = out
-                merged[first[ev]] = spindle
-                # the row of each record, in order
-                out, sel = merged, np.repeat(np.flatnonzero(per_row), per_row[per_row > 0])
+        k, e = len(sel), len(ev)
+        if k + e:
+            out = np.empty(k + e, dtype=canon.MOTION_DTYPE)
+            if e:
+                # a line's spindle record comes before its move (S is executed before the
+                # motion): records are placed by row, the field values scattered to them
+                per_row = moves.astype(np.int64) + events
+                first = np.cumsum(per_row) - per_row
+                at_move, at_event = first[sel] + events[sel], first[ev]
+                rec_row = np.repeat(np.flatnonzero(per_row), per_row[per_row > 0])
             else:
-                out, sel = spindle, ev
-        if len(sel):
+                at_move, rec_row = slice(None), sel
+            if k:
+                end_abs = s.to_abs_rows(prog[sel])
+                start_abs = np.empty_like(end_abs)
+                start_abs[0] = s.pos
+                start_abs[1:] = end_abs[:-1]
+                mk = motion[sel].astype(np.int64)
+                c = np.full((k, 3), np.nan)
+                is_arc = arcs[sel]
+                if is_arc.any():
+                    cp = prev[sel][is_arc].copy()
+                    cp[:, :2] = centre[sel][is_arc]
+                    c[is_arc] = s.to_abs_rows(cp)
+                out["kind"][at_move] = _KIND[mk]
+                out["start"][at_move] = start_abs
+                out["end"][at_move] = end_abs
+                out["center"][at_move] = c
+                out["turns"][at_move] = np.where(mk == 2, -1, np.where(mk == 3, 1, 0))
+                out["feed_mm_s"][at_move] = np.where(mk >= 1, feed_mm_min[sel] / 60.0, np.nan)
+            if e:
+                # at the point the moves before it reached
+                at = np.array(s.pos, dtype=float)[None, :].repeat(e, axis=0)
+                last_move = (np.cumsum(moves) - 1 - moves)[ev]
+                moved = last_move >= 0
+                if k and moved.any():
+                    at[moved] = end_abs[last_move[moved]]
+                out["kind"][at_event] = canon.SPINDLE
+                out["start"][at_event] = at
+                out["end"][at_event] = at
+                out["center"][at_event] = np.nan
+                out["turns"][at_event] = 0
+                out["feed_mm_s"][at_event] = np.nan
             out["file"] = s.file_index
-            out["line"] = first_line + sel
+            out["line"] = first_line + rec_row
             out["plane"] = 17
             out["duration_s"] = np.nan
             out["spline"] = 0
             out["path_mode"] = s.path_mode
             out["blend_tol_mm"] = s.blend_tol
             out["naive_tol_mm"] = s.naive_tol
-            out["spindle_rpm"] = s.spindle_dir * speed[sel]
+            out["spindle_rpm"] = s.spindle_dir * speed[rec_row]
             out["tool"] = s.tool
             out["tool_offset"] = s.tlo
             out["work_offset"] = s.work_offset()
             out["xy_rotation_deg"] = s.origins[s.cs][3]
             self.records.add(out)
-        if k:
-            s.pos = [float(v) for v in end_abs[-1]]
-            s.motion_frame = s.frame()
+            if k:
+                s.pos = [float(v) for v in end_abs[-1]]
+                s.motion_frame = s.frame()
         # modal state as the last executed row leaves it
         last = n - 1
         if motion[last] >= 0:
