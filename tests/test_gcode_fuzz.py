@@ -152,7 +152,7 @@ def test_corrupted_programs_same_outcome_on_both_paths(data):
 # Lines made only of the bytes plain lines are made of, valid or not (signs, points and words in
 # every order), with comments plain and special: the fast path must take exactly those the full
 # interpreter executes the same way, and leave the others to it (same error, same line).
-_PLAIN_WORD = st.builds(lambda letter, body: letter + body, st.sampled_from(list("GXYZIJKFNgxM \t")),
+_PLAIN_WORD = st.builds(lambda letter, body: letter + body, st.sampled_from(list("GXYZIJKFNSgxsM \t")),
                         st.text(alphabet="0123456789.+- \r", max_size=8))
 _COMMENT_PIECE = st.sampled_from(["(c)", "( msg,hi)", "(MSG,x)", "(debug,#1)", "(print,a)",
                                   "(abort,no)", "(a;b)", ";x", "; (msg,y)", "(a(b)c)", "(", ")",

@@ -166,6 +166,10 @@ class FastPath:
     def bulk(self, src: SourceFile, limit: int) -> int:
         """Execute the run of plain lines (at most ``limit``) at the read position of ``src``;
         returns how many lines were taken (0: none, the full interpreter takes the next line)."""
+        raw = src.next_raw()
+        left = raw.translate(None, _PLAIN_BYTES) if raw is not None else b""
+        if left and ((b"(" not in left and b";" not in left) or not is_plain(raw)):
+            return 0        # the next line is not plain (in a loop body: every line, every pass)
         if limit < self.min_run or not self.eligible():
             return 0
         # numpy pays off on runs of plain lines; a short run goes through the full path (and

@@ -37,6 +37,10 @@ _COMMENT_SPLIT = re.compile(r"(\([^)]*\)?|;.*)")
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)")
 _INT = re.compile(r"\d+")
 _NAME_OP = re.compile(r"[a-z]+")
+_WORD_LETTERS = "abcdefghijklmpqrstuvwxyz@^"
+# a line (after its line number) of words with plain numbers only, and one such word
+_NUMBER_WORDS = re.compile(r"(?:[a-mp-z@^][+-]?(?:\d+\.?\d*|\.\d+))*")
+_NUMBER_WORD = re.compile(r"([a-mp-z@^])([+-]?(?:\d+\.?\d*|\.\d+))")
 
 # binary operators by precedence, as in LinuxCNC's interp_read.cc (higher binds tighter)
 _BINARY = {
@@ -88,15 +92,21 @@ def _evaluator(v):
     return v if callable(v) else (lambda: v)
 
 
+# what a form's items are: (kind, a, v), v a constant or a function of the parameters
+_WORD, _GCODE, _MCODE, _ASSIGN, _OWORD, _FAIL = range(6)
+
+
 class _Form:
-    """A line's reading: what does not depend on parameters, and the steps that evaluate the
-    rest into a fresh :class:`Line`."""
-    __slots__ = ("comments", "block_delete", "steps")
+    """A line's reading: what does not depend on parameters, and the items (words, codes,
+    assignments, O-word, a reading error) to evaluate into a fresh :class:`Line`, in reading
+    order. A line of constants only is kept as its result (``const``), copied on every run."""
+    __slots__ = ("comments", "block_delete", "items", "const")
 
     def __init__(self):
         self.comments: list[str] = []
         self.block_delete = False
-        self.steps: list = []            # functions of the Line being made, in reading order
+        self.items: list[tuple] = []
+        self.const: tuple | None = None   # (words, gcodes, mcodes, assignments, oword)
 
 
 class LineReader:
@@ -109,6 +119,7 @@ class LineReader:
         self.raw = ""
         self.depth = 0          # nesting of expressions and parameter references
         self.forms: dict[str, _Form] = {}
+        self.seen: set[str] = set()        # lines read once (no form kept)
 
     def error(self, message: str, col: int | None = None):
         return GCodeError(message, file=self.filename, line=self.lineno,
@@ -142,17 +153,54 @@ class LineReader:
         form = self.forms.get(raw)
         if form is None:
             form = self._form(raw)
-            if len(self.forms) >= MAX_FORMS:
-                self.forms.clear()
-            self.forms[raw] = form
+            if raw in self.seen:
+                # read a second time (a loop, a call): kept, with its result if constant
+                if len(self.forms) >= MAX_FORMS:
+                    self.forms.clear()
+                self.forms[raw] = form
+                form.const = self._constant_result(form)
+            else:
+                if len(self.seen) >= MAX_FORMS:
+                    self.seen.clear()
+                self.seen.add(raw)
         line = Line()
         line.text = raw
         if form.comments:
             line.comments = list(form.comments)
         line.block_delete = form.block_delete
-        for step in form.steps:
-            step(line)
+        if form.const is not None:
+            words, gcodes, mcodes, assignments, oword = form.const
+            line.words = dict(words)
+            line.gcodes = list(gcodes)
+            line.mcodes = list(mcodes)
+            line.assignments = list(assignments)
+            if oword is not None:
+                line.oword = (oword[0], oword[1], list(oword[2]))
+        else:
+            self._evaluate(form.items, line)
         return line
+
+    def _evaluate(self, items, line: Line) -> None:
+        for kind, a, v in items:
+            if kind == _WORD:
+                line.words[a] = v() if callable(v) else v
+            elif kind == _GCODE or kind == _MCODE:
+                if callable(v):
+                    v = v()
+                code = a if a is not None else self._code("g" if kind == _GCODE else "m", v)
+                (line.gcodes if kind == _GCODE else line.mcodes).append(code)
+            elif kind == _ASSIGN:
+                key = a() if callable(a) else a         # the key is read before the value
+                line.assignments.append((key, v() if callable(v) else v))
+            elif kind == _OWORD:
+                kw, args = v
+                label = a() if callable(a) else a
+                line.oword = (label, kw, [f() if callable(f) else f for f in args])
+            else:       # _FAIL: what was read before the unreadable text, then its error
+                for f in a.before:
+                    if callable(f):
+                        f()
+                raise self.error(a.message, a.col)
 
     def _form(self, raw: str) -> _Form:
         form = _Form()
@@ -160,17 +208,18 @@ class LineReader:
         try:
             self._read_line(raw, form)
         except _Unreadable as e:
-            form.steps.append(self._fail_step(e))
+            form.items.append((_FAIL, e, None))
         return form
 
-    def _fail_step(self, e: _Unreadable):
-        before = [v for v in e.before if callable(v)]
-
-        def fail(line):
-            for v in before:
-                v()
-            raise self.error(e.message, e.col)
-        return fail
+    def _constant_result(self, form: _Form) -> tuple | None:
+        """The line's result if it depends on nothing (constants only, no error)."""
+        for kind, a, v in form.items:
+            if kind == _FAIL or callable(v) or callable(a) or (kind in (_GCODE, _MCODE) and a is None) \
+                    or (kind == _OWORD and any(map(callable, v[1]))):
+                return None
+        line = Line()
+        self._evaluate(form.items, line)
+        return line.words, line.gcodes, line.mcodes, line.assignments, line.oword
 
     def _read_line(self, raw: str, form: _Form) -> None:
         if "\r" in raw and _INNER_CR.search(raw):
@@ -209,52 +258,45 @@ class LineReader:
         if i < n and s[i] == "o":
             self._read_oword(form, i + 1)
             return
-        steps = form.steps
+        items = form.items
+        letters = set()
+        if _NUMBER_WORDS.fullmatch(s, i):
+            # words of plain numbers only (most lines): read at once
+            for c, number in _NUMBER_WORD.findall(s, i):
+                self._add_word(items, letters, c, float(number))
+            return
         while i < n:
             c = s[i]
             if c == "#":
-                i = self._read_assignment(steps, i)
+                i = self._read_assignment(items, i)
                 continue
             if not ("a" <= c <= "z" or c in "@^"):
                 raise _Unreadable(f"Bad character used: {c}", i)
             if c == "n":
                 raise _Unreadable("Line number N not at start of line", i)
-            if c not in "abcdefghijklmpqrstuvwxyz@^":
+            if c not in _WORD_LETTERS:
                 raise _Unreadable(f"Unknown word starting with {c}", i)
-            # (unreadable text from here on: ``_form`` ends the steps with its error)
+            # (unreadable text from here on: ``_form`` ends the items with its error)
             value, i = self.real_value(i + 1)
-            steps.append(self._word_step(c, value))
+            self._add_word(items, letters, c, value)
 
-    def _word_step(self, c: str, value):
+    def _add_word(self, items: list, letters: set, c: str, value) -> None:
         if c in "gm":
+            code = None
             if _is_const(value):
                 try:
                     code = self._code(c, value)
                 except GCodeError:
-                    pass
-                else:
-                    if c == "g":
-                        return lambda line: line.gcodes.append(code)
-                    return lambda line: line.mcodes.append(code)
-            code_of, v = self._code, _evaluator(value)
-            if c == "g":
-                return lambda line: line.gcodes.append(code_of("g", v()))
-            return lambda line: line.mcodes.append(code_of("m", v()))
-        error = self.error
-        message = f"Multiple {c.upper()} words on one line"
-
-        if _is_const(value):
-            def word(line):
-                if c in line.words:
-                    raise error(message)
-                line.words[c] = value
-        else:
-            def word(line):
-                v = value()
-                if c in line.words:
-                    raise error(message)
-                line.words[c] = v
-        return word
+                    pass        # raised when the line runs, after what comes before it
+            items.append((_GCODE if c == "g" else _MCODE, code, value))
+            return
+        if c in letters:
+            # (after the word's value, as LinuxCNC reads it)
+            e = _Unreadable(f"Multiple {c.upper()} words on one line")
+            e.before.append(value)
+            raise e
+        letters.add(c)
+        items.append((_WORD, c, value))
 
     def _code(self, c: str, value: float) -> int:
         """A G (times 10) or M code from its word's value."""
@@ -313,15 +355,9 @@ class LineReader:
                     e = _Unreadable(f"Left bracket missing after '{kw}'")
                 e.before[:0] = [label] + args
                 raise e
-        if _is_const(label) and all(map(_is_const, args)):
-            oword = (label, kw, args)
-            form.steps.append(lambda line: setattr(line, "oword", (oword[0], kw, list(args))))
-            return
-        lab, vals = _evaluator(label), [_evaluator(a) for a in args]
-        form.steps.append(lambda line: setattr(line, "oword",
-                                               (lab(), kw, [v() for v in vals])))
+        form.items.append((_OWORD, label, (kw, args)))
 
-    def _read_assignment(self, steps: list, i: int) -> int:
+    def _read_assignment(self, items: list, i: int) -> int:
         key, i = self._param_ref(i + 1)
         if i >= len(self.s) or self.s[i] != "=":
             e = _Unreadable("Equal sign missing in parameter setting", i)
@@ -332,16 +368,7 @@ class LineReader:
         except _Unreadable as e:
             e.before.insert(0, key)
             raise
-        if _is_const(key) and _is_const(value):
-            pair = (key, value)
-            steps.append(lambda line: line.assignments.append(pair))
-        else:
-            k, v = _evaluator(key), _evaluator(value)
-
-            def assign(line):
-                kv = k()
-                line.assignments.append((kv, v()))
-            steps.append(assign)
+        items.append((_ASSIGN, key, value))
         return i
 
     def _param_ref(self, i: int, check_range: bool = True):

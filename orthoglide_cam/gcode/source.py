@@ -142,6 +142,10 @@ class SourceFile:
             return []
         return self.buf[self.at:self.at + limit]
 
+    def next_raw(self) -> bytes | None:
+        """The next raw line if it is read ahead already (None: not without reading)."""
+        return self.buf[self.at] if self.at < len(self.buf) else None
+
     def advance(self, n: int) -> None:
         """Consume n lines of the block (already handled by the caller)."""
         raws = self.buf[self.at:self.at + n]
