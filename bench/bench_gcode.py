@@ -1,11 +1,13 @@
 """G-code interpreter speed and memory, side by side with LinuxCNC's ``rs274 -g``.
 
     python bench/bench_gcode.py [--lines 500000] [--repeats 3] [--kinds corpus,cam,laser,loop]
+                                [--before CHECKOUT]
 
 Files: ``../shared/corpus/programs/flower_mold.nc`` (if present), a generated CAM-style
 program (G0/G1/G2/G3 with X Y Z I J F words, the shape CAM posts write), and a fifth of it with a
 comment on every motion line; a generated 180k-line laser raster with S on every line; O-word
-loops (a generated 20k-iteration spiral computed with parameters, and the corpus's flowsnake.ngc). For each, wall times
+loops (a generated 20k-iteration spiral computed with parameters, and the corpus's flowsnake.ngc);
+a 30k-hole G81 drilling grid (``--kinds cycles``). For each, wall times
 (best of N, fresh processes, Python start-up and imports included) of:
 
 * ``rs274 -g FILE`` with its output to /dev/null,
@@ -14,7 +16,9 @@ loops (a generated 20k-iteration spiral computed with parameters, and the corpus
   and the formatting alone,
 * ours: the command ``orthoglide-post FILE --canon > /dev/null`` (start-up included), run
   alternately with ``rs274 -g`` so that both see the same machine load; the ratio is the median
-  of the pairs' ratios, and best against best,
+  of the pairs' ratios, and best against best; with ``--before CHECKOUT`` (a worktree of an
+  earlier commit) that checkout's command joins the alternation, so before and after are
+  measured against the same rs274 runs,
 * the full interpreter only (fast path off), to show what the fast path buys,
 
 The package is byte-compiled first: an installed package has its ``.pyc`` files, and compiling
@@ -113,6 +117,14 @@ M2
 """)
 
 
+def write_drill_program(path: Path, holes: int) -> None:
+    """A drilling grid as CAM posts write it: one G81 line, then the X Y of every further hole
+    (the cycle is modal), then G80."""
+    lines = ["G21 G90 G17 G94", "M3 S1000", "G0 Z5", "F200", "G81 X0 Y0 Z-2 R1"]
+    lines += [f"X{(i % 100) * 2.5:.3f} Y{(i // 100) * 2.5:.3f}" for i in range(1, holes)]
+    path.write_text("\n".join(lines + ["G80", "M5", "M2"]) + "\n")
+
+
 CHILD = r"""
 import resource, sys, time, os
 t0 = time.perf_counter()
@@ -173,20 +185,31 @@ def console_script() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "orthoglide_cam"]
 
 
-def cli_canon_vs_rs274(path, rs274_file, repeats):
-    """(ours best, rs274 best, median of per-pair ratios): the command itself,
-    ``orthoglide-post FILE --canon > /dev/null``, alternating with ``rs274 -g``."""
+def cli_canon_vs_rs274(path, rs274_file, repeats, before=None):
+    """(ours best, rs274 best, median of per-pair ratios, and the same for ``before`` or None):
+    the command itself, ``orthoglide-post FILE --canon > /dev/null``, alternating with
+    ``rs274 -g`` (and with the command of the checkout ``before``, run from it)."""
     ours_cmd = console_script() + [str(path), "--canon"]
-    ours_t, rs_t = [], []
+    runs = [(ours_cmd, ROOT, None, []), (["rs274", "-g", str(rs274_file)], ROOT, None, [])]
+    if before is not None:
+        env = dict(os.environ, PYTHONPATH=str(before))
+        runs.append(([sys.executable, "-m", "orthoglide_cam", str(path), "--canon"], before, env, []))
     for _ in range(repeats):
-        for cmd, out in ((ours_cmd, ours_t), (["rs274", "-g", str(rs274_file)], rs_t)):
+        for cmd, cwd, env, out in runs:
             t = time.perf_counter()
-            p = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+            p = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd,
+                               env=env)
             out.append(time.perf_counter() - t)
-            if p.returncode != 0 and cmd is ours_cmd:
+            if p.returncode != 0 and cmd[0] != "rs274":
                 raise RuntimeError(f"{cmd} failed")
-    ratios = sorted(a / b for a, b in zip(ours_t, rs_t))
-    return min(ours_t), min(rs_t), ratios[len(ratios) // 2]
+    rs_t = runs[1][3]
+
+    def against_rs274(times):
+        ratios = sorted(a / b for a, b in zip(times, rs_t))
+        return min(times), ratios[len(ratios) // 2]
+    ours_best, ours_median = against_rs274(runs[0][3])
+    before_figures = against_rs274(runs[2][3]) if before is not None else None
+    return ours_best, min(rs_t), ours_median, before_figures
 
 
 def command_peak_rss_mb(cmd) -> float:
@@ -212,7 +235,7 @@ def count_lines(path):
         return sum(1 for _ in f)
 
 
-def bench_file(path: Path, repeats: int, slow: bool):
+def bench_file(path: Path, repeats: int, slow: bool, before=None):
     n_lines = count_lines(path)
     print(f"\n{path.name}: {n_lines:,} lines")
     rs = shutil.which("rs274")
@@ -246,9 +269,15 @@ def bench_file(path: Path, repeats: int, slow: bool):
     if t_rs:
         # the command and rs274 alternately, more pairs on short files (their times are noisier)
         pairs = max(repeats, 15 if n_lines < 100_000 else repeats)
-        dt, t_rs_pair, median_ratio = cli_canon_vs_rs274(path, rs_file, pairs)
+        dt, t_rs_pair, median_ratio, before_figures = cli_canon_vs_rs274(path, rs_file, pairs,
+                                                                         before)
         ratio = (f"  best {dt / t_rs_pair:4.2f}x rs274's best ({t_rs_pair:.3f} s), median of "
                  f"{pairs} alternating pairs {median_ratio:4.2f}x")
+        if before_figures is not None:
+            b_best, b_median = before_figures
+            ratio += (f"\n  {'--before ' + Path(before).name:28s} {b_best:7.3f} s  best "
+                      f"{b_best / t_rs_pair:4.2f}x rs274's best, median {b_median:4.2f}x "
+                      f"(the same alternation)")
     else:
         dt, ratio = cli_canon(path, repeats), ""
     print(f"  {'orthoglide-post FILE --canon':28s} {dt:7.3f} s  {n_lines / dt / 1e3:7.0f} k lines/s  "
@@ -264,34 +293,45 @@ def main():
     ap.add_argument("--kinds", default="corpus,cam,laser,loop",
                     help="comma-separated program kinds: corpus (flower_mold.nc), cam (the generated "
                          "CAM file, its commented fifth, and memory), laser (a 180k-line raster with S "
-                         "on every line), loop (O-word loops: generated, and flowsnake.ngc)")
+                         "on every line), loop (O-word loops: generated, and flowsnake.ngc), "
+                         "cycles (a 30k-hole G81 grid)")
+    ap.add_argument("--before", type=Path, default=None,
+                    help="another checkout of the project (e.g. a git worktree of an earlier "
+                         "commit): its --canon command runs in the same alternation, from it")
     args = ap.parse_args()
     kinds = set(args.kinds.split(","))
     compileall.compile_dir(str(ROOT / "orthoglide_cam"), quiet=1)
+    before = args.before.resolve() if args.before else None
+    if before is not None:
+        compileall.compile_dir(str(before / "orthoglide_cam"), quiet=1)
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} cpus; wall times include "
           "process start and imports")
     if "corpus" in kinds and CORPUS_FILE.exists():
-        bench_file(CORPUS_FILE.resolve(), args.repeats, slow=True)
+        bench_file(CORPUS_FILE.resolve(), args.repeats, slow=True, before=before)
     with tempfile.TemporaryDirectory() as d:
         if "laser" in kinds:
             laser = Path(d) / "laser_raster_180k.ngc"
             write_laser_raster(laser, 180_000)
-            bench_file(laser, args.repeats, slow=True)
+            bench_file(laser, args.repeats, slow=True, before=before)
         if "loop" in kinds:
             loop = Path(d) / "loop_20k.ngc"
             write_loop_program(loop, 20_000)
-            bench_file(loop, args.repeats, slow=False)
+            bench_file(loop, args.repeats, slow=False, before=before)
             flowsnake = CORPUS_FILE.with_name("flowsnake.ngc")
             if flowsnake.exists():
-                bench_file(flowsnake.resolve(), args.repeats, slow=False)
+                bench_file(flowsnake.resolve(), args.repeats, slow=False, before=before)
+        if "cycles" in kinds:
+            drill = Path(d) / "drill_30k.ngc"
+            write_drill_program(drill, 30_000)
+            bench_file(drill, args.repeats, slow=False, before=before)
         if "cam" not in kinds:
             return
         big = Path(d) / f"cam_{args.lines // 1000}k.ngc"
         write_cam_program(big, args.lines)
-        bench_file(big, args.repeats, slow=False)
+        bench_file(big, args.repeats, slow=False, before=before)
         commented = Path(d) / f"cam_{args.lines // 5000}k_commented.ngc"
         write_cam_program(commented, args.lines // 5, comments=True)
-        bench_file(commented, args.repeats, slow=True)
+        bench_file(commented, args.repeats, slow=True, before=before)
         # memory must not grow with program length: stream a fifth, the whole, and double
         small = Path(d) / "cam_small.ngc"
         write_cam_program(small, args.lines // 5)

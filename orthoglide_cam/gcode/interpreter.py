@@ -139,7 +139,9 @@ class Interpreter:
                     break
                 s.line_no = self.source.lineno
                 s.file_index = self.source.index
-                self.count_lines(1)
+                self.lines_read += 1
+                if self.lines_read > self.max_lines:
+                    self.count_lines(0)         # raises
                 stripped = text.strip()
                 if first_line and self.source is main:
                     if not stripped:
@@ -149,7 +151,7 @@ class Interpreter:
                         percent_mode = True
                         self.warn("Program is delimited by '%' lines (accepted)")
                         continue
-                elif stripped.startswith("%") and self.source is main and not self.owords.frames:
+                elif stripped[:1] == "%" and self.source is main and not self.owords.frames:
                     if not percent_mode:
                         if not self._only_blank_lines_follow():
                             raise self.error("Percent sign '%' found in the middle of the "

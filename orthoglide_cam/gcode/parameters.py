@@ -32,11 +32,12 @@ class Params:
     # -- reading --------------------------------------------------------------------------
     def get(self, key, reader: LineReader) -> float:
         if isinstance(key, int):
-            v = self.predefined_number(key)
+            # the predefined ones are #5021 and up
+            v = self.predefined_number(key) if key >= 5021 else None
             if v is not None:
                 return v
             return self.numbered.get(key, 0.0)
-        if key.startswith("_"):
+        if key[:1] == "_":
             if key in self.globals:
                 return self.globals[key]
             v = self.predefined_named(key)
