@@ -72,6 +72,8 @@ class Block:
 
 def execute_block(it, line: Line) -> None:
     """Execute one line of G and M codes and words (no O-word)."""
+    if not (line.words or line.gcodes or line.mcodes):
+        return      # assignments or comments only: every step would find nothing to do
     block = check_block(it, line)
     for step in STEPS:
         step(it, block)
@@ -126,10 +128,10 @@ def check_block(it, line: Line) -> Block:
         if not (-MAX_ABS_VALUE < v < MAX_ABS_VALUE):
             raise it.error(f"{letter.upper()} value {v:g} is out of range")
     motion_code = groups.get(1)
-    axis_given = any(a in w for a in "xyz@^")
-    g0_axis = [g for g in g0 if g in G0_AXIS_CODES]
-    rotary = [a for a in "abcuvw" if a in w]
-    if rotary:
+    axis_given = not _AXIS_WORDS.isdisjoint(w)
+    g0_axis = [g for g in g0 if g in G0_AXIS_CODES] if g0 else []
+    if not _ROTARY_WORDS.isdisjoint(w):
+        rotary = [a for a in "abcuvw" if a in w]
         active = motion_code if motion_code is not None else s.motion
         if active in CYCLES:
             raise it.error(f"Cannot put an {rotary[0]} in canned cycle")
@@ -172,8 +174,16 @@ def check_block(it, line: Line) -> Block:
     return block
 
 
+_AXIS_WORDS = frozenset("xyz@^")
+_ROTARY_WORDS = frozenset("abcuvw")
+# the words that only some codes use (the axes, F, S, T and the rest are always accepted)
+_USED_BY_CODES = frozenset("ijkrpqlhde")
+
+
 def check_unused_words(it, line: Line, ms, motion) -> None:
     w = line.words
+    if _USED_BY_CODES.isdisjoint(w):
+        return
     codes = set(line.gcodes)
     arc = motion in (20, 30)
     cycle = motion in CYCLES
@@ -215,8 +225,7 @@ def convert_feed_rate(it, b: Block) -> None:
         if f < 0:
             raise it.error("Negative F word used")
         s.feed = f
-        # a rate is a length per minute: it keeps its size across G20/G21, as in LinuxCNC
-        s.feed_mm_min = f * s.scale
+        s.feed_mm_min = feed_mm_min(f, s.scale)
 
 
 def convert_speed(it, b: Block) -> None:
@@ -225,10 +234,24 @@ def convert_speed(it, b: Block) -> None:
         v = b.words["s"]
         if v < 0:
             raise it.error("Negative spindle speed used")
-        if v != s.speed:
-            s.speed = v
-            if s.spindle_dir:
-                it.out.event(canon.SPINDLE)
+        event = speed_event(s.speed, v, s.spindle_dir)
+        s.speed = v
+        if event:
+            it.out.event(canon.SPINDLE)
+
+
+# The rules of F and S, written once: on a line's numbers here, on a run's columns in the fast
+# path (``fastpath``), so both paths compute them with the same code.
+def feed_mm_min(f, scale):
+    """F as a length rate: a rate is a length per minute, it keeps its size across G20/G21 (as
+    in LinuxCNC)."""
+    return f * scale
+
+
+def speed_event(speed_before, s_word, spindle_dir):
+    """Whether an S word gives a spindle record: LinuxCNC issues SET_SPINDLE_SPEED only for a
+    new speed, and the records show it only while the spindle turns."""
+    return (s_word != speed_before) & (spindle_dir != 0)
 
 
 def convert_tool_select(it, b: Block) -> None:
@@ -501,6 +524,10 @@ def convert_motion(it, b: Block) -> None:
 
 
 def convert_g(it, b: Block) -> None:
+    if b.groups.keys() <= {1}:
+        # no G code, or a motion code only: the other steps act on their groups alone
+        convert_motion(it, b)
+        return
     for step in G_STEPS:
         step(it, b)
 
