@@ -351,7 +351,7 @@ class Machine:
         own = {k.name for k in kcls.keys}
         for k in keys:
             if k.name in given and k.name in owner and k.name not in own:
-                raise MachineFileError(f"{k.name} applies to the {owner[k.name]} kinematics, "
+                raise MachineFileError(f"{k.name} applies to the {' and '.join(owner[k.name].split(', '))} kinematics, "
                                        f"not to {kcls.name}")
         kinematics = kcls.from_config(v, given, base.kinematics)
         drives = Drives(v["joints.velocity_mm_s"], v["joints.acceleration_mm_s2"], v["joints.jerk_mm_s3"],

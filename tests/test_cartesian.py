@@ -123,9 +123,9 @@ def test_machine_file_with_cartesian_kinematics(tmp_path):
 
 
 @pytest.mark.parametrize("text,message", [
-    ('[machine]\nkinematics = "delta"\n', "machine.kinematics must be one of orthoglide, cartesian, got 'delta'"),
+    ('[machine]\nkinematics = "delta"\n', "machine.kinematics must be one of orthoglide, cartesian, orthoglide-table, got 'delta'"),
     ('[machine]\nkinematics = "cartesian"\n[design]\npsi_bounds = [0.4, 2.5]\n',
-     "design.psi_bounds applies to the orthoglide kinematics, not to cartesian"),
+     "design.psi_bounds applies to the orthoglide and orthoglide-table kinematics, not to cartesian"),
     ('[machine]\nkinematics = "cartesian"\n[joints]\nstroke_min_mm = 50\nstroke_max_mm = 40\n',
      "joint strokes must satisfy stroke_min_mm < stroke_max_mm"),
 ])

@@ -330,7 +330,7 @@ def test_table_keys_are_refused_on_other_kinematics_and_orthoglide_keys_accepted
                            "table": BASE})
     assert same_orthoglide(m.kinematics.orthoglide, Machine.paper().kinematics)
     f.write_text('[machine]\nkinematics = "cartesian"\n[design]\npsi_bounds = [0.4, 2.0]\n')
-    with pytest.raises(MachineFileError, match="design.psi_bounds applies to the orthoglide, orthoglide-table kinematics, not to cartesian"):
+    with pytest.raises(MachineFileError, match="design.psi_bounds applies to the orthoglide and orthoglide-table kinematics, not to cartesian"):
         Machine.from_toml(f)
 
 
