@@ -120,7 +120,8 @@ def setpoint_path(path: Path, opts: JobOptions) -> Path:
 def _stream_finding(plan, machine) -> Finding:
     """The exported stream checked against the machine's limits, as a drive sees it: first,
     second and third differences of the joint setpoints at the servo rate, the tool speed against
-    F and the distance to the programmed path (``jerk.check_stream``)."""
+    F and the distance to the programmed path (``jerk.check_stream``). A timing that did not
+    converge is an error for a stated jerk limit, a warning for the assumed one."""
     jerk = machine.jerk_limit_mm_s3
     source = (f"ASSUMED: {ASSUMED_JERK_PER_S:g} x the acceleration limit per second, "
               "joints.jerk_mm_s3 not in the machine file" if machine.jerk_assumed else "joints.jerk_mm_s3")
@@ -132,6 +133,12 @@ def _stream_finding(plan, machine) -> Finding:
             f"{plan.cycle_time_s_without_jerk_limit:.2f} s without the jerk limit")
     if plan.ok:
         return Finding(INFO, "STREAM_WITHIN_LIMITS", None, text)
+    if machine.jerk_assumed:
+        # a limit we assumed is no ground for an error: the job writes TOPP-RA's stream (every
+        # stated limit, the feed and the tolerance held), and the warning says why
+        return Finding(WARNING, "JERK_LIMIT_NOT_MET", None, text + ": the timing for the assumed jerk "
+                       "limit did not converge, so the stream is TOPP-RA's, for the joints' velocity and "
+                       "acceleration only (state the drives' joints.jerk_mm_s3 in the machine file)")
     return Finding(ERROR, "STREAM_OVER_LIMITS", None, text + ": the jerk-limited timing did not "
                    "converge; no setpoints written")
 
@@ -402,14 +409,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
             check_stream_size(path, opts, machine, res.plan.cycle_time_s, max_line, "")
         if isinstance(res.plan, jerk.JerkLimitedPlan):
             res.findings.append(_stream_finding(res.plan, machine))
-            if not res.plan.ok and machine.jerk_assumed:
-                # a limit we assumed is no ground for an error: TOPP-RA's stream (every stated
-                # limit, the feed and the tolerance held) is written, and the warning says why
-                res.findings[-1] = Finding(WARNING, "JERK_LIMIT_NOT_MET", None, res.findings[-1].message.replace(
-                    ": the jerk-limited timing did not converge; no setpoints written",
-                    ": the timing for the assumed jerk limit did not converge, so the stream is "
-                    "TOPP-RA's, for the joints' velocity and acceleration only (state the drives' "
-                    "joints.jerk_mm_s3 in the machine file)"))
+            if res.findings[-1].code == "JERK_LIMIT_NOT_MET":
                 res.plan, res.jerk_limited = topp_ra, False
     elif not res.reach.inside:
         res.findings.append(Finding(INFO, "NOT_PLANNED", None,
