@@ -69,7 +69,13 @@ class JobResult:
     timings_s: dict = field(default_factory=dict)
     peak_rss_mb: dict = field(default_factory=dict)   # stage -> this process's peak so far, MB
     origin_note: str = ""
-    jerk_limited: bool = True                  # the stream is timed for the joint jerk limit too
+    jerk_limit_requested: bool = True          # False with --no-jerk-limit
+
+    @property
+    def jerk_limited(self) -> bool:
+        """Whether the stream is timed for the joint jerk limit too: the plan says so; before
+        (or without) a plan, whether it was asked for."""
+        return self.plan.jerk_limited if self.plan is not None else self.jerk_limit_requested
 
     @property
     def ok(self) -> bool:
@@ -156,7 +162,6 @@ def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, p
     if errors and not opts.force:
         # the filter and its checked rounds cost about 13x TOPP-RA's time on the corpus (minutes on hours of
         # probing) for a stream that will not be written
-        res.jerk_limited = False
         res.findings.append(Finding(INFO, "JERK_LIMIT_NOT_APPLIED", None,
                                     f"not jerk-limited: the verdict is already NOT OK ({', '.join(errors)}) and "
                                     "no stream is written; the cycle time is TOPP-RA's, for the joints' "
@@ -166,7 +171,6 @@ def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, p
     moving_s = float(np.sum(t1 - t0))
     _, size = stream_size(opts.fmt, machine, machine.servo_rate_hz, moving_s, max_line)
     if size > opts.max_stream_gb * 1e9:
-        res.jerk_limited = False
         res.findings.append(Finding(WARNING, "JERK_LIMIT_NOT_APPLIED", None,
                                     f"the program moves for {moving_s:.4g} s, {size / 1e9:.4g} GB of setpoints at "
                                     f"{machine.servo_rate_hz:g} Hz, over the {opts.max_stream_gb:g} GB limit: "
@@ -304,7 +308,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     from . import jerk, plan as planning, reach, setpoints, stock as stocksim
     opts.machine.check_runs_programs()
     path = Path(program_path)
-    res = JobResult(program_path=str(path), machine=opts.machine, jerk_limited=opts.jerk_limit)
+    res = JobResult(program_path=str(path), machine=opts.machine, jerk_limit_requested=opts.jerk_limit)
     progress = opts.progress
 
     t0 = time.perf_counter()
@@ -410,7 +414,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
         if isinstance(res.plan, jerk.JerkLimitedPlan):
             res.findings.append(_stream_finding(res.plan, machine))
             if res.findings[-1].code == "JERK_LIMIT_NOT_MET":
-                res.plan, res.jerk_limited = topp_ra, False
+                res.plan = topp_ra
     elif not res.reach.inside:
         res.findings.append(Finding(INFO, "NOT_PLANNED", None,
                                     "not retimed and no setpoints written: the path leaves the machine's reach"
