@@ -460,13 +460,9 @@ def moving_samples(p: JerkLimitedPlan, rate_hz: float, n: int) -> np.ndarray:
         return np.zeros(0, np.int64)
     lo = np.maximum(np.floor(p.out_t0 * rate_hz).astype(np.int64) - 3, 0)
     hi = np.minimum(np.ceil(p.out_t1 * rate_hz).astype(np.int64) + 3, n - 1)
-    start = np.ones(len(lo), bool)
-    start[1:] = lo[1:] > np.maximum.accumulate(hi)[:-1] + 1
-    g = np.cumsum(start) - 1
-    lo_m = lo[start]
-    hi_m = np.full(len(lo_m), -1, np.int64)
-    np.maximum.at(hi_m, g, hi)
-    size = hi_m - lo_m + 1
+    # inclusive index ranges: adjacent ones merge too (end + 1 as the exclusive end)
+    lo_m, end_m, _ = _merge_ranges(lo, hi + 1, np.zeros(len(lo)))
+    size = end_m.astype(np.int64) - lo_m
     offsets = np.repeat(lo_m - np.concatenate([[0], np.cumsum(size)[:-1]]), size)
     return np.arange(int(size.sum()), dtype=np.int64) + offsets
 
