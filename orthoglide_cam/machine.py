@@ -22,15 +22,12 @@ from . import schema
 from .errors import MachineFileError
 from .kinematics import Cartesian, Kinematics, Orthoglide
 from .kinematics.orthoglide import Design, cube_joint_range, derive_design  # noqa: F401 (the API's)
-from .schema import NUMBER, STRING, TABLES, VECTOR, Key
+from .schema import ASSUMED_JERK_PER_S, NUMBER, STRING, TABLES, VECTOR, Key
 
 # Assumptions, not published figures: no source we could check gives the prototype's actuator
 # speed and acceleration. Linear-motor PKM of this size commonly run 1 m/s and 1 g.
 ASSUMED_JOINT_VELOCITY_MM_S = 1000.0
 ASSUMED_JOINT_ACCELERATION_MM_S2 = 10000.0
-# joints.jerk_mm_s3 when the machine file gives none: this many times the acceleration limit per
-# second, an assumption inside LinuxCNC's guidance (10-100 x the acceleration per second)
-ASSUMED_JERK_PER_S = 50.0
 DEFAULT_SERVO_RATE_HZ = 1000.0
 SERVO_RATE_RANGE_HZ = (1.0, 1e6)   # machine file and --rate alike: beyond, no drive's servo loop
 

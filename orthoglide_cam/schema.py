@@ -18,6 +18,11 @@ MAX_MAGNITUDE = 1e12   # any number in a machine file (mm, mm/s, mm/s^2, Hz): be
 
 NUMBER, VECTOR, STRING, TABLES = "number", "vector", "string", "list of tables"
 
+# a jerk key the machine file leaves out (joints.jerk_mm_s3, table.*_jerk_deg_s3): this many times
+# its acceleration limit per second, an assumption inside LinuxCNC's guidance (10-100 x the
+# acceleration per second); here, since machine.py and the kinematics both read it
+ASSUMED_JERK_PER_S = 50.0
+
 
 @dataclass(frozen=True)
 class Key:

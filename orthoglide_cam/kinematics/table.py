@@ -73,7 +73,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..errors import MachineFileError
-from ..schema import NUMBER, STRING, VECTOR, Key, positive
+from ..schema import ASSUMED_JERK_PER_S, NUMBER, STRING, VECTOR, Key, positive
 from .base import Kinematics, points
 from .orthoglide import KEYS as ORTHOGLIDE_KEYS
 from .orthoglide import Orthoglide
@@ -83,9 +83,6 @@ AXIS_OF = {"a": 0, "b": 1, "c": 2}          # the machine axis each rotary turns
 # The offsets each layout's LinuxCNC module reads (trtfuncs.c: xyzac uses y- and z-offset,
 # xyzbc x- and z-offset); any other is refused, having no effect.
 OFFSETS_OF = {"AC": ("y", "z"), "BC": ("x", "z"), "A": ("y", "z")}
-# table.*_jerk_deg_s3 when the file gives none: the same assumption as joints.jerk_mm_s3
-# (machine.ASSUMED_JERK_PER_S, not imported: machine imports the kinematics)
-ASSUMED_JERK_PER_S = 50.0
 DEG = math.pi / 180.0
 
 
