@@ -72,7 +72,15 @@ MOTION_DTYPE = np.dtype([
     # one NURBS_FEED(n, ...): on the curve's first chord n, the number of its control points;
     # -1 on the chords after it; 0 on every other record
     ("spline", "i2"),
+    # Rotary axes (a table machine's A, B, C; 0 on a machine without them), degrees:
+    ("start_abc", "f8", 3),  # deg, absolute (after the A/B/C offsets): the angles the axes turn to
+    ("end_abc", "f8", 3),    # lines and arcs move them linearly with the XYZ motion
+    ("abc_offset", "f8", 3),  # deg: the A/B/C of program zero (G5x + G92/G52): program = absolute -
+    #                          abc_offset, what rs274 prints
 ])
+# A move of the rotary axes alone takes its F in degrees per minute (LinuxCNC): its feed_mm_s then
+# holds degrees per second of sqrt(dA^2 + dB^2 + dC^2). A move with any XYZ motion takes F along
+# the XYZ path, the angles following in step.
 
 PLANE_NORMAL = {17: np.array([0.0, 0.0, 1.0]), 18: np.array([0.0, 1.0, 0.0]),
                 19: np.array([1.0, 0.0, 0.0])}
