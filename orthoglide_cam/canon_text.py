@@ -302,10 +302,11 @@ def read_canon_run(text: str, name: str = "<canon>") -> CanonRun:
         work = frames.work_offset(g5x, rot, g92)
 
     nan3 = (math.nan, math.nan, math.nan)
+    zero3 = (0.0, 0.0, 0.0)   # start_abc, end_abc, abc_offset: the A/B/C columns are not read yet
 
     def event(kind, lineno, duration=math.nan):
         rows.append((kind, 0, lineno, pos, pos, nan3, plane, 0, math.nan, duration, mode, ptol,
-                     qtol, rpm, tool, tlo, work, rot_deg, 0))
+                     qtol, rpm, tool, tlo, work, rot_deg, 0, zero3, zero3, zero3))
         units.append(unit)
         slacks.append(0.0)
 
@@ -355,7 +356,7 @@ def read_canon_run(text: str, name: str = "<canon>") -> CanonRun:
             elif kind != canon.FEED or not raw.lstrip().startswith("#"):
                 nurbs_points = 0
             rows.append((kind, 0, lineno, pos, end, centre, plane, turns, feed_mm_s, duration,
-                         mode, ptol, qtol, rpm, tool, tlo, work, rot_deg, chord))
+                         mode, ptol, qtol, rpm, tool, tlo, work, rot_deg, chord, zero3, zero3, zero3))
             units.append(unit)
             slacks.append(sum(slack.values()) + (1e-6 * max(map(abs, end)) if rot_deg else 0.0))
             if kind == canon.PROBE:

@@ -314,6 +314,9 @@ class FastPath:
             out["plane"] = 17
             out["duration_s"] = np.nan
             out["spline"] = 0
+            out["start_abc"] = 0.0   # the fast path takes no A/B/C words
+            out["end_abc"] = 0.0
+            out["abc_offset"] = 0.0
             out["path_mode"] = s.path_mode
             out["blend_tol_mm"] = s.blend_tol
             out["naive_tol_mm"] = s.naive_tol

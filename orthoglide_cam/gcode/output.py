@@ -14,6 +14,7 @@ import numpy as np
 from .. import canon
 from .state import MAX_ABS_VALUE, Setup
 
+_ZERO3 = (0.0, 0.0, 0.0)   # start_abc, end_abc, abc_offset until the rotary axes are read
 _NO_CENTRE = (math.nan, math.nan, math.nan)
 _FIELD = {name: i for i, name in enumerate(canon.MOTION_DTYPE.names)}
 
@@ -48,7 +49,7 @@ class Records:
                           s.plane if plane is None else plane, turns, feed, duration,
                           s.path_mode if path_mode is None else path_mode, s.blend_tol,
                           s.naive_tol, s.spindle_dir * s.speed, s.tool,
-                          (tlo[0], tlo[1], tlo[2]), s.work_offset(), s.origins[s.cs][3], spline))
+                          (tlo[0], tlo[1], tlo[2]), s.work_offset(), s.origins[s.cs][3], spline, _ZERO3, _ZERO3, _ZERO3))
         s.pos = list(end)
         s.path_pos = None
         s.motion_frame = s.frame()
@@ -60,7 +61,7 @@ class Records:
         self.rows.append((kind, s.file_index, s.line_no, p, p, _NO_CENTRE, s.plane, 0, math.nan,
                           duration, s.path_mode, s.blend_tol, s.naive_tol,
                           s.spindle_dir * s.speed, s.tool, tuple(s.tlo), s.work_offset(),
-                          s.origins[s.cs][3], 0))
+                          s.origins[s.cs][3], 0, _ZERO3, _ZERO3, _ZERO3))
 
     # -- the compensation's look-ahead ------------------------------------------------------------
     def hold(self) -> None:
