@@ -34,13 +34,16 @@ class _MainGroup(click.Group):
         return super().parse_args(ctx, args)
 
 
-def load_machine(machine_opt: str | None) -> Machine:
+def load_machine(machine_opt: str | None, runs_programs: bool = True) -> Machine:
+    """The machine of ``--machine``; ``runs_programs``: refused here if programs cannot run on it
+    (the machine page describes any machine)."""
     if machine_opt is None:
         return Machine.default()
     if machine_opt in Machine.PRESETS:
         return Machine.preset(machine_opt)
     m = Machine.from_toml(machine_opt)
-    m.check_runs_programs()
+    if runs_programs:
+        m.check_runs_programs()
     return m
 
 
@@ -76,7 +79,7 @@ def main():
 def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, debug):
     """Show the derived machine: L, the cube, joint ranges, limits and psi over the cube."""
     try:
-        base = load_machine(machine_opt)
+        base = load_machine(machine_opt, runs_programs=False)
         if design_side is not None:
             try:
                 lo, hi = (float(v) for v in psi.split(","))
@@ -107,7 +110,12 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
     click.echo(f"  cube (machine frame) min {f3(s['cube_min_mm'])}  max {f3(s['cube_max_mm'])} mm")
     click.echo(f"  cube centre         {f3(s['cube_centre_mm'])} mm"
                + (" (isotropic point at 0)" if "psi_bounds" in s else ""))
-    click.echo(f"  joint strokes       min {f3(s['joint_min_mm'])}  max {f3(s['joint_max_mm'])} mm")
+    n_rho = 3       # the positioning joints (mm); a table's angle joints follow, in degrees
+    click.echo(f"  joint strokes       min {f3(s['joint_min_mm'][:n_rho])}  max {f3(s['joint_max_mm'][:n_rho])} mm")
+    for name, ax in s.get("table_axes", {}).items():
+        click.echo(f"  table {name.upper()} axis        {ax['range_deg'][0]:g} .. {ax['range_deg'][1]:g} deg, "
+                   f"{ax['velocity_deg_s']:g} deg/s, {ax['acceleration_deg_s2']:g} deg/s^2, "
+                   f"jerk {ax['jerk_deg_s3']:.4g} deg/s^3" + ("  (assumed)" if ax["jerk_assumed"] else ""))
     click.echo(f"  joint velocity      {f3(s['joint_velocity_mm_s'])} mm/s"
                + ("  (assumed)" if s["limits_assumed"] else ""))
     click.echo(f"  joint acceleration  {f3(s['joint_acceleration_mm_s2'])} mm/s^2"
@@ -115,7 +123,11 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
     click.echo(f"  joint jerk          {f3(s['joint_jerk_mm_s3'])} mm/s^3"
                + ("  (assumed)" if s["jerk_limit_assumed"] else ""))
     click.echo(f"  psi over the cube   [{s['psi_over_cube'][0]:.4f}, {s['psi_over_cube'][1]:.4f}]")
-    click.echo(f"  program origin      {f3(s['origin_mm'])} mm (machine frame)")
+    if "table_axes" in s:       # the table places the part: program zero turns with it
+        zero = m.kinematics.tool_point([0.0] * m.kinematics.n_coordinates)[0]
+        click.echo(f"  program zero        {f3(zero)} mm (machine frame, every table angle 0)")
+    else:
+        click.echo(f"  program origin      {f3(s['origin_mm'])} mm (machine frame)")
     if report:
         click.echo(f"  machine page        {report}")
 

@@ -455,7 +455,7 @@ class Machine:
         g = np.linspace(0.0, 1.0, n)
         X, Y, Z = np.meshgrid(g, g, g, indexing="ij")
         P = self.cube_min + np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1) * (self.cube_max - self.cube_min)
-        psi = self.velocity_factors(P)
+        psi = self.kinematics.positioner.velocity_factors(P)     # machine-frame points
         return float(psi[:, 2].min()), float(psi[:, 0].max())
 
     def summary(self) -> dict:

@@ -43,6 +43,9 @@ class MachineAnalysis:
     monte_carlo_mm3: tuple[float, float] | None
     planes: tuple[tuple[int, float], ...]
     direction: tuple[float, float, float] = (1.0, 0.0, 0.0)   # tool direction of the amplification map
+    # a machine with a rotary table: the analysis above is of the machine under the table (its
+    # ``positioner``, what places the tool point); the table's own section reads this
+    table_machine: object = None
 
 
 def default_planes(machine) -> tuple[tuple[int, float], ...]:
@@ -54,6 +57,10 @@ def default_planes(machine) -> tuple[tuple[int, float], ...]:
 
 def analyse(machine, *, resolution_mm: float = W.DEFAULT_RESOLUTION_MM, planes=None,
             monte_carlo_points: int = 500_000, direction=(1.0, 0.0, 0.0)) -> MachineAnalysis:
+    table_machine = None
+    if machine.kinematics.positioner is not machine.kinematics:
+        table_machine = machine
+        machine = machine.replace(kinematics=machine.kinematics.positioner)
     ws = W.compute(machine, resolution_mm=resolution_mm)
     strokes = W.compute(machine, resolution_mm=resolution_mm, psi=False)
     mc = W.monte_carlo_volume(machine, monte_carlo_points) if monte_carlo_points else None
@@ -64,7 +71,7 @@ def analyse(machine, *, resolution_mm: float = W.DEFAULT_RESOLUTION_MM, planes=N
     d = tuple(float(x) for x in d / np.linalg.norm(d))
     return MachineAnalysis(machine, ws, strokes, W.largest_cube(ws, machine), W.connectivity(ws),
                            W.contains_box(machine, machine.cube_min, machine.cube_max),
-                           W.cube_extremes(machine, direction=d), mc, planes, d)
+                           W.cube_extremes(machine, direction=d), mc, planes, d, table_machine)
 
 
 # ------------------------------------------------------------------------------------ table
@@ -135,6 +142,51 @@ def derived_rows(a: MachineAnalysis) -> list[tuple[str, str]]:
                        + (f" (assumed: {ASSUMED_JERK_PER_S:g} x the acceleration per second)" if m.jerk_assumed else "")),
     ]
     return rows
+
+
+def table_rows(m) -> list[tuple[str, str]]:
+    """The rotary table's figures: layout, each axis' travel and limits, pivots, the part's place,
+    and where on the table a part can be machined (``table_reach``)."""
+    from . import table_reach
+    k = m.kinematics
+    rows = [("table layout", f"{k.layout} (LinuxCNC xyz{k.layout.lower()}-trt conventions: a positive "
+                             "angle turns the part right-handed about the + machine axis)")]
+    for ax in k.axes:
+        rows.append((f"{ax.name.upper()} axis", f"travel {ax.range_deg[0]:g} .. {ax.range_deg[1]:g} deg; "
+                     f"{ax.velocity_deg_s:g} deg/s, {ax.acceleration_deg_s2:g} deg/s^2, "
+                     f"jerk {ax.jerk_limit_deg_s3:.4g} deg/s^3"
+                     + (f" (assumed: {ASSUMED_JERK_PER_S:g} x the acceleration per second)" if ax.jerk_assumed else "")))
+    rows += [("rotation point", f"{_pt(k.rot_point_mm)} mm, machine frame, every angle 0"),
+             ("tilting axis offset from it", f"{_pt(k.offset_mm)} mm"),
+             ("program zero on the table", f"{_pt(k.part_offset_mm)} mm from the rotation point"
+                                           + (" (assumed: the machine file does not place the part)"
+                                              if k.part_offset_assumed else ""))]
+    return rows + table_reach.orientation_rows(m)
+
+
+def fig_part_regions(m) -> Figure:
+    """Part-frame sections through program zero (y = 0 and z = 0): the region whose tool points
+    are in the cube at each named orientation (outlines) and at every orientation (filled)."""
+    from . import table_reach
+    fig = Figure(figsize=(11, 5.2))
+    for col, plane in enumerate((1, 2)):
+        ax = fig.add_subplot(1, 2, col + 1)
+        u, axes, named, common = table_reach.part_sections(m, plane)
+        ext = (u[0], u[-1], u[0], u[-1])
+        ax.imshow(common, origin="lower", extent=ext, cmap=ListedColormap(["white", "#9ecae1"]),
+                  interpolation="nearest")
+        for i, (label, grid) in enumerate(named):
+            ax.contour(u, u, grid.astype(float), levels=[0.5], colors=[f"C{i}"], linewidths=1.2)
+            ax.plot([], [], color=f"C{i}", label=label)
+        ax.plot([0], [0], "k+", ms=10)
+        ax.set_xlabel(f"part {AXES[axes[0]]} (mm)")
+        ax.set_ylabel(f"part {AXES[axes[1]]} (mm)")
+        ax.set_title(f"part frame, {AXES[plane]} = 0: filled = at every orientation")
+        ax.set_aspect("equal")
+        if col == 1:
+            ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return fig
 
 
 def convergence_rows(a: MachineAnalysis, last: int = 4) -> list[tuple]:
@@ -403,6 +455,16 @@ def render_machine_report(analyses) -> str:
         sections.append((f"Velocity factor maps{': ' + a.machine.name if len(analyses) > 1 else ''}",
                          _img(fig_maps(a), f"psi, kappa and amplification maps of {a.machine.name}")
                          if a.machine.kinematics.psi_bounds is not None else _NO_PSI))
+    for h, a in zip(heads, analyses):
+        if a.table_machine is not None:
+            sections.append((f"The rotary table (paper section 4){': ' + a.machine.name if len(analyses) > 1 else ''}",
+                             htmlpage.table(table_rows(a.table_machine), header=("figure", "value"))
+                             + "<p>Everything above is the machine under the table, which places the tool "
+                             "point. Here: where a part on the table can be machined, in the part frame "
+                             "(program zero at the origin), as the cube turned back through the table's "
+                             "rotation.</p>"
+                             + _img(fig_part_regions(a.table_machine),
+                                    f"part-frame regions inside the cube of {a.machine.name}")))
     title = "Machine analysis: " + " vs ".join(names)
     return htmlpage.page(title, sections)
 

@@ -282,10 +282,24 @@ def test_cli_refuses_a_table_machine_with_exit_2(tmp_path):
     from orthoglide_cam.cli import main
     prog = tmp_path / "p.nc"
     prog.write_text("G21 G90\nG0 X0 Y0 Z0\nM2\n")
-    for args in (["machine", "--machine", str(SAMPLE)], [str(prog), "--machine", str(SAMPLE)]):
-        res = CliRunner().invoke(main, args)
-        assert res.exit_code == 2, res.output
-        assert "machine-5axis.toml: error: the orthoglide-table kinematics" in res.output
+    res = CliRunner().invoke(main, [str(prog), "--machine", str(SAMPLE)])
+    assert res.exit_code == 2, res.output
+    assert "machine-5axis.toml: error: the orthoglide-table kinematics" in res.output
+
+
+def test_the_machine_command_describes_a_table_machine():
+    """`machine` describes any machine: the table's axes and where program zero sits, the
+    strokes of the positioning joints in mm (the angle joints are the axes' travel)."""
+    from click.testing import CliRunner
+
+    from orthoglide_cam.cli import main
+    res = CliRunner().invoke(main, ["machine", "--machine", str(SAMPLE)])
+    assert res.exit_code == 0, res.output
+    assert "table A axis        -30 .. 110 deg, 90 deg/s, 900 deg/s^2, jerk 4.5e+04 deg/s^3  (assumed)" in res.output
+    assert "table C axis        -360 .. 360 deg, 180 deg/s, 1800 deg/s^2, jerk 9e+04 deg/s^3\n" in res.output
+    # r + d + (part offset - d) at every angle 0: (-26.795, -26.795, -66.795 + 30)
+    assert "program zero        [-26.795, -26.795, -36.795] mm (machine frame, every table angle 0)" in res.output
+    assert "joint strokes       min [126.795, 126.795, 126.795]  max [383.788, 383.788, 383.788] mm" in res.output
 
 
 BASE = {"layout": "AC", "x_rot_point_mm": 0.0, "y_rot_point_mm": 0.0, "z_rot_point_mm": -60.0,

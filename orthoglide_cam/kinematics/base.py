@@ -146,6 +146,13 @@ class Kinematics:
         """(N, n_coordinates) float array of controlled coordinates from one or many."""
         return points(X, self.n_coordinates)
 
+    @property
+    def positioner(self) -> "Kinematics":
+        """The mechanism that places the tool point in the machine frame, as a 3-D kinematics:
+        itself here; a rotary table's kinematics returns the machine under its table. What is
+        about the tool point's workspace alone (octree, psi maps, the cube's joint range) asks it."""
+        return self
+
     def tool_point(self, X) -> np.ndarray:
         """Machine-frame points (N, 3) the tool must reach for controlled coordinates X: X itself
         when the controlled coordinates are P."""

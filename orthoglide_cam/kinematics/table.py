@@ -282,6 +282,10 @@ class OrthoglideTable(Kinematics):
         """The Orthoglide's: sound for moves at fixed table angles (|Q'| = |p'| then) only."""
         return self.orthoglide.speed_bound_factor
 
+    @property
+    def positioner(self) -> Orthoglide:
+        return self.orthoglide
+
     def describe(self) -> dict:
         return {**self.orthoglide.describe(), "table_layout": self.layout,
                 "table_axes": {a.name: {"range_deg": list(a.range_deg), "velocity_deg_s": a.velocity_deg_s,
