@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from .errors import OrthoglideError
+from .errors import MachineFileError, OrthoglideError
 from .machine import SERVO_RATE_RANGE_HZ, Machine
 
 ASSUMPTION_NOTE = ("Joint velocity, acceleration and jerk defaults (1000 mm/s, 10000 mm/s^2, "
@@ -77,6 +77,12 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
     """Show the derived machine: L, the cube, joint ranges, limits and psi over the cube."""
     try:
         base = load_machine(machine_opt)
+        if base.has_table:
+            # the machine page (octree, psi maps, derived figures) is the Orthoglide's in x, y, z
+            raise MachineFileError(
+                f"the {base.kinematics.name} kinematics controls {', '.join(base.kinematics.coordinate_names)}: "
+                "the machine page does not take a rotary table yet (programs run on it)",
+                file=base.source if base.source not in ("built-in", "dict") else None)
         if design_side is not None:
             try:
                 lo, hi = (float(v) for v in psi.split(","))

@@ -104,6 +104,10 @@ def place_program(opts: JobOptions, motions: np.ndarray) -> tuple[Machine, str]:
     m = opts.machine
     if opts.origin is None:
         return m, ""
+    if m.has_table:
+        raise OrthoglideError("--origin does not apply to a machine with a rotary table: its "
+                              "table.part_offset_mm places program zero on the table",
+                              file=m.source if m.source not in ("built-in", "dict") else None)
     if isinstance(opts.origin, str) and opts.origin == "auto":
         lo, hi = program_extent(motions)
         centre = 0.5 * (lo + hi)
@@ -158,6 +162,15 @@ def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, p
     from . import jerk
     from .setpoints import stream_size
     raw = res.plan
+    if machine.has_table:
+        # the filter smooths the tool position in x, y, z and checks three joints; the angles of a
+        # table machine are not filtered, so the stream is TOPP-RA's and says so
+        res.findings.append(Finding(WARNING, "JERK_LIMIT_NOT_APPLIED", None,
+                                    "the jerk limit was not applied: the jerk-limiting filter does not "
+                                    "take a rotary table's angles yet, so the stream is TOPP-RA's, timed "
+                                    "for every joint's velocity and acceleration only (its jerk is not "
+                                    "bounded)"))
+        return raw
     errors = sorted({f.code for f in res.findings if f.severity == ERROR})
     if errors and not opts.force:
         # the filter and its checked rounds cost about 13x TOPP-RA's time on the corpus (minutes on hours of
@@ -337,6 +350,9 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     res.tools, res.tool_sources = tools, sources
 
     machine, note = place_program(opts, motions)
+    table_plannable = True
+    if machine.has_table:
+        machine, table_plannable = _table_tool_length(res, machine, motions, is_move)
     if opts.rate_hz is not None:
         machine = replace(machine, servo_rate_hz=float(opts.rate_hz)).validated()
     res.machine, res.origin_note = machine, note
@@ -363,9 +379,13 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
         res.findings.append(Finding(INFO, "NO_STOCK", None,
                                     "no cutting moves to infer a stock from: nothing to simulate"))
     res.stock = stock_obj
-    fit = stocksim.check_fit(stock_obj, machine) if stock_obj is not None else []
+    # a table machine's stock sits on the table in the part frame: its fit in the cube turns with
+    # the angles (the simulation in the part frame is not there yet, see below)
+    fit = stocksim.check_fit(stock_obj, machine) if stock_obj is not None and not machine.has_table else []
     res.reach = reach.check(motions, machine, files=prog.files)
-    if fit or not res.reach.inside:
+    if machine.has_table:
+        res.findings += _on_part_offset(res.reach.findings, machine)
+    elif fit or not res.reach.inside:
         # does the program fit elsewhere? re-fixture, or re-program
         auto = machine.with_origin(place_program(replace(opts, origin="auto"), motions)[0].program_origin)
         placed = reach.find_placement(motions, res.reach, machine, stock_obj, auto, files=prog.files)
@@ -392,7 +412,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     _stage(res, "checks", t0)
 
     sp = setpoint_path(path, opts)
-    if moving and res.reach.inside:
+    if moving and res.reach.inside and table_plannable:
         t0 = time.perf_counter()
         try:
             res.plan = planning.plan(motions, machine, program=prog, reach=res.reach,
@@ -420,7 +440,12 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
                                     "not retimed and no setpoints written: the path leaves the machine's reach"
                                     + _withdraw_stale(sp, opts, outs)))
 
-    if opts.simulate and stock_obj is not None and is_move.any():
+    if opts.simulate and stock_obj is not None and is_move.any() and machine.has_table:
+        res.findings.append(Finding(INFO, "NOT_SIMULATED", None,
+                                    "the stock removal is not simulated: on a machine with a rotary table "
+                                    "it runs in the part frame, which the simulation does not do yet; no "
+                                    "RAPID_INTO_STOCK, HOLDER_COLLISION or gouge check was made"))
+    elif opts.simulate and stock_obj is not None and is_move.any():
         t0 = time.perf_counter()
         res.findings += assumed_findings
         res.sim = stocksim.simulate(from_first_position(motions), tools, stock_obj, machine, files=prog.files,
@@ -461,6 +486,34 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     res.findings.sort(key=lambda f: ({ERROR: 0, WARNING: 1, INFO: 2}[f.severity],
                                      f.line if f.line is not None else -1))
     return res
+
+
+def _table_tool_length(res: JobResult, machine: Machine, motions, is_move):
+    """A table machine for this program: the Orthoglide's controlled point at the tools' gauge
+    length along the tool axis from the tool point (``Machine.for_tool_length``). The kinematics
+    takes one tool offset per program; tools of different gauge lengths get TABLE_NOT_PLANNED.
+    Returns (machine, whether the program can be retimed)."""
+    tools = sorted({int(t) for t in motions["tool"][is_move]})
+    gauges = sorted({machine.gauge_length(t) for t in tools}) or [0.0]
+    if len(gauges) > 1:
+        res.findings.append(Finding(WARNING, "TABLE_NOT_PLANNED", None,
+                                    f"not retimed and no setpoints written: the tools "
+                                    f"{', '.join(f'T{t}' for t in tools)} have different gauge lengths "
+                                    f"({', '.join(f'{g:g}' for g in gauges)} mm), and on a machine with a "
+                                    "rotary table the retiming takes one per program so far"))
+        return machine.for_tool_length(gauges[0]), False
+    return machine.for_tool_length(gauges[0]), True
+
+
+def _on_part_offset(findings, machine: Machine) -> list:
+    """A table machine's reach findings: an error rests on where the part sits on the table, so
+    with ``table.part_offset_mm`` not in the machine file (assumed 0, 0, 0) it is a warning that
+    says so."""
+    if not getattr(machine.kinematics, "part_offset_assumed", False):
+        return findings
+    return [replace(f, severity=WARNING, message=f"{f.message}; a warning, not an error: it rests on "
+                    "program zero at the table's rotation point (table.part_offset_mm not in the machine "
+                    "file, ASSUMED 0, 0, 0)") if f.severity == ERROR else f for f in findings]
 
 
 def _probe_findings(prog) -> list:

@@ -273,6 +273,42 @@ class Machine:
     def jerk_assumed(self) -> bool:
         return self.joint_jerk_mm_s3 is None
 
+    # Every joint's limits, in its own units (``kinematics.joint_units``): the drives' three (mm)
+    # and the kinematics' further joints (a rotary table's axes, deg): what the planner, the
+    # stream checks and the stream headers use per joint.
+    @property
+    def joint_velocity_limits(self) -> np.ndarray:
+        return np.concatenate([np.asarray(self.joint_velocity_mm_s, float),
+                               self.kinematics.extra_joint_limits["velocity"]])
+
+    @property
+    def joint_acceleration_limits(self) -> np.ndarray:
+        return np.concatenate([np.asarray(self.joint_acceleration_mm_s2, float),
+                               self.kinematics.extra_joint_limits["acceleration"]])
+
+    @property
+    def joint_jerk_limits(self) -> np.ndarray:
+        return np.concatenate([self.jerk_limit_mm_s3, self.kinematics.extra_joint_limits["jerk"]])
+
+    @property
+    def joint_jerk_assumed(self) -> bool:
+        """Whether any joint's jerk limit is an assumption."""
+        return self.jerk_assumed or bool(self.kinematics.extra_joint_limits["jerk_assumed"])
+
+    @property
+    def has_table(self) -> bool:
+        """The kinematics controls more than x, y, z (a rotary table's angles): programs are in
+        the part frame, which the kinematics places (not ``program_origin`` / ``rotation``)."""
+        return self.kinematics.n_coordinates > 3
+
+    def for_tool_length(self, gauge_length_mm: float) -> "Machine":
+        """A table machine with the Orthoglide's controlled point at the tool's gauge length along
+        the tool axis from the tool point (the kinematics' tool offset); itself otherwise."""
+        if not self.has_table:
+            return self
+        return self.replace(kinematics=self.kinematics.with_tool_offset(
+            float(gauge_length_mm) * np.asarray(self.tool_axis, float)))
+
     # ----------------------------------------------------------------- constructors
     @classmethod
     def from_design(cls, cube_side_mm: float = 200.0, psi_bounds=(0.5, 2.0),
@@ -380,16 +416,16 @@ class Machine:
         return self.replace(tool_axis=self.tool_axis / np.linalg.norm(self.tool_axis))
 
     def check_runs_programs(self) -> None:
-        """MachineFileError when the kinematics controls more than x, y, z (a rotary table): no
-        stage past the kinematics (interpreter, planner, streams, stock, summaries) handles the
-        angles yet, so such a machine is refused before any of them, not deep inside."""
+        """MachineFileError when a stage cannot take this machine's controlled coordinates. The
+        job runs tables of one or two axes (``has_table``): the tool path, the retiming, the
+        reach check and the streams take the angles; a kinematics controlling anything else is
+        refused here, before any stage could misread its coordinates."""
         k = self.kinematics
-        if k.n_coordinates != 3:
+        if k.n_coordinates != 3 and (tuple(k.coordinate_names[:3]) != ("x", "y", "z")
+                                     or k.n_coordinates != k.n_joints):
             raise MachineFileError(
-                f"the {k.name} kinematics controls {', '.join(k.coordinate_names)}: only its "
-                "kinematics and machine file exist, programs cannot run on it yet (A/B/C words are "
-                "refused, there is no 5-D retiming)",
-                file=self.source if self.source not in ("built-in", "dict") else None)
+                f"the {k.name} kinematics controls {', '.join(k.coordinate_names)}: programs cannot "
+                "run on it", file=self.source if self.source not in ("built-in", "dict") else None)
 
     # ----------------------------------------------------------------- geometry
     @property
@@ -410,11 +446,18 @@ class Machine:
 
     def to_machine(self, p_program, gauge_length_mm=0.0) -> np.ndarray:
         """Program-frame tool-tip points (N, 3) -> controlled point P in the machine frame.
-        ``gauge_length_mm`` may be a scalar or (N,) per point."""
+        ``gauge_length_mm`` may be a scalar or (N,) per point. On a table machine (``has_table``)
+        the controlled x, y, z are the tool tip in the part frame itself: the kinematics places
+        the part (``table.part_offset_mm``, the pivots) and the gauge length
+        (``for_tool_length``), so the points come back unchanged."""
+        if self.has_table:
+            return np.array(kin._points(p_program), float)
         return frames.tip_to_machine(kin._points(p_program), self.program_origin, self.rotation, gauge_length_mm, self.tool_axis)
 
     def to_program(self, P_machine, gauge_length_mm=0.0) -> np.ndarray:
         """Inverse of ``to_machine``."""
+        if self.has_table:
+            return np.array(kin._points(P_machine), float)
         return frames.machine_to_tip(kin._points(P_machine), self.program_origin, self.rotation, gauge_length_mm, self.tool_axis)
 
     # ----------------------------------------------------------------- kinematics (delegates)

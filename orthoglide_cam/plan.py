@@ -57,6 +57,7 @@ if not hasattr(toppra.solverwrapper.available_solvers, "cache_info"):
     toppra.solverwrapper.available_solvers = functools.lru_cache(maxsize=None)(
         toppra.solverwrapper.available_solvers)
 
+DEG = math.pi / 180.0
 LINE_STEP_MM = 5.0        # gridpoint spacing on lines
 JOINT_BOUND_LINE_STEP_MM = 1.0  # ... on lines where the joint velocity can bind (rapids, fast feeds)
 ARC_STEP_RAD = 0.1        # gridpoint spacing on arcs and blends (see the arc margins in plan())
@@ -121,7 +122,7 @@ class JointPath(AbstractGeometricPath):
 
     @property
     def dof(self) -> int:
-        return 3
+        return self.machine.kinematics.n_joints
 
     @property
     def path_interval(self):
@@ -135,10 +136,10 @@ class JointPath(AbstractGeometricPath):
 class PathSpeedConstraint(tcon.LinearConstraint):
     """Bounds on x = sdot^2 given per gridpoint (joint velocity, feed and join caps combined)."""
 
-    def __init__(self, x_upper: np.ndarray):
+    def __init__(self, x_upper: np.ndarray, dof: int = 3):
         super().__init__()
         self.x_upper = np.asarray(x_upper, float)
-        self.dof = 3
+        self.dof = dof
         self._format_string = "    Path speed limit (joint velocity, feed, join caps)\n"
 
     def compute_constraint_params(self, path, gridpoints):
@@ -280,7 +281,7 @@ class Plan:
         line = np.where(dl >= 0, dl, line)
         return JointState(t=t, s=s, rho=rho, rho_dot=r1 * sd[:, None],
                           rho_ddot=r2 * (sd * sd)[:, None] + r1 * u[:, None], position=P,
-                          speed_mm_s=np.linalg.norm(dP, axis=1) * sd, line=line)
+                          speed_mm_s=tp.feed_speed(dP, seg) * sd, line=line)
 
     def joint_positions(self, t) -> np.ndarray:
         """rho (N,3) only: the setpoint writer's fast path."""
@@ -316,8 +317,9 @@ class Plan:
 # ================================================================================ gridpoints
 def _joint_derivatives(tp, machine, s, seg, chunk=1 << 16):
     """rho' and rho'' at s on the given segments, in chunks (bounded temporaries)."""
-    r1 = np.empty((len(s), 3))
-    r2 = np.empty((len(s), 3))
+    nj = machine.kinematics.n_joints
+    r1 = np.empty((len(s), nj))
+    r2 = np.empty((len(s), nj))
     for lo in range(0, len(s), chunk):
         sl = slice(lo, lo + chunk)
         _, r1[sl], r2[sl] = machine.joint_path(*tp.evaluate(s[sl], seg[sl]))
@@ -344,8 +346,8 @@ def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
     sj = tp.s0
     r1l, r2l = _joint_derivatives(tp, machine, sj[1:], k)     # end of each segment (its own side)
     r1r, r2r = _joint_derivatives(tp, machine, sj[:-1], k)    # start of each segment
-    acc = np.asarray(machine.joint_acceleration_mm_s2, float)
-    v = np.asarray(machine.joint_velocity_mm_s, float)
+    acc = machine.joint_acceleration_limits
+    v = machine.joint_velocity_limits
 
     def xstat(r1, r2, feed):
         with np.errstate(divide="ignore", over="ignore"):
@@ -395,7 +397,7 @@ def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
         xa_arc = np.minimum(np.min(acc / np.maximum(np.abs(r2r), 1e-300), axis=1),
                             np.min(acc / np.maximum(np.abs(r2l), 1e-300), axis=1))
     feed = tp.feed_mm_s
-    relaxed = ((tp.kind == tpmod.ARC) & (feed <= float(v.min()) * machine.kinematics.speed_bound_factor)
+    relaxed = ((tp.kind == tpmod.ARC) & (feed <= float(v[:3].min()) * machine.kinematics.speed_bound_factor)
                & (xa_arc >= 4 * feed * feed) & (J0 == 0) & (J1 == 0))
     h_end = h * (ARC_END_POINTS / (ARC_END_POINTS + 1.0)) ** 2
     J0 = np.where(curv_limited, np.maximum(J0, ARC_END_POINTS), J0)
@@ -428,6 +430,11 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
         J0, J1, l0, l1, relaxed = _line_refinement(tp, machine, arc_step_rad)
         n_arc = np.where(relaxed, np.ceil(tp.sweep / RELAXED_ARC_STEP_RAD), n_arc)
     n[arcs] = np.maximum(n[arcs], n_arc[arcs]).astype(np.int64)
+    if tp.n_angles:
+        # a rotation sweeps the machine-frame tool point along an arc: as many gridpoints per
+        # radian of it as an arc gets
+        turn = np.linalg.norm(tp.da, axis=1) * L * DEG
+        n = np.maximum(n, np.ceil(turn / arc_step_rad)).astype(np.int64)
     density = int(density)
     n = n * density
     seg = np.repeat(np.arange(K), n)
@@ -468,11 +475,11 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
 
 def _x_upper(tp, machine, seg, dP, drho):
     """Upper bounds on sdot^2 at gridpoints: (joint velocity, feed)."""
-    v = np.asarray(machine.joint_velocity_mm_s, float)
+    v = machine.joint_velocity_limits
     with np.errstate(divide="ignore", over="ignore"):
         xj = np.min((v / np.maximum(np.abs(drho), 1e-300)) ** 2, axis=1)
         feed = tp.feed_mm_s[seg]
-        xf = (feed / np.linalg.norm(dP, axis=1)) ** 2
+        xf = (feed / tp.feed_speed(dP, seg)) ** 2
     return xj, xf
 
 
@@ -482,7 +489,7 @@ def _solve(jp, grid_local, x_up, accel_constraints, sd_start, sd_end, margin=Non
     one formats its limits into a string, which costs more than a short window's solve)."""
     for c in accel_constraints:
         c.margin = margin
-    cons = [PathSpeedConstraint(x_up), *accel_constraints]
+    cons = [PathSpeedConstraint(x_up, jp.dof), *accel_constraints]
     algo = talgo.TOPPRA(cons, jp, gridpoints=grid_local, parametrizer="ParametrizeConstAccel",
                         solver_wrapper="seidel")
     for attempt in range(4):
@@ -523,6 +530,8 @@ def _window_data(ctx, lo, hi):
     iseg = seg_r[:-1]
     delta = np.where(tp.kind[iseg] == tpmod.ARC, tp.sweep[iseg] * np.diff(s)
                      / np.maximum(tp.length[iseg], 1e-300), 0.0)
+    if tp.n_angles:       # the machine-frame tool point turns with the table too
+        delta = delta + np.linalg.norm(tp.da[iseg], axis=1) * DEG * np.diff(s)
     acc_margin = 1.0 / (1.0 + ARC_ACCEL_MARGIN * delta * delta)
     vel_margin = np.cos(0.5 * np.minimum(delta, 1.0)) ** 2
     x_joint[:-1] *= vel_margin
@@ -555,8 +564,10 @@ def _solve_range(ctx, lo, hi, sd_start, scale=1.0):
 
     def scaled(side):
         return side if k == 1.0 else (side[0], side[1] * k, side[2] * (k * k))
+    # the Cartesian acceleration limit applies to x, y, z (part frame on a table machine)
+    xyz = (lambda side: side) if tp.n_angles == 0 else (lambda side: tuple(a[:, :3] for a in side))
     sides = {"joint_left": scaled(d["JL"]), "joint_right": scaled(d["JR"]),
-             "tip_left": scaled(d["PL"]), "tip_right": scaled(d["PR"])}
+             "tip_left": scaled(xyz(d["PL"])), "tip_right": scaled(xyz(d["PR"]))}
     if k != 1.0:
         grid_local = grid_local / k
     jp = JointPath(tp, ctx["machine"], base, s[-1], d["seg_r"][0], d["seg_l"][-1],
@@ -681,7 +692,7 @@ def _peaks(ctx, sd_all, chunk=1 << 16):
     tool speed / F on feed moves, Cartesian acceleration / limit."""
     tp, machine = ctx["tp"], ctx["machine"]
     acc, tip_acc = ctx["acc"], ctx["tip_acc"]
-    vj = np.asarray(machine.joint_velocity_mm_s, float)
+    vj = machine.joint_velocity_limits
     G = len(sd_all)
     out = {"velocity": 0.0, "acceleration": 0.0, "acceleration_enforced": 0.0, "feed": 0.0,
            "tip": None if tip_acc is None else 0.0}
@@ -703,14 +714,14 @@ def _peaks(ctx, sd_all, chunk=1 << 16):
             out["acceleration"] = max(out["acceleration"], float(a.max()))
             out["acceleration_enforced"] = max(out["acceleration_enforced"], float((a / d["acc_margin"]).max()))
             if tip_acc is not None:
-                ta = np.maximum(np.abs(PR[2][:-1] * x[:-1, None] + PR[1][:-1] * u[:, None]),
-                                np.abs(PL[2][1:] * x[1:, None] + PL[1][1:] * u[:, None]))
+                ta = np.maximum(np.abs(PR[2][:-1, :3] * x[:-1, None] + PR[1][:-1, :3] * u[:, None]),
+                                np.abs(PL[2][1:, :3] * x[1:, None] + PL[1][1:, :3] * u[:, None]))
                 out["tip"] = max(out["tip"], float(np.max(ta) / tip_acc))
         seg = d["seg_r"]
         feed = tp.feed_mm_s[seg]
         fm = np.isfinite(feed) & ~tp.rapid[seg]
         if np.any(fm):
-            out["feed"] = max(out["feed"], float(np.max(np.linalg.norm(PR[1][fm], axis=1) * sd[fm] / feed[fm])))
+            out["feed"] = max(out["feed"], float(np.max(tp.feed_speed(PR[1][fm], seg[fm]) * sd[fm] / feed[fm])))
     return out
 
 
@@ -748,7 +759,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
             "mm (machine frame)", file=bad.file, line=bad.line)
     s, seg_l, seg_r, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density, machine)
     G = len(s)
-    acc = np.asarray(machine.joint_acceleration_mm_s2, float)
+    acc = machine.joint_acceleration_limits
     tip_acc = machine.cartesian_acceleration_mm_s2
     amin = float(acc.min())
     a_brake = 0.25 * amin * machine.kinematics.speed_bound_factor   # a conservative tip deceleration bound

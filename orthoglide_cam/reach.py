@@ -40,10 +40,14 @@ class Where:
     file: str | None
     program_mm: tuple
     machine_mm: tuple
+    angles_deg: tuple = ()     # a table machine's angles there (``kinematics.coordinate_names[3:]``)
 
     def to_dict(self) -> dict:
         """For the JSON (which names lines, as its findings do, not files)."""
-        return {"line": self.line, "program_mm": list(self.program_mm), "machine_mm": list(self.machine_mm)}
+        d = {"line": self.line, "program_mm": list(self.program_mm), "machine_mm": list(self.machine_mm)}
+        if self.angles_deg:
+            d["angles_deg"] = list(self.angles_deg)
+        return d
 
 
 @dataclass
@@ -95,11 +99,91 @@ def reasons(flags: int, overhang_mm: float) -> str:
     return ", ".join(why)
 
 
+@dataclass
+class _TableSegments:
+    """``stock.Segments`` of a table machine's motions with the angles (N, k) at both ends: every
+    motion cut as the 3-D pass cuts it, and finer where the angles turn, so that the arc a
+    rotation sweeps the machine-frame tool point along is checked too (chords within
+    ARC_SAGITTA_MM of it and at most ``step_mm`` long)."""
+    start: np.ndarray
+    end: np.ndarray
+    start_angles: np.ndarray
+    end_angles: np.ndarray
+    motion: np.ndarray
+    kind: np.ndarray
+    line: np.ndarray
+    file: np.ndarray
+    tool: np.ndarray
+
+    def __len__(self):
+        return len(self.motion)
+
+
+def table_segments(motions, machine, arc_tolerance_mm: float = ARC_SAGITTA_MM,
+                   max_length_mm: float = STEP_MM) -> _TableSegments:
+    """The motions of a table machine as straight pieces of the tool tip (part frame) with the
+    angles linear along each motion (as the tool path moves them)."""
+    from . import arcs
+    from .stock import arc_chord_counts
+    from .toolpath import angle_columns
+    cols = angle_columns(machine)
+    mv_idx = np.flatnonzero(np.isin(motions["kind"], canon.MOTION_KINDS))
+    mv = motions[mv_idx]
+    arc = mv["kind"] == canon.ARC
+    counts = np.ones(len(mv), dtype=np.int64)
+    length = np.linalg.norm(mv["end"] - mv["start"], axis=1)
+    geo = None
+    if np.any(arc):
+        geo = arcs.geometry(mv[arc])
+        counts[arc] = arc_chord_counts(geo, arc_tolerance_mm)
+        length[arc] = np.maximum(geo.r0, geo.r1) * geo.turn_angle + np.abs(geo.axial)
+    counts = np.maximum(counts, np.ceil(length / max_length_mm).astype(np.int64))
+    sa, ea = mv["start_abc"][:, cols], mv["end_abc"][:, cols]
+    # a rotation by theta rad moves the tool point along an arc of radius at most R about an axis:
+    # chords of angle 2 acos(1 - sag / R) keep within the sagitta, R theta / n keeps them short
+    theta = np.sum(np.abs(ea - sa), axis=1) * (np.pi / 180.0)
+    off = mv["tool_offset"]
+    X0 = np.concatenate([mv["start"] - off, sa], axis=1)
+    X1 = np.concatenate([mv["end"] - off, ea], axis=1)
+    R = np.maximum(machine.kinematics.sweep_radius_mm(X0), machine.kinematics.sweep_radius_mm(X1)) + length
+    R = np.maximum(R, 1e-9)
+    step = np.minimum(2.0 * np.arccos(np.clip(1.0 - arc_tolerance_mm / R, -1.0, 1.0)), max_length_mm / R)
+    counts = np.maximum(counts, np.ceil(theta / np.maximum(step, 1e-9)).astype(np.int64))
+    ends = np.cumsum(counts)
+    total = int(ends[-1]) if len(ends) else 0
+    arc_rank = np.cumsum(arc) - 1
+    g = np.arange(total, dtype=np.int64)
+    owner = np.searchsorted(ends, g, side="right")
+    j = g - (ends - counts)[owner]
+    t0, t1 = j / counts[owner], (j + 1) / counts[owner]
+    d = (mv["end"] - mv["start"])[owner]
+    s_ = mv["start"][owner] + t0[:, None] * d
+    e_ = mv["start"][owner] + t1[:, None] * d
+    if geo is not None:
+        sel = arc[owner]
+        k = arc_rank[owner[sel]]
+        s_[sel] = geo.points(t0[sel], k)
+        e_[sel] = geo.points(t1[sel], k)
+        last = sel & (j == counts[owner] - 1)
+        e_[last] = mv["end"][owner[last]]
+        firsts = sel & (j == 0)
+        s_[firsts] = mv["start"][owner[firsts]]
+    da = (ea - sa)[owner]
+    o = off[owner]
+    return _TableSegments(start=s_ - o, end=e_ - o, start_angles=sa[owner] + t0[:, None] * da,
+                          end_angles=np.where((j == counts[owner] - 1)[:, None], ea[owner], sa[owner] + t1[:, None] * da),
+                          motion=mv_idx[owner], kind=mv["kind"][owner], line=mv["line"][owner],
+                          file=mv["file"][owner], tool=mv["tool"][owner])
+
+
 def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = STEP_MM,
           chunk_motions: int = CHUNK_MOTIONS) -> Reach:
     """The reach of ``motions`` (canonical stream) on ``machine``, in one pass. ``gauge_lengths``
-    maps tool number -> mm (default: the machine's tool table)."""
+    maps tool number -> mm (default: the machine's tool table). On a table machine the points
+    are the controlled coordinates (part-frame tip and angles; ``table_segments``) and the cube
+    test applies to the machine-frame tool point (``kinematics.tool_point``)."""
     from .stock import motion_segments
+    table = machine.has_table
     gl = {} if gauge_lengths is None else dict(gauge_lengths)
     out = Reach()
     bad_rows = []       # named findings: (flags, machine point, program point, kind, line, file)
@@ -108,8 +192,11 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
     best = {}           # figure -> (value, Where), strictly better values replace earlier ones
     origin = machine.program_origin
     for c0 in range(0, len(motions), chunk_motions):
-        seg = motion_segments(motions[c0:c0 + chunk_motions], arc_tolerance_mm=ARC_SAGITTA_MM,
-                              max_length_mm=step_mm)
+        if table:
+            seg = table_segments(motions[c0:c0 + chunk_motions], machine, ARC_SAGITTA_MM, step_mm)
+        else:
+            seg = motion_segments(motions[c0:c0 + chunk_motions], arc_tolerance_mm=ARC_SAGITTA_MM,
+                                  max_length_mm=step_mm)
         K = len(seg)
         if not K:
             continue
@@ -118,6 +205,8 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
         # not the previous segment's end (the first one, jumps, a new gauge length)
         own_start = np.ones(K, bool)
         own_start[1:] = ~(np.all(seg.start[1:] == seg.end[:-1], axis=1) & (g[1:] == g[:-1]))
+        if table:
+            own_start[1:] |= ~np.all(seg.start_angles[1:] == seg.end_angles[:-1], axis=1)
         end_pos = np.arange(K) + np.cumsum(own_start)
         start_pos = end_pos - 1
         N = int(end_pos[-1]) + 1
@@ -128,8 +217,16 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
         s_own = start_pos[own_start]
         pts[s_own], gp[s_own], owner[s_own] = seg.start[own_start], g[own_start], np.flatnonzero(own_start)
         P = machine.to_machine(pts, gp)
+        angles = None
+        if table:
+            angles = np.empty((N, seg.start_angles.shape[1]))
+            angles[end_pos] = seg.end_angles
+            angles[s_own] = seg.start_angles[own_start]
+            P = np.concatenate([P, angles], axis=1)     # the controlled coordinates
         flags = machine.reachability(P).astype(np.int64)
         margin = machine.cube_margin(P)
+        if table:
+            X, P = P, machine.kinematics.tool_point(P)  # P: where the tool point is, machine frame
         dom = (flags & kin.OUTSIDE_IK_DOMAIN) == 0
         out.points += N
         Q = P - origin
@@ -138,7 +235,8 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
         def where(i):
             k = owner[i]
             return Where(int(seg.line[k]), _file_name(files, seg.file[k]),
-                         tuple(float(v) for v in pts[i]), tuple(float(v) for v in P[i]))
+                         tuple(float(v) for v in pts[i]), tuple(float(v) for v in P[i]),
+                         () if angles is None else tuple(float(v) for v in angles[i]))
 
         def offer(name, values, idx, smaller):
             j = int(np.argmin(values) if smaller else np.argmax(values))
@@ -149,7 +247,7 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
         offer("min_margin_mm", margin, np.arange(N), True)
         if np.any(dom):
             di = np.flatnonzero(dom)
-            psi = machine.velocity_factors(P[di])
+            psi = machine.velocity_factors((X if table else P)[di])
             offer("psi_min", psi[:, 2], di, True)
             offer("psi_max", psi[:, 0], di, False)
             offer("kappa_max", psi[:, 0] / psi[:, 2], di, False)
@@ -172,7 +270,7 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
             for b in bad[first][:max(0, MAX_FINDINGS - len(bad_rows))]:
                 k, i = b // 2, (start_pos if b % 2 == 0 else end_pos)[b // 2]
                 bad_rows.append((int(flags[i]), P[i], pts[i], int(seg.kind[k]), int(seg.line[k]),
-                                 _file_name(files, seg.file[k])))
+                                 _file_name(files, seg.file[k]), None if angles is None else angles[i]))
 
         # drawing pieces: a straight motion from its first point to its last, an arc by its chords
         arc = seg.kind == canon.ARC
@@ -196,12 +294,15 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
         out.piece_kind = np.concatenate(piece_kind)
         out.piece_outside = np.concatenate(piece_out)
     out.outside_mm = np.array([row[1] for row in bad_rows]).reshape(-1, 3)
-    for f, Pm, prog, kind, line, fname in bad_rows:
+    names = [n.upper() for n in machine.kinematics.coordinate_names[3:]]
+    for f, Pm, prog, kind, line, fname, ang in bad_rows:
         over = float(np.max(np.maximum(machine.cube_min - Pm, 0) + np.maximum(Pm - machine.cube_max, 0)))
+        at = "" if ang is None else "".join(f" {n}{v:.3f}" for n, v in zip(names, ang))
         out.findings.append(Finding(
             ERROR, "OUT_OF_WORKSPACE", line,
             f"{canon.KIND_NAMES.get(kind, 'move')} reaches program point X{prog[0]:.3f} Y{prog[1]:.3f} "
-            f"Z{prog[2]:.3f} (machine {np.array2string(Pm, precision=3)} mm): {reasons(f, over)}",
+            f"Z{prog[2]:.3f}{at}{' (part frame)' if ang is not None else ''} (machine "
+            f"{np.array2string(Pm, precision=3)} mm): {reasons(f, over)}",
             file=fname))
     if out.motions_outside > MAX_FINDINGS:
         out.findings.append(Finding(ERROR, "OUT_OF_WORKSPACE", None,

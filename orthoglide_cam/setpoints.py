@@ -31,6 +31,27 @@ RATE_DECIMALS = 3         # mm/s and mm/s^2 of the extra columns
 
 
 
+def joint_columns(machine) -> tuple[list[str], list[str]]:
+    """The stream's joint columns and their units: rho1..rho3 (mm, the stream's names for the
+    three translational joints on every kinematics), then the kinematics' further joints by
+    ``joint_names`` / ``joint_units`` (a table's a, c in deg)."""
+    k = machine.kinematics
+    return (["rho1", "rho2", "rho3"] + list(k.joint_names[3:]),
+            ["mm", "mm", "mm"] + list(k.joint_units[3:]))
+
+
+def _unit_groups(names, units) -> str:
+    """'rho1 rho2 rho3 (mm)', and ', a c (deg)' after it for further units."""
+    out, i = [], 0
+    while i < len(names):
+        j = i
+        while j < len(names) and units[j] == units[i]:
+            j += 1
+        out.append(" ".join(names[i:j]) + f" ({units[i]})")
+        i = j
+    return ", ".join(out)
+
+
 def _exact_step(rate_hz: float, decimals: int) -> int | None:
     """The period in units of 10**-decimals s when it is a whole number, else None. Exact (a
     relative tolerance took 1e9 / 999 = 1001001.001 for 1001001: 1 us of drift per 1000 s)."""
@@ -63,15 +84,16 @@ def sample_count(cycle_time_s: float, rate_hz: float) -> int:
 def bytes_per_sample(fmt: str, machine, rate_hz: float, cycle_time_s: float, max_line: int = 0) -> int:
     """Bytes one sample takes in ``fmt`` at most: NPZ 36 (t, rho as float64, line as int32); text
     rows as the printer lays them out (sign, integer digits of the widest value, decimals)."""
+    nj = machine.kinematics.n_joints
     if fmt == "npz":
-        return 8 + 3 * 8 + 4
+        return 8 + nj * 8 + 4
     jmax = float(np.max(np.abs(np.concatenate([machine.joint_min_mm, machine.joint_max_mm]))))
     rho = 1 + len(str(int(jmax))) + 1 + RHO_DECIMALS
     if fmt == "hal":
-        return 3 * rho + 3                                     # two spaces, newline
+        return nj * rho + nj                                   # spaces, newline
     t_dec = time_decimals(rate_hz)
     t = len(str(int(max(cycle_time_s, 0.0)) + 1)) + (1 + t_dec if t_dec else 0)
-    return t + 3 * rho + len(str(int(max(max_line, 0)))) + 5   # four commas, newline
+    return t + nj * rho + len(str(int(max(max_line, 0)))) + nj + 2   # commas, newline
 
 
 def stream_size(fmt: str, machine, rate_hz: float, cycle_time_s: float, max_line: int = 0) -> tuple[int, int]:
@@ -216,29 +238,57 @@ def verdict_lines(error_codes, origin_mm=None) -> list[str]:
 def metadata(plan, rate_hz: float, program_name: str | None, n: int, fmt: str, error_codes=(),
              origin_assumed: bool = False) -> dict:
     m = plan.machine
+    names, units = joint_columns(m)
+    extra = {}
+    if m.kinematics.n_joints > 3:
+        # every joint's limits in its own unit (the keys below hold the three drives')
+        extra = {"origin_mm": None,
+                 "part_offset_mm": np.asarray(m.kinematics.part_offset_mm, float).tolist(),
+                 "joint_units": dict(zip(names, units)),
+                 "joint_limits": {n: {"unit": u, "velocity": float(v), "acceleration": float(a),
+                                      "jerk": float(j) if plan.jerk_limited else None}
+                                  for n, u, v, a, j in zip(names, units, m.joint_velocity_limits,
+                                                           m.joint_acceleration_limits, m.joint_jerk_limits)}}
     return {"verdict": "NOT OK" if error_codes else "OK", "error_codes": list(error_codes),
             "origin_mm": np.asarray(m.program_origin, float).tolist(), "origin_assumed": bool(origin_assumed),
             "format": fmt, "rate_hz": rate_hz, "samples": n, "period_s": 1.0 / rate_hz,
             "cycle_time_s": plan.cycle_time_s, "machine": m.name, "machine_source": m.source,
-            "program": program_name, "columns": ["t", "rho1", "rho2", "rho3", "line"],
+            "program": program_name, "columns": ["t", *names, "line"],
             "units": {"t": "s", "rho": "mm"},
             "joint_velocity_mm_s": np.asarray(m.joint_velocity_mm_s).tolist(),
             "joint_acceleration_mm_s2": np.asarray(m.joint_acceleration_mm_s2).tolist(),
             "joint_jerk_mm_s3": np.asarray(m.jerk_limit_mm_s3).tolist() if plan.jerk_limited else None,
             "jerk_limit_assumed": bool(m.jerk_assumed) if plan.jerk_limited else None,
-            "limits_assumed": bool(m.limits_assumed)}
+            "limits_assumed": bool(m.limits_assumed), **extra}
 
 
 def limits_line(plan) -> str:
     """The joint limits the stream was timed for, and which of them are assumptions (HAL header)."""
     m = plan.machine
     vec = lambda v, f: ", ".join(f.format(x) for x in np.asarray(v, float))  # noqa: E731
+    if m.kinematics.n_joints > 3:
+        names, units = joint_columns(m)
+        per = lambda v, u: ", ".join(f"{n} {x:g} {unit}{u}" for n, x, unit in zip(names, v, units))  # noqa: E731
+        text = (f"velocity {per(m.joint_velocity_limits, '/s')}; acceleration "
+                f"{per(m.joint_acceleration_limits, '/s^2')}" + (" ASSUMED" if m.limits_assumed else ""))
+        if plan.jerk_limited:
+            return text + f"; jerk limit {per(m.joint_jerk_limits, '/s^3')}" + (
+                " (some ASSUMED)" if m.joint_jerk_assumed else "")
+        return text + ", not jerk-limited"
     text = (f"velocity {vec(m.joint_velocity_mm_s, '{:g}')} mm/s, acceleration "
             f"{vec(m.joint_acceleration_mm_s2, '{:g}')} mm/s^2" + (" ASSUMED" if m.limits_assumed else ""))
     if plan.jerk_limited:
         return text + f", jerk limit {vec(m.jerk_limit_mm_s3, '{:g}')} mm/s^3" + (
             " ASSUMED (joints.jerk_mm_s3 not in the machine file)" if m.jerk_assumed else "")
     return text + ", not jerk-limited (--no-jerk-limit)"
+
+
+def _program_zero(m) -> str:
+    """Where program zero is, as the HAL header says it."""
+    if m.has_table:
+        return ("on the table, " + ", ".join(f"{v:.3f}" for v in m.kinematics.part_offset_mm)
+                + " mm from its rotation point at every angle 0 (table.part_offset_mm)")
+    return frames.at_machine(m.program_origin)
 
 
 def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_columns: bool = False,
@@ -263,27 +313,29 @@ def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_column
     # a jerk-limited stream prints enough decimals for its third differences
     r_dec = rho_decimals(rate_hz, plan.machine) if plan.jerk_limited else RHO_DECIMALS
     path = Path(path)
+    names, units = joint_columns(plan.machine)
+    nj = len(names)
     if fmt == "npz":
         _write_npz(plan, path, n, rate_hz, meta, chunk_samples, progress, staged)
         return meta
     with atomic_write(path, "wb", staged=staged) as f:
         f.write(flagged)
         if fmt == "csv":
-            cols = ["t", "rho1", "rho2", "rho3", "line"]
+            cols = ["t", *names, "line"]
             if extra_columns:
-                cols += ["rho1_dot", "rho2_dot", "rho3_dot", "rho1_ddot", "rho2_ddot", "rho3_ddot"]
+                cols += [f"{c}_dot" for c in names] + [f"{c}_ddot" for c in names]
                 meta["columns"] = cols
                 meta["units"].update({"rho_dot": "mm/s", "rho_ddot": "mm/s^2"})
             f.write((",".join(cols) + "\n").encode())
         else:
-            f.write(f"# orthoglide-post joint setpoints for halstreamer (loadrt streamer cfg=fff)\n"
+            f.write(f"# orthoglide-post joint setpoints for halstreamer (loadrt streamer cfg={'f' * nj})\n"
                     f"# rate: {rate_hz:g} Hz, period {1.0 / rate_hz:.9g} s, {n} samples, "
                     f"cycle time {plan.cycle_time_s:.6f} s\n"
                     f"# machine: {plan.machine.name}\n"
-                    f"# program zero: {frames.at_machine(plan.machine.program_origin)}\n"
+                    f"# program zero: {_program_zero(plan.machine)}\n"
                     f"# program: {program_name or '-'}\n"
                     f"# limits: {limits_line(plan)}\n"
-                    f"# columns: rho1 rho2 rho3 (mm)\n".encode())
+                    f"# columns: {_unit_groups(names, units)}\n".encode())
         for k0 in range(0, n, chunk_samples):
             k1 = min(n, k0 + chunk_samples)
             t, t_scaled = _times(k0, k1, rate_hz, t_dec)
@@ -291,16 +343,16 @@ def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_column
                 if extra_columns:
                     st = plan.state(t)
                     rho, line = st.rho, st.line
-                    extra = [st.rho_dot[:, i] for i in range(3)] + [st.rho_ddot[:, i] for i in range(3)]
+                    extra = [st.rho_dot[:, i] for i in range(nj)] + [st.rho_ddot[:, i] for i in range(nj)]
                 else:
                     rho, line = plan.joint_positions(t)
                     extra = []
-                cols_v = [t_scaled, rho[:, 0], rho[:, 1], rho[:, 2], np.asarray(line, np.int64)] + extra
-                decs = [t_dec, r_dec, r_dec, r_dec, 0] + [RATE_DECIMALS] * len(extra)
+                cols_v = [t_scaled, *(rho[:, i] for i in range(nj)), np.asarray(line, np.int64)] + extra
+                decs = [t_dec, *[r_dec] * nj, 0] + [RATE_DECIMALS] * len(extra)
                 f.write(format_rows(cols_v, decs))
             else:
                 rho, _ = plan.joint_positions(t)
-                f.write(format_rows([rho[:, 0], rho[:, 1], rho[:, 2]], [r_dec] * 3, sep=b" "))
+                f.write(format_rows([rho[:, i] for i in range(nj)], [r_dec] * nj, sep=b" "))
             if progress:
                 progress(k1, n)
     return meta
@@ -321,7 +373,7 @@ def _write_npz(plan, path, n, rate_hz, meta, chunk, progress, staged=False):
             with member(zf, "t", np.dtype("<f8"), (n,)) as f:
                 for k0 in range(0, n, chunk):
                     f.write((np.arange(k0, min(n, k0 + chunk), dtype=np.int64) / rate_hz).astype("<f8").tobytes())
-            with member(zf, "rho", np.dtype("<f8"), (n, 3)) as f:
+            with member(zf, "rho", np.dtype("<f8"), (n, plan.machine.kinematics.n_joints)) as f:
                 for k0 in range(0, n, chunk):
                     k1 = min(n, k0 + chunk)
                     rho, line = plan.joint_positions(np.arange(k0, k1, dtype=np.int64) / rate_hz)
@@ -338,7 +390,8 @@ def _write_npz(plan, path, n, rate_hz, meta, chunk, progress, staged=False):
 
 # ------------------------------------------------------------------------------- verification
 def read(path):
-    """(t, rho (N,3), line) back from a CSV, HAL or NPZ setpoint file (for checks and tests)."""
+    """(t, rho (N, n_joints), line) back from a CSV, HAL or NPZ setpoint file (for checks and
+    tests): the joint columns are those between t and line in a CSV, every column of a HAL file."""
     path = Path(path)
     if path.suffix == ".npz":
         with np.load(path) as d:
@@ -350,23 +403,25 @@ def read(path):
             first = f.readline()
             skip += 1
     if first.startswith(b"t,"):
+        li = first.decode().strip().split(",").index("line")
         a = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2)
-        return a[:, 0], a[:, 1:4], a[:, 4].astype(np.int64)
+        return a[:, 0], a[:, 1:li], a[:, li].astype(np.int64)
     a = np.loadtxt(path, comments="#", ndmin=2)
-    return None, a[:, :3], None
+    return None, a, None
 
 
 def finite_difference_ratios(rho, rate_hz: float, machine) -> dict:
     """Peak |rho-dot| / v_max, |rho-ddot| / a_max and |jerk| / jerk limit per joint from positions
     alone (first, second and third differences at the sample rate), the way a drive sees the
-    stream."""
+    stream; each joint against its own limits (``Machine.joint_velocity_limits``: a table's
+    angles in deg/s)."""
     rho = np.asarray(rho, float)
     out = {}
-    for order, name, lim in ((1, "velocity", machine.joint_velocity_mm_s),
-                             (2, "acceleration", machine.joint_acceleration_mm_s2),
-                             (3, "jerk", machine.jerk_limit_mm_s3)):
+    for order, name, lim in ((1, "velocity", machine.joint_velocity_limits),
+                             (2, "acceleration", machine.joint_acceleration_limits),
+                             (3, "jerk", machine.joint_jerk_limits)):
         d = np.diff(rho, order, axis=0) * rate_hz ** order
-        ratio = np.max(np.abs(d), axis=0) / np.asarray(lim, float) if len(d) else np.zeros(3)
+        ratio = np.max(np.abs(d), axis=0) / np.asarray(lim, float) if len(d) else np.zeros(rho.shape[1])
         out[f"joint_{name}_ratio"] = ratio
         out[f"peak_joint_{name}_ratio"] = float(np.max(ratio))
     return out

@@ -80,6 +80,34 @@ class ToolPath:
     event_duration_s: np.ndarray  # (E,) dwell time (0 for events without one)
     motions: np.ndarray = field(repr=False, default=None)
     blend_tolerance_mm: np.ndarray = field(repr=False, default=None)  # (K,) float32 tolerance used
+    # A table machine's angles (``kinematics.coordinate_names[3:]``, deg), None on a 3-D machine:
+    # linear in s along every segment, from ``a0`` at its start at ``da`` deg per unit of s. The
+    # parameter s is the part-frame x, y, z arc length, except on a move of the angles alone
+    # (``rotary_only``), whose parameter is its angle length sqrt(sum dA^2) in degrees (the canon
+    # feed rule: its feed is deg/s).
+    a0: np.ndarray | None = field(repr=False, default=None)        # (K, k) deg
+    da: np.ndarray | None = field(repr=False, default=None)        # (K, k) deg per unit of s
+    rotary_only: np.ndarray | None = field(repr=False, default=None)  # (K,) bool
+
+    @property
+    def n_angles(self) -> int:
+        return 0 if self.a0 is None else self.a0.shape[1]
+
+    def feed_speed(self, dX, seg) -> np.ndarray:
+        """|dX/ds| the programmed feed applies to, per row: the x, y, z speed, or on a move of the
+        angles alone the angle speed (deg per unit of s)."""
+        if self.a0 is None:
+            return np.linalg.norm(dX, axis=1)
+        return np.where(self.rotary_only[seg], np.linalg.norm(dX[:, 3:], axis=1),
+                        np.linalg.norm(dX[:, :3], axis=1))
+
+    def _with_angles(self, seg, sigma, P, dP=None, ddP=None):
+        """The controlled coordinates (N, 3 + k): x, y, z then the angles, linear in s."""
+        da = self.da[seg]
+        X = np.concatenate([P, self.a0[seg] + sigma[:, None] * da], axis=1)
+        if dP is None:
+            return X
+        return X, np.concatenate([dP, da], axis=1), np.concatenate([ddP, np.zeros_like(da)], axis=1)
 
     @functools.cached_property
     def e2(self) -> np.ndarray:
@@ -110,7 +138,8 @@ class ToolPath:
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, s, seg=None):
-        """P, dP/ds, d2P/ds2 (each (N,3), machine frame, mm) at arc lengths s (N,).
+        """P, dP/ds, d2P/ds2 (each (N,3), machine frame, mm) at arc lengths s (N,); on a table
+        machine the controlled coordinates (N, 3 + k): part-frame x, y, z and the angles.
         ``seg`` forces the segment (to take the left side of a join)."""
         s, seg, sigma = self._where(s, seg)
         P = self._line_points(seg, sigma)      # the arcs' rows are replaced below
@@ -118,13 +147,13 @@ class ToolPath:
         ddP = np.zeros((len(s), 3))
         ai = np.flatnonzero(self.kind[seg] != LINE)
         if not len(ai):
-            return P, dP, ddP
+            return (P, dP, ddP) if self.a0 is None else self._with_angles(seg, sigma, P, dP, ddP)
         k = seg[ai]
         P[ai], kk, th, drr, r, radial, e2, hr = self._arc_points(k, sigma[ai])
         tang = np.cos(th)[:, None] * e2 - np.sin(th)[:, None] * self.e1[k]
         dP[ai] = kk[:, None] * (drr[:, None] * radial + r[:, None] * tang + hr * self.n[k])
         ddP[ai] = (kk * kk)[:, None] * (2 * drr[:, None] * tang - r[:, None] * radial)
-        return P, dP, ddP
+        return (P, dP, ddP) if self.a0 is None else self._with_angles(seg, sigma, P, dP, ddP)
 
     def position(self, s, seg=None) -> np.ndarray:
         """P alone (N,3) at arc lengths s: ``evaluate`` without the derivatives, for the setpoint
@@ -134,7 +163,7 @@ class ToolPath:
         ai = np.flatnonzero(self.kind[seg] != LINE)
         if len(ai):
             P[ai] = self._arc_points(seg[ai], sigma[ai])[0]
-        return P
+        return P if self.a0 is None else self._with_angles(seg, sigma, P)
 
     def _where(self, s, seg):
         s = np.asarray(s, float).ravel()
@@ -222,7 +251,7 @@ def _merge_collinear(motions: np.ndarray, moves: np.ndarray):
     q = mv["naive_tol_mm"]
     start, end = mv["start"], mv["end"]
     mergeable = ((mv["kind"] == canon.FEED) & np.isfinite(q) & (q > 0) & (mv["path_mode"] == canon.BLEND)
-                 & np.isnan(mv["duration_s"]))
+                 & np.isnan(mv["duration_s"]) & np.all(mv["start_abc"] == mv["end_abc"], axis=1))
     # move j can extend a run ending at move j-1: same feed and tool, no event between, joined
     joins = np.zeros(len(mv), bool)
     joins[1:] = (mergeable[1:] & mergeable[:-1] & (moves[1:] == moves[:-1] + 1)
@@ -348,6 +377,14 @@ class _Moves:
     B: np.ndarray
     events_before: np.ndarray  # (n,) events in the stream before each move
     absorbed: list | None      # G64 Q: per kept move the motions merged into it
+    a_start: np.ndarray = None  # (n, k) a table machine's angles at each move's start and end, deg
+    a_end: np.ndarray = None    # (k = 0 on a 3-D machine)
+    rotary_only: np.ndarray = None  # (n,) a move of the angles alone: its length is in degrees
+
+    @property
+    def turning(self) -> np.ndarray:
+        """(n,) moves along which an angle changes."""
+        return np.any(self.a_end != self.a_start, axis=1)
 
     def __len__(self):
         return len(self.motion)
@@ -415,7 +452,7 @@ class _SegmentTable:
     (K,) arrays (no 4-slots-per-move staging copy of the geometry: peak memory)."""
     SLOTS = 4
 
-    def __init__(self, present: np.ndarray):
+    def __init__(self, present: np.ndarray, n_angles: int = 0):
         self.present = present.ravel()
         self.order = np.flatnonzero(self.present)              # slot of each segment
         K = len(self.order)
@@ -428,6 +465,9 @@ class _SegmentTable:
         self.rapid = np.zeros(K, bool); self.blend = np.zeros(K, bool)
         self.stop = np.zeros(K, bool); self.cap = np.full(K, np.inf)
         self.tolerance = np.zeros(K, np.float32)
+        self.n_angles = n_angles
+        self.a0 = np.zeros((K, n_angles)); self.da = np.zeros((K, n_angles))
+        self.rotary_only = np.zeros(K, bool)
 
     def put(self, field_name: str, slots, values):
         """Write values (one per slot, or one for all) into the segments of those slots that exist."""
@@ -476,7 +516,14 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
                     stop_after=tab.stop, cap_after_mm_s=tab.cap,
                     mark_s=mark_s, mark_line=mark_line, mark_file=mark_file,
                     event_stop=ev_stop, event_motion=ev, event_duration_s=ev_duration,
-                    motions=motions, blend_tolerance_mm=tab.tolerance)
+                    motions=motions, blend_tolerance_mm=tab.tolerance,
+                    **(dict(a0=tab.a0, da=tab.da, rotary_only=tab.rotary_only) if tab.n_angles else {}))
+
+
+def angle_columns(machine) -> list:
+    """The canon's start_abc / end_abc columns of the machine's angle coordinates
+    (``kinematics.coordinate_names[3:]``: a, b, c are columns 0, 1, 2); none on a 3-D machine."""
+    return ["abc".index(n) for n in machine.kinematics.coordinate_names[3:]]
 
 
 def _check_feeds(motions, moves, fname):
@@ -537,6 +584,16 @@ def _machine_moves(motions, moves, machine, fname) -> _Moves:
         r0[ai_ok], dr[ai_ok] = g.r0[ok], (g.r1 - g.r0)[ok]
         sweep[ai_ok], rise[ai_ok], length[ai_ok] = g.turn_angle[ok], g.rise[ok], g.length_mm[ok]
         kind[ai[~ok]] = LINE                       # degenerate radius: a straight (helix axis) move
+    cols = angle_columns(machine)
+    a_start, a_end = mv["start_abc"][:, cols], mv["end_abc"][:, cols]
+    rotary_only = np.zeros(nm, bool)
+    if len(cols):
+        # a move of the angles alone (no x, y, z motion) is parametrised by its angle length
+        angle_length = np.linalg.norm(a_end - a_start, axis=1)
+        rotary_only = (length < ZERO_LENGTH_MM) & (angle_length >= ZERO_LENGTH_MM)
+        length = np.where(rotary_only, angle_length, length)
+        e1[rotary_only] = 0.0
+        kind[rotary_only] = LINE
     feed = np.where(mv["kind"] == canon.RAPID, np.inf, mv["feed_mm_s"])
     inv = np.isfinite(mv["duration_s"]) & (mv["kind"] != canon.RAPID)
     feed = np.where(inv, length / np.where(inv, mv["duration_s"], 1.0), feed)
@@ -548,7 +605,8 @@ def _machine_moves(motions, moves, machine, fname) -> _Moves:
     return _Moves(motion=moves[idx], kind=kind[idx], p0=p0[idx], e1=e1[idx], e2=e2[idx],
                   n=nrm[idx], r0=r0[idx], dr=dr[idx], sweep=sweep[idx], rise=rise[idx],
                   length=length[idx], feed=feed[idx], A=A[idx], B=B[idx],
-                  events_before=n_events_before[moves][idx], absorbed=absorbed)
+                  events_before=n_events_before[moves][idx], absorbed=absorbed,
+                  a_start=a_start[idx], a_end=a_end[idx], rotary_only=rotary_only[idx])
 
 
 def _joins(mv: _Moves, motions, machine) -> _Joins:
@@ -561,6 +619,9 @@ def _joins(mv: _Moves, motions, machine) -> _Joins:
     # gaps (tool change with a new gauge length, or a stream that jumps): a connecting rapid
     gap = np.zeros(len(mv), bool)
     gap[1:] = np.linalg.norm(mv.A[1:] - mv.B[:-1], axis=1) > ZERO_LENGTH_MM
+    turning = mv.turning
+    if mv.a_start.shape[1]:
+        gap[1:] |= np.linalg.norm(mv.a_start[1:] - mv.a_end[:-1], axis=1) > ZERO_LENGTH_MM
     t_start, t_end = mv.tangents(at_end=False), mv.tangents(at_end=True)
 
     ptol = mvk["blend_tol_mm"]
@@ -573,7 +634,8 @@ def _joins(mv: _Moves, motions, machine) -> _Joins:
     # a probe move is its own motion in LinuxCNC (the queue is flushed before it, and after it
     # the machine stands where the probe stopped it): stops at both ends, never blended
     probe = mvk["kind"] == canon.PROBE
-    forced_stop = event_between | mode_stop | gap[1:] | probe[:-1] | probe[1:]
+    # where an angle changes on either side the machine stops: no 5-D blending (README "5-axis")
+    forced_stop = event_between | mode_stop | gap[1:] | probe[:-1] | probe[1:] | turning[:-1] | turning[1:]
     smooth = phi <= TANGENT_RAD
     blendable = both_lines & ~smooth & (phi < REVERSAL_RAD) & ~forced_stop
     kink = ~both_lines & ~smooth & (phi <= ARC_KINK_RAD) & ~forced_stop
@@ -646,7 +708,7 @@ def _segment_table(mv: _Moves, jn: _Joins) -> _SegmentTable:
         arc1, arc2 = jn.biarc_arcs
         present[ab, 2] = arc1[7] > 0
         present[ab, 3] = arc2[7] > 0
-    return _SegmentTable(present)
+    return _SegmentTable(present, mv.a_start.shape[1])
 
 
 def _put_connectors(tab: _SegmentTable, mv: _Moves, jn: _Joins):
@@ -656,7 +718,17 @@ def _put_connectors(tab: _SegmentTable, mv: _Moves, jn: _Joins):
     ci = 4 * cj
     tab.put("p0", ci, B[cj - 1])
     cl = np.linalg.norm(A[cj] - B[cj - 1], axis=1)
-    tab.put("e1", ci, (A[cj] - B[cj - 1]) / cl[:, None])
+    if tab.n_angles:
+        # the angles jump too: the connector turns them in step; one of the angles alone is
+        # parametrised by its angle length
+        dA = mv.a_start[cj] - mv.a_end[cj - 1]
+        rot = cl < ZERO_LENGTH_MM
+        cl = np.where(rot, np.linalg.norm(dA, axis=1), cl)
+        tab.put("a0", ci, mv.a_end[cj - 1])
+        tab.put("da", ci, dA / cl[:, None])
+        tab.put("rotary_only", ci, rot)
+    tab.put("e1", ci, (A[cj] - B[cj - 1]) / cl[:, None] if not tab.n_angles
+            else np.where(rot[:, None], 0.0, (A[cj] - B[cj - 1]) / cl[:, None]))
     tab.put("length", ci, cl)
     tab.put("motion", ci, mv.motion[cj])
     tab.put("feed", ci, np.inf)
@@ -696,6 +768,12 @@ def _put_moves(tab: _SegmentTable, mv: _Moves, jn: _Joins, motions):
         tab.put("sweep", k, new_sw)
         tab.put("rise", k, hr * new_sw)
         tab.put("length", k, length[tr] * new_sw / sweep[tr])
+    if tab.n_angles:
+        # moves along which an angle turns stop at both ends (no trims); the others hold theirs
+        rate = (mv.a_end - mv.a_start) / length[:, None]
+        tab.put("a0", mi, mv.a_start + d_in[:, None] * rate)
+        tab.put("da", mi, rate)
+        tab.put("rotary_only", mi, mv.rotary_only)
     tab.put("motion", mi, mv.motion)
     tab.put("feed", mi, mv.feed)
     tab.put("rapid", mi, motions["kind"][mv.motion] == canon.RAPID)
@@ -713,8 +791,12 @@ def _put_stops(tab: _SegmentTable, mv: _Moves, jn: _Joins, machine):
     if np.any(jn.kink):
         kj = np.flatnonzero(jn.kink)
         P = mv.B[kj]
+        dt = jn.t_start[kj + 1] - jn.t_end[kj]
+        if mv.a_end.shape[1]:                     # at fixed angles: the kink is in x, y, z only
+            P = np.concatenate([P, mv.a_end[kj]], axis=1)
+            dt = np.concatenate([dt, np.zeros_like(mv.a_end[kj])], axis=1)
         with np.errstate(invalid="ignore"):       # unreachable points: the planner reports them
-            dv = np.abs(machine.inverse_jacobian(P) @ (jn.t_start[kj + 1] - jn.t_end[kj])[..., None])[..., 0]
+            dv = np.abs(machine.inverse_jacobian(P) @ dt[..., None])[..., 0]
         amin = float(np.min(machine.joint_acceleration_mm_s2))
         cap = KINK_ACCEL_SHARE * amin / (machine.servo_rate_hz * np.max(dv, axis=1))
         tab.put("cap", 4 * kj + 1, cap)
@@ -744,6 +826,8 @@ def _put_blends(tab: _SegmentTable, mv: _Moves, jn: _Joins, motions):
     tab.put("r0", bi, Rbj)
     tab.put("sweep", bi, jn.phi[bj])
     tab.put("length", bi, Rbj * jn.phi[bj])
+    if tab.n_angles:
+        tab.put("a0", bi, mv.a_end[bj])           # at fixed angles (turning moves stop)
     tab.put("motion", bi, mv.motion[bj + 1])
     tab.put("feed", bi, np.minimum(feed[bj], feed[bj + 1]))
     tab.put("rapid", bi, rapid[bj] & rapid[bj + 1])
@@ -771,6 +855,8 @@ def _put_biarcs(tab: _SegmentTable, mv: _Moves, jn: _Joins, motions):
         tab.put("r0", k, np.where(isl, 0.0, r))
         tab.put("sweep", k, np.where(isl, 0.0, sw))
         tab.put("length", k, L_)
+        if tab.n_angles:
+            tab.put("a0", k, mv.a_end[ab])
         tab.put("motion", k, mv.motion[ab + 1])
         tab.put("feed", k, np.minimum(feed[ab], feed[ab + 1]))
         tab.put("rapid", k, rapid[ab] & rapid[ab + 1])

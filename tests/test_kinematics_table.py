@@ -8,7 +8,6 @@ import pytest
 
 from orthoglide_cam import Machine, MachineFileError
 from orthoglide_cam import kinematics as K
-from orthoglide_cam.job import JobOptions, run_job
 from orthoglide_cam.kinematics.table import OrthoglideTable
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -268,24 +267,20 @@ def test_sample_machine_file_loads():
     assert k.describe()["table_axes"]["a"]["jerk_assumed"] is True
 
 
-def test_programs_are_refused_on_a_table_machine(tmp_path):
-    prog = tmp_path / "p.nc"
-    prog.write_text("G21 G90\nG0 X0 Y0 Z0\nM2\n")
-    with pytest.raises(MachineFileError, match="orthoglide-table kinematics controls x, y, z, a, c.*cannot run"):
-        run_job(prog, JobOptions(machine=Machine.from_toml(SAMPLE), out_dir=str(tmp_path), simulate=False))
-    assert not list(tmp_path.glob("*.csv")) and not list(tmp_path.glob("*.tsv"))
-
-
-def test_cli_refuses_a_table_machine_with_exit_2(tmp_path):
+def test_the_machine_page_refuses_a_table_machine_with_exit_2_and_programs_run(tmp_path):
+    """The job runs programs on a table machine (tests/test_plan5.py); the machine page (octree,
+    psi maps) does not take the table yet and says so with exit 2."""
     from click.testing import CliRunner
 
     from orthoglide_cam.cli import main
     prog = tmp_path / "p.nc"
-    prog.write_text("G21 G90\nG0 X0 Y0 Z0\nM2\n")
-    for args in (["machine", "--machine", str(SAMPLE)], [str(prog), "--machine", str(SAMPLE)]):
-        res = CliRunner().invoke(main, args)
-        assert res.exit_code == 2, res.output
-        assert "machine-5axis.toml: error: the orthoglide-table kinematics" in res.output
+    prog.write_text("G21 G90\nG0 X0 Y0 Z10\nG1 X10 F600\nM2\n")
+    res = CliRunner().invoke(main, ["machine", "--machine", str(SAMPLE)])
+    assert res.exit_code == 2, res.output
+    assert "machine-5axis.toml: error: the orthoglide-table kinematics" in res.output
+    res = CliRunner().invoke(main, [str(prog), "--machine", str(SAMPLE), "--no-sim"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "p.nc.setpoints.csv").read_text().splitlines()[0] == "t,rho1,rho2,rho3,a,c,line"
 
 
 BASE = {"layout": "AC", "x_rot_point_mm": 0.0, "y_rot_point_mm": 0.0, "z_rot_point_mm": -60.0,

@@ -133,6 +133,19 @@ class Kinematics:
     def validate(self) -> None:
         """Raise MachineFileError for a design that cannot work."""
 
+    @property
+    def extra_joint_limits(self) -> dict:
+        """Limits of the joints beyond the drives' three (a rotary table's axes, in their own
+        units): ``velocity``, ``acceleration``, ``jerk`` (n_joints - 3,) and ``jerk_assumed``."""
+        z = np.zeros(0)
+        return {"velocity": z, "acceleration": z, "jerk": z, "jerk_assumed": False}
+
+    def sweep_radius_mm(self, X) -> np.ndarray:
+        """(N,) a bound on the tool point's distance from every rotary axis at controlled
+        coordinates X: a rotation by theta rad moves the tool point at most this x theta in the
+        machine frame, along an arc of at most this radius (0: no rotary coordinates)."""
+        return np.zeros(len(self.coordinates(X)))
+
     # ------------------------------------------------------------------ provided
     @property
     def n_joints(self) -> int:

@@ -67,7 +67,7 @@ moves at fixed table angles.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
@@ -180,6 +180,10 @@ class OrthoglideTable(Kinematics):
     offset_mm: np.ndarray               # d: (x-offset, y-offset, z-offset), zero where unused
     part_offset_mm: np.ndarray          # program zero relative to r at all angles 0
     part_offset_assumed: bool = False   # the file did not place the part
+    # the Orthoglide's controlled point relative to the tool point, machine frame (mm): the
+    # tool's gauge length along the tool axis (LinuxCNC's tool-offset, which it adds to
+    # z-offset); set per program by the job (``with_tool_offset``), 0 in the machine file
+    tool_offset_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     name: ClassVar[str] = "orthoglide-table"
     keys: ClassVar[tuple] = ORTHOGLIDE_KEYS + TABLE_KEYS
@@ -292,6 +296,27 @@ class OrthoglideTable(Kinematics):
                 "table_part_offset_mm": self.part_offset_mm.tolist(),
                 "table_part_offset_assumed": self.part_offset_assumed}
 
+    def with_tool_offset(self, offset_mm) -> "OrthoglideTable":
+        """The same machine with the Orthoglide's controlled point at ``offset_mm`` (3,) from the
+        tool point (a tool's gauge length along the tool axis)."""
+        from dataclasses import replace
+        return replace(self, tool_offset_mm=np.asarray(offset_mm, float).reshape(3))
+
+    @property
+    def extra_joint_limits(self) -> dict:
+        """The table axes' velocity, acceleration and jerk limits (deg/s, deg/s^2, deg/s^3)."""
+        return {"velocity": np.array([a.velocity_deg_s for a in self.axes], float),
+                "acceleration": np.array([a.acceleration_deg_s2 for a in self.axes], float),
+                "jerk": np.array([a.jerk_limit_deg_s3 for a in self.axes], float),
+                "jerk_assumed": any(a.jerk_assumed for a in self.axes)}
+
+    def sweep_radius_mm(self, X) -> np.ndarray:
+        """(N,) a bound on the tool point's distance from every table axis: |w - r| + |d| (the C
+        axis passes through r, the tilting axis through r + d), the radius of the machine-frame
+        arc a rotation sweeps."""
+        X = self.coordinates(X)
+        return np.linalg.norm(X[:, :3] + self.part_offset_mm, axis=1) + float(np.linalg.norm(self.offset_mm))
+
     # ------------------------------------------------------------------ the table's geometry
     @property
     def _tilt(self) -> int:
@@ -320,7 +345,12 @@ class OrthoglideTable(Kinematics):
         Orthoglide must reach, and what the cube test applies to."""
         X = self.coordinates(X)
         _, Tv, _ = self._split(X)
-        return self.rot_point_mm + self.offset_mm + Tv
+        return self._q0 + Tv
+
+    @property
+    def _q0(self) -> np.ndarray:
+        """Q = this + R_t (u - d): r + d, plus the tool offset."""
+        return self.rot_point_mm + self.offset_mm + self.tool_offset_mm
 
     def part_point(self, Q, angles_deg) -> np.ndarray:
         """The inverse: part-frame points (N, 3) of machine-frame tool points Q (N, 3) at table
@@ -329,7 +359,7 @@ class OrthoglideTable(Kinematics):
         A = np.atleast_2d(np.asarray(angles_deg, float))
         t = A[:, 0] * DEG
         c = A[:, 1] * DEG if self._turns else np.zeros(len(A))
-        v = _rotate(self._tilt, np.cos(t), -np.sin(t), Q - self.rot_point_mm - self.offset_mm)
+        v = _rotate(self._tilt, np.cos(t), -np.sin(t), Q - self._q0)
         return _rotate(2, np.cos(c), -np.sin(c), v + self.offset_mm) - self.part_offset_mm
 
     # ------------------------------------------------------------------ the interface
@@ -363,7 +393,7 @@ class OrthoglideTable(Kinematics):
         X = self.coordinates(X)
         n, k = len(X), len(self.axes)
         u, Tv, (ct, st, cc, sc) = self._split(X)
-        Q = self.rot_point_mm + self.offset_mm + Tv
+        Q = self._q0 + Tv
         dQ = np.empty((n, 3, 3 + k))
         eye = np.broadcast_to(np.eye(3), (n, 3, 3))
         dQ[:, :, :3] = _rotate(self._tilt, ct, st, _rotate(2, cc, sc, eye))       # R_t R_c
@@ -394,7 +424,7 @@ class OrthoglideTable(Kinematics):
         Rt_du = _rotate(k, ct, st, du)
         dQ = Rt_du + dt * _cross(k, Tv)
         ddQ = _rotate(k, ct, st, ddu) + dt * _cross(k, Rt_du) + ddt * _cross(k, Tv) + dt * _cross(k, dQ)
-        Q = self.rot_point_mm + self.offset_mm + Tv
+        Q = self._q0 + Tv
         rho, d1, d2 = self.orthoglide.joint_path(Q, dQ, ddQ)
         return (np.concatenate([rho, X[:, 3:]], axis=1), np.concatenate([d1, dX[:, 3:]], axis=1),
                 np.concatenate([d2, ddX[:, 3:]], axis=1))

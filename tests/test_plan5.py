@@ -1,0 +1,380 @@
+"""5-axis planning on the Orthoglide with a rotary table (issue #16): the tool path in the
+controlled coordinates (part-frame x, y, z and the angles), TOPP-RA in n_joints dimensions, the
+reach check along the machine-frame arc a rotation sweeps, the streams with angle columns and the
+job end to end. The stream is checked from the file, re-read, in every format: finite
+differences per joint against that joint's limits, FK back to the programmed path."""
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orthoglide_cam import canon, job, plan as planning, reach as reachmod, setpoints, toolpath
+from orthoglide_cam.findings import ERROR
+from orthoglide_cam.job import JobOptions, run_job
+from orthoglide_cam.machine import Machine
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "samples" / "machine-5axis.toml"
+IMPELLER = Path("/usr/share/doc/linuxcnc/examples/sample-configs/sim/axis/vismach/5axis/"
+                "table-rotary-tilting/demos/impeller-7bl-xyzac.ngc")
+RATE = 1000.0
+M5 = Machine.from_toml(SAMPLE)
+
+
+def wide_a(m=M5, lo=-120.0, hi=120.0):
+    """The sample machine with a wider A travel (the impeller demo tilts to -72 deg)."""
+    k = m.kinematics
+    a = k.axes[0].__class__(k.axes[0].name, (lo, hi), k.axes[0].velocity_deg_s,
+                            k.axes[0].acceleration_deg_s2, k.axes[0].jerk_deg_s3)
+    from dataclasses import replace
+    return m.replace(kinematics=replace(k, axes=(a,) + k.axes[1:]))
+
+
+def moves(rows, mode=canon.EXACT_STOP):
+    """Canon records from (kind, xyz start, xyz end, abc start, abc end, feed [, duration])."""
+    a = canon.empty(len(rows))
+    for i, r in enumerate(rows):
+        kind, p0, p1, a0, a1, f = r[:6]
+        a["kind"][i], a["start"][i], a["end"][i] = kind, p0, p1
+        a["start_abc"][i], a["end_abc"][i] = a0, a1
+        a["feed_mm_s"][i] = np.nan if kind == canon.RAPID else f
+        if len(r) > 6:
+            a["duration_s"][i], a["feed_mm_s"][i] = r[6], np.nan
+        a["line"][i] = i + 1
+        a["path_mode"][i] = mode
+    return a
+
+
+def pure_rotary():
+    """A rapid to the part, a rotation of A and C alone at F 60 deg/s, back at 20 deg/s."""
+    p = (10.0, 5.0, 0.0)
+    return moves([(canon.RAPID, (0, 0, 20), p, (0, 0, 0), (0, 0, 0), 0),
+                  (canon.FEED, p, p, (0, 0, 0), (40, 0, 120), 60.0),
+                  (canon.FEED, p, p, (40, 0, 120), (0, 0, 0), 20.0)])
+
+
+def simultaneous():
+    """Lines moving x, y, z and A, C together, with fixed-angle moves around them (blended)."""
+    return moves([(canon.RAPID, (0, 0, 20), (20, 0, 5), (0, 0, 0), (0, 0, 0), 0),
+                  (canon.FEED, (20, 0, 5), (20, 10, 0), (0, 0, 0), (0, 0, 0), 50.0),
+                  (canon.FEED, (20, 10, 0), (0, 20, -5), (0, 0, 0), (30, 0, 90), 40.0),
+                  (canon.FEED, (0, 20, -5), (-20, 0, 0), (30, 0, 90), (60, 0, 45), 80.0),
+                  (canon.FEED, (-20, 0, 0), (-20, -10, 0), (60, 0, 45), (60, 0, 45), 50.0),
+                  (canon.FEED, (-20, -10, 0), (0, -10, 0), (60, 0, 45), (60, 0, 45), 50.0),
+                  (canon.RAPID, (0, -10, 0), (0, 0, 30), (60, 0, 45), (0, 0, 0), 0)],
+                 mode=canon.BLEND)
+
+
+def impeller(max_moves=None):
+    """The G0/G1 moves of LinuxCNC's impeller demo (G93 inverse time, XYZ and A, C) as canon
+    records, read by a small parser of its lines (the file is not copied into the repo)."""
+    if not IMPELLER.exists():
+        pytest.skip("LinuxCNC's impeller demo is not installed")
+    rows, pos, abc, g, f = [], None, None, None, None
+    for text in IMPELLER.read_text().splitlines():
+        text = re.sub(r"\(.*?\)|;.*", "", text).upper()
+        words = dict((w[0], float(w[1:].replace(" ", ""))) for w in re.findall(r"[GXYZACF]\s*-?[\d.]+", text))
+        if "G" in words and words["G"] in (0, 1):
+            g = int(words["G"])
+        f = words.get("F", f)
+        if not any(k in words for k in "XYZAC"):
+            continue
+        new = tuple(words.get(k, (pos or (0, 0, 0))["XYZ".index(k)]) for k in "XYZ")
+        new_abc = (words.get("A", (abc or (0, 0, 0))[0]), 0.0, words.get("C", (abc or (0, 0, 0))[2]))
+        if pos is not None:
+            rows.append((canon.RAPID if g == 0 else canon.FEED, pos, new, abc, new_abc, 0.0,
+                         *(() if g == 0 else (60.0 / f,))))
+        pos, abc = new, new_abc
+        if max_moves and len(rows) >= max_moves:
+            break
+    return moves(rows, mode=canon.BLEND)
+
+
+def controlled_path(motions, m):
+    """The programmed path in the controlled coordinates at fine steps (part-frame x, y, z and
+    the angles, linear along each line): reach's own pieces, a point per piece end."""
+    seg = reachmod.table_segments(motions, m, 1e-4, 0.01)
+    return np.concatenate([seg.start, seg.start_angles], 1), np.concatenate([seg.end, seg.end_angles], 1)
+
+
+def distance_to_path(X, motions, m):
+    """Per sample: the nearest point of the programmed path (a polyline in x, y, z and the
+    angles, the angles weighed 1 mm per degree) -> (x, y, z distance mm, angle distance deg)."""
+    from scipy.spatial import cKDTree
+    A, B = controlled_path(motions, m)
+    mid = 0.5 * (A + B)
+    tree = cKDTree(mid)
+    half = 0.5 * float(np.max(np.linalg.norm(B - A, axis=1)))
+    best_xyz = np.full(len(X), np.inf)
+    best_ang = np.full(len(X), np.inf)
+    d0, _ = tree.query(X)
+    for i, cand in enumerate(tree.query_ball_point(X, d0 + half + 1e-9)):
+        c = np.asarray(cand)
+        a, b = A[c], B[c]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", X[i] - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
+        q = a + t[:, None] * ab
+        d = np.linalg.norm(q - X[i], axis=1)
+        j = int(np.argmin(d))
+        best_xyz[i] = np.linalg.norm(q[j, :3] - X[i, :3])
+        best_ang[i] = np.max(np.abs(q[j, 3:] - X[i, 3:]))
+    return best_xyz, best_ang
+
+
+def check_stream5(p, motions, m, tmp_path, name, tolerance_mm=0.0, fmts=setpoints.FORMATS):
+    """Write the plan in each format, re-read it, and check it as a drive and the part see it."""
+    out = {}
+    names, units = setpoints.joint_columns(m)
+    assert names == ["rho1", "rho2", "rho3"] + list(m.kinematics.coordinate_names[3:])
+    for fmt in fmts:
+        path = tmp_path / f"{name}.setpoints.{fmt}"
+        meta = setpoints.write(p, path, fmt=fmt, rate_hz=RATE, program_name=name)
+        assert meta["columns"] == ["t", *names, "line"]
+        t, rho, line = setpoints.read(path)
+        assert rho.shape[1] == m.kinematics.n_joints == 3 + len(m.kinematics.axes)
+        r = setpoints.finite_difference_ratios(rho, RATE, m)
+        assert np.all(r["joint_velocity_ratio"] <= 1.005), (fmt, r["joint_velocity_ratio"])
+        assert np.all(r["joint_acceleration_ratio"] <= 1.01), (fmt, r["joint_acceleration_ratio"])
+        if p.jerk_limited:
+            assert np.all(r["joint_jerk_ratio"] <= 1.01), (fmt, r["joint_jerk_ratio"])
+        X = m.kinematics.fk(rho)
+        if fmt == "npz":     # the text formats' 1 nm rounding would only blur the comparison
+            dx, da = distance_to_path(X[::7], motions, m)
+            assert dx.max() <= tolerance_mm + 1e-3, dx.max()
+            assert da.max() <= 1e-3, da.max()
+        # the stream starts and ends where the program does
+        first = np.concatenate([motions["start"][0], motions["start_abc"][0][[0, 2]]])
+        last = np.concatenate([motions["end"][-1], motions["end_abc"][-1][[0, 2]]])
+        assert np.allclose(X[0], first, atol=1e-5) and np.allclose(X[-1], last, atol=1e-5)
+        out[fmt] = (t, rho, line, r, path)
+    return out
+
+
+# ------------------------------------------------------------------------------- tool path
+def test_tool_path_carries_the_angles_linear_along_each_move():
+    mo = simultaneous()
+    tp = toolpath.build(mo, M5)
+    assert tp.n_angles == 2
+    # the simultaneous move (line 3): x, y, z and A, C linear in the x, y, z arc length
+    k = int(np.flatnonzero(tp.line == 3)[0])
+    s = np.linspace(tp.s0[k], tp.s0[k + 1], 7)
+    X, dX, ddX = tp.evaluate(s, np.full(7, k))
+    u = (s - tp.s0[k]) / (tp.s0[k + 1] - tp.s0[k])
+    want = np.concatenate([mo["start"][2], mo["start_abc"][2][[0, 2]]]) + u[:, None] * np.concatenate(
+        [mo["end"][2] - mo["start"][2], (mo["end_abc"][2] - mo["start_abc"][2])[[0, 2]]])
+    assert np.allclose(X, want, atol=1e-12)
+    assert np.allclose(ddX[:, 3:], 0) and np.allclose(np.linalg.norm(dX[:, :3], axis=1), 1)
+    # stops where an angle turns on either side; the fixed-angle corner (lines 5-6) is blended
+    turning_ends = [int(np.flatnonzero(tp.line == ln)[-1]) for ln in (2, 3, 4, 6)]
+    assert tp.stop_after[turning_ends].all()
+    assert tp.blend[tp.line == 6].any()
+
+
+def test_a_move_of_the_angles_alone_is_parametrised_by_its_angle_length():
+    tp = toolpath.build(pure_rotary(), M5)
+    rot = np.flatnonzero(tp.rotary_only)
+    assert len(rot) == 2
+    assert np.allclose(tp.length[rot], np.hypot(40, 120))
+    assert np.allclose(np.linalg.norm(tp.da[rot], axis=1), 1.0)
+    assert np.allclose(tp.feed_mm_s[rot], [60.0, 20.0])
+
+
+# ---------------------------------------------------------------------------------- reach
+def test_a_rotation_that_leaves_the_cube_mid_move_is_found():
+    """C turns a point 120 mm from its axis, towards a cube corner, a quarter turn: at C = 0 and
+    C = 90 the point is near two corners, inside the cube; at C = 45 the machine-frame tool point
+    passes 20 mm outside the cube's -Y face."""
+    k = M5.kinematics
+    p = (-85.0, -85.0, 0.0)
+    # the end points are inside, the midpoint is not
+    X = np.array([[*p, 0, 0], [*p, 0, 45], [*p, 0, 90]], float)
+    margin = M5.cube_margin(X)
+    assert margin[0] > 0 and margin[2] > 0 and margin[1] < 0, margin
+    mo = moves([(canon.FEED, p, p, (0, 0, 0), (0, 0, 90), 30.0)])
+    r = reachmod.check(mo, M5)
+    assert not r.inside
+    f = [x for x in r.findings if x.code == "OUT_OF_WORKSPACE"]
+    assert f and f[0].severity == ERROR and f[0].line == 1
+    assert re.search(r"A0\.000 C\d+\.\d{3} \(part frame\)", f[0].message), f[0].message
+    c = float(re.search(r"C(\d+\.\d+)", f[0].message).group(1))
+    assert 0 < c < 90 and k.cube_margin(np.array([[*p, 0, c]]))[0] < 0
+    assert r.first_outside.angles_deg[1] == pytest.approx(c, abs=5e-4)
+
+
+def test_reach_samples_the_swept_arc_within_its_sagitta():
+    mo = moves([(canon.FEED, (30, 0, 0), (30, 0, 0), (0, 0, 0), (0, 0, 90), 30.0)])
+    seg = reachmod.table_segments(mo, M5)
+    Q0 = M5.kinematics.tool_point(np.concatenate([seg.start, seg.start_angles], 1))
+    Q1 = M5.kinematics.tool_point(np.concatenate([seg.end, seg.end_angles], 1))
+    mid = M5.kinematics.tool_point(np.concatenate([0.5 * (seg.start + seg.end),
+                                                   0.5 * (seg.start_angles + seg.end_angles)], 1))
+    sag = np.linalg.norm(mid - 0.5 * (Q0 + Q1), axis=1)
+    assert sag.max() <= reachmod.ARC_SAGITTA_MM and np.linalg.norm(Q1 - Q0, axis=1).max() <= reachmod.STEP_MM
+
+
+# ------------------------------------------------------------------------ retiming, streams
+@pytest.mark.parametrize("case", ["pure_rotary", "simultaneous"])
+def test_the_stream_keeps_every_joint_within_its_limits_and_on_the_path(case, tmp_path):
+    mo = {"pure_rotary": pure_rotary, "simultaneous": simultaneous}[case]()
+    p = planning.plan(mo, M5)
+    assert p.machine.kinematics.n_joints == 5
+    assert p.peak_joint_velocity_ratio <= 1 + 1e-6 and p.peak_joint_acceleration_ratio <= 1 + 1e-6
+    assert p.peak_feed_ratio <= 1 + 1e-6
+    out = check_stream5(p, mo, M5, tmp_path, case, tolerance_mm=M5.blend_tolerance_mm)
+    t, rho, line, r, _ = out["csv"]
+    if case == "pure_rotary":
+        # the rotation's speed: sqrt(dA^2 + dC^2) per second within F = 60 deg/s on line 2
+        on = line == 2
+        rate = np.linalg.norm(np.diff(rho[:, 3:], axis=0), axis=1) * RATE
+        assert rate[on[1:]].max() <= 60.0 * 1.005
+        # a rotation of the part alone moves the Orthoglide's joints too (the tool point swings)
+        assert np.ptp(rho[on, :3], axis=0).max() > 10.0
+
+
+def test_the_feed_along_a_simultaneous_move_is_the_part_frame_tip_speed():
+    mo = simultaneous()
+    p = planning.plan(mo, M5)
+    t = np.arange(0, p.cycle_time_s, 1e-3)
+    st = p.state(t)
+    on = st.line == 3
+    # tip speed in the part frame (x, y, z of the controlled coordinates) within F = 40
+    assert st.speed_mm_s[on].max() <= 40.0 * (1 + 1e-6)
+    assert st.speed_mm_s[on].max() >= 40.0 * 0.99
+    # the angles follow in step: C turns 3 deg per mm of x, y, z
+    k = int(np.flatnonzero(p.toolpath.line == 3)[0])
+    assert np.allclose(p.toolpath.da[k], np.array([30.0, 90.0]) / np.sqrt(20 ** 2 + 10 ** 2 + 5 ** 2))
+
+
+def test_a_rotary_move_is_gridded_as_finely_as_the_swept_arc_needs():
+    p = planning.plan(pure_rotary(), M5)
+    tp = p.toolpath
+    s, seg_l, seg_r, _ = planning.gridpoints(tp, machine=M5)
+    rot = np.flatnonzero(tp.rotary_only)
+    for k in rot:
+        on = s[(seg_r == k)]
+        turn = np.diff(np.append(on, tp.s0[k + 1])) * np.linalg.norm(tp.da[k]) * planning.DEG
+        assert turn.max() <= planning.ARC_STEP_RAD + 1e-12
+
+
+def test_inverse_time_moves_take_their_duration(tmp_path):
+    mo = moves([(canon.RAPID, (0, 0, 20), (10, 0, 0), (0, 0, 0), (0, 0, 0), 0),
+                (canon.FEED, (10, 0, 0), (10, 0, 0), (0, 0, 0), (0, 0, 90), 0.0, 4.0),
+                (canon.FEED, (10, 0, 0), (0, 10, 0), (0, 0, 90), (20, 0, 90), 0.0, 2.5)])
+    p = planning.plan(mo, M5)
+    starts = p.line_start_times_s
+    # each inverse-time move lasts at least its duration, and not much more (it starts and ends
+    # at rest, at the joints' acceleration)
+    for ln, dur in ((2, 4.0), (3, 2.5)):
+        nxt = starts.get(ln + 1, p.cycle_time_s)
+        assert dur * (1 - 1e-6) <= nxt - starts[ln] <= dur * 1.1
+
+
+@pytest.mark.slow
+def test_the_impeller_demo_streams_within_every_limit(tmp_path):
+    mo = impeller()
+    m = wide_a()
+    r = reachmod.check(mo, m)
+    assert r.inside, r.findings[:3]
+    p = planning.plan(mo, m, reach=r)
+    check_stream5(p, mo, m, tmp_path, "impeller", tolerance_mm=m.blend_tolerance_mm, fmts=("npz",))
+
+
+def test_the_first_impeller_moves_stream_within_every_limit(tmp_path):
+    mo = impeller(max_moves=120)
+    m = wide_a()
+    r = reachmod.check(mo, m)
+    assert r.inside, r.findings[:3]
+    p = planning.plan(mo, m, reach=r)
+    check_stream5(p, mo, m, tmp_path, "impeller120", tolerance_mm=m.blend_tolerance_mm)
+
+
+def test_the_hal_file_names_its_columns_and_units(tmp_path):
+    p = planning.plan(pure_rotary(), M5)
+    path = tmp_path / "r.setpoints.hal"
+    setpoints.write(p, path, fmt="hal", rate_hz=RATE)
+    head = [ln for ln in path.read_text().splitlines() if ln.startswith("#")]
+    assert "cfg=fffff" in head[0]
+    assert "# columns: rho1 rho2 rho3 (mm), a c (deg)" in head
+    assert any("a 90 deg/s" in ln and "c 180 deg/s" in ln for ln in head)
+
+
+# -------------------------------------------------------------------------------------- job
+def _fake_interpreter(monkeypatch, motions):
+    """Until the interpreter reads A/B/C words (the rotary helper's work), the job is given the
+    hand-built records as the parsed program."""
+    end = canon.empty(1)
+    end["kind"], end["line"] = canon.END, len(motions) + 1
+    prog = canon.Program(motions=np.concatenate([motions, end]), files=["fake.ngc"])
+    monkeypatch.setattr(job, "interpret", lambda path, opts, tools=None: prog)
+
+
+@pytest.mark.parametrize("fmt", setpoints.FORMATS)
+def test_the_job_runs_a_table_machine_end_to_end(fmt, tmp_path, monkeypatch):
+    _fake_interpreter(monkeypatch, simultaneous())
+    part = tmp_path / "five.ngc"
+    part.write_text("M2\n")
+    res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), fmt=fmt))
+    codes = {f.code: f for f in res.findings}
+    assert res.ok, res.findings
+    assert codes["NOT_SIMULATED"].severity == "info"
+    assert codes["JERK_LIMIT_NOT_APPLIED"].severity == "warning" and "not applied" in codes["JERK_LIMIT_NOT_APPLIED"].message
+    assert not res.plan.jerk_limited
+    t, rho, line = setpoints.read(res.outputs["setpoints"])
+    assert rho.shape[1] == 5
+    r = setpoints.finite_difference_ratios(rho, M5.servo_rate_hz, res.machine)
+    assert r["peak_joint_velocity_ratio"] <= 1.005 and r["peak_joint_acceleration_ratio"] <= 1.01
+
+
+def test_the_job_on_a_table_machine_runs_an_xyz_program(tmp_path):
+    part = tmp_path / "p.ngc"
+    part.write_text("G21 G90\nG0 X0 Y0 Z10\nG1 X10 Y5 Z0 F600\nG1 X-10\nM2\n")
+    res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), simulate=False))
+    assert res.ok, res.findings
+    t, rho, line = setpoints.read(res.outputs["setpoints"])
+    assert rho.shape[1] == 5 and np.all(rho[:, 3:] == 0)
+
+
+def test_the_reach_error_rests_on_the_stated_part_offset(tmp_path, monkeypatch):
+    p = (-85.0, -85.0, 0.0)
+    _fake_interpreter(monkeypatch, moves([(canon.FEED, p, p, (0, 0, 0), (0, 0, 90), 30.0)]))
+    part = tmp_path / "out.ngc"
+    part.write_text("M2\n")
+    res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path)))
+    f = [x for x in res.findings if x.code == "OUT_OF_WORKSPACE"]
+    assert f and f[0].severity == ERROR and not res.ok
+    assert "setpoints" not in res.outputs
+    from dataclasses import replace
+    assumed = M5.replace(kinematics=replace(M5.kinematics, part_offset_assumed=True))
+    res = run_job(part, JobOptions(machine=assumed, out_dir=str(tmp_path)))
+    f = [x for x in res.findings if x.code == "OUT_OF_WORKSPACE"]
+    assert f and f[0].severity == "warning" and "table.part_offset_mm" in f[0].message
+
+
+def test_tools_of_different_gauge_lengths_are_not_planned_on_a_table(tmp_path, monkeypatch):
+    from orthoglide_cam.machine import Tool
+    mo = simultaneous()
+    mo["tool"][:3], mo["tool"][3:] = 1, 2
+    _fake_interpreter(monkeypatch, mo)
+    part = tmp_path / "two.ngc"
+    part.write_text("M2\n")
+    m = M5.replace(tools={1: Tool(1, gauge_length_mm=0.0), 2: Tool(2, gauge_length_mm=20.0)})
+    res = run_job(part, JobOptions(machine=m, out_dir=str(tmp_path), simulate=False))
+    assert any(f.code == "TABLE_NOT_PLANNED" and f.severity == "warning" for f in res.findings)
+    assert res.plan is None and "setpoints" not in res.outputs
+
+
+def test_a_gauge_length_moves_the_orthoglide_along_the_tool_axis():
+    from orthoglide_cam.machine import Tool
+    mo = simultaneous()
+    mo["tool"] = 1
+    m = M5.replace(tools={1: Tool(1, gauge_length_mm=20.0)}).for_tool_length(20.0)
+    p0, p1 = planning.plan(mo, M5), planning.plan(mo, m)
+    t = np.linspace(0, min(p0.cycle_time_s, p1.cycle_time_s), 50)
+    X = p1.state(t).position
+    # the same tool point, the Orthoglide 20 mm higher along the machine's tool axis
+    Q = m.kinematics.tool_point(X)
+    Q0 = M5.kinematics.tool_point(X)
+    assert np.allclose(Q - Q0, [0, 0, 20.0])
+    rho = m.ik(X)
+    assert np.allclose(m.kinematics.orthoglide.fk(rho[:, :3]), Q, atol=1e-9)
