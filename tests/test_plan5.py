@@ -139,10 +139,9 @@ def check_stream5(p, motions, m, tmp_path, name, tolerance_mm=0.0, fmts=setpoint
         if p.jerk_limited:
             assert np.all(r["joint_jerk_ratio"] <= 1.01), (fmt, r["joint_jerk_ratio"])
         X = m.kinematics.fk(rho)
-        if fmt == "npz":     # the text formats' 1 nm rounding would only blur the comparison
-            dx, da = distance_to_path(X[::7], motions, m)
-            assert dx.max() <= tolerance_mm + 1e-3, dx.max()
-            assert da.max() <= 1e-3, da.max()
+        dx, da = distance_to_path(X[::7], motions, m)
+        assert dx.max() <= tolerance_mm + 1e-3, (fmt, dx.max())
+        assert da.max() <= 1e-3, (fmt, da.max())
         # the stream starts and ends where the program does
         first = np.concatenate([motions["start"][0], motions["start_abc"][0][[0, 2]]])
         last = np.concatenate([motions["end"][-1], motions["end_abc"][-1][[0, 2]]])
@@ -378,3 +377,54 @@ def test_a_gauge_length_moves_the_orthoglide_along_the_tool_axis():
     assert np.allclose(Q - Q0, [0, 0, 20.0])
     rho = m.ik(X)
     assert np.allclose(m.kinematics.orthoglide.fk(rho[:, :3]), Q, atol=1e-9)
+
+
+def arc_turning():
+    """A quarter circle in G17 while C turns 45 deg, between fixed-angle lines."""
+    a = moves([(canon.RAPID, (0, 0, 20), (30, 0, 0), (0, 0, 0), (0, 0, 0), 0),
+               (canon.ARC, (30, 0, 0), (0, 30, -5), (0, 0, 0), (0, 0, 45), 40.0),
+               (canon.FEED, (0, 30, -5), (-10, 30, -5), (0, 0, 45), (0, 0, 45), 40.0)], mode=canon.BLEND)
+    a["center"][1], a["plane"][1], a["turns"][1] = (0, 0, 0), 17, 1
+    return a
+
+
+def test_an_arc_with_a_turning_angle_streams_within_the_limits_on_the_path(tmp_path):
+    mo = arc_turning()
+    tp = toolpath.build(mo, M5)
+    k = int(np.flatnonzero(tp.line == 2)[0])
+    assert tp.kind[k] == toolpath.ARC and np.allclose(tp.da[k], [0.0, 45.0 / tp.length[k]])
+    p = planning.plan(mo, M5)
+    check_stream5(p, mo, M5, tmp_path, "arc", tolerance_mm=M5.blend_tolerance_mm)
+
+
+@pytest.mark.skipif(__import__("shutil").which("halrun") is None, reason="LinuxCNC's halrun is not installed")
+def test_linuxcnc_streamer_plays_the_five_column_hal_file(tmp_path):
+    """halstreamer loads the 5-column file into streamer cfg=fffff and the thread plays it: the
+    positions sampled back are the file's, angles included."""
+    from test_hal import halrun
+    p = planning.plan(simultaneous(), M5)
+    path = tmp_path / "five.setpoints.hal"
+    setpoints.write(p, path, fmt="hal", rate_hz=RATE, program_name="five")
+    path.chmod(0o644)
+    rho_file = setpoints.read(path)[1]
+    n = len(rho_file)
+    out = tmp_path / "sampled.txt"
+    script = tmp_path / "play.hal"
+    script.write_text("\n".join([
+        "loadrt threads name1=servo period1=1000000",
+        f"loadrt streamer depth={n + 16} cfg=fffff",
+        f"loadrt sampler depth={n + 16} cfg=fffff",
+        "addf streamer.0 servo",
+        "addf sampler.0 servo",
+        *[f"net j{i} streamer.0.pin.{i} => sampler.0.pin.{i}" for i in range(5)],
+        f"loadusr -w halstreamer -c 0 {path}",
+        "start",
+        f"loadusr -w halsampler -c 0 -n {n} {out}",
+        "stop",
+    ]) + "\n")
+    r = halrun(script, tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rec = np.loadtxt(out, ndmin=2)[:, -5:]
+    assert len(rec) == n
+    assert np.allclose(rec, rho_file, rtol=0, atol=5.01e-7)
+    assert np.ptp(rec[:, 3:], axis=0).min() > 10       # the angles moved
