@@ -81,7 +81,10 @@ class JerkLimitedPlan:
         self.shift_after = cum + held
         self.out_t0 = self.raw_t0 + self.shift_before
         self.out_t1 = self.raw_t1 + self.shift_after
-        self.ref = np.asarray(machine.cube_centre, float)
+        # the integrals are taken about a reference point (rounding); a table machine's controlled
+        # coordinates (part-frame x, y, z and the angles) about 0
+        self.nc = machine.kinematics.n_coordinates
+        self.ref = (np.zeros(self.nc) if machine.has_table else np.asarray(machine.cube_centre, float))
         self._prefix()
         self.P0 = self._raw_tip(self.raw_t0)[0]
         self.P1 = self._raw_tip(self.raw_t1)[0]
@@ -112,7 +115,7 @@ class JerkLimitedPlan:
         """Integral of P - ref over [knot_t[i], t_end] (inside interval i), (N,3): Gauss-Legendre,
         2 points on lines (P is quadratic in t there: exact), 5 on arcs."""
         raw, tp = self.raw, self.toolpath
-        out = np.empty((len(i), 3))
+        out = np.empty((len(i), self.nc))
         arc = tp.kind[raw.interval_segment[i]] != tpmod.LINE
         for rows, (x, w) in ((np.flatnonzero(~arc), GL2), (np.flatnonzero(arc), (GL_X, GL_W))):
             if not len(rows):
@@ -124,7 +127,7 @@ class JerkLimitedPlan:
             s = np.clip(raw.knot_s[ii][:, None] + v0 * tau + 0.5 * u * tau * tau,
                         raw.knot_s[ii][:, None], raw.knot_s[ii + 1][:, None])
             P = tp.position(s.ravel(), np.repeat(raw.interval_segment[ii], len(x)))
-            P = P.reshape(len(ii), len(x), 3) - self.ref
+            P = P.reshape(len(ii), len(x), self.nc) - self.ref
             out[rows] = 0.5 * h[:, None] * np.einsum("g,ngk->nk", w, P)
         return out
 
@@ -135,8 +138,8 @@ class JerkLimitedPlan:
         for lo in range(0, n, CHUNK):
             i = np.arange(lo, min(n, lo + CHUNK))
             parts.append(self._partial(i, raw.knot_t[i + 1]))
-        inc = np.concatenate(parts) if parts else np.zeros((0, 3))
-        self.Ck = np.concatenate([np.zeros((1, 3)), np.cumsum(inc, axis=0)])
+        inc = np.concatenate(parts) if parts else np.zeros((0, self.nc))
+        self.Ck = np.concatenate([np.zeros((1, self.nc)), np.cumsum(inc, axis=0)])
 
     def _C(self, t):
         raw = self.raw
@@ -147,7 +150,7 @@ class JerkLimitedPlan:
     def _C_ext(self, r, u):
         """Prefix integral of the run's position (held before and after the run) from its start."""
         D = self.raw_t1[r] - self.raw_t0[r]
-        out = np.empty((len(r), 3))
+        out = np.empty((len(r), self.nc))
         before, after = u <= 0, u >= D
         mid = ~(before | after)
         out[before] = u[before, None] * (self.P0[r[before]] - self.ref)
@@ -227,7 +230,7 @@ class JerkLimitedPlan:
         else:
             # positions only (the export, the check): the raw tip is needed at rest alone, where
             # the stream holds it; a moving sample is the window's average
-            P, V, A = np.empty((len(t), 3)), None, None
+            P, V, A = np.empty((len(t), self.nc)), None, None
             rest = np.flatnonzero(r < 0)
             if len(rest):
                 P[rest] = self._raw_position(np.clip(centre[rest], 0, self.raw.cycle_time_s))
@@ -255,7 +258,8 @@ class JerkLimitedPlan:
             rho, rd, rdd = self.machine.joint_path(P, V, A)
             s, _, _ = self.raw.path_state(centre)
             out.append(planmod.JointState(t=tt, s=s, rho=rho, rho_dot=rd, rho_ddot=rdd, position=P,
-                                          speed_mm_s=np.linalg.norm(V, axis=1),
+                                          speed_mm_s=(np.linalg.norm(V, axis=1) if self.toolpath.a0 is None
+                                                      else self.toolpath.feed_speed(V, self.segment_at(tt))),
                                           line=self.raw.line_of(centre)))
         if len(out) == 1:
             return out[0]
@@ -265,7 +269,7 @@ class JerkLimitedPlan:
 
     def joint_positions(self, t):
         t = np.asarray(t, float).ravel()
-        rho = np.empty((len(t), 3))
+        rho = np.empty((len(t), self.machine.kinematics.n_joints))
         line = np.empty(len(t), np.int64)
         for lo in range(0, len(t), CHUNK):
             P, _, _, _, centre = self.tip_state(t[lo:lo + CHUNK], derivatives=False)
@@ -320,6 +324,10 @@ class ProgrammedPath:
         from scipy.spatial import cKDTree
         tp0 = tpmod.build(motions, replace(machine, blend_tolerance_mm=1e-300), program=program)
         self.dense = tp0.sample_points(step_mm=0.05, arc_sag_mm=ARC_SAG_MM)
+        if machine.has_table:
+            # the part-frame x, y, z: the filter pulls a path inward only where it curves at
+            # fixed angles (blends) or along an arc, and keeps the angles linear in step with s
+            self.dense = np.ascontiguousarray(self.dense[:, :3])
         self.tree = cKDTree(self.dense)
         self.a = self.dense[:-1]
         self.ab = np.diff(self.dense, axis=0)
@@ -365,10 +373,9 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
     (1 velocity, 2 acceleration, 3 jerk, 4 feed, 5 path deviation) and, for the feed, F (mm/s).
     ``progress(done, total)``: after each chunk of samples."""
     m = p.machine
-    lims = [np.asarray(x, float) for x in (m.joint_velocity_mm_s, m.joint_acceleration_mm_s2,
-                                            m.jerk_limit_mm_s3)]
+    lims = [m.joint_velocity_limits, m.joint_acceleration_limits, m.joint_jerk_limits]
     n = int(np.ceil(p.cycle_time_s * rate_hz - 1e-9)) + 1
-    peak = np.zeros((3, 3))
+    peak = np.zeros((3, m.kinematics.n_joints))
     over = []
     feed_ratio = dev_ratio = 0.0
     tp = p.toolpath
@@ -419,7 +426,8 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
                                              np.full(len(bad), np.nan)]))
         seg = p.segment_at(t)
         feed = tp.feed_mm_s[seg]
-        speed = np.linalg.norm(np.diff(P, axis=0), axis=1) * rate_hz
+        speed = (np.linalg.norm(np.diff(P, axis=0), axis=1) if tp.a0 is None
+                 else tp.feed_speed(np.diff(P, axis=0), seg[1:])) * rate_hz
         f = np.minimum(feed[1:], feed[:-1])
         fm = np.isfinite(f) & ~tp.rapid[seg[1:]] & ~tp.rapid[seg[:-1]] & (np.diff(k) == 1)
         fm[:max(0, skip - 1)] = False
@@ -437,7 +445,7 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
             curved[:skip] = False
             ci = np.flatnonzero(curved)
             if len(ci):
-                dev = programmed.distance(P[ci])
+                dev = programmed.distance(P[ci, :3])
                 allowed = np.minimum(tol[a_seg[ci]], tol[b_seg[ci]]) + DEVIATION_SLACK_MM
                 ratio = dev / allowed
                 dev_ratio = max(dev_ratio, float(ratio.max()))
@@ -470,9 +478,9 @@ def moving_samples(p: JerkLimitedPlan, rate_hz: float, n: int) -> np.ndarray:
 def _initial_widths(raw, machine, rate_hz, runs):
     """T per run from TOPP-RA's peak joint acceleration in it: 2 A / j (an acceleration that
     swings from +A to -A needs that long at jerk j)."""
-    j = machine.jerk_limit_mm_s3
+    j = machine.joint_jerk_limits
     R = len(runs[0])
-    A = np.zeros((R, 3))
+    A = np.zeros((R, len(j)))
     step = 0.25 / rate_hz
     for r in range(R):
         t = np.arange(runs[0][r], runs[1][r] + step, step)
@@ -550,7 +558,9 @@ def _feed_join_caps(tp, machine):
     low = np.minimum(feed[k], feed[k + 1])
     keep = np.isfinite(low)
     k, low = k[keep], low[keep]
-    t_max = 2.0 * float(np.max(machine.joint_acceleration_mm_s2)) / float(np.min(machine.jerk_limit_mm_s3)) / JERK_TARGET
+    ex = machine.kinematics.extra_joint_limits      # a table's axes, in their own units
+    t_max = 2.0 * max(float(np.max(machine.joint_acceleration_mm_s2)) / float(np.min(machine.jerk_limit_mm_s3)),
+                      float(np.max(ex["acceleration"] / ex["jerk"], initial=0.0))) / JERK_TARGET
     join = tp.s0[k + 1]
     return [join - low * t_max, join + low * t_max, low.copy()]
 
@@ -582,12 +592,10 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
     the speed that would have met it (velocity, feed and a window spanning a sharp corner scale
     with the speed, acceleration and jerk about with its square). Returns the plan, whether it
     holds, and the arc-length ranges of the runs still outside the tolerance."""
-    v0 = np.asarray(machine.joint_velocity_mm_s, float)
-    a0 = np.asarray(machine.joint_acceleration_mm_s2, float)
     v_scale = a_scale = t_scale = 1.0
     caps = _feed_join_caps(tp, machine)
     for rnd in range(1, max_rounds + 1):
-        m_plan = replace(machine, joint_velocity_mm_s=v0 * v_scale, joint_acceleration_mm_s2=a0 * a_scale)
+        m_plan = machine.with_limits_scaled(v_scale, a_scale)
         solve_bar, check_bar = _round_progress(
             progress, f"jerk {rnd}" if attempt == 1 else f"jerk {attempt}.{rnd}")
         raw = planmod.plan(motions, m_plan, program=program, toolpath=tp, progress=solve_bar,

@@ -135,6 +135,10 @@ def _stream_finding(plan, machine) -> Finding:
     jerk = machine.jerk_limit_mm_s3
     source = (f"ASSUMED: {ASSUMED_JERK_PER_S:g} x the acceleration limit per second, "
               "joints.jerk_mm_s3 not in the machine file" if machine.jerk_assumed else "joints.jerk_mm_s3")
+    if machine.has_table:
+        source += "; table axes " + ", ".join(
+            f"{a.name.upper()} {a.jerk_limit_deg_s3:g} deg/s^3" + (" ASSUMED" if a.jerk_assumed else "")
+            for a in machine.kinematics.axes)
     text = (f"setpoints at {plan.rate_hz:g} Hz: peak joint velocity {100 * plan.peak_joint_velocity_ratio:.1f} %, "
             f"acceleration {100 * plan.peak_joint_acceleration_ratio:.1f} %, jerk "
             f"{100 * plan.peak_joint_jerk_ratio:.1f} % of the limits (jerk up to "
@@ -143,12 +147,18 @@ def _stream_finding(plan, machine) -> Finding:
             f"{plan.cycle_time_s_without_jerk_limit:.2f} s without the jerk limit")
     if plan.ok:
         return Finding(INFO, "STREAM_WITHIN_LIMITS", None, text)
-    if machine.jerk_assumed:
+    if machine.joint_jerk_assumed or machine.has_table:
+        # on a table machine the filter is new: a timing it could not bring within the limits is
+        # the tool's shortfall, not the program's, and TOPP-RA's stream (every stated velocity and
+        # acceleration, the feed) is written with the warning
         # a limit we assumed is no ground for an error: the job writes TOPP-RA's stream (every
         # stated limit, the feed and the tolerance held), and the warning says why
-        return Finding(WARNING, "JERK_LIMIT_NOT_MET", None, text + ": the timing for the assumed jerk "
+        return Finding(WARNING, "JERK_LIMIT_NOT_MET", None, text + (": the timing for the assumed jerk "
                        "limit did not converge, so the stream is TOPP-RA's, for the joints' velocity and "
-                       "acceleration only (state the drives' joints.jerk_mm_s3 in the machine file)")
+                       "acceleration only (state the drives' joints.jerk_mm_s3 in the machine file)"
+                       if not machine.has_table else ": the jerk-limited timing did not converge, so the "
+                       "jerk limit was not applied: the stream is TOPP-RA's, for every joint's velocity and "
+                       "acceleration only"))
     return Finding(ERROR, "STREAM_OVER_LIMITS", None, text + ": the jerk-limited timing did not "
                    "converge; no setpoints written")
 
@@ -162,15 +172,6 @@ def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, p
     from . import jerk
     from .setpoints import stream_size
     raw = res.plan
-    if machine.has_table:
-        # the filter smooths the tool position in x, y, z and checks three joints; the angles of a
-        # table machine are not filtered, so the stream is TOPP-RA's and says so
-        res.findings.append(Finding(WARNING, "JERK_LIMIT_NOT_APPLIED", None,
-                                    "the jerk limit was not applied: the jerk-limiting filter does not "
-                                    "take a rotary table's angles yet, so the stream is TOPP-RA's, timed "
-                                    "for every joint's velocity and acceleration only (its jerk is not "
-                                    "bounded)"))
-        return raw
     errors = sorted({f.code for f in res.findings if f.severity == ERROR})
     if errors and not opts.force:
         # the filter and its checked rounds cost about 13x TOPP-RA's time on the corpus (minutes on hours of

@@ -301,6 +301,15 @@ class Machine:
         the part frame, which the kinematics places (not ``program_origin`` / ``rotation``)."""
         return self.kinematics.n_coordinates > 3
 
+    def with_limits_scaled(self, velocity: float, acceleration: float) -> "Machine":
+        """Every joint's velocity and acceleration limits times these factors (the jerk stage
+        derates the limits TOPP-RA plans with)."""
+        m = self.replace(joint_velocity_mm_s=np.asarray(self.joint_velocity_mm_s, float) * velocity,
+                         joint_acceleration_mm_s2=np.asarray(self.joint_acceleration_mm_s2, float) * acceleration)
+        if self.has_table:
+            m = m.replace(kinematics=m.kinematics.with_extra_limits_scaled(velocity, acceleration))
+        return m
+
     def for_tool_length(self, gauge_length_mm: float) -> "Machine":
         """A table machine with the Orthoglide's controlled point at the tool's gauge length along
         the tool axis from the tool point (the kinematics' tool offset); itself otherwise."""

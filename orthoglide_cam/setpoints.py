@@ -71,7 +71,7 @@ def rho_decimals(rate_hz: float, machine) -> int:
     """Decimals of the joint positions: rounding to 10^-d mm adds up to 4 x 10^-d x rate^3 to a
     third difference, kept under JERK_NOISE_SHARE of the smallest jerk limit (7 at 1 kHz and the
     assumed limits), at least RHO_DECIMALS, at most 12."""
-    j = float(np.min(machine.jerk_limit_mm_s3))
+    j = float(np.min(machine.joint_jerk_limits))
     need = math.log10(4.0 * rate_hz ** 3 / (JERK_NOISE_SHARE * j))
     return int(min(12, max(RHO_DECIMALS, math.ceil(need - 1e-9))))
 

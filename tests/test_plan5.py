@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthoglide_cam import canon, job, plan as planning, reach as reachmod, setpoints, toolpath
+from orthoglide_cam import canon, jerk, job, plan as planning, reach as reachmod, setpoints, toolpath
 from orthoglide_cam.findings import ERROR
 from orthoglide_cam.job import JobOptions, run_job
 from orthoglide_cam.machine import Machine
@@ -22,13 +22,14 @@ RATE = 1000.0
 M5 = Machine.from_toml(SAMPLE)
 
 
-def wide_a(m=M5, lo=-120.0, hi=120.0):
-    """The sample machine with a wider A travel (the impeller demo tilts to -72 deg)."""
-    k = m.kinematics
-    a = k.axes[0].__class__(k.axes[0].name, (lo, hi), k.axes[0].velocity_deg_s,
-                            k.axes[0].acceleration_deg_s2, k.axes[0].jerk_deg_s3)
+def wide_a(m=M5, lo=-120.0, hi=120.0, c=1080.0):
+    """The sample machine with a wider A travel (the impeller demo tilts to -72 deg) and C
+    travel (it turns C past -360 deg over its seven blades)."""
     from dataclasses import replace
-    return m.replace(kinematics=replace(k, axes=(a,) + k.axes[1:]))
+    k = m.kinematics
+    a, cc = k.axes
+    return m.replace(kinematics=replace(k, axes=(replace(a, range_deg=(lo, hi)),
+                                                 replace(cc, range_deg=(-c, c)))))
 
 
 def moves(rows, mode=canon.EXACT_STOP):
@@ -269,6 +270,22 @@ def test_inverse_time_moves_take_their_duration(tmp_path):
         assert dur * (1 - 1e-6) <= nxt - starts[ln] <= dur * 1.1
 
 
+@pytest.mark.parametrize("case", ["pure_rotary", "simultaneous", "arc_turning"])
+def test_the_jerk_limited_stream_keeps_every_joint_within_v_a_and_jerk(case, tmp_path):
+    mo = {"pure_rotary": pure_rotary, "simultaneous": simultaneous, "arc_turning": arc_turning}[case]()
+    p = jerk.plan(mo, M5, rate_hz=RATE)
+    assert p.ok and p.jerk_limited
+    check_stream5(p, mo, M5, tmp_path, case, tolerance_mm=M5.blend_tolerance_mm)
+
+
+def test_the_first_impeller_moves_jerk_limited(tmp_path):
+    mo = impeller(max_moves=120)
+    m = wide_a()
+    p = jerk.plan(mo, m, rate_hz=RATE)
+    assert p.ok
+    check_stream5(p, mo, m, tmp_path, "impeller120j", tolerance_mm=m.blend_tolerance_mm)
+
+
 @pytest.mark.slow
 def test_the_impeller_demo_streams_within_every_limit(tmp_path):
     mo = impeller()
@@ -317,12 +334,34 @@ def test_the_job_runs_a_table_machine_end_to_end(fmt, tmp_path, monkeypatch):
     codes = {f.code: f for f in res.findings}
     assert res.ok, res.findings
     assert codes["NOT_SIMULATED"].severity == "info"
-    assert codes["JERK_LIMIT_NOT_APPLIED"].severity == "warning" and "not applied" in codes["JERK_LIMIT_NOT_APPLIED"].message
-    assert not res.plan.jerk_limited
+    # the jerk-limited stream, checked by the job (STREAM_WITHIN_LIMITS) and here from the file
+    assert codes["STREAM_WITHIN_LIMITS"].severity == "info" and "JERK_LIMIT_NOT_APPLIED" not in codes
+    assert res.plan.jerk_limited
     t, rho, line = setpoints.read(res.outputs["setpoints"])
     assert rho.shape[1] == 5
     r = setpoints.finite_difference_ratios(rho, M5.servo_rate_hz, res.machine)
     assert r["peak_joint_velocity_ratio"] <= 1.005 and r["peak_joint_acceleration_ratio"] <= 1.01
+    assert r["peak_joint_jerk_ratio"] <= 1.01
+
+
+def test_a_table_stream_the_filter_cannot_time_is_toppras_with_a_warning(tmp_path, monkeypatch):
+    """Where the jerk-limited timing does not converge on a table machine, the job writes
+    TOPP-RA's stream and says the jerk limit was not applied (a warning, never an error)."""
+    _fake_interpreter(monkeypatch, simultaneous())
+    part = tmp_path / "five.ngc"
+    part.write_text("M2\n")
+    real = jerk.plan
+
+    def not_converged(*a, **k):
+        p = real(*a, **k)
+        p.ok = False         # as when the rounds run out
+        return p
+    monkeypatch.setattr(jerk, "plan", not_converged)
+    res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), simulate=False))
+    f = {x.code: x for x in res.findings}
+    assert f["JERK_LIMIT_NOT_MET"].severity == "warning"
+    assert "jerk limit was not applied" in f["JERK_LIMIT_NOT_MET"].message
+    assert res.ok and not res.plan.jerk_limited and "setpoints" in res.outputs
 
 
 def test_the_job_on_a_table_machine_runs_an_xyz_program(tmp_path):

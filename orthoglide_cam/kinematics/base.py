@@ -140,6 +140,11 @@ class Kinematics:
         z = np.zeros(0)
         return {"velocity": z, "acceleration": z, "jerk": z, "jerk_assumed": False}
 
+    def with_extra_limits_scaled(self, velocity: float, acceleration: float) -> "Kinematics":
+        """The same mechanism with the further joints' velocity and acceleration limits times
+        these factors (the jerk stage's derating; itself when there are none)."""
+        return self
+
     def sweep_radius_mm(self, X) -> np.ndarray:
         """(N,) a bound on the tool point's distance from every rotary axis at controlled
         coordinates X: a rotation by theta rad moves the tool point at most this x theta in the

@@ -310,6 +310,12 @@ class OrthoglideTable(Kinematics):
                 "jerk": np.array([a.jerk_limit_deg_s3 for a in self.axes], float),
                 "jerk_assumed": any(a.jerk_assumed for a in self.axes)}
 
+    def with_extra_limits_scaled(self, velocity: float, acceleration: float) -> "OrthoglideTable":
+        from dataclasses import replace
+        return replace(self, axes=tuple(replace(a, velocity_deg_s=a.velocity_deg_s * velocity,
+                                                acceleration_deg_s2=a.acceleration_deg_s2 * acceleration)
+                                        for a in self.axes))
+
     def sweep_radius_mm(self, X) -> np.ndarray:
         """(N,) a bound on the tool point's distance from every table axis: |w - r| + |d| (the C
         axis passes through r, the tilting axis through r + d), the radius of the machine-frame
