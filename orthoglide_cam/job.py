@@ -333,6 +333,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
         res.findings.append(Finding(WARNING, w.code, w.line, w.text, _file(prog, w.file)))
     _stage(res, "parse", t0)
     motions = prog.motions
+    _check_rotary_axes(motions, opts.machine, prog)
     res.findings += _probe_findings(prog)
     # masks, not a filtered copy: the records are 185 B each, a million of them 185 MB
     kind = motions["kind"]
@@ -487,6 +488,22 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     res.findings.sort(key=lambda f: ({ERROR: 0, WARNING: 1, INFO: 2}[f.severity],
                                      f.line if f.line is not None else -1))
     return res
+
+
+def _check_rotary_axes(motions, machine: Machine, prog):
+    """Input error (exit 2) for records that turn a rotary axis the machine does not have (the
+    interpreter refuses A/B/C words a machine lacks; records from elsewhere are checked here, so
+    no stage silently drops an angle)."""
+    from .toolpath import angle_columns
+    other = [i for i in range(3) if i not in angle_columns(machine)]
+    if not other or not len(motions):
+        return
+    bad = np.any(motions["start_abc"][:, other] != 0, axis=1) | np.any(motions["end_abc"][:, other] != 0, axis=1)
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0])
+        axes = [("ABC"[i]) for i in other if motions["start_abc"][k, i] != 0 or motions["end_abc"][k, i] != 0]
+        raise OrthoglideError(f"the program moves the {'/'.join(axes)} axis, which {machine.name} does not have",
+                              file=_file(prog, int(motions["file"][k])), line=int(motions["line"][k]))
 
 
 def _table_tool_length(res: JobResult, machine: Machine, motions, is_move):

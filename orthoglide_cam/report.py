@@ -229,6 +229,34 @@ def fig_joints(plan):
     return fig
 
 
+def fig_table_axes(plan):
+    """A table machine's angle joints against their travel and limits (each in deg)."""
+    plt = _plt()
+    m = plan.machine
+    t = _plot_times(plan)
+    st = plan.state(t)
+    names, nj = list(m.kinematics.joint_names), m.kinematics.n_joints
+    v, a = m.joint_velocity_limits, m.joint_acceleration_limits
+    fig, ax = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
+    for j in range(3, nj):
+        line, = ax[0].plot(t, st.rho[:, j], lw=0.8, label=names[j].upper())
+        for y in (m.joint_min_mm[j], m.joint_max_mm[j]):
+            ax[0].axhline(y, color=line.get_color(), ls="--", lw=0.6)
+        ax[1].plot(t, st.rho_dot[:, j], lw=0.8, color=line.get_color())
+        ax[2].plot(t, st.rho_ddot[:, j], lw=0.6, color=line.get_color())
+        for sgn in (-1, 1):
+            ax[1].axhline(sgn * v[j], color=line.get_color(), ls="--", lw=0.6)
+            ax[2].axhline(sgn * a[j], color=line.get_color(), ls="--", lw=0.6)
+    ax[0].set_ylabel("angle (deg)")
+    ax[1].set_ylabel("rate (deg/s)")
+    ax[2].set_ylabel("acceleration (deg/s²)")
+    ax[2].set_xlabel("time (s)")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[0].set_title("Table axes against their travel and limits (dashed)")
+    fig.tight_layout()
+    return fig
+
+
 def fig_speed(plan):
     plt = _plt()
     t = _plot_times(plan)
@@ -428,6 +456,8 @@ def render_html(res, report: dict) -> str:
     sections.append(("Tool path in the workspace cube", _img(fig_toolpath(res), "tool path")))
     if res.plan is not None:
         sections.append(("Joint position, velocity and acceleration", _img(fig_joints(res.plan), "joints")))
+        if res.plan.machine.kinematics.n_joints > 3:
+            sections.append(("Table axes: angle, rate and acceleration", _img(fig_table_axes(res.plan), "table axes")))
         sections.append(("Tool speed and programmed feed", _img(fig_speed(res.plan), "speed")))
         sections.append(("Velocity factors and condition number along the path", _img(fig_psi(res.plan), "psi")))
         sections.append(("Where the time goes", _img(fig_time(res.plan), "time per line")))

@@ -294,6 +294,9 @@ def test_the_impeller_demo_streams_within_every_limit(tmp_path):
     assert r.inside, r.findings[:3]
     p = planning.plan(mo, m, reach=r)
     check_stream5(p, mo, m, tmp_path, "impeller", tolerance_mm=m.blend_tolerance_mm, fmts=("npz",))
+    pj = jerk.plan(mo, m, reach=r, toolpath=p.toolpath, unlimited=p, rate_hz=RATE)
+    assert pj.ok
+    check_stream5(pj, mo, m, tmp_path, "impellerj", tolerance_mm=m.blend_tolerance_mm, fmts=("npz",))
 
 
 def test_the_first_impeller_moves_stream_within_every_limit(tmp_path):
@@ -467,3 +470,28 @@ def test_linuxcnc_streamer_plays_the_five_column_hal_file(tmp_path):
     assert len(rec) == n
     assert np.allclose(rec, rho_file, rtol=0, atol=5.01e-7)
     assert np.ptp(rec[:, 3:], axis=0).min() > 10       # the angles moved
+
+
+def test_a_rotary_axis_the_machine_does_not_have_is_an_input_error(tmp_path, monkeypatch):
+    from orthoglide_cam.errors import OrthoglideError
+    mo = simultaneous()
+    mo["end_abc"][2, 1] = 5.0            # a B angle on an AC table
+    _fake_interpreter(monkeypatch, mo)
+    part = tmp_path / "b.ngc"
+    part.write_text("M2\n")
+    with pytest.raises(OrthoglideError, match="moves the B axis"):
+        run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), simulate=False))
+    with pytest.raises(OrthoglideError, match="moves the A/B/C axis"):     # no table at all
+        run_job(part, JobOptions(machine=Machine.default(), out_dir=str(tmp_path), simulate=False))
+    assert not list(tmp_path.glob("*.setpoints.*"))
+
+
+def test_the_report_of_a_table_job_draws_the_table_axes(tmp_path, monkeypatch):
+    from orthoglide_cam import report
+    _fake_interpreter(monkeypatch, simultaneous())
+    part = tmp_path / "five.ngc"
+    part.write_text("M2\n")
+    res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), write_setpoints=False, jerk_limit=False))
+    rep = report.build_json(res)
+    assert rep["workspace"]["where"]["min_margin_mm"]["angles_deg"]
+    assert "Table axes: angle, rate and acceleration" in report.render_html(res, rep)

@@ -5,9 +5,9 @@ Layouts and formulas follow LinuxCNC's table rotary/tilting kinematics exactly:
 ``src/emc/kinematics/trtfuncs.c`` (``xyzac_inverse`` / ``xyzac_forward`` for "AC", the
 ``xyzbc_*`` functions for "BC"; ``xyzac-trt-kins.c`` and ``xyzbc-trt-kins.c`` are the modules
 that call them) and ``docs/src/motion/5-axis-kinematics.adoc`` ("Transformations for a xyzac-trt
-machine with rotary axis offsets"). LinuxCNC's tool-offset (``dt``, which it adds to z-offset) is
-taken as 0: the controlled point is the tool point itself, and how a tool's gauge length enters
-on this machine is left to the stage that will run programs on it.
+machine with rotary axis offsets"). LinuxCNC's tool-offset (``dt``, which it adds to z-offset) has the role of
+``tool_offset_mm`` here: the Orthoglide's controlled point is the tool point plus it (the job
+sets the tool's gauge length along the tool axis; 0 in the machine file).
 
 * "AC": A tilts the table about the machine X axis, C turns the part about the table's normal
   (machine Z at A = 0), as ``xyzac-trt-kins``.
@@ -58,11 +58,13 @@ Along a path (p, theta)(s), differentiating Q twice (R' = theta' e x R):
 
 and the Orthoglide's ``joint_path(Q, Q', Q'')`` gives rho, rho', rho''.
 
-What is not here: programs with A/B/C words (the interpreter refuses them), the retiming of a
-5-D path and its rotary limits, setpoint streams with angle columns, stock removal in the part
-frame. ``velocity_factors``, ``speed_bound_factor`` and ``workspace_cells`` are the Orthoglide's
-at the machine-frame tool point: true of the translational part, and a tool speed bound only for
-moves at fixed table angles.
+The stages past the kinematics take these coordinates through the interface (README "5-axis
+planning"): the tool path carries the angles, the planner and the streams run in n_joints
+dimensions with each axis' limits (``extra_joint_limits``), the reach check samples the arc a
+rotation sweeps (``sweep_radius_mm``), and the job gives the tool's gauge length as the tool
+offset (``with_tool_offset``). ``velocity_factors``, ``speed_bound_factor`` and
+``workspace_cells`` are the Orthoglide's at the machine-frame tool point: true of the
+translational part, and a tool speed bound only for moves at fixed table angles.
 """
 from __future__ import annotations
 
