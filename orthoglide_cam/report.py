@@ -53,8 +53,9 @@ def build_json(res) -> dict:
             "joint_jerk_mm_s3": m.jerk_limit_mm_s3.tolist() if res.jerk_limited else None,
             "jerk_limit_assumed": m.jerk_assumed,
             "limits_assumed": m.limits_assumed,
-            "origin_mm": m.program_origin.tolist(),
+            "origin_mm": None if m.has_table else m.program_origin.tolist(),
             "rate_hz": m.servo_rate_hz,
+            **({"table": _table_json(m, res.jerk_limited)} if m.has_table else {}),
         },
         "motion": {
             "motions": int(len(moves)),
@@ -108,6 +109,17 @@ def write_json(report: dict, path, staged: bool = False) -> None:
     with atomic_write(path, staged=staged) as f:
         json.dump(report, f, indent=2)
         f.write("\n")
+
+
+def _table_json(m, jerk_limited: bool) -> dict:
+    """A table machine: where program zero sits on the table and each table axis' limits (deg)."""
+    k = m.kinematics
+    return {"layout": k.layout, "part_offset_mm": np.asarray(k.part_offset_mm, float).tolist(),
+            "part_offset_assumed": bool(k.part_offset_assumed),
+            "axes": {a.name: {"range_deg": list(a.range_deg), "velocity_deg_s": a.velocity_deg_s,
+                              "acceleration_deg_s2": a.acceleration_deg_s2,
+                              "jerk_deg_s3": a.jerk_limit_deg_s3 if jerk_limited else None,
+                              "jerk_assumed": a.jerk_assumed} for a in k.axes}}
 
 
 def summary_text(res, report: dict) -> str:
@@ -448,7 +460,11 @@ def render_html(res, report: dict) -> str:
                         + f"limits {'ASSUMED' if report['machine']['limits_assumed'] else 'from the machine file'}"
                         + (f"; jerk limit {'ASSUMED' if report['machine']['jerk_limit_assumed'] else 'from the machine file'}"
                            if report['machine']['joint_jerk_mm_s3'] is not None else "; not jerk-limited (--no-jerk-limit)")),
-            ("program origin (machine frame)", ", ".join(f"{v:.3f}" for v in report["machine"]["origin_mm"]) + " mm")]
+            ("program origin (machine frame)", ", ".join(f"{v:.3f}" for v in report["machine"]["origin_mm"]) + " mm")
+            if report["machine"]["origin_mm"] is not None else
+            ("program zero (on the table)", ", ".join(f"{v:.3f}" for v in report["machine"]["table"]["part_offset_mm"])
+             + " mm from the rotation point at every angle 0 (table.part_offset_mm"
+             + (", ASSUMED)" if report["machine"]["table"]["part_offset_assumed"] else ")"))]
     sections.append(("Summary", htmlpage.table(rows)))
     frows = [(f.severity, f.code, f.line if f.line is not None else "", f.message) for f in res.findings]
     sections.append(("Findings", htmlpage.table(frows, ["severity", "code", "line", "message"])

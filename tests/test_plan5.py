@@ -494,4 +494,15 @@ def test_the_report_of_a_table_job_draws_the_table_axes(tmp_path, monkeypatch):
     res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), write_setpoints=False, jerk_limit=False))
     rep = report.build_json(res)
     assert rep["workspace"]["where"]["min_margin_mm"]["angles_deg"]
+    assert rep["machine"]["origin_mm"] is None
+    assert rep["machine"]["table"]["axes"]["c"]["velocity_deg_s"] == 180.0
+    assert rep["machine"]["table"]["part_offset_mm"] == [0.0, 0.0, 30.0]
     assert "Table axes: angle, rate and acceleration" in report.render_html(res, rep)
+
+
+def test_origin_does_not_apply_to_a_table_machine(tmp_path):
+    from orthoglide_cam.errors import OrthoglideError
+    part = tmp_path / "p.ngc"
+    part.write_text("G21 G90\nG0 X0 Y0 Z10\nG1 X10 F600\nM2\n")
+    with pytest.raises(OrthoglideError, match="table.part_offset_mm places program zero"):
+        run_job(part, JobOptions(machine=M5, origin="auto", out_dir=str(tmp_path), simulate=False))
