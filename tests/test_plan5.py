@@ -123,7 +123,8 @@ def distance_to_path(X, motions, m):
     return best_xyz, best_ang
 
 
-def check_stream5(p, motions, m, tmp_path, name, tolerance_mm=0.0, fmts=setpoints.FORMATS):
+def check_stream5(p, motions, m, tmp_path, name, tolerance_mm=0.0, fmts=setpoints.FORMATS,
+                  angle_columns=(0, 2)):
     """Write the plan in each format, re-read it, and check it as a drive and the part see it."""
     out = {}
     names, units = setpoints.joint_columns(m)
@@ -144,8 +145,9 @@ def check_stream5(p, motions, m, tmp_path, name, tolerance_mm=0.0, fmts=setpoint
         assert dx.max() <= tolerance_mm + 1e-3, (fmt, dx.max())
         assert da.max() <= 1e-3, (fmt, da.max())
         # the stream starts and ends where the program does
-        first = np.concatenate([motions["start"][0], motions["start_abc"][0][[0, 2]]])
-        last = np.concatenate([motions["end"][-1], motions["end_abc"][-1][[0, 2]]])
+        ac = list(angle_columns)
+        first = np.concatenate([motions["start"][0], motions["start_abc"][0][ac]])
+        last = np.concatenate([motions["end"][-1], motions["end_abc"][-1][ac]])
         assert np.allclose(X[0], first, atol=1e-5) and np.allclose(X[-1], last, atol=1e-5)
         out[fmt] = (t, rho, line, r, path)
     return out
@@ -506,3 +508,26 @@ def test_origin_does_not_apply_to_a_table_machine(tmp_path):
     part.write_text("G21 G90\nG0 X0 Y0 Z10\nG1 X10 F600\nM2\n")
     with pytest.raises(OrthoglideError, match="table.part_offset_mm places program zero"):
         run_job(part, JobOptions(machine=M5, origin="auto", out_dir=str(tmp_path), simulate=False))
+
+
+@pytest.mark.parametrize("layout", ["BC", "A"])
+def test_other_table_layouts_plan_and_stream_in_their_joints(layout, tmp_path):
+    """The same stages on LinuxCNC's xyzbc-trt layout (B tilts about Y) and on a one-axis table
+    (4 joints): nothing is written for five columns or an AC table."""
+    from test_kinematics_table import table_machine
+    m = table_machine(layout, rot=(-26.795, -26.795, -66.795), z_offset_mm=-25.0,
+                      part_offset_mm=[0.0, 0.0, 30.0])
+    tilt = "abc".index(layout[0].lower())
+    a0, a1, a2 = np.zeros(3), np.zeros(3), np.zeros(3)
+    a1[tilt], a2[tilt] = -25.0, 20.0
+    if len(layout) == 2:
+        a1[2], a2[2] = 90.0, -45.0
+    mo = moves([(canon.RAPID, (0, 0, 20), (15, 5, 0), a0, a0, 0),
+                (canon.FEED, (15, 5, 0), (15, 5, 0), a0, a1, 40.0),
+                (canon.FEED, (15, 5, 0), (-10, 0, -5), a1, a2, 30.0)])
+    assert m.kinematics.n_joints == 3 + len(layout)
+    p = jerk.plan(mo, m, rate_hz=RATE)
+    assert p.ok
+    out = check_stream5(p, mo, m, tmp_path, layout, fmts=("csv",),
+                        angle_columns=["abc".index(c) for c in m.kinematics.coordinate_names[3:]])
+    assert out["csv"][1].shape[1] == 3 + len(layout)
