@@ -531,3 +531,16 @@ def test_other_table_layouts_plan_and_stream_in_their_joints(layout, tmp_path):
     out = check_stream5(p, mo, m, tmp_path, layout, fmts=("csv",),
                         angle_columns=["abc".index(c) for c in m.kinematics.coordinate_names[3:]])
     assert out["csv"][1].shape[1] == 3 + len(layout)
+
+
+def test_a_table_axis_past_its_travel_is_found_with_the_angle():
+    """A tilts past its +110 deg travel mid-move (the move goes on to 120): the joint leaves its
+    range, named with the line and the angles."""
+    p = (0.0, 0.0, 0.0)
+    mo = moves([(canon.FEED, p, p, (0, 0, 0), (120, 0, 0), 30.0)])
+    r = reachmod.check(mo, M5)
+    assert not r.inside
+    f = next(x for x in r.findings if x.code == "OUT_OF_WORKSPACE")
+    assert "a joint leaves its stroke" in f.message and f.line == 1
+    a = float(re.search(r"A(\d+\.\d+)", f.message).group(1))
+    assert 110.0 < a <= 120.0
