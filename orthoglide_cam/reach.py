@@ -223,10 +223,18 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
             angles[end_pos] = seg.end_angles
             angles[s_own] = seg.start_angles[own_start]
             P = np.concatenate([P, angles], axis=1)     # the controlled coordinates
-        flags = machine.reachability(P).astype(np.int64)
-        margin = machine.cube_margin(P)
         if table:
-            X, P = P, machine.kinematics.tool_point(P)  # P: where the tool point is, machine frame
+            # each tool's gauge length is the kinematics' tool offset (``Machine.for_tool_length``)
+            X, P = P, np.empty((N, 3))                  # P: the Orthoglide's controlled point
+            flags, margin = np.empty(N, np.int64), np.empty(N)
+            by_gauge = [(np.flatnonzero(gp == gv), machine.for_tool_length(gv)) for gv in np.unique(gp)]
+            for rows, mg in by_gauge:
+                flags[rows] = mg.reachability(X[rows])
+                margin[rows] = mg.cube_margin(X[rows])
+                P[rows] = mg.kinematics.tool_point(X[rows])
+        else:
+            flags = machine.reachability(P).astype(np.int64)
+            margin = machine.cube_margin(P)
         dom = (flags & kin.OUTSIDE_IK_DOMAIN) == 0
         out.points += N
         Q = P - origin
@@ -247,7 +255,13 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
         offer("min_margin_mm", margin, np.arange(N), True)
         if np.any(dom):
             di = np.flatnonzero(dom)
-            psi = machine.velocity_factors((X if table else P)[di])
+            if table:
+                psi = np.empty((len(di), 3))
+                for rows, mg in by_gauge:
+                    sel = np.flatnonzero(np.isin(di, rows))
+                    psi[sel] = mg.velocity_factors(X[di[sel]])
+            else:
+                psi = machine.velocity_factors(P[di])
             offer("psi_min", psi[:, 2], di, True)
             offer("psi_max", psi[:, 0], di, False)
             offer("kappa_max", psi[:, 0] / psi[:, 2], di, False)

@@ -544,3 +544,19 @@ def test_a_table_axis_past_its_travel_is_found_with_the_angle():
     assert "a joint leaves its stroke" in f.message and f.line == 1
     a = float(re.search(r"A(\d+\.\d+)", f.message).group(1))
     assert 110.0 < a <= 120.0
+
+
+def test_reach_takes_each_tools_gauge_length_on_a_table():
+    """The cube test applies to the Orthoglide's controlled point: a 60 mm gauge length lifts it
+    past the cube's top where the tool point alone is inside."""
+    from orthoglide_cam.machine import Tool
+    p = (0.0, 0.0, 60.0)           # tool point 60 mm above program zero: machine z 23.2 mm
+    mo = moves([(canon.FEED, p, (10.0, 0.0, 60.0), (0, 0, 0), (0, 0, 0), 30.0)] * 2)
+    mo["tool"][0], mo["tool"][1] = 1, 2
+    m = M5.replace(tools={1: Tool(1, gauge_length_mm=0.0), 2: Tool(2, gauge_length_mm=60.0)})
+    r = reachmod.check(mo, m)
+    f = [x for x in r.findings if x.code == "OUT_OF_WORKSPACE"]
+    assert [x.line for x in f] == [2] and "outside the workspace cube" in f[0].message
+    tip_z = M5.kinematics.tool_point(np.array([[*p, 0, 0]]))[0, 2]
+    assert tip_z + 1.0 < M5.cube_max[2] < tip_z + 60.0
+    assert r.first_outside.machine_mm[2] == pytest.approx(tip_z + 60.0, abs=1e-9)
