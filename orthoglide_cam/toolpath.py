@@ -719,8 +719,8 @@ def _put_connectors(tab: _SegmentTable, mv: _Moves, jn: _Joins):
     tab.put("p0", ci, B[cj - 1])
     cl = np.linalg.norm(A[cj] - B[cj - 1], axis=1)
     if tab.n_angles:
-        # the angles jump too: the connector turns them in step; one of the angles alone is
-        # parametrised by its angle length
+        # the angles jump too: the connector turns them in step with x, y, z; a connector of
+        # the angles alone is parametrised by its angle length
         dA = mv.a_start[cj] - mv.a_end[cj - 1]
         rot = cl < ZERO_LENGTH_MM
         cl = np.where(rot, np.linalg.norm(dA, axis=1), cl)
