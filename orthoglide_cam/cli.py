@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from .errors import OrthoglideError
+from .errors import MachineFileError, OrthoglideError
 from .machine import SERVO_RATE_RANGE_HZ, Machine
 
 ASSUMPTION_NOTE = ("Joint velocity, acceleration and jerk defaults (1000 mm/s, 10000 mm/s^2, "

@@ -104,6 +104,10 @@ def place_program(opts: JobOptions, motions: np.ndarray) -> tuple[Machine, str]:
     m = opts.machine
     if opts.origin is None:
         return m, ""
+    if m.has_table:
+        raise OrthoglideError("--origin does not apply to a machine with a rotary table: its "
+                              "table.part_offset_mm places program zero on the table",
+                              file=m.source if m.source not in ("built-in", "dict") else None)
     if isinstance(opts.origin, str) and opts.origin == "auto":
         lo, hi = program_extent(motions)
         centre = 0.5 * (lo + hi)
@@ -131,6 +135,10 @@ def _stream_finding(plan, machine) -> Finding:
     jerk = machine.jerk_limit_mm_s3
     source = (f"ASSUMED: {ASSUMED_JERK_PER_S:g} x the acceleration limit per second, "
               "joints.jerk_mm_s3 not in the machine file" if machine.jerk_assumed else "joints.jerk_mm_s3")
+    if machine.has_table:
+        source += "; table axes " + ", ".join(
+            f"{a.name.upper()} {a.jerk_limit_deg_s3:g} deg/s^3" + (" ASSUMED" if a.jerk_assumed else "")
+            for a in machine.kinematics.axes)
     text = (f"setpoints at {plan.rate_hz:g} Hz: peak joint velocity {100 * plan.peak_joint_velocity_ratio:.1f} %, "
             f"acceleration {100 * plan.peak_joint_acceleration_ratio:.1f} %, jerk "
             f"{100 * plan.peak_joint_jerk_ratio:.1f} % of the limits (jerk up to "
@@ -139,12 +147,18 @@ def _stream_finding(plan, machine) -> Finding:
             f"{plan.cycle_time_s_without_jerk_limit:.2f} s without the jerk limit")
     if plan.ok:
         return Finding(INFO, "STREAM_WITHIN_LIMITS", None, text)
-    if machine.jerk_assumed:
+    if machine.joint_jerk_assumed or machine.has_table:
+        # on a table machine the filter is new: a timing it could not bring within the limits is
+        # the tool's shortfall, not the program's, and TOPP-RA's stream (every stated velocity and
+        # acceleration, the feed) is written with the warning
         # a limit we assumed is no ground for an error: the job writes TOPP-RA's stream (every
         # stated limit, the feed and the tolerance held), and the warning says why
-        return Finding(WARNING, "JERK_LIMIT_NOT_MET", None, text + ": the timing for the assumed jerk "
+        return Finding(WARNING, "JERK_LIMIT_NOT_MET", None, text + (": the timing for the assumed jerk "
                        "limit did not converge, so the stream is TOPP-RA's, for the joints' velocity and "
-                       "acceleration only (state the drives' joints.jerk_mm_s3 in the machine file)")
+                       "acceleration only (state the drives' joints.jerk_mm_s3 in the machine file)"
+                       if not machine.has_table else ": the jerk-limited timing did not converge, so the "
+                       "jerk limit was not applied: the stream is TOPP-RA's, for every joint's velocity and "
+                       "acceleration only"))
     return Finding(ERROR, "STREAM_OVER_LIMITS", None, text + ": the jerk-limited timing did not "
                    "converge; no setpoints written")
 
@@ -319,6 +333,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
         res.findings.append(Finding(WARNING, w.code, w.line, w.text, _file(prog, w.file)))
     _stage(res, "parse", t0)
     motions = prog.motions
+    _check_rotary_axes(motions, opts.machine, prog)
     res.findings += _probe_findings(prog)
     # masks, not a filtered copy: the records are 185 B each, a million of them 185 MB
     kind = motions["kind"]
@@ -337,6 +352,9 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     res.tools, res.tool_sources = tools, sources
 
     machine, note = place_program(opts, motions)
+    table_plannable = True
+    if machine.has_table:
+        machine, table_plannable = _table_tool_length(res, machine, motions, is_move)
     if opts.rate_hz is not None:
         machine = replace(machine, servo_rate_hz=float(opts.rate_hz)).validated()
     res.machine, res.origin_note = machine, note
@@ -363,9 +381,13 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
         res.findings.append(Finding(INFO, "NO_STOCK", None,
                                     "no cutting moves to infer a stock from: nothing to simulate"))
     res.stock = stock_obj
-    fit = stocksim.check_fit(stock_obj, machine) if stock_obj is not None else []
+    # a table machine's stock sits on the table in the part frame: its fit in the cube turns with
+    # the angles (the simulation in the part frame is not there yet, see below)
+    fit = stocksim.check_fit(stock_obj, machine) if stock_obj is not None and not machine.has_table else []
     res.reach = reach.check(motions, machine, files=prog.files)
-    if fit or not res.reach.inside:
+    if machine.has_table:
+        res.findings += _on_part_offset(res.reach.findings, machine)
+    elif fit or not res.reach.inside:
         # does the program fit elsewhere? re-fixture, or re-program
         auto = machine.with_origin(place_program(replace(opts, origin="auto"), motions)[0].program_origin)
         placed = reach.find_placement(motions, res.reach, machine, stock_obj, auto, files=prog.files)
@@ -392,7 +414,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     _stage(res, "checks", t0)
 
     sp = setpoint_path(path, opts)
-    if moving and res.reach.inside:
+    if moving and res.reach.inside and table_plannable:
         t0 = time.perf_counter()
         try:
             res.plan = planning.plan(motions, machine, program=prog, reach=res.reach,
@@ -420,7 +442,12 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
                                     "not retimed and no setpoints written: the path leaves the machine's reach"
                                     + _withdraw_stale(sp, opts, outs)))
 
-    if opts.simulate and stock_obj is not None and is_move.any():
+    if opts.simulate and stock_obj is not None and is_move.any() and machine.has_table:
+        res.findings.append(Finding(INFO, "NOT_SIMULATED", None,
+                                    "the stock removal is not simulated: on a machine with a rotary table "
+                                    "it runs in the part frame, which the simulation does not do yet; no "
+                                    "RAPID_INTO_STOCK, HOLDER_COLLISION or gouge check was made"))
+    elif opts.simulate and stock_obj is not None and is_move.any():
         t0 = time.perf_counter()
         res.findings += assumed_findings
         res.sim = stocksim.simulate(from_first_position(motions), tools, stock_obj, machine, files=prog.files,
@@ -461,6 +488,50 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     res.findings.sort(key=lambda f: ({ERROR: 0, WARNING: 1, INFO: 2}[f.severity],
                                      f.line if f.line is not None else -1))
     return res
+
+
+def _check_rotary_axes(motions, machine: Machine, prog):
+    """Input error (exit 2) for records that turn a rotary axis the machine does not have (the
+    interpreter refuses A/B/C words a machine lacks; records from elsewhere are checked here, so
+    no stage silently drops an angle)."""
+    from .toolpath import angle_columns
+    other = [i for i in range(3) if i not in angle_columns(machine)]
+    if not other or not len(motions):
+        return
+    bad = np.any(motions["start_abc"][:, other] != 0, axis=1) | np.any(motions["end_abc"][:, other] != 0, axis=1)
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0])
+        axes = [("ABC"[i]) for i in other if motions["start_abc"][k, i] != 0 or motions["end_abc"][k, i] != 0]
+        raise OrthoglideError(f"the program moves the {'/'.join(axes)} axis, which {machine.name} does not have",
+                              file=_file(prog, int(motions["file"][k])), line=int(motions["line"][k]))
+
+
+def _table_tool_length(res: JobResult, machine: Machine, motions, is_move):
+    """A table machine for this program: the Orthoglide's controlled point at the tools' gauge
+    length along the tool axis from the tool point (``Machine.for_tool_length``). The kinematics
+    takes one tool offset per program; tools of different gauge lengths get TABLE_NOT_PLANNED.
+    Returns (machine, whether the program can be retimed)."""
+    tools = sorted({int(t) for t in motions["tool"][is_move]})
+    gauges = sorted({machine.gauge_length(t) for t in tools}) or [0.0]
+    if len(gauges) > 1:
+        res.findings.append(Finding(WARNING, "TABLE_NOT_PLANNED", None,
+                                    f"not retimed and no setpoints written: the tools "
+                                    f"{', '.join(f'T{t}' for t in tools)} have different gauge lengths "
+                                    f"({', '.join(f'{g:g}' for g in gauges)} mm), and on a machine with a "
+                                    "rotary table the retiming takes one per program so far"))
+        return machine.for_tool_length(gauges[0]), False
+    return machine.for_tool_length(gauges[0]), True
+
+
+def _on_part_offset(findings, machine: Machine) -> list:
+    """A table machine's reach findings: an error rests on where the part sits on the table, so
+    with ``table.part_offset_mm`` not in the machine file (assumed 0, 0, 0) it is a warning that
+    says so."""
+    if not getattr(machine.kinematics, "part_offset_assumed", False):
+        return findings
+    return [replace(f, severity=WARNING, message=f"{f.message}; a warning, not an error: it rests on "
+                    "program zero at the table's rotation point (table.part_offset_mm not in the machine "
+                    "file, ASSUMED 0, 0, 0)") if f.severity == ERROR else f for f in findings]
 
 
 def _probe_findings(prog) -> list:

@@ -53,8 +53,9 @@ def build_json(res) -> dict:
             "joint_jerk_mm_s3": m.jerk_limit_mm_s3.tolist() if res.jerk_limited else None,
             "jerk_limit_assumed": m.jerk_assumed,
             "limits_assumed": m.limits_assumed,
-            "origin_mm": m.program_origin.tolist(),
+            "origin_mm": None if m.has_table else m.program_origin.tolist(),
             "rate_hz": m.servo_rate_hz,
+            **({"table": _table_json(m, res.jerk_limited)} if m.has_table else {}),
         },
         "motion": {
             "motions": int(len(moves)),
@@ -108,6 +109,17 @@ def write_json(report: dict, path, staged: bool = False) -> None:
     with atomic_write(path, staged=staged) as f:
         json.dump(report, f, indent=2)
         f.write("\n")
+
+
+def _table_json(m, jerk_limited: bool) -> dict:
+    """A table machine: where program zero sits on the table and each table axis' limits (deg)."""
+    k = m.kinematics
+    return {"layout": k.layout, "part_offset_mm": np.asarray(k.part_offset_mm, float).tolist(),
+            "part_offset_assumed": bool(k.part_offset_assumed),
+            "axes": {a.name: {"range_deg": list(a.range_deg), "velocity_deg_s": a.velocity_deg_s,
+                              "acceleration_deg_s2": a.acceleration_deg_s2,
+                              "jerk_deg_s3": a.jerk_limit_deg_s3 if jerk_limited else None,
+                              "jerk_assumed": a.jerk_assumed} for a in k.axes}}
 
 
 def summary_text(res, report: dict) -> str:
@@ -225,6 +237,34 @@ def fig_joints(plan):
     ax[2].set_xlabel("time (s)")
     ax[0].legend(loc="upper right", fontsize=8)
     ax[0].set_title("Joint setpoints against their limits (dashed: stroke, velocity and acceleration limits)")
+    fig.tight_layout()
+    return fig
+
+
+def fig_table_axes(plan):
+    """A table machine's angle joints against their travel and limits (each in deg)."""
+    plt = _plt()
+    m = plan.machine
+    t = _plot_times(plan)
+    st = plan.state(t)
+    names, nj = list(m.kinematics.joint_names), m.kinematics.n_joints
+    v, a = m.joint_velocity_limits, m.joint_acceleration_limits
+    fig, ax = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
+    for j in range(3, nj):
+        line, = ax[0].plot(t, st.rho[:, j], lw=0.8, label=names[j].upper())
+        for y in (m.joint_min_mm[j], m.joint_max_mm[j]):
+            ax[0].axhline(y, color=line.get_color(), ls="--", lw=0.6)
+        ax[1].plot(t, st.rho_dot[:, j], lw=0.8, color=line.get_color())
+        ax[2].plot(t, st.rho_ddot[:, j], lw=0.6, color=line.get_color())
+        for sgn in (-1, 1):
+            ax[1].axhline(sgn * v[j], color=line.get_color(), ls="--", lw=0.6)
+            ax[2].axhline(sgn * a[j], color=line.get_color(), ls="--", lw=0.6)
+    ax[0].set_ylabel("angle (deg)")
+    ax[1].set_ylabel("rate (deg/s)")
+    ax[2].set_ylabel("acceleration (deg/s²)")
+    ax[2].set_xlabel("time (s)")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[0].set_title("Table axes against their travel and limits (dashed)")
     fig.tight_layout()
     return fig
 
@@ -420,7 +460,11 @@ def render_html(res, report: dict) -> str:
                         + f"limits {'ASSUMED' if report['machine']['limits_assumed'] else 'from the machine file'}"
                         + (f"; jerk limit {'ASSUMED' if report['machine']['jerk_limit_assumed'] else 'from the machine file'}"
                            if report['machine']['joint_jerk_mm_s3'] is not None else "; not jerk-limited (--no-jerk-limit)")),
-            ("program origin (machine frame)", ", ".join(f"{v:.3f}" for v in report["machine"]["origin_mm"]) + " mm")]
+            ("program origin (machine frame)", ", ".join(f"{v:.3f}" for v in report["machine"]["origin_mm"]) + " mm")
+            if report["machine"]["origin_mm"] is not None else
+            ("program zero (on the table)", ", ".join(f"{v:.3f}" for v in report["machine"]["table"]["part_offset_mm"])
+             + " mm from the rotation point at every angle 0 (table.part_offset_mm"
+             + (", ASSUMED)" if report["machine"]["table"]["part_offset_assumed"] else ")"))]
     sections.append(("Summary", htmlpage.table(rows)))
     frows = [(f.severity, f.code, f.line if f.line is not None else "", f.message) for f in res.findings]
     sections.append(("Findings", htmlpage.table(frows, ["severity", "code", "line", "message"])
@@ -428,6 +472,8 @@ def render_html(res, report: dict) -> str:
     sections.append(("Tool path in the workspace cube", _img(fig_toolpath(res), "tool path")))
     if res.plan is not None:
         sections.append(("Joint position, velocity and acceleration", _img(fig_joints(res.plan), "joints")))
+        if res.plan.machine.kinematics.n_joints > 3:
+            sections.append(("Table axes: angle, rate and acceleration", _img(fig_table_axes(res.plan), "table axes")))
         sections.append(("Tool speed and programmed feed", _img(fig_speed(res.plan), "speed")))
         sections.append(("Velocity factors and condition number along the path", _img(fig_psi(res.plan), "psi")))
         sections.append(("Where the time goes", _img(fig_time(res.plan), "time per line")))
