@@ -81,6 +81,9 @@ MOTION_DTYPE = np.dtype([
 # A move of the rotary axes alone takes its F in degrees per minute (LinuxCNC): its feed_mm_s then
 # holds degrees per second of sqrt(dA^2 + dB^2 + dC^2). A move with any XYZ motion takes F along
 # the XYZ path, the angles following in step.
+# "Alone": no X, Y or Z moves by more than this (LinuxCNC's find_straight_length: 1e-7 program
+# units; the interpreter scales it by the program's units, readers of records take it in mm).
+ROTARY_ONLY_MM = 1e-7
 
 PLANE_NORMAL = {17: np.array([0.0, 0.0, 1.0]), 18: np.array([0.0, 1.0, 0.0]),
                 19: np.array([1.0, 0.0, 0.0])}

@@ -41,8 +41,9 @@ UNITS_PER_MINUTE_COMMENT = 'COMMENT("interpreter: feed mode set to units per min
 
 # -- printing -----------------------------------------------------------------------------------
 # A whole chunk of lines is one "%" formatting call over a flat tuple: each line's template and
-# as many of its (up to six) values as the template takes, picked with a mask.
-_ZERO3 = "0.000000, 0.000000, 0.000000"
+# as many of its (up to nine) values as the template takes, picked with a mask.
+_ABC = "%.6f, %.6f, %.6f"     # A, B, C in degrees, program frame (0 on a machine without them)
+_NV = 9
 _T_RAPID, _T_FEED, _T_ARC, _T_DWELL, _T_PAUSE, _T_END, _T_TOOL = range(7)
 _T_STOP, _T_CW, _T_CCW = 7, 8, 9
 _T_RATE, _T_INVERSE, _T_PER_MINUTE = 10, 11, 12
@@ -52,9 +53,9 @@ _T_G5X, _T_ROT, _T_TLO = 19, 20, 21
 _T_PROBE = 22
 _T_NURBS, _T_CHORD = 23, 24
 _TEMPLATES = np.array([
-    f"STRAIGHT_TRAVERSE(%.6f, %.6f, %.6f, {_ZERO3})",
-    f"STRAIGHT_FEED(%.6f, %.6f, %.6f, {_ZERO3})",
-    f"ARC_FEED(%.6f, %.6f, %.6f, %.6f, %d, %.6f, {_ZERO3})",
+    f"STRAIGHT_TRAVERSE(%.6f, %.6f, %.6f, {_ABC})",
+    f"STRAIGHT_FEED(%.6f, %.6f, %.6f, {_ABC})",
+    f"ARC_FEED(%.6f, %.6f, %.6f, %.6f, %d, %.6f, {_ABC})",
     "# DWELL(%.4f)",
     "# PROGRAM_STOP()",
     "# PROGRAM_END()",
@@ -71,13 +72,13 @@ _TEMPLATES = np.array([
     "# SELECT_PLANE(CANON_PLANE_XY)",
     "# SELECT_PLANE(CANON_PLANE_XZ)",
     "# SELECT_PLANE(CANON_PLANE_YZ)",
-    f"# SET_G5X_OFFSET(1, %.6f, %.6f, %.6f, {_ZERO3})",
+    f"# SET_G5X_OFFSET(1, %.6f, %.6f, %.6f, {_ABC})",
     "# SET_XY_ROTATION(%.6f)",
     "# USE_TOOL_LENGTH_OFFSET(%.6f %.6f %.6f, 0.000000 0.000000 0.000000, "
     "0.000000 0.000000 0.000000)",
-    f"# TURN_PROBE_ON()\nSTRAIGHT_PROBE(%.6f, %.6f, %.6f, {_ZERO3})\n# TURN_PROBE_OFF()",
-    f"NURBS_FEED(%d, ...)\n# STRAIGHT_FEED(%.6f, %.6f, %.6f, {_ZERO3})",
-    f"# STRAIGHT_FEED(%.6f, %.6f, %.6f, {_ZERO3})",
+    f"# TURN_PROBE_ON()\nSTRAIGHT_PROBE(%.6f, %.6f, %.6f, {_ABC})\n# TURN_PROBE_OFF()",
+    f"NURBS_FEED(%d, ...)\n# STRAIGHT_FEED(%.6f, %.6f, %.6f, {_ABC})",
+    f"# STRAIGHT_FEED(%.6f, %.6f, %.6f, {_ABC})",
 ], dtype=object)
 _NVALUES = np.array([t.count("%") for t in _TEMPLATES])
 # the line types before a motion, in the order they are printed (sub-key of the motion's index)
@@ -90,8 +91,15 @@ for _p, _ax in canon.PLANE_AXES.items():
 
 def path_length_mm(motions: np.ndarray) -> np.ndarray:
     """(N,) length of each motion, mm, as rs274 prices inverse-time moves (arcs and helices along
-    the curve with the interpreter's start radius, ``arcs.Arcs.rs274_length_mm``; events 0)."""
-    length = np.linalg.norm(motions["end"] - motions["start"], axis=1)
+    the curve with the interpreter's start radius, ``arcs.Arcs.rs274_length_mm``; events 0). A
+    straight move of the rotary axes alone has the length of its angles instead, deg
+    (LinuxCNC's find_straight_length: sqrt(dA^2 + dB^2 + dC^2))."""
+    d = motions["end"] - motions["start"]
+    length = np.linalg.norm(d, axis=1)
+    rotary = (np.abs(d) <= canon.ROTARY_ONLY_MM).all(axis=1) & (motions["kind"] != canon.ARC)
+    if rotary.any():
+        turn = np.linalg.norm(motions["end_abc"][rotary] - motions["start_abc"][rotary], axis=1)
+        length[rotary] = np.where(turn > 0, turn, length[rotary])
     arc = np.flatnonzero(motions["kind"] == canon.ARC)
     if len(arc):
         length[arc] = arcs.geometry(motions[arc]).rs274_length_mm
@@ -121,7 +129,7 @@ class _PrintState:
     """What the lines printed so far have set (carried from chunk to chunk)."""
 
     def __init__(self):
-        self.offsets = np.zeros(7)      # work offset, rotation, tool offset
+        self.offsets = np.zeros(10)     # work offset, abc offset, rotation, tool offset
         self.inverse = False
         self.rate = None
         self.mode = None
@@ -139,16 +147,17 @@ def _chunk_text(m: np.ndarray, st: _PrintState) -> str:
             return
         keys.append(where * 8 + order)
         tids.append(np.broadcast_to(np.asarray(tid), where.shape))
-        v = np.zeros((len(where), 6))
+        v = np.zeros((len(where), _NV))
         if values is not None:
             values = np.asarray(values, dtype=float).reshape(len(where), -1)
             v[:, :values.shape[1]] = values
         vals.append(v)
 
     # offsets in force (printed before the first motion they apply to)
-    off = np.column_stack([m["work_offset"], m["xy_rotation_deg"], m["tool_offset"]])
-    for cols, order, tid in ((slice(0, 3), _ORDER_G5X, _T_G5X), (slice(3, 4), _ORDER_ROT, _T_ROT),
-                             (slice(4, 7), _ORDER_TLO, _T_TLO)):
+    off = np.column_stack([m["work_offset"], m["abc_offset"], m["xy_rotation_deg"],
+                           m["tool_offset"]])
+    for cols, order, tid in ((slice(0, 6), _ORDER_G5X, _T_G5X), (slice(6, 7), _ORDER_ROT, _T_ROT),
+                             (slice(7, 10), _ORDER_TLO, _T_TLO)):
         w = np.flatnonzero(_changed(off[:, cols], st.offsets[cols]))
         add(w, order, tid, off[w, cols])
     st.offsets = off[-1].copy()
@@ -187,8 +196,9 @@ def _chunk_text(m: np.ndarray, st: _PrintState) -> str:
         st.plane = float(plane[-1])
 
     # the motions themselves, in rs274's frame
-    values = np.zeros((n, 6))
+    values = np.zeros((n, _NV))
     values[:, :3] = frames.records_to_program(m["end"], m)
+    values[:, 3:6] = m["end_abc"] - m["abc_offset"]
     if len(arc_rows):
         a = m[arc_rows]
         ax = _AXES[a["plane"].astype(np.int64)]
@@ -196,7 +206,8 @@ def _chunk_text(m: np.ndarray, st: _PrintState) -> str:
         e = values[arc_rows, :3]
         c = frames.records_to_program(a["center"], a)
         values[arc_rows] = np.column_stack([e[rows, ax[:, 0]], e[rows, ax[:, 1]], c[rows, ax[:, 0]],
-                                        c[rows, ax[:, 1]], a["turns"], e[rows, ax[:, 2]]])
+                                            c[rows, ax[:, 1]], a["turns"], e[rows, ax[:, 2]],
+                                            values[arc_rows, 3:6]])
     tid = np.full(n, -1, dtype=np.int64)
     tid[kind == canon.RAPID] = _T_RAPID
     tid[kind == canon.FEED] = _T_FEED
@@ -204,7 +215,7 @@ def _chunk_text(m: np.ndarray, st: _PrintState) -> str:
     tid[kind == canon.PROBE] = _T_PROBE
     first_chord = m["spline"] > 0
     if first_chord.any():       # NURBS_FEED(n, ...), then the chord's end
-        values[first_chord, 1:4] = values[first_chord, 0:3]
+        values[first_chord, 1:7] = values[first_chord, 0:6]
         values[first_chord, 0] = m["spline"][first_chord]
         tid[first_chord] = _T_NURBS
     tid[m["spline"] < 0] = _T_CHORD
@@ -227,7 +238,7 @@ def _chunk_text(m: np.ndarray, st: _PrintState) -> str:
     t = np.concatenate(tids)[order]
     v = np.concatenate(vals)[order]
     fmt = "\n".join(_TEMPLATES[t].tolist())
-    used = np.arange(6) < _NVALUES[t][:, None]
+    used = np.arange(_NV) < _NVALUES[t][:, None]
     return fmt % tuple(v[used].tolist())
 
 
@@ -281,12 +292,16 @@ def read_canon_run(text: str, name: str = "<canon>") -> CanonRun:
     slack = {"g5x": 0.0, "g92": 0.0, "tlo": 0.0}
     plane = 17
     feed_mm_min = math.nan
+    feed_raw = math.nan      # the rate as printed: degrees per minute for the rotary axes alone
     per_rev = False          # SET_FEED_MODE(0, 1): units per revolution
     inverse = False          # rs274 says so in a comment and prints a rate for the move's length
     mode, ptol, qtol = canon.BLEND, math.nan, math.nan
     rpm_set = rpm = 0.0
     tool = 0
     pos = (0.0, 0.0, 0.0)
+    # A, B, C: the G5x and G92 offsets' and the position's (absolute), deg; never scaled by units
+    g5x_abc = g92_abc = abc_off = (0.0, 0.0, 0.0)
+    pos_abc = (0.0, 0.0, 0.0)
     ended = False
     splines: list[tuple[int, int]] = []
     nurbs_points = 0       # after NURBS_FEED(n, ...): n, then -1 for the chords that follow
@@ -302,11 +317,10 @@ def read_canon_run(text: str, name: str = "<canon>") -> CanonRun:
         work = frames.work_offset(g5x, rot, g92)
 
     nan3 = (math.nan, math.nan, math.nan)
-    zero3 = (0.0, 0.0, 0.0)   # start_abc, end_abc, abc_offset: the A/B/C columns are not read yet
 
     def event(kind, lineno, duration=math.nan):
         rows.append((kind, 0, lineno, pos, pos, nan3, plane, 0, math.nan, duration, mode, ptol,
-                     qtol, rpm, tool, tlo, work, rot_deg, 0, zero3, zero3, zero3))
+                     qtol, rpm, tool, tlo, work, rot_deg, 0, pos_abc, pos_abc, abc_off))
         units.append(unit)
         slacks.append(0.0)
 
@@ -331,24 +345,33 @@ def read_canon_run(text: str, name: str = "<canon>") -> CanonRun:
                 prog_c[a1], prog_c[a2] = c1 * unit, c2 * unit
                 centre = to_abs(prog_c)
                 kind, turns = canon.ARC, int(rotation)
+                prog_abc = nums[6:9]
             else:
                 end = to_abs((nums[0] * unit, nums[1] * unit, nums[2] * unit))
+                prog_abc = nums[3:6]
                 kind = {"STRAIGHT_TRAVERSE": canon.RAPID, "STRAIGHT_FEED": canon.FEED,
                         "STRAIGHT_PROBE": canon.PROBE}[call]
+            end_abc = tuple(prog_abc[i] + abc_off[i] if i < len(prog_abc) else pos_abc[i]
+                            for i in range(3))
+            # the rotary axes alone: the rate printed is degrees per minute, not scaled by units
+            rotary_only = kind != canon.ARC and end_abc != pos_abc and \
+                max(abs(e - p) for e, p in zip(end, pos)) <= canon.ROTARY_ONLY_MM * unit
+            rate = feed_raw if rotary_only else feed_mm_min
             feed_mm_s = duration = math.nan
             if kind != canon.RAPID:
                 if inverse:
                     rec = canon.empty(1)
                     rec["kind"], rec["start"], rec["end"] = kind, pos, end
                     rec["center"], rec["plane"], rec["turns"] = centre, plane, turns
+                    rec["start_abc"], rec["end_abc"] = pos_abc, end_abc
                     length = float(path_length_mm(rec)[0])
-                    if length > 1e-9 and feed_mm_min > 0:
-                        duration = 60.0 * length / feed_mm_min
+                    if length > 1e-9 and rate > 0:
+                        duration = 60.0 * length / rate
                     # else: rs274 prints a placeholder rate for zero-length moves
                 elif per_rev:
-                    feed_mm_s = feed_mm_min * abs(rpm) / 60.0
+                    feed_mm_s = rate * abs(rpm) / 60.0
                 else:
-                    feed_mm_s = feed_mm_min / 60.0
+                    feed_mm_s = rate / 60.0
             # a chord of ours after NURBS_FEED (rs274 prints none: the curve is in ``splines``)
             chord = 0
             if nurbs_points and kind == canon.FEED and raw.lstrip().startswith("#"):
@@ -356,7 +379,8 @@ def read_canon_run(text: str, name: str = "<canon>") -> CanonRun:
             elif kind != canon.FEED or not raw.lstrip().startswith("#"):
                 nurbs_points = 0
             rows.append((kind, 0, lineno, pos, end, centre, plane, turns, feed_mm_s, duration,
-                         mode, ptol, qtol, rpm, tool, tlo, work, rot_deg, chord, zero3, zero3, zero3))
+                         mode, ptol, qtol, rpm, tool, tlo, work, rot_deg, chord, pos_abc,
+                         end_abc, abc_off))
             units.append(unit)
             slacks.append(sum(slack.values()) + (1e-6 * max(map(abs, end)) if rot_deg else 0.0))
             if kind == canon.PROBE:
@@ -367,21 +391,29 @@ def read_canon_run(text: str, name: str = "<canon>") -> CanonRun:
                 pos = tuple(e + back * (a - e) for a, e in zip(pos, end))
             else:
                 pos = end
+            pos_abc = end_abc      # (a probe too: saicanon backs off X, Y, Z only)
         elif call == "NURBS_FEED":
             nurbs_points = int(_numbers(args.split(",")[0])[0])
             splines.append((len(rows), nurbs_points))
         elif call == "SET_FEED_RATE":
-            feed_mm_min = _numbers(args)[0] * unit
+            feed_raw = _numbers(args)[0]
+            feed_mm_min = feed_raw * unit
         elif call == "USE_LENGTH_UNITS":
             unit = _UNITS_MM.get(args.strip(), 1.0)
         elif call == "SELECT_PLANE":
             plane = _PLANES.get(args.strip(), 17)
         elif call == "SET_G5X_OFFSET":
-            g5x = np.array(_numbers(args)[1:4]) * unit
+            nums = _numbers(args)
+            g5x = np.array(nums[1:4]) * unit
+            g5x_abc = tuple(nums[4:7]) if len(nums) >= 7 else (0.0, 0.0, 0.0)
+            abc_off = tuple(a + b for a, b in zip(g5x_abc, g92_abc))
             slack["g5x"] = 5e-5 * unit if g5x.any() else 0.0
             offsets_changed()
         elif call == "SET_G92_OFFSET":
-            g92 = np.array(_numbers(args)[:3]) * unit
+            nums = _numbers(args)
+            g92 = np.array(nums[:3]) * unit
+            g92_abc = tuple(nums[3:6]) if len(nums) >= 6 else (0.0, 0.0, 0.0)
+            abc_off = tuple(a + b for a, b in zip(g5x_abc, g92_abc))
             slack["g92"] = 5e-5 * unit if g92.any() else 0.0
             offsets_changed()
         elif call == "SET_XY_ROTATION":

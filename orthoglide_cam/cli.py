@@ -34,13 +34,16 @@ class _MainGroup(click.Group):
         return super().parse_args(ctx, args)
 
 
-def load_machine(machine_opt: str | None) -> Machine:
+def load_machine(machine_opt: str | None, runs_programs: bool = True) -> Machine:
+    """The machine of ``--machine``; ``runs_programs``: refused unless the whole job can run on
+    it (``--canon`` only interprets, which a rotary-table machine can)."""
     if machine_opt is None:
         return Machine.default()
     if machine_opt in Machine.PRESETS:
         return Machine.preset(machine_opt)
     m = Machine.from_toml(machine_opt)
-    m.check_runs_programs()
+    if runs_programs:
+        m.check_runs_programs()
     return m
 
 
@@ -348,7 +351,7 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
         for c in warn_codes:
             if not re.fullmatch(r"[GgMm]\d+(\.\d+)?", c):
                 raise OrthoglideError(f"--warn-code takes a G or M code such as M100 or G12, got {c!r}")
-        machine = load_machine(machine_opt)
+        machine = load_machine(machine_opt, runs_programs=not canon)
         job = dict(machine=machine, origin=_parse_origin(origin), stock=stock, tools=tuple(tools),
                    tool_table=tool_table, rate_hz=rate, fmt=fmt, out_dir=out_dir,
                    write_setpoints=not check, force=force, simulate=not no_sim, design_stl=design_stl,

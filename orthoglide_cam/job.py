@@ -247,12 +247,14 @@ def check_arc_turns(path: Path, opts: JobOptions, motions: np.ndarray, files=())
 
 
 def _interpreter_options(path, opts: JobOptions, tools=None) -> dict:
-    """The job's tool table, search path and bounds, as the interpreter takes them."""
+    """The job's tool table, search path and bounds, and the machine's rotary axes (the
+    coordinates its kinematics controls after x, y, z), as the interpreter takes them."""
     tools = resolve_tools(opts, Path(path)) if tools is None else tools
     return dict(tool_table=interpreter_tool_table(opts, tools, path),
                 controller_table=bool(opts.tool_table), search_path=opts.search_path,
                 warn_codes=opts.warn_codes, max_loop_iterations=opts.max_loop_iterations,
-                max_lines=opts.max_lines)
+                max_lines=opts.max_lines,
+                rotary_axes="".join(opts.machine.kinematics.coordinate_names[3:]))
 
 
 def interpret(path, opts: JobOptions, tools=None) -> canon.Program:

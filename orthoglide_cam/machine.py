@@ -381,14 +381,15 @@ class Machine:
 
     def check_runs_programs(self) -> None:
         """MachineFileError when the kinematics controls more than x, y, z (a rotary table): no
-        stage past the kinematics (interpreter, planner, streams, stock, summaries) handles the
-        angles yet, so such a machine is refused before any of them, not deep inside."""
+        stage past the interpreter (planner, streams, stock, summaries) handles the angles yet,
+        so such a machine is refused before any of them, not deep inside (``--canon``, which
+        only interprets, runs on it)."""
         k = self.kinematics
         if k.n_coordinates != 3:
             raise MachineFileError(
                 f"the {k.name} kinematics controls {', '.join(k.coordinate_names)}: only its "
-                "kinematics and machine file exist, programs cannot run on it yet (A/B/C words are "
-                "refused, there is no 5-D retiming)",
+                "kinematics, machine file and interpreter exist: programs cannot run on it yet "
+                "(there is no 5-D retiming; --canon prints their canonical motions)",
                 file=self.source if self.source not in ("built-in", "dict") else None)
 
     # ----------------------------------------------------------------- geometry

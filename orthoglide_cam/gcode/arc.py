@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from .. import canon
-from .find import feed_fields, find_end
+from .find import feed_fields, find_end, find_end_abc
 from .state import INCH_MM
 
 PLANE_OFFSET_LETTERS = {17: ("i", "j"), 18: ("k", "i"), 19: ("j", "k")}
@@ -129,5 +129,6 @@ def convert_arc(it, code: int, w: dict) -> None:
     centre_prog = list(start_prog)
     centre_prog[a1], centre_prog[a2] = c1, c2
     turns = -turns_extra if cw else turns_extra
+    # the rotary axes move linearly with the arc (LinuxCNC's ARC_FEED a, b, c)
     it.out.motion(canon.ARC, end_abs, center=s.to_abs(centre_prog), turns=turns, feed=feed,
-                  duration=dur, plane=plane)
+                  duration=dur, plane=plane, abc=find_end_abc(it, w) if s.rotary else None)

@@ -12,10 +12,10 @@ import math
 from .. import canon
 from .arc import convert_arc
 from .cycles import CYCLES, convert_cycle
-from .find import AXES, feed_fields, find_end
+from .find import AXES, feed_fields, find_end, find_end_abc
 from .probe import PROBE_CODES, convert_probe
 from .read import Line
-from .state import COORD_CODES, INCH_MM, MAX_ABS_VALUE
+from .state import COORD_CODES, INCH_MM, MAX_ABS_VALUE, ROTARY
 
 # modal groups of G codes (code * 10)
 G_GROUP = {}
@@ -128,22 +128,11 @@ def check_block(it, line: Line) -> Block:
         if not (-MAX_ABS_VALUE < v < MAX_ABS_VALUE):
             raise it.error(f"{letter.upper()} value {v:g} is out of range")
     motion_code = groups.get(1)
-    axis_given = not _AXIS_WORDS.isdisjoint(w)
     g0_axis = [g for g in g0 if g in G0_AXIS_CODES] if g0 else []
     if not _ROTARY_WORDS.isdisjoint(w):
-        rotary = [a for a in "abcuvw" if a in w]
-        active = motion_code if motion_code is not None else s.motion
-        if active in CYCLES:
-            raise it.error(f"Cannot put an {rotary[0]} in canned cycle")
-        moving = [a for a in rotary if w[a] != 0.0]
-        if moving:
-            raise it.error(f"{moving[0].upper()} axis word: this machine has only X, Y and Z "
-                           "axes")
-        # posts for 4-axis mills write A0 in every header and G28 line: an axis that stays
-        # at zero is no motion, so it is dropped (with a warning, once per letter)
-        for a in rotary:
-            del w[a]
-            it.warn_once(a, f"{a.upper()}0 ignored: this machine has no {a.upper()} axis")
+        check_rotary_words(it, w, motion_code, groups, g0)
+    axis_given = not _AXIS_WORDS.isdisjoint(w) or (bool(s.rotary) and
+                                                   not _ROTARY_WORDS.isdisjoint(w))
     if motion_code is not None and g0_axis and axis_given and motion_code != 800:
         raise it.error("Cannot use two G codes that both use axis values")
     if 40 in g0 and 530 in g0:
@@ -176,6 +165,43 @@ def check_block(it, line: Line) -> Block:
 
 _AXIS_WORDS = frozenset("xyz@^")
 _ROTARY_WORDS = frozenset("abcuvw")
+
+
+def check_rotary_words(it, w: dict, motion_code, groups: dict, g0: list) -> None:
+    """A, B, C (and U, V, W) words. Those of the machine's rotary axes stay: axis words like
+    X, Y, Z. Any other moving one is refused with the axis named; a zero one of an axis the
+    machine lacks is dropped with a warning (posts for 4-axis mills write A0 in every header
+    and G28 line: an axis that stays at zero is no motion)."""
+    s = it.setup
+    rotary = [a for a in "abcuvw" if a in w]
+    active = motion_code if motion_code is not None else s.motion
+    if active in CYCLES:
+        raise it.error(f"Cannot put an {rotary[0]} in canned cycle")
+    foreign = [a for a in rotary if a not in s.rotary]
+    moving = [a for a in foreign if w[a] != 0.0]
+    if moving:
+        m = moving[0].upper()
+        raise it.error(f"{m} axis word: this machine has only X, Y and Z axes" if not s.rotary
+                       else f"{m} axis word: this machine has no {m} axis (its axes: X, Y, Z, "
+                       f"{', '.join(s.rotary.upper())})")
+    for a in foreign:
+        del w[a]
+        it.warn_once(a, f"{a.upper()}0 ignored: this machine has no {a.upper()} axis")
+    own = [a for a in rotary if a in s.rotary]
+    if not own:
+        return
+    # what LinuxCNC does with these needs fields the records do not have: refused, not guessed
+    name = own[0].upper()
+    if groups.get(8) == 431:
+        raise it.error(f"G43.1 with an {name} word: a tool length offset on a rotary axis is not "
+                       "supported")
+    if 100 in g0 and w.get("l") in (1, 10, 11):
+        raise it.error(f"G10 L{w['l']:g} with an {name} word: a tool offset on a rotary axis is "
+                       "not supported")
+    if active in (50, 51, 52, 53) and not (g0 and motion_code is None):
+        raise it.error("Splines may not have motion in Z, A, B, or C")     # LinuxCNC's words
+    if s.comp_side or groups.get(7, 400) != 400:
+        raise it.error(f"{name} word with cutter radius compensation (G41/G42): not supported")
 # the words that only some codes use (the axes, F, S, T and the rest are always accepted)
 _USED_BY_CODES = frozenset("ijkrpqlhde")
 
@@ -443,24 +469,33 @@ def convert_modal_0(it, b: Block) -> None:
             convert_home(it, g, w)
         elif g in (281, 301):
             (s.g28 if g == 281 else s.g30)[:] = list(s.pos)
+            (s.g28_abc if g == 281 else s.g30_abc)[:] = list(s.abc)
         elif g == 920:
             convert_axis_offsets(it, w)
         elif g == 921:
             s.g92 = [0.0, 0.0, 0.0]
             s.g92_stored = [0.0, 0.0, 0.0]
+            s.g92_abc = [0.0, 0.0, 0.0]
+            s.g92_abc_stored = [0.0, 0.0, 0.0]
             s.g92_enabled = False
         elif g == 922:
             s.g92 = [0.0, 0.0, 0.0]
+            s.g92_abc = [0.0, 0.0, 0.0]
             s.g92_enabled = False
         elif g == 923:
             s.g92 = list(s.g92_stored)
+            s.g92_abc = list(s.g92_abc_stored)
             s.g92_enabled = True
         elif g == 520:
             for i, a in enumerate(AXES):
                 if a in w:
                     s.g92[i] = w[a] * s.scale
+            for i, a in enumerate(ROTARY):
+                if a in w:
+                    s.g92_abc[i] = w[a]          # degrees: G20 does not scale angles
             s.g92_stored = list(s.g92)
-            s.g92_enabled = any(s.g92)
+            s.g92_abc_stored = list(s.g92_abc)
+            s.g92_enabled = any(s.g92) or any(s.g92_abc)
 
 
 def convert_motion(it, b: Block) -> None:
@@ -512,7 +547,8 @@ def convert_motion(it, b: Block) -> None:
                 raise it.error("Cannot use g53 with cutter radius comp")
             it.comp.straight(kind, s.to_prog(end), feed)
         else:
-            it.out.motion(kind, end, feed=feed, duration=dur)
+            it.out.motion(kind, end, feed=feed, duration=dur,
+                          abc=find_end_abc(it, w, g53) if s.rotary else None)
     elif motion_eff in (20, 30):
         convert_arc(it, motion_eff, w)
     elif motion_eff in CYCLES:
@@ -616,13 +652,21 @@ def convert_setup(it, w) -> None:
             raise it.error("Cannot change the active coordinate system with cutter radius "
                            "compensation on")
         o = s.origins[n]
+        o_abc = s.origins_abc[n]
         if L == 2:
             for i, a in enumerate(AXES):
                 if a in w:
                     o[i] = w[a] * s.scale
             if "r" in w:
                 o[3] = w["r"]
+            for i, a in enumerate(ROTARY):
+                if a in w:
+                    o_abc[i] = w[a]
         else:
+            # the angles read the given values: origin = absolute - G92/G52 - value
+            for i, a in enumerate(ROTARY):
+                if a in w:
+                    o_abc[i] = s.abc[i] - s.g92_abc[i] - w[a]
             old_cs = s.cs
             s.cs = n
             prog = s.to_prog(s.pos)
@@ -687,13 +731,18 @@ def convert_setup(it, w) -> None:
 def convert_axis_offsets(it, w) -> None:
     """G92: the present point reads the given program coordinates."""
     s = it.setup
-    if not any(a in w for a in AXES):
+    if not any(a in w for a in AXES + ROTARY):
         raise it.error("All axes missing with G92")
     cur = s.to_prog(s.pos)
+    cur_abc = s.abc_to_prog(s.abc)
     for i, a in enumerate(AXES):
         if a in w:
             s.g92[i] = cur[i] + s.g92[i] - w[a] * s.scale
+    for i, a in enumerate(ROTARY):
+        if a in w:
+            s.g92_abc[i] = cur_abc[i] + s.g92_abc[i] - w[a]
     s.g92_stored = list(s.g92)
+    s.g92_abc_stored = list(s.g92_abc)
     s.g92_enabled = True
 
 
@@ -701,9 +750,11 @@ def convert_home(it, g, w) -> None:
     """G28 / G30: through the point of the axis words (if any) to the stored position."""
     s = it.setup
     stored = s.g28 if g == 280 else s.g30
-    if any(a in w for a in AXES):
+    stored_abc = s.g28_abc if g == 280 else s.g30_abc
+    rotary = s.rotary
+    if any(a in w for a in AXES + rotary):
         mid = find_end(it, w)
-        it.out.motion(canon.RAPID, mid)
+        it.out.motion(canon.RAPID, mid, abc=find_end_abc(it, w) if rotary else None)
         # like LinuxCNC, per axis in the program frame: with an XY rotation the axes not
         # named keep their program coordinate, not their machine one
         end_prog = s.to_prog(s.pos)
@@ -712,8 +763,10 @@ def convert_home(it, g, w) -> None:
             if a in w:
                 end_prog[i] = home_prog[i]
         end = s.to_abs(end_prog)
+        end_abc = [stored_abc[i] if a in w else s.abc[i] for i, a in enumerate(ROTARY)]
     else:
         # LinuxCNC still makes the (zero-length) move to the intermediate point
-        it.out.motion(canon.RAPID, list(s.pos))
+        it.out.motion(canon.RAPID, list(s.pos), abc=None)
         end = list(stored)
-    it.out.motion(canon.RAPID, end)
+        end_abc = list(stored_abc)
+    it.out.motion(canon.RAPID, end, abc=end_abc if rotary else None)

@@ -1,5 +1,7 @@
 """Fast path for the lines CAM files are made of: G0/G1/G2/G3 with X Y Z I J K F S words, and
 comments without effect.
+A line with an A, B or C word is not plain: the full interpreter takes it (its rotary axes, their
+offsets and feed rule are written once, there); the records of a run keep the angles it leaves.
 
 A run of such lines is taken from the read-ahead block at once and read with numpy over the
 block's bytes (no Python per line): spaces dropped and letters raised as LinuxCNC does, each
@@ -314,9 +316,11 @@ class FastPath:
             out["plane"] = 17
             out["duration_s"] = np.nan
             out["spline"] = 0
-            out["start_abc"] = 0.0   # the fast path takes no A/B/C words
-            out["end_abc"] = 0.0
-            out["abc_offset"] = 0.0
+            # the fast path takes no A/B/C words (their lines are not plain): the rotary axes
+            # stay where the full interpreter left them
+            out["start_abc"] = s.abc
+            out["end_abc"] = s.abc
+            out["abc_offset"] = s.abc_offset()
             out["path_mode"] = s.path_mode
             out["blend_tol_mm"] = s.blend_tol
             out["naive_tol_mm"] = s.naive_tol

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import math
 
+from ..canon import ROTARY_ONLY_MM
+from .state import ROTARY
+
 AXES = "xyz"
 
 
@@ -26,6 +29,34 @@ def find_end(it, w: dict, machine: bool = False) -> list:
             v = w[a] * s.scale
             prog[i] = prog[i] + v if s.incremental else v
     return s.to_abs(prog)
+
+
+def find_end_abc(it, w: dict, machine: bool = False) -> list:
+    """A, B, C at the end of the axis words ``w``, deg, absolute (LinuxCNC's find_ends for an
+    unwrapped rotary axis): G90 the word, G91 the present angle plus the word, G53 the word
+    without offsets; an axis not named keeps its angle. Angles never scale with G20."""
+    s = it.setup
+    end = list(s.abc)
+    if not s.rotary:
+        return end
+    if machine:
+        for i, a in enumerate(ROTARY):
+            if a in w:
+                end[i] = w[a]
+        return end
+    prog = s.abc_to_prog(end)
+    for i, a in enumerate(ROTARY):
+        if a in w:
+            prog[i] = prog[i] + w[a] if s.incremental else w[a]
+    return s.abc_to_abs(prog)
+
+
+def rotary_only(start, end, start_abc, end_abc, scale) -> bool:
+    """Whether a straight move turns rotary axes alone (LinuxCNC's find_straight_length: no X, Y
+    or Z moves by more than ROTARY_ONLY_MM program units). Its F is then degrees per minute."""
+    tiny = ROTARY_ONLY_MM * scale
+    return (abs(end[0] - start[0]) <= tiny and abs(end[1] - start[1]) <= tiny
+            and abs(end[2] - start[2]) <= tiny and tuple(start_abc) != tuple(end_abc))
 
 
 def feed_fields(it, name: str):

@@ -22,7 +22,7 @@ from .parameters import Params
 from .read import LineReader
 from .source import SourceFile
 from .spline import Splines
-from .state import Setup
+from .state import ROTARY, Setup
 
 # Lines executed (each time a loop or a call runs them, skipped ones included) before the run
 # is refused: a program that loops without end, or multiplies its lines by nested calls and
@@ -35,7 +35,7 @@ class Interpreter:
 
     def __init__(self, source, *, tool_table=None, search_path=(), warn_codes=(),
                  max_loop_iterations=1_000_000, max_lines=MAX_LINES, chunk_size=65536,
-                 fast_path=True, fast_min_run=16, controller_table=None):
+                 fast_path=True, fast_min_run=16, controller_table=None, rotary_axes=""):
         self.path = os.fspath(source)
         # ``tool_table`` is the controller's (a LinuxCNC .tbl): a G43 of a tool missing from it
         # is LinuxCNC's error. Otherwise (default: when no table is given) nobody stated the
@@ -54,6 +54,11 @@ class Interpreter:
         self.fast_path = fast_path
         self.fast_min_run = fast_min_run     # shortest run of plain lines worth numpy
         self.setup = Setup()
+        # the machine's rotary axes ("ac" on an AC table): their A/B/C words are axis words
+        rotary = "".join(a for a in ROTARY if a in str(rotary_axes).lower())
+        if len(rotary) != len(str(rotary_axes)):
+            raise ValueError(f"rotary_axes takes letters of {ROTARY!r}, got {rotary_axes!r}")
+        self.setup.rotary = rotary
         for number, t in (tool_table or {}).items():
             # [z offset, diameter, x offset, y offset], mm
             self.setup.tools[int(number)] = [float(getattr(t, "z_offset_mm", 0.0) or 0.0),

@@ -12,9 +12,9 @@ import math
 import numpy as np
 
 from .. import canon
+from .find import rotary_only
 from .state import MAX_ABS_VALUE, Setup
 
-_ZERO3 = (0.0, 0.0, 0.0)   # start_abc, end_abc, abc_offset until the rotary axes are read
 _NO_CENTRE = (math.nan, math.nan, math.nan)
 _FIELD = {name: i for i, name in enumerate(canon.MOTION_DTYPE.names)}
 
@@ -35,21 +35,36 @@ class Records:
         return len(self.rows) + self.pending
 
     def motion(self, kind, end, center=_NO_CENTRE, turns=0, feed=math.nan, duration=math.nan,
-               path_mode=None, plane=None, spline=0):
-        """A move from the present position (``path_pos`` if set) to ``end``; the position
-        becomes ``end``."""
+               path_mode=None, plane=None, spline=0, abc=None):
+        """A move from the present position (``path_pos`` if set) to ``end`` (and the rotary
+        axes from their angles to ``abc``, absolute deg; None: they stay); the position becomes
+        ``end``. A straight feed of the rotary axes alone takes its F in degrees per minute."""
         s = self.setup
         start = s.pos if s.path_pos is None else s.path_pos
         for v in end:
             if not (-MAX_ABS_VALUE < v < MAX_ABS_VALUE):
                 raise self.error("Coordinate out of range (more than 1e9 mm)")
+        start_abc = (s.abc[0], s.abc[1], s.abc[2])
+        if abc is None:
+            end_abc = start_abc
+        else:
+            end_abc = (abc[0], abc[1], abc[2])
+            for v in end_abc:
+                if not (-MAX_ABS_VALUE < v < MAX_ABS_VALUE):
+                    raise self.error("Angle out of range (more than 1e9 deg)")
+            if kind != canon.ARC and feed == feed and rotary_only(start, end, start_abc,
+                                                                  end_abc, s.scale):
+                # F (and F per revolution) in degrees per minute: not scaled by G20
+                feed = feed / s.scale
+            s.abc = list(end_abc)
         tlo = s.tlo
         self.rows.append((kind, s.file_index, s.line_no, (start[0], start[1], start[2]),
                           (end[0], end[1], end[2]), tuple(center),
                           s.plane if plane is None else plane, turns, feed, duration,
                           s.path_mode if path_mode is None else path_mode, s.blend_tol,
                           s.naive_tol, s.spindle_dir * s.speed, s.tool,
-                          (tlo[0], tlo[1], tlo[2]), s.work_offset(), s.origins[s.cs][3], spline, _ZERO3, _ZERO3, _ZERO3))
+                          (tlo[0], tlo[1], tlo[2]), s.work_offset(), s.origins[s.cs][3], spline,
+                          start_abc, end_abc, s.abc_offset()))
         s.pos = list(end)
         s.path_pos = None
         s.motion_frame = s.frame()
@@ -58,10 +73,11 @@ class Records:
         """A record that does not move (spindle, tool change, dwell, pause, end)."""
         s = self.setup
         p = tuple(s.pos)
+        a = tuple(s.abc)
         self.rows.append((kind, s.file_index, s.line_no, p, p, _NO_CENTRE, s.plane, 0, math.nan,
                           duration, s.path_mode, s.blend_tol, s.naive_tol,
                           s.spindle_dir * s.speed, s.tool, tuple(s.tlo), s.work_offset(),
-                          s.origins[s.cs][3], 0, _ZERO3, _ZERO3, _ZERO3))
+                          s.origins[s.cs][3], 0, a, a, s.abc_offset()))
 
     # -- the compensation's look-ahead ------------------------------------------------------------
     def hold(self) -> None:

@@ -9,7 +9,12 @@ import re
 
 from ..errors import GCodeError
 from .read import MAX_PARAMETER, LineReader
-from .state import COORD_CODES, Setup
+from .state import COORD_CODES, ROTARY, Setup
+
+def _nine(xyz, abc, i: int) -> float:
+    """The i-th of a stored position's nine parameters (X Y Z A B C U V W)."""
+    return xyz[i] if i < 3 else (abc[i - 3] if i < 6 else 0.0)
+
 
 # Parameters a subroutine call saves and gives its arguments in: #1..#30
 CALL_ARGUMENTS = 30
@@ -56,25 +61,32 @@ class Params:
 
     def predefined_number(self, k: int):
         s = self.setup
+        # A, B, C (the 4th to 6th of each group of nine) are degrees, never scaled; they stay 0
+        # on a machine without those axes (U, V, W: none has them)
         if 5420 <= k <= 5428:
             i = k - 5420
-            return s.to_prog(s.pos)[i] / s.scale if i < 3 else 0.0
+            if i < 3:
+                return s.to_prog(s.pos)[i] / s.scale
+            return s.abc_to_prog(s.abc)[i - 3] if i < 6 else 0.0
         if k == 5220:
             return float(s.cs + 1)
         if 5021 <= k <= 5029:
-            return s.pos[k - 5021] / s.scale if k < 5024 else 0.0
+            i = k - 5021
+            return s.pos[i] / s.scale if i < 3 else (s.abc[i - 3] if i < 6 else 0.0)
         if 5221 <= k <= 5400 and (k - 5221) % 20 < 10:
             n, i = divmod(k - 5221, 20)
             if n < 9:
-                return s.origins[n][3] if i == 9 else (s.origins[n][i] if i < 3 else 0.0)
+                if i == 9:
+                    return s.origins[n][3]
+                return s.origins[n][i] if i < 3 else (s.origins_abc[n][i - 3] if i < 6 else 0.0)
         if 5161 <= k <= 5169:
-            return s.g28[k - 5161] if k < 5164 else 0.0
+            return _nine(s.g28, s.g28_abc, k - 5161)
         if 5181 <= k <= 5189:
-            return s.g30[k - 5181] if k < 5184 else 0.0
+            return _nine(s.g30, s.g30_abc, k - 5181)
         if k == 5210:
             return 1.0 if s.g92_enabled else 0.0
         if 5211 <= k <= 5219:
-            return s.g92_stored[k - 5211] if k < 5214 else 0.0
+            return _nine(s.g92_stored, s.g92_abc_stored, k - 5211)
         if k == 5400:
             return float(s.tool)
         if 5401 <= k <= 5409:
@@ -92,7 +104,11 @@ class Params:
             p = s.to_prog(s.pos)["xyz".index(name[1])] / s.scale
         elif name in ("_abs_x", "_abs_y", "_abs_z"):
             p = s.pos["xyz".index(name[-1])] / s.scale
-        elif name in ("_a", "_b", "_c", "_u", "_v", "_w", "_abs_a", "_abs_b", "_abs_c"):
+        elif name in ("_a", "_b", "_c"):
+            p = s.abc_to_prog(s.abc)[ROTARY.index(name[1])]
+        elif name in ("_abs_a", "_abs_b", "_abs_c"):
+            p = s.abc[ROTARY.index(name[-1])]
+        elif name in ("_u", "_v", "_w"):
             p = 0.0
         return p if p is not None else {
             "_line": float(s.line_no),
@@ -149,16 +165,26 @@ class Params:
     def _set_offset(self, key, value):
         """Writing #5161.. #5390 changes the stored position/offset it backs (mm)."""
         s = self.setup
+        # the A, B, C of an axis the machine has (i: 3 to 5 of nine)
+        own = lambda i: 3 <= i < 6 and ROTARY[i - 3] in s.rotary      # noqa: E731
         if 5161 <= key <= 5163:
             s.g28[key - 5161] = value
         elif 5181 <= key <= 5183:
             s.g30[key - 5181] = value
         elif 5211 <= key <= 5213:
             s.g92_stored[key - 5211] = value
+        elif 5161 <= key <= 5169 and own(key - 5161):
+            s.g28_abc[key - 5164] = value
+        elif 5181 <= key <= 5189 and own(key - 5181):
+            s.g30_abc[key - 5184] = value
+        elif 5211 <= key <= 5219 and own(key - 5211):
+            s.g92_abc_stored[key - 5214] = value
         elif 5221 <= key <= 5400 and (key - 5221) % 20 < 10:
             n, i = divmod(key - 5221, 20)
             if n < 9 and (i < 3 or i == 9):
                 s.origins[n][3 if i == 9 else i] = value
+            elif n < 9 and own(i):
+                s.origins_abc[n][i - 3] = value
         else:
             self.numbered[key] = value
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 from .. import canon, frames
-from .find import find_end
+from .find import find_end, find_end_abc
 
 PROBE_CODES = (382, 383, 384, 385)
 PROBE_PARAMETERS = range(5061, 5071)     # #5061-#5066 XYZABC, #5067-#5069 UVW, #5070 tripped
@@ -34,13 +34,19 @@ def convert_probe(it, code: int, w: dict) -> None:
         raise it.error("Cannot probe with feed per rev mode")
     end = find_end(it, w)
     n = code - 380                      # G38.n's n
-    if n in canon.PROBE_MUST_TRIP and math.dist(s.pos, end) <= 1e-12 * max(1.0, max(map(abs, end))):
+    end_abc = find_end_abc(it, w)
+    if n in canon.PROBE_MUST_TRIP and math.dist(s.pos, end) <= 1e-12 * max(1.0, max(map(abs, end))) \
+            and end_abc == s.abc:
         raise it.error("Start point too close to probe point")
     start = canon_position(s)
-    it.out.motion(canon.PROBE, end, turns=n, feed=s.feed_mm_min / 60.0)
-    # rs274's simulated result (see the module docstring), read from the next line on
+    it.out.motion(canon.PROBE, end, turns=n, feed=s.feed_mm_min / 60.0,
+                  abc=end_abc if s.rotary else None)
+    # rs274's simulated result (see the module docstring), read from the next line on; the
+    # rotary axes stop at their target (saicanon backs off X, Y, Z only)
     target = s.to_prog(end)
-    values = {5061: target[0] / s.scale, 5062: target[1] / s.scale, 5063: target[2] / s.scale}
+    target_abc = s.abc_to_prog(end_abc)
+    values = {5061: target[0] / s.scale, 5062: target[1] / s.scale, 5063: target[2] / s.scale,
+              5064: target_abc[0], 5065: target_abc[1], 5066: target_abc[2]}
     for k in PROBE_PARAMETERS:
         it.params.numbered[k] = values.get(k, 0.0)
     distance = math.dist(start, target)

@@ -18,6 +18,8 @@ import numpy as np
 from .. import canon
 from ..canon_text import read_canon_run
 
+# rs274's 4 decimals on an angle and on its G5x and G92 offsets, deg
+ABC_TOL_DEG = 2.5e-4
 _CALL = re.compile(r"^\s*(?:\d+\s+)?N\S*\s+([A-Z_0-9]+)\((.*)\)\s*$")
 
 
@@ -87,7 +89,8 @@ def spline_blocks(motions: np.ndarray) -> list[tuple[int, int]]:
 
 def compare_motions(ours: np.ndarray, ref: ReferenceRun, tol_units: float = 1e-4,
                     limit: int | None = None) -> list[str]:
-    """Differences motion by motion (end points, arc centres, rotation, feed); [] when equal.
+    """Differences motion by motion (end points, A/B/C angles, arc centres, rotation, feed); []
+    when equal.
 
     ``ours`` may include events; only rapids, feeds and arcs are compared. Tolerances are
     ``tol_units`` in the units rs274 printed that motion in (plus its rounding of offsets). A
@@ -126,6 +129,11 @@ def compare_motions(ours: np.ndarray, ref: ReferenceRun, tol_units: float = 1e-4
         if np.max(np.abs(a["end"] - b["end"])) > tol:
             problems.append(f"{where}: end {np.round(a['end'], 5)} vs rs274 "
                             f"{np.round(b['end'], 5)}")
+            break
+        # A, B, C: rs274 prints 4 decimals of the angle and of each offset of it
+        if np.max(np.abs(a["end_abc"] - b["end_abc"])) > ABC_TOL_DEG:
+            problems.append(f"{where}: A, B, C {np.round(a['end_abc'], 5)} vs rs274 "
+                            f"{np.round(b['end_abc'], 5)}")
             break
         if a["kind"] == canon.ARC:
             a1, a2, _ = canon.PLANE_AXES[int(b["plane"])]

@@ -29,10 +29,17 @@ def _xyz():
     return [0.0, 0.0, 0.0]
 
 
+ROTARY = "abc"          # the rotary axis letters, in the order of the records' ``*_abc`` fields
+
+
 @dataclass(slots=True, eq=False)
 class Setup:
     """What the program has set so far; mm, absolute frame, unless a field says otherwise."""
     pos: list = field(default_factory=_xyz)          # the tool's controlled point
+    # the rotary axes the machine has (letters of ROTARY, e.g. "ac"); their words are axis
+    # words like X, Y, Z; every A/B/C value below stays 0 for a letter the machine lacks
+    rotary: str = ""
+    abc: list = field(default_factory=_xyz)          # A, B, C, deg, absolute (after offsets)
     scale: float = 1.0                  # mm per program unit (25.4 under G20)
     metric: bool = True
     incremental: bool = False           # G91
@@ -58,6 +65,12 @@ class Setup:
     tlo: list = field(default_factory=_xyz)          # tool length offset (X, Y, Z)
     g28: list = field(default_factory=_xyz)
     g30: list = field(default_factory=_xyz)
+    # the A, B, C (deg) of the same: G5x origins, G92/G52 offset and its stored copy, G28/G30
+    origins_abc: list = field(default_factory=lambda: [[0.0, 0.0, 0.0] for _ in range(9)])
+    g92_abc: list = field(default_factory=_xyz)
+    g92_abc_stored: list = field(default_factory=_xyz)
+    g28_abc: list = field(default_factory=_xyz)
+    g30_abc: list = field(default_factory=_xyz)
     cycle_r: float | None = None        # sticky canned-cycle words, program units
     cycle_z: float | None = None
     cycle_p: float = 0.0
@@ -105,6 +118,20 @@ class Setup:
         """(G5x origin xyz, tool offset xyz, XY rotation) in force: ``motion_frame``'s shape."""
         o, t = self.origins[self.cs], self.tlo
         return (o[0], o[1], o[2], t[0], t[1], t[2], o[3])
+
+    def abc_offset(self) -> tuple:
+        """The A, B, C of program zero (G5x origin + G92/G52), deg: program = absolute - this
+        (LinuxCNC applies no rotation and, for an unwrapped axis, no tool offset to them)."""
+        o, g = self.origins_abc[self.cs], self.g92_abc
+        return (o[0] + g[0], o[1] + g[1], o[2] + g[2])
+
+    def abc_to_prog(self, a) -> list:
+        off = self.abc_offset()
+        return [a[0] - off[0], a[1] - off[1], a[2] - off[2]]
+
+    def abc_to_abs(self, p) -> list:
+        off = self.abc_offset()
+        return [p[0] + off[0], p[1] + off[1], p[2] + off[2]]
 
     def work_offset(self):
         """Program zero in the absolute frame (G5x origin + rotated G92/G52), mm; tool excluded."""
