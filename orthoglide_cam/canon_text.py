@@ -302,6 +302,7 @@ def read_canon_run(text: str, name: str = "<canon>") -> CanonRun:
     # A, B, C: the G5x and G92 offsets' and the position's (absolute), deg; never scaled by units
     g5x_abc = g92_abc = abc_off = (0.0, 0.0, 0.0)
     pos_abc = (0.0, 0.0, 0.0)
+    pos_unit = 1.0           # mm per unit of the text that printed ``pos``
     ended = False
     splines: list[tuple[int, int]] = []
     nurbs_points = 0       # after NURBS_FEED(n, ...): n, then -1 for the chords that follow
@@ -354,8 +355,10 @@ def read_canon_run(text: str, name: str = "<canon>") -> CanonRun:
             end_abc = tuple(prog_abc[i] + abc_off[i] if i < len(prog_abc) else pos_abc[i]
                             for i in range(3))
             # the rotary axes alone: the rate printed is degrees per minute, not scaled by units
+            # (no X, Y, Z move the text can show: rs274 prints 4 decimals, in inches or mm)
             rotary_only = kind != canon.ARC and end_abc != pos_abc and \
-                max(abs(e - p) for e, p in zip(end, pos)) <= canon.ROTARY_ONLY_MM * unit
+                max(abs(e - p) for e, p in zip(end, pos)) <= \
+                max(canon.ROTARY_ONLY_MM, 1.5e-4 * max(unit, pos_unit))
             rate = feed_raw if rotary_only else feed_mm_min
             feed_mm_s = duration = math.nan
             if kind != canon.RAPID:
@@ -392,6 +395,7 @@ def read_canon_run(text: str, name: str = "<canon>") -> CanonRun:
             else:
                 pos = end
             pos_abc = end_abc      # (a probe too: saicanon backs off X, Y, Z only)
+            pos_unit = unit
         elif call == "NURBS_FEED":
             nurbs_points = int(_numbers(args.split(",")[0])[0])
             splines.append((len(rows), nurbs_points))

@@ -24,10 +24,24 @@ coord = st.integers(min_value=-400, max_value=400).map(lambda i: i / 8.0)   # ex
 small = st.integers(min_value=1, max_value=80).map(lambda i: i / 8.0)
 
 
+angle = st.integers(min_value=-1440, max_value=1440).map(lambda i: i / 8.0)    # deg, exact
+
+
 @st.composite
-def valid_programs(draw, max_blocks: int = 25) -> str:
+def valid_programs(draw, max_blocks: int = 25, rotary: str = "") -> str:
     """A program LinuxCNC runs: moves, arcs (3 planes, IJK/R, helix, turns), cycles, offsets,
-    units, distance modes, expressions, parameters, probes and a small O-word loop."""
+    units, distance modes, expressions, parameters, probes and a small O-word loop. With
+    ``rotary`` (the machine's rotary axes, e.g. "ac"), moves, arcs, probes, G28/G30 and the
+    offsets take words of those axes too, and blocks of their own turn them alone (G0/G1 at a
+    feed in degrees per minute, inverse time, G53), set their offsets (G10 L2/L20, G92, G52)
+    and print their parameters."""
+    def rot(k_max=None):
+        """Words of a few of the rotary axes (none at times), e.g. " A12.5 C-90"."""
+        if not rotary:
+            return ""
+        letters = draw(st.lists(st.sampled_from(rotary.upper()), max_size=len(rotary), unique=True))
+        return "".join(f" {a}{_num(draw(angle))}" for a in letters)
+
     lines = []
     metric = draw(st.booleans())
     lines.append("G21" if metric else "G20")
@@ -44,7 +58,9 @@ def valid_programs(draw, max_blocks: int = 25) -> str:
         kind = draw(st.sampled_from(["rapid", "feed", "feed", "arc_ijk", "arc_ijk", "arc_r",
                                      "helix", "plane", "distance", "cycle", "offset", "g92",
                                      "expr", "loop", "blend", "dwell", "g52", "g53", "home",
-                                     "tlo", "inverse", "rotation", "units", "tool", "probe"]))
+                                     "tlo", "inverse", "rotation", "units", "tool", "probe"]
+                                    + (["turn", "turn", "turn_inverse", "turn_offsets",
+                                        "turn_g53"] if rotary else [])))
         if kind in ("rapid", "feed"):
             axes = draw(st.lists(st.sampled_from("XYZ"), min_size=1, max_size=3, unique=True))
             words = []
@@ -52,7 +68,44 @@ def valid_programs(draw, max_blocks: int = 25) -> str:
                 v = draw(coord)
                 words.append(f"{a}{_num(v)}")
                 pos[a] = pos[a] + v if incremental else v
-            lines.append(("G0 " if kind == "rapid" else "G1 ") + " ".join(words))
+            lines.append(("G0 " if kind == "rapid" else "G1 ") + " ".join(words) + rot())
+        elif kind == "turn":
+            # the rotary axes alone: F in degrees per minute
+            words = rot() or f" {rotary[0].upper()}{_num(draw(angle))}"
+            lines.append(draw(st.sampled_from(["G0", "G1", "G1"])) + words)
+            lines.append("(DEBUG, at #5423 #5424 #5425 #<_a> #<_abs_c>)")
+        elif kind == "turn_inverse":
+            words = rot() or f" {rotary[-1].upper()}{_num(draw(angle))}"
+            x = f" X{_num(draw(coord))}" if draw(st.booleans()) else ""
+            lines.append(f"G93 G90 G1{x}{words} F{draw(st.sampled_from([0.5, 1, 2, 4]))}")
+            lines.append(f"G94 F{feed}" + ("\nG91" if incremental else ""))
+            if x:
+                pos["X"] = float(x[2:])
+        elif kind == "turn_g53":
+            lines.append(f"G90 G53 G{draw(st.sampled_from([0, 1]))}" + (rot() or " " + rotary[0].upper() + "0"))
+            lines.append("G91" if incremental else "G90")
+        elif kind == "turn_offsets":
+            # their offsets: G5x origins (L2, L20), G92 and its variants, G52, then their
+            # parameters, G28/G30 with their stored angles
+            a = rotary[0].upper()
+            lines.append(f"G10 L2 P{draw(st.integers(1, 3))}{rot() or ' ' + a + '10'}")
+            lines.append(f"G10 L20 P0{rot() or ' ' + a + '-5'}")
+            lines.append(f"G0{rot() or ' ' + a + '1'}")
+            lines.append(draw(st.sampled_from([f"G92{rot() or ' ' + a + '3'}",
+                                               f"G52{rot() or ' ' + a + '7'}"])))
+            lines.append(f"G1{rot() or ' ' + a + '2'}")
+            if draw(st.booleans()):
+                lines.append("G92.2")
+                lines.append(f"G0{rot() or ' ' + a + '4'}")
+                lines.append("G92.3")
+            lines.append("(DEBUG, offsets #5224 #5226 #5244 #5214 #5216 #5164 #5186 #5423)")
+            lines.append(draw(st.sampled_from(["G28.1", "G30.1"])))
+            lines.append(f"G0{rot() or ' ' + a + '9'}")
+            lines.append(draw(st.sampled_from(["G28", "G30", f"G28 {a}0", f"G30{rot() or ' X0'}"])))
+            lines.append("G92.1")
+            lines.append("G54")
+            lines.append("G90 G0 X0 Y0 Z0" + ("\nG91" if incremental else ""))
+            pos = {"X": 0.0, "Y": 0.0, "Z": 0.0}
         elif kind in ("arc_ijk", "arc_r", "helix"):
             a1, a2, an, i1, i2 = PLANE_AXES[plane]
             r = draw(small)
@@ -89,7 +142,7 @@ def valid_programs(draw, max_blocks: int = 25) -> str:
                 words += [f"{i1}{_num(round(c1 - pos[a1], 4))}",
                           f"{i2}{_num(round(c2 - pos[a2], 4))}"]
             pos[a1], pos[a2] = e1, e2
-            lines.append(code + " " + " ".join(words))
+            lines.append(code + " " + " ".join(words) + rot())
         elif kind == "plane":
             plane = draw(st.sampled_from([17, 18, 19]))
             lines.append(f"G{plane}")
@@ -206,8 +259,10 @@ def valid_programs(draw, max_blocks: int = 25) -> str:
             # rs274's simulated probe: the result parameters and the rest point it continues from
             # (G38.3/G38.5: no error when the target is where the tool stands)
             code = draw(st.sampled_from(["G38.3", "G38.5"]))
-            lines.append(f"G90 {code} X{_num(draw(coord))} Z{_num(draw(coord))}")
-            lines.append("(DEBUG, probe #5061 #5062 #5063 #5070 at #5420 #5421 #5422)")
+            lines.append(f"G90 {code} X{_num(draw(coord))} Z{_num(draw(coord))}" + rot())
+            lines.append("(DEBUG, probe #5061 #5062 #5063 #5070 at #5420 #5421 #5422)"
+                         if not rotary else
+                         "(DEBUG, probe #5061 #5063 #5064 #5066 #5070 at #5420 #5422 #5423 #5425)")
             lines.append("G1 Z[#5063 + 1]")
             lines.append("G90 G0 X0 Y0 Z0" + ("\nG91" if incremental else ""))
             pos = {"X": 0.0, "Y": 0.0, "Z": 0.0}

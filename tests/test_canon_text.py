@@ -159,13 +159,16 @@ def test_corpus_canon_round_trip(name):
 
 # -- --canon against rs274 -g, motion by motion ----------------------------------------------------
 def rs274_motions(text, with_feeds=False):
-    """(kinds, values in mm, mm per printed unit) of rs274's motion lines, as printed; with
-    ``with_feeds`` also the feed rate in force for each (mm/min, NaN for rapids). A NURBS_FEED's
-    value is its number of control points; the chords our text adds after it (``#`` lines,
-    which rs274 does not print) are not motion lines."""
+    """(kinds, values in mm and deg, mm per printed unit) of rs274's motion lines, as printed
+    (nine values: STRAIGHT_* x, y, z, a, b, c and three zeros; ARC_FEED its six and a, b, c);
+    with ``with_feeds`` also the feed rate in force for each (mm/min, NaN for rapids; deg/min,
+    unscaled, for a feed of the rotary axes alone). A NURBS_FEED's value is its number of
+    control points; the chords our text adds after it (``#`` lines, which rs274 does not print)
+    are not motion lines."""
     kinds, rows, units, feeds = [], [], [], []
     unit = 1.0
-    rate = np.nan
+    rate = rate_printed = np.nan
+    xyz = None            # the last motion's printed X, Y, Z (mm) and A, B, C
     for ln in text.splitlines():
         m = _LINE.match(ln.lstrip("# "))
         if not m:
@@ -174,22 +177,37 @@ def rs274_motions(text, with_feeds=False):
         if call in MOTION_CALLS and ln.lstrip().startswith("#"):
             continue
         if call == "SET_FEED_RATE":
-            rate = float(args) * unit
+            rate_printed = float(args)
+            rate = rate_printed * unit
         elif call == "USE_LENGTH_UNITS":
             unit = 25.4 if "INCHES" in args else (10.0 if "CM" in args else 1.0)
         elif call in MOTION_CALLS:
             v = [float(x) for x in re.split(r"[,\s]+", args.strip()) if x and x != "..."]
-            v = v[:6] if call == "ARC_FEED" else v[:3] + [0.0] * (6 - len(v[:3]))
-            scale = np.full(6, unit)
+            scale = np.full(9, unit)
             if call == "ARC_FEED":
+                v = v[:9] + [0.0] * (9 - len(v[:9]))
                 scale[4] = 1.0      # rotation: a count
-            if call == "NURBS_FEED":
+                scale[6:] = 1.0     # angles: degrees
+            elif call == "NURBS_FEED":
+                v = v[:1] + [0.0] * 8
                 scale[:] = 1.0      # a count of control points
+            else:
+                v = v[:6] + [0.0] * (9 - len(v[:6]))
+                scale[3:] = 1.0
+            row = np.array(v) * scale
             kinds.append(call)
-            rows.append(np.array(v) * scale)
+            rows.append(row)
             units.append(unit)
-            feeds.append(np.nan if call == "STRAIGHT_TRAVERSE" else rate)
-    out = kinds, np.array(rows).reshape(-1, 6), np.array(units)
+            feed = np.nan if call == "STRAIGHT_TRAVERSE" else rate
+            # the rotary axes alone (no X, Y, Z move rs274's 4 decimals show): degrees per minute
+            if call in ("STRAIGHT_FEED", "STRAIGHT_PROBE") and xyz is not None and \
+                    np.abs(row[:3] - xyz[0]).max() <= 1.5e-4 * max(unit, xyz[2]) and \
+                    np.any(row[3:6] != xyz[1]):
+                feed = rate_printed
+            feeds.append(feed)
+            if call != "NURBS_FEED":
+                xyz = (row[:3], row[3:6], unit) if call != "ARC_FEED" else None
+    out = kinds, np.array(rows).reshape(-1, 9), np.array(units)
     return out + (np.array(feeds),) if with_feeds else out
 
 
@@ -212,8 +230,10 @@ def assert_same_motions(ours_text, rs274_text, limit=None, feeds=False):
     n = min(len(ka), len(kb))
     assert n > 0
     assert ka[:n] == kb[:n]
-    # 1e-4 in the units rs274 printed (its 4 decimals), mm
-    tol = (1e-4 + 1e-9) * ub[:n, None]
+    # 1e-4 in the units rs274 printed (its 4 decimals), mm (and 1e-4 deg for the angles)
+    tol = (1e-4 + 1e-9) * np.where(np.arange(9) < 3, ub[:n, None], 1.0)
+    arc = np.array([k == "ARC_FEED" for k in ka[:n]])
+    tol[arc] = (1e-4 + 1e-9) * np.where(np.arange(9) < 6, ub[:n][arc][:, None], 1.0)
     bad = np.flatnonzero((np.abs(va[:n] - vb[:n]) > tol).any(axis=1))
     assert not len(bad), (f"motion {bad[0] + 1}: ours {va[bad[0]]} rs274 {vb[bad[0]]} "
                           f"({len(bad)} differ)")

@@ -43,17 +43,18 @@ def _write(data, suffix=".ngc"):
     return path
 
 
-def _run(path, fast=True):
+def _run(path, fast=True, rotary=""):
     # fast_min_run=1 so that short runs of plain lines take the fast path too
-    it = Interpreter(path, fast_path=fast, max_loop_iterations=2000, fast_min_run=1)
+    it = Interpreter(path, fast_path=fast, max_loop_iterations=2000, fast_min_run=1,
+                     rotary_axes=rotary)
     return program_from_chunks(it, it.chunks())
 
 
-def _check_valid(text):
+def _check_valid(text, rotary=""):
     path = _write(text)
     try:
-        prog = _run(path)
-        full = _run(path, fast=False)
+        prog = _run(path, rotary=rotary)
+        full = _run(path, fast=False, rotary=rotary)
         assert len(prog.motions) == len(full.motions)
         for name in canon.MOTION_DTYPE.names:
             a, b = prog.motions[name], full.motions[name]
@@ -68,8 +69,8 @@ def _check_valid(text):
         raise
 
 
-def _check_against_rs274(text):
-    path, prog = _check_valid(text)
+def _check_against_rs274(text, rotary=""):
+    path, prog = _check_valid(text, rotary)
     try:
         ref = run_rs274(path)
         assert ref.ended, f"rs274 rejected a generated program: {ref.error}\n{text}"
@@ -193,6 +194,27 @@ def test_valid_programs_match_rs274_nightly(text):
 @given(corrupted_programs())
 def test_corrupted_programs_nightly(data):
     _check_corrupted(data)
+
+
+# On a table machine (AC or BC): the same programs with A/B/C words in moves, arcs, probes,
+# G28/G30 and offsets, and blocks turning the rotary axes alone (gcode_strategies, ``rotary``)
+@needs_rs274
+@settings(QUICK, max_examples=25)
+@given(st.sampled_from(["ac", "bc"]).flatmap(lambda r: st.tuples(st.just(r),
+                                                                 valid_programs(rotary=r))))
+def test_valid_programs_with_rotary_axes_match_rs274(case):
+    rotary, text = case
+    _check_against_rs274(text, rotary)
+
+
+@pytest.mark.nightly
+@needs_rs274
+@NIGHTLY
+@given(st.sampled_from(["ac", "bc", "a"]).flatmap(
+    lambda r: st.tuples(st.just(r), valid_programs(max_blocks=60, rotary=r))))
+def test_valid_programs_with_rotary_axes_match_rs274_nightly(case):
+    rotary, text = case
+    _check_against_rs274(text, rotary)
 
 
 def _ours_and_rs274(path, where):

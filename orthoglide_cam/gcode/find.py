@@ -59,6 +59,14 @@ def rotary_only(start, end, start_abc, end_abc, scale) -> bool:
             and abs(end[2] - start[2]) <= tiny and tuple(start_abc) != tuple(end_abc))
 
 
+def rotary_feed_deg_s(s) -> float:
+    """The feed of a move of the rotary axes alone, deg/s: F in degrees per minute (per
+    revolution under G95) as the F word gave it. LinuxCNC's canon layer takes the angular rate
+    when F is set, so a later G20/G21 does not change it."""
+    f = s.feed * s.speed if s.feed_mode == 950 else s.feed
+    return f / 60.0
+
+
 def feed_fields(it, name: str):
     """(feed_mm_s, duration_s) for a feed move; errors as LinuxCNC words them."""
     s = it.setup

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from .. import canon
-from .find import rotary_only
+from .find import rotary_feed_deg_s, rotary_only
 from .state import MAX_ABS_VALUE, Setup
 
 _NO_CENTRE = (math.nan, math.nan, math.nan)
@@ -54,8 +54,7 @@ class Records:
                     raise self.error("Angle out of range (more than 1e9 deg)")
             if kind != canon.ARC and feed == feed and rotary_only(start, end, start_abc,
                                                                   end_abc, s.scale):
-                # F (and F per revolution) in degrees per minute: not scaled by G20
-                feed = feed / s.scale
+                feed = rotary_feed_deg_s(s)
             s.abc = list(end_abc)
         tlo = s.tlo
         self.rows.append((kind, s.file_index, s.line_no, (start[0], start[1], start[2]),
