@@ -12,7 +12,7 @@ from orthoglide_cam import canon
 from orthoglide_cam.canon_text import format_canon, read_canon, read_canon_run
 from orthoglide_cam.gcode import interpret
 from orthoglide_cam.tooltable import parse_tbl, read_tbl
-from test_gcode_conformance import LINUXCNC_BUGS, OUT_OF_SCOPE
+from test_gcode_conformance import LINUXCNC_BUGS, OUT_OF_SCOPE, ROTARY_AXES
 
 CORPUS = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus"
 PROGRAMS = CORPUS / "programs"
@@ -338,7 +338,7 @@ def _interp_offset_cases():
         text = exp.read_text(errors="replace")
         if text.count("program:") > 1 or "PROGRAM_END" not in text:
             continue
-        if name in OUT_OF_SCOPE or name in LINUXCNC_BUGS:
+        if name in OUT_OF_SCOPE or name in LINUXCNC_BUGS or name in ROTARY_AXES:
             continue
         if _has_offsets(text) and re.search(r"(STRAIGHT_TRAVERSE|STRAIGHT_FEED|ARC_FEED)\(", text):
             out.append((name, words[0], tbl))

@@ -31,12 +31,11 @@ RS274_TBL_MM_PER_UNIT = 25.4
 
 OUT_OF_SCOPE = {
     "compile": "C++ API build test, no program",
+    # its motions and A/B/C values agree; the X/Y/Z offset parameters it prints are in the
+    # standalone rs274's user units (inches), ours in the machine's (mm)
+    "unit-conversion": "#5211-#5226 in rs274's inch user units (ours: mm)",
     "plug__absolute": "interpreter plug-in loading", "plug__filename": "interpreter plug-in loading",
     "plug__relative": "interpreter plug-in loading",
-    "exists": "rotary axis words A/B/C (3-axis machine)",
-    "unit-conversion": "rotary axis words A/B/C (3-axis machine)",
-    "rotation__g28": "rotary axis words A/B/C (3-axis machine)",
-    "rotation__g53": "rotary axis words A/B/C (3-axis machine)",
     "g33.1": "spindle-synchronised motion G33.1", "g76": "lathe threading cycle G76",
     "g71-endless-loop": "lathe cycles G7x", "g71-endless-loop2": "lathe cycles G7x",
     "g71-endless-loop_2": "lathe cycles G7x", "g71-with-g70": "lathe cycles G7x",
@@ -48,6 +47,10 @@ OUT_OF_SCOPE = {
     "g52__g92-offset-persistence": "INI/.var persistence of G92 between runs",
     "m98m99__11-main-program-oword": "shell-templated program name in cases.tsv",
 }
+# cases that turn rotary axes: run on an interpreter with them (rs274 has X Y Z A B C; the
+# tables of machine files have AC or BC: tests/test_gcode_rotary.py runs those through --canon)
+ROTARY_AXES = {"exists": "abc", "rotation__g28": "abc",
+               "rotation__g53": "abc", "b-index.ngc": "bc", "ugs__rotation.ngc": "ac"}
 # in scope but not done: strict xfails, so a fix shows up as XPASS
 NOT_DONE: dict[str, str] = {}
 # where rs274 is wrong and we deliberately differ
@@ -58,7 +61,6 @@ LINUXCNC_BUGS = {
     "g84__g19__g99": "rs274's G84 feeds along Y/Z in G19 instead of the drilling axis X",
 }
 PROGRAM_OUT_OF_SCOPE = {
-    "b-index.ngc": "rotary axis B",
     "x-trim.ngc": "M66 wait-on-input (touchoff.ngc): no digital inputs on this machine",
     "threading.ngc": "G33 threading", "lathe_g70_71_demo.ngc": "lathe cycles G7x",
     "lathe_g7x_face_boring.ngc": "lathe cycles G7x", "lathe_g7x_quadrants.ngc": "lathe cycles G7x",
@@ -102,7 +104,9 @@ def _parse_args(args: str):
 
 def run_ours(program, tool_table=None, search_path=()):
     """Our motions up to the end or the first error (the stream yields those before an error)."""
-    it = Interpreter(program, tool_table=tool_table, search_path=search_path, chunk_size=256)
+    it = Interpreter(program, tool_table=tool_table, search_path=search_path, chunk_size=256,
+                     rotary_axes=ROTARY_AXES.get(Path(program).name,
+                                                 ROTARY_AXES.get(Path(program).parent.name, "")))
     out = []
     err = None
     try:
@@ -260,9 +264,7 @@ def test_pass_counts_do_not_regress():
 # tools.tbl; files rs274 rejects as given have a .err saying why (missing M2/% are accepted here
 # with a warning and compared with the .canon of the completed copy)
 MORE = CORPUS / "programs-more"
-MORE_OUT_OF_SCOPE = {
-    "ugs__rotation.ngc": "rotary axis A (moves)",
-}
+MORE_OUT_OF_SCOPE: dict[str, str] = {}
 MORE_PASS_BASELINE = 57
 
 

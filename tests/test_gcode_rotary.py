@@ -251,9 +251,11 @@ DEMO_PROGRAMS = [("boat-xyzac.ngc", "AC"), ("boat-xyzbc.ngc", "BC"),
 def without_kinematics_switch(src: Path, tmp_path: Path) -> Path:
     """A copy without its M428 / M429 lines: LinuxCNC's sample configuration remaps them to
     switch its kinematics module into and out of tool centre point mode; rs274 has no such remap
-    and stops there ("Unknown m code"). Our machine file is in that mode throughout, so the
-    programs' motion is the rest of the file."""
-    lines = [ln for ln in src.read_text().splitlines(keepends=True)
+    and stops there ("M-code greater than 199"). Our machine file is in that mode throughout, so
+    the programs' motion is the rest of the file. Its G43 H1 becomes G49 (no offset: what a tool
+    of length 0 gives, which is what we take without a table): rs274 keeps its tool table in memory shared by every rs274 running on the machine,
+    so a table given with -t is not reliably the one it reads while others run."""
+    lines = [ln.replace("G43 H1 ", "G49 ") for ln in src.read_text().splitlines(keepends=True)
              if not ln.strip().upper().startswith(("M428", "M429"))]
     dst = tmp_path / src.name
     dst.write_text("".join(lines))
@@ -266,10 +268,9 @@ def without_kinematics_switch(src: Path, tmp_path: Path) -> Path:
 def test_linuxcnc_5axis_demos_match_live_rs274(name, layout, tmp_path):
     prog = without_kinematics_switch(TILTING / name, tmp_path)
     machine = SAMPLE if layout == "AC" else bc_machine(tmp_path)
-    tbl = write(tmp_path, "T1 P1 Z0 D10\n", "tools.tbl")      # G43 H1: the same length on both
-    expected = rs274_text(prog, "-t", tbl)
+    expected = rs274_text(prog)
     assert "PROGRAM_END" in expected
-    ours = canon_cli(prog, "--machine", machine, "--tool-table", tbl)
+    ours = canon_cli(prog, "--machine", machine)
     assert_same_motions(ours, expected, feeds=True)
     mine = read_canon(ours)
     assert not compare_motions(mine.motions, read_rs274(expected))

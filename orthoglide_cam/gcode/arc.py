@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from .. import canon
-from .find import feed_fields, find_end, find_end_abc
+from .find import arc_length, feed_fields, find_end, find_end_abc, inverse_time_s
 from .state import INCH_MM
 
 PLANE_OFFSET_LETTERS = {17: ("i", "j"), 18: ("k", "i"), 19: ("j", "k")}
@@ -87,7 +87,7 @@ def convert_arc(it, code: int, w: dict) -> None:
         raise it.error("The move just after exiting cutter compensation mode must be straight, "
                        "not an arc")
     plane = s.plane
-    a1, a2, _ = canon.PLANE_AXES[plane]
+    a1, a2, an = canon.PLANE_AXES[plane]
     offs = PLANE_OFFSET_LETTERS[plane]
     if s.origins[s.cs][3] != 0.0 and plane != 17:
         raise it.error("Arcs in G18/G19 are not supported in a rotated coordinate system")
@@ -129,6 +129,9 @@ def convert_arc(it, code: int, w: dict) -> None:
     centre_prog = list(start_prog)
     centre_prog[a1], centre_prog[a2] = c1, c2
     turns = -turns_extra if cw else turns_extra
+    if dur == dur:
+        dur = inverse_time_s(s, arc_length(s1, s2, start_prog[an], c1, c2, turns, e1, e2,
+                                           end_prog[an]))
     # the rotary axes move linearly with the arc (LinuxCNC's ARC_FEED a, b, c)
     it.out.motion(canon.ARC, end_abs, center=s.to_abs(centre_prog), turns=turns, feed=feed,
                   duration=dur, plane=plane, abc=find_end_abc(it, w) if s.rotary else None)

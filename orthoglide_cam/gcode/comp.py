@@ -25,6 +25,7 @@ import numpy as np
 
 from .. import arcs, canon
 from .arc import arc_data_ijk, arc_data_r
+from .find import arc_length, find_turn
 
 LEFT = 1
 RIGHT = 2
@@ -49,30 +50,6 @@ class Queued:
 
 def tool_inside_arc(side: int, turn: int) -> bool:
     return (side == LEFT and turn > 0) or (side == RIGHT and turn < 0)
-
-
-def find_turn(x1, y1, cx, cy, turn, x2, y2) -> float:
-    """LinuxCNC's sweep (radians, > 0 counter-clockwise) of the arc from (x1, y1) to (x2, y2)."""
-    if turn == 0:
-        return 0.0
-    alpha = math.atan2(y1 - cy, x1 - cx)
-    beta = math.atan2(y2 - cy, x2 - cx)
-    if turn > 0:
-        if beta <= alpha:
-            beta += 2 * math.pi
-        return beta - alpha + (turn - 1) * 2 * math.pi
-    if alpha <= beta:
-        alpha += 2 * math.pi
-    return beta - alpha + (turn + 1) * 2 * math.pi
-
-
-def arc_length(x1, y1, z1, cx, cy, turn, x2, y2, z2) -> float:
-    """LinuxCNC's ``find_arc_length``: the helix over the start radius."""
-    radius = math.hypot(cx - x1, cy - y1)
-    theta = find_turn(x1, y1, cx, cy, turn, x2, y2)
-    if z2 == z1:
-        return abs(radius * theta)
-    return math.hypot(radius * theta, z2 - z1)
 
 
 class Compensation:

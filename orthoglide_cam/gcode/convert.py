@@ -12,7 +12,7 @@ import math
 from .. import canon
 from .arc import convert_arc
 from .cycles import CYCLES, convert_cycle
-from .find import AXES, feed_fields, find_end, find_end_abc
+from .find import AXES, feed_fields, find_end, find_end_abc, inverse_time_straight_s
 from .probe import PROBE_CODES, convert_probe
 from .read import Line
 from .state import COORD_CODES, INCH_MM, MAX_ABS_VALUE, ROTARY
@@ -547,8 +547,10 @@ def convert_motion(it, b: Block) -> None:
                 raise it.error("Cannot use g53 with cutter radius comp")
             it.comp.straight(kind, s.to_prog(end), feed)
         else:
-            it.out.motion(kind, end, feed=feed, duration=dur,
-                          abc=find_end_abc(it, w, g53) if s.rotary else None)
+            end_abc = find_end_abc(it, w, g53) if s.rotary else None
+            if dur == dur:
+                dur = inverse_time_straight_s(s, end, end_abc)
+            it.out.motion(kind, end, feed=feed, duration=dur, abc=end_abc)
     elif motion_eff in (20, 30):
         convert_arc(it, motion_eff, w)
     elif motion_eff in CYCLES:

@@ -82,3 +82,46 @@ def feed_fields(it, name: str):
             raise it.error("Cannot feed with zero spindle speed in feed per rev mode")
         return s.feed_mm_min * s.speed / 60.0, math.nan
     return s.feed_mm_min / 60.0, math.nan
+
+
+def find_turn(x1, y1, cx, cy, turn, x2, y2) -> float:
+    """LinuxCNC's sweep (radians, > 0 counter-clockwise) of the arc from (x1, y1) to (x2, y2)."""
+    if turn == 0:
+        return 0.0
+    alpha = math.atan2(y1 - cy, x1 - cx)
+    beta = math.atan2(y2 - cy, x2 - cx)
+    if turn > 0:
+        if beta <= alpha:
+            beta += 2 * math.pi
+        return beta - alpha + (turn - 1) * 2 * math.pi
+    if alpha <= beta:
+        alpha += 2 * math.pi
+    return beta - alpha + (turn + 1) * 2 * math.pi
+
+
+def arc_length(x1, y1, z1, cx, cy, turn, x2, y2, z2) -> float:
+    """LinuxCNC's ``find_arc_length``: the helix over the start radius."""
+    radius = math.hypot(cx - x1, cy - y1)
+    theta = find_turn(x1, y1, cx, cy, turn, x2, y2)
+    if z2 == z1:
+        return abs(radius * theta)
+    return math.hypot(radius * theta, z2 - z1)
+
+
+def inverse_time_s(s, length: float, angular: bool = False) -> float:
+    """A G93 move's duration, s (LinuxCNC's inverse_time_rate_straight / _arc): the rate is the
+    move's length times F but at least 0.1 units (deg when the rotary axes move alone) per
+    minute, so a very short move takes longer than 1/F. ``length`` mm (deg when ``angular``);
+    a zero-length move: 1/F."""
+    floor = 0.1 if angular else 0.1 * s.scale
+    if 0.0 < length and length * s.feed < floor:
+        return 60.0 * length / floor
+    return 60.0 / s.feed
+
+
+def inverse_time_straight_s(s, end, end_abc=None) -> float:
+    """``inverse_time_s`` of a straight move from the present point to ``end`` (and the angles
+    to ``end_abc``): its X, Y, Z length, or its angles' when they move alone."""
+    if end_abc is not None and rotary_only(s.pos, end, s.abc, end_abc, s.scale):
+        return inverse_time_s(s, math.dist(s.abc, end_abc), angular=True)
+    return inverse_time_s(s, math.dist(s.pos, end))
