@@ -81,6 +81,11 @@ _TEMPLATES = np.array([
     f"# STRAIGHT_FEED(%.6f, %.6f, %.6f, {_ABC})",
 ], dtype=object)
 _NVALUES = np.array([t.count("%") for t in _TEMPLATES])
+# the same for a chunk whose angles and their offsets are all 0 (every chunk of a 3-axis
+# machine): the A, B, C columns as text, a third fewer numbers to format
+_TEMPLATES_XYZ = np.array(["0.000000, 0.000000, 0.000000".join(t.rsplit(_ABC, 1))
+                           for t in _TEMPLATES], dtype=object)
+_NVALUES_XYZ = np.array([t.count("%") for t in _TEMPLATES_XYZ])
 # the line types before a motion, in the order they are printed (sub-key of the motion's index)
 _ORDER_G5X, _ORDER_ROT, _ORDER_TLO, _ORDER_FEED_MODE, _ORDER_PLANE, _ORDER_MODE, _ORDER_RATE, \
     _ORDER_SELF = range(8)
@@ -237,8 +242,12 @@ def _chunk_text(m: np.ndarray, st: _PrintState) -> str:
     order = np.argsort(key, kind="stable")
     t = np.concatenate(tids)[order]
     v = np.concatenate(vals)[order]
-    fmt = "\n".join(_TEMPLATES[t].tolist())
-    used = np.arange(_NV) < _NVALUES[t][:, None]
+    # (the A, B, C values come after the others of every line, so without them each line's
+    # first values are the same)
+    zero_abc = not (m["end_abc"].any() or m["abc_offset"].any())
+    templates, nvalues = (_TEMPLATES_XYZ, _NVALUES_XYZ) if zero_abc else (_TEMPLATES, _NVALUES)
+    fmt = "\n".join(templates[t].tolist())
+    used = np.arange(_NV) < nvalues[t][:, None]
     return fmt % tuple(v[used].tolist())
 
 

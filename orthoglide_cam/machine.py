@@ -125,7 +125,7 @@ MACHINE_KEYS = (
         '([1/3, 3]) or "cartesian" (a PPP machine with the prototype\'s cube)'),
     Key("machine.kinematics", STRING, 'the mechanism: "orthoglide", "cartesian" (the serial PPP '
         'machine: joint i = tool coordinate i, its workspace the strokes\' box) or "orthoglide-table" '
-        '(the Orthoglide with a rotary table on the base, [table]; programs cannot run on it yet)',
+        '(the Orthoglide with a rotary table on the base, [table]; programs run on it with --canon only yet)',
         default_text="the preset's, else orthoglide", bound=schema.one_of(kin.names)),
     Key("design.cube_side_mm", NUMBER, "side of the prescribed workspace cube (cartesian: scales the "
         "preset's cube about machine zero)", default=200.0, default_text="200 (or the preset's)"),

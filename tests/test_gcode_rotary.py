@@ -208,7 +208,7 @@ def test_both_paths_agree_on_rotary_lines_between_plain_runs(tmp_path):
     ("ac", "G21\nG0 U1\nM2\n", "U axis word: this machine has no U axis"),
     ("ac", "G21 G0 Z5\nG81 X1 Y1 Z-1 R1 A1 F100\nM2\n", "Cannot put an a in canned cycle"),
     ("ac", "G21\nG43.1 A5\nM2\n", "G43.1 with an A word"),
-    ("ac", "G21\nG10 L1 P1 C3\nM2\n", "G10 L1 with an C word"),
+    ("ac", "G21\nG10 L1 P1 C3\nM2\n", "G10 L1 with a C word: a tool offset on a rotary axis is not supported"),
     ("ac", "G21 F100\nG41.1 D1 G1 X5 A3\nM2\n", "cutter radius compensation"),
     ("ac", "G21 F100\nG5.1 X1 Y1 I1 J0 A4\nM2\n", "Splines may not have motion in Z, A, B, or C"),
 ])

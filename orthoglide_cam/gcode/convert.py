@@ -191,17 +191,18 @@ def check_rotary_words(it, w: dict, motion_code, groups: dict, g0: list) -> None
     if not own:
         return
     # what LinuxCNC does with these needs fields the records do not have: refused, not guessed
-    name = own[0].upper()
+    name = ("an " if own[0] == "a" else "a ") + own[0].upper()
     if groups.get(8) == 431:
-        raise it.error(f"G43.1 with an {name} word: a tool length offset on a rotary axis is not "
+        raise it.error(f"G43.1 with {name} word: a tool length offset on a rotary axis is not "
                        "supported")
     if 100 in g0 and w.get("l") in (1, 10, 11):
-        raise it.error(f"G10 L{w['l']:g} with an {name} word: a tool offset on a rotary axis is "
-                       "not supported")
+        raise it.error(f"G10 L{w['l']:g} with {name} word: a tool offset on a rotary axis is not "
+                       "supported")
     if active in (50, 51, 52, 53) and not (g0 and motion_code is None):
         raise it.error("Splines may not have motion in Z, A, B, or C")     # LinuxCNC's words
     if s.comp_side or groups.get(7, 400) != 400:
-        raise it.error(f"{name} word with cutter radius compensation (G41/G42): not supported")
+        raise it.error(f"{own[0].upper()} word with cutter radius compensation (G41/G42): not "
+                       "supported")
 # the words that only some codes use (the axes, F, S, T and the rest are always accepted)
 _USED_BY_CODES = frozenset("ijkrpqlhde")
 
