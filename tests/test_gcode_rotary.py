@@ -152,6 +152,19 @@ def test_rules_match_live_rs274(name, tmp_path):
     assert np.abs(m["end_abc"]).max() > 20 and np.abs(m["abc_offset"]).max() > 2
 
 
+@needs_rs274
+@pytest.mark.parametrize("rotary", ["", "ac"])
+def test_short_inverse_time_moves_take_linuxcncs_floor_rate(rotary, tmp_path):
+    """G93: LinuxCNC sets the rate to the move's length x F but at least 0.1 units (deg) per
+    minute, so these moves (length x F below it) take less than 1/F; on a 3-axis machine too."""
+    a = "A" if rotary else "Z"
+    p = write(tmp_path, f"G21 G90 G0 X0 Y0 Z0\nG93 G1 X0.01 F1\nG1 {a}1 F0.01\n"
+                        f"G1 X0.02 {a}5 F1\nG2 X0.02 Y0.02 I0 J0.01 F1\nG20\nG1 X0.04 F2\nM2\n")
+    prog = assert_like_rs274(p, rotary)
+    d = prog.moves["duration_s"][1:]
+    assert (d[[0, 1, 3, 4]] < 60.0 / np.array([1, 0.01, 1, 2]) - 1).all()
+
+
 def test_records_carry_the_angles():
     """Every record starts at the angles the one before ended at; events carry them too; the
     program angle rs274 prints is absolute - abc_offset."""

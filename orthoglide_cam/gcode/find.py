@@ -111,8 +111,8 @@ def arc_length(x1, y1, z1, cx, cy, turn, x2, y2, z2) -> float:
 def inverse_time_s(s, length: float, angular: bool = False) -> float:
     """A G93 move's duration, s (LinuxCNC's inverse_time_rate_straight / _arc): the rate is the
     move's length times F but at least 0.1 units (deg when the rotary axes move alone) per
-    minute, so a very short move takes longer than 1/F. ``length`` mm (deg when ``angular``);
-    a zero-length move: 1/F."""
+    minute, so a move with length x F below that runs at the floor, in less than 1/F.
+    ``length`` mm (deg when ``angular``); a zero-length move: 1/F."""
     floor = 0.1 if angular else 0.1 * s.scale
     if 0.0 < length and length * s.feed < floor:
         return 60.0 * length / floor

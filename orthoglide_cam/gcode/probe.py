@@ -7,8 +7,9 @@ one ``canon.PROBE`` record to the programmed target (rs274's ``STRAIGHT_PROBE``)
 What the program reads back is **rs274's simulated probe result**, as the standalone interpreter
 (``rs274``, saicanon) gives it, so the moves computed from it are the ones LinuxCNC's own
 interpreter computes: the probe "trips" at the target (#5061-#5063 = the target in program
-coordinates and units, #5064-#5069 = 0, #5070 = 0: saicanon reports no trip), and the tool comes
-to rest 0.01 inch (0.254 mm) back from the target towards the start, where the program goes on.
+coordinates and units, #5064-#5066 its A, B, C, #5067-#5069 = 0, #5070 = 0: saicanon reports no
+trip), and the tool comes to rest 0.01 inch (0.254 mm) back from the target towards the start
+(the rotary axes at their target), where the program goes on.
 A real probe trips where the probe meets (G38.2/G38.3) or leaves (G38.4/G38.5) the work: the
 values differ on the machine, which the job says in a ``PROBE_RESULT_ASSUMED`` warning.
 """
