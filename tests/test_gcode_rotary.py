@@ -312,13 +312,26 @@ def test_kinematics_switch_codes_are_unknown_as_in_rs274_unless_downgraded(tmp_p
     assert_same_motions(ours, rs274_text(without_kinematics_switch(src, tmp_path)), feeds=True)
 
 
-def test_dual_rotary_demo_is_not_run():
-    """xyzab-tdr-demo.ngc needs an A and B table (orthoglide-table has AC, BC and A layouts) and
-    its G10 L20 reads #<_hal[...]> pins only a running LinuxCNC has: it is not compared."""
+@needs_rs274
+def test_dual_rotary_demo_on_an_interpreter_with_a_and_b(tmp_path):
+    """xyzab-tdr-demo.ngc turns A and B: no table layout of ours has both, so it runs on the
+    interpreter with ``rotary_axes="ab"``. Its G10 L20 reads the kinematics module's HAL pins
+    (#<_hal[...]>), which only a running LinuxCNC has: the copy has stand-in numbers in their
+    place, no m428/m429 (see ``without_kinematics_switch``) and G49 for its G43 H2 (rs274's
+    shared tool table)."""
     demo = DEMOS / "table-dual-rotary" / "demos" / "xyzab-tdr-demo.ngc"
     if not demo.exists():
         pytest.skip("LinuxCNC's 5-axis demos absent")
-    assert "_hal[" in demo.read_text()
+    pins = {"x-rot-point": "12.5", "x-offset": "-3", "z-rot-point": "-40", "z-offset": "7"}
+    text = "".join(ln for ln in demo.read_text().splitlines(keepends=True)
+                   if ln.strip().lower() not in ("m428", "m429"))
+    for pin, value in pins.items():
+        text = text.replace(f"#<_hal[xyzab_tdr_kins.{pin}]>", value)
+    assert "_hal[" not in text
+    p = write(tmp_path, text.replace("G43 H2", "G49"), "xyzab-tdr-demo.ngc")
+    prog = assert_like_rs274(p, "ab")
+    assert np.abs(prog.moves["end_abc"][:, :2]).max() >= 180 and \
+        np.abs(prog.moves["abc_offset"]).max() == 0.0     # (L20 A0 B0 at A = B = 0)
 
 
 # -- the command -------------------------------------------------------------------------------
