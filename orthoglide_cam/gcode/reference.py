@@ -53,8 +53,13 @@ def run_rs274(program, *, tool_table=None, cwd=None, extra_args=(), timeout=60) 
     if tool_table:
         args += ["-t", os.fspath(tool_table)]
     args += list(extra_args) + ["-g", os.fspath(program)]
-    p = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=cwd,
-                       stdin=subprocess.DEVNULL, errors="replace")
+    for _ in range(2):
+        p = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=cwd,
+                           stdin=subprocess.DEVNULL, errors="replace")
+        # rs274 prints its set-up calls before reading any line; nothing at all on either
+        # stream is a failed start (seen on the loaded shared machine), run once more
+        if p.stdout.strip() or p.stderr.strip():
+            break
     run = read_rs274(p.stdout)
     run.text = p.stdout
     tail = [ln for ln in (p.stdout + "\n" + p.stderr).splitlines()
