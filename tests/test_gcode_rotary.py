@@ -165,14 +165,12 @@ def test_short_inverse_time_moves_take_linuxcncs_floor_rate(rotary, tmp_path):
     assert (d[[0, 1, 3, 4]] < 60.0 / np.array([1, 0.01, 1, 2]) - 1).all()
 
 
-def test_records_carry_the_angles():
+def test_records_carry_the_angles(tmp_path):
     """Every record starts at the angles the one before ended at; events carry them too; the
     program angle rs274 prints is absolute - abc_offset."""
-    import tempfile
-    with tempfile.TemporaryDirectory() as d:
-        p = write(Path(d), "G21 G90 F100\nG0 X0 Y0 Z0 A10\nG10 L2 P1 A5\nG1 X1 A20\nG4 P1\n"
-                  "M3 S100\nG2 X3 Y0 I1 J0 C90\nG92 C0\nG0 X0\nM2\n")
-        prog = interpret(p, rotary_axes="ac")
+    p = write(tmp_path, "G21 G90 F100\nG0 X0 Y0 Z0 A10\nG10 L2 P1 A5\nG1 X1 A20\nG4 P1\n"
+              "M3 S100\nG2 X3 Y0 I1 J0 C90\nG92 C0\nG0 X0\nM2\n")
+    prog = interpret(p, rotary_axes="ac")
     m = prog.motions
     assert np.array_equal(m["start_abc"][1:], m["end_abc"][:-1])
     dwell = m[m["kind"] == canon.DWELL][0]
