@@ -1,7 +1,7 @@
 """Fast path for the lines CAM files are made of: G0/G1/G2/G3 with X Y Z I J K F S words, and
-comments without effect.
-A line with an A, B or C word is not plain: the full interpreter takes it (its rotary axes, their
-offsets and feed rule are written once, there); the records of a run keep the angles it leaves.
+comments without effect. A line with an A, B or C word is not plain: the full interpreter takes
+it (the rotary axes, their offsets and their feed rule are written once, there), and the records
+of a run keep the angles the lines before it left.
 
 A run of such lines is taken from the read-ahead block at once and read with numpy over the
 block's bytes (no Python per line): spaces dropped and letters raised as LinuxCNC does, each
