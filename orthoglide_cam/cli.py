@@ -35,8 +35,8 @@ class _MainGroup(click.Group):
 
 
 def load_machine(machine_opt: str | None, runs_programs: bool = True) -> Machine:
-    """The machine of ``--machine``; ``runs_programs``: refused here if programs cannot run on it
-    (the machine page describes any machine)."""
+    """The machine of ``--machine``; ``runs_programs``: refused here unless the whole job can
+    run on it (the machine page describes any machine; ``--canon`` only interprets)."""
     if machine_opt is None:
         return Machine.default()
     if machine_opt in Machine.PRESETS:
@@ -360,7 +360,7 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
         for c in warn_codes:
             if not re.fullmatch(r"[GgMm]\d+(\.\d+)?", c):
                 raise OrthoglideError(f"--warn-code takes a G or M code such as M100 or G12, got {c!r}")
-        machine = load_machine(machine_opt)
+        machine = load_machine(machine_opt, runs_programs=not canon)
         job = dict(machine=machine, origin=_parse_origin(origin), stock=stock, tools=tuple(tools),
                    tool_table=tool_table, rate_hz=rate, fmt=fmt, out_dir=out_dir,
                    write_setpoints=not check, force=force, simulate=not no_sim, design_stl=design_stl,
