@@ -363,7 +363,9 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
         res.findings.append(Finding(INFO, "NO_STOCK", None,
                                     "no cutting moves to infer a stock from: nothing to simulate"))
     res.stock = stock_obj
-    fit = stocksim.check_fit(stock_obj, machine) if stock_obj is not None else []
+    # the stock and the machine file's fixture in the cube (on a table machine, at every table
+    # orientation the motions visit: stock_table.check_fit)
+    fit = stocksim.check_fit(stock_obj, machine, motions, prog.files)
     res.reach = reach.check(motions, machine, files=prog.files)
     if fit or not res.reach.inside:
         # does the program fit elsewhere? re-fixture, or re-program

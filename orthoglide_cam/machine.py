@@ -110,6 +110,7 @@ class JobSettings:
     max_ramp_angle_deg: float = DEFAULT_MAX_RAMP_ANGLE_DEG
     tools: dict = field(default_factory=dict)     # number -> Tool
     stock_box_mm: np.ndarray | None = None        # program frame, (6,)
+    fixture_box_mm: np.ndarray | None = None      # program frame, (6,): what holds the part
 
 
 # ------------------------------------------------------------------------------- the schema
@@ -160,6 +161,10 @@ MACHINE_KEYS = (
         default=DEFAULT_MAX_RAMP_ANGLE_DEG, bound=schema.in_range(0, 90), attr="max_ramp_angle_deg"),
     Key("stock.box_mm", VECTOR, "stock box in the program frame: xmin, ymin, zmin, xmax, ymax, zmax",
         size=6, bound=_stock_box, attr="stock_box_mm"),
+    Key("stock.fixture_box_mm", VECTOR, "the fixture holding the part (a box under it, say), in the "
+        "program frame: xmin, ymin, zmin, xmax, ymax, zmax; it must stay inside the cube like the "
+        "stock (on a table machine at every table orientation the program visits)",
+        size=6, bound=_stock_box, attr="fixture_box_mm"),
     Key("tools", TABLES, "the tool table: [[tools]] tables with the keys of `Tool` (number, shape, "
         "diameter_mm, ...)", default_text="none"),
 )
@@ -249,6 +254,7 @@ class Machine:
     max_ramp_angle_deg = _part("settings", "max_ramp_angle_deg")
     tools = _part("settings", "tools")
     stock_box_mm = _part("settings", "stock_box_mm")
+    fixture_box_mm = _part("settings", "fixture_box_mm")
     joint_min_mm = _part("kinematics", "joint_min_mm")
     joint_max_mm = _part("kinematics", "joint_max_mm")
     joint_offset_mm = _part("kinematics", "joint_offset_mm")

@@ -223,6 +223,33 @@ class Stock:
         return cls(b, solid, source, assumed)
 
     @classmethod
+    def from_cylinder(cls, axis: str, radius_mm: float, length_mm: float, base_mm=(0.0, 0.0, 0.0),
+                      source: str = "cylinder", assumed: str = "",
+                      tolerance_mm: float = ARC_TOLERANCE_MM) -> "Stock":
+        """Round bar stock: a cylinder along the program's ``axis`` ("x", "y" or "z") from its end
+        face centred at ``base_mm`` (program frame) to ``length_mm`` along +axis. The solid is the
+        circumscribed regular polygon whose vertices stand at most ``tolerance_mm`` outside the
+        circle (a multiple of 4 sides, at least 32), so the fit check's vertices hold the bar."""
+        import manifold3d as mf
+        ax = str(axis).strip().lower()
+        if ax not in ("x", "y", "z"):
+            raise OrthoglideError(f"cylinder stock axis must be x, y or z, got {axis!r}")
+        for name, v in (("radius", radius_mm), ("length", length_mm)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise OrthoglideError(f"cylinder stock {name} must be a positive number of mm, got {v!r}")
+        b = np.asarray(base_mm, float).reshape(3)
+        if not np.all(np.isfinite(b)):
+            raise OrthoglideError(f"cylinder stock end centre must be 3 finite numbers (mm), got {b.tolist()}")
+        half = math.acos(radius_mm / (radius_mm + tolerance_mm))
+        n = max(32, 4 * math.ceil(math.pi / half / 4))
+        solid = mf.Manifold.cylinder(float(length_mm), radius_mm / math.cos(math.pi / n),
+                                     radius_mm / math.cos(math.pi / n), n)
+        solid = solid.rotate({"x": (0.0, 90.0, 0.0), "y": (-90.0, 0.0, 0.0), "z": (0.0, 0.0, 0.0)}[ax])
+        solid = solid.translate(tuple(b))
+        bb = np.asarray(solid.bounding_box(), float)
+        return cls(bb, solid, source, assumed)
+
+    @classmethod
     def from_mesh(cls, path) -> "Stock":
         path = Path(path)
         solid = read_solid(path, "stock mesh")
@@ -323,8 +350,35 @@ def camotics_automatic_box(motions, tools: dict, margin_percent: float) -> np.nd
 
 def parse_stock_option(text, motions=None, tools=None, margin_mm: float = 5.0) -> Stock:
     """``--stock XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX`` | ``auto`` | a mesh (.stl/.obj/.3mf) | a
-    ``.camotics.json``. ``auto`` needs the motions and tools."""
+    ``.camotics.json`` | ``cylinder:AXIS:RADIUS:LENGTH[:X,Y,Z]`` (round bar along the program's
+    x, y or z from its end face centred at X,Y,Z, default program zero). ``auto`` needs the
+    motions and tools."""
     s = str(text).strip()
+    if s.lower().startswith("cylinder:"):
+        parts = s.split(":")
+        form = "cylinder:AXIS:RADIUS:LENGTH[:X,Y,Z] (mm)"
+        if len(parts) not in (4, 5):
+            raise OrthoglideError(f"--stock {s}: expected {form}")
+        vals = {}
+        for name, v in (("radius", parts[2]), ("length", parts[3])):
+            try:
+                vals[name] = float(v)
+            except ValueError:
+                raise OrthoglideError(f"--stock {s}: the cylinder's {name} {v!r} is not a number; "
+                                      f"expected {form}") from None
+        base = (0.0, 0.0, 0.0)
+        if len(parts) == 5:
+            try:
+                base = tuple(float(v) for v in parts[4].split(","))
+            except ValueError:
+                base = ()
+            if len(base) != 3:
+                raise OrthoglideError(f"--stock {s}: the end face centre {parts[4]!r} must be X,Y,Z; "
+                                      f"expected {form}")
+        try:
+            return Stock.from_cylinder(parts[1], vals["radius"], vals["length"], base, source=f"--stock {s}")
+        except OrthoglideError as e:
+            raise OrthoglideError(f"--stock {s}: {e.message}") from None
     if s.lower() == "auto":
         if motions is None:
             raise OrthoglideError("--stock auto needs the program's motions")
@@ -536,26 +590,38 @@ def fit_points(stock) -> np.ndarray:
     return np.array([[box[i], box[j], box[k]] for i in (0, 3) for j in (1, 4) for k in (2, 5)], float)
 
 
-def check_fit(stock, machine: Machine) -> list[Finding]:
-    """STOCK_OUTSIDE_CUBE when the stock, placed by the program origin, is not inside the cube;
-    the overhang per face of the machine's cube, mm."""
-    P = machine.to_machine(fit_points(stock), 0.0)
-    lo, hi = P.min(0), P.max(0)
-    over = np.concatenate([np.maximum(machine.cube_min - lo, 0.0), np.maximum(hi - machine.cube_max, 0.0)])
-    over = over[[0, 3, 1, 4, 2, 5]]         # -X, +X, -Y, +Y, -Z, +Z
-    if np.all(over <= 1e-6):
-        return []
-    faces = ", ".join(f"{n} {v:.3f} mm" for n, v in zip(FACE_NAMES, over) if v > 1e-6)
-    text = (f"the stock does not fit in the workspace cube once placed at the program origin "
-            f"{np.array2string(machine.program_origin, precision=3)} mm; overhang past the "
-            f"cube's faces (machine frame): {faces}")
-    if isinstance(stock, Stock) and stock.assumed:
-        # the path itself is checked against the cube (OUT_OF_WORKSPACE); a guessed box around it
-        # says nothing certain about the material
-        return [Finding(WARNING, "STOCK_OUTSIDE_CUBE", None,
-                        text + f"; a warning, not an error: it rests on {stock.assumed} (give the "
-                               f"real stock with --stock or PART.camotics.json)")]
-    return [Finding(ERROR, "STOCK_OUTSIDE_CUBE", None, text)]
+def check_fit(stock, machine: Machine, motions=None, files=None) -> list[Finding]:
+    """STOCK_OUTSIDE_CUBE when the stock (or the machine file's fixture box), placed by the program
+    origin, is not inside the cube; the overhang per face of the machine's cube, mm. On a table
+    machine at every table orientation the program visits (``stock_table.check_fit``, which needs
+    the ``motions``)."""
+    from . import stock_table
+    if stock_table.is_table(machine):
+        return stock_table.check_fit(stock, machine, motions, files)
+    out = []
+    objects = [("stock", stock)] if stock is not None else []
+    if machine.fixture_box_mm is not None:
+        objects.append(("fixture", np.asarray(machine.fixture_box_mm, float)))
+    for what, obj in objects:
+        P = machine.to_machine(fit_points(obj), 0.0)
+        lo, hi = P.min(0), P.max(0)
+        over = np.concatenate([np.maximum(machine.cube_min - lo, 0.0), np.maximum(hi - machine.cube_max, 0.0)])
+        over = over[[0, 3, 1, 4, 2, 5]]         # -X, +X, -Y, +Y, -Z, +Z
+        if np.all(over <= 1e-6):
+            continue
+        faces = ", ".join(f"{n} {v:.3f} mm" for n, v in zip(FACE_NAMES, over) if v > 1e-6)
+        text = (f"the {what} does not fit in the workspace cube once placed at the program origin "
+                f"{np.array2string(machine.program_origin, precision=3)} mm; overhang past the "
+                f"cube's faces (machine frame): {faces}")
+        if isinstance(obj, Stock) and obj.assumed:
+            # the path itself is checked against the cube (OUT_OF_WORKSPACE); a guessed box around it
+            # says nothing certain about the material
+            out.append(Finding(WARNING, "STOCK_OUTSIDE_CUBE", None,
+                               text + f"; a warning, not an error: it rests on {obj.assumed} (give the "
+                                      f"real stock with --stock or PART.camotics.json)"))
+        else:
+            out.append(Finding(ERROR, "STOCK_OUTSIDE_CUBE", None, text))
+    return out
 
 
 def _file_name(files, index):
@@ -934,6 +1000,17 @@ def _union_chunk(job):
     return np.array(m.vert_properties, dtype=np.float64), np.array(m.tri_verts, dtype=np.uint64)
 
 
+def _union_hulls(job):
+    """Worker: ``_union_chunk`` for hulls given as point sets (``points[offsets[k]:offsets[k+1]]``
+    each: the part-frame sweep pieces of a table machine, ``stock_table``)."""
+    points, offsets, clip_lo, clip_hi = job
+    import manifold3d as mf
+    u = _union_tree([mf.Manifold.hull_points(points[offsets[k]:offsets[k + 1]]) for k in range(len(offsets) - 1)])
+    u = u ^ _box_manifold(clip_lo, clip_hi)
+    m = u.to_mesh64()
+    return np.array(m.vert_properties, dtype=np.float64), np.array(m.tri_verts, dtype=np.uint64)
+
+
 class _WorkerPool:
     """Worker processes started as ``python -m orthoglide_cam.stock --union-worker`` (not fork:
     manifold's thread pool does not survive a fork; not multiprocessing spawn: it re-runs the
@@ -1033,7 +1110,7 @@ def _worker_main(parent_pid: int | None = None):
     from .processes import die_with_parent
     die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the parent decides; it kills us when needed
-    fns = {"_union_chunk": _union_chunk}
+    fns = {"_union_chunk": _union_chunk, "_union_hulls": _union_hulls}
     inp, out = sys.stdin.buffer, sys.stdout.buffer
     while True:
         head = inp.read(8)
@@ -1139,12 +1216,18 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
     program (finer for shallow reliefs). ``tool_sources`` (``tooling.ToolSource`` per tool): what
     of each tool is assumed; a finding resting on an assumed tool or stock is a warning."""
     import manifold3d as mf
+    from . import stock_table
+    if not isinstance(stock, Stock):
+        stock = Stock.from_box(stock)
+    if stock_table.is_table(machine):
+        # the tool turns relative to the part: the removal and its checks in the part frame
+        return stock_table.simulate(motions, tools, stock, machine, progress=progress, workers=workers,
+                                    tool_tolerance_mm=tool_tolerance_mm, arc_tolerance_mm=arc_tolerance_mm,
+                                    files=files, chunk_sweeps=chunk_sweeps, tool_sources=tool_sources)
     t_start = time.perf_counter()
     if isinstance(motions, canon.Program):
         files = files or motions.files
         motions = motions.motions
-    if not isinstance(stock, Stock):
-        stock = Stock.from_box(stock)
     max_ramp = machine.max_ramp_angle_deg if machine is not None else 5.0
     seg = _with_a_tool(motion_segments(motions, arc_tolerance_mm), tools)
     if tool_tolerance_mm is None:

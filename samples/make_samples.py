@@ -159,7 +159,83 @@ def stock_too_big():
     project("stock-too-big.nc", {1: ("cylindrical", 6.0, 30.0)}, (-130, -60, -10), (130, 60, 0))
 
 
+# ------------------------------------------------------------------ 5-axis (samples/5axis/)
+FIVE_AXIS = HERE / "5axis"
+INDEXED_BLOCK = ((-20.0, -20.0, -30.0), (20.0, 20.0, 0.0))
+
+
+def indexed_ac_moves():
+    """samples/5axis/indexed-ac.nc as (kind, x, y, z, a, c, comment) moves, "G0"/"G1", in the part
+    frame (tool centre point control on samples/machine-5axis.toml): a through slot 6 mm wide and
+    2 mm deep across the top of the 40 x 40 x 30 mm block at A0 C0, then one along each side face,
+    15 mm below the top, at A90 with C0 (+Y face), C90 (+X), C180 (-Y), C270 (-X). Each slot is
+    entered from outside the block at its depth, the table indexes with the tool point held 15 mm
+    clear of the faces, and every retract runs back along the tool axis. Removed: 5 slots x 40 x 6
+    x 2 mm^3, less the 4 corners where two side slots cross (2 x 2 x 6 mm^3 each) = 2304 mm^3."""
+    mv = []
+
+    def go(kind, x, y, z, a, c, comment=""):
+        mv.append((kind, x, y, z, a, c, comment))
+    go("G0", -30, 0, 10, 0, 0, "top face: tool axis along the part's +Z")
+    go("G1", -30, 0, -2, 0, 0, "down to depth beside the block")
+    go("G1", 30, 0, -2, 0, 0, "through slot along X")
+    go("G0", 30, 0, 10, 0, 0)
+    go("G0", -30, 35, 10, 0, 0, "beyond the +Y face")
+    go("G0", -30, 35, 10, 90, 0, "index A90: the tool axis turns to the part's +Y")
+    go("G0", -30, 35, -15, 90, 0)
+    go("G1", -30, 18, -15, 90, 0, "along the axis to 2 mm below the +Y face, beside the block")
+    go("G1", 30, 18, -15, 90, 0, "through slot along X in the +Y face")
+    go("G0", 30, 35, -15, 90, 0, "back out along the axis")
+    go("G0", 30, 35, -15, 90, 90, "index C90: the tool axis turns to the part's +X")
+    go("G0", 35, 30, -15, 90, 90)
+    go("G1", 18, 30, -15, 90, 90)
+    go("G1", 18, -30, -15, 90, 90, "through slot along Y in the +X face")
+    go("G0", 35, -30, -15, 90, 90)
+    go("G0", 35, -30, -15, 90, 180, "index C180: the part's -Y")
+    go("G0", 30, -35, -15, 90, 180)
+    go("G1", 30, -18, -15, 90, 180)
+    go("G1", -30, -18, -15, 90, 180, "through slot along X in the -Y face")
+    go("G0", -30, -35, -15, 90, 180)
+    go("G0", -30, -35, -15, 90, 270, "index C270: the part's -X")
+    go("G0", -35, -30, -15, 90, 270)
+    go("G1", -18, -30, -15, 90, 270)
+    go("G1", -18, 30, -15, 90, 270, "through slot along Y in the -X face")
+    go("G0", -35, 30, -15, 90, 270)
+    go("G0", -35, 30, -15, 0, 270, "A back to 0, the tool point held beside the block")
+    go("G0", -35, 30, 10, 0, 270)
+    go("G0", -35, 30, 10, 0, 0)
+    return mv
+
+
+INDEXED_PREAMBLE = ["(indexed-ac.nc: 3+2 indexed slotting on the 5-axis Orthoglide, samples/machine-5axis.toml)",
+                    "(five 6 x 2 mm through slots: the top face at A0 C0, the four side faces at A90, C0/90/180/270)",
+                    "(x, y, z are the tool point in the part frame: tool centre point control, LinuxCNC xyzac-trt)",
+                    HEADER, "T1 M6", "S10000 M3", "F600"]
+INDEXED_FEED_MM_S = 10.0
+
+
+def indexed_ac_lines():
+    """The program's lines, and the 1-based line of each move of ``indexed_ac_moves``."""
+    L, at = list(INDEXED_PREAMBLE), []
+    for kind, x, y, z, a, c, comment in indexed_ac_moves():
+        L.append(f"{kind} X{f(x)} Y{f(y)} Z{f(z)} A{f(a)} C{f(c)}" + (f" ({comment})" if comment else ""))
+        at.append(len(L))
+    L += ["M5", "M30"]
+    return L, at
+
+
+def indexed_ac():
+    FIVE_AXIS.mkdir(exist_ok=True)
+    (FIVE_AXIS / "indexed-ac.nc").write_text("\n".join(indexed_ac_lines()[0]) + "\n")
+    data = {"units": "metric",
+            "tools": {"1": {"units": "metric", "shape": "cylindrical", "diameter": 6.0, "length": 20.0}},
+            "workpiece": {"automatic": False, "margin": 0,
+                          "bounds": {"min": list(INDEXED_BLOCK[0]), "max": list(INDEXED_BLOCK[1])}},
+            "files": ["indexed-ac.nc"]}
+    (FIVE_AXIS / "indexed-ac.camotics.json").write_text(json.dumps(data, indent=2) + "\n")
+
+
 if __name__ == "__main__":
     for fn in (pocket_helical, surface_finish, drill_canned, arcs_three_planes, engraving,
-               leaves_workspace, rapid_into_stock, stock_too_big):
+               leaves_workspace, rapid_into_stock, stock_too_big, indexed_ac):
         fn()

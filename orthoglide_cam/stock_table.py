@@ -1,0 +1,496 @@
+"""Stock removal on a table machine (``kinematics/table.py``), in the part frame.
+
+On the Orthoglide with a rotary table the tool keeps machine +Z as its axis while the table turns
+the part. Everything here happens in the part frame, the frame of the program's x, y, z (tool
+centre point control) and of the stock: the tool point is the programmed xyz, and the tool axis is
+machine +Z carried back through the table's rotation. With the table's ``Q = r + d + R_t (R_c
+(w - r) - d)`` (part point w -> machine point Q at tilt and turn angles), a machine-frame vector v
+is the part-frame vector ``M v``, M = (R_t R_c)^T = R_c^T R_t^T (``part_rotation``); the tool axis in
+the part frame is ``M e_z``, LinuxCNC's R(theta)^T e_z.
+
+A move is a path of tool poses: the tip moves as the programmed xyz does (lines; arcs as chords
+of ``arc_tolerance_mm`` sagitta, as in ``stock.py``), the angles linearly with it (canon's
+``start_abc`` -> ``end_abc``). A move at fixed angles is one convex hull of the (rotated) tool at its
+two ends: exact, as in 3-axis work (a tilted cylinder along a line). A move that turns the table
+is cut into poses, and its sweep is the union of the hulls of the tool at consecutive poses.
+
+Why that encloses the true sweep, and by how much it may exceed it (``rotation_error_mm``): let P
+be the polyhedral tool (tip at the origin), Delta the sum of the angle changes over one step (rad),
+rho0 = max |x| over P, c a point on the tool axis (the middle of its height) and rho_c = max |x - c|.
+The rotation from one pose to the next turns by at most Delta, so ||M(s) - M(s')|| <= Delta and
+|d^2/ds^2 M(s) x| <= Delta^2 |x| (two rotations at constant rates).
+
+* Under: a point p(s) + M(s) x of the tool between two poses is within Delta^2 rho0 / 8 (the linear
+  interpolation error of M(s) x) of p(s) + ((1 - s) M0 + s M1) x, which the hull holds. So the tool
+  is first grown by eps = Delta^2 rho0 / 8: scaled about c by k = 1 + eps / r_in (r_in the distance
+  from c to the nearest face of P), which pushes every face out by at least eps. The hulls of the
+  grown tool then hold the whole swept tool.
+* Over: a hull point (1 - s) a + s b (a, b the grown tool at the two poses, from points x and x')
+  lies within Delta^2 |c| / 8 + Delta k rho_c / 2 of the grown tool at pose s, and the grown tool
+  lies within (k - 1) rho_c of P.
+
+The step is the largest Delta whose excess Delta k rho_c / 2 + Delta^2 |c| / 8 + (k - 1) rho_c is
+at most half the tool tolerance; the polygonal tool takes the other half (``tool_solid``), so the
+simulated sweep encloses the real one and exceeds it by at most ``tool_tolerance_mm``. The pose
+count of a move is ceil(total angle change / step). A 6 mm flat end mill with 8 mm flutes at a
+0.05 mm tolerance: about 0.6 deg per pose.
+
+The moment checks (RAPID_INTO_STOCK, SPINDLE_OFF_CUT, HOLDER_COLLISION, PLUNGE_FLAT) ask what they
+ask in ``stock.py``, of these sweeps in the part frame: the material still there is the stock
+minus the cuts made before (the latest first, cleared at the contact threshold, ``_Timeline``). The
+stock's convex hull screens the sweeps: a sweep beyond one of its face planes meets no material.
+The material-top screen and the run merging of ``stock.py`` assume a vertical tool and are not used.
+
+The fit (``check_fit``): at every table orientation the program visits, sampled along the moves
+that turn the table (``FIT_SAMPLE_MM``), the stock and the machine file's fixture box, carried
+into the machine frame, must lie inside the workspace cube.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from . import canon
+from .findings import ERROR, WARNING, Finding
+from .kinematics.table import DEG, OrthoglideTable, _rotate
+from .machine import Machine
+from . import stock as st
+
+FIT_SAMPLE_MM = 0.01   # the fit's orientations sampled so the stock's path between them bulges no more
+ROTATION_SHARE = 0.5   # of the tool tolerance, for the pose steps; the polygonal tool takes the rest
+ABC = {"a": 0, "b": 1, "c": 2}
+
+
+def is_table(machine) -> bool:
+    return machine is not None and isinstance(machine.kinematics, OrthoglideTable)
+
+
+# ----------------------------------------------------------------------------- frames and poses
+def part_rotation(table: OrthoglideTable, angles_deg) -> np.ndarray:
+    """M (N, 3, 3) at table angles (N, k) deg: a machine-frame vector v is the part-frame vector
+    M v, M = (R_t R_c)^T (``kinematics.table``'s rotations). M e_z is the tool axis in the part frame."""
+    A = np.atleast_2d(np.asarray(angles_deg, float))
+    n = len(A)
+    t = A[:, 0] * DEG
+    c = A[:, 1] * DEG if len(table.axes) == 2 else np.zeros(n)
+    eye = np.ascontiguousarray(np.broadcast_to(np.eye(3), (n, 3, 3)))
+    return _rotate(2, np.cos(c), -np.sin(c), _rotate(table._tilt, np.cos(t), -np.sin(t), eye))
+
+
+def tool_axis_in_part(table: OrthoglideTable, angles_deg) -> np.ndarray:
+    """The tool's axis (machine +Z) in the part frame at table angles (N, k) deg, unit (N, 3)."""
+    return part_rotation(table, angles_deg)[:, :, 2]
+
+
+def table_angles(table: OrthoglideTable, abc: np.ndarray) -> np.ndarray:
+    """The table's own angle columns (N, k) of canon A, B, C values (N, 3)."""
+    return np.asarray(abc, float)[:, [ABC[n] for n in table.angle_names]]
+
+
+def face_planes(points: np.ndarray):
+    """Outward unit normals n (F, 3) and offsets d (F,) of the convex hull's facets, n x <= d
+    inside (qhull's, which merges coplanar facets: a sliver triangle's normal would be noise)."""
+    from scipy.spatial import ConvexHull
+    eq = ConvexHull(points).equations
+    return eq[:, :3], -eq[:, 3]
+
+
+class PoseBound:
+    """The geometry of a polyhedral tool part (points, tip at the origin, axis +z) that the pose
+    step rests on (module docstring): rho0, the axis centre c, rho_c and the inradius about c."""
+
+    def __init__(self, points: np.ndarray):
+        z = points[:, 2]
+        self.centre = np.array([0.0, 0.0, 0.5 * (z.min() + z.max())])
+        self.rho0 = float(np.linalg.norm(points, axis=1).max())
+        self.rho_c = float(np.linalg.norm(points - self.centre, axis=1).max())
+        n, d = face_planes(points)
+        self.inradius = float(np.min(d - n @ self.centre))
+        self.points = points
+
+    def growth(self, step_rad: float) -> float:
+        """k - 1: the scale about c that grows the tool by eps = step^2 rho0 / 8 on every face."""
+        return step_rad ** 2 * self.rho0 / 8.0 / self.inradius
+
+    def rotation_error_mm(self, step_rad: float) -> float:
+        """How far the hulls of consecutive poses, one step apart, may stand outside the swept tool."""
+        k1 = self.growth(step_rad)
+        return (step_rad * (1 + k1) * self.rho_c / 2 + step_rad ** 2 * np.linalg.norm(self.centre) / 8
+                + k1 * self.rho_c)
+
+    def max_step_rad(self, error_mm: float) -> float:
+        """The largest step whose rotation error is at most ``error_mm`` (bisection: it grows
+        with the step)."""
+        lo, hi = 0.0, 2 * error_mm / self.rho_c + 1e-12
+        while self.rotation_error_mm(hi) < error_mm and hi < math.pi:
+            lo, hi = hi, 2 * hi
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if self.rotation_error_mm(mid) <= error_mm else (lo, mid)
+        return min(lo, math.pi / 4)
+
+    def grown(self, step_rad: float) -> np.ndarray:
+        return self.centre + (1.0 + self.growth(step_rad)) * (self.points - self.centre)
+
+
+# ------------------------------------------------------------------------------------ segments
+def table_segments(motions, table: OrthoglideTable, tools: dict, arc_tolerance_mm: float):
+    """``stock.motion_segments`` (tips in the part frame) with the table angles at both ends of
+    each segment (N, k) deg: lines and arcs move the angles linearly with their parameter."""
+    seg = st._with_a_tool(st.motion_segments(motions, arc_tolerance_mm), tools)
+    m = seg.motion
+    n = len(m)
+    first = np.flatnonzero(np.r_[True, m[1:] != m[:-1]]) if n else np.zeros(0, int)
+    count = np.diff(np.r_[first, n])
+    j = np.arange(n) - np.repeat(first, count)
+    per = np.repeat(count, count)
+    a0 = table_angles(table, motions["start_abc"][m])
+    a1 = table_angles(table, motions["end_abc"][m])
+    t0, t1 = (j / per)[:, None], ((j + 1) / per)[:, None]
+    return seg, a0 + t0 * (a1 - a0), a0 + t1 * (a1 - a0)
+
+
+class Sweeps:
+    """The sweep pieces of one tool part (cutter, shank or holder) over the segments, in order:
+    each piece the hull of ``points[offsets[g]:offsets[g + 1]]`` (two poses of the tool), with its
+    box and segment. Built only for the segments asked for."""
+
+    def __init__(self, seg, ang0, ang1, table, parts: dict, steps: dict, which: np.ndarray):
+        pts, offs, owner = [], [0], []
+        for k in which.tolist():
+            P, bound = parts.get(int(seg.tool[k]), (None, None))
+            if P is None:
+                continue
+            turn = float(np.sum(np.abs(ang1[k] - ang0[k]))) * DEG
+            n = max(1, math.ceil(turn / steps[int(seg.tool[k])] - 1e-9)) if turn > 0 else 1
+            P_k = bound.grown(turn / n) if turn > 0 else P
+            u = np.linspace(0.0, 1.0, n + 1)[:, None]
+            tips = seg.start[k] + u * (seg.end[k] - seg.start[k])
+            M = part_rotation(table, ang0[k] + u * (ang1[k] - ang0[k]))
+            poses = tips[:, None, :] + np.einsum("nij,pj->npi", M, P_k)       # (n + 1, |P|, 3)
+            for i in range(n):
+                pts.append(poses[i:i + 2].reshape(-1, 3))
+                offs.append(offs[-1] + 2 * len(P_k))
+                owner.append(k)
+        self.points = np.vstack(pts) if pts else np.zeros((0, 3))
+        self.offsets = np.asarray(offs, dtype=np.int64)
+        self.segment = np.asarray(owner, dtype=np.int64)
+        G = len(self.segment)
+        if G:
+            self.lo = np.minimum.reduceat(self.points, self.offsets[:-1], axis=0)
+            self.hi = np.maximum.reduceat(self.points, self.offsets[:-1], axis=0)
+        else:
+            self.lo = self.hi = np.zeros((0, 3))
+
+    def __len__(self):
+        return len(self.segment)
+
+    def piece(self, g: int) -> np.ndarray:
+        return self.points[self.offsets[g]:self.offsets[g + 1]]
+
+    def subset(self, keep: np.ndarray) -> "Sweeps":
+        out = Sweeps.__new__(Sweeps)
+        idx = np.flatnonzero(keep)
+        n_pts = np.diff(self.offsets)[idx]
+        rows = np.repeat(self.offsets[idx] - np.r_[0, np.cumsum(n_pts)[:-1]], n_pts) + np.arange(n_pts.sum())
+        out.points, out.offsets = self.points[rows], np.r_[0, np.cumsum(n_pts)].astype(np.int64)
+        out.segment, out.lo, out.hi = self.segment[idx], self.lo[idx], self.hi[idx]
+        return out
+
+
+class _ConvexScreen:
+    """The stock's convex hull as face planes: a point set wholly beyond one plane meets no stock."""
+
+    def __init__(self, stock: st.Stock):
+        V = np.asarray(stock.solid.to_mesh64().vert_properties)[:, :3]
+        self.n, self.d = face_planes(V)
+        self.box = stock.box_mm
+
+    def apart(self, sw: Sweeps, eps: float = 1e-7) -> np.ndarray:
+        """Per piece: it provably meets no stock (box apart, or beyond a face plane)."""
+        out = np.any(sw.hi <= self.box[:3] + eps, axis=1) | np.any(sw.lo >= self.box[3:] - eps, axis=1)
+        todo = np.flatnonzero(~out)
+        for a in range(0, len(todo), 512):
+            g = todo[a:a + 512]
+            n_pts = np.diff(sw.offsets)[g]
+            rows = np.repeat(sw.offsets[g] - np.r_[0, np.cumsum(n_pts)[:-1]], n_pts) + np.arange(n_pts.sum())
+            h = sw.points[rows] @ self.n.T                                     # (points, planes)
+            lowest = np.minimum.reduceat(h, np.r_[0, np.cumsum(n_pts)[:-1]], axis=0)
+            out[g] = np.any(lowest >= self.d + eps, axis=1)
+        return out
+
+
+class _PartTimeline(st._Timeline):
+    """``stock._Timeline``'s material-at-this-moment question over the part-frame cutter pieces
+    (no material-top screen: it assumes a vertical tool)."""
+
+    def __init__(self, stock: st.Stock, cuts: Sweeps):
+        self.stock, self.cuts, self._hulls = stock, cuts, {}
+        self.lo, self.hi = cuts.lo, cuts.hi
+
+    def clear(self, lo, hi, before_group: int) -> bool:
+        return False
+
+    def hull(self, g):
+        h = self._hulls.get(g)
+        if h is None:
+            import manifold3d as mf
+            h = self._hulls[g] = mf.Manifold.hull_points(self.cuts.piece(g))
+        return h
+
+
+def _union_of(sw: Sweeps, groups):
+    import manifold3d as mf
+    hulls = [mf.Manifold.hull_points(sw.piece(g)) for g in groups]
+    return hulls[0] if len(hulls) == 1 else mf.Manifold.batch_boolean(hulls, mf.OpType.Add)
+
+
+# ------------------------------------------------------------------------------------- simulate
+def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progress=None, workers: int = 2,
+             tool_tolerance_mm: float | None = None, arc_tolerance_mm: float = st.ARC_TOLERANCE_MM,
+             files=None, chunk_sweeps: int = 256, tool_sources: dict | None = None) -> st.SimResult:
+    """``stock.simulate`` for a table machine: the removal and the moment checks in the part
+    frame (module docstring). Probe moves are not cut (nor ended where they trip)."""
+    import manifold3d as mf
+    t_start = time.perf_counter()
+    if isinstance(motions, canon.Program):
+        files = files or motions.files
+        motions = motions.motions
+    table = machine.kinematics
+    seg, ang0, ang1 = table_segments(motions, table, tools, arc_tolerance_mm)
+    if tool_tolerance_mm is None:
+        tool_tolerance_mm = st.tool_tolerance_for(seg, stock.box_mm, tools)
+    turns = len(seg) and bool(np.any(np.abs(ang1 - ang0) > 0))
+    poly_tol = tool_tolerance_mm * (1 - ROTATION_SHARE) if turns else tool_tolerance_mm
+    used = sorted({int(t) for t in np.unique(seg.tool)}) if len(seg) else []
+    solids = {t: st.tool_solid(st._tool_for(tools, t), poly_tol) for t in used}
+    parts = {}
+    for name in ("cutter", "shank", "holder"):
+        parts[name] = {t: (getattr(s, f"{name}_points"), PoseBound(getattr(s, f"{name}_points")))
+                       for t, s in solids.items() if getattr(s, f"{name}_points") is not None}
+    steps = {name: {t: b.max_step_rad(tool_tolerance_mm * ROTATION_SHARE) for t, (_, b) in p.items()}
+             for name, p in parts.items()}
+    screen = _ConvexScreen(stock)
+    moving = np.any(np.abs(seg.end - seg.start) > 1e-12, axis=1) | np.any(np.abs(ang1 - ang0) > 1e-12, axis=1)
+    # a sweep's box: the tips' box widened by the tool's reach from its tip, whatever its axis
+    rho0 = {t: max(p[t][1].rho0 for p in parts.values() if t in p) for t in used}
+    reach = np.array([rho0[int(t)] for t in seg.tool]) if len(seg) else np.zeros(0)
+    lo = np.minimum(seg.start, seg.end) - reach[:, None]
+    hi = np.maximum(seg.start, seg.end) + reach[:, None]
+    near = np.all(lo < stock.box_mm[3:], axis=1) & np.all(hi > stock.box_mm[:3], axis=1)
+    keep = near & moving & (seg.kind != canon.PROBE)
+    cut_all = Sweeps(seg, ang0, ang1, table, parts["cutter"], steps["cutter"], np.flatnonzero(keep))
+    cuts = cut_all.subset(~screen.apart(cut_all))
+    # ---- removal: the union of the cutter pieces, in chronological chunks, off the stock
+    clip_lo, clip_hi = stock.box_mm[:3] - 0.5, stock.box_mm[3:] + 0.5
+    jobs = [(cuts.points[cuts.offsets[a]:cuts.offsets[min(a + chunk_sweeps, len(cuts))]],
+             cuts.offsets[a:min(a + chunk_sweeps, len(cuts)) + 1] - cuts.offsets[a], clip_lo, clip_hi)
+            for a in range(0, len(cuts), chunk_sweeps)]
+    pieces, worker_peak_mb = [], 0.0
+    if jobs:
+        if workers > 1 and len(jobs) > 1:
+            with st._WorkerPool(min(workers, len(jobs))) as pool:
+                for i, r in enumerate(pool.map(st._union_hulls, jobs)):
+                    pieces.append(st._from_arrays(*r))
+                    if progress:
+                        progress(i + 1, len(jobs) + 1)
+                worker_peak_mb = pool.peak_mb
+        else:
+            for i, job in enumerate(jobs):
+                pieces.append(st._from_arrays(*st._union_hulls(job)))
+                if progress:
+                    progress(i + 1, len(jobs) + 1)
+    part = mf.Manifold.batch_boolean([stock.solid] + pieces, mf.OpType.Subtract) if pieces else stock.solid
+    if progress:
+        progress(len(jobs) + 1, len(jobs) + 1)
+    findings = _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts, screen, stock,
+                              machine.max_ramp_angle_deg, files, tool_sources or {})
+    stock_volume, part_volume = stock.volume_mm3, float(part.volume())
+    bb = np.asarray(part.bounding_box(), float) if not part.is_empty() else np.full(6, np.nan)
+    return st.SimResult(part=part, stock=stock, stock_volume_mm3=stock_volume, part_volume_mm3=part_volume,
+                        removed_volume_mm3=stock_volume - part_volume, part_bbox_mm=bb, findings=findings,
+                        segments=len(seg), cutting_segments=int(keep.sum()), sweeps=len(cuts),
+                        tool_tolerance_mm=tool_tolerance_mm, arc_tolerance_mm=arc_tolerance_mm,
+                        elapsed_s=time.perf_counter() - t_start, worker_peak_mb=worker_peak_mb)
+
+
+def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Sweeps, screen, stock,
+                   max_ramp_deg, files, tool_sources):
+    """RAPID_INTO_STOCK, SPINDLE_OFF_CUT, HOLDER_COLLISION and PLUNGE_FLAT in the part frame, as
+    ``stock._moment_checks`` words them; a segment is judged against the cuts of the segments
+    strictly before it."""
+    timeline = _PartTimeline(stock, cuts)
+    before = np.searchsorted(cuts.segment, np.arange(len(seg)), side="left")   # cut pieces before each
+    out = {"RAPID_INTO_STOCK": [], "SPINDLE_OFF_CUT": [], "HOLDER_COLLISION": [], "PLUNGE_FLAT": []}
+    counts = {k: 0 for k in out}
+    erred = {k: False for k in out}
+
+    def add(code, sev, k, msg, part="cutter"):
+        if sev == ERROR:
+            why = st._assumptions(code, int(seg.tool[k]), stock, tool_sources, part)
+            if why:
+                sev, msg = WARNING, f"{msg}; a warning, not an error: it rests on {why}"
+        erred[code] |= sev == ERROR
+        counts[code] += 1
+        if counts[code] <= st._MAX_FINDINGS_PER_CODE:
+            out[code].append(Finding(sev, code, int(seg.line[k]), msg, file=st._file_name(files, seg.file[k])))
+
+    def met(part, k):
+        """Material (mm^3) still there that the ``part`` of the tool sweeps along segment k."""
+        if int(seg.tool[k]) not in parts[part]:
+            return 0.0
+        sw = Sweeps(seg, ang0, ang1, table, parts[part], steps[part], np.array([k]))
+        live = np.flatnonzero(~screen.apart(sw))
+        if not len(live):
+            return 0.0
+        sweep = _union_of(sw, live)
+        box = sweep.bounding_box()
+        thr = st._contact_threshold_mm3(solids[int(seg.tool[k])])
+        v = timeline.material_met(sweep, np.asarray(box[:3]), np.asarray(box[3:]), int(before[k]), thr)
+        return v if v > thr else 0.0
+
+    def where(k):
+        a = ", ".join(f"{n.upper()}{v:.3f}" for n, v in zip(table.angle_names, ang0[k]))
+        return (f"X{seg.start[k][0]:.3f} Y{seg.start[k][1]:.3f} Z{seg.start[k][2]:.3f} ({a}) to "
+                f"X{seg.end[k][0]:.3f} Y{seg.end[k][1]:.3f} Z{seg.end[k][2]:.3f}")
+
+    reported = set()
+    for k in np.flatnonzero(keep & (seg.kind == canon.RAPID)).tolist():
+        if int(seg.motion[k]) in reported:
+            continue
+        for part in ("cutter", "shank", "holder"):
+            v = met(part, k)
+            if v:
+                reported.add(int(seg.motion[k]))
+                add("RAPID_INTO_STOCK", ERROR, k, f"rapid from {where(k)} meets {v:.3f} mm^3 of material "
+                                                  f"still there (the {part} of T{int(seg.tool[k])}; part frame)", part)
+                break
+    fed = keep & (seg.kind != canon.RAPID) & (seg.kind != canon.PROBE)
+    stopped = seg.spindle_rpm == 0
+    stretch = np.cumsum(np.r_[True, stopped[1:] != stopped[:-1]]) if len(seg) else np.zeros(0, int)
+    done = set()
+    for k in np.flatnonzero(fed & stopped).tolist():
+        if int(stretch[k]) in done:
+            continue
+        v = met("cutter", k)
+        if v:
+            done.add(int(stretch[k]))
+            last = int(seg.line[np.flatnonzero(stretch == stretch[k])[-1]])
+            add("SPINDLE_OFF_CUT", ERROR, k, f"feed removes {v:.3f} mm^3 of material with the spindle "
+                                             f"stopped (it stays stopped through line {last})")
+    hitting = False
+    for k in np.flatnonzero(fed).tolist():
+        hit = None
+        for part in ("shank", "holder"):
+            v = met(part, k)
+            if v:
+                hit = (part, v)
+                break
+        if hit and not hitting:
+            sol = solids[int(seg.tool[k])]
+            add("HOLDER_COLLISION", ERROR, k, f"the {hit[0]} of T{sol.tool.number} meets {hit[1]:.3f} mm^3 of "
+                                              f"material along the feed from {where(k)} (flute length "
+                                              f"{sol.reach_mm:.3f} mm; part frame)", hit[0])
+        hitting = hit is not None
+    # flat end mills going down their own axis steeper than the machine allows, into material
+    flat = np.isin(seg.tool, [t for t, s in solids.items() if s.tool.shape == "flat"])
+    axis = tool_axis_in_part(table, 0.5 * (ang0 + ang1)) if len(seg) else np.zeros((0, 3))
+    d = seg.end - seg.start
+    down = -np.einsum("ij,ij->i", d, axis)
+    across = np.linalg.norm(d + down[:, None] * axis, axis=1)
+    angle = np.degrees(np.arctan2(down, across))
+    seen = set()
+    for k in np.flatnonzero(fed & flat & (down > 1e-9) & (angle > max_ramp_deg + 1e-9)).tolist():
+        if int(seg.motion[k]) in seen or counts["PLUNGE_FLAT"] >= st._MAX_FINDINGS_PER_CODE:
+            continue
+        if met("cutter", k):
+            seen.add(int(seg.motion[k]))
+            add("PLUNGE_FLAT", WARNING, k, f"flat end mill T{int(seg.tool[k])} goes down its axis at "
+                                           f"{angle[k]:.1f} deg into material (machine allows "
+                                           f"{max_ramp_deg:g} deg ramps); ramp or helix in instead")
+    findings = []
+    for code, lst in out.items():
+        findings += lst
+        if counts[code] > st._MAX_FINDINGS_PER_CODE:
+            findings.append(Finding(ERROR if erred[code] else WARNING, code, None,
+                                    f"{counts[code] - st._MAX_FINDINGS_PER_CODE} more like this"))
+    return findings
+
+
+# ------------------------------------------------------------------------------------------ fit
+def visited_orientations(motions, table: OrthoglideTable, radius_mm: float):
+    """The table orientations the program visits (deg, (O, k)) with the line of each: every
+    move's ends, and along a move that turns the table samples close enough that a point
+    ``radius_mm`` from the rotation point bulges at most ``FIT_SAMPLE_MM`` beyond the sampled
+    positions between two of them (step^2 radius / 8, the chord sagitta of its path)."""
+    mv = motions[np.isin(motions["kind"], canon.MOTION_KINDS)]
+    a0 = table_angles(table, mv["start_abc"])
+    a1 = table_angles(table, mv["end_abc"])
+    step = math.sqrt(8.0 * FIT_SAMPLE_MM / max(radius_mm, 1e-9))
+    turn = np.sum(np.abs(a1 - a0), axis=1) * DEG
+    n = np.maximum(1, np.ceil(turn / step - 1e-9)).astype(np.int64)
+    owner = np.repeat(np.arange(len(mv)), n + 1)
+    u = (np.arange(len(owner)) - np.repeat(np.r_[0, np.cumsum(n + 1)[:-1]], n + 1)) / n[owner]
+    ang = a0[owner] + u[:, None] * (a1 - a0)[owner]
+    ang, first = np.unique(np.round(ang, 9), axis=0, return_index=True)
+    return ang, mv["line"][owner[first]], mv["file"][owner[first]]
+
+
+def check_fit(stock, machine: Machine, motions, files=None) -> list[Finding]:
+    """STOCK_OUTSIDE_CUBE on a table machine: at each table orientation the program visits, the
+    stock (and the machine file's ``stock.fixture_box_mm``) carried into the machine frame must
+    lie inside the cube. An error on a stated stock or fixture, on a stated part placement
+    (``table.part_offset_mm``); a warning on what was assumed, saying so."""
+    table = machine.kinematics
+    objects = []
+    if stock is not None:
+        objects.append(("stock", st.fit_points(stock), stock.assumed if isinstance(stock, st.Stock) else ""))
+    if machine.fixture_box_mm is not None:
+        objects.append(("fixture", st.fit_points(np.asarray(machine.fixture_box_mm, float)), ""))
+    if not objects:
+        return []
+    pivot = table.rot_point_mm
+    w = np.vstack([p for _, p, _ in objects]) + table.part_offset_mm + pivot
+    radius = float(np.linalg.norm(w - pivot, axis=1).max() + np.linalg.norm(table.offset_mm))
+    if motions is not None and np.any(np.isin(motions["kind"], canon.MOTION_KINDS)):
+        ang, lines, fidx = visited_orientations(motions, table, radius)
+    else:
+        ang, lines, fidx = np.zeros((1, len(table.axes))), np.zeros(1, int), np.zeros(1, int)
+    out = []
+    for what, pts, assumed in objects:
+        over_by, worst = np.zeros(6), None
+        n_out = 0
+        chunk = max(1, 200_000 // len(pts))
+        for a in range(0, len(ang), chunk):
+            A = ang[a:a + chunk]
+            X = np.concatenate([np.repeat(pts[None], len(A), 0),
+                                np.repeat(A[:, None, :], len(pts), 1)], axis=2).reshape(-1, 3 + len(table.axes))
+            Q = table.tool_point(X).reshape(len(A), len(pts), 3)
+            over = np.concatenate([np.maximum(table.cube_min - Q.min(1), 0.0),
+                                   np.maximum(Q.max(1) - table.cube_max, 0.0)], axis=1)[:, [0, 3, 1, 4, 2, 5]]
+            bad = np.any(over > 1e-6, axis=1)
+            n_out += int(bad.sum())
+            if bad.any():
+                i = int(np.argmax(over.max(1)))
+                if worst is None or over[i].max() > over_by.max():
+                    worst = a + i
+                over_by = np.maximum(over_by, over.max(0))
+        if worst is None:
+            continue
+        faces = ", ".join(f"{n} {v:.3f} mm" for n, v in zip(st.FACE_NAMES, over_by) if v > 1e-6)
+        at = ", ".join(f"{n.upper()}{v:.3f}" for n, v in zip(table.angle_names, ang[worst]))
+        text = (f"the {what} on the table leaves the workspace cube at {n_out} of the {len(ang)} table "
+                f"orientations the program visits (sampled within {FIT_SAMPLE_MM:g} mm); the most at "
+                f"{at} (line {int(lines[worst])}); overhang past the cube's faces (machine frame): {faces}")
+        why = [x for x in (assumed, "the part's place on the table (no table.part_offset_mm: program zero "
+                           "taken at the rotation point)" if table.part_offset_assumed else "") if x]
+        if why:
+            out.append(Finding(WARNING, "STOCK_OUTSIDE_CUBE", int(lines[worst]) or None,
+                               text + f"; a warning, not an error: it rests on {'; '.join(why)}",
+                               file=st._file_name(files, fidx[worst])))
+        else:
+            out.append(Finding(ERROR, "STOCK_OUTSIDE_CUBE", int(lines[worst]) or None, text,
+                               file=st._file_name(files, fidx[worst])))
+    return out
