@@ -285,8 +285,9 @@ def _planned_outputs(parts, kw, check: bool) -> None:
 @click.option("--origin", metavar="X,Y,Z|auto",
               help="Program zero in the machine frame (mm); 'auto' centres the tool path in the cube. "
                    "Default: the machine file's, or the cube centre.")
-@click.option("--stock", metavar="X0,Y0,Z0,X1,Y1,Z1|auto|FILE",
-              help="Stock box in program coordinates (mm), 'auto', or an STL/OBJ/3MF/.camotics.json. "
+@click.option("--stock", metavar="X0,Y0,Z0,X1,Y1,Z1|auto|FILE|cylinder:AXIS:R:L[:X,Y,Z]",
+              help="Stock box in program coordinates (mm), 'auto', an STL/OBJ/3MF/.camotics.json, or "
+                   "round bar along x, y or z (radius, length, end face centre; default program zero). "
                    "Default: PART.camotics.json beside the program, the machine file's, or auto.")
 @click.option("--tool", "tools", multiple=True, metavar="N:SHAPE:DIAMETER[:CORNER]",
               help="A tool (mm): SHAPE flat, ball, bull or vee. Repeatable; overrides other tables.")

@@ -91,6 +91,7 @@ def from_first_position(motions: np.ndarray) -> np.ndarray:
         return motions
     out = motions.copy()
     out["start"][kinds[0]] = out["end"][kinds[0]]
+    out["start_abc"][kinds[0]] = out["end_abc"][kinds[0]]     # and the table at its first angles
     return out
 
 

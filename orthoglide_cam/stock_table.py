@@ -252,7 +252,9 @@ def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progres
              tool_tolerance_mm: float | None = None, arc_tolerance_mm: float = st.ARC_TOLERANCE_MM,
              files=None, chunk_sweeps: int = 256, tool_sources: dict | None = None) -> st.SimResult:
     """``stock.simulate`` for a table machine: the removal and the moment checks in the part
-    frame (module docstring). Probe moves are not cut (nor ended where they trip)."""
+    frame (module docstring). Probe moves are not cut (nor ended where they trip: not done on a
+    table machine). The default tool tolerance is ``stock.tool_tolerance_for``'s, from the cut
+    depth below the stock top along the part's Z, as in 3-axis work."""
     import manifold3d as mf
     t_start = time.perf_counter()
     if isinstance(motions, canon.Program):

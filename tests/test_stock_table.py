@@ -327,11 +327,13 @@ def test_five_axis_sample_simulation():
     stock = st.parse_stock_option(str(sidecar), mv)
     tools = tools_from_camotics(sidecar)
     assert st.check_fit(stock, m, mv) == []
-    # every tool point (with the table orientations along the indexing moves) within reach
-    ang, _, _ = T.visited_orientations(mv, m.kinematics, 60.0)
+    # every tool point within reach (the cube, the strokes, psi), 50 points along every move
     mvs = mv[np.isin(mv["kind"], canon.MOTION_KINDS)]
-    X = np.vstack([np.column_stack([mvs["end"], T.table_angles(m.kinematics, mvs["end_abc"])]),
-                   np.column_stack([mvs["start"], T.table_angles(m.kinematics, mvs["start_abc"])])])
+    u = np.linspace(0.0, 1.0, 50)[None, :, None]
+    xyz = mvs["start"][:, None] + u * (mvs["end"] - mvs["start"])[:, None]
+    a0, a1 = T.table_angles(m.kinematics, mvs["start_abc"]), T.table_angles(m.kinematics, mvs["end_abc"])
+    ang = a0[:, None] + u * (a1 - a0)[:, None]
+    X = np.concatenate([xyz, ang], axis=2).reshape(-1, 5)
     assert np.all(m.kinematics.reachability(X) == 0)
     r = st.simulate(mv, tools, stock, m, files=["indexed-ac.nc"])
     assert r.findings == []
