@@ -359,3 +359,23 @@ def test_five_axis_sample_end_to_end():
         raise
     assert not [f for f in res.findings if f.severity == "error"], res.findings
     assert res.sim.removed_volume_mm3 == pytest.approx(2304.0, rel=2e-4)
+
+
+def test_cylinder_stock_on_the_command_line(tmp_path):
+    """--stock cylinder:... through the command: a bad value is exit 2 in one line naming it; a
+    good one simulates (a 3-axis pass along the top of a bar: removed > 0, the bar's box)."""
+    import json
+    from click.testing import CliRunner
+    from orthoglide_cam.cli import main
+    prog = tmp_path / "bar.nc"
+    prog.write_text("G21 G90 G17\nT1 M6\nS10000 M3\nG0 X-30 Y0 Z15\nG0 Z9\nG1 X30 F600\nG0 Z15\nM30\n")
+    r = CliRunner().invoke(main, [str(prog), "--stock", "cylinder:x:abc:40", "--check"])
+    assert r.exit_code == 2 and "'abc'" in r.output and len(r.output.strip().splitlines()) == 1, r.output
+    r = CliRunner().invoke(main, [str(prog), "--stock", "cylinder:x:10:40:-20,0,0", "--tool", "1:flat:6",
+                                  "--check", "--json", str(tmp_path / "r.json")])
+    assert r.exit_code == 0, r.output
+    data = json.loads((tmp_path / "r.json").read_text())
+    sim = data["stock"]
+    assert sim["removed_volume_mm3"] > 0
+    np.testing.assert_allclose(sim["box_mm"][:2], [-20.0, -10.0], atol=0.01)
+    assert sim["source"].startswith("--stock cylinder") and sim["inside_cube"]
