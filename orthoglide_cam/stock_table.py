@@ -241,12 +241,6 @@ class _PartTimeline(st._Timeline):
         return h
 
 
-def _union_of(sw: Sweeps, groups):
-    import manifold3d as mf
-    hulls = [mf.Manifold.hull_points(sw.piece(g)) for g in groups]
-    return hulls[0] if len(hulls) == 1 else mf.Manifold.batch_boolean(hulls, mf.OpType.Add)
-
-
 # ------------------------------------------------------------------------------------- simulate
 def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progress=None, workers: int = 2,
              tool_tolerance_mm: float | None = None, arc_tolerance_mm: float = st.ARC_TOLERANCE_MM,
@@ -322,7 +316,9 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
                    max_ramp_deg, files, tool_sources):
     """RAPID_INTO_STOCK, SPINDLE_OFF_CUT, HOLDER_COLLISION and PLUNGE_FLAT in the part frame, as
     ``stock._moment_checks`` words them; a segment is judged against the cuts of the segments
-    strictly before it."""
+    strictly before it. A finding's volume is the material met by the first piece of the sweep
+    (two consecutive poses) that meets any: at least that much is met."""
+    import manifold3d as mf
     timeline = _PartTimeline(stock, cuts)
     before = np.searchsorted(cuts.segment, np.arange(len(seg)), side="left")   # cut pieces before each
     out = {"RAPID_INTO_STOCK": [], "SPINDLE_OFF_CUT": [], "HOLDER_COLLISION": [], "PLUNGE_FLAT": []}
@@ -340,18 +336,18 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
             out[code].append(Finding(sev, code, int(seg.line[k]), msg, file=st._file_name(files, seg.file[k])))
 
     def met(part, k):
-        """Material (mm^3) still there that the ``part`` of the tool sweeps along segment k."""
+        """Material (mm^3) still there that the ``part`` of the tool meets along segment k: that
+        in the first sweep piece (two poses) that meets more than the contact threshold, piece by
+        piece (one union of a turning move's pieces costs more than the pieces one by one)."""
         if int(seg.tool[k]) not in parts[part]:
             return 0.0
         sw = Sweeps(seg, ang0, ang1, table, parts[part], steps[part], np.array([k]))
-        live = np.flatnonzero(~screen.apart(sw))
-        if not len(live):
-            return 0.0
-        sweep = _union_of(sw, live)
-        box = sweep.bounding_box()
         thr = st._contact_threshold_mm3(solids[int(seg.tool[k])])
-        v = timeline.material_met(sweep, np.asarray(box[:3]), np.asarray(box[3:]), int(before[k]), thr)
-        return v if v > thr else 0.0
+        for g in np.flatnonzero(~screen.apart(sw)).tolist():
+            v = timeline.material_met(mf.Manifold.hull_points(sw.piece(g)), sw.lo[g], sw.hi[g], int(before[k]), thr)
+            if v > thr:
+                return v
+        return 0.0
 
     def where(k):
         a = ", ".join(f"{n.upper()}{v:.3f}" for n, v in zip(table.angle_names, ang0[k]))
@@ -366,7 +362,7 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
             v = met(part, k)
             if v:
                 reported.add(int(seg.motion[k]))
-                add("RAPID_INTO_STOCK", ERROR, k, f"rapid from {where(k)} meets {v:.3f} mm^3 of material "
+                add("RAPID_INTO_STOCK", ERROR, k, f"rapid from {where(k)} meets at least {v:.3f} mm^3 of material "
                                                   f"still there (the {part} of T{int(seg.tool[k])}; part frame)", part)
                 break
     fed = keep & (seg.kind != canon.RAPID) & (seg.kind != canon.PROBE)
@@ -380,7 +376,7 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
         if v:
             done.add(int(stretch[k]))
             last = int(seg.line[np.flatnonzero(stretch == stretch[k])[-1]])
-            add("SPINDLE_OFF_CUT", ERROR, k, f"feed removes {v:.3f} mm^3 of material with the spindle "
+            add("SPINDLE_OFF_CUT", ERROR, k, f"feed removes at least {v:.3f} mm^3 of material with the spindle "
                                              f"stopped (it stays stopped through line {last})")
     hitting = False
     for k in np.flatnonzero(fed).tolist():
@@ -392,7 +388,7 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
                 break
         if hit and not hitting:
             sol = solids[int(seg.tool[k])]
-            add("HOLDER_COLLISION", ERROR, k, f"the {hit[0]} of T{sol.tool.number} meets {hit[1]:.3f} mm^3 of "
+            add("HOLDER_COLLISION", ERROR, k, f"the {hit[0]} of T{sol.tool.number} meets at least {hit[1]:.3f} mm^3 of "
                                               f"material along the feed from {where(k)} (flute length "
                                               f"{sol.reach_mm:.3f} mm; part frame)", hit[0])
         hitting = hit is not None

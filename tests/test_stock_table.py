@@ -379,3 +379,24 @@ def test_cylinder_stock_on_the_command_line(tmp_path):
     assert sim["removed_volume_mm3"] > 0
     np.testing.assert_allclose(sim["box_mm"][:2], [-20.0, -10.0], atol=0.01)
     assert sim["source"].startswith("--stock cylinder") and sim["inside_cube"]
+
+
+def test_c_turn_sweeps_the_solid_of_revolution():
+    """AC table at A90 (the tool axis the part's +Y), C turning a full turn with the tool point
+    held still: the cutter (radius R, flutes L) turns about the part's Z through its tip, and
+    sweeps exactly |h| <= R, rho <= sqrt(L^2 + R^2 - h^2): volume 2 pi R (L^2 + 2 R^2 / 3). The
+    simulated tool encloses the real one and exceeds it by at most the tolerance, so the removed
+    volume lies between that formula and the formula for R + tol, L + tol."""
+    m = table_machine("AC")
+    tol = 0.05
+    mv = Moves(start=(0.0, 0.0, -15.0), abc=(90.0, 0.0, 0.0))
+    mv.line(canon.FEED, abc=(90.0, 0.0, 360.0))
+    tools = {1: Tool(1, "flat", 6.0, flute_length_mm=10.0)}
+    r = st.simulate(mv.array(), tools, st.Stock.from_box((-40, -40, -40, 40, 40, 10)), m,
+                    tool_tolerance_mm=tol, workers=1)
+
+    def swept(R, L):
+        return 2 * math.pi * R * (L ** 2 + 2 * R ** 2 / 3)
+    assert swept(3.0, 10.0) <= r.removed_volume_mm3 <= swept(3.0 + tol, 10.0 + tol)
+    print(f"C turn: removed {r.removed_volume_mm3:.2f} mm^3, formula {swept(3.0, 10.0):.2f} "
+          f"(+{100 * (r.removed_volume_mm3 / swept(3.0, 10.0) - 1):.3f} %), {r.sweeps} pose hulls")
