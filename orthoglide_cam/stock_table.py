@@ -328,6 +328,10 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
     def add(code, sev, k, msg, part="cutter"):
         if sev == ERROR:
             why = st._assumptions(code, int(seg.tool[k]), stock, tool_sources, part)
+            k0 = deep_assumed[0]
+            if k0 is not None and k > k0 and code != "HOLDER_COLLISION":
+                why = "; ".join(w for w in (why, f"the material left above T{int(seg.tool[k0])}'s assumed "
+                                                 f"flute length from line {int(seg.line[k0])}") if w)
             if why:
                 sev, msg = WARNING, f"{msg}; a warning, not an error: it rests on {why}"
         erred[code] |= sev == ERROR
@@ -354,30 +358,11 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
         return (f"X{seg.start[k][0]:.3f} Y{seg.start[k][1]:.3f} Z{seg.start[k][2]:.3f} ({a}) to "
                 f"X{seg.end[k][0]:.3f} Y{seg.end[k][1]:.3f} Z{seg.end[k][2]:.3f}")
 
-    reported = set()
-    for k in np.flatnonzero(keep & (seg.kind == canon.RAPID)).tolist():
-        if int(seg.motion[k]) in reported:
-            continue
-        for part in ("cutter", "shank", "holder"):
-            v = met(part, k)
-            if v:
-                reported.add(int(seg.motion[k]))
-                add("RAPID_INTO_STOCK", ERROR, k, f"rapid from {where(k)} meets at least {v:.3f} mm^3 of material "
-                                                  f"still there (the {part} of T{int(seg.tool[k])}; part frame)", part)
-                break
+    # shank and holder first: where they meet material under an assumed flute length, the
+    # material the simulation leaves above the flutes may not be there, and what later meets it
+    # rests on that assumption (as in stock._moment_checks)
     fed = keep & (seg.kind != canon.RAPID) & (seg.kind != canon.PROBE)
-    stopped = seg.spindle_rpm == 0
-    stretch = np.cumsum(np.r_[True, stopped[1:] != stopped[:-1]]) if len(seg) else np.zeros(0, int)
-    done = set()
-    for k in np.flatnonzero(fed & stopped).tolist():
-        if int(stretch[k]) in done:
-            continue
-        v = met("cutter", k)
-        if v:
-            done.add(int(stretch[k]))
-            last = int(seg.line[np.flatnonzero(stretch == stretch[k])[-1]])
-            add("SPINDLE_OFF_CUT", ERROR, k, f"feed removes at least {v:.3f} mm^3 of material with the spindle "
-                                             f"stopped (it stays stopped through line {last})")
+    deep_assumed = [None]
     hitting = False
     for k in np.flatnonzero(fed).tolist():
         hit = None
@@ -392,6 +377,32 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
                                               f"material along the feed from {where(k)} (flute length "
                                               f"{sol.reach_mm:.3f} mm; part frame)", hit[0])
         hitting = hit is not None
+        if hit and deep_assumed[0] is None and "flute length" in getattr(
+                tool_sources.get(int(seg.tool[k])), "assumed", ("flute length",)):
+            deep_assumed[0] = k
+    reported = set()
+    for k in np.flatnonzero(keep & (seg.kind == canon.RAPID)).tolist():
+        if int(seg.motion[k]) in reported:
+            continue
+        for part in ("cutter", "shank", "holder"):
+            v = met(part, k)
+            if v:
+                reported.add(int(seg.motion[k]))
+                add("RAPID_INTO_STOCK", ERROR, k, f"rapid from {where(k)} meets at least {v:.3f} mm^3 of material "
+                                                  f"still there (the {part} of T{int(seg.tool[k])}; part frame)", part)
+                break
+    stopped = seg.spindle_rpm == 0
+    stretch = np.cumsum(np.r_[True, stopped[1:] != stopped[:-1]]) if len(seg) else np.zeros(0, int)
+    done = set()
+    for k in np.flatnonzero(fed & stopped).tolist():
+        if int(stretch[k]) in done:
+            continue
+        v = met("cutter", k)
+        if v:
+            done.add(int(stretch[k]))
+            last = int(seg.line[np.flatnonzero(stretch == stretch[k])[-1]])
+            add("SPINDLE_OFF_CUT", ERROR, k, f"feed removes at least {v:.3f} mm^3 of material with the spindle "
+                                             f"stopped (it stays stopped through line {last})")
     # flat end mills going down their own axis steeper than the machine allows, into material
     flat = np.isin(seg.tool, [t for t, s in solids.items() if s.tool.shape == "flat"])
     axis = tool_axis_in_part(table, 0.5 * (ang0 + ang1)) if len(seg) else np.zeros((0, 3))

@@ -400,3 +400,56 @@ def test_c_turn_sweeps_the_solid_of_revolution():
     assert swept(3.0, 10.0) <= r.removed_volume_mm3 <= swept(3.0 + tol, 10.0 + tol)
     print(f"C turn: removed {r.removed_volume_mm3:.2f} mm^3, formula {swept(3.0, 10.0):.2f} "
           f"(+{100 * (r.removed_volume_mm3 / swept(3.0, 10.0) - 1):.3f} %), {r.sweeps} pose hulls")
+
+
+def random_table_program(layout, seed):
+    r = np.random.default_rng(seed)
+    mv = Moves(start=(0.0, 0.0, 30.0))
+    for _ in range(12):
+        abc = np.zeros(3)
+        abc[[{"a": 0, "b": 1, "c": 2}[n] for n in table_machine(layout).kinematics.angle_names]] = \
+            r.uniform(-40, 40, 2 if len(layout) == 2 else 1)
+        mv.line(r.choice([canon.RAPID, canon.FEED]), r.uniform(-25, 25, 3), abc)
+        if r.random() < 0.2:
+            mv.spindle(0.0)
+    return mv.array()
+
+
+@pytest.mark.parametrize("layout,seed", [("AC", 1), ("BC", 2)])
+def test_moment_checks_match_the_exhaustive_reference(layout, seed, monkeypatch):
+    """Random moves that turn the table and crash: the early clearing of the material still
+    there gives the findings, text for text, of subtracting every earlier cut first."""
+    tools = {1: Tool(1, "flat", 6.0, flute_length_mm=8.0, holder_diameter_mm=20.0, holder_length_mm=20.0)}
+    args = (random_table_program(layout, seed), tools, st.Stock.from_box((-20, -20, -20, 20, 20, 0)),
+            table_machine(layout))
+    fast = st.simulate(*args, tool_tolerance_mm=0.1, workers=1)
+    monkeypatch.setattr(st._Timeline, "exhaustive", True)
+    ref = st.simulate(*args, tool_tolerance_mm=0.1, workers=1)
+    assert {f.code for f in fast.findings} >= {"RAPID_INTO_STOCK", "HOLDER_COLLISION"}
+    assert [f.to_dict() for f in fast.findings] == [f.to_dict() for f in ref.findings]
+    assert fast.removed_volume_mm3 == ref.removed_volume_mm3
+
+
+def test_material_left_above_an_assumed_flute_length():
+    """The slot cut 2 mm deep with 1 mm flutes leaves material above the flutes in the
+    simulation; a rapid back along the axis then meets it. With the flute length stated both are
+    errors; with it assumed, HOLDER_COLLISION and the rapid rest on it: warnings that say so."""
+    from orthoglide_cam.tooling import ToolSource
+    m = Moves(start=(-30.0, 35.0, -15.0), abc=(90.0, 0.0, 0.0))
+    m.line(canon.RAPID, (-30.0, 35.0, -15.0))
+    m.line(canon.FEED, (-30.0, 18.0, -15.0))
+    m.line(canon.FEED, (30.0, 18.0, -15.0))        # the shank rubs the face: HOLDER_COLLISION
+    m.line(canon.RAPID, (-30.0, 18.0, -15.0))      # back along the slot: the shank meets what is left
+    mv = m.array()
+    short = {1: Tool(1, "flat", 6.0, flute_length_mm=1.0)}
+    machine = table_machine("A")
+    stated = st.simulate(mv, short, st.Stock.from_box(BLOCK), machine, workers=1,
+                         tool_sources={1: ToolSource("--tool")})
+    assumed = st.simulate(mv, short, st.Stock.from_box(BLOCK), machine, workers=1,
+                          tool_sources={1: ToolSource("--tool", assumed=("flute length",))})
+    assert [(f.code, f.severity, f.line) for f in stated.findings] == [
+        ("RAPID_INTO_STOCK", "error", 4), ("HOLDER_COLLISION", "error", 3)]
+    assert "the shank of T1" in stated.findings[0].message
+    assert [(f.code, f.severity, f.line) for f in assumed.findings] == [
+        ("RAPID_INTO_STOCK", "warning", 4), ("HOLDER_COLLISION", "warning", 3)]
+    assert "the material left above T1's assumed flute length from line 3" in assumed.findings[0].message
