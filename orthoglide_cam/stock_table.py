@@ -266,6 +266,14 @@ def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progres
     for name in ("cutter", "shank", "holder"):
         parts[name] = {t: (getattr(s, f"{name}_points"), PoseBound(getattr(s, f"{name}_points")))
                        for t, s in solids.items() if getattr(s, f"{name}_points") is not None}
+    # what holds the tool, above its modelled top, as far as the stock reaches: it goes in where
+    # the whole tool sinks into the material (stock._moment_checks' "spindle side")
+    span = float(np.linalg.norm(stock.box_mm[3:] - stock.box_mm[:3])) + 1.0
+    parts["spindle"] = {}
+    for t, s in solids.items():
+        P = st.revolve_profile([(s.top_radius_mm, s.top_mm), (s.top_radius_mm, s.top_mm + span)],
+                               st._revolution_count(s.top_radius_mm, s.tolerance_mm))
+        parts["spindle"][t] = (P, PoseBound(P))
     steps = {name: {t: b.max_step_rad(tool_tolerance_mm * ROTATION_SHARE) for t, (_, b) in p.items()}
              for name, p in parts.items()}
     screen = _ConvexScreen(stock)
@@ -366,16 +374,17 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
     hitting = False
     for k in np.flatnonzero(fed).tolist():
         hit = None
-        for part in ("shank", "holder"):
+        for part in ("shank", "holder", "spindle"):
             v = met(part, k)
             if v:
                 hit = (part, v)
                 break
         if hit and not hitting:
             sol = solids[int(seg.tool[k])]
-            add("HOLDER_COLLISION", ERROR, k, f"the {hit[0]} of T{sol.tool.number} meets at least {hit[1]:.3f} mm^3 of "
+            name = hit[0] if hit[0] != "spindle" else f"spindle side (above the tool's modelled {sol.top_mm:g} mm)"
+            add("HOLDER_COLLISION", ERROR, k, f"the {name} of T{sol.tool.number} meets at least {hit[1]:.3f} mm^3 of "
                                               f"material along the feed from {where(k)} (flute length "
-                                              f"{sol.reach_mm:.3f} mm; part frame)", hit[0])
+                                              f"{sol.reach_mm:.3f} mm; part frame)", name)
         hitting = hit is not None
         if hit and deep_assumed[0] is None and "flute length" in getattr(
                 tool_sources.get(int(seg.tool[k])), "assumed", ("flute length",)):

@@ -453,3 +453,17 @@ def test_material_left_above_an_assumed_flute_length():
     assert [(f.code, f.severity, f.line) for f in assumed.findings] == [
         ("RAPID_INTO_STOCK", "warning", 4), ("HOLDER_COLLISION", "warning", 3)]
     assert "the material left above T1's assumed flute length from line 3" in assumed.findings[0].message
+
+
+def test_spindle_side_sinks_into_the_part():
+    """A cut 10 mm down the tilted axis, deeper than the whole tool (6 mm flutes held at 6 mm:
+    no shank, no holder): what holds it goes into the material too."""
+    m = Moves(start=(0.0, 35.0, -15.0), abc=(90.0, 0.0, 0.0))
+    m.line(canon.RAPID, (-30.0, 35.0, -15.0))
+    m.line(canon.FEED, (-30.0, 10.0, -15.0))
+    m.line(canon.FEED, (30.0, 10.0, -15.0))
+    tools = {1: Tool(1, "flat", 6.0, flute_length_mm=6.0, stick_out_mm=6.0)}
+    r = st.simulate(m.array(), tools, st.Stock.from_box(BLOCK), table_machine("A"), workers=1)
+    hits = [f for f in r.findings if f.code == "HOLDER_COLLISION"]
+    assert [(f.line, f.severity) for f in hits] == [(3, "error")]
+    assert "the spindle side (above the tool's modelled 6 mm)" in hits[0].message
