@@ -176,22 +176,24 @@ def test_rotary_rapid_swings_the_tool_into_the_part():
 
 
 # ------------------------------------------------------------------------------ rotary turning
-def test_rotary_turning_volume():
+@pytest.mark.parametrize("tolerance_mm", [None, 0.05])
+def test_rotary_turning_volume(tolerance_mm):
     """A cylinder stock along X (radius 20) on a 4-axis machine, a 6 mm flat end mill at 14 mm
     from the axis, one full turn at X-2.75, a helical turn to X2.75 (5.5 mm per turn, under the
     6 mm width), one full turn there: every slice from X-5.75 to X5.75 is cut down to radius 14
     all round, nothing else is (the tool's flats face +-X, so its X extent is exact). Removed:
-    pi (20^2 - 14^2) (5.5 + 6) mm^3, within 0.5 %."""
+    pi (20^2 - 14^2) (5.5 + 6) mm^3, within 0.5 %, at the default tool tolerance (0.1 mm here) and
+    at 0.05 mm."""
     m = table_machine("A")
     stock = st.parse_stock_option("cylinder:x:20:40:-20,0,0")
     tools = {1: Tool(1, "flat", 6.0, flute_length_mm=10.0)}
     t0 = time.perf_counter()
     r = st.simulate(turning(cut_radius=14.0, x_start=-2.75, x_end=2.75, feed_per_turn=5.5), tools,
-                    stock, m, tool_tolerance_mm=0.05)
+                    stock, m, tool_tolerance_mm=tolerance_mm)
     elapsed = time.perf_counter() - t0
     expected = math.pi * (20.0 ** 2 - 14.0 ** 2) * (5.5 + 6.0)
     error = r.removed_volume_mm3 / expected - 1.0
-    print(f"turning: removed {r.removed_volume_mm3:.1f} mm^3, formula {expected:.1f}, error "
+    print(f"turning at {r.tool_tolerance_mm:g} mm: removed {r.removed_volume_mm3:.1f} mm^3, formula {expected:.1f}, error "
           f"{100 * error:+.3f} %, {r.sweeps} pose hulls, {elapsed:.1f} s")
     assert 0.0 <= error < 0.005            # the simulated tool encloses the real one: never less
     assert r.watertight
@@ -203,7 +205,7 @@ def test_rotary_turning_volume():
     section = r.part.trim_by_plane((1.0, 0.0, 0.0), -0.5).trim_by_plane((-1.0, 0.0, 0.0), -0.5)
     v = np.asarray(section.to_mesh64().vert_properties)[:, :3]
     radius = np.hypot(v[:, 1], v[:, 2])
-    assert 14.0 - 0.05 <= radius.max() <= 14.0 + 1e-6
+    assert 14.0 - r.tool_tolerance_mm <= radius.max() <= 14.0 + 1e-6
 
 
 def test_turning_with_the_spindle_stopped():
