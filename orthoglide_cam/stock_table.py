@@ -35,6 +35,10 @@ simulated sweep encloses the real one and exceeds it by at most ``tool_tolerance
 count of a move is ceil(total angle change / step). A 6 mm flat end mill with 8 mm flutes at a
 0.05 mm tolerance: about 0.6 deg per pose.
 
+For the removal the cutter is first cut off across its axis above the highest the stock can reach
+along it over the move (``_CutterTrim``): nothing above removes material, and the shorter tool
+takes longer steps (the turning test: 1772 pose hulls instead of 2480).
+
 The moment checks (RAPID_INTO_STOCK, SPINDLE_OFF_CUT, HOLDER_COLLISION, PLUNGE_FLAT) ask what they
 ask in ``stock.py``, of these sweeps in the part frame: the material still there is the stock
 minus the cuts made before (the latest first, cleared at the contact threshold, ``_Timeline``). The
@@ -157,18 +161,29 @@ class Sweeps:
     each piece the hull of ``points[offsets[g]:offsets[g + 1]]`` (two poses of the tool), with its
     box and segment. Built only for the segments asked for."""
 
-    def __init__(self, seg, ang0, ang1, table, parts: dict, steps: dict, which: np.ndarray):
+    def __init__(self, seg, ang0, ang1, table, parts: dict, steps: dict, which: np.ndarray, trim=None):
         pts, offs, owner = [], [0], []
         for k in which.tolist():
-            P, bound = parts.get(int(seg.tool[k]), (None, None))
+            t = int(seg.tool[k])
+            P, bound = parts.get(t, (None, None))
             if P is None:
                 continue
             turn = float(np.sum(np.abs(ang1[k] - ang0[k]))) * DEG
-            n = max(1, math.ceil(turn / steps[int(seg.tool[k])] - 1e-9)) if turn > 0 else 1
-            P_k = bound.grown(turn / n) if turn > 0 else P
-            u = np.linspace(0.0, 1.0, n + 1)[:, None]
-            tips = seg.start[k] + u * (seg.end[k] - seg.start[k])
-            M = part_rotation(table, ang0[k] + u * (ang1[k] - ang0[k]))
+
+            def posed(P, bound, step):
+                n = max(1, math.ceil(turn / step - 1e-9)) if turn > 0 else 1
+                u = np.linspace(0.0, 1.0, n + 1)[:, None]
+                tips = seg.start[k] + u * (seg.end[k] - seg.start[k])
+                M = part_rotation(table, ang0[k] + u * (ang1[k] - ang0[k]))
+                return n, tips, M, (bound.grown(turn / n) if turn > 0 else P)
+            n, tips, M, P_k = posed(P, bound, steps[t])
+            if trim is not None:
+                # the cutter cut off where it provably meets no stock: fewer poses, smaller hulls
+                cut = trim.variant(t, trim.height(tips, M[:, :, 2], turn / n))
+                if cut is not None:
+                    cand = posed(*cut[1:])
+                    if trim.height(cand[1], cand[2][:, :, 2], turn / cand[0]) <= cut[0]:
+                        n, tips, M, P_k = cand
             poses = tips[:, None, :] + np.einsum("nij,pj->npi", M, P_k)       # (n + 1, |P|, 3)
             for i in range(n):
                 pts.append(poses[i:i + 2].reshape(-1, 3))
@@ -198,6 +213,48 @@ class Sweeps:
         out.points, out.offsets = self.points[rows], np.r_[0, np.cumsum(n_pts)].astype(np.int64)
         out.segment, out.lo, out.hi = self.segment[idx], self.lo[idx], self.hi[idx]
         return out
+
+
+class _CutterTrim:
+    """The cutter cut off by a plane across its axis where it provably meets no stock. A tool
+    point x at pose s lies (x_z) along the axis a(s) from the tip p(s), and the stock lies within
+    need(s) = max over its hull's vertices w of (w - p(s)) . a(s): a point above that is outside
+    the stock, so only the cutter below removes anything. Along a piece, with p linear and a
+    turning by Delta, f_w(s) = (w - p(s)) . a(s) has |f''| <= 2 |dp| Delta + D Delta^2 (D the
+    largest |w - p|), so need(s) stays within that / 8 of its largest value at the poses. The cut
+    height is that bound rounded up to ``STEP_MM`` (one solid per height and tool); the poses are
+    then recounted for the shorter tool and the bound checked again on them."""
+
+    STEP_MM = 0.5
+
+    def __init__(self, stock: st.Stock, parts: dict, error_mm: float):
+        from scipy.spatial import ConvexHull
+        V = np.asarray(stock.solid.to_mesh64().vert_properties)[:, :3]
+        self.V = V[ConvexHull(V).vertices]
+        self.parts, self.error_mm, self.cache = parts, error_mm, {}
+
+    def height(self, tips, axes, step_rad: float) -> float:
+        """The highest the stock reaches along the tool axis above the tip over the poses."""
+        f = self.V @ axes.T - np.einsum("ij,ij->i", tips, axes)[None, :]          # (vertices, poses)
+        D = float(np.max(np.linalg.norm(self.V[:, None, :] - tips[None, :, :], axis=2)))
+        dp = float(np.linalg.norm(tips[1] - tips[0])) if len(tips) > 1 else 0.0
+        return float(f.max()) + (2 * dp * step_rad + D * step_rad ** 2) / 8
+
+    def variant(self, tool: int, height: float):
+        """(cut height, points, bound, step) of the cutter cut off at ``height`` rounded up, None
+        when that leaves it whole."""
+        import manifold3d as mf
+        P, bound = self.parts[tool]
+        k = max(1, math.ceil(height / self.STEP_MM - 1e-9))
+        if k * self.STEP_MM >= P[:, 2].max() - 1e-9:
+            return None
+        key = (tool, k)
+        if key not in self.cache:
+            cut = mf.Manifold.hull_points(P).trim_by_plane((0.0, 0.0, -1.0), -k * self.STEP_MM)
+            Pk = np.array(cut.to_mesh64().vert_properties, dtype=np.float64)[:, :3]
+            b = PoseBound(Pk)
+            self.cache[key] = (k * self.STEP_MM, Pk, b, b.max_step_rad(self.error_mm))
+        return self.cache[key]
 
 
 class _ConvexScreen:
@@ -285,7 +342,8 @@ def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progres
     hi = np.maximum(seg.start, seg.end) + reach[:, None]
     near = np.all(lo < stock.box_mm[3:], axis=1) & np.all(hi > stock.box_mm[:3], axis=1)
     keep = near & moving & (seg.kind != canon.PROBE)
-    cut_all = Sweeps(seg, ang0, ang1, table, parts["cutter"], steps["cutter"], np.flatnonzero(keep))
+    trim = _CutterTrim(stock, parts["cutter"], tool_tolerance_mm * ROTATION_SHARE)
+    cut_all = Sweeps(seg, ang0, ang1, table, parts["cutter"], steps["cutter"], np.flatnonzero(keep), trim)
     cuts = cut_all.subset(~screen.apart(cut_all))
     # ---- removal: the union of the cutter pieces, in chronological chunks, off the stock
     clip_lo, clip_hi = stock.box_mm[:3] - 0.5, stock.box_mm[3:] + 0.5
