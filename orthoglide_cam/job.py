@@ -91,6 +91,7 @@ def from_first_position(motions: np.ndarray) -> np.ndarray:
         return motions
     out = motions.copy()
     out["start"][kinds[0]] = out["end"][kinds[0]]
+    out["start_abc"][kinds[0]] = out["end_abc"][kinds[0]]     # and the table at its first angles
     return out
 
 
@@ -383,12 +384,14 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
         res.findings.append(Finding(INFO, "NO_STOCK", None,
                                     "no cutting moves to infer a stock from: nothing to simulate"))
     res.stock = stock_obj
-    # a table machine's stock sits on the table in the part frame: its fit in the cube turns with
-    # the angles (the simulation in the part frame is not there yet, see below)
-    fit = stocksim.check_fit(stock_obj, machine) if stock_obj is not None and not machine.has_table else []
+    # the stock and the machine file's fixture in the cube (on a table machine, at every table
+    # orientation the motions visit: stock_table.check_fit)
+    fit = stocksim.check_fit(stock_obj, machine, motions, prog.files)
     res.reach = reach.check(motions, machine, files=prog.files)
     if machine.has_table:
-        res.findings += _on_part_offset(res.reach.findings, machine)
+        # no placement search: the table places the part (fit: stock_table's, its own rule on an
+        # assumed part offset)
+        res.findings += fit + _on_part_offset(res.reach.findings, machine)
     elif fit or not res.reach.inside:
         # does the program fit elsewhere? re-fixture, or re-program
         auto = machine.with_origin(place_program(replace(opts, origin="auto"), motions)[0].program_origin)
@@ -444,12 +447,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
                                     "not retimed and no setpoints written: the path leaves the machine's reach"
                                     + _withdraw_stale(sp, opts, outs)))
 
-    if opts.simulate and stock_obj is not None and is_move.any() and machine.has_table:
-        res.findings.append(Finding(INFO, "NOT_SIMULATED", None,
-                                    "the stock removal is not simulated: on a machine with a rotary table "
-                                    "it runs in the part frame, which the simulation does not do yet; no "
-                                    "RAPID_INTO_STOCK, HOLDER_COLLISION or gouge check was made"))
-    elif opts.simulate and stock_obj is not None and is_move.any():
+    if opts.simulate and stock_obj is not None and is_move.any():
         t0 = time.perf_counter()
         res.findings += assumed_findings
         res.sim = stocksim.simulate(from_first_position(motions), tools, stock_obj, machine, files=prog.files,

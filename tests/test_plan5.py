@@ -338,7 +338,7 @@ def test_the_job_runs_a_table_machine_end_to_end(fmt, tmp_path, monkeypatch):
     res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), fmt=fmt))
     codes = {f.code: f for f in res.findings}
     assert res.ok, res.findings
-    assert codes["NOT_SIMULATED"].severity == "info"
+    assert res.sim is not None          # the stock removal in the part frame (stock_table)
     # the jerk-limited stream, checked by the job (STREAM_WITHIN_LIMITS) and here from the file
     assert codes["STREAM_WITHIN_LIMITS"].severity == "info" and "JERK_LIMIT_NOT_APPLIED" not in codes
     assert res.plan.jerk_limited
