@@ -309,14 +309,20 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
         out.piece_outside = np.concatenate(piece_out)
     out.outside_mm = np.array([row[1] for row in bad_rows]).reshape(-1, 3)
     names = [n.upper() for n in machine.kinematics.coordinate_names[3:]]
+    # the angle joints are the angles: their travel (deg) is the strokes past the three rho
+    travel_lo, travel_hi = machine.kinematics.joint_min_mm[3:], machine.kinematics.joint_max_mm[3:]
     for f, Pm, prog, kind, line, fname, ang in bad_rows:
         over = float(np.max(np.maximum(machine.cube_min - Pm, 0) + np.maximum(Pm - machine.cube_max, 0)))
         at = "" if ang is None else "".join(f" {n}{v:.3f}" for n, v in zip(names, ang))
+        past = [] if ang is None else [
+            f"{n} {v:.3f} deg is past its travel {lo:g} .. {hi:g} deg"
+            for n, v, lo, hi in zip(names, ang, travel_lo, travel_hi) if v < lo - 1e-6 or v > hi + 1e-6]
         out.findings.append(Finding(
             ERROR, "OUT_OF_WORKSPACE", line,
             f"{canon.KIND_NAMES.get(kind, 'move')} reaches program point X{prog[0]:.3f} Y{prog[1]:.3f} "
             f"Z{prog[2]:.3f}{at}{' (part frame)' if ang is not None else ''} (machine "
-            f"{np.array2string(Pm, precision=3)} mm): {reasons(f, over)}",
+            f"{np.array2string(Pm, precision=3)} mm): {reasons(f, over)}"
+            + (f" ({'; '.join(past)})" if past else ""),
             file=fname))
     if out.motions_outside > MAX_FINDINGS:
         out.findings.append(Finding(ERROR, "OUT_OF_WORKSPACE", None,

@@ -66,6 +66,9 @@ def build_json(res) -> dict:
             "planned": p is not None,
             "cycle_time_s": _finite(p.cycle_time_s) if p is not None else None,
             "path_length_mm": _finite(p.path_length_mm) if p is not None else None,
+            # a table machine: the angle length of its moves of the angles alone
+            **({"rotary_only_deg": _finite(p.toolpath.rotary_only_deg) if p is not None else None}
+               if res.machine.has_table else {}),
             "peak_joint_velocity_ratio": _finite(p.peak_joint_velocity_ratio) if p is not None else None,
             "peak_joint_acceleration_ratio": _finite(p.peak_joint_acceleration_ratio) if p is not None else None,
             "peak_feed_ratio": _finite(p.peak_feed_ratio) if p is not None else None,
@@ -131,7 +134,8 @@ def summary_text(res, report: dict) -> str:
     out = [f"{res.program_path}: {head}"]
     out.append(f"  motions {mo['motions']} ({mo['rapids']} rapid, {mo['feeds']} feed, {mo['arcs']} arc"
                + (f", {mo['probes']} probe" if mo["probes"] else "") + ")"
-               + (f", path {mo['path_length_mm']:.1f} mm" if mo["path_length_mm"] is not None else ""))
+               + (f", path {mo['path_length_mm']:.1f} mm" if mo["path_length_mm"] is not None else "")
+               + (f" and {mo['rotary_only_deg']:.1f} deg of turns alone" if mo.get("rotary_only_deg") else ""))
     if mo["planned"]:
         out.append(f"  cycle time {_hms(mo['cycle_time_s'])}; peak use of the joint limits: velocity "
                    f"{100 * mo['peak_joint_velocity_ratio']:.1f} %, acceleration "
@@ -440,7 +444,8 @@ def render_html(res, report: dict) -> str:
     rows = [("program", res.program_path), ("verdict", "OK" if res.ok else "NOT OK"),
             ("motions", mo["motions"]),
             ("cycle time", _hms(mo["cycle_time_s"]) if mo["cycle_time_s"] is not None else "not planned"),
-            ("path length", f"{mo['path_length_mm']:.1f} mm" if mo["path_length_mm"] is not None else "-"),
+            ("path length", (f"{mo['path_length_mm']:.1f} mm" if mo["path_length_mm"] is not None else "-")
+             + (f" and {mo['rotary_only_deg']:.1f} deg of turns alone" if mo.get("rotary_only_deg") else "")),
             ("peak joint velocity / limit", _pct(mo["peak_joint_velocity_ratio"])),
             ("peak joint acceleration / limit", _pct(mo["peak_joint_acceleration_ratio"])),
             ("peak tool speed / F", _pct(mo["peak_feed_ratio"])),

@@ -126,7 +126,16 @@ class ToolPath:
 
     @property
     def path_length_mm(self) -> float:
-        return float(self.s0[-1])
+        """The tool path's length in x, y, z (mm); a move of the angles alone, whose parameter is
+        in degrees, is not part of it (``rotary_only_deg``)."""
+        if self.rotary_only is None:
+            return float(self.s0[-1])
+        return float(np.sum(self.length[~self.rotary_only]))
+
+    @property
+    def rotary_only_deg(self) -> float:
+        """The angle length of the moves of the angles alone, sqrt(sum dA^2) each (deg)."""
+        return 0.0 if self.rotary_only is None else float(np.sum(self.length[self.rotary_only]))
 
     def segment_at(self, s) -> np.ndarray:
         """Segment index of each s (a join belongs to the segment that starts there)."""

@@ -333,12 +333,14 @@ def test_dual_rotary_demo_on_an_interpreter_with_a_and_b(tmp_path):
 
 
 # -- the command -------------------------------------------------------------------------------
-def test_canon_runs_on_a_table_machine_and_the_check_does_not(tmp_path):
+def test_canon_and_the_check_run_on_a_table_machine(tmp_path):
     from click.testing import CliRunner
 
     from orthoglide_cam.cli import main
     p = write(tmp_path, "G21 G90 G0 X0 Y0 Z0 A0 C0\nG1 A30 C90 F900\nM2\n")
     out = canon_cli(p, "--machine", SAMPLE)
     assert "STRAIGHT_FEED(0.000000, 0.000000, 0.000000, 30.000000, 0.000000, 90.000000)" in out
-    res = CliRunner().invoke(main, [str(p), "--machine", str(SAMPLE)])
-    assert res.exit_code == 2 and "cannot run on it yet" in res.output
+    res = CliRunner().invoke(main, [str(p), "--machine", str(SAMPLE), "-o", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    header = next(tmp_path.glob("*.setpoints.csv")).read_text().splitlines()[0]
+    assert header == "t,rho1,rho2,rho3,a,c,line"

@@ -3,6 +3,7 @@ controlled coordinates (part-frame x, y, z and the angles), TOPP-RA in n_joints 
 reach check along the machine-frame arc a rotation sweeps, the streams with angle columns and the
 job end to end. The stream is checked from the file, re-read, in every format: finite
 differences per joint against that joint's limits, FK back to the programmed path."""
+import math
 import re
 from pathlib import Path
 
@@ -544,6 +545,7 @@ def test_a_table_axis_past_its_travel_is_found_with_the_angle():
     assert "a joint leaves its stroke" in f.message and f.line == 1
     a = float(re.search(r"A(\d+\.\d+)", f.message).group(1))
     assert 110.0 < a <= 120.0
+    assert f"(A {a:.3f} deg is past its travel -30 .. 110 deg)" in f.message
 
 
 def test_reach_takes_each_tools_gauge_length_on_a_table():
@@ -560,3 +562,20 @@ def test_reach_takes_each_tools_gauge_length_on_a_table():
     tip_z = M5.kinematics.tool_point(np.array([[*p, 0, 0]]))[0, 2]
     assert tip_z + 1.0 < M5.cube_max[2] < tip_z + 60.0
     assert r.first_outside.machine_mm[2] == pytest.approx(tip_z + 60.0, abs=1e-9)
+
+
+def test_a_program_that_only_turns_the_table_is_motion_and_its_length_is_in_degrees(tmp_path):
+    """G1 A30 C90 with x, y, z still: a motion (retimed, streamed), not NO_MOTION; the summary
+    gives its 0 mm of path and its sqrt(30^2 + 90^2) = 94.9 deg of turning apart."""
+    from orthoglide_cam.report import build_json, summary_text
+    part = tmp_path / "turn.ngc"
+    part.write_text("G21 G90 G0 X0 Y0 Z0 A0 C0\nG1 A30 C90 F900\nM2\n")
+    res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), simulate=False))
+    assert "NO_MOTION" not in {f.code for f in res.findings} and res.ok, res.findings
+    assert res.plan.path_length_mm == 0.0
+    assert res.plan.toolpath.rotary_only_deg == pytest.approx(math.hypot(30.0, 90.0), rel=1e-12)
+    # F 900 deg/min along the angle length: 94.9 deg at 15 deg/s takes at least 6.32 s
+    assert res.plan.cycle_time_s >= math.hypot(30.0, 90.0) / 15.0
+    report = build_json(res)
+    assert report["motion"]["rotary_only_deg"] == pytest.approx(94.868, abs=1e-3)
+    assert "path 0.0 mm and 94.9 deg of turns alone" in summary_text(res, report)
