@@ -346,7 +346,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
                           | (np.linalg.norm(motions["end_abc"] - motions["start_abc"], axis=1) > 1e-9)
                           | (kind == canon.ARC)) & is_move))
     if not moving:
-        res.findings.append(Finding(WARNING, "NO_MOTION", None, "the program makes no motion of non-zero length (nor turns a rotary axis)"))
+        res.findings.append(Finding(WARNING, "NO_MOTION", None, "the program makes no motion of non-zero length"))
 
     # the tools every cutting move needs, described or assumed, before anything (stock,
     # simulation) is sized by them; TOOL_ASSUMED is said where the simulation rests on them (the
