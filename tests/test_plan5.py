@@ -323,8 +323,9 @@ def test_the_hal_file_names_its_columns_and_units(tmp_path):
 
 # -------------------------------------------------------------------------------------- job
 def _fake_interpreter(monkeypatch, motions):
-    """Until the interpreter reads A/B/C words (the rotary helper's work), the job is given the
-    hand-built records as the parsed program."""
+    """The job given hand-built records as the parsed program: exactly the paths the planning
+    tests above check (the interpreter's own A/B/C records are tests/test_gcode_rotary.py's; the
+    sample program end to end is tests/test_stock_table.py's)."""
     end = canon.empty(1)
     end["kind"], end["line"] = canon.END, len(motions) + 1
     prog = canon.Program(motions=np.concatenate([motions, end]), files=["fake.ngc"])
@@ -579,3 +580,44 @@ def test_a_program_that_only_turns_the_table_is_motion_and_its_length_is_in_degr
     report = build_json(res)
     assert report["motion"]["rotary_only_deg"] == pytest.approx(94.868, abs=1e-3)
     assert "path 0.0 mm and 94.9 deg of turns alone" in summary_text(res, report)
+
+
+DEMOS = IMPELLER.parent
+
+
+@pytest.mark.parametrize("name,layout", [("boat-xyzac.ngc", "AC"), ("boat-xyzbc.ngc", "BC")])
+def test_linuxcncs_boat_demos_run_end_to_end(name, layout, tmp_path):
+    """LinuxCNC's 5-axis boat demos, G-code as shipped (G93 inverse time, A/C or B/C words,
+    indexed and simultaneous moves), through the whole job on an AC or BC table with LinuxCNC's
+    own demo travel for the tilt (A -100 .. 50 deg in its xyzac-trt.ini; wider here, as the
+    boat tilts A to -75 deg) and C without end. M428 / M429 are LinuxCNC's kinematics-switch
+    remaps, not G-code (rs274 stops at them): downgraded to warnings, the machine file is in
+    tool centre point mode throughout. Checked: it runs (exit 0 verdict), every joint of the
+    re-read stream within its limits, the stream's FK within the tolerance of the path. TOPP-RA's
+    stream (the jerk-limited one is the sample's test) and no simulation, for the suite's time."""
+    demo = DEMOS / name
+    if not demo.exists():
+        pytest.skip("LinuxCNC's 5-axis demos absent (linuxcnc-uspace installs them)")
+    m = wide_a()
+    if layout == "BC":
+        k = Machine.from_dict({"machine": {"kinematics": "orthoglide-table"},
+                               "table": {"layout": "BC", "b_range_deg": [-120.0, 120.0], "b_velocity_deg_s": 90.0,
+                                         "b_acceleration_deg_s2": 900.0, "c_range_deg": [-1080.0, 1080.0],
+                                         "c_velocity_deg_s": 180.0, "c_acceleration_deg_s2": 1800.0,
+                                         "x_rot_point_mm": -26.795, "y_rot_point_mm": -26.795,
+                                         "z_rot_point_mm": -66.795, "x_offset_mm": 0.0, "z_offset_mm": -25.0,
+                                         "part_offset_mm": [0.0, 0.0, 30.0]}}).kinematics
+        m = m.replace(kinematics=k)
+    res = run_job(demo, JobOptions(machine=m, out_dir=str(tmp_path), simulate=False, jerk_limit=False,
+                                   warn_codes=("M428", "M429")))
+    assert res.ok, [f for f in res.findings if f.severity == ERROR]
+    codes = {f.code for f in res.findings}
+    assert "GCODE_WARNING" in codes          # M428 and M429, downgraded
+    assert res.program.moves["end_abc"].any()                  # it does turn the table
+    t, rho, line = setpoints.read(res.outputs["setpoints"])
+    assert rho.shape[1] == 5
+    r = setpoints.finite_difference_ratios(rho, m.servo_rate_hz, res.machine)
+    assert r["peak_joint_velocity_ratio"] <= 1.005 and r["peak_joint_acceleration_ratio"] <= 1.01
+    X = res.machine.kinematics.fk(rho[:: max(1, len(rho) // 5000)])
+    d_xyz, d_ang = distance_to_path(X, res.program.moves, res.machine)
+    assert d_xyz.max() <= res.machine.blend_tolerance_mm + 1e-3 and d_ang.max() <= 1e-3
