@@ -541,9 +541,10 @@ def check_fit(stock, machine: Machine, motions, files=None) -> list[Finding]:
         chunk = max(1, 200_000 // len(pts))
         for a in range(0, len(ang), chunk):
             A = ang[a:a + chunk]
-            X = np.concatenate([np.repeat(pts[None], len(A), 0),
-                                np.repeat(A[:, None, :], len(pts), 1)], axis=2).reshape(-1, 3 + len(table.axes))
-            Q = table.tool_point(X).reshape(len(A), len(pts), 3)
+            # where the table carries the part (its geometry, in either mode), not a tool point
+            Q = table.machine_point(np.repeat(pts[None], len(A), 0).reshape(-1, 3),
+                                    np.repeat(A[:, None, :], len(pts), 1).reshape(-1, len(table.axes))
+                                    ).reshape(len(A), len(pts), 3)
             over = np.concatenate([np.maximum(table.cube_min - Q.min(1), 0.0),
                                    np.maximum(Q.max(1) - table.cube_max, 0.0)], axis=1)[:, [0, 3, 1, 4, 2, 5]]
             bad = np.any(over > 1e-6, axis=1)

@@ -130,12 +130,19 @@ def test_formulas_are_linuxcnc_trtfuncs(layout):
 
 
 # ------------------------------------------------------------------ IK, FK, J^-1, joint path
-@pytest.fixture(params=["AC", "BC", "A"])
+OFFSETS = {"AC": {"y_offset_mm": 4.0, "z_offset_mm": -25.0}, "BC": {"x_offset_mm": 6.0, "z_offset_mm": -25.0},
+           "A": {"y_offset_mm": -3.0, "z_offset_mm": 10.0}}
+
+
+def offset_table(layout, mode="tcp"):
+    return table_machine(layout, rot=(-26.795, -26.795, -66.795), part_offset_mm=[0, 0, 30], mode=mode,
+                         **OFFSETS[layout]).kinematics
+
+
+@pytest.fixture(params=[(lay, mode) for mode in ("tcp", "identity") for lay in ("AC", "BC", "A")],
+                ids=lambda p: "-".join(p))
 def kin(request):
-    off = {"AC": {"y_offset_mm": 4.0, "z_offset_mm": -25.0}, "BC": {"x_offset_mm": 6.0, "z_offset_mm": -25.0},
-           "A": {"y_offset_mm": -3.0, "z_offset_mm": 10.0}}[request.param]
-    return table_machine(request.param, rot=(-26.795, -26.795, -66.795), part_offset_mm=[0, 0, 30],
-                         **off).kinematics
+    return offset_table(*request.param)
 
 
 def test_round_trip_over_the_table_ranges(kin):
@@ -195,6 +202,54 @@ def test_joint_path_derivatives_match_finite_differences(kin):
     assert np.abs(d2 - fd2).max() < 1e-6 * np.abs(d2).max()
     # rho' = J^-1 X'
     assert np.allclose(d1, np.einsum("nij,nj->ni", kin.inverse_jacobian(X(s)), dX(s)), atol=1e-9)
+
+
+# ------------------------------------------------------------------ identity mode (M429)
+def test_identity_mode_by_hand():
+    # r = (5, -7, 3), d = (0, 4, 20), part offset (1, 2, 3): program x, y, z = (0, 10, 0) is the
+    # machine point r + part_offset + p = (6, 5, 6) whatever A and C; the joints' angles are A, C.
+    k = table_machine("AC", rot=(5, -7, 3), y_offset_mm=4.0, z_offset_mm=20.0, part_offset_mm=[1, 2, 3],
+                      mode="identity").kinematics
+    assert k.mode == "identity"
+    for a, c in [(0, 0), (90, 0), (30, -200), (-25, 45)]:
+        assert np.allclose(k.tool_point([0, 10, 0, a, c]), [[6, 5, 6]], atol=1e-12)
+    R = k.ik([0, 10, 0, 90, 45])
+    assert np.array_equal(R[0, 3:], [90, 45])
+    assert np.array_equal(R[:, :3], k.orthoglide.joints_of([[6, 5, 6]]))
+    assert np.array_equal(k.sweep_radius_mm([[0, 10, 0, 90, 45]]), [0.0])
+    # the part still turns: at A = 90 that machine point is, in the part frame, the TCP inverse:
+    # Q - r - d = (1, 8, -17); R_x(-90) (x, y, z) = (x, z, -y) gives (1, -17, -8); + d = (1, -13, 12);
+    # minus the part offset: (0, -15, 9)
+    assert np.allclose(k.tool_point_in_part([[0, 10, 0, 90, 0]]), [[0, -15, 9]], atol=1e-12)
+    assert np.allclose(k.machine_point([[0, -15, 9]], [[90, 0]]), [[6, 5, 6]], atol=1e-12)
+    # a pure A turn: the part-frame tool point goes round the A axis (its distance from it kept)
+    ang = np.linspace(0, 360, 7)
+    P = k.tool_point_in_part(np.column_stack([np.zeros((7, 1)), np.full((7, 1), 10.0), np.zeros((7, 1)),
+                                              ang, np.zeros(7)]))
+    axis_pt = -k.part_offset_mm + k.offset_mm                   # the A axis, part frame at C = 0
+    dist = np.hypot(P[:, 1] - axis_pt[1], P[:, 2] - axis_pt[2])
+    assert np.allclose(dist, dist[0]) and np.allclose(P[:, 0], 0.0) and np.allclose(P[0], P[-1])
+    assert np.ptp(P[:, 1]) > 10
+
+
+@pytest.mark.parametrize("layout", ["AC", "BC", "A"])
+def test_identity_equals_tcp_at_every_angle_zero_and_tcp_is_unchanged(layout):
+    tcp, ident = offset_table(layout), offset_table(layout, "identity")
+    X = random_poses(tcp, 500, 7)
+    X0 = X.copy()
+    X0[:, 3:] = 0.0
+    assert np.allclose(ident.tool_point(X0), tcp.tool_point(X0), atol=1e-12)
+    # the x, y, z columns agree there; the angle columns do not (a tcp turn moves the tool point)
+    assert np.allclose(ident.inverse_jacobian(X0)[:, :, :3], tcp.inverse_jacobian(X0)[:, :, :3], atol=1e-12)
+    # whatever the angles, identity's tool point is tcp's at angle 0; its angles are the joints'
+    assert np.allclose(ident.tool_point(X), tcp.tool_point(X0), atol=1e-12)
+    assert np.array_equal(ident.ik(X)[:, 3:], X[:, 3:])
+    # the table's geometry is the same in both modes (machine_point is tcp's tool_point)
+    assert np.array_equal(ident.machine_point(X[:, :3], X[:, 3:]), tcp.tool_point(X))
+    assert np.allclose(ident.part_point(ident.machine_point(X[:, :3], X[:, 3:]), X[:, 3:]), X[:, :3], atol=1e-9)
+    # tcp's part-frame tool point is x, y, z themselves (the same array values)
+    assert np.array_equal(tcp.tool_point_in_part(X), X[:, :3])
+    assert np.array_equal(tcp.machine_point(X[:, :3], X[:, 3:]), tcp.tool_point(X))
 
 
 def test_zero_angles_and_offsets_are_the_plain_orthoglide_exactly():
@@ -294,6 +349,9 @@ BASE = {"layout": "AC", "x_rot_point_mm": 0.0, "y_rot_point_mm": 0.0, "z_rot_poi
 
 @pytest.mark.parametrize("change,needle", [
     ({"layout": "XY"}, "table.layout must be one of AC, BC, A, got 'XY'"),
+    ({"mode": "m429"}, "table.mode must be one of tcp, identity (LinuxCNC switchkins: M428 / kinstype 1 = tcp, "
+                       "M429 / kinstype 0 = identity), got 'm429'"),
+    ({"mode": 0}, "table.mode must be a str"),
     ({"layout": 5}, "table.layout must be a str"),
     ({"a_range_deg": [10.0, -10.0]}, "table.a_range_deg must be [lowest, highest] with lowest < highest"),
     ({"a_range_deg": [10.0]}, "table.a_range_deg must be a list of 2 numbers"),

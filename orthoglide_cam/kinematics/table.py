@@ -58,6 +58,19 @@ Along a path (p, theta)(s), differentiating Q twice (R' = theta' e x R):
 
 and the Orthoglide's ``joint_path(Q, Q', Q'')`` gives rho, rho', rho''.
 
+Identity mode (``table.mode = "identity"``; LinuxCNC switchkins' kinstype 0, selected by M429 in
+its demos, or trivkins): what most 4-axis CAM posts write. Program x, y, z are the tool point in
+the machine frame relative to program zero at every angle 0, and the angles only turn the table
+under the tool. The tool point is the TCP map at every angle 0,
+
+    Q = r + d + R_t(0) (R_c(0) (w - r) - d) = r + part_offset + p     (whatever the angles)
+
+so dQ/dp = I, dQ/dtheta = 0, J^-1 = [J_o^-1(Q), 0; 0, I], Q' = p', Q'' = p'' along a path, and
+the FK is p = Q - r - part_offset. A rotation does not move the tool point (``sweep_radius_mm``
+0). The table still turns the part: ``machine_point`` / ``part_point`` are the table's geometry
+in both modes, and the part-frame tool point is ``part_point(tool_point(X), angles)``
+(``tool_point_in_part``): a spiral when the angles turn while x, y, z move.
+
 The stages past the kinematics take these coordinates through the interface (README "5-axis
 planning"): the tool path carries the angles, the planner and the streams run in n_joints
 dimensions with each axis' limits (``extra_joint_limits``), the reach check samples the arc a
@@ -93,6 +106,15 @@ def _range_bound(name, v) -> None:
         raise MachineFileError(f"{name} must be [lowest, highest] with lowest < highest, got {v.tolist()}")
 
 
+MODES = ("tcp", "identity")
+
+
+def _mode_bound(name, v) -> None:
+    if v not in MODES:
+        raise MachineFileError(f"{name} must be one of {', '.join(MODES)} (LinuxCNC switchkins: M428 / "
+                               f"kinstype 1 = tcp, M429 / kinstype 0 = identity), got {v!r}")
+
+
 def _layout_bound(name, v) -> None:
     if v not in LAYOUTS:
         raise MachineFileError(f"{name} must be one of {', '.join(LAYOUTS)}, got {v!r}")
@@ -116,6 +138,11 @@ TABLE_KEYS = (
     Key("table.layout", STRING, 'the rotary table on the base: "AC" (A tilts about X, then C about '
         'the table normal: LinuxCNC xyzac-trt), "BC" (B about Y, then C: xyzbc-trt) or "A" (one '
         'tilting axis: 4 axes)', bound=_layout_bound, default_text="required"),
+    Key("table.mode", STRING, 'how programs address the table: "tcp" (tool centre point control: '
+        'x, y, z the tool point in the part frame; LinuxCNC xyzac-trt, switchkins kinstype 1, M428) '
+        'or "identity" (x, y, z the tool point in the machine frame from program zero at every angle '
+        '0, the angles only turn the table: trivkins, switchkins kinstype 0, M429; what most 4-axis '
+        'CAM posts write)', bound=_mode_bound, default="tcp"),
     *_axis_keys("a"), *_axis_keys("b"), *_axis_keys("c"),
     Key("table.x_rot_point_mm", NUMBER, "LinuxCNC x-rot-point: the rotation point r in the machine "
         "frame at all angles 0 (mm); the C axis passes through (x, y)", default_text="required"),
@@ -182,6 +209,7 @@ class OrthoglideTable(Kinematics):
     offset_mm: np.ndarray               # d: (x-offset, y-offset, z-offset), zero where unused
     part_offset_mm: np.ndarray          # program zero relative to r at all angles 0
     part_offset_assumed: bool = False   # the file did not place the part
+    mode: str = "tcp"                   # "tcp" or "identity" (module docstring)
     # the Orthoglide's controlled point relative to the tool point, machine frame (mm): the
     # tool's gauge length along the tool axis (LinuxCNC's tool-offset, which it adds to
     # z-offset); set per program by the job (``with_tool_offset``), 0 in the machine file
@@ -225,10 +253,11 @@ class OrthoglideTable(Kinematics):
         r = np.array([values[f"table.{q}_rot_point_mm"] for q in "xyz"], float)
         d = np.array([values[f"table.{q}_offset_mm"] for q in "xyz"], float)
         return cls(orthoglide, layout, tuple(axes), r, d, np.asarray(values["table.part_offset_mm"], float),
-                   part_offset_assumed="table.part_offset_mm" not in given)
+                   part_offset_assumed="table.part_offset_mm" not in given, mode=values["table.mode"])
 
     def validate(self) -> None:
         self.orthoglide.validate()
+        _mode_bound("table.mode", self.mode)
         if self.layout not in LAYOUTS or tuple(a.name for a in self.axes) != LAYOUTS[self.layout]:
             raise MachineFileError(f"table.layout {self.layout!r} needs axes {LAYOUTS.get(self.layout)}, "
                                    f"got {[a.name for a in self.axes]}")
@@ -300,7 +329,7 @@ class OrthoglideTable(Kinematics):
                                for a in self.axes},
                 "table_rot_point_mm": self.rot_point_mm.tolist(), "table_offset_mm": self.offset_mm.tolist(),
                 "table_part_offset_mm": self.part_offset_mm.tolist(),
-                "table_part_offset_assumed": self.part_offset_assumed}
+                "table_part_offset_assumed": self.part_offset_assumed, "table_mode": self.mode}
 
     def with_tool_offset(self, offset_mm) -> "OrthoglideTable":
         """The same machine with the Orthoglide's controlled point at ``offset_mm`` (3,) from the
@@ -325,8 +354,10 @@ class OrthoglideTable(Kinematics):
     def sweep_radius_mm(self, X) -> np.ndarray:
         """(N,) a bound on the tool point's distance from every table axis: |w - r| + |d| (the C
         axis passes through r, the tilting axis through r + d), the radius of the machine-frame
-        arc a rotation sweeps."""
+        arc a rotation sweeps; 0 in identity mode, where a rotation does not move the tool point."""
         X = self.coordinates(X)
+        if self.mode == "identity":
+            return np.zeros(len(X))
         return np.linalg.norm(X[:, :3] + self.part_offset_mm, axis=1) + float(np.linalg.norm(self.offset_mm))
 
     # ------------------------------------------------------------------ the table's geometry
@@ -356,8 +387,31 @@ class OrthoglideTable(Kinematics):
         """Machine-frame tool points Q (N, 3) of controlled coordinates X (N, 3 + k): what the
         Orthoglide must reach, and what the cube test applies to."""
         X = self.coordinates(X)
+        if self.mode == "identity":
+            return self._q0_identity + X[:, :3]
         _, Tv, _ = self._split(X)
         return self._q0 + Tv
+
+    def machine_point(self, W, angles_deg) -> np.ndarray:
+        """Where part-frame points W (N, 3) are in the machine frame at table angles (N, k) deg:
+        the table's geometry (the TCP map), in both modes; ``part_point`` is its inverse."""
+        W = points(W)
+        A = np.atleast_2d(np.asarray(angles_deg, float))
+        _, Tv, _ = self._split(np.concatenate([W, np.broadcast_to(A, (len(W), A.shape[1]))], axis=1))
+        return self._q0 + Tv
+
+    def tool_point_in_part(self, X) -> np.ndarray:
+        """The tool point in the part frame (N, 3) at controlled coordinates X: x, y, z themselves
+        under TCP, ``part_point(tool_point(X), angles)`` in identity mode."""
+        X = self.coordinates(X)
+        if self.mode == "tcp":
+            return X[:, :3]
+        return self.part_point(self.tool_point(X), X[:, 3:])
+
+    @property
+    def _q0_identity(self) -> np.ndarray:
+        """Q = this + p in identity mode: r + part_offset, plus the tool offset."""
+        return self.rot_point_mm + self.part_offset_mm + self.tool_offset_mm
 
     @property
     def _q0(self) -> np.ndarray:
@@ -398,12 +452,19 @@ class OrthoglideTable(Kinematics):
         """Controlled coordinates (N, 3 + k) of joint coordinates (FK)."""
         R = points(R, self.n_joints)
         Q = self.orthoglide.points_of(R[:, :3])
-        return np.concatenate([self.part_point(Q, R[:, 3:]), R[:, 3:]], axis=1)
+        p = Q - self._q0_identity if self.mode == "identity" else self.part_point(Q, R[:, 3:])
+        return np.concatenate([p, R[:, 3:]], axis=1)
 
     def inverse_jacobian(self, X) -> np.ndarray:
         """d joints / d controlled (N, 3 + k, 3 + k); the angle columns per degree."""
         X = self.coordinates(X)
         n, k = len(X), len(self.axes)
+        if self.mode == "identity":             # J^-1 = [J_o^-1(Q), 0; 0, I]
+            Jinv = np.zeros((n, 3 + k, 3 + k))
+            Jinv[:, :3, :3] = self.orthoglide.inverse_jacobian(self.tool_point(X))
+            idx = np.arange(3, 3 + k)
+            Jinv[:, idx, idx] = 1.0
+            return Jinv
         u, Tv, (ct, st, cc, sc) = self._split(X)
         Q = self._q0 + Tv
         dQ = np.empty((n, 3, 3 + k))
@@ -422,6 +483,10 @@ class OrthoglideTable(Kinematics):
         """Joints (offsets included), their first and second derivatives (N, 3 + k) along a path
         X(s), X'(s), X''(s) of controlled coordinates (the module docstring's Q', Q'')."""
         X, dX, ddX = self.coordinates(X), self.coordinates(dX), self.coordinates(ddX)
+        if self.mode == "identity":             # Q' = p', Q'' = p''; the angles their own
+            rho, d1, d2 = self.orthoglide.joint_path(self.tool_point(X), dX[:, :3], ddX[:, :3])
+            return (np.concatenate([rho, X[:, 3:]], axis=1), np.concatenate([d1, dX[:, 3:]], axis=1),
+                    np.concatenate([d2, ddX[:, 3:]], axis=1))
         u, Tv, (ct, st, cc, sc) = self._split(X)
         dt, ddt = dX[:, 3:4] * DEG, ddX[:, 3:4] * DEG
         if self._turns:
