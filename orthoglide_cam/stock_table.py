@@ -8,9 +8,12 @@ machine +Z carried back through the table's rotation. With the table's ``Q = r +
 is the part-frame vector ``M v``, M = (R_t R_c)^T = R_c^T R_t^T (``part_rotation``); the tool axis in
 the part frame is ``M e_z``, LinuxCNC's R(theta)^T e_z.
 
-A move is a path of tool poses: the tip moves as the programmed xyz does (lines; arcs as chords
-of ``arc_tolerance_mm`` sagitta, as in ``stock.py``), the angles linearly with it (canon's
-``start_abc`` -> ``end_abc``). A move at fixed angles is one convex hull of the (rotated) tool at its
+A move is a path of tool poses: the programmed xyz moves along lines (arcs as chords of
+``arc_tolerance_mm`` sagitta, as in ``stock.py``), the angles linearly with it (canon's
+``start_abc`` -> ``end_abc``), and each pose's part-frame tip is the kinematics' own
+``tool_point_in_part`` (``part_point(tool_point(X), angles)``): the programmed xyz under TCP, and
+in identity mode (``table.mode``) the machine-frame point carried into the turning part, a spiral
+when the angles turn while xyz moves (a circle about the axis for a pure rotary move). A move at fixed angles is one convex hull of the (rotated) tool at its
 two ends: exact, as in 3-axis work (a tilted cylinder along a line). A move that turns the table
 is cut into poses, and its sweep is the union of the hulls of the tool at consecutive poses.
 
@@ -29,7 +32,15 @@ The rotation from one pose to the next turns by at most Delta, so ||M(s) - M(s')
   lies within Delta^2 |c| / 8 + Delta k rho_c / 2 of the grown tool at pose s, and the grown tool
   lies within (k - 1) rho_c of P.
 
-The step is the largest Delta whose excess Delta k rho_c / 2 + Delta^2 |c| / 8 + (k - 1) rho_c is
+In identity mode the tip p(s) = M(s) (Q(s) - q0) + R_c(s)^T d - part offset, with Q(s) the
+machine-frame tool point (linear in s), q0 = r + d, is not linear: |p''| <= Delta^2 R + 2 Delta
+|Delta Q| per step, R = max |Q - q0| + |d| over the move (at its ends: |Q - q0| is convex along a
+line). Per step that is Delta^2 S with S = R + 2 |Q1 - Q0| / (total turn) (``tip_spiral_mm``), so
+the tips' chords stand within Delta^2 S / 8 of the tip: the growth eps and the over bound each
+take that too (eps = Delta^2 (rho0 + S) / 8, and Delta^2 (|c| + S) / 8 in the excess below), with S
+rounded up to whole mm. Under TCP S = 0: the bound and the poses are unchanged.
+
+The step is the largest Delta whose excess Delta k rho_c / 2 + Delta^2 (|c| + S) / 8 + (k - 1) rho_c is
 at most half the tool tolerance; the polygonal tool takes the other half (``tool_solid``), so the
 simulated sweep encloses the real one and exceeds it by at most ``tool_tolerance_mm``. The pose
 count of a move is ceil(total angle change / step). A 6 mm flat end mill with 8 mm flutes at a
@@ -47,7 +58,8 @@ The material-top screen and the run merging of ``stock.py`` assume a vertical to
 
 The fit (``check_fit``): at every table orientation the program visits, sampled along the moves
 that turn the table (``FIT_SAMPLE_MM``), the stock and the machine file's fixture box, carried
-into the machine frame, must lie inside the workspace cube.
+into the machine frame by the table (``machine_point``: its geometry, the same in both modes),
+must lie inside the workspace cube.
 """
 from __future__ import annotations
 
@@ -114,29 +126,39 @@ class PoseBound:
         self.inradius = float(np.min(d - n @ self.centre))
         self.points = points
 
-    def growth(self, step_rad: float) -> float:
-        """k - 1: the scale about c that grows the tool by eps = step^2 rho0 / 8 on every face."""
-        return step_rad ** 2 * self.rho0 / 8.0 / self.inradius
+    def growth(self, step_rad: float, spiral_mm: float = 0.0) -> float:
+        """k - 1: the scale about c that grows the tool by eps = step^2 (rho0 + S) / 8 on every
+        face (S the tip's spiral term, module docstring; 0 under TCP)."""
+        return step_rad ** 2 * (self.rho0 + spiral_mm) / 8.0 / self.inradius
 
-    def rotation_error_mm(self, step_rad: float) -> float:
+    def rotation_error_mm(self, step_rad: float, spiral_mm: float = 0.0) -> float:
         """How far the hulls of consecutive poses, one step apart, may stand outside the swept tool."""
-        k1 = self.growth(step_rad)
-        return (step_rad * (1 + k1) * self.rho_c / 2 + step_rad ** 2 * np.linalg.norm(self.centre) / 8
-                + k1 * self.rho_c)
+        k1 = self.growth(step_rad, spiral_mm)
+        return (step_rad * (1 + k1) * self.rho_c / 2
+                + step_rad ** 2 * (np.linalg.norm(self.centre) + spiral_mm) / 8 + k1 * self.rho_c)
 
-    def max_step_rad(self, error_mm: float) -> float:
+    def max_step_rad(self, error_mm: float, spiral_mm: float = 0.0) -> float:
         """The largest step whose rotation error is at most ``error_mm`` (bisection: it grows
         with the step)."""
         lo, hi = 0.0, 2 * error_mm / self.rho_c + 1e-12
-        while self.rotation_error_mm(hi) < error_mm and hi < math.pi:
+        while self.rotation_error_mm(hi, spiral_mm) < error_mm and hi < math.pi:
             lo, hi = hi, 2 * hi
         for _ in range(60):
             mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if self.rotation_error_mm(mid) <= error_mm else (lo, mid)
+            lo, hi = (mid, hi) if self.rotation_error_mm(mid, spiral_mm) <= error_mm else (lo, mid)
         return min(lo, math.pi / 4)
 
-    def grown(self, step_rad: float) -> np.ndarray:
-        return self.centre + (1.0 + self.growth(step_rad)) * (self.points - self.centre)
+    def spiral_step_rad(self, error_mm: float, spiral_mm: float) -> tuple[float, float]:
+        """(step, S') for a tip spiral term S: S rounded up to whole mm (a larger S only shortens
+        the step), so one bisection serves every move of about that radius."""
+        key = (error_mm, math.ceil(spiral_mm))
+        cache = self.__dict__.setdefault("_spiral_steps", {})
+        if key not in cache:
+            cache[key] = self.max_step_rad(error_mm, float(key[1]))
+        return cache[key], float(key[1])
+
+    def grown(self, step_rad: float, spiral_mm: float = 0.0) -> np.ndarray:
+        return self.centre + (1.0 + self.growth(step_rad, spiral_mm)) * (self.points - self.centre)
 
 
 # ------------------------------------------------------------------------------------ segments
@@ -156,12 +178,31 @@ def table_segments(motions, table: OrthoglideTable, tools: dict, arc_tolerance_m
     return seg, a0 + t0 * (a1 - a0), a0 + t1 * (a1 - a0)
 
 
+def tip_spiral_mm(table: OrthoglideTable, seg, ang0, ang1) -> tuple[np.ndarray, np.ndarray]:
+    """Per segment (N,) each: R, a bound on the part-frame tip's distance from the rotation point
+    r along it, and S, its spiral term (module docstring); both 0 under TCP, where the tip is the
+    programmed point and moves on the segment's line, and on segments that do not turn."""
+    n = len(seg)
+    if table.mode == "tcp" or not n:
+        return np.zeros(n), np.zeros(n)
+    Q0 = table.tool_point(np.column_stack([seg.start, ang0]))
+    Q1 = table.tool_point(np.column_stack([seg.end, ang1]))
+    R = (np.maximum(np.linalg.norm(Q0 - table._q0, axis=1), np.linalg.norm(Q1 - table._q0, axis=1))
+         + float(np.linalg.norm(table.offset_mm)))
+    turn = np.sum(np.abs(ang1 - ang0), axis=1) * DEG
+    turns = turn > 0
+    S = np.where(turns, R + 2 * np.linalg.norm(Q1 - Q0, axis=1) / np.where(turns, turn, 1.0), 0.0)
+    return np.where(turns, R, 0.0), S
+
+
 class Sweeps:
     """The sweep pieces of one tool part (cutter, shank or holder) over the segments, in order:
     each piece the hull of ``points[offsets[g]:offsets[g + 1]]`` (two poses of the tool), with its
-    box and segment. Built only for the segments asked for."""
+    box and segment. Built only for the segments asked for. ``spiral`` (N,): each segment's tip
+    spiral term S (``tip_spiral_mm``), whose poses are then stepped for ``error_mm``."""
 
-    def __init__(self, seg, ang0, ang1, table, parts: dict, steps: dict, which: np.ndarray, trim=None):
+    def __init__(self, seg, ang0, ang1, table, parts: dict, steps: dict, which: np.ndarray, trim=None,
+                 spiral=None, error_mm: float = 0.0):
         pts, offs, owner = [], [0], []
         for k in which.tolist():
             t = int(seg.tool[k])
@@ -169,21 +210,27 @@ class Sweeps:
             if P is None:
                 continue
             turn = float(np.sum(np.abs(ang1[k] - ang0[k]))) * DEG
+            S = float(spiral[k]) if spiral is not None else 0.0
 
             def posed(P, bound, step):
+                s_mm = 0.0
+                if S > 0 and turn > 0:
+                    step, s_mm = bound.spiral_step_rad(error_mm, S)
                 n = max(1, math.ceil(turn / step - 1e-9)) if turn > 0 else 1
                 u = np.linspace(0.0, 1.0, n + 1)[:, None]
-                tips = seg.start[k] + u * (seg.end[k] - seg.start[k])
-                M = part_rotation(table, ang0[k] + u * (ang1[k] - ang0[k]))
-                return n, tips, M, (bound.grown(turn / n) if turn > 0 else P)
-            n, tips, M, P_k = posed(P, bound, steps[t])
+                ang = ang0[k] + u * (ang1[k] - ang0[k])
+                # the tip in the part frame: the programmed point under TCP, a spiral in identity mode
+                tips = table.tool_point_in_part(np.column_stack([seg.start[k] + u * (seg.end[k] - seg.start[k]), ang]))
+                M = part_rotation(table, ang)
+                return n, tips, M, (bound.grown(turn / n, s_mm) if turn > 0 else P), s_mm
+            n, tips, M, P_k, s_mm = posed(P, bound, steps[t])
             if trim is not None:
                 # the cutter cut off where it provably meets no stock: fewer poses, smaller hulls
-                cut = trim.variant(t, trim.height(tips, M[:, :, 2], turn / n))
+                cut = trim.variant(t, trim.height(tips, M[:, :, 2], turn / n, s_mm))
                 if cut is not None:
                     cand = posed(*cut[1:])
-                    if trim.height(cand[1], cand[2][:, :, 2], turn / cand[0]) <= cut[0]:
-                        n, tips, M, P_k = cand
+                    if trim.height(cand[1], cand[2][:, :, 2], turn / cand[0], cand[4]) <= cut[0]:
+                        n, tips, M, P_k, s_mm = cand
             poses = tips[:, None, :] + np.einsum("nij,pj->npi", M, P_k)       # (n + 1, |P|, 3)
             for i in range(n):
                 pts.append(poses[i:i + 2].reshape(-1, 3))
@@ -233,12 +280,14 @@ class _CutterTrim:
         self.V = V[ConvexHull(V).vertices]
         self.parts, self.error_mm, self.cache = parts, error_mm, {}
 
-    def height(self, tips, axes, step_rad: float) -> float:
-        """The highest the stock reaches along the tool axis above the tip over the poses."""
+    def height(self, tips, axes, step_rad: float, spiral_mm: float = 0.0) -> float:
+        """The highest the stock reaches along the tool axis above the tip over the poses (a
+        spiralling tip: |p'| <= max(chord, step S), |p''| <= step^2 S per pose step)."""
         f = self.V @ axes.T - np.einsum("ij,ij->i", tips, axes)[None, :]          # (vertices, poses)
         D = float(np.max(np.linalg.norm(self.V[:, None, :] - tips[None, :, :], axis=2)))
         dp = float(np.linalg.norm(tips[1] - tips[0])) if len(tips) > 1 else 0.0
-        return float(f.max()) + (2 * dp * step_rad + D * step_rad ** 2) / 8
+        dp = max(dp, step_rad * spiral_mm)
+        return float(f.max()) + (2 * dp * step_rad + D * step_rad ** 2 + spiral_mm * step_rad ** 2) / 8
 
     def variant(self, tool: int, height: float):
         """(cut height, points, bound, step) of the cutter cut off at ``height`` rounded up, None
@@ -338,12 +387,19 @@ def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progres
     # a sweep's box: the tips' box widened by the tool's reach from its tip, whatever its axis
     rho0 = {t: max(p[t][1].rho0 for p in parts.values() if t in p) for t in used}
     reach = np.array([rho0[int(t)] for t in seg.tool]) if len(seg) else np.zeros(0)
-    lo = np.minimum(seg.start, seg.end) - reach[:, None]
-    hi = np.maximum(seg.start, seg.end) + reach[:, None]
+    # the tips' part-frame ends (the programmed points under TCP); a spiralling tip (identity
+    # mode, a turning segment) stays within R of the rotation point: |p + part offset| <= R
+    radius, spiral = tip_spiral_mm(table, seg, ang0, ang1)
+    p0 = table.tool_point_in_part(np.column_stack([seg.start, ang0])) if len(seg) else seg.start
+    p1 = table.tool_point_in_part(np.column_stack([seg.end, ang1])) if len(seg) else seg.end
+    ball = (radius > 0)[:, None]
+    lo = np.where(ball, -table.part_offset_mm - radius[:, None], np.minimum(p0, p1)) - reach[:, None]
+    hi = np.where(ball, -table.part_offset_mm + radius[:, None], np.maximum(p0, p1)) + reach[:, None]
     near = np.all(lo < stock.box_mm[3:], axis=1) & np.all(hi > stock.box_mm[:3], axis=1)
     keep = near & moving & (seg.kind != canon.PROBE)
     trim = _CutterTrim(stock, parts["cutter"], tool_tolerance_mm * ROTATION_SHARE)
-    cut_all = Sweeps(seg, ang0, ang1, table, parts["cutter"], steps["cutter"], np.flatnonzero(keep), trim)
+    cut_all = Sweeps(seg, ang0, ang1, table, parts["cutter"], steps["cutter"], np.flatnonzero(keep), trim,
+                     spiral, tool_tolerance_mm * ROTATION_SHARE)
     cuts = cut_all.subset(~screen.apart(cut_all))
     # ---- removal: the union of the cutter pieces, in chronological chunks, off the stock
     clip_lo, clip_hi = stock.box_mm[:3] - 0.5, stock.box_mm[3:] + 0.5
@@ -368,7 +424,8 @@ def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progres
     if progress:
         progress(len(jobs) + 1, len(jobs) + 1)
     findings = _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts, screen, stock,
-                              machine.max_ramp_angle_deg, files, tool_sources or {})
+                              machine.max_ramp_angle_deg, files, tool_sources or {}, spiral,
+                              tool_tolerance_mm * ROTATION_SHARE, p1 - p0)
     stock_volume, part_volume = stock.volume_mm3, float(part.volume())
     bb = np.asarray(part.bounding_box(), float) if not part.is_empty() else np.full(6, np.nan)
     return st.SimResult(part=part, stock=stock, stock_volume_mm3=stock_volume, part_volume_mm3=part_volume,
@@ -379,7 +436,7 @@ def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progres
 
 
 def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Sweeps, screen, stock,
-                   max_ramp_deg, files, tool_sources):
+                   max_ramp_deg, files, tool_sources, spiral, error_mm, chord):
     """RAPID_INTO_STOCK, SPINDLE_OFF_CUT, HOLDER_COLLISION and PLUNGE_FLAT in the part frame, as
     ``stock._moment_checks`` words them; a segment is judged against the cuts of the segments
     strictly before it. A finding's volume is the material met by the first piece of the sweep
@@ -411,7 +468,8 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
         piece (one union of a turning move's pieces costs more than the pieces one by one)."""
         if int(seg.tool[k]) not in parts[part]:
             return 0.0
-        sw = Sweeps(seg, ang0, ang1, table, parts[part], steps[part], np.array([k]))
+        sw = Sweeps(seg, ang0, ang1, table, parts[part], steps[part], np.array([k]), spiral=spiral,
+                    error_mm=error_mm)
         thr = st._contact_threshold_mm3(solids[int(seg.tool[k])])
         for g in np.flatnonzero(~screen.apart(sw)).tolist():
             v = timeline.material_met(mf.Manifold.hull_points(sw.piece(g)), sw.lo[g], sw.hi[g], int(before[k]), thr)
@@ -473,7 +531,7 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
     # flat end mills going down their own axis steeper than the machine allows, into material
     flat = np.isin(seg.tool, [t for t, s in solids.items() if s.tool.shape == "flat"])
     axis = tool_axis_in_part(table, 0.5 * (ang0 + ang1)) if len(seg) else np.zeros((0, 3))
-    d = seg.end - seg.start
+    d = chord                               # the tip's part-frame displacement
     down = -np.einsum("ij,ij->i", d, axis)
     across = np.linalg.norm(d + down[:, None] * axis, axis=1)
     angle = np.degrees(np.arctan2(down, across))

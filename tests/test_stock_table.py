@@ -208,6 +208,57 @@ def test_rotary_turning_volume(tolerance_mm):
     assert 14.0 - r.tool_tolerance_mm <= radius.max() <= 14.0 + 1e-6
 
 
+def identity_turning(cut_radius=14.0, x_start=-2.75, x_end=2.75, feed_per_turn=5.5, clear=25.0):
+    """The turning job as a 4-axis post writes it for identity kinematics (M429, trivkins): the
+    tool held at machine Z = cut_radius above the A axis, and straight lines whose A turns:
+    ``G1 A-360`` at x_start, ``G1 X<x_end> A-720`` feeding (5.5 mm per turn), ``G1 A-1080`` there."""
+    m = Moves(start=(x_start, 0.0, clear))
+    m.line(canon.RAPID, (x_start, 0.0, clear))
+    m.line(canon.FEED, (x_start, 0.0, cut_radius))
+    turns = round((x_end - x_start) / feed_per_turn)
+    m.line(canon.FEED, abc=(-360.0, 0.0, 0.0))
+    m.line(canon.FEED, (x_end, 0.0, cut_radius), abc=(-360.0 * (1 + turns), 0.0, 0.0))
+    m.line(canon.FEED, abc=(-360.0 * (2 + turns), 0.0, 0.0))
+    m.line(canon.RAPID, (x_end, 0.0, clear))
+    return m.array()
+
+
+def test_identity_mode_rotary_turning_volume():
+    """``test_rotary_turning_volume`` as an identity-mode program: x, y, z in the machine frame,
+    the tool point fixed on top of the A axis at radius 14 while A turns, X feeding 5.5 mm per
+    turn. In the part frame the tip is a helix of radius 14 about X (the kinematics' part_point):
+    the same removal, pi (20^2 - 14^2) (5.5 + 6) mm^3 within 0.5 %."""
+    m = table_machine("A", mode="identity")
+    assert m.kinematics.mode == "identity"
+    stock = st.parse_stock_option("cylinder:x:20:40:-20,0,0")
+    tools = {1: Tool(1, "flat", 6.0, flute_length_mm=10.0)}
+    t0 = time.perf_counter()
+    r = st.simulate(identity_turning(), tools, stock, m, tool_tolerance_mm=0.1)
+    elapsed = time.perf_counter() - t0
+    expected = math.pi * (20.0 ** 2 - 14.0 ** 2) * (5.5 + 6.0)
+    error = r.removed_volume_mm3 / expected - 1.0
+    print(f"identity turning: removed {r.removed_volume_mm3:.1f} mm^3, formula {expected:.1f}, error "
+          f"{100 * error:+.3f} %, {r.sweeps} pose hulls, {elapsed:.1f} s")
+    assert 0.0 <= error < 0.005
+    assert r.watertight
+    assert [f.code for f in r.findings] == ["PLUNGE_FLAT"]
+    section = r.part.trim_by_plane((1.0, 0.0, 0.0), -0.5).trim_by_plane((-1.0, 0.0, 0.0), -0.5)
+    v = np.asarray(section.to_mesh64().vert_properties)[:, :3]
+    radius = np.hypot(v[:, 1], v[:, 2])
+    assert 14.0 - r.tool_tolerance_mm <= radius.max() <= 14.0 + 1e-6
+
+
+def test_identity_pose_bound_covers_the_spiralling_tip():
+    """The pose step with the tip's spiral term S: the hull error bound stays within the budget and
+    the step shrinks as S grows (S = 0 is the TCP step exactly)."""
+    b = T.PoseBound(st.tool_solid(Tool(1, "flat", 6.0, flute_length_mm=10.0), 0.05).cutter_points)
+    step0 = b.max_step_rad(0.05)
+    assert b.max_step_rad(0.05, 0.0) == step0
+    s14, S = b.spiral_step_rad(0.05, 13.2)
+    assert S == 14.0 and s14 < step0 and b.rotation_error_mm(s14, S) <= 0.05 + 1e-12
+    assert b.rotation_error_mm(s14, S) > 0.049
+
+
 def test_turning_with_the_spindle_stopped():
     m = table_machine("A")
     stock = st.parse_stock_option("cylinder:x:20:40:-20,0,0")

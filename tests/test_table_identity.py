@@ -1,0 +1,60 @@
+"""Identity mode on a table machine (``table.mode = "identity"``: LinuxCNC trivkins / switchkins
+M429), end to end: programs written by 4-axis CAM posts, x, y, z in the machine frame and the
+angles only turning the part under the tool (kinematics/table.py, stock_table.py)."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orthoglide_cam import Machine, setpoints
+from orthoglide_cam.job import JobOptions, run_job
+
+ROOT = Path(__file__).resolve().parent.parent
+CORPUS = ROOT.parent / "shared" / "corpus"
+SAMPLE_4AXIS = ROOT / "samples" / "machine-4axis.toml"
+
+BC_IDENTITY = {
+    "machine": {"kinematics": "orthoglide-table"},
+    "table": {"layout": "BC", "mode": "identity",
+              "b_range_deg": [-10.0, 100.0], "b_velocity_deg_s": 90.0, "b_acceleration_deg_s2": 900.0,
+              "c_range_deg": [-360.0, 360.0], "c_velocity_deg_s": 180.0, "c_acceleration_deg_s2": 1800.0,
+              # program zero on the B axis, 40 mm in from the cube's middle towards -X
+              "x_rot_point_mm": -66.795, "y_rot_point_mm": -26.795, "z_rot_point_mm": -66.795,
+              "part_offset_mm": [0.0, 0.0, 0.0]}}
+
+
+def test_the_4axis_sample_loads_in_identity_mode():
+    m = Machine.from_toml(SAMPLE_4AXIS)
+    k = m.kinematics
+    assert k.layout == "A" and k.mode == "identity" and not k.part_offset_assumed
+    # program zero on the A axis: the machine point of program zero is the rotation point at any A
+    for a in (0.0, -90.0, -360.0):
+        assert np.allclose(k.tool_point([[0.0, 0.0, 0.0, a]]), [k.rot_point_mm], atol=1e-12)
+    assert k.describe()["table_mode"] == "identity"
+
+
+@pytest.mark.skipif(not (CORPUS / "programs" / "b-index.ngc").exists(), reason="corpus absent")
+def test_b_index_on_a_bc_identity_machine(tmp_path):
+    """b-index.ngc (inch, an indexing B: ``b45`` / ``b90`` / ``b0`` between X moves at Z0) with a
+    stated stock under program zero whose top face the tool runs on: OK, nothing removed, and while
+    B indexes the Orthoglide's joints stand still (identity: turning the table does not move the
+    tool point), where under TCP they would swing the tool about the B axis."""
+    m = Machine.from_dict(BC_IDENTITY)
+    res = run_job(CORPUS / "programs" / "b-index.ngc",
+                  JobOptions(machine=m, out_dir=str(tmp_path), stock="-20,-10,-20,20,10,0", tools=("0:flat:6",)))
+    assert res.ok, res.findings
+    assert [f.code for f in res.findings if f.severity != "info"] == []
+    assert res.sim is not None and abs(res.sim.removed_volume_mm3) < 1e-6
+    t, rho, line = setpoints.read(res.outputs["setpoints"])
+    assert rho.shape[1] == 5
+    r = setpoints.finite_difference_ratios(rho, m.servo_rate_hz, res.machine)
+    assert r["peak_joint_velocity_ratio"] <= 1.005 and r["peak_joint_acceleration_ratio"] <= 1.01
+    assert r["peak_joint_jerk_ratio"] <= 1.01
+    assert np.all(rho >= res.machine.kinematics.joint_min_mm - 1e-9)
+    assert np.all(rho <= res.machine.kinematics.joint_max_mm + 1e-9)
+    assert {0.0, 45.0, 90.0} <= set(np.round(rho[:, 3], 9)) and np.all(rho[:, 4] == 0.0)
+    turning = np.abs(np.gradient(rho[:, 3])) > 1e-9
+    for b_line in (8, 10, 12):          # b45, b90, b0: while B turns, rho1..3 stand still
+        on = turning & (line == b_line)
+        assert on.sum() > 100
+        assert np.ptp(rho[on, :3], axis=0).max() < 1e-9
