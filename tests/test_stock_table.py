@@ -293,6 +293,11 @@ def test_fit_at_every_orientation_visited():
     assert min(abs(angle - corner), abs(angle - (90.0 - corner))) < 1.0
     guess = st.Stock.from_box(box, assumed="a guessed stock (--stock auto)")
     assert [x.severity for x in st.check_fit(guess, m, turning_table(90.0))] == ["warning"]
+    # the table carries the part the same way whatever the program's mode: identity, same finding
+    ident = st.check_fit(st.Stock.from_box(box, source="--stock"), table_machine("A", mode="identity"),
+                         turning_table(90.0))
+    assert [(x.code, x.severity, x.line, x.message) for x in ident] == [(x.code, x.severity, x.line, x.message)
+                                                                        for x in f]
 
 
 def test_fixture_box_from_the_machine_file():
