@@ -112,6 +112,10 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
                + (" (isotropic point at 0)" if "psi_bounds" in s else ""))
     n_rho = 3       # the positioning joints (mm); a table's angle joints follow, in degrees
     click.echo(f"  joint strokes       min {f3(s['joint_min_mm'][:n_rho])}  max {f3(s['joint_max_mm'][:n_rho])} mm")
+    if "table_mode" in s:
+        click.echo("  table mode          " + ("identity: x, y, z in the machine frame, the angles only turn the "
+                                             "part (LinuxCNC M429, trivkins)" if s["table_mode"] == "identity" else
+                                             "tcp: x, y, z in the part frame (LinuxCNC M428, xyzac-trt / xyzbc-trt)"))
     for name, ax in s.get("table_axes", {}).items():
         click.echo(f"  table {name.upper()} axis        {ax['range_deg'][0]:g} .. {ax['range_deg'][1]:g} deg, "
                    f"{ax['velocity_deg_s']:g} deg/s, {ax['acceleration_deg_s2']:g} deg/s^2, "

@@ -31,6 +31,10 @@ def test_the_4axis_sample_loads_in_identity_mode():
     for a in (0.0, -90.0, -360.0):
         assert np.allclose(k.tool_point([[0.0, 0.0, 0.0, a]]), [k.rot_point_mm], atol=1e-12)
     assert k.describe()["table_mode"] == "identity"
+    from click.testing import CliRunner
+    from orthoglide_cam.cli import main
+    res = CliRunner().invoke(main, ["machine", "--machine", str(SAMPLE_4AXIS)])
+    assert res.exit_code == 0 and "table mode          identity: x, y, z in the machine frame" in res.output
 
 
 @pytest.mark.skipif(not (CORPUS / "programs" / "b-index.ngc").exists(), reason="corpus absent")
@@ -58,3 +62,29 @@ def test_b_index_on_a_bc_identity_machine(tmp_path):
         on = turning & (line == b_line)
         assert on.sum() > 100
         assert np.ptp(rho[on, :3], axis=0).max() < 1e-9
+
+
+UGS = CORPUS / "programs-more" / "ugs__rotation.ngc"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not UGS.exists(), reason="corpus absent")
+def test_ugs_rotation_on_the_4axis_identity_sample(tmp_path):
+    """ugs__rotation.ngc (a gmax 4-axis post: X 0..81 along the A axis, Z 15..50 the radius, A
+    0..-360 in 1571 steps, 51,541 moves at F100 mm/min) on samples/machine-4axis.toml: the tool
+    path, reach and retiming end to end, without the stock removal (51k pose hulls: minutes), a
+    4-column stream (rho1..rho3, a) at 50 Hz within every joint's limits by finite differences."""
+    m = Machine.from_toml(SAMPLE_4AXIS)
+    res = run_job(UGS, JobOptions(machine=m, out_dir=str(tmp_path), simulate=False, rate_hz=50.0, fmt="npz"))
+    codes = {f.code: f for f in res.findings}
+    print(sorted((f.severity, f.code) for f in res.findings), res.plan.cycle_time_s if res.plan else None)
+    assert res.ok, res.findings
+    assert "OUT_OF_WORKSPACE" not in codes
+    t, rho, line = setpoints.read(res.outputs["setpoints"])
+    assert rho.shape[1] == 4
+    k = res.machine.kinematics
+    assert np.all(rho >= k.joint_min_mm - 1e-9) and np.all(rho <= k.joint_max_mm + 1e-9)
+    assert rho[:, 3].min() == pytest.approx(-360.0) and rho[:, 3].max() == pytest.approx(0.0)
+    r = setpoints.finite_difference_ratios(rho, 50.0, res.machine)
+    assert r["peak_joint_velocity_ratio"] <= 1.005 and r["peak_joint_acceleration_ratio"] <= 1.01
+    assert r["peak_joint_jerk_ratio"] <= 1.01
