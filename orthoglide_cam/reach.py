@@ -309,13 +309,16 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
         out.piece_outside = np.concatenate(piece_out)
     out.outside_mm = np.array([row[1] for row in bad_rows]).reshape(-1, 3)
     names = [n.upper() for n in machine.kinematics.coordinate_names[3:]]
+    # the frame of a table program's x, y, z (identity mode: the machine frame, from program zero)
+    frame = (" (machine frame, from program zero)" if getattr(machine.kinematics, "mode", "tcp") == "identity"
+             else " (part frame)")
     for f, Pm, prog, kind, line, fname, ang in bad_rows:
         over = float(np.max(np.maximum(machine.cube_min - Pm, 0) + np.maximum(Pm - machine.cube_max, 0)))
         at = "" if ang is None else "".join(f" {n}{v:.3f}" for n, v in zip(names, ang))
         out.findings.append(Finding(
             ERROR, "OUT_OF_WORKSPACE", line,
             f"{canon.KIND_NAMES.get(kind, 'move')} reaches program point X{prog[0]:.3f} Y{prog[1]:.3f} "
-            f"Z{prog[2]:.3f}{at}{' (part frame)' if ang is not None else ''} (machine "
+            f"Z{prog[2]:.3f}{at}{frame if ang is not None else ''} (machine "
             f"{np.array2string(Pm, precision=3)} mm): {reasons(f, over)}",
             file=fname))
     if out.motions_outside > MAX_FINDINGS:

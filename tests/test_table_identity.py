@@ -64,6 +64,25 @@ def test_b_index_on_a_bc_identity_machine(tmp_path):
         assert np.ptp(rho[on, :3], axis=0).max() < 1e-9
 
 
+def test_identity_reach_names_the_machine_frame_and_a_turn_moves_no_tool_point(tmp_path):
+    """In identity mode a turn of the table does not move the tool point: a half turn of A with
+    the tool 150 mm from the axis stays in the cube (under TCP it would swing it out), and a point
+    out of the cube is named in the machine frame from program zero."""
+    m = Machine.from_toml(SAMPLE_4AXIS)
+    part = tmp_path / "p.ngc"
+    part.write_text("G21 G90\nG0 X0 Y0 Z150\nG1 A-180 F3600\nG0 X150\nM2\n")
+    res = run_job(part, JobOptions(machine=m, out_dir=str(tmp_path), simulate=False))
+    out = [f for f in res.findings if f.code == "OUT_OF_WORKSPACE"]
+    assert len(out) == 1 and out[0].line == 4, res.findings
+    assert "Z150.000 A-180.000 (machine frame, from program zero)" in out[0].message
+    tcp = Machine.from_toml(SAMPLE_4AXIS)
+    from dataclasses import replace
+    tcp = tcp.replace(kinematics=replace(tcp.kinematics, mode="tcp"))
+    res = run_job(part, JobOptions(machine=tcp, out_dir=str(tmp_path), simulate=False))
+    lines = sorted({f.line for f in res.findings if f.code == "OUT_OF_WORKSPACE"})
+    assert 3 in lines and "(part frame)" in next(f.message for f in res.findings if f.code == "OUT_OF_WORKSPACE")
+
+
 UGS = CORPUS / "programs-more" / "ugs__rotation.ngc"
 
 
