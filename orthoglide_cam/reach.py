@@ -311,6 +311,9 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
     names = [n.upper() for n in machine.kinematics.coordinate_names[3:]]
     # the angle joints are the angles: their travel (deg) is the strokes past the three rho
     travel_lo, travel_hi = machine.kinematics.joint_min_mm[3:], machine.kinematics.joint_max_mm[3:]
+    # the frame of a table program's x, y, z (identity mode: the machine frame, from program zero)
+    frame = (" (machine frame, from program zero)" if getattr(machine.kinematics, "mode", "tcp") == "identity"
+             else " (part frame)")
     for f, Pm, prog, kind, line, fname, ang in bad_rows:
         over = float(np.max(np.maximum(machine.cube_min - Pm, 0) + np.maximum(Pm - machine.cube_max, 0)))
         at = "" if ang is None else "".join(f" {n}{v:.3f}" for n, v in zip(names, ang))
@@ -320,7 +323,7 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
         out.findings.append(Finding(
             ERROR, "OUT_OF_WORKSPACE", line,
             f"{canon.KIND_NAMES.get(kind, 'move')} reaches program point X{prog[0]:.3f} Y{prog[1]:.3f} "
-            f"Z{prog[2]:.3f}{at}{' (part frame)' if ang is not None else ''} (machine "
+            f"Z{prog[2]:.3f}{at}{frame if ang is not None else ''} (machine "
             f"{np.array2string(Pm, precision=3)} mm): {reasons(f, over)}"
             + (f" ({'; '.join(past)})" if past else ""),
             file=fname))
