@@ -477,15 +477,18 @@ def moving_samples(p: JerkLimitedPlan, rate_hz: float, n: int) -> np.ndarray:
 
 def _initial_widths(raw, machine, rate_hz, runs):
     """T per run from TOPP-RA's peak joint acceleration in it: 2 A / j (an acceleration that
-    swings from +A to -A needs that long at jerk j)."""
+    swings from +A to -A needs that long at jerk j). The run's end is taken from inside it: at
+    its end time itself the profile is already in the next run (a turning move's start at its
+    table axis' limit widened the fixed-angle run before it 16-fold)."""
     j = machine.joint_jerk_limits
     R = len(runs[0])
     A = np.zeros((R, len(j)))
     step = 0.25 / rate_hz
     for r in range(R):
         t = np.arange(runs[0][r], runs[1][r] + step, step)
+        end = np.nextafter(runs[1][r], -np.inf)
         for lo in range(0, len(t), 1 << 16):
-            st = raw.state(np.minimum(t[lo:lo + (1 << 16)], runs[1][r]))
+            st = raw.state(np.minimum(t[lo:lo + (1 << 16)], end))
             A[r] = np.maximum(A[r], np.abs(st.rho_ddot).max(axis=0))
     return np.max(2.0 * A / j, axis=1) / JERK_TARGET + 1e-9
 

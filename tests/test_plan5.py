@@ -579,3 +579,48 @@ def test_a_program_that_only_turns_the_table_is_motion_and_its_length_is_in_degr
     report = build_json(res)
     assert report["motion"]["rotary_only_deg"] == pytest.approx(94.868, abs=1e-3)
     assert "path 0.0 mm and 94.9 deg of turns alone" in summary_text(res, report)
+
+
+INDEXED = ROOT / "samples" / "5axis" / "indexed-ac.nc"
+
+
+def _indexed_head(tmp_path, n_lines, name):
+    """The first n_lines of the indexed sample, ended by M30, with its tool project beside it."""
+    import shutil
+    part = tmp_path / f"{name}.nc"
+    part.write_text("\n".join(INDEXED.read_text().splitlines()[:n_lines]) + "\nM30\n")
+    shutil.copy(INDEXED.with_suffix(".camotics.json"), tmp_path / f"{name}.camotics.json")
+    return part
+
+
+def test_a_turning_move_after_blended_fixed_angle_lines_leaves_their_filter_as_it_was(tmp_path):
+    """Issue #16: the filter width T of a run is its own peak joint acceleration over the
+    jerk limit. The run of the fixed-angle lines 8-12 ends where the turning move of line 13
+    starts at the A axis' full 900 deg/s^2 (2 A / j = 0.04 s against the run's 0.0025 s); taken
+    at the end time itself, that acceleration widened the run's window 16-fold, pulled its blends
+    3 x the tolerance off the path and took 3 rounds of speed caps (8.9 -> 27.0 s)."""
+    plans = {}
+    for n, name in ((12, "fixed"), (13, "turned")):
+        res = run_job(_indexed_head(tmp_path, n, name),
+                      JobOptions(machine=M5, out_dir=str(tmp_path), write_setpoints=False, simulate=False))
+        assert res.ok and res.plan.jerk_limited, res.findings
+        plans[name] = res.plan
+    fixed, turned = plans["fixed"], plans["turned"]
+    assert fixed.rounds == 1 and turned.rounds == 1
+    assert turned.deviation_ratio == pytest.approx(fixed.deviation_ratio, abs=1e-6)
+    assert fixed.deviation_ratio < 1.0
+    # the fixed-angle run keeps its width; the turning move gets its own (the A axis' 2 A / j)
+    assert turned.T[0] == pytest.approx(fixed.T[0], rel=1e-9)
+    a_acc, a_jerk = M5.joint_acceleration_limits[3], M5.joint_jerk_limits[3]
+    assert turned.T[1] >= 2.0 * 0.99 * a_acc / a_jerk > 10.0 * turned.T[0]
+
+
+def test_the_indexed_sample_is_jerk_limited_within_a_fifth_of_toppras_cycle(tmp_path):
+    """The whole 3+2 sample: its jerk-limited cycle was 131.1 s (4 rounds) against TOPP-RA's
+    44.6 s; with each run's width its own, 52.2 s in 2 rounds (the second a 0.2 % derating of a
+    joint's acceleration, as on the 3-axis machines)."""
+    res = run_job(INDEXED, JobOptions(machine=M5, out_dir=str(tmp_path), write_setpoints=False, simulate=False))
+    assert res.ok and res.plan.jerk_limited, res.findings
+    p = res.plan
+    assert p.rounds <= 2 and p.deviation_ratio <= 1.0
+    assert p.cycle_time_s <= 1.2 * p.cycle_time_s_without_jerk_limit
