@@ -622,6 +622,7 @@ def test_linuxcncs_boat_demos_run_end_to_end(name, layout, tmp_path):
     d_xyz, d_ang = distance_to_path(X, res.program.moves, res.machine)
     assert d_xyz.max() <= res.machine.blend_tolerance_mm + 1e-3 and d_ang.max() <= 1e-3
 
+
 INDEXED = ROOT / "samples" / "5axis" / "indexed-ac.nc"
 
 
