@@ -149,11 +149,10 @@ def _stream_finding(plan, machine) -> Finding:
     if plan.ok:
         return Finding(INFO, "STREAM_WITHIN_LIMITS", None, text)
     if machine.joint_jerk_assumed or machine.has_table:
-        # on a table machine the filter is new: a timing it could not bring within the limits is
-        # the tool's shortfall, not the program's, and TOPP-RA's stream (every stated velocity and
-        # acceleration, the feed) is written with the warning
-        # a limit we assumed is no ground for an error: the job writes TOPP-RA's stream (every
-        # stated limit, the feed and the tolerance held), and the warning says why
+        # a limit we assumed is no ground for an error, and on a table machine (the filter in 5-D
+        # is new) a timing it could not bring within the limits is the tool's shortfall, not the
+        # program's: the job writes TOPP-RA's stream (every stated velocity and acceleration, the
+        # feed and the tolerance held), and the warning says why
         return Finding(WARNING, "JERK_LIMIT_NOT_MET", None, text + (": the timing for the assumed jerk "
                        "limit did not converge, so the stream is TOPP-RA's, for the joints' velocity and "
                        "acceleration only (state the drives' joints.jerk_mm_s3 in the machine file)"
