@@ -289,7 +289,7 @@ def test_the_first_impeller_moves_jerk_limited(tmp_path):
     check_stream5(p, mo, m, tmp_path, "impeller120j", tolerance_mm=m.blend_tolerance_mm)
 
 
-@pytest.mark.slow
+@pytest.mark.nightly      # about 90 s (TOPP-RA and the jerk filter on 4,491 moves); its first 120 moves run by default
 def test_the_impeller_demo_streams_within_every_limit(tmp_path):
     mo = impeller()
     m = wide_a()

@@ -176,7 +176,7 @@ def test_rotary_rapid_swings_the_tool_into_the_part():
 
 
 # ------------------------------------------------------------------------------ rotary turning
-@pytest.mark.parametrize("tolerance_mm", [None, 0.05])
+@pytest.mark.parametrize("tolerance_mm", [None, pytest.param(0.05, marks=pytest.mark.nightly)])  # 0.05: 30-44 s
 def test_rotary_turning_volume(tolerance_mm):
     """A cylinder stock along X (radius 20) on a 4-axis machine, a 6 mm flat end mill at 14 mm
     from the axis, one full turn at X-2.75, a helical turn to X2.75 (5.5 mm per turn, under the
