@@ -596,7 +596,7 @@ def check_fit(stock, machine: Machine, motions=None, files=None) -> list[Finding
     machine at every table orientation the program visits (``stock_table.check_fit``, which needs
     the ``motions``)."""
     from . import stock_table
-    if stock_table.is_table(machine):
+    if machine.has_table:
         return stock_table.check_fit(stock, machine, motions, files)
     out = []
     objects = [("stock", stock)] if stock is not None else []
@@ -1219,7 +1219,7 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
     from . import stock_table
     if not isinstance(stock, Stock):
         stock = Stock.from_box(stock)
-    if stock_table.is_table(machine):
+    if machine is not None and machine.has_table:
         # the tool turns relative to the part: the removal and its checks in the part frame
         return stock_table.simulate(motions, tools, stock, machine, progress=progress, workers=workers,
                                     tool_tolerance_mm=tool_tolerance_mm, arc_tolerance_mm=arc_tolerance_mm,

@@ -79,10 +79,6 @@ ROTATION_SHARE = 0.5   # of the tool tolerance, for the pose steps; the polygona
 ABC = {"a": 0, "b": 1, "c": 2}
 
 
-def is_table(machine) -> bool:
-    return machine is not None and isinstance(machine.kinematics, OrthoglideTable)
-
-
 # ----------------------------------------------------------------------------- frames and poses
 def part_rotation(table: OrthoglideTable, angles_deg) -> np.ndarray:
     """M (N, 3, 3) at table angles (N, k) deg: a machine-frame vector v is the part-frame vector
