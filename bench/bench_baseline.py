@@ -21,8 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from orthoglide_cam import canon, plan, setpoints, toolpath
-from orthoglide_cam.canon_text import read_canon
+from orthoglide_cam import canon
+from orthoglide_cam.timing import plan
+from orthoglide_cam.output import setpoints
+from orthoglide_cam.path import toolpath
+from orthoglide_cam.gcode.canon_text import read_canon
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine
 

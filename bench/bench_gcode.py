@@ -143,7 +143,7 @@ elif mode == "stream":
         n += len(c)
 fmt_s = 0.0
 if mode == "canon":
-    from orthoglide_cam.canon_text import format_canon
+    from orthoglide_cam.gcode.canon_text import format_canon
     prog = interpret(path)
     t2 = time.perf_counter()
     with open(os.devnull, "w") as f:

@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from orthoglide_cam import canon, gcode, jerk, plan
-from orthoglide_cam.canon_text import read_canon
+from orthoglide_cam import canon, gcode
+from orthoglide_cam.timing import jerk, plan
+from orthoglide_cam.gcode.canon_text import read_canon
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine
 

@@ -1,5 +1,5 @@
 """Jerk-limited routes measured against each other (#14): TOPP-RA's profile filtered in Cartesian
-space (``orthoglide_cam.jerk``) against ruckig planning the arc length s(t) along the path, with
+space (``orthoglide_cam.timing.jerk``) against ruckig planning the arc length s(t) along the path, with
 the discrete-time optimum where it is cheap.
 
     .venv/bin/pip install -e '.[bench]'          (ruckig, the free version: 1-DOF state-to-state)
@@ -74,7 +74,10 @@ from ruckig import InputParameter, Ruckig, RuckigError, Trajectory
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from orthoglide_cam import canon, jerk, plan, setpoints, toolpath as tpmod  # noqa: E402
+from orthoglide_cam import canon
+from orthoglide_cam.timing import jerk, plan
+from orthoglide_cam.output import setpoints
+from orthoglide_cam.path import toolpath as tpmod  # noqa: E402
 from orthoglide_cam.machine import Machine  # noqa: E402
 from motions import moves  # noqa: E402
 from test_plan import ADVERSARIAL, Q2, diagonal_rapid, discrete_time_optimum  # noqa: E402
@@ -107,7 +110,7 @@ def paths(m, more=False):
     out["feed 50 mm F3000 near Q2"] = (moves([Q2 + 1.0, Q2 + [51.0, 1.0, 1.0]], feed=F, line_step=1), None, None)
     for name, f in ADVERSARIAL.items():
         out[name] = (f(), None, None)
-    from orthoglide_cam.canon_text import read_canon
+    from orthoglide_cam.gcode.canon_text import read_canon
     for name, counts in [("bear.nc", [BEAR_MOTIONS] + MORE["bear.nc"] * more),
                          ("flower_mold.nc", MORE["flower_mold.nc"] * more)]:
         f = CORPUS / f"{name}.canon"

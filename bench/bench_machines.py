@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orthoglide_cam import canon, plan
+from orthoglide_cam import canon
+from orthoglide_cam.timing import plan
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.job import JobOptions, run_job
 from orthoglide_cam.machine import Machine

@@ -30,8 +30,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from orthoglide_cam import canon, stock, tooling  # noqa: E402
-from orthoglide_cam.canon_text import read_canon  # noqa: E402
+from orthoglide_cam import canon
+from orthoglide_cam.sim import stock, tooling  # noqa: E402
+from orthoglide_cam.gcode.canon_text import read_canon  # noqa: E402
 from orthoglide_cam.machine import Machine  # noqa: E402
 
 CORPUS = ROOT / ".." / "shared" / "corpus" / "programs"

@@ -11,7 +11,7 @@ import argparse
 import time
 
 from orthoglide_cam import Machine
-from orthoglide_cam import workspace as W
+from orthoglide_cam.checks import workspace as W
 
 
 def best_of(fn, repeats):

@@ -91,7 +91,7 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
         if report:
             if not (0.05 <= resolution <= 100):
                 raise OrthoglideError(f"--resolution must be in [0.05, 100] mm, got {resolution}")
-            from .machine_page import write_machine_report
+            from .report.machine_page import write_machine_report
             write_machine_report(m, report, compare_with=base if design_side is not None else None,
                                  resolution_mm=resolution)
     except OrthoglideError as e:
@@ -201,7 +201,7 @@ def _run_one(part, kw, show_progress):
     """One program: (exit code, text, report); text is None when it was printed already
     (``--canon`` of one program streams). Its output files are committed together once every
     stage has succeeded, and none of them if one fails or the run is interrupted."""
-    from .atomic import OutputSet
+    from .output.atomic import OutputSet
     from .job import JobOptions, run_job
     progress = _Progress(show_progress)
     outs = OutputSet()
@@ -218,7 +218,7 @@ def _run_one(part, kw, show_progress):
             for block in blocks:      # streamed: memory does not grow with the program
                 click.echo(block)
             return 0, None, None
-        from . import report as rep   # not needed by --canon, which must start fast
+        from .report import job_report as rep  # not needed by --canon, which must start fast
         res = run_job(part, opts, outputs=outs)
         progress.close()
         for key, out in (("report", report_path), ("json", json_path)):
@@ -267,7 +267,7 @@ def _run_in_pool(part, kw):
 def _planned_outputs(parts, kw, check: bool) -> None:
     """Before any work: every output file of every program can be written (else the error that
     the last stage would meet), and no two programs of a batch write the same file."""
-    from .atomic import check_writable
+    from .output.atomic import check_writable
     from .job import JobOptions, setpoint_path
     opts = JobOptions(fmt=kw["job"]["fmt"], out_dir=kw["job"]["out_dir"])
     inputs = {os.path.realpath(p): p for p in parts}

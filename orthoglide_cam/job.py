@@ -12,13 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import arcs, canon, filekind, frames, gcode
-from .atomic import OutputSet
+from .path import arcs, frames
+from . import canon, gcode
+from .gcode import filekind
+from .output.atomic import OutputSet
 from .errors import GCodeError, OrthoglideError, PlanningError, UnreachableError
-from .findings import ERROR, INFO, WARNING, Finding, has_errors
+from .checks.findings import ERROR, INFO, WARNING, Finding, has_errors
 from .machine import ASSUMED_JERK_PER_S, Machine
 from .processes import cleaning_up, peak_rss_mb
-from .tooling import (interpreter_tool_table, known_tools, resolve_tools, sidecar, undescribed_tools,
+from .sim.tooling import (interpreter_tool_table, known_tools, resolve_tools, sidecar, undescribed_tools,
                       with_assumed_tools)
 
 SETPOINT_SUFFIX = {"csv": ".setpoints.csv", "hal": ".setpoints.hal", "npz": ".setpoints.npz"}
@@ -169,8 +171,8 @@ def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, p
     --force), a warning when the moving part of the stream is more than ``--max-stream-gb`` would
     hold (the filter and its check sample every moving sample; --check verifies such a program
     without them)."""
-    from . import jerk
-    from .setpoints import stream_size
+    from .timing import jerk
+    from .output.setpoints import stream_size
     raw = res.plan
     errors = sorted({f.code for f in res.findings if f.severity == ERROR})
     if errors and not opts.force:
@@ -225,7 +227,7 @@ def check_stream_size(path: Path, opts: JobOptions, machine: Machine, cycle_time
                       max_line: int, bound: str):
     """Refuse a setpoint stream larger than ``opts.max_stream_gb`` before writing any of it (a
     27,000-hour dwell would otherwise fill the disk). ``bound``: how the cycle time was found."""
-    from .setpoints import stream_size
+    from .output.setpoints import stream_size
     n, size = stream_size(opts.fmt, machine, machine.servo_rate_hz, cycle_time_s, max_line)
     if size > opts.max_stream_gb * 1e9:
         raise OrthoglideError(
@@ -246,7 +248,8 @@ def check_arc_turns(path: Path, opts: JobOptions, motions: np.ndarray, files=())
     total = int(extra.sum())
     if total <= opts.max_arc_turns:
         return
-    from . import plan as planning, stock as stocksim
+    from .timing import plan as planning
+    from .sim import stock as stocksim
     big = int(np.argmax(extra))
     geo = arcs.geometry(arc_rows)
     gridpoints = float(np.sum(np.ceil(geo.turn_angle / planning.ARC_STEP_RAD)))
@@ -285,7 +288,7 @@ def canon_text_blocks(path, opts: JobOptions):
     with the program: the motions in rs274's shape and frame, then the interpreter's warnings as
     ``#`` lines. A G-code error is raised where the interpreter meets it (rs274 too prints the
     motions before the error)."""
-    from .canon_text import format_canon_stream
+    from .gcode.canon_text import format_canon_stream
     interp = gcode.Interpreter(path, **_interpreter_options(path, opts))
     try:
         yield from format_canon_stream(interp.chunks())
@@ -321,7 +324,10 @@ def run_job(program_path, opts: JobOptions, outputs: OutputSet | None = None) ->
 def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     # The planner pulls in toppra (about a second) and the simulation manifold3d: imported here,
     # not at module level, so that `--canon` and library users who only parse stay quick.
-    from . import jerk, plan as planning, reach, setpoints, stock as stocksim
+    from .timing import jerk, plan as planning
+    from .checks import reach
+    from .output import setpoints
+    from .sim import stock as stocksim
     opts.machine.check_runs_programs()
     path = Path(program_path)
     res = JobResult(program_path=str(path), machine=opts.machine, jerk_limit_requested=opts.jerk_limit)
@@ -494,7 +500,7 @@ def _check_rotary_axes(motions, machine: Machine, prog):
     """Input error (exit 2) for records that turn a rotary axis the machine does not have (the
     interpreter refuses A/B/C words a machine lacks; records from elsewhere are checked here, so
     no stage silently drops an angle)."""
-    from .toolpath import angle_columns
+    from .path.toolpath import angle_columns
     other = [i for i in range(3) if i not in angle_columns(machine)]
     if not other or not len(motions):
         return

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 # scipy is imported where it is used: it costs ~0.5 s of every command's start-up
 
-from . import frames
+from .path import frames
 from . import kinematics as kin
 from . import schema
 from .errors import MachineFileError

@@ -1,6 +1,6 @@
 """An independent reference for stock removal: a fine height map (dexels) of a box stock.
 
-Shares nothing with ``orthoglide_cam.stock`` but the motion array and the ``Tool`` dataclass. Each
+Shares nothing with ``orthoglide_cam.sim.stock`` but the motion array and the ``Tool`` dataclass. Each
 grid column keeps the lowest height any tool reached over it. For the true (round, not polygonal)
 cutter the lowest point of a straight sweep over a column has a closed form: a flat end mill is a
 disc swept along the segment (lowest end of the covering interval), a ball end mill a capsule

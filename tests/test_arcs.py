@@ -9,7 +9,10 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from orthoglide_cam import arcs, canon, canon_text, job, stock, toolpath
+from orthoglide_cam.path import arcs, toolpath
+from orthoglide_cam import canon, job
+from orthoglide_cam.gcode import canon_text
+from orthoglide_cam.sim import stock
 from orthoglide_cam.cli import main
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine

@@ -4,7 +4,7 @@ import stat
 
 import pytest
 
-from orthoglide_cam.atomic import atomic_path, atomic_write
+from orthoglide_cam.output.atomic import atomic_path, atomic_write
 
 
 def test_success_replaces_and_has_normal_mode(tmp_path):
@@ -51,8 +51,8 @@ def test_a_job_writes_each_output_through_one_temporary_file(tmp_path, monkeypat
     folder, and cost a rename per output."""
     from pathlib import Path
 
-    from orthoglide_cam import setpoints
-    from orthoglide_cam.atomic import TEMP_RE
+    from orthoglide_cam.output import setpoints
+    from orthoglide_cam.output.atomic import TEMP_RE
     from orthoglide_cam.job import JobOptions, run_job
 
     out = tmp_path / "o"
@@ -83,7 +83,7 @@ def test_a_job_writes_each_output_through_one_temporary_file(tmp_path, monkeypat
 def test_a_zombie_writer_counts_as_gone(tmp_path):
     """A temporary file of a process that has exited but is not reaped yet (a zombie: a killed
     worker whose parent died too, in a container whose init does not reap) is stale."""
-    from orthoglide_cam.atomic import _pid_alive, clear_stale
+    from orthoglide_cam.output.atomic import _pid_alive, clear_stale
     pid = os.fork()
     if pid == 0:
         os._exit(0)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from orthoglide_cam import setpoints
+from orthoglide_cam.output import setpoints
 from orthoglide_cam.cli import main
 from orthoglide_cam.errors import MachineFileError
 from orthoglide_cam.job import JobOptions, cycle_time_lower_bound_s, interpret, run_job
@@ -44,7 +44,7 @@ def test_long_dwell_is_refused_before_any_work_with_the_estimate(tmp_path):
     gives the estimated size; with --check it is verified (the plan holds a dwell as one interval)."""
     p = tmp_path / "dwell.nc"
     p.write_text("G21 G90\nG0 X0 Y0 Z5\nM3 S1000\nG1 Z-1 F100\nG4 P36000000\nG1 X10\nM30\n")
-    import orthoglide_cam.plan as planning
+    import orthoglide_cam.timing.plan as planning
     calls = []
     orig = planning.plan
     planning.plan = lambda *a, **k: calls.append(1) or orig(*a, **k)
@@ -104,7 +104,7 @@ def test_machine_rate_is_bounded_like_the_option(tmp_path, small):
 def test_jerk_check_skips_dwells_and_agrees_with_every_sample(tmp_path):
     """The stream check samples only where the stream moves (a dwell holds one position), and
     finds the same peak third difference as every sample of the stream."""
-    from orthoglide_cam import jerk
+    from orthoglide_cam.timing import jerk
     p = tmp_path / "d.nc"
     p.write_text("G21 G90\nG0 X0 Y0 Z5\nG1 X10 F600\nG4 P2.5\nG1 Y10\nG4 P1\nG0 Z20\nM30\n")
     res = run_job(p, JobOptions(simulate=False, write_setpoints=False))
@@ -253,8 +253,8 @@ def test_helix_of_many_turns_is_refused_before_any_work(tmp_path, monkeypatch):
     """1e5 turns: refused from the motions (no check, plan or simulation runs), with the estimate."""
     p = tmp_path / "helix.nc"
     p.write_text(HELIX.format(turns=100000))
-    import orthoglide_cam.plan as planning
-    import orthoglide_cam.reach as reach
+    import orthoglide_cam.timing.plan as planning
+    import orthoglide_cam.checks.reach as reach
     monkeypatch.setattr(planning, "plan", lambda *a, **k: pytest.fail("planned"))
     monkeypatch.setattr(reach, "check", lambda *a, **k: pytest.fail("checked"))
     code, out = run(p)
@@ -274,7 +274,7 @@ def test_reach_check_memory_is_bounded_at_the_turn_limit(tmp_path):
     bounded by --max-arc-turns before any check: at the limit (1000 turns) the check's peak
     traced memory stays small (about 64 segments a turn)."""
     import tracemalloc
-    from orthoglide_cam import reach
+    from orthoglide_cam.checks import reach
     from orthoglide_cam.job import MAX_ARC_TURNS
     p = tmp_path / "h.nc"
     p.write_text(HELIX.format(turns=MAX_ARC_TURNS))

@@ -9,9 +9,9 @@ import pytest
 from click.testing import CliRunner
 
 from orthoglide_cam import canon
-from orthoglide_cam.canon_text import format_canon, read_canon, read_canon_run
+from orthoglide_cam.gcode.canon_text import format_canon, read_canon, read_canon_run
 from orthoglide_cam.gcode import interpret
-from orthoglide_cam.tooltable import parse_tbl, read_tbl
+from orthoglide_cam.sim.tooltable import parse_tbl, read_tbl
 from test_gcode_conformance import LINUXCNC_BUGS, OUT_OF_SCOPE, ROTARY_AXES
 
 CORPUS = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus"

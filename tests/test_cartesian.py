@@ -13,7 +13,7 @@ from orthoglide_cam import Machine, MachineFileError
 from orthoglide_cam import kinematics as K
 from orthoglide_cam.cli import main
 from orthoglide_cam.job import JobOptions, run_job
-from orthoglide_cam import setpoints
+from orthoglide_cam.output import setpoints
 
 ROOT = Path(__file__).resolve().parents[1]
 C = Machine.preset("cartesian")
@@ -138,7 +138,7 @@ def test_bad_cartesian_machine_files(tmp_path, text, message):
 
 
 def test_workspace_octree_is_the_box():
-    from orthoglide_cam import workspace as W
+    from orthoglide_cam.checks import workspace as W
     ws = W.compute(C, resolution_mm=8.0)
     assert abs(ws.volume_mm3 - 200.0 ** 3) <= ws.volume_error_mm3
     assert W.contains_box(C, C.cube_min, C.cube_max).contained is True

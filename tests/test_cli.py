@@ -296,7 +296,7 @@ def test_per_program_outputs_need_name_placeholder(tmp_path):
 def test_console_script_flushes_everything_and_passes_exit_codes(tmp_path):
     """The console script ends the process with os._exit: every byte must still arrive, and the
     exit codes must be click's and ours."""
-    from orthoglide_cam.canon_text import format_canon
+    from orthoglide_cam.gcode.canon_text import format_canon
     from orthoglide_cam.gcode import interpret
     prog = tmp_path / "long.nc"
     prog.write_text("G21 G90 F900\n" + "".join(f"G1 X{i % 97} Y{i % 13}.5\n" for i in range(20000))
@@ -318,7 +318,7 @@ def test_a_program_the_retiming_cannot_time_is_a_finding_not_an_input_error(tmp_
     re-solve) must give an error finding naming the line, exit 1, and no setpoints: an earlier
     run's setpoint file of that name is removed (it would be taken for this program's), and the
     finding says so."""
-    from orthoglide_cam import plan
+    from orthoglide_cam.timing import plan
     from orthoglide_cam.job import JobOptions, run_job
     prog = tmp_path / "part.nc"
     prog.write_text(SMALL)
@@ -354,7 +354,7 @@ def test_not_ok_program_gets_no_setpoints_unless_forced(tmp_path):
     """A program judged NOT OK (here its stock cannot fit the cube) is retimed but gets no setpoint
     file, and an earlier run's file of that name is removed, saying so; --force writes the stream
     with the verdict and its error codes in the file's header (CSV, HAL) or metadata (NPZ)."""
-    from orthoglide_cam import setpoints
+    from orthoglide_cam.output import setpoints
     prog = SAMPLES / "stock-too-big.nc"
     old = tmp_path / "stock-too-big.nc.setpoints.csv"
     old.write_text("t,rho1,rho2,rho3,line\n0,1,2,3,4\n")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from orthoglide_cam.atomic import TEMP_RE
+from orthoglide_cam.output.atomic import TEMP_RE
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -29,12 +29,12 @@ ZIGZAG = ("G21 G90 G17 M3 S10000\nG0 Z5\nG0 X-5 Y-20\nG1 Z-1 F300\n"
 
 # stage -> (function to patch, when its fault strikes: before or after the real call)
 STAGES = {
-    "plan": ("orthoglide_cam.plan", "plan", "before"),
-    "simulate": ("orthoglide_cam.stock", "_from_arrays", "before"),   # worker processes running
-    "export": ("orthoglide_cam.setpoints", "format_rows", "after"),   # midway: header written
-    "stl": ("orthoglide_cam.stock", "write_stl", "after"),            # whole STL, not committed
-    "report": ("orthoglide_cam.report", "render_html", "before"),
-    "json": ("orthoglide_cam.report", "write_json", "after"),
+    "plan": ("orthoglide_cam.timing.plan", "plan", "before"),
+    "simulate": ("orthoglide_cam.sim.stock", "_from_arrays", "before"),   # worker processes running
+    "export": ("orthoglide_cam.output.setpoints", "format_rows", "after"),   # midway: header written
+    "stl": ("orthoglide_cam.sim.stock", "write_stl", "after"),            # whole STL, not committed
+    "report": ("orthoglide_cam.report.job_report", "render_html", "before"),
+    "json": ("orthoglide_cam.report.job_report", "write_json", "after"),
 }
 
 DRIVER = '''
@@ -162,7 +162,7 @@ def test_signal_to_the_command_stops_a_batch_and_its_workers(tmp_path, sig):
     out, driver = _setup(tmp_path, ("zig.nc", "zag.nc"))
     marker = tmp_path / "fault-struck"
     # the signal comes once a worker has written its whole STL under a temporary name
-    p = subprocess.Popen([sys.executable, str(driver), "orthoglide_cam.stock", "write_stl", "after",
+    p = subprocess.Popen([sys.executable, str(driver), "orthoglide_cam.sim.stock", "write_stl", "after",
                           "external", str(marker), "zig.nc", "zag.nc", "-o", "out", "--stl", "out/{name}.stl",
                           "-q"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          env={**os.environ, "PYTHONPATH": str(ROOT)})

@@ -8,7 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from orthoglide_cam import canon, canon_text, frames
+from orthoglide_cam import canon
+from orthoglide_cam.gcode import canon_text
+from orthoglide_cam.path import frames
 from orthoglide_cam.machine import Machine, Tool
 
 coord = st.floats(-500, 500)

@@ -331,7 +331,7 @@ def test_fast_path_spindle_speeds_equal_full_interpreter(tmp_path):
 @pytest.mark.parametrize("fast", [True, False])
 def test_motions_carry_rs274s_frame(tmp_path, fast):
     """work_offset and xy_rotation_deg give back the programmed coordinates on both paths."""
-    from orthoglide_cam.frames import records_to_program as to_program_frame
+    from orthoglide_cam.path.frames import records_to_program as to_program_frame
     plain = "".join(f"G1 X{i} Y{i % 3}\n" for i in range(20))
     text = ("G21 G90 G10 L2 P1 X10 Y20 Z5 R30\nG54 G0 X0 Y0 Z1\nG92 X2 Y-1\nG52 Z0.5\n"
             "G43.1 Z-3 F600\n" + plain + "G2 X3 Y1 I-8 J0\nM2\n")

@@ -176,7 +176,7 @@ def test_g43_of_a_tool_missing_from_the_controllers_table(tmp_path):
     """With the controller's tool table (a .tbl) a G43 of a tool it lacks is LinuxCNC's error;
     without one nobody stated the offsets: 0 mm, with the TOOL_OFFSET_ASSUMED warning, also for
     a tool number computed at run time (offsets.ngc: M61 Q#<n> G43)."""
-    from orthoglide_cam.tooltable import parse_tbl
+    from orthoglide_cam.sim.tooltable import parse_tbl
     p = _write(tmp_path, "G21\nG43 H7\nG0 Z1\nM2\n")
     e = _reject(p, tool_table=parse_tbl("T1 P1 Z2 D3\n"))
     assert (e.line, e.message) == (2, "Tool 7 not in the tool table (G43 H7)")

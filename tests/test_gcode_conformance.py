@@ -19,7 +19,7 @@ from orthoglide_cam import canon
 from orthoglide_cam.errors import GCodeError
 from orthoglide_cam.gcode import Interpreter
 from orthoglide_cam.gcode.reference import compare_motions, read_rs274, rs274_path, run_rs274
-from orthoglide_cam.tooltable import read_tbl
+from orthoglide_cam.sim.tooltable import read_tbl
 
 CORPUS = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus"
 INTERP = CORPUS / "linuxcnc-interp"

@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from orthoglide_cam import canon
-from orthoglide_cam.canon_text import format_canon
+from orthoglide_cam.gcode.canon_text import format_canon
 from orthoglide_cam.errors import GCodeError
 from orthoglide_cam.gcode import Interpreter, interpret
 from orthoglide_cam.gcode.interpreter import program_from_chunks

@@ -196,7 +196,7 @@ def test_autoleveling_program_end_to_end(tmp_path):
     first = int(np.flatnonzero(on_probe)[0])
     assert np.count_nonzero(tp.motion == tp.motion[first]) == 1
     assert tp.stop_after[first] and tp.stop_after[first - 1]
-    from orthoglide_cam import frames
+    from orthoglide_cam.path import frames
     rec = m[tp.motion[first]]
     gauge = frames.gauge_lengths(np.array([rec["tool"]]), res.machine.gauge_length)
     target = res.machine.to_machine((rec["end"] - rec["tool_offset"])[None, :], gauge)[0]
@@ -207,7 +207,7 @@ def test_autoleveling_program_end_to_end(tmp_path):
 def test_reach_check_covers_the_probe_move_to_its_target(tmp_path):
     """The stream drives a probe move to its programmed target, so the reach check takes all of
     it: a probe whose target lies below the cube is OUT_OF_WORKSPACE, named as a probe."""
-    from orthoglide_cam import reach
+    from orthoglide_cam.checks import reach
     from orthoglide_cam.machine import Machine
     ok = run(tmp_path, "G21 G90\nG0 X0 Y0 Z10\nG38.3 Z-10 F100\nG0 Z10\nM2\n")
     assert reach.check(ok.motions, Machine.default()).inside
@@ -241,7 +241,7 @@ def test_probing_with_a_stated_stock_through_the_command(tmp_path):
     probe, = rep["stock"]["probes"]
     assert (probe["line"], probe["code"], probe["tripped"], probe["problem"]) == (5, "G38.2", True, None)
     assert probe["target_mm"][2] == pytest.approx(-10.0)
-    from orthoglide_cam import stock
+    from orthoglide_cam.sim import stock
     assert probe["end_mm"][2] == pytest.approx(0.0, abs=0.01 + stock.PROBE_CONTACT_STEP_MM)
     # the slot after it removes its own 20 mm x 6 mm x 1 mm (and the plunge), nothing for the probe
     assert rep["stock"]["removed_volume_mm3"] == pytest.approx(20 * 6 * 1 + math.pi * 9 * 1, rel=0.02)

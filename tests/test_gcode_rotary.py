@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import canon
-from orthoglide_cam.canon_text import format_canon, read_canon
+from orthoglide_cam.gcode.canon_text import format_canon, read_canon
 from orthoglide_cam.errors import GCodeError
 from orthoglide_cam.gcode import Interpreter, interpret
 from orthoglide_cam.gcode.interpreter import program_from_chunks

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthoglide_cam import jerk, setpoints
+from orthoglide_cam.timing import jerk
+from orthoglide_cam.output import setpoints
 from orthoglide_cam.machine import Machine
 from test_plan import arc_corners
 

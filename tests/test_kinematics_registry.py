@@ -95,7 +95,7 @@ def test_registered_kinematics_runs_a_program(tmp_path, geared):
     rapid = 90 / v + v / a
     feed = 20 / 10.0 + 10.0 / a          # 600 mm/min = 10 mm/s, reached in 0.02 mm
     assert res.plan.cycle_time_s == pytest.approx(rapid + feed, rel=1e-5)
-    from orthoglide_cam import setpoints
+    from orthoglide_cam.output import setpoints
     t, rho, line = setpoints.read(res.outputs["setpoints"])
     P = m.to_machine(np.array([[90.0, 20.0, 0.0]]))
     assert np.allclose(rho[-1], 4.0 * P[0], atol=1e-6)

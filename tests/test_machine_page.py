@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import Machine
-from orthoglide_cam import machine_page as MP
+from orthoglide_cam.report import machine_page as MP
 
 FAST = dict(resolution_mm=8.0, monte_carlo_points=100_000)
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

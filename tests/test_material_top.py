@@ -1,4 +1,4 @@
-"""The material-top screen (``orthoglide_cam.material_top``) and the retracts from the cut just made
+"""The material-top screen (``orthoglide_cam.sim.material_top``) and the retracts from the cut just made
 (``stock._retracts_inside_previous``): a sweep they clear meets no material, by the exact measure
 (the stock minus every earlier cut, in manifold3d), on random programs and every tool shape; and
 the part made with the cleared sweeps left out of the union is the part of the plain union of
@@ -8,9 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orthoglide_cam import canon, stock
+from orthoglide_cam import canon
+from orthoglide_cam.sim import stock
 from orthoglide_cam.machine import Machine, Tool
-from orthoglide_cam.material_top import MaterialTop, lower_surface_mm
+from orthoglide_cam.sim.material_top import MaterialTop, lower_surface_mm
 
 BOX = [0.0, 0.0, -8.0, 40.0, 30.0, 0.0]
 TOOLS = [Tool(1, "ball", 4.0, flute_length_mm=12.0), Tool(1, "flat", 3.0, flute_length_mm=6.0),

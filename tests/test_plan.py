@@ -7,7 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthoglide_cam import canon, jerk, plan, setpoints, toolpath
+from orthoglide_cam import canon
+from orthoglide_cam.timing import jerk, plan
+from orthoglide_cam.output import setpoints
+from orthoglide_cam.path import toolpath
 from orthoglide_cam.errors import OrthoglideError, UnreachableError
 from orthoglide_cam.machine import Machine
 from motions import arc, moves as _moves
@@ -231,7 +234,7 @@ def test_limits_bind_somewhere():
 
 
 def _corpus_subset(name, n):
-    from orthoglide_cam.canon_text import read_canon
+    from orthoglide_cam.gcode.canon_text import read_canon
     f = CORPUS / f"{name}.canon"
     if not f.exists():
         pytest.skip(f"corpus program {f} not available")

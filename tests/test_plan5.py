@@ -10,8 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthoglide_cam import canon, jerk, job, plan as planning, reach as reachmod, setpoints, toolpath
-from orthoglide_cam.findings import ERROR
+from orthoglide_cam import canon, job
+from orthoglide_cam.timing import jerk, plan as planning
+from orthoglide_cam.checks import reach as reachmod
+from orthoglide_cam.output import setpoints
+from orthoglide_cam.path import toolpath
+from orthoglide_cam.checks.findings import ERROR
 from orthoglide_cam.job import JobOptions, run_job
 from orthoglide_cam.machine import Machine
 
@@ -491,7 +495,7 @@ def test_a_rotary_axis_the_machine_does_not_have_is_an_input_error(tmp_path, mon
 
 
 def test_the_report_of_a_table_job_draws_the_table_axes(tmp_path, monkeypatch):
-    from orthoglide_cam import report
+    from orthoglide_cam.report import job_report as report
     _fake_interpreter(monkeypatch, simultaneous())
     part = tmp_path / "five.ngc"
     part.write_text("M2\n")
@@ -568,7 +572,7 @@ def test_reach_takes_each_tools_gauge_length_on_a_table():
 def test_a_program_that_only_turns_the_table_is_motion_and_its_length_is_in_degrees(tmp_path):
     """G1 A30 C90 with x, y, z still: a motion (retimed, streamed), not NO_MOTION; the summary
     gives its 0 mm of path and its sqrt(30^2 + 90^2) = 94.9 deg of turning apart."""
-    from orthoglide_cam.report import build_json, summary_text
+    from orthoglide_cam.report.job_report import build_json, summary_text
     part = tmp_path / "turn.ngc"
     part.write_text("G21 G90 G0 X0 Y0 Z0 A0 C0\nG1 A30 C90 F900\nM2\n")
     res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), simulate=False))

@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from orthoglide_cam import canon, gcode, reach, setpoints
+from orthoglide_cam import canon, gcode
+from orthoglide_cam.checks import reach
+from orthoglide_cam.output import setpoints
 from orthoglide_cam import kinematics as kin
-from orthoglide_cam import plan as planning
-from orthoglide_cam import report as rep
+from orthoglide_cam.timing import plan as planning
+from orthoglide_cam.report import job_report as rep
 from orthoglide_cam.cli import main
 from orthoglide_cam.errors import UnreachableError
 from orthoglide_cam.job import JobOptions, run_job

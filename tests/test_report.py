@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthoglide_cam import report as rep
+from orthoglide_cam.report import job_report as rep
 from orthoglide_cam.job import JobOptions, run_job
 
 ROOT = Path(__file__).resolve().parents[1]

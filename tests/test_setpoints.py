@@ -6,8 +6,10 @@ from functools import partial
 import numpy as np
 import pytest
 
-from orthoglide_cam import canon, plan, setpoints
-from orthoglide_cam import jerk as jerklib
+from orthoglide_cam import canon
+from orthoglide_cam.timing import plan
+from orthoglide_cam.output import setpoints
+from orthoglide_cam.timing import jerk as jerklib
 from orthoglide_cam.machine import Machine
 from motions import moves as _moves
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthoglide_cam import canon, stock, tooling
+from orthoglide_cam import canon
+from orthoglide_cam.sim import stock, tooling
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine, Tool
 
@@ -411,7 +412,7 @@ def _comp_program(tmp_path, side, path):
 ])
 def test_comp_boss_removes_the_ring_two_radii_wide(tmp_path, side, path):
     from orthoglide_cam import gcode
-    from orthoglide_cam.tooltable import TableTool
+    from orthoglide_cam.sim.tooltable import TableTool
     program = gcode.interpret(_comp_program(tmp_path, side, path),
                               tool_table={1: TableTool(number=1, pocket=1, diameter_mm=6.0)})
     arcs_added = program.moves[program.moves["kind"] == canon.ARC]
@@ -439,7 +440,7 @@ def test_comp_pocket_wall_removes_the_band_inside_it(tmp_path, side, entry, path
     and clears the band between the pocket's outline, its corners rounded to R, and the square
     inset by 2R."""
     from orthoglide_cam import gcode
-    from orthoglide_cam.tooltable import TableTool
+    from orthoglide_cam.sim.tooltable import TableTool
     lines = ["G21 G17 G90 G40", "T1 M6", "S10000 M3", "F600", f"G0 X{entry[0]} Y{entry[1]} Z5",
              f"{side} D1"]
     lines += ["G1 Z-2" if xy is None else f"G1 X{xy[0]:g} Y{xy[1]:g}" for xy in path]
@@ -463,7 +464,7 @@ def test_comp_gouging_contour_is_refused_at_its_line(tmp_path):
     reached without gouging; refused at the move that would cut into the wall."""
     from orthoglide_cam import gcode
     from orthoglide_cam.errors import GCodeError
-    from orthoglide_cam.tooltable import TableTool
+    from orthoglide_cam.sim.tooltable import TableTool
     p = tmp_path / "gouge.ngc"
     p.write_text("G21 G17 G90\nT1 M6\nF600\nG0 X0 Y-10 Z-2\nG41 D1\nG1 X0 Y0\nG1 X20 Y0\n"
                  "G1 X20 Y4\nG1 X0 Y4\nG40\nM2\n")

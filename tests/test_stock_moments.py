@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from orthoglide_cam import stock
+from orthoglide_cam.sim import stock
 from orthoglide_cam.job import JobOptions, run_job
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import Machine, OrthoglideError, canon
-from orthoglide_cam import stock as st
-from orthoglide_cam import stock_table as T
+from orthoglide_cam.sim import stock as st
+from orthoglide_cam.sim import table as T
 from orthoglide_cam.machine import Tool
-from orthoglide_cam.tooling import tools_from_camotics
+from orthoglide_cam.sim.tooling import tools_from_camotics
 
 from table_moves import Moves, table_machine, turning
 
@@ -48,7 +48,7 @@ def test_tool_axis_and_rotation_against_tool_point(layout):
 def test_turning_moves_hold_the_machine_tool_point():
     """The turning job's arcs (A 360 deg per turn about the part's X) keep the machine-frame tool
     point still on top of the A axis while X feeds: the canon records are a real turning cut."""
-    from orthoglide_cam import arcs
+    from orthoglide_cam.path import arcs
     m = table_machine("A")
     mv = turning()
     a = mv[mv["kind"] == canon.ARC]
@@ -403,7 +403,7 @@ def test_five_axis_sample_end_to_end(tmp_path):
     """The whole command on the sample: interpreted with its A/C words, checked, retimed
     jerk-limited in five joints, simulated in the part frame (the same removal as above), exit 0,
     and its five-column stream within every joint's limits."""
-    from orthoglide_cam import setpoints
+    from orthoglide_cam.output import setpoints
     from orthoglide_cam.job import JobOptions, run_job
     m = Machine.from_toml(ROOT / "samples" / "machine-5axis.toml")
     res = run_job(ROOT / "samples" / "5axis" / "indexed-ac.nc", JobOptions(machine=m, out_dir=str(tmp_path)))
@@ -492,7 +492,7 @@ def test_material_left_above_an_assumed_flute_length():
     """The slot cut 2 mm deep with 1 mm flutes leaves material above the flutes in the
     simulation; a rapid back along the axis then meets it. With the flute length stated both are
     errors; with it assumed, HOLDER_COLLISION and the rapid rest on it: warnings that say so."""
-    from orthoglide_cam.tooling import ToolSource
+    from orthoglide_cam.sim.tooling import ToolSource
     m = Moves(start=(-30.0, 35.0, -15.0), abc=(90.0, 0.0, 0.0))
     m.line(canon.RAPID, (-30.0, 35.0, -15.0))
     m.line(canon.FEED, (-30.0, 18.0, -15.0))

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthoglide_cam import canon, stock, tooling
+from orthoglide_cam import canon
+from orthoglide_cam.sim import stock, tooling
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine, Tool, tool_from_dict
 

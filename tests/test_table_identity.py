@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthoglide_cam import Machine, setpoints
+from orthoglide_cam import Machine
+from orthoglide_cam.output import setpoints
 from orthoglide_cam.job import JobOptions, run_job
 
 ROOT = Path(__file__).resolve().parent.parent

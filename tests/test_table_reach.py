@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import Machine
-from orthoglide_cam import machine_page as MP
-from orthoglide_cam import table_reach as T
+from orthoglide_cam.report import machine_page as MP
+from orthoglide_cam.checks import table_reach as T
 
 SAMPLE = Path(__file__).resolve().parent.parent / "samples" / "machine-5axis.toml"
 

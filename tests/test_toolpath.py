@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from orthoglide_cam import canon, toolpath
+from orthoglide_cam import canon
+from orthoglide_cam.path import toolpath
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine
 from motions import arc, moves

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from orthoglide_cam import job, stock, tooling
+from orthoglide_cam import job
+from orthoglide_cam.sim import stock, tooling
 from orthoglide_cam.cli import main
-from orthoglide_cam.toolcomments import read_tool_comments
+from orthoglide_cam.sim.toolcomments import read_tool_comments
 
 ROOT = Path(__file__).resolve().parents[1]
 CORPUS = ROOT / ".." / "shared" / "corpus"

@@ -7,7 +7,7 @@ import pytest
 
 from orthoglide_cam import Machine
 from orthoglide_cam.kinematics import orthoglide as kin
-from orthoglide_cam import workspace as W
+from orthoglide_cam.checks import workspace as W
 
 
 @pytest.fixture(scope="module")

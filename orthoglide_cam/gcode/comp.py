@@ -23,7 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import arcs, canon
+from ..path import arcs
+from .. import canon
 from .arc import arc_data_ijk, arc_data_r
 from .find import arc_length, find_turn
 

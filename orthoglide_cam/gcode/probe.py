@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import math
 
-from .. import canon, frames
+from .. import canon
+from ..path import frames
 from .find import find_end, find_end_abc
 
 PROBE_CODES = (382, 383, 384, 385)

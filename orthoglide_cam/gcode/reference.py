@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import canon
-from ..canon_text import read_canon_run
+from .canon_text import read_canon_run
 
 # rs274's 4 decimals on an angle and on its G5x and G92 offsets, deg
 ABC_TOL_DEG = 2.5e-4

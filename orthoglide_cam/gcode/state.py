@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import canon, frames
+from .. import canon
+from ..path import frames
 
 INCH_MM = 25.4
 # absurd coordinates (1e300 ...) are refused rather than carried into the planner

@@ -33,13 +33,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import arcs, canon
-from .atomic import atomic_path
-from .errors import OrthoglideError
-from .findings import ERROR, WARNING, Finding
-from .machine import Machine, Tool
+from ..path import arcs
+from .. import canon
+from ..output.atomic import atomic_path
+from ..errors import OrthoglideError
+from ..checks.findings import ERROR, WARNING, Finding
+from ..machine import Machine, Tool
 from .material_top import MaterialTop
-from .processes import cleaning_up, peak_rss_mb
+from ..processes import cleaning_up, peak_rss_mb
 from .tooling import read_camotics_project
 
 TOOL_TOLERANCE_MM = 0.05      # polygonal tools: farthest vertex outside the true surface (mm)
@@ -595,7 +596,7 @@ def check_fit(stock, machine: Machine, motions=None, files=None) -> list[Finding
     origin, is not inside the cube; the overhang per face of the machine's cube, mm. On a table
     machine at every table orientation the program visits (``stock_table.check_fit``, which needs
     the ``motions``)."""
-    from . import stock_table
+    from . import table as stock_table
     if machine.has_table:
         return stock_table.check_fit(stock, machine, motions, files)
     out = []
@@ -1012,7 +1013,7 @@ def _union_hulls(job):
 
 
 class _WorkerPool:
-    """Worker processes started as ``python -m orthoglide_cam.stock --union-worker`` (not fork:
+    """Worker processes started as ``python -m orthoglide_cam.sim.stock --union-worker`` (not fork:
     manifold's thread pool does not survive a fork; not multiprocessing spawn: it re-runs the
     caller's main script). Jobs and results travel pickled over the pipes; one driver thread per
     worker keeps both busy while the main thread collects results in order. The workers are in a
@@ -1028,7 +1029,7 @@ class _WorkerPool:
         try:
             for _ in range(n):
                 self.procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "orthoglide_cam.stock", "--union-worker", "--parent", str(os.getpid())],
+                    [sys.executable, "-m", "orthoglide_cam.sim.stock", "--union-worker", "--parent", str(os.getpid())],
                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, process_group=0))
         except BaseException:
             self._kill()
@@ -1107,7 +1108,7 @@ def _worker_main(parent_pid: int | None = None):
     import pickle
     import signal
     import sys
-    from .processes import die_with_parent
+    from ..processes import die_with_parent
     die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the parent decides; it kills us when needed
     fns = {"_union_chunk": _union_chunk, "_union_hulls": _union_hulls}
@@ -1216,7 +1217,7 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
     program (finer for shallow reliefs). ``tool_sources`` (``tooling.ToolSource`` per tool): what
     of each tool is assumed; a finding resting on an assumed tool or stock is a warning."""
     import manifold3d as mf
-    from . import stock_table
+    from . import table as stock_table
     if not isinstance(stock, Stock):
         stock = Stock.from_box(stock)
     if machine is not None and machine.has_table:

@@ -28,8 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import arcs, canon, frames
-from .errors import OrthoglideError
+from ..path import arcs, frames
+from .. import canon
+from ..errors import OrthoglideError
 
 _CALL = re.compile(r"^\s*(?:\d+\s+)?(?:N\S*\s+)?([A-Z_0-9]+)\((.*)\)\s*$")
 _PLANES = {"CANON_PLANE_XY": 17, "CANON_PLANE_XZ": 18, "CANON_PLANE_YZ": 19}

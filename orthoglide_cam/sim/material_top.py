@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from .machine import Tool
+from ..machine import Tool
 
 MAX_CELLS = 2_000_000          # the grid goes coarser on big stocks (a coarser bound is still a bound)
 CELLS_PER_RADIUS = 6           # cell size = the smallest cutter radius / this

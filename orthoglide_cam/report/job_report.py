@@ -11,9 +11,10 @@ import math
 
 import numpy as np
 
-from . import canon, htmlpage
-from .atomic import atomic_write
-from .findings import ERROR, WARNING
+from .. import canon
+from . import htmlpage
+from ..output.atomic import atomic_write
+from ..checks.findings import ERROR, WARNING
 
 MAX_PLOT_SAMPLES = 20000
 
@@ -29,7 +30,7 @@ def _finite(v):
 def build_json(res) -> dict:
     """The report as a JSON-ready dict (keys documented in the README). The workspace figures are
     the job's reach check (``res.reach``), as the findings are."""
-    from .reach import Reach
+    from ..checks.reach import Reach
     m = res.machine
     motions = res.program.motions if res.program is not None else canon.empty(0)
     moves = motions[np.isin(motions["kind"], canon.MOTION_KINDS)]
@@ -324,7 +325,7 @@ def fig_toolpath(res):
     plt = _plt()
     from matplotlib.collections import LineCollection
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
-    from .reach import Reach
+    from ..checks.reach import Reach
     m = res.machine
     reach = res.reach if res.reach is not None else Reach()
     # the programmed path as the reach check saw it: its pieces, and the motions it found outside

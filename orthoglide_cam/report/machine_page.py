@@ -19,9 +19,9 @@ from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from . import htmlpage
-from . import workspace as W
-from .atomic import atomic_write
-from .machine import ASSUMED_JERK_PER_S
+from ..checks import workspace as W
+from ..output.atomic import atomic_write
+from ..machine import ASSUMED_JERK_PER_S
 
 AXES = "xyz"
 RENDER_CELLS = 64            # the 3D views draw the workspace on at most this many cells per axis
@@ -147,7 +147,7 @@ def derived_rows(a: MachineAnalysis) -> list[tuple[str, str]]:
 def table_rows(m) -> list[tuple[str, str]]:
     """The rotary table's figures: layout, each axis' travel and limits, pivots, the part's place,
     and where on the table a part can be machined (``table_reach``)."""
-    from . import table_reach
+    from ..checks import table_reach
     k = m.kinematics
     rows = [("table layout", f"{k.layout} (LinuxCNC xyz{k.layout.lower()}-trt conventions: a positive "
                              "angle turns the part right-handed about the + machine axis)")]
@@ -167,7 +167,7 @@ def table_rows(m) -> list[tuple[str, str]]:
 def fig_part_regions(m) -> Figure:
     """Part-frame sections through program zero (y = 0 and z = 0): the region whose tool points
     are in the cube at each named orientation (outlines) and at every orientation (filled)."""
-    from . import table_reach
+    from ..checks import table_reach
     fig = Figure(figsize=(11, 5.2))
     for col, plane in enumerate((1, 2)):
         ax = fig.add_subplot(1, 2, col + 1)
@@ -488,6 +488,6 @@ def write_machine_report(machine, path, *, compare_with=None,
 def write_design_report(path, cube_side_mm: float, psi_bounds, *, compare_with=None, **kw) -> Path:
     """The page for a new design (cube side, psi bounds; L and strokes derived), beside
     ``compare_with`` (e.g. the current machine) when given."""
-    from .machine import Machine
+    from ..machine import Machine
     design = Machine.from_design(float(cube_side_mm), tuple(float(b) for b in psi_bounds))
     return write_machine_report(design, path, compare_with=compare_with, **kw)

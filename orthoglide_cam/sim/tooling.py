@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import canon
-from .errors import OrthoglideError
-from .findings import WARNING, Finding
-from .machine import DRILL_TIP_ANGLE_DEG, TOOL_SHAPES, Tool
+from .. import canon
+from ..errors import OrthoglideError
+from ..checks.findings import WARNING, Finding
+from ..machine import DRILL_TIP_ANGLE_DEG, TOOL_SHAPES, Tool
 from .tooltable import TableTool, read_tbl
 
 _SHAPE_ALIASES = {"flat": "flat", "cylindrical": "flat", "endmill": "flat", "end": "flat",

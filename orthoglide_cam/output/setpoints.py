@@ -2,7 +2,7 @@
 
 Samples are t_k = k / rate from t = 0 until the first sample at or past the end of the plan (the
 last one holds the final position). They are produced and written in chunks, so a 4-hour job at
-1 kHz (15 million samples) never sits in memory, and through ``orthoglide_cam.atomic`` so a failed or
+1 kHz (15 million samples) never sits in memory, and through ``orthoglide_cam.output.atomic`` so a failed or
 interrupted run leaves no file under the final name. Text is formatted by a vectorised fixed-point
 printer (numpy's per-row ``savetxt`` manages about 0.3 million rows a second; this one about 4-5
 million CSV rows alone, and the whole CSV export, positions included, 2.2 million samples a
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import frames
+from ..path import frames
 from .atomic import atomic_path, atomic_write
 
 FORMATS = ("csv", "hal", "npz")

@@ -22,8 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import canon, frames
-from . import kinematics as kin
+from .. import canon
+from ..path import frames
+from .. import kinematics as kin
 from .findings import ERROR, INFO, Finding
 
 STEP_MM = 0.5              # sample points at most this far apart along lines and arcs
@@ -123,9 +124,9 @@ def table_segments(motions, machine, arc_tolerance_mm: float = ARC_SAGITTA_MM,
                    max_length_mm: float = STEP_MM) -> _TableSegments:
     """The motions of a table machine as straight pieces of the tool tip (part frame) with the
     angles linear along each motion (as the tool path moves them)."""
-    from . import arcs
-    from .stock import arc_chord_counts
-    from .toolpath import angle_columns
+    from ..path import arcs
+    from ..sim.stock import arc_chord_counts
+    from ..path.toolpath import angle_columns
     cols = angle_columns(machine)
     mv_idx = np.flatnonzero(np.isin(motions["kind"], canon.MOTION_KINDS))
     mv = motions[mv_idx]
@@ -182,7 +183,7 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
     maps tool number -> mm (default: the machine's tool table). On a table machine the points
     are the controlled coordinates (part-frame tip and angles; ``table_segments``) and the cube
     test applies to the machine-frame tool point (``kinematics.tool_point``)."""
-    from .stock import motion_segments
+    from ..sim.stock import motion_segments
     table = machine.has_table
     gl = {} if gauge_lengths is None else dict(gauge_lengths)
     out = Reach()
@@ -353,7 +354,7 @@ def find_placement(motions, reach: Reach, machine, stock=None, auto_machine=None
     ``auto_machine`` (``--origin auto``, which centres the path's extent), then the middle of the
     origins that keep the extents of the checked points (``reach.extent_mm``) and of the stock
     inside the cube. When those extents are wider than the cube along an axis, none fits."""
-    from .stock import check_fit, fit_points
+    from ..sim.stock import check_fit, fit_points
     path_lo, path_hi = (np.asarray(v, float) for v in reach.extent_mm) if reach.extent_mm is not None \
         else (np.zeros(3), np.zeros(3))
     lo, hi = path_lo, path_hi

@@ -32,8 +32,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import arcs, canon, frames
-from .errors import OrthoglideError
+from . import arcs, frames
+from .. import canon
+from ..errors import OrthoglideError
 
 LINE = 0
 ARC = 1

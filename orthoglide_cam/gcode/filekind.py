@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from .errors import GCodeError
+from ..errors import GCodeError
 
 HEAD_BYTES = 1 << 20
 _COMMENT = re.compile(r"\([^()]*\)|;.*$")

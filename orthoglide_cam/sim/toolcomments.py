@@ -27,7 +27,7 @@ import re
 from dataclasses import dataclass
 from fractions import Fraction
 
-from .machine import DRILL_TIP_ANGLE_DEG
+from ..machine import DRILL_TIP_ANGLE_DEG
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ import secrets
 import signal
 from pathlib import Path
 
-from .errors import OrthoglideError
+from ..errors import OrthoglideError
 
 # .NAME.ogpPID-TOKEN.part[.SUFFIX]: the PID says whether its writer may still be running
 TEMP_RE = re.compile(r"^\..*\.ogp(?P<pid>\d+)-[0-9a-z]{8}\.part(\.[0-9A-Za-z]{1,8})?$")
@@ -244,7 +244,7 @@ class OutputSet:
         self.removals.append(Path(path))
 
     def commit(self) -> None:
-        from .processes import raise_if_interrupted
+        from ..processes import raise_if_interrupted
         # the renames are not interrupted halfway by Ctrl-C or SIGTERM (delivered right after)
         old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
         try:

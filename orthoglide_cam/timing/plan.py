@@ -44,10 +44,10 @@ import toppra.solverwrapper
 import toppra.constraint as tcon
 from toppra.interpolator import AbstractGeometricPath
 
-from . import frames
-from . import kinematics as kin
-from . import toolpath as tpmod
-from .errors import PlanningError, UnreachableError
+from ..path import frames
+from .. import kinematics as kin
+from ..path import toolpath as tpmod
+from ..errors import PlanningError, UnreachableError
 
 logging.getLogger("toppra").setLevel(logging.ERROR)
 
@@ -750,7 +750,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     # the kinematics are evaluated only inside their domain: the job's reach check says where the
     # path is (run here for callers that did not run it); no sampling of its own
     if reach is None:
-        from .reach import check
+        from ..checks.reach import check
         reach = check(motions, machine, files=files)
     bad = reach.first_with(kin.OUTSIDE_IK_DOMAIN)
     if bad is not None:

@@ -68,10 +68,10 @@ import time
 
 import numpy as np
 
-from . import canon
-from .findings import ERROR, WARNING, Finding
-from .kinematics.table import DEG, OrthoglideTable, _rotate
-from .machine import Machine
+from .. import canon
+from ..checks.findings import ERROR, WARNING, Finding
+from ..kinematics.table import DEG, OrthoglideTable, _rotate
+from ..machine import Machine
 from . import stock as st
 
 FIT_SAMPLE_MM = 0.01   # the fit's orientations sampled so the stock's path between them bulges no more

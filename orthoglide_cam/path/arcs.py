@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import canon
+from .. import canon
 
 FULL_TURN_MM = 1e-8          # end within this of the start, in the plane: a full turn
 TWO_PI = 2.0 * np.pi

@@ -37,7 +37,7 @@ from dataclasses import replace
 import numpy as np
 
 from . import plan as planmod
-from . import toolpath as tpmod
+from ..path import toolpath as tpmod
 
 GL_X, GL_W = np.polynomial.legendre.leggauss(5)
 GL2 = np.polynomial.legendre.leggauss(2)
