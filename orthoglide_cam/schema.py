@@ -2,7 +2,7 @@
 
 From the declarations come the reading (``read``: typed values with defaults filled in), the
 validation (each key's bound), the unknown-section and unknown-key errors, and the documentation
-(``markdown_table``, which the README carries). ``machine.py`` declares the machine's own keys; a
+(``markdown_table``, in docs/reference.md). ``machine.py`` declares the machine's own keys; a
 kinematics module declares the keys only it reads (``Kinematics.keys``).
 """
 from __future__ import annotations
@@ -166,7 +166,7 @@ def _default_text(k: Key) -> str:
 
 
 def markdown_table(keys) -> str:
-    """Every key as a README table row: key, type, default, meaning."""
+    """Every key as a row of the docs/reference.md table: key, type, default, meaning."""
     rows = ["| key | type | default | meaning |", "|---|---|---|---|"]
     for k in keys:
         typ = f"{k.size} numbers" + (" (or one)" if k.size == 3 else "") if k.type == VECTOR else k.type

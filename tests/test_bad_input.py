@@ -61,7 +61,7 @@ CASES = {   # README row -> (files, arguments) for rows that need more than one 
 
 
 def readme_rows():
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "reference.md").read_text()
     table = text.split("## Bad input", 1)[1].split("\n\n", 2)[2]
     rows = []
     for line in table.splitlines():

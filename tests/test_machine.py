@@ -155,7 +155,7 @@ def test_every_schema_key_is_documented_in_the_example_file():
 
 def test_readme_key_table_is_the_schema():
     from orthoglide_cam.machine import keys_markdown
-    assert keys_markdown() in (ROOT / "README.md").read_text()
+    assert keys_markdown() in (ROOT / "docs" / "reference.md").read_text()
 
 
 def test_every_key_has_one_declaration_and_a_doc():

@@ -253,7 +253,7 @@ def emitted_codes() -> set[str]:
 
 
 def readme_findings_table() -> dict[str, str]:
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "reference.md").read_text()
     section = text.split("### Findings", 1)[1].split("\n### ", 1)[0]
     rows = {}
     for line in section.splitlines():
