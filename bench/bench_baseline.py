@@ -25,11 +25,12 @@ from orthoglide_cam import canon
 from orthoglide_cam.timing import plan
 from orthoglide_cam.output import setpoints
 from orthoglide_cam.path import toolpath
-from orthoglide_cam.gcode.canon_text import read_canon
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))      # the reader of rs274's text is test code
+from canon_reader import read_canon  # noqa: E402
 CORPUS = ROOT.parent / "shared" / "corpus" / "programs"
 RATE = 1000.0
 

@@ -74,9 +74,9 @@ from ruckig import InputParameter, Ruckig, RuckigError, Trajectory
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from orthoglide_cam import canon
-from orthoglide_cam.timing import jerk, plan
-from orthoglide_cam.output import setpoints
+from orthoglide_cam import canon  # noqa: E402
+from orthoglide_cam.timing import jerk, plan  # noqa: E402
+from orthoglide_cam.output import setpoints  # noqa: E402
 from orthoglide_cam.path import toolpath as tpmod  # noqa: E402
 from orthoglide_cam.machine import Machine  # noqa: E402
 from motions import moves  # noqa: E402
@@ -110,7 +110,7 @@ def paths(m, more=False):
     out["feed 50 mm F3000 near Q2"] = (moves([Q2 + 1.0, Q2 + [51.0, 1.0, 1.0]], feed=F, line_step=1), None, None)
     for name, f in ADVERSARIAL.items():
         out[name] = (f(), None, None)
-    from orthoglide_cam.gcode.canon_text import read_canon
+    from canon_reader import read_canon     # (tests/: the reader of rs274's text is test code)
     for name, counts in [("bear.nc", [BEAR_MOTIONS] + MORE["bear.nc"] * more),
                          ("flower_mold.nc", MORE["flower_mold.nc"] * more)]:
         f = CORPUS / f"{name}.canon"

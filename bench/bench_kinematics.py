@@ -23,7 +23,9 @@ def main(n=1_000_000, repeats=5):
                       lambda: np.linalg.svd(kin.jacobian(P, m.leg_length), compute_uv=False))]:
         ts = []
         for _ in range(repeats if "SVD" not in name else 1):
-            t = time.perf_counter(); fn(); ts.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t)
         best[name] = min(ts)
         print(f"{name:45s} {min(ts):7.3f} s  for {n:,} points")
     print(f"ratio SVD / closed form: {best['numpy batched SVD of J (for comparison)'] / best['velocity_factors']:.1f}x")

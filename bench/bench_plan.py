@@ -24,10 +24,11 @@ import numpy as np
 from orthoglide_cam.timing import jerk, plan
 from orthoglide_cam.output import setpoints
 from orthoglide_cam.path import toolpath
-from orthoglide_cam.gcode.canon_text import read_canon
 from orthoglide_cam.machine import Machine
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))      # the reader of rs274's text is test code
+from canon_reader import read_canon  # noqa: E402
 CORPUS = ROOT.parent / "shared" / "corpus" / "programs"
 DEFAULT = ["bear.nc", "flower_mold.nc"]
 

@@ -30,10 +30,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from orthoglide_cam import canon
+from orthoglide_cam import canon  # noqa: E402
 from orthoglide_cam.sim import stock, tooling  # noqa: E402
-from orthoglide_cam.gcode.canon_text import read_canon  # noqa: E402
 from orthoglide_cam.machine import Machine  # noqa: E402
+
+from canon_reader import read_canon  # noqa: E402  (test code: the reader of rs274's text)
 
 CORPUS = ROOT / ".." / "shared" / "corpus" / "programs"
 

@@ -15,7 +15,6 @@ times the same kind of work.
 from __future__ import annotations
 
 import argparse
-import math
 
 import numpy as np
 
@@ -43,7 +42,7 @@ def program(width_mm: float) -> str:
            "G0 Z10.000"]
     xs_r = np.linspace(0.0, LENGTH_MM, int(round(LENGTH_MM / ROUGH_DX_MM)) + 1)
     ys_r = np.arange(0.0, width_mm + 1e-9, ROUGH_STEP_MM)
-    out += [f"G0 X0.000 Y0.000", "G0 Z1.000", f"G1 Z{surface(0.0, 0.0) + ALLOWANCE_MM:.3f} F1500"]
+    out += ["G0 X0.000 Y0.000", "G0 Z1.000", f"G1 Z{surface(0.0, 0.0) + ALLOWANCE_MM:.3f} F1500"]
     for i, y in enumerate(ys_r):
         xs = xs_r if i % 2 == 0 else xs_r[::-1]
         zs = surface(xs, y) + ALLOWANCE_MM

@@ -143,7 +143,7 @@ def test_bad_sidecar_is_an_input_error(small, content, msg):
     side = small.with_name("small.camotics.json")
     side.write_bytes(content)
     code, out = run(small, "--check")
-    assert code == 2 and f"small.camotics.json: error: " in out and msg in out
+    assert code == 2 and "small.camotics.json: error: " in out and msg in out
 
 
 def test_utf16_sidecar_is_read(tmp_path):

@@ -6,20 +6,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 from orthoglide_cam import canon
-from orthoglide_cam.gcode.canon_text import format_canon, read_canon, read_canon_run
+from orthoglide_cam.gcode.canon_text import format_canon
 from orthoglide_cam.gcode import interpret
 from orthoglide_cam.sim.tooltable import parse_tbl, read_tbl
-from test_gcode_conformance import LINUXCNC_BUGS, OUT_OF_SCOPE, ROTARY_AXES
+
+from canon_reader import read_canon, read_canon_run
+from conftest import (LINUXCNC_BUGS, MOTION_CALLS, OUT_OF_SCOPE, ROTARY_AXES, assert_same_motions,
+                      canon_cli)
+from rs274_reference import run_locked
 
 CORPUS = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus"
 PROGRAMS = CORPUS / "programs"
 INTERP = CORPUS / "linuxcnc-interp"
 RS274 = shutil.which("rs274")
-MOTION_CALLS = ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED", "ARC_FEED", "STRAIGHT_PROBE", "NURBS_FEED")
-_LINE = re.compile(r"^\s*(?:\d+\s+)?(?:N\S*\s+)?([A-Z_0-9]+)\((.*)\)\s*$")
 
 # rs274's real shape: inverse time is a comment plus a rate for the move's length
 SAMPLE = """\
@@ -158,94 +159,7 @@ def test_corpus_canon_round_trip(name):
 
 
 # -- --canon against rs274 -g, motion by motion ----------------------------------------------------
-def rs274_motions(text, with_feeds=False):
-    """(kinds, values in mm and deg, mm per printed unit) of rs274's motion lines, as printed
-    (nine values: STRAIGHT_* x, y, z, a, b, c and three zeros; ARC_FEED its six and a, b, c);
-    with ``with_feeds`` also the feed rate in force for each (mm/min, NaN for rapids; deg/min,
-    unscaled, for a feed of the rotary axes alone). A NURBS_FEED's value is its number of
-    control points; the chords our text adds after it (``#`` lines, which rs274 does not print)
-    are not motion lines."""
-    kinds, rows, units, feeds = [], [], [], []
-    unit = 1.0
-    rate = rate_printed = np.nan
-    xyz = None            # the last motion's printed X, Y, Z (mm) and A, B, C
-    for ln in text.splitlines():
-        m = _LINE.match(ln.lstrip("# "))
-        if not m:
-            continue
-        call, args = m.groups()
-        if call in MOTION_CALLS and ln.lstrip().startswith("#"):
-            continue
-        if call == "SET_FEED_RATE":
-            rate_printed = float(args)
-            rate = rate_printed * unit
-        elif call == "USE_LENGTH_UNITS":
-            unit = 25.4 if "INCHES" in args else (10.0 if "CM" in args else 1.0)
-        elif call in MOTION_CALLS:
-            v = [float(x) for x in re.split(r"[,\s]+", args.strip()) if x and x != "..."]
-            scale = np.full(9, unit)
-            if call == "ARC_FEED":
-                v = v[:9] + [0.0] * (9 - len(v[:9]))
-                scale[4] = 1.0      # rotation: a count
-                scale[6:] = 1.0     # angles: degrees
-            elif call == "NURBS_FEED":
-                v = v[:1] + [0.0] * 8
-                scale[:] = 1.0      # a count of control points
-            else:
-                v = v[:6] + [0.0] * (9 - len(v[:6]))
-                scale[3:] = 1.0
-            row = np.array(v) * scale
-            kinds.append(call)
-            rows.append(row)
-            units.append(unit)
-            feed = np.nan if call == "STRAIGHT_TRAVERSE" else rate
-            # the rotary axes alone (no X, Y, Z move rs274's 4 decimals show): degrees per minute
-            if call in ("STRAIGHT_FEED", "STRAIGHT_PROBE") and xyz is not None and \
-                    np.abs(row[:3] - xyz[0]).max() <= 1.5e-4 * max(unit, xyz[2]) and \
-                    np.any(row[3:6] != xyz[1]):
-                feed = rate_printed
-            feeds.append(feed)
-            if call != "NURBS_FEED":
-                xyz = (row[:3], row[3:6], unit) if call != "ARC_FEED" else None
-    out = kinds, np.array(rows).reshape(-1, 9), np.array(units)
-    return out + (np.array(feeds),) if with_feeds else out
-
-
-def canon_cli(program, *args):
-    from orthoglide_cam.cli import main
-    r = CliRunner().invoke(main, [str(program), "--canon", *map(str, args)],
-                           catch_exceptions=False)
-    assert r.exit_code == 0, r.output
-    head = r.output.splitlines()
-    assert head[[i for i, ln in enumerate(head) if not ln.startswith("#")][0]] == \
-        "USE_LENGTH_UNITS(CANON_UNITS_MM)"
-    return r.output
-
-
-def assert_same_motions(ours_text, rs274_text, limit=None, feeds=False):
-    ka, va, _, fa = rs274_motions(ours_text, with_feeds=True)
-    kb, vb, ub, fb = rs274_motions(rs274_text, with_feeds=True)
-    if limit is None:
-        assert len(ka) == len(kb), f"{len(ka)} motions, rs274 printed {len(kb)}"
-    n = min(len(ka), len(kb))
-    assert n > 0
-    assert ka[:n] == kb[:n]
-    # 1e-4 in the units rs274 printed (its 4 decimals), mm (and 1e-4 deg for the angles)
-    tol = (1e-4 + 1e-9) * np.where(np.arange(9) < 3, ub[:n, None], 1.0)
-    arc = np.array([k == "ARC_FEED" for k in ka[:n]])
-    tol[arc] = (1e-4 + 1e-9) * np.where(np.arange(9) < 6, ub[:n][arc][:, None], 1.0)
-    bad = np.flatnonzero((np.abs(va[:n] - vb[:n]) > tol).any(axis=1))
-    assert not len(bad), (f"motion {bad[0] + 1}: ours {va[bad[0]]} rs274 {vb[bad[0]]} "
-                          f"({len(bad)} differ)")
-    if feeds:
-        # mm/min; rs274 prints 4 decimals in its units
-        off = np.abs(fa[:n] - fb[:n]) > 1e-4 * ub[:n] + 1e-6 * np.abs(fb[:n])
-        off &= ~(np.isnan(fa[:n]) & np.isnan(fb[:n]))
-        bad = np.flatnonzero(off)
-        assert not len(bad), (f"motion {bad[0] + 1}: feed {fa[bad[0]]} mm/min, rs274 "
-                              f"{fb[bad[0]]}")
-
-
+# (rs274_motions, canon_cli and assert_same_motions are in conftest.py: other modules use them)
 OFFSET_PROGRAMS = {
     "g5x_g92_rotation_g43": """G21 G17 G90
 G10 L2 P1 X10 Y20 Z5 R30
@@ -298,8 +212,8 @@ M2
 def test_canon_matches_live_rs274_with_offsets(name, tmp_path):
     src = tmp_path / f"{name}.ngc"
     src.write_text(OFFSET_PROGRAMS[name])
-    ref = subprocess.run([RS274, "-g", str(src)], capture_output=True, text=True, timeout=60,
-                         stdin=subprocess.DEVNULL, cwd=tmp_path).stdout
+    ref = run_locked([RS274, "-g", str(src)], capture_output=True, text=True, timeout=60,
+                     stdin=subprocess.DEVNULL, cwd=tmp_path).stdout
     assert "PROGRAM_END" in ref
     ours = canon_cli(src)
     assert_same_motions(ours, ref, feeds=True)

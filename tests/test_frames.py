@@ -8,10 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from orthoglide_cam import canon
-from orthoglide_cam.gcode import canon_text
 from orthoglide_cam.path import frames
 from orthoglide_cam.machine import Machine, Tool
+
+import canon_reader
 
 coord = st.floats(-500, 500)
 vec = st.tuples(coord, coord, coord)
@@ -37,7 +37,7 @@ def test_records_to_program_inverts_what_the_canon_reader_applies():
     text = ("SET_G5X_OFFSET(1, 10.0, 20.0, 5.0, 0, 0, 0)\nSET_G92_OFFSET(-2.0, 1.0, 0.5, 0, 0, 0)\n"
             "SET_XY_ROTATION(30.0)\nUSE_TOOL_LENGTH_OFFSET(0 0 -3, 0 0 0, 0 0 0)\n"
             "STRAIGHT_FEED(1.0, 2.0, 3.0, 0, 0, 0)\nARC_FEED(4.0, 2.0, 2.5, 2.0, 1, 3.0, 0, 0, 0)\n")
-    prog = canon_text.read_canon(text)
+    prog = canon_reader.read_canon(text)
     mv = prog.moves
     back = frames.records_to_program(mv["end"], mv)
     assert back == pytest.approx(np.array([[1.0, 2, 3], [4.0, 2, 3]]), abs=1e-9)

@@ -2,7 +2,7 @@
 
 Every motion (kind, end point, arc centre, rotation, feed rate or inverse-time duration) is compared
 with rs274's canonical output, after placing rs274's program-frame values in our absolute mm frame
-(see orthoglide_cam.gcode.reference). Cases outside this project's scope are listed explicitly and
+(see tests/rs274_reference.py). Cases outside this project's scope are listed explicitly and
 skipped with their reason; cases in scope that we do not pass yet are strict xfails, so both the
 pass count and the list of gaps are visible in the test report.
 """
@@ -18,8 +18,10 @@ import pytest
 from orthoglide_cam import canon
 from orthoglide_cam.errors import GCodeError
 from orthoglide_cam.gcode import Interpreter
-from orthoglide_cam.gcode.reference import compare_motions, read_rs274, rs274_path, run_rs274
 from orthoglide_cam.sim.tooltable import read_tbl
+
+from conftest import LINUXCNC_BUGS, OUT_OF_SCOPE, ROTARY_AXES
+from rs274_reference import compare_motions, read_rs274, rs274_path, run_rs274
 
 CORPUS = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus"
 INTERP = CORPUS / "linuxcnc-interp"
@@ -29,37 +31,9 @@ pytestmark = pytest.mark.skipif(not CORPUS.is_dir(), reason="shared corpus absen
 # rs274 run standalone reads .tbl lengths in its default machine units, inches
 RS274_TBL_MM_PER_UNIT = 25.4
 
-OUT_OF_SCOPE = {
-    "compile": "C++ API build test, no program",
-    # its motions and A/B/C values agree; the X/Y/Z offset parameters it prints are in the
-    # standalone rs274's user units (inches), ours in the machine's (mm)
-    "unit-conversion": "#5211-#5226 in rs274's inch user units (ours: mm)",
-    "plug__absolute": "interpreter plug-in loading", "plug__filename": "interpreter plug-in loading",
-    "plug__relative": "interpreter plug-in loading",
-    "g33.1": "spindle-synchronised motion G33.1", "g76": "lathe threading cycle G76",
-    "g71-endless-loop": "lathe cycles G7x", "g71-endless-loop2": "lathe cycles G7x",
-    "g71-endless-loop_2": "lathe cycles G7x", "g71-with-g70": "lathe cycles G7x",
-    "g72-facing": "lathe cycles G7x", "g72-missing-iteration": "lathe cycles G7x",
-    "pymove": "Python remap / Python o-word", "python-self": "Python remap / Python o-word",
-    "value-returned": "Python remap / Python o-word", "oword-unwind": "Python remap / INI",
-    "iniparam": "INI file parameters #<_ini[...]>",
-    "iniparam-failassign": "INI file parameters #<_ini[...]>",
-    "g52__g92-offset-persistence": "INI/.var persistence of G92 between runs",
-    "m98m99__11-main-program-oword": "shell-templated program name in cases.tsv",
-}
-# cases that turn rotary axes: run on an interpreter with them (rs274 has X Y Z A B C; the
-# tables of machine files have AC or BC: tests/test_gcode_rotary.py runs those through --canon)
-ROTARY_AXES = {"exists": "abc", "rotation__g28": "abc",
-               "rotation__g53": "abc", "b-index.ngc": "bc", "ugs__rotation.ngc": "ac"}
+# OUT_OF_SCOPE, ROTARY_AXES and LINUXCNC_BUGS (test_canon_text skips them too): conftest.py
 # in scope but not done: strict xfails, so a fix shows up as XPASS
 NOT_DONE: dict[str, str] = {}
-# where rs274 is wrong and we deliberately differ
-LINUXCNC_BUGS = {
-    "g84__g18__g98": "rs274's G84 feeds along X/Z in G18 instead of the drilling axis Y",
-    "g84__g18__g99": "rs274's G84 feeds along X/Z in G18 instead of the drilling axis Y",
-    "g84__g19__g98": "rs274's G84 feeds along Y/Z in G19 instead of the drilling axis X",
-    "g84__g19__g99": "rs274's G84 feeds along Y/Z in G19 instead of the drilling axis X",
-}
 PROGRAM_OUT_OF_SCOPE = {
     "x-trim.ngc": "M66 wait-on-input (touchoff.ngc): no digital inputs on this machine",
     "threading.ngc": "G33 threading", "lathe_g70_71_demo.ngc": "lathe cycles G7x",

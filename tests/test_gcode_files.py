@@ -15,7 +15,8 @@ from orthoglide_cam.gcode import Interpreter, interpret, source
 from orthoglide_cam.gcode.interpreter import program_from_chunks
 from orthoglide_cam.gcode.read import MAX_EXPRESSION_DEPTH
 
-from test_canon_text import assert_same_motions, canon_cli
+from conftest import assert_same_motions, canon_cli
+from rs274_reference import run_locked
 
 RS274 = shutil.which("rs274")
 
@@ -68,8 +69,8 @@ def test_trailing_percent_canon_is_rs274s_motions_for_the_file_without_it(tmp_pa
     p.write_text(TRAILING_PERCENT)
     copy = tmp_path / "copy.nc"
     copy.write_text(TRAILING_PERCENT.replace("%\n", ""))
-    ref = subprocess.run([RS274, "-g", str(copy)], capture_output=True, text=True, timeout=60,
-                         stdin=subprocess.DEVNULL, cwd=tmp_path).stdout
+    ref = run_locked([RS274, "-g", str(copy)], capture_output=True, text=True, timeout=60,
+                     stdin=subprocess.DEVNULL, cwd=tmp_path).stdout
     ours = canon_cli(p)
     assert "warning: Program ends with a '%' line" in ours
     assert_same_motions(ours, ref, feeds=True)

@@ -22,12 +22,12 @@ from orthoglide_cam.gcode.canon_text import format_canon
 from orthoglide_cam.errors import GCodeError
 from orthoglide_cam.gcode import Interpreter, interpret
 from orthoglide_cam.gcode.interpreter import program_from_chunks
-from orthoglide_cam.gcode.reference import compare_motions, rs274_path, run_rs274
 
+from conftest import assert_same_motions
 from gcode_strategies import (compensated_contours, corrupted_programs, spline_programs,
                               valid_programs)
 from motions import assert_same_records
-from test_canon_text import assert_same_motions
+from rs274_reference import compare_motions, rs274_path, run_rs274
 
 QUICK = settings(max_examples=40, deadline=None,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

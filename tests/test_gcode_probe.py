@@ -13,6 +13,8 @@ from orthoglide_cam import canon
 from orthoglide_cam.errors import GCodeError
 from orthoglide_cam.gcode import interpret
 
+from rs274_reference import run_locked
+
 RS274 = shutil.which("rs274")
 
 PARAMETERS = """G21 G90
@@ -91,8 +93,8 @@ def test_rest_point_after_frame_changes_as_rs274(tmp_path, name):
     text, expected = FRAME_CHANGES[name]
     assert debug_texts(run(tmp_path, text)) == [expected]
     if RS274:
-        out = subprocess.run([RS274, "-g", str(tmp_path / "p.ngc")], capture_output=True, text=True,
-                             timeout=60, stdin=subprocess.DEVNULL, cwd=tmp_path).stdout
+        out = run_locked([RS274, "-g", str(tmp_path / "p.ngc")], capture_output=True, text=True,
+                         timeout=60, stdin=subprocess.DEVNULL, cwd=tmp_path).stdout
         assert f'MESSAGE(" {expected}")' in out
 
 
@@ -115,8 +117,8 @@ def test_linuxcnc_errors_with_their_line(tmp_path, text, line, message):
     assert e.value.message == message and e.value.line == line
     if RS274:
         p = tmp_path / "p.ngc"
-        out = subprocess.run([RS274, "-g", str(p)], capture_output=True, text=True, timeout=60,
-                             stdin=subprocess.DEVNULL, cwd=tmp_path)
+        out = run_locked([RS274, "-g", str(p)], capture_output=True, text=True, timeout=60,
+                         stdin=subprocess.DEVNULL, cwd=tmp_path)
         said = out.stdout + out.stderr
         assert message.lower() in said.lower() and "PROGRAM_END" not in said
 
@@ -131,8 +133,8 @@ def test_no_error_variants_accept_a_move_that_does_not_move(tmp_path):
 def test_parameters_match_live_rs274(tmp_path):
     p = tmp_path / "p.ngc"
     p.write_text(PARAMETERS)
-    out = subprocess.run([RS274, "-g", str(p)], capture_output=True, text=True, timeout=60,
-                         stdin=subprocess.DEVNULL, cwd=tmp_path).stdout
+    out = run_locked([RS274, "-g", str(p)], capture_output=True, text=True, timeout=60,
+                     stdin=subprocess.DEVNULL, cwd=tmp_path).stdout
     said = [" ".join(ln.split('MESSAGE("')[1].rstrip('")').split()) for ln in out.splitlines()
             if "MESSAGE(" in ln]
     assert said == PARAMETERS_RS274

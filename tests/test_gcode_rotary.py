@@ -13,14 +13,15 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import canon
-from orthoglide_cam.gcode.canon_text import format_canon, read_canon
+from orthoglide_cam.gcode.canon_text import format_canon
 from orthoglide_cam.errors import GCodeError
 from orthoglide_cam.gcode import Interpreter, interpret
 from orthoglide_cam.gcode.interpreter import program_from_chunks
-from orthoglide_cam.gcode.reference import compare_motions, read_rs274, run_rs274
 
+from canon_reader import read_canon
+from conftest import assert_same_motions, canon_cli
 from motions import assert_same_records
-from test_canon_text import assert_same_motions, canon_cli
+from rs274_reference import compare_motions, read_rs274, run_locked, run_rs274
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "samples" / "machine-5axis.toml"        # an AC table
@@ -51,9 +52,9 @@ def write(tmp_path, text, name="p.ngc") -> Path:
 
 
 def rs274_text(path, *args) -> str:
-    return subprocess.run([RS274, *map(str, args), "-g", str(path)], capture_output=True,
-                          text=True, timeout=120, stdin=subprocess.DEVNULL,
-                          cwd=Path(path).parent).stdout
+    return run_locked([RS274, *map(str, args), "-g", str(path)], capture_output=True,
+                      text=True, timeout=120, stdin=subprocess.DEVNULL,
+                      cwd=Path(path).parent).stdout
 
 
 def assert_like_rs274(path, rotary, *rs274_args, **interp):

@@ -1,9 +1,6 @@
 """The exported stream in LinuxCNC's own HAL: streamer plays it at the thread's period, ddt
 differentiates it three times, sampler records it (skipped where LinuxCNC is not installed)."""
-import os
 import shutil
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +9,8 @@ import pytest
 from orthoglide_cam.timing import jerk
 from orthoglide_cam.output import setpoints
 from orthoglide_cam.machine import Machine
-from test_plan import arc_corners
+
+from conftest import arc_corners, hal_play_and_sample, halrun
 
 pytestmark = pytest.mark.skipif(shutil.which("halrun") is None, reason="LinuxCNC's halrun is not installed")
 
@@ -20,25 +18,6 @@ ROOT = Path(__file__).resolve().parents[1]
 M = Machine.default()
 RATE = 1000.0
 PERIOD_NS = 1000000
-
-
-def halrun(script: Path, tmp_path: Path, **env_vars):
-    env = dict(os.environ, **{k: str(v) for k, v in env_vars.items()})
-    fifo_dir = None
-    if os.geteuid() == 0:           # rtapi_app refuses root without an unprivileged fallback uid,
-        # which must reach its socket: a directory of its own straight under the temp folder
-        fifo_dir = tempfile.mkdtemp(prefix="orthoglide-rtapi-")
-        os.chmod(fifo_dir, 0o1777)
-        env.setdefault("RTAPI_UID", "65534")
-        env.setdefault("RTAPI_FIFO_PATH", os.path.join(fifo_dir, "rtapi_fifo"))
-    try:
-        r = subprocess.run(["halrun", "-f", str(script)], cwd=ROOT, env=env, capture_output=True,
-                           text=True, timeout=300)
-        subprocess.run(["halrun", "-U"], cwd=ROOT, env=env, capture_output=True, timeout=60)
-    finally:
-        if fifo_dir:
-            shutil.rmtree(fifo_dir, ignore_errors=True)
-    return r
 
 
 @pytest.fixture(scope="module")
@@ -62,27 +41,8 @@ def test_linuxcnc_ddt_of_the_stream_stays_within_the_limits(stream, tmp_path):
         nets.append(f"net vel{i} ddt.{i}.out => ddt.{i + 3}.in sampler.0.pin.{i + 3}")
         nets.append(f"net acc{i} ddt.{i + 3}.out => ddt.{i + 6}.in sampler.0.pin.{i + 6}")
         nets.append(f"net jerk{i} ddt.{i + 6}.out => sampler.0.pin.{i + 9}")
-    out = tmp_path / "sampled.txt"
-    script = tmp_path / "record.hal"
-    script.write_text("\n".join([
-        f"loadrt threads name1=servo period1={PERIOD_NS}",
-        f"loadrt streamer depth={n + 16} cfg=fff",
-        "loadrt ddt count=9",
-        f"loadrt sampler depth={n + 16} cfg={'f' * 12}",
-        "addf streamer.0 servo",
-        *[f"addf ddt.{k} servo" for k in range(9)],
-        "addf sampler.0 servo",
-        *nets,
-        # the whole stream is in the FIFO before the thread starts: no underrun on a busy machine
-        f"loadusr -w halstreamer -c 0 {path}",
-        "start",
-        f"loadusr -w halsampler -c 0 -n {n} {out}",
-        "stop",
-    ]) + "\n")
-    r = halrun(script, tmp_path)
-    assert r.returncode == 0, r.stdout + r.stderr
-    rec = np.loadtxt(out, ndmin=2)
-    rec = rec[:, -12:]                     # halsampler may print a sample number first
+    rec = hal_play_and_sample(path, n, tmp_path, stream_pins=3, sampled=12, nets=nets, ddt=9,
+                              period_ns=PERIOD_NS)
     assert len(rec) == n
     # the positions LinuxCNC played are the file's (halsampler prints 6 decimals)
     assert np.allclose(rec[:, :3], rho_file, rtol=0, atol=5.01e-7)

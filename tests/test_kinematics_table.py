@@ -10,20 +10,11 @@ from orthoglide_cam import Machine, MachineFileError
 from orthoglide_cam import kinematics as K
 from orthoglide_cam.kinematics.table import OrthoglideTable
 
+from conftest import table_machine
+from table_moves import AXES
+
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = ROOT / "samples" / "machine-5axis.toml"
-
-AXES = {"a": {"a_range_deg": [-30.0, 110.0], "a_velocity_deg_s": 90.0, "a_acceleration_deg_s2": 900.0},
-        "b": {"b_range_deg": [-120.0, 30.0], "b_velocity_deg_s": 90.0, "b_acceleration_deg_s2": 900.0},
-        "c": {"c_range_deg": [-360.0, 360.0], "c_velocity_deg_s": 180.0, "c_acceleration_deg_s2": 1800.0}}
-
-
-def table_machine(layout="AC", rot=(0.0, 0.0, 0.0), **table) -> Machine:
-    t = {"layout": layout, "x_rot_point_mm": rot[0], "y_rot_point_mm": rot[1], "z_rot_point_mm": rot[2]}
-    for ax in K.table.LAYOUTS[layout]:
-        t.update(AXES[ax])
-    t.update(table)
-    return Machine.from_dict({"machine": {"kinematics": "orthoglide-table"}, "table": t})
 
 
 def same_orthoglide(a, b) -> bool:

@@ -13,6 +13,7 @@ from orthoglide_cam.output import setpoints
 from orthoglide_cam.path import toolpath
 from orthoglide_cam.errors import OrthoglideError, UnreachableError
 from orthoglide_cam.machine import Machine
+from conftest import arc_corners
 from motions import arc, moves as _moves
 
 moves = partial(_moves, line_step=1)
@@ -83,21 +84,6 @@ def micro_zigzag():
     a = moves(pts, feed=200.0)
     b = moves([pts[-1], start], kind=canon.RAPID)
     return renumber([a, b])
-
-
-def arc_corners():
-    """Lines and arcs meeting at sharp corners (biarc blends), fast, near the Q2 corner."""
-    c0 = Q2 + 10.0
-    parts, p = [], c0.copy()
-    for k in range(6):
-        q = p + [4.0, 0, 0]
-        parts.append(moves([p, q], feed=200.0))
-        cen = q + [1.5, 0, 0]                      # 90 degree corners into quarter circles
-        end = cen + [0, 1.5 if k % 2 else -1.5, 0]
-        parts.append(arc(q, end, cen, turns=-1 if k % 2 else 1, feed=200.0))
-        p = end + [0, 0, 0.5]                      # then a small step up: another sharp corner
-        parts.append(moves([end, p], feed=200.0))
-    return renumber(parts)
 
 
 def psi_skim():
@@ -234,7 +220,7 @@ def test_limits_bind_somewhere():
 
 
 def _corpus_subset(name, n):
-    from orthoglide_cam.gcode.canon_text import read_canon
+    from canon_reader import read_canon
     f = CORPUS / f"{name}.canon"
     if not f.exists():
         pytest.skip(f"corpus program {f} not available")

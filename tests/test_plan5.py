@@ -19,6 +19,8 @@ from orthoglide_cam.checks.findings import ERROR
 from orthoglide_cam.job import JobOptions, run_job
 from orthoglide_cam.machine import Machine
 
+from conftest import hal_play_and_sample, table_machine
+
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "samples" / "machine-5axis.toml"
 IMPELLER = Path("/usr/share/doc/linuxcnc/examples/sample-configs/sim/axis/vismach/5axis/"
@@ -451,30 +453,14 @@ def test_an_arc_with_a_turning_angle_streams_within_the_limits_on_the_path(tmp_p
 def test_linuxcnc_streamer_plays_the_five_column_hal_file(tmp_path):
     """halstreamer loads the 5-column file into streamer cfg=fffff and the thread plays it: the
     positions sampled back are the file's, angles included."""
-    from test_hal import halrun
     p = planning.plan(simultaneous(), M5)
     path = tmp_path / "five.setpoints.hal"
     setpoints.write(p, path, fmt="hal", rate_hz=RATE, program_name="five")
     path.chmod(0o644)
     rho_file = setpoints.read(path)[1]
     n = len(rho_file)
-    out = tmp_path / "sampled.txt"
-    script = tmp_path / "play.hal"
-    script.write_text("\n".join([
-        "loadrt threads name1=servo period1=1000000",
-        f"loadrt streamer depth={n + 16} cfg=fffff",
-        f"loadrt sampler depth={n + 16} cfg=fffff",
-        "addf streamer.0 servo",
-        "addf sampler.0 servo",
-        *[f"net j{i} streamer.0.pin.{i} => sampler.0.pin.{i}" for i in range(5)],
-        f"loadusr -w halstreamer -c 0 {path}",
-        "start",
-        f"loadusr -w halsampler -c 0 -n {n} {out}",
-        "stop",
-    ]) + "\n")
-    r = halrun(script, tmp_path)
-    assert r.returncode == 0, r.stdout + r.stderr
-    rec = np.loadtxt(out, ndmin=2)[:, -5:]
+    rec = hal_play_and_sample(path, n, tmp_path, stream_pins=5, sampled=5,
+                              nets=[f"net j{i} streamer.0.pin.{i} => sampler.0.pin.{i}" for i in range(5)])
     assert len(rec) == n
     assert np.allclose(rec, rho_file, rtol=0, atol=5.01e-7)
     assert np.ptp(rec[:, 3:], axis=0).min() > 10       # the angles moved
@@ -520,7 +506,6 @@ def test_origin_does_not_apply_to_a_table_machine(tmp_path):
 def test_other_table_layouts_plan_and_stream_in_their_joints(layout, tmp_path):
     """The same stages on LinuxCNC's xyzbc-trt layout (B tilts about Y) and on a one-axis table
     (4 joints): nothing is written for five columns or an AC table."""
-    from test_kinematics_table import table_machine
     m = table_machine(layout, rot=(-26.795, -26.795, -66.795), z_offset_mm=-25.0,
                       part_offset_mm=[0.0, 0.0, 30.0])
     tilt = "abc".index(layout[0].lower())

@@ -13,24 +13,9 @@ from orthoglide_cam.sim import stock, tooling
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine, Tool
 
+from conftest import BOX, FINE, FLAT6, join, path_moves, sim
+
 CORPUS = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus" / "programs"
-
-
-def path_moves(points, kind=canon.FEED, rpm=10000.0, tool=1, first_line=1):
-    """Motions along a polyline of tool-tip points (program frame, mm)."""
-    p = np.asarray(points, float)
-    m = canon.empty(len(p) - 1)
-    m["kind"], m["start"], m["end"] = kind, p[:-1], p[1:]
-    m["spindle_rpm"], m["tool"] = rpm, tool
-    m["line"] = np.arange(len(m)) + first_line
-    m["feed_mm_s"] = np.where(kind == canon.RAPID, np.nan, 10.0)
-    return m
-
-
-def join(*parts):
-    m = np.concatenate(parts)
-    m["line"] = np.arange(len(m)) + 1
-    return m
 
 
 def helix(center, radius, z0, z1, turns, rpm=10000.0, tool=1):
@@ -43,18 +28,6 @@ def helix(center, radius, z0, z1, turns, rpm=10000.0, tool=1):
     m["center"] = [c[0], c[1], z0]
     m["spindle_rpm"], m["tool"], m["feed_mm_s"] = rpm, tool, 10.0
     return m
-
-
-BOX = [0.0, 0.0, -10.0, 60.0, 40.0, 0.0]
-FLAT6 = Tool(1, "flat", 6.0, flute_length_mm=20.0)
-FINE = dict(workers=1, tool_tolerance_mm=0.002, arc_tolerance_mm=0.001)
-
-
-def sim(m, tool=FLAT6, box=BOX, machine=None, **kw):
-    opts = dict(FINE)
-    opts.update(kw)
-    st = box if isinstance(box, stock.Stock) else stock.Stock.from_box(box)
-    return stock.simulate(m, {tool.number: tool}, st, machine or Machine.default(), **opts)
 
 
 def codes(findings):

@@ -40,7 +40,7 @@ EXPECTED_TOLERANCE_MM = {"vcarve.ngc": 0.005, "wave.gcode": 0.0084, "bear.nc": 0
 
 @pytest.mark.parametrize("name,base,cell,expected", CASES, ids=[c[0] for c in CASES])
 def test_corpus_removed_volume_matches_height_map(name, base, cell, expected):
-    from orthoglide_cam.gcode.canon_text import read_canon
+    from canon_reader import read_canon
     motions = read_canon(CORPUS / f"{name}.canon").motions
     project = CORPUS / f"{base}.camotics.json"
     tools, raw = tooling.tools_from_camotics(project), stock.stock_from_camotics(project)

@@ -18,7 +18,7 @@ from orthoglide_cam.machine import Machine, Tool, tool_from_dict
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import dexel  # noqa: E402
-from test_stock import FLAT6, join, path_moves, sim  # noqa: E402
+from conftest import FLAT6, join, path_moves, sim  # noqa: E402
 
 
 # ------------------------------------------------------------------------------ auto stock box

@@ -39,8 +39,10 @@ def test_arc_geometry_and_derivatives(plane, turns):
     first, second, axis = canon.PLANE_AXES[plane]
     r = 7.0
     c = np.zeros(3)
-    start = np.zeros(3); start[first] = r
-    end = np.zeros(3); end[second] = r; end[axis] = 3.0          # quarter turn plus a helix rise
+    start = np.zeros(3)
+    start[first] = r
+    end = np.zeros(3)
+    end[second], end[axis] = r, 3.0                              # quarter turn plus a helix rise
     tp = toolpath.build(arc(start, end, c, plane, turns), M)
     quarter = 0.5 * math.pi if turns > 0 else 1.5 * math.pi      # CW goes the long way round
     sweep = quarter + 2 * math.pi * (abs(turns) - 1)

@@ -208,7 +208,8 @@ def test_coarse_grid_is_all_of_inside_and_any_of_cover(proto_ws, monkeypatch):
     monkeypatch.setattr(W, "GRID_MAX_DEPTH", proto_ws.depth - 2)
     coarse_in, coarse_cover = proto_ws.grid(False), proto_ws.grid(True)
     n = coarse_in.shape[0]
-    blocks = lambda g: g.reshape(n, 4, n, 4, n, 4)
+    def blocks(g):
+        return g.reshape(n, 4, n, 4, n, 4)
     assert np.array_equal(coarse_in, blocks(fine_in).all(axis=(1, 3, 5)))
     assert np.array_equal(coarse_cover, blocks(fine_cover).any(axis=(1, 3, 5)))
     assert proto_ws.grid_cell_mm == pytest.approx(4 * proto_ws.cell_mm)

@@ -2,7 +2,7 @@
 
 rs274 prints positions in *program* coordinates of the active units and announces the offsets
 separately (SET_G5X_OFFSET, SET_G92_OFFSET, SET_XY_ROTATION, USE_TOOL_LENGTH_OFFSET);
-``canon_text.read_canon_run`` (the project's one reader of rs274 output) applies them the way
+``canon_reader.read_canon_run`` (the project's one reader of rs274 output) applies them the way
 LinuxCNC's canon layer does, so rs274's motions can be compared with ours (absolute, mm).
 """
 from __future__ import annotations
@@ -15,8 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import canon
-from .canon_text import read_canon_run
+from orthoglide_cam import canon
+
+from canon_reader import read_canon_run
+from conftest import one_at_a_time
 
 # rs274's 4 decimals on an angle and on its G5x and G92 offsets, deg
 ABC_TOL_DEG = 2.5e-4
@@ -44,6 +46,14 @@ def rs274_path() -> str | None:
     return shutil.which("rs274")
 
 
+def run_locked(args, **kwargs) -> subprocess.CompletedProcess:
+    """``subprocess.run(args, **kwargs)`` of an rs274, one at a time on this machine: rs274s
+    running at once share state (its tool table is in shared memory) and, two at a time under
+    ``pytest -n``, one now and then prints nothing at all."""
+    with one_at_a_time("rs274"):
+        return subprocess.run(args, **kwargs)
+
+
 def run_rs274(program, *, tool_table=None, cwd=None, extra_args=(), timeout=60) -> ReferenceRun:
     """Run ``rs274 [-t TBL] -g PROGRAM`` and read its output."""
     exe = rs274_path()
@@ -54,8 +64,8 @@ def run_rs274(program, *, tool_table=None, cwd=None, extra_args=(), timeout=60) 
         args += ["-t", os.fspath(tool_table)]
     args += list(extra_args) + ["-g", os.fspath(program)]
     for _ in range(2):
-        p = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=cwd,
-                           stdin=subprocess.DEVNULL, errors="replace")
+        p = run_locked(args, capture_output=True, text=True, timeout=timeout, cwd=cwd,
+                       stdin=subprocess.DEVNULL, errors="replace")
         # rs274 prints its set-up calls before reading any line; nothing at all on either
         # stream is a failed start (seen on the loaded shared machine), run once more
         if p.stdout.strip() or p.stderr.strip():
@@ -71,7 +81,7 @@ def run_rs274(program, *, tool_table=None, cwd=None, extra_args=(), timeout=60) 
 
 
 def read_rs274(text: str) -> ReferenceRun:
-    """rs274's output in our frame, through the project's one reader (``canon_text``)."""
+    """rs274's output in our frame, through the project's one reader (``canon_reader``)."""
     run = read_canon_run(text, "<rs274>")
     m = run.program.motions
     # the chords our own text prints after NURBS_FEED are left out, as rs274 prints none
