@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 from orthoglide_cam import canon  # noqa: E402
-from orthoglide_cam.sim import stock, tooling  # noqa: E402
+from orthoglide_cam.sim import segments, simulation, stock, tooling  # noqa: E402
 from orthoglide_cam.machine import Machine  # noqa: E402
 
 from canon_reader import read_canon  # noqa: E402  (test code: the reader of rs274's text)
@@ -65,7 +65,7 @@ def run(motions, tools, st, args):
     """(result, wall s, CPU s in this process, CPU s in the workers)."""
     c0 = cpu_s()
     t0 = time.perf_counter()
-    r = stock.simulate(motions, tools, st, Machine.default(), workers=args.workers,
+    r = simulation.simulate(motions, tools, st, Machine.default(), workers=args.workers,
                        tool_tolerance_mm=args.tolerance)
     dt = time.perf_counter() - t0
     c1 = cpu_s()
@@ -85,7 +85,7 @@ def main():
         print("shared corpus not found; nothing to measure")
         return
     print(f"workers {args.workers}, tool tolerance {args.tolerance or 'per program'} mm, arc tolerance "
-          f"{stock.ARC_TOLERANCE_MM} mm; load average {os.getloadavg()[0]:.1f}")
+          f"{segments.ARC_TOLERANCE_MM} mm; load average {os.getloadavg()[0]:.1f}")
     print(f"{'program':<16}{'motions':>8}{'cut segs':>9}{'sweeps':>8}{'tol mm':>8}{'wall s':>8}{'cpu main':>9}"
           f"{'cpu wkrs':>9}{'ms/cut':>8}{'removed mm3':>13}{'part tris':>10}{'findings':>9}")
     for name, base in (("bear.nc", "bear"), ("flower_mold.nc", "flower_mold"), ("wave.gcode", "wave")):

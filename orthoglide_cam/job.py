@@ -249,11 +249,11 @@ def check_arc_turns(path: Path, opts: JobOptions, motions: np.ndarray, files=())
     if total <= opts.max_arc_turns:
         return
     from .timing import plan as planning
-    from .sim import stock as stocksim
+    from .sim.segments import ARC_TOLERANCE_MM
     big = int(np.argmax(extra))
     geo = arcs.geometry(arc_rows)
     gridpoints = float(np.sum(np.ceil(geo.turn_angle / planning.ARC_STEP_RAD)))
-    sweeps = float(np.sum(stocksim.arc_chord_counts(geo, stocksim.ARC_TOLERANCE_MM)))
+    sweeps = float(np.sum(arcs.arc_chord_counts(geo, ARC_TOLERANCE_MM)))
     f = int(arc_rows["file"][big])
     raise OrthoglideError(
         f"the arcs make {total:,} full turns beyond their first (this one {int(extra[big]):,}), over "
@@ -327,7 +327,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     from .timing import jerk, plan as planning
     from .checks import reach
     from .output import setpoints
-    from .sim import stock as stocksim
+    from .sim import design, removal, simulation, stock as stocksim
     opts.machine.check_runs_programs()
     path = Path(program_path)
     res = JobResult(program_path=str(path), machine=opts.machine, jerk_limit_requested=opts.jerk_limit)
@@ -392,7 +392,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     res.stock = stock_obj
     # the stock and the machine file's fixture in the cube (on a table machine, at every table
     # orientation the motions visit: stock_table.check_fit)
-    fit = stocksim.check_fit(stock_obj, machine, motions, prog.files)
+    fit = simulation.check_fit(stock_obj, machine, motions, prog.files)
     res.reach = reach.check(motions, machine, files=prog.files)
     if machine.has_table:
         # no placement search: the table places the part (fit: stock_table's, its own rule on an
@@ -416,7 +416,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
             res.machine = machine
             if stock_obj is not None and not placed.with_stock:
                 # placed for the path alone: the guessed stock's overhang there (a warning)
-                res.findings += stocksim.check_fit(stock_obj, machine)
+                res.findings += simulation.check_fit(stock_obj, machine)
             res.origin_note = (f"program zero placed at {frames.at_machine(machine.program_origin)}, "
                                "where the program fits (ORIGIN_ASSUMED)")
         else:
@@ -456,16 +456,16 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     if opts.simulate and stock_obj is not None and is_move.any():
         t0 = time.perf_counter()
         res.findings += assumed_findings
-        res.sim = stocksim.simulate(from_first_position(motions), tools, stock_obj, machine, files=prog.files,
-                                    tool_tolerance_mm=opts.tool_tolerance_mm, tool_sources=sources,
-                                    progress=_bind(progress, "simulate"))
+        res.sim = simulation.simulate(from_first_position(motions), tools, stock_obj, machine, files=prog.files,
+                                      tool_tolerance_mm=opts.tool_tolerance_mm, tool_sources=sources,
+                                      progress=_bind(progress, "simulate"))
         res.findings += res.sim.findings
         if opts.design_stl:
-            res.findings += _on_assumptions(stocksim.compare_design(res.sim, opts.design_stl).findings,
+            res.findings += _on_assumptions(design.compare_design(res.sim, opts.design_stl).findings,
                                             stock_obj, sources, motions)
         if opts.stl:
             with outs.writing(opts.stl, "STL") as tmp:
-                stocksim.write_stl(res.sim, tmp, staged=True)
+                removal.write_stl(res.sim, tmp, staged=True)
             res.outputs["stl"] = str(opts.stl)
         _stage(res, "simulate", t0)
 

@@ -212,11 +212,11 @@ FINE = dict(workers=1, tool_tolerance_mm=0.002, arc_tolerance_mm=0.001)
 
 
 def sim(m, tool=FLAT6, box=BOX, machine=None, **kw):
-    from orthoglide_cam.sim import stock
+    from orthoglide_cam.sim import simulation, stock
     opts = dict(FINE)
     opts.update(kw)
     st = box if isinstance(box, stock.Stock) else stock.Stock.from_box(box)
-    return stock.simulate(m, {tool.number: tool}, st, machine or Machine.default(), **opts)
+    return simulation.simulate(m, {tool.number: tool}, st, machine or Machine.default(), **opts)
 
 
 # -- machines ----------------------------------------------------------------------------------

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from orthoglide_cam.path import arcs, toolpath
 from orthoglide_cam import canon, job
 from orthoglide_cam.gcode import canon_text
-from orthoglide_cam.sim import stock
+from orthoglide_cam.sim import segments
 from orthoglide_cam.cli import main
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine
@@ -131,12 +131,12 @@ def test_every_consumer_agrees_on_random_arcs(plane, ccw, radius, start_angle, s
     assert canon_text.path_length_mm(m)[0] == pytest.approx(g.length_mm[0], rel=1e-9, abs=tol)
 
     # the stock's chords: vertices on the geometry's points, ending on the record's end
-    seg = stock.motion_segments(m, arc_tolerance_mm=0.01)
+    seg = segments.motion_segments(m, arc_tolerance_mm=0.01)
     verts = np.vstack([seg.start, seg.end[-1:]])
     t = np.arange(len(verts)) / len(seg)
     assert verts == pytest.approx(g.points(t[None, :])[0], abs=tol_end)
     assert verts[-1] == pytest.approx(m["end"][0], abs=tol)
-    assert len(seg) == stock.arc_chord_counts(g, 0.01)[0]
+    assert len(seg) == arcs.arc_chord_counts(g, 0.01)[0]
 
     # the program extent: contains every point of the path and is reached by it
     lo, hi = job.program_extent(m)

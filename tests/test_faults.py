@@ -30,9 +30,9 @@ ZIGZAG = ("G21 G90 G17 M3 S10000\nG0 Z5\nG0 X-5 Y-20\nG1 Z-1 F300\n"
 # stage -> (function to patch, when its fault strikes: before or after the real call)
 STAGES = {
     "plan": ("orthoglide_cam.timing.plan", "plan", "before"),
-    "simulate": ("orthoglide_cam.sim.stock", "_from_arrays", "before"),   # worker processes running
+    "simulate": ("orthoglide_cam.sim.workers", "from_arrays", "before"),  # worker processes running
     "export": ("orthoglide_cam.output.setpoints", "format_rows", "after"),   # midway: header written
-    "stl": ("orthoglide_cam.sim.stock", "write_stl", "after"),            # whole STL, not committed
+    "stl": ("orthoglide_cam.sim.removal", "write_stl", "after"),          # whole STL, not committed
     "report": ("orthoglide_cam.report.job_report", "render_html", "before"),
     "json": ("orthoglide_cam.report.job_report", "write_json", "after"),
 }
@@ -162,7 +162,7 @@ def test_signal_to_the_command_stops_a_batch_and_its_workers(tmp_path, sig):
     out, driver = _setup(tmp_path, ("zig.nc", "zag.nc"))
     marker = tmp_path / "fault-struck"
     # the signal comes once a worker has written its whole STL under a temporary name
-    p = subprocess.Popen([sys.executable, str(driver), "orthoglide_cam.sim.stock", "write_stl", "after",
+    p = subprocess.Popen([sys.executable, str(driver), "orthoglide_cam.sim.removal", "write_stl", "after",
                           "external", str(marker), "zig.nc", "zag.nc", "-o", "out", "--stl", "out/{name}.stl",
                           "-q"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          env={**os.environ, "PYTHONPATH": str(ROOT)})

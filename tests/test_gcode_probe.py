@@ -243,7 +243,7 @@ def test_probing_with_a_stated_stock_through_the_command(tmp_path):
     probe, = rep["stock"]["probes"]
     assert (probe["line"], probe["code"], probe["tripped"], probe["problem"]) == (5, "G38.2", True, None)
     assert probe["target_mm"][2] == pytest.approx(-10.0)
-    from orthoglide_cam.sim import stock
-    assert probe["end_mm"][2] == pytest.approx(0.0, abs=0.01 + stock.PROBE_CONTACT_STEP_MM)
+    from orthoglide_cam.sim import probes
+    assert probe["end_mm"][2] == pytest.approx(0.0, abs=0.01 + probes.PROBE_CONTACT_STEP_MM)
     # the slot after it removes its own 20 mm x 6 mm x 1 mm (and the plunge), nothing for the probe
     assert rep["stock"]["removed_volume_mm3"] == pytest.approx(20 * 6 * 1 + math.pi * 9 * 1, rel=0.02)

@@ -1,5 +1,5 @@
 """The material-top screen (``orthoglide_cam.sim.material_top``) and the retracts from the cut just made
-(``stock._retracts_inside_previous``): a sweep they clear meets no material, by the exact measure
+(``timeline.retracts_inside_previous``): a sweep they clear meets no material, by the exact measure
 (the stock minus every earlier cut, in manifold3d), on random programs and every tool shape; and
 the part made with the cleared sweeps left out of the union is the part of the plain union of
 every sweep."""
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import canon
-from orthoglide_cam.sim import stock
+from orthoglide_cam.sim import removal, simulation, solids, stock, timeline, workers
 from orthoglide_cam.machine import Machine, Tool
 from orthoglide_cam.sim.material_top import MaterialTop, lower_surface_mm
 
@@ -54,17 +54,17 @@ def random_program(rng, n_rows=8, n_rapids=12):
 def _timeline(m, tool, tol):
     """The simulation's own groups and timeline for ``m`` (captured from the moment checks)."""
     seen = {}
-    checks = stock._moment_checks
+    checks = removal.moment_checks
 
     def capture(seg, gid, keep, solids, timeline, *a, **k):
         seen["timeline"] = timeline
         return checks(seg, gid, keep, solids, timeline, *a, **k)
-    stock._moment_checks = capture
+    removal.moment_checks = capture
     try:
-        r = stock.simulate(m, {1: tool}, stock.Stock.from_box(BOX), Machine.default(), workers=1,
+        r = simulation.simulate(m, {1: tool}, stock.Stock.from_box(BOX), Machine.default(), workers=1,
                            tool_tolerance_mm=tol)
     finally:
-        stock._moment_checks = checks
+        removal.moment_checks = checks
     return r, seen["timeline"]
 
 
@@ -79,7 +79,7 @@ def test_a_cleared_sweep_meets_no_material_and_the_part_is_the_plain_unions(tool
     G = len(tl.offsets) - 1
     hulls = [tl.hull(g) for g in range(G)]
     cleared = tl.top.clear_many(tl.lo, tl.hi, np.arange(G))
-    # and the retracts straight up from the cut just made (stock._retracts_inside_previous)
+    # and the retracts straight up from the cut just made (timeline.retracts_inside_previous)
     assert np.any(tl.inside_previous & ~cleared)
     cleared |= tl.inside_previous
     # the shank's sweep of each rapid too (the moment checks screen it the same way)
@@ -98,7 +98,7 @@ def test_a_cleared_sweep_meets_no_material_and_the_part_is_the_plain_unions(tool
             lo = path.min(0) + sol.shank_points.min(0)
             hi = path.max(0) + sol.shank_points.max(0)
             if tl.top.clear(lo, hi, g):
-                assert (stock._hull_of(sol.shank_points, path) ^ material).volume() <= 1e-6
+                assert (solids.hull_of(sol.shank_points, path) ^ material).volume() <= 1e-6
         material = material - hulls[g]
     plain = stock.Stock.from_box(BOX).solid - mf.Manifold.batch_boolean(hulls, mf.OpType.Add)
     assert r.part_volume_mm3 == pytest.approx(plain.volume(), rel=1e-7)
@@ -110,7 +110,7 @@ def test_a_cleared_sweep_meets_no_material_and_the_part_is_the_plain_unions(tool
     top_after = tl.top.top_before(idx, G)
     part = r.part
     for x, y, h in zip(cx, cy, top_after):
-        column = part ^ stock._box_manifold([x - 1e-3, y - 1e-3, BOX[2] - 1], [x + 1e-3, y + 1e-3, BOX[5] + 1])
+        column = part ^ workers.box_manifold([x - 1e-3, y - 1e-3, BOX[2] - 1], [x + 1e-3, y + 1e-3, BOX[5] + 1])
         if not column.is_empty():
             assert column.bounding_box()[5] <= h + 1e-9
 
@@ -133,12 +133,12 @@ def test_lower_surface_of_each_shape():
 
 def test_sections_grow_upwards_for_the_tools_and_not_for_a_waisted_one():
     for tool in TOOLS:
-        assert stock._within_top_section(stock.tool_solid(tool, 0.05).cutter_points)
+        assert timeline.within_top_section(solids.tool_solid(tool, 0.05).cutter_points)
     # a ball cut below its equator by short flutes: its top ring is no longer the widest section
     short = Tool(1, "ball", 6.35, flute_length_mm=2.0)
-    assert not stock._within_top_section(stock.tool_solid(short, 0.03).cutter_points)
+    assert not timeline.within_top_section(solids.tool_solid(short, 0.03).cutter_points)
     waist = np.array([[2, 0, 0], [0, 2, 0], [-2, 0, 0], [0, -2, 0], [1, 0, 1], [0, 1, 1], [-1, 0, 1], [0, -1, 1]], float)
-    assert not stock._within_top_section(waist)
+    assert not timeline.within_top_section(waist)
 
 
 def test_no_cut_leaves_the_stock_top():

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import canon
-from orthoglide_cam.sim import stock, tooling
+from orthoglide_cam.sim import design, probes, removal, segments, simulation, solids, stock, tooling
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine, Tool
 
@@ -97,7 +97,7 @@ def test_polygonal_tool_circumscribes_the_real_tool(tool):
     from scipy.spatial import ConvexHull
     import manifold3d as mf
     tol = 0.05
-    solid = stock.tool_solid(tool, tol)
+    solid = solids.tool_solid(tool, tol)
     hull = ConvexHull(solid.cutter_points)
     # dense points on the true surface of revolution: all inside every face plane of the hull
     R = tool.diameter_mm / 2
@@ -192,8 +192,8 @@ def test_convex_run_merge_equals_separate_hulls():
     for pts in (valley, ridge):
         m = path_moves(pts)
         r = sim(m, tool=ball)
-        solid = stock.tool_solid(ball, FINE["tool_tolerance_mm"])
-        hulls = [stock._hull_of(solid.cutter_points, np.array([a, b])) for a, b in zip(pts[:-1], pts[1:])]
+        solid = solids.tool_solid(ball, FINE["tool_tolerance_mm"])
+        hulls = [solids.hull_of(solid.cutter_points, np.array([a, b])) for a, b in zip(pts[:-1], pts[1:])]
         ref = stock.Stock.from_box(BOX).solid - mf.Manifold.batch_boolean(hulls, mf.OpType.Add)
         assert r.part_volume_mm3 == pytest.approx(ref.volume(), rel=1e-9)
     assert sim(path_moves(valley), tool=ball).sweeps == 1
@@ -220,8 +220,8 @@ def test_culling_ignores_moves_away_from_the_stock():
 # ------------------------------------------------------------------------------- fit/workspace
 def test_check_fit_overhang_per_face():
     m = Machine.default()                    # 200 mm cube centred on the program origin
-    assert stock.check_fit(stock.Stock.from_box([-50, -50, -20, 50, 50, 0]), m) == []
-    f = stock.check_fit(stock.Stock.from_box([-150, -50, -20, 50, 120, 0]), m)
+    assert simulation.check_fit(stock.Stock.from_box([-50, -50, -20, 50, 50, 0]), m) == []
+    f = simulation.check_fit(stock.Stock.from_box([-150, -50, -20, 50, 120, 0]), m)
     assert codes(f) == ["STOCK_OUTSIDE_CUBE"]
     assert "-X 50.000 mm" in f[0].message and "+Y 20.000 mm" in f[0].message
     assert "+X" not in f[0].message
@@ -294,14 +294,14 @@ def test_clean_program_is_silent():
              path_moves([[10, 30, 2], [10, 30, 20]], kind=canon.RAPID))
     r = sim(m, tool=ball)
     assert r.findings == []
-    assert stock.check_fit(r.stock, Machine.default()) == []
+    assert simulation.check_fit(r.stock, Machine.default()) == []
 
 
 def test_tool_without_m6_uses_the_only_tool_and_unknown_tool_is_an_error():
     m = path_moves([[10, 20, 5], [10, 20, -1], [40, 20, -1]], tool=0)
     assert sim(m).removed_volume_mm3 > 0
     with pytest.raises(OrthoglideError, match="T0"):
-        stock.simulate(m, {1: FLAT6, 2: FLAT6}, stock.Stock.from_box(BOX), workers=1)
+        simulation.simulate(m, {1: FLAT6, 2: FLAT6}, stock.Stock.from_box(BOX), workers=1)
 
 
 # ------------------------------------------------------------------------------------- outputs
@@ -309,7 +309,7 @@ def test_write_stl_is_atomic_and_watertight(tmp_path):
     import trimesh
     r = sim(path_moves([[10, 20, 5], [10, 20, -2], [50, 20, -2], [50, 20, 5]]))
     out = tmp_path / "part.stl"
-    stock.write_stl(r, out)
+    removal.write_stl(r, out)
     mesh = trimesh.load(str(out))
     assert mesh.is_watertight and mesh.volume == pytest.approx(r.part_volume_mm3, rel=1e-6)
     assert [p.name for p in tmp_path.iterdir()] == ["part.stl"]
@@ -329,12 +329,12 @@ def test_compare_design_gouge_and_excess(tmp_path):
         stock.manifold_to_trimesh(d).export(str(p))
         return p
     # design pocket only 1.5 deep: the cut goes 0.5 mm too deep (a gouge)
-    c = stock.compare_design(r, design_with_pocket(1.5, "shallow.stl"), tol_mm=0.05)
+    c = design.compare_design(r, design_with_pocket(1.5, "shallow.stl"), tol_mm=0.05)
     assert c["gouges"] == 1 and c["largest_gouge"]["depth_mm"] == pytest.approx(0.5, abs=0.02)
     assert [f.code for f in c["findings"]] == ["DESIGN_GOUGE"]
     # design pocket 3 deep: 1 mm of material left on the floor (excess), no gouge (the 256-gon
     # design walls and the circumscribed tool differ by less than the tolerance)
-    c = stock.compare_design(r, design_with_pocket(3.0, "deep.stl"), tol_mm=0.05)
+    c = design.compare_design(r, design_with_pocket(3.0, "deep.stl"), tol_mm=0.05)
     assert c["excesses"] == 1 and c["largest_excess"]["depth_mm"] == pytest.approx(1.0, abs=0.02)
     assert [f.code for f in c.findings] == ["DESIGN_EXCESS"] and c.gouges == 0
     assert c.to_dict()["largest_excess"]["depth_mm"] == pytest.approx(1.0, abs=0.02)
@@ -349,7 +349,7 @@ def test_arcs_in_every_plane_split_on_the_circle(plane):
     start[a], end[a] = 10.0, -10.0
     end[n] = 4.0                               # a helix: the normal coordinate runs 0 -> 4
     m["kind"], m["plane"], m["turns"], m["start"], m["end"] = canon.ARC, plane, 1, start, end
-    seg = stock.motion_segments(m, arc_tolerance_mm=0.01)
+    seg = segments.motion_segments(m, arc_tolerance_mm=0.01)
     pts = np.vstack([seg.start, seg.end[-1:]])
     assert np.hypot(pts[:, a], pts[:, b]) == pytest.approx(np.full(len(pts), 10.0))
     assert pts[0] == pytest.approx(start) and pts[-1] == pytest.approx(end)
@@ -477,18 +477,18 @@ def test_probe_ends_at_the_stock_top_and_cuts_nothing(tmp_path):
     motions, r = probe_sim(tmp_path, PROBE_PROGRAM)
     assert [f.code for f in r.findings] == []
     # the moves after the contact remove at most the skin of the last bisection step
-    assert r.removed_volume_mm3 <= math.pi * 3.0 ** 2 * stock.PROBE_CONTACT_STEP_MM
+    assert r.removed_volume_mm3 <= math.pi * 3.0 ** 2 * probes.PROBE_CONTACT_STEP_MM
     down, up, side = r.probes
     assert (down.variant, down.line, down.tripped, down.problem) == (2, 5, True, "")
     np.testing.assert_allclose(down.target_mm, [20, 20, -5])
-    assert down.end_mm[2] == pytest.approx(0.0, abs=r.tool_tolerance_mm + stock.PROBE_CONTACT_STEP_MM)
+    assert down.end_mm[2] == pytest.approx(0.0, abs=r.tool_tolerance_mm + probes.PROBE_CONTACT_STEP_MM)
     assert (up.variant, up.tripped, up.problem) == (4, True, "")
-    assert up.end_mm[2] == pytest.approx(0.0, abs=r.tool_tolerance_mm + 2 * stock.PROBE_CONTACT_STEP_MM)
+    assert up.end_mm[2] == pytest.approx(0.0, abs=r.tool_tolerance_mm + 2 * probes.PROBE_CONTACT_STEP_MM)
     assert (side.variant, side.tripped, side.problem) == (3, False, "")
     np.testing.assert_allclose(side.end_mm, [-10, 20, 5])
     # without the contact, rs274's rest point would leave the tool in the stock
     assert interpret_rest(motions)[2] == pytest.approx(-4.746)
-    mv, _ = stock.probes_to_contact(motions, {1: stock.tool_solid(FLAT6, 0.02)}, stock.Stock.from_box(BOX))
+    mv, _ = probes.probes_to_contact(motions, {1: solids.tool_solid(FLAT6, 0.02)}, stock.Stock.from_box(BOX))
     after = np.flatnonzero(mv["kind"] == canon.PROBE)[0] + 1
     assert mv["start"][after][2] == pytest.approx(down.end_mm[2])
 
@@ -503,7 +503,7 @@ def test_probe_trips_on_material_left_by_earlier_cuts(tmp_path):
     _, r = probe_sim(tmp_path, "G21 G90\nM6 T1\nM3 S10000\nG0 X10 Y20 Z5\nG1 Z-3 F100\n"
                                "G1 X30\nG0 Z5\nG0 X20\nG38.2 Z-8 F100\nG0 Z5\nM2\n")
     probe, = r.probes
-    assert probe.tripped and probe.end_mm[2] == pytest.approx(-3.0, abs=0.02 + stock.PROBE_CONTACT_STEP_MM)
+    assert probe.tripped and probe.end_mm[2] == pytest.approx(-3.0, abs=0.02 + probes.PROBE_CONTACT_STEP_MM)
 
 
 @pytest.mark.parametrize("text,problem", [

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from orthoglide_cam.sim import stock, tooling
+from orthoglide_cam.sim import simulation, stock, tooling
 from orthoglide_cam.machine import Machine
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -44,7 +44,7 @@ def test_corpus_removed_volume_matches_height_map(name, base, cell, expected):
     motions = read_canon(CORPUS / f"{name}.canon").motions
     project = CORPUS / f"{base}.camotics.json"
     tools, raw = tooling.tools_from_camotics(project), stock.stock_from_camotics(project)
-    r = stock.simulate(motions, tools, raw, Machine.default())
+    r = simulation.simulate(motions, tools, raw, Machine.default())
     assert r.tool_tolerance_mm == pytest.approx(EXPECTED_TOLERANCE_MM[name], abs=1e-4)
     reference = dexel.removed_volume(motions, tools, raw.box_mm, cell)
     assert r.removed_volume_mm3 == pytest.approx(reference, rel=5e-3)

@@ -1,7 +1,7 @@
 """The moment checks (RAPID_INTO_STOCK, SPINDLE_OFF_CUT, HOLDER_COLLISION, PLUNGE_FLAT) clear a
 sweep as soon as the latest cuts around it leave no more than the contact threshold of material
-in it (``stock._Timeline.material_met``). Their findings must be those of the exhaustive check
-that subtracts every overlapping earlier cut from every sweep (``_Timeline.exhaustive``), text
+in it (``timeline.Timeline.material_met``). Their findings must be those of the exhaustive check
+that subtracts every overlapping earlier cut from every sweep (``Timeline.exhaustive``), text
 for text, on the samples and the corpus, each program run at the command's defaults."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from orthoglide_cam.sim import stock
+from orthoglide_cam.sim import simulation, timeline
 from orthoglide_cam.job import JobOptions, run_job
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,19 +48,19 @@ def _findings(result):
 @pytest.mark.parametrize("program", _programs())
 def test_moment_findings_match_the_exhaustive_check(program, monkeypatch):
     calls = []
-    simulate = stock.simulate
+    simulate = simulation.simulate
 
     def both(*args, **kwargs):
         r = simulate(*args, **kwargs)
-        monkeypatch.setattr(stock._Timeline, "exhaustive", True)
+        monkeypatch.setattr(timeline.Timeline, "exhaustive", True)
         try:
             reference = simulate(*args, **{**kwargs, "progress": None})
         finally:
-            monkeypatch.setattr(stock._Timeline, "exhaustive", False)
+            monkeypatch.setattr(timeline.Timeline, "exhaustive", False)
         calls.append((r, reference))
         return r
 
-    monkeypatch.setattr(stock, "simulate", both)
+    monkeypatch.setattr(simulation, "simulate", both)
     try:
         run_job(program, JobOptions(write_setpoints=False))
     except Exception as e:          # unreadable programs (exit 2) have no simulation to compare

@@ -1,4 +1,4 @@
-"""Stock removal on a table machine, in the part frame (orthoglide_cam/stock_table.py, issue #16):
+"""Stock removal on a table machine, in the part frame (orthoglide_cam/sim/table.py, issue #16):
 the tool axis carried back through the table's rotation, sweeps of moves that turn the table,
 the rotary turning volume, the moment checks in the part frame, the fit at every visited table
 orientation (stock and fixture), the cylinder stock and the 5-axis sample."""
@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import Machine, OrthoglideError, canon
+from orthoglide_cam.sim import segments, simulation, solids, timeline
 from orthoglide_cam.sim import stock as st
 from orthoglide_cam.sim import table as T
 from orthoglide_cam.machine import Tool
@@ -38,7 +39,7 @@ def test_tool_axis_and_rotation_against_tool_point(layout):
     h = 7.5
     axis = (k.part_point(Q + [0.0, 0.0, h], ang) - w) / h
     np.testing.assert_allclose(T.tool_axis_in_part(k, ang), axis, atol=1e-12)
-    M = T.part_rotation(k, ang)
+    M = k.part_rotation(ang)
     v = rng.normal(size=(n, 3))
     moved = k.tool_point(np.column_stack([w + np.einsum("nij,nj->ni", M, v), ang]))
     np.testing.assert_allclose(moved - Q, v, atol=1e-11)
@@ -68,7 +69,7 @@ def test_pose_hulls_enclose_the_turning_tool(shape):
     poses; and the step's error bound is what it promises."""
     tool = Tool(1, shape, 8.0, flute_length_mm=12.0)
     tol = 0.05
-    P = st.tool_solid(tool, tol / 2).cutter_points
+    P = solids.tool_solid(tool, tol / 2).cutter_points
     b = T.PoseBound(P)
     step = b.max_step_rad(tol / 2)
     assert b.rotation_error_mm(step) <= tol / 2 + 1e-12
@@ -79,11 +80,11 @@ def test_pose_hulls_enclose_the_turning_tool(shape):
         d = rng.normal(size=2)
         a1 = a0 + np.degrees(step) * d / np.abs(d).sum()
         tip0, tip1 = rng.uniform(-5, 5, 3), rng.uniform(-5, 5, 3)
-        M = T.part_rotation(k, np.array([a0, a1]))
+        M = k.part_rotation(np.array([a0, a1]))
         G = b.grown(step)
         n, off = T.face_planes(np.vstack([tip0 + G @ M[0].T, tip1 + G @ M[1].T]))
         for s in np.linspace(0, 1, 40):
-            Ms = T.part_rotation(k, (a0 + s * (a1 - a0))[None])[0]
+            Ms = k.part_rotation((a0 + s * (a1 - a0))[None])[0]
             pts = tip0 + s * (tip1 - tip0) + P @ Ms.T
             assert np.max(pts @ n.T - off) <= 1e-9
 
@@ -114,7 +115,7 @@ def test_tilted_tool_along_a_line_cuts_a_face_slot():
     tool, a 40 x 6 x 2 mm slot in the side face (480 mm^3); no findings."""
     m = table_machine("A")
     assert np.allclose(T.tool_axis_in_part(m.kinematics, [[90.0]]), [[0.0, 1.0, 0.0]], atol=1e-15)
-    r = st.simulate(slot_in_face(), TOOLS, st.Stock.from_box(BLOCK), m, workers=1)
+    r = simulation.simulate(slot_in_face(), TOOLS, st.Stock.from_box(BLOCK), m, workers=1)
     assert r.findings == []
     assert r.removed_volume_mm3 == pytest.approx(480.0, rel=1e-4)
     bb = np.asarray((r.stock.solid - r.part).bounding_box())
@@ -122,15 +123,15 @@ def test_tilted_tool_along_a_line_cuts_a_face_slot():
 
 
 def test_zero_angles_match_the_three_axis_simulation():
-    """At A = 0 the part frame is the program frame: the same removal as stock.simulate's."""
+    """At A = 0 the part frame is the program frame: the same removal as removal.simulate's."""
     mv = Moves(start=(-30.0, 0.0, 10.0))
     mv.line(canon.RAPID, (-30.0, 0.0, 10.0))
     mv.line(canon.FEED, (-30.0, 0.0, -2.0))
     mv.line(canon.FEED, (10.0, 5.0, -3.0))
     mv.line(canon.FEED, (10.0, 5.0, 10.0))
     a = mv.array()
-    table = st.simulate(a, TOOLS, st.Stock.from_box(BLOCK), table_machine("A"), workers=1)
-    plain = st.simulate(a, TOOLS, st.Stock.from_box(BLOCK), Machine.default(), workers=1)
+    table = simulation.simulate(a, TOOLS, st.Stock.from_box(BLOCK), table_machine("A"), workers=1)
+    plain = simulation.simulate(a, TOOLS, st.Stock.from_box(BLOCK), Machine.default(), workers=1)
     assert table.removed_volume_mm3 == pytest.approx(plain.removed_volume_mm3, rel=1e-9)
     assert [f.code for f in table.findings] == [f.code for f in plain.findings]
 
@@ -139,28 +140,28 @@ def test_part_frame_moment_checks():
     m = table_machine("A")
     stated = st.Stock.from_box(BLOCK)
     # a rapid down the tilted axis into the face: an error on a stated stock, a warning on a guess
-    r = st.simulate(slot_in_face(rapid_in=True), TOOLS, stated, m, workers=1)
+    r = simulation.simulate(slot_in_face(rapid_in=True), TOOLS, stated, m, workers=1)
     rapid = [f for f in r.findings if f.code == "RAPID_INTO_STOCK"]
     assert len(rapid) == 1 and rapid[0].severity == "error" and rapid[0].line == 3
     assert "the cutter of T1" in rapid[0].message and "A90.000" in rapid[0].message
     guessed = st.Stock.from_box(BLOCK, assumed="a guessed stock")
-    r = st.simulate(slot_in_face(rapid_in=True), TOOLS, guessed, m, workers=1)
+    r = simulation.simulate(slot_in_face(rapid_in=True), TOOLS, guessed, m, workers=1)
     assert [f.severity for f in r.findings if f.code == "RAPID_INTO_STOCK"] == ["warning"]
     # the retract along the axis out of the slot just cut is no crash (checked above: none on line 7)
     assert all(f.line != 7 for f in r.findings)
     # the same slot with the spindle stopped
-    r = st.simulate(slot_in_face(rpm=0.0), TOOLS, stated, m, workers=1)
+    r = simulation.simulate(slot_in_face(rpm=0.0), TOOLS, stated, m, workers=1)
     assert [(f.code, f.severity, f.line) for f in r.findings] == [("SPINDLE_OFF_CUT", "error", 3)]
     # flutes 1 mm long in a 2 mm deep slot: the shank meets the face
     short = {1: Tool(1, "flat", 6.0, flute_length_mm=1.0)}
-    r = st.simulate(slot_in_face(), short, stated, m, workers=1)
+    r = simulation.simulate(slot_in_face(), short, stated, m, workers=1)
     assert [(f.code, f.line) for f in r.findings] == [("HOLDER_COLLISION", 3)]
     # straight down the tilted axis into the face at a feed: a flat end mill plunging
     mv = Moves(start=(0.0, 35.0, -15.0), abc=(90.0, 0.0, 0.0))
     mv.line(canon.RAPID, (0.0, 35.0, -15.0))
     mv.line(canon.FEED, (0.0, 18.0, -15.0))
     mv.line(canon.RAPID, (0.0, 35.0, -15.0))
-    r = st.simulate(mv.array(), TOOLS, stated, m, workers=1)
+    r = simulation.simulate(mv.array(), TOOLS, stated, m, workers=1)
     assert [(f.code, f.line) for f in r.findings] == [("PLUNGE_FLAT", 2)]
     assert "90.0 deg" in r.findings[0].message
 
@@ -171,7 +172,7 @@ def test_rotary_rapid_swings_the_tool_into_the_part():
     mv = Moves(start=(0.0, 25.0, -15.0), abc=(90.0, 0.0, 0.0))
     mv.line(canon.RAPID, (0.0, 25.0, -15.0))
     mv.line(canon.RAPID, abc=(-30.0, 0.0, 0.0))       # the axis swings from +Y over +Z
-    r = st.simulate(mv.array(), TOOLS, st.Stock.from_box(BLOCK), table_machine("A"), workers=1)
+    r = simulation.simulate(mv.array(), TOOLS, st.Stock.from_box(BLOCK), table_machine("A"), workers=1)
     assert [(f.code, f.line) for f in r.findings] == [("RAPID_INTO_STOCK", 2)]
 
 
@@ -188,7 +189,7 @@ def test_rotary_turning_volume(tolerance_mm):
     stock = st.parse_stock_option("cylinder:x:20:40:-20,0,0")
     tools = {1: Tool(1, "flat", 6.0, flute_length_mm=10.0)}
     t0 = time.perf_counter()
-    r = st.simulate(turning(cut_radius=14.0, x_start=-2.75, x_end=2.75, feed_per_turn=5.5), tools,
+    r = simulation.simulate(turning(cut_radius=14.0, x_start=-2.75, x_end=2.75, feed_per_turn=5.5), tools,
                     stock, m, tool_tolerance_mm=tolerance_mm)
     elapsed = time.perf_counter() - t0
     expected = math.pi * (20.0 ** 2 - 14.0 ** 2) * (5.5 + 6.0)
@@ -233,7 +234,7 @@ def test_identity_mode_rotary_turning_volume():
     stock = st.parse_stock_option("cylinder:x:20:40:-20,0,0")
     tools = {1: Tool(1, "flat", 6.0, flute_length_mm=10.0)}
     t0 = time.perf_counter()
-    r = st.simulate(identity_turning(), tools, stock, m, tool_tolerance_mm=0.1)
+    r = simulation.simulate(identity_turning(), tools, stock, m, tool_tolerance_mm=0.1)
     elapsed = time.perf_counter() - t0
     expected = math.pi * (20.0 ** 2 - 14.0 ** 2) * (5.5 + 6.0)
     error = r.removed_volume_mm3 / expected - 1.0
@@ -251,7 +252,7 @@ def test_identity_mode_rotary_turning_volume():
 def test_identity_pose_bound_covers_the_spiralling_tip():
     """The pose step with the tip's spiral term S: the hull error bound stays within the budget and
     the step shrinks as S grows (S = 0 is the TCP step exactly)."""
-    b = T.PoseBound(st.tool_solid(Tool(1, "flat", 6.0, flute_length_mm=10.0), 0.05).cutter_points)
+    b = T.PoseBound(solids.tool_solid(Tool(1, "flat", 6.0, flute_length_mm=10.0), 0.05).cutter_points)
     step0 = b.max_step_rad(0.05)
     assert b.max_step_rad(0.05, 0.0) == step0
     s14, S = b.spiral_step_rad(0.05, 13.2)
@@ -263,7 +264,7 @@ def test_turning_with_the_spindle_stopped():
     m = table_machine("A")
     stock = st.parse_stock_option("cylinder:x:20:40:-20,0,0")
     mv = turning(cut_radius=18.0, x_start=0.0, x_end=0.0, feed_per_turn=1.0, rpm=0.0)
-    r = st.simulate(mv, {1: Tool(1, "flat", 6.0, flute_length_mm=10.0)}, stock, m, tool_tolerance_mm=0.1,
+    r = simulation.simulate(mv, {1: Tool(1, "flat", 6.0, flute_length_mm=10.0)}, stock, m, tool_tolerance_mm=0.1,
                     workers=1)
     assert [(f.code, f.severity, f.line) for f in r.findings] == [("SPINDLE_OFF_CUT", "error", 2),
                                                                   ("PLUNGE_FLAT", "warning", 2)]
@@ -283,8 +284,8 @@ def test_fit_at_every_orientation_visited():
     A78.69 (-Z, +Z): found by the samples along the rotary move, by the 1 mm they overhang."""
     box = (-10.0, -99.0, -20.0, 10.0, 99.0, 20.0)
     m = table_machine("A")
-    assert st.check_fit(st.Stock.from_box(box), m, turning_table(0.0)) == []
-    f = st.check_fit(st.Stock.from_box(box, source="--stock"), m, turning_table(90.0))
+    assert simulation.check_fit(st.Stock.from_box(box), m, turning_table(0.0)) == []
+    f = simulation.check_fit(st.Stock.from_box(box, source="--stock"), m, turning_table(90.0))
     assert [(x.code, x.severity, x.line) for x in f] == [("STOCK_OUTSIDE_CUBE", "error", 2)]
     over = [float(v) for v in re.findall(r"[-+][XYZ] ([\d.]+) mm", f[0].message)]
     assert len(over) == 4 and all(1.0 - T.FIT_SAMPLE_MM <= v <= 1.0 + 1e-6 for v in over), f[0].message
@@ -292,9 +293,9 @@ def test_fit_at_every_orientation_visited():
     corner = math.degrees(math.atan2(20.0, 99.0))
     assert min(abs(angle - corner), abs(angle - (90.0 - corner))) < 1.0
     guess = st.Stock.from_box(box, assumed="a guessed stock (--stock auto)")
-    assert [x.severity for x in st.check_fit(guess, m, turning_table(90.0))] == ["warning"]
+    assert [x.severity for x in simulation.check_fit(guess, m, turning_table(90.0))] == ["warning"]
     # the table carries the part the same way whatever the program's mode: identity, same finding
-    ident = st.check_fit(st.Stock.from_box(box, source="--stock"), table_machine("A", mode="identity"),
+    ident = simulation.check_fit(st.Stock.from_box(box, source="--stock"), table_machine("A", mode="identity"),
                          turning_table(90.0))
     assert [(x.code, x.severity, x.line, x.message) for x in ident] == [(x.code, x.severity, x.line, x.message)
                                                                         for x in f]
@@ -304,15 +305,15 @@ def test_fixture_box_from_the_machine_file():
     """stock.fixture_box_mm: a fixture under the part must stay inside the cube too; an error,
     named as the fixture, when it leaves (it is stated in the machine file)."""
     m = table_machine("A", fixture=(-30.0, -30.0, -99.0, 30.0, 30.0, -20.0))
-    f = st.check_fit(st.Stock.from_box(BLOCK), m, turning_table(90.0))
+    f = simulation.check_fit(st.Stock.from_box(BLOCK), m, turning_table(90.0))
     assert [(x.code, x.severity) for x in f] == [("STOCK_OUTSIDE_CUBE", "error")]
     assert "the fixture" in f[0].message
-    assert st.check_fit(st.Stock.from_box(BLOCK), m, turning_table(0.0)) == []
+    assert simulation.check_fit(st.Stock.from_box(BLOCK), m, turning_table(0.0)) == []
     with pytest.raises(Exception, match="stock.fixture_box_mm"):
         table_machine("A", fixture=(0.0, 0.0, 0.0, -1.0, 1.0, 1.0))
     # on a 3-axis machine the fixture is checked at the program origin
     plain = Machine.from_dict({"stock": {"fixture_box_mm": [-10.0, -10.0, -150.0, 10.0, 10.0, -30.0]}})
-    f = st.check_fit(st.Stock.from_box(BLOCK), plain)
+    f = simulation.check_fit(st.Stock.from_box(BLOCK), plain)
     assert [x.code for x in f] == ["STOCK_OUTSIDE_CUBE"] and "the fixture" in f[0].message
 
 
@@ -326,8 +327,8 @@ def test_unplaced_part_is_a_warning():
                       "a_acceleration_deg_s2": 900.0}}
     loose = Machine.from_dict(data)
     box = (-10.0, -99.0, -20.0, 10.0, 99.0, 20.0)
-    assert [x.severity for x in st.check_fit(st.Stock.from_box(box), m, turning_table(90.0))] == ["error"]
-    f = st.check_fit(st.Stock.from_box(box), loose, turning_table(90.0))
+    assert [x.severity for x in simulation.check_fit(st.Stock.from_box(box), m, turning_table(90.0))] == ["error"]
+    f = simulation.check_fit(st.Stock.from_box(box), loose, turning_table(90.0))
     assert [x.severity for x in f] == ["warning"] and "table.part_offset_mm" in f[0].message
 
 
@@ -337,9 +338,9 @@ def test_cylinder_stock():
     assert s.volume_mm3 == pytest.approx(math.pi * 400 * 40, rel=3e-4)
     assert s.volume_mm3 > math.pi * 400 * 40            # circumscribed: holds the bar
     np.testing.assert_allclose(s.box_mm[[0, 3]], [-20.0, 20.0])
-    assert s.box_mm[4] == pytest.approx(20.0, abs=st.ARC_TOLERANCE_MM)
+    assert s.box_mm[4] == pytest.approx(20.0, abs=segments.ARC_TOLERANCE_MM)
     v = np.asarray(s.solid.to_mesh64().vert_properties)[:, :3]
-    assert np.hypot(v[:, 1], v[:, 2]).max() <= 20.0 + st.ARC_TOLERANCE_MM
+    assert np.hypot(v[:, 1], v[:, 2]).max() <= 20.0 + segments.ARC_TOLERANCE_MM
     z = st.parse_stock_option("cylinder:Z:5:10")
     np.testing.assert_allclose(z.box_mm[[2, 5]], [0.0, 10.0])
     y = st.parse_stock_option("cylinder:y:5:10:1,2,3")
@@ -384,7 +385,7 @@ def test_five_axis_sample_simulation():
     sidecar = ROOT / "samples" / "5axis" / "indexed-ac.camotics.json"
     stock = st.parse_stock_option(str(sidecar), mv)
     tools = tools_from_camotics(sidecar)
-    assert st.check_fit(stock, m, mv) == []
+    assert simulation.check_fit(stock, m, mv) == []
     # every tool point within reach (the cube, the strokes, psi), 50 points along every move
     mvs = mv[np.isin(mv["kind"], canon.MOTION_KINDS)]
     u = np.linspace(0.0, 1.0, 50)[None, :, None]
@@ -393,7 +394,7 @@ def test_five_axis_sample_simulation():
     ang = a0[:, None] + u * (a1 - a0)[:, None]
     X = np.concatenate([xyz, ang], axis=2).reshape(-1, 5)
     assert np.all(m.kinematics.reachability(X) == 0)
-    r = st.simulate(mv, tools, stock, m, files=["indexed-ac.nc"])
+    r = simulation.simulate(mv, tools, stock, m, files=["indexed-ac.nc"])
     assert r.findings == []
     assert r.removed_volume_mm3 == pytest.approx(2304.0, rel=2e-4)
     assert r.watertight
@@ -450,7 +451,7 @@ def test_c_turn_sweeps_the_solid_of_revolution():
     mv = Moves(start=(0.0, 0.0, -15.0), abc=(90.0, 0.0, 0.0))
     mv.line(canon.FEED, abc=(90.0, 0.0, 360.0))
     tools = {1: Tool(1, "flat", 6.0, flute_length_mm=10.0)}
-    r = st.simulate(mv.array(), tools, st.Stock.from_box((-40, -40, -40, 40, 40, 10)), m,
+    r = simulation.simulate(mv.array(), tools, st.Stock.from_box((-40, -40, -40, 40, 40, 10)), m,
                     tool_tolerance_mm=tol, workers=1)
 
     def swept(R, L):
@@ -480,9 +481,9 @@ def test_moment_checks_match_the_exhaustive_reference(layout, seed, monkeypatch)
     tools = {1: Tool(1, "flat", 6.0, flute_length_mm=8.0, holder_diameter_mm=20.0, holder_length_mm=20.0)}
     args = (random_table_program(layout, seed), tools, st.Stock.from_box((-20, -20, -20, 20, 20, 0)),
             table_machine(layout))
-    fast = st.simulate(*args, tool_tolerance_mm=0.1, workers=1)
-    monkeypatch.setattr(st._Timeline, "exhaustive", True)
-    ref = st.simulate(*args, tool_tolerance_mm=0.1, workers=1)
+    fast = simulation.simulate(*args, tool_tolerance_mm=0.1, workers=1)
+    monkeypatch.setattr(timeline.Timeline, "exhaustive", True)
+    ref = simulation.simulate(*args, tool_tolerance_mm=0.1, workers=1)
     assert {f.code for f in fast.findings} >= {"RAPID_INTO_STOCK", "HOLDER_COLLISION"}
     assert [f.to_dict() for f in fast.findings] == [f.to_dict() for f in ref.findings]
     assert fast.removed_volume_mm3 == ref.removed_volume_mm3
@@ -501,9 +502,9 @@ def test_material_left_above_an_assumed_flute_length():
     mv = m.array()
     short = {1: Tool(1, "flat", 6.0, flute_length_mm=1.0)}
     machine = table_machine("A")
-    stated = st.simulate(mv, short, st.Stock.from_box(BLOCK), machine, workers=1,
+    stated = simulation.simulate(mv, short, st.Stock.from_box(BLOCK), machine, workers=1,
                          tool_sources={1: ToolSource("--tool")})
-    assumed = st.simulate(mv, short, st.Stock.from_box(BLOCK), machine, workers=1,
+    assumed = simulation.simulate(mv, short, st.Stock.from_box(BLOCK), machine, workers=1,
                           tool_sources={1: ToolSource("--tool", assumed=("flute length",))})
     assert [(f.code, f.severity, f.line) for f in stated.findings] == [
         ("RAPID_INTO_STOCK", "error", 4), ("HOLDER_COLLISION", "error", 3)]
@@ -521,7 +522,7 @@ def test_spindle_side_sinks_into_the_part():
     m.line(canon.FEED, (-30.0, 10.0, -15.0))
     m.line(canon.FEED, (30.0, 10.0, -15.0))
     tools = {1: Tool(1, "flat", 6.0, flute_length_mm=6.0, stick_out_mm=6.0)}
-    r = st.simulate(m.array(), tools, st.Stock.from_box(BLOCK), table_machine("A"), workers=1)
+    r = simulation.simulate(m.array(), tools, st.Stock.from_box(BLOCK), table_machine("A"), workers=1)
     hits = [f for f in r.findings if f.code == "HOLDER_COLLISION"]
     assert [(f.line, f.severity) for f in hits] == [(3, "error")]
     assert "the spindle side (above the tool's modelled 6 mm)" in hits[0].message

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from orthoglide_cam import canon
-from orthoglide_cam.sim import stock, tooling
+from orthoglide_cam.sim import simulation, solids, stock, tooling
 from orthoglide_cam.errors import OrthoglideError
 from orthoglide_cam.machine import Machine, Tool, tool_from_dict
 
@@ -124,7 +124,7 @@ def test_drill_option_sidecar_and_machine_file_spellings(tmp_path):
 def test_drill_solid_circumscribes_the_point_and_the_body():
     from scipy.spatial import ConvexHull
     tool = Tool(1, "drill", 5.0, tip_angle_deg=118.0, flute_length_mm=15.0)
-    solid = stock.tool_solid(tool, 0.05)
+    solid = solids.tool_solid(tool, 0.05)
     hull = ConvexHull(solid.cutter_points)
     R, k = 2.5, 1.0 / math.tan(math.radians(59.0))
     h = np.linspace(0, 15.0, 300)
@@ -180,14 +180,14 @@ def test_default_tool_tolerance_follows_the_mean_cut_depth():
     assert stock.tool_tolerance_for(path_moves([[0, 0, -0.1], [9, 0, -0.1]]), box) == \
         stock.MIN_TOOL_TOLERANCE_MM
     above = path_moves([[0, 0, 2], [9, 0, 2]])                                 # nothing below the top
-    assert stock.tool_tolerance_for(above, box) == stock.TOOL_TOLERANCE_MM
+    assert stock.tool_tolerance_for(above, box) == solids.TOOL_TOLERANCE_MM
     # never finer than 0.25 % of the largest cutter radius cutting below the top
     big_ball = {1: Tool(1, "ball", 12.0, flute_length_mm=30.0)}
     assert stock.tool_tolerance_for(relief, box, big_ball) == pytest.approx(0.0025 * 6.0)
     assert stock.tool_tolerance_for(relief, box, {1: Tool(1, "ball", 2.0)}) == pytest.approx(1.0 / 150)
     # simulate uses it when given none, and says so in its result
     ball = Tool(1, "ball", 4.0, flute_length_mm=20.0)
-    r = stock.simulate(relief, {1: ball}, stock.Stock.from_box(box), workers=1)
+    r = simulation.simulate(relief, {1: ball}, stock.Stock.from_box(box), workers=1)
     assert r.tool_tolerance_mm == pytest.approx(1.0 / 150)
     assert r.summary()["tool_tolerance_mm"] == pytest.approx(1.0 / 150)
 

@@ -125,7 +125,7 @@ def table_segments(motions, machine, arc_tolerance_mm: float = ARC_SAGITTA_MM,
     """The motions of a table machine as straight pieces of the tool tip (part frame) with the
     angles linear along each motion (as the tool path moves them)."""
     from ..path import arcs
-    from ..sim.stock import arc_chord_counts
+    from ..path.arcs import arc_chord_counts
     from ..path.toolpath import angle_columns
     cols = angle_columns(machine)
     mv_idx = np.flatnonzero(np.isin(motions["kind"], canon.MOTION_KINDS))
@@ -150,25 +150,7 @@ def table_segments(motions, machine, arc_tolerance_mm: float = ARC_SAGITTA_MM,
     R = np.maximum(R, 1e-9)
     step = np.minimum(2.0 * np.arccos(np.clip(1.0 - arc_tolerance_mm / R, -1.0, 1.0)), max_length_mm / R)
     counts = np.maximum(counts, np.ceil(theta / np.maximum(step, 1e-9)).astype(np.int64))
-    ends = np.cumsum(counts)
-    total = int(ends[-1]) if len(ends) else 0
-    arc_rank = np.cumsum(arc) - 1
-    g = np.arange(total, dtype=np.int64)
-    owner = np.searchsorted(ends, g, side="right")
-    j = g - (ends - counts)[owner]
-    t0, t1 = j / counts[owner], (j + 1) / counts[owner]
-    d = (mv["end"] - mv["start"])[owner]
-    s_ = mv["start"][owner] + t0[:, None] * d
-    e_ = mv["start"][owner] + t1[:, None] * d
-    if geo is not None:
-        sel = arc[owner]
-        k = arc_rank[owner[sel]]
-        s_[sel] = geo.points(t0[sel], k)
-        e_[sel] = geo.points(t1[sel], k)
-        last = sel & (j == counts[owner] - 1)
-        e_[last] = mv["end"][owner[last]]
-        firsts = sel & (j == 0)
-        s_[firsts] = mv["start"][owner[firsts]]
+    owner, j, t0, t1, s_, e_ = arcs.split_motions(mv, counts, geo)
     da = (ea - sa)[owner]
     o = off[owner]
     return _TableSegments(start=s_ - o, end=e_ - o, start_angles=sa[owner] + t0[:, None] * da,
@@ -183,7 +165,7 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
     maps tool number -> mm (default: the machine's tool table). On a table machine the points
     are the controlled coordinates (part-frame tip and angles; ``table_segments``) and the cube
     test applies to the machine-frame tool point (``kinematics.tool_point``)."""
-    from ..sim.stock import motion_segments
+    from ..sim.segments import motion_segments
     table = machine.has_table
     gl = {} if gauge_lengths is None else dict(gauge_lengths)
     out = Reach()
@@ -354,7 +336,8 @@ def find_placement(motions, reach: Reach, machine, stock=None, auto_machine=None
     ``auto_machine`` (``--origin auto``, which centres the path's extent), then the middle of the
     origins that keep the extents of the checked points (``reach.extent_mm``) and of the stock
     inside the cube. When those extents are wider than the cube along an axis, none fits."""
-    from ..sim.stock import check_fit, fit_points
+    from ..sim.fit import fit_points
+    from ..sim.simulation import check_fit
     path_lo, path_hi = (np.asarray(v, float) for v in reach.extent_mm) if reach.extent_mm is not None \
         else (np.zeros(3), np.zeros(3))
     lo, hi = path_lo, path_hi

@@ -60,6 +60,10 @@ class Kinematics:
     coordinate_names: ClassVar[tuple[str, ...]] = ("x", "y", "z")   # what a program controls
     coordinate_units: ClassVar[tuple[str, ...]] = ("mm", "mm", "mm")
     keys: ClassVar[tuple] = ()                      # machine-file keys only this kinematics reads
+    # The program's coordinates are the part frame this kinematics places (a rotary table under
+    # the part): program zero, the program frame and --origin do not apply, the kinematics'
+    # own geometry puts the part on the machine.
+    places_part: ClassVar[bool] = False
 
     # ------------------------------------------------------------------ to implement
     @classmethod

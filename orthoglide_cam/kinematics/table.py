@@ -216,6 +216,7 @@ class OrthoglideTable(Kinematics):
     tool_offset_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     name: ClassVar[str] = "orthoglide-table"
+    places_part: ClassVar[bool] = True
     keys: ClassVar[tuple] = ORTHOGLIDE_KEYS + TABLE_KEYS
 
     # ------------------------------------------------------------------ construction
@@ -427,6 +428,21 @@ class OrthoglideTable(Kinematics):
         c = A[:, 1] * DEG if self._turns else np.zeros(len(A))
         v = _rotate(self._tilt, np.cos(t), -np.sin(t), Q - self._q0)
         return _rotate(2, np.cos(c), -np.sin(c), v + self.offset_mm) - self.part_offset_mm
+
+    def part_rotation(self, angles_deg) -> np.ndarray:
+        """M (N, 3, 3) at table angles (N, k) deg: a machine-frame vector v is the part-frame
+        vector M v, M = (R_t R_c)^T. M e_z is the tool axis in the part frame."""
+        A = np.atleast_2d(np.asarray(angles_deg, float))
+        n = len(A)
+        t = A[:, 0] * DEG
+        c = A[:, 1] * DEG if self._turns else np.zeros(n)
+        eye = np.ascontiguousarray(np.broadcast_to(np.eye(3), (n, 3, 3)))
+        return _rotate(2, np.cos(c), -np.sin(c), _rotate(self._tilt, np.cos(t), -np.sin(t), eye))
+
+    @property
+    def tilt_centre_mm(self) -> np.ndarray:
+        """r + d, plus the tool offset: the machine-frame tool point is Q = this + R_t (u - d)."""
+        return self._q0
 
     # ------------------------------------------------------------------ the interface
     def in_domain(self, X) -> np.ndarray:

@@ -169,3 +169,42 @@ def motion_bounds(motions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         alo, ahi = geometry(a).bounds()
         lo, hi = np.minimum(lo, alo.min(0)), np.maximum(hi, ahi.max(0))
     return lo, hi
+
+
+def arc_chord_counts(geo: Arcs, sagitta_mm: float) -> np.ndarray:
+    """Chords per arc so that each chord's sagitta stays within ``sagitta_mm``."""
+    r = np.maximum(geo.r0, geo.r1)
+    # chord angle with sagitta r (1 - cos(a/2)) <= tol
+    c = np.clip(1.0 - sagitta_mm / np.maximum(r, 1e-12), -1.0, 1.0)
+    step = np.maximum(2.0 * np.arccos(c), 1e-6)
+    return np.maximum(1, np.ceil(geo.turn_angle / step)).astype(int)
+
+
+def split_motions(mv: np.ndarray, counts: np.ndarray, geo: Arcs | None):
+    """Motion records ``mv`` cut into ``counts`` (per record, >= 1) straight pieces of equal
+    parameter: lines at their points, arcs (``geo``: the ``geometry`` of the ARC records among
+    ``mv``, in order; None when there are none) at the arc's, an arc's first start and last end
+    its record's own (no drift from the arc formula where rs274 rounded the radius). Returns
+    (owner, j, t0, t1, start, end) per piece: its record, its rank within it, its parameter
+    interval [t0, t1] and its end points, in the records' frame."""
+    arc = mv["kind"] == canon.ARC
+    ends = np.cumsum(counts)
+    total = int(ends[-1]) if len(ends) else 0
+    arc_rank = np.cumsum(arc) - 1                # index of each arc motion within geo
+    g = np.arange(total, dtype=np.int64)
+    owner = np.searchsorted(ends, g, side="right")
+    j = g - (ends - counts)[owner]
+    t0, t1 = j / counts[owner], (j + 1) / counts[owner]
+    d = (mv["end"] - mv["start"])[owner]
+    s = mv["start"][owner] + t0[:, None] * d
+    e = mv["start"][owner] + t1[:, None] * d
+    if geo is not None:
+        sel = arc[owner]
+        k = arc_rank[owner[sel]]
+        s[sel] = geo.points(t0[sel], k)
+        e[sel] = geo.points(t1[sel], k)
+        last = sel & (j == counts[owner] - 1)
+        e[last] = mv["end"][owner[last]]
+        firsts = sel & (j == 0)
+        s[firsts] = mv["start"][owner[firsts]]
+    return owner, j, t0, t1, s, e

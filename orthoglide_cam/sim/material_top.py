@@ -1,6 +1,6 @@
 """An upper bound on the top of the material left, per cell of a grid over the stock, at every
 moment of the program: a screen that proves, in one vectorised lookup, that a sweep meets no
-material, so that the exact check (manifold3d, ``stock._Timeline``) runs only for the others.
+material, so that the exact check (manifold3d, ``timeline.Timeline``) runs only for the others.
 
 The bound only ever errs upwards (more material than there is), so "clear" is a proof:
 

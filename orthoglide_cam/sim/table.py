@@ -5,11 +5,11 @@ the part. Everything here happens in the part frame, the frame of the program's 
 centre point control) and of the stock: the tool point is the programmed xyz, and the tool axis is
 machine +Z carried back through the table's rotation. With the table's ``Q = r + d + R_t (R_c
 (w - r) - d)`` (part point w -> machine point Q at tilt and turn angles), a machine-frame vector v
-is the part-frame vector ``M v``, M = (R_t R_c)^T = R_c^T R_t^T (``part_rotation``); the tool axis in
+is the part-frame vector ``M v``, M = (R_t R_c)^T = R_c^T R_t^T (``OrthoglideTable.part_rotation``); the tool axis in
 the part frame is ``M e_z``, LinuxCNC's R(theta)^T e_z.
 
 A move is a path of tool poses: the programmed xyz moves along lines (arcs as chords of
-``arc_tolerance_mm`` sagitta, as in ``stock.py``), the angles linearly with it (canon's
+``arc_tolerance_mm`` sagitta, as in ``segments.py``), the angles linearly with it (canon's
 ``start_abc`` -> ``end_abc``), and each pose's part-frame tip is the kinematics' own
 ``tool_point_in_part`` (``part_point(tool_point(X), angles)``): the programmed xyz under TCP, and
 in identity mode (``table.mode``) the machine-frame point carried into the turning part, a spiral
@@ -51,10 +51,10 @@ along it over the move (``_CutterTrim``): nothing above removes material, and th
 takes longer steps (the turning test: 1772 pose hulls instead of 2480).
 
 The moment checks (RAPID_INTO_STOCK, SPINDLE_OFF_CUT, HOLDER_COLLISION, PLUNGE_FLAT) ask what they
-ask in ``stock.py``, of these sweeps in the part frame: the material still there is the stock
-minus the cuts made before (the latest first, cleared at the contact threshold, ``_Timeline``). The
+ask in ``moments.py``, of these sweeps in the part frame: the material still there is the stock
+minus the cuts made before (the latest first, cleared at the contact threshold, ``timeline.py``). The
 stock's convex hull screens the sweeps: a sweep beyond one of its face planes meets no material.
-The material-top screen and the run merging of ``stock.py`` assume a vertical tool and are not used.
+The material-top screen and the run merging of ``removal.py`` assume a vertical tool and are not used.
 
 The fit (``check_fit``): at every table orientation the program visits, sampled along the moves
 that turn the table (``FIT_SAMPLE_MM``), the stock and the machine file's fixture box, carried
@@ -70,9 +70,16 @@ import numpy as np
 
 from .. import canon
 from ..checks.findings import ERROR, WARNING, Finding
-from ..kinematics.table import DEG, OrthoglideTable, _rotate
+from ..kinematics.table import DEG, OrthoglideTable
 from ..machine import Machine
-from . import stock as st
+from .fit import FACE_NAMES, fit_points
+from .moments import MomentFindings, contact_threshold_mm3
+from .removal import SimResult
+from .segments import ARC_TOLERANCE_MM, file_name, motion_segments, tool_for, with_a_tool
+from .solids import cut_off, revolution_count, revolve_profile, tool_solid
+from .stock import Stock, tool_tolerance_for
+from .timeline import Timeline
+from .workers import subtract_unions, union_hulls
 
 FIT_SAMPLE_MM = 0.01   # the fit's orientations sampled so the stock's path between them bulges no more
 ROTATION_SHARE = 0.5   # of the tool tolerance, for the pose steps; the polygonal tool takes the rest
@@ -80,20 +87,9 @@ ABC = {"a": 0, "b": 1, "c": 2}
 
 
 # ----------------------------------------------------------------------------- frames and poses
-def part_rotation(table: OrthoglideTable, angles_deg) -> np.ndarray:
-    """M (N, 3, 3) at table angles (N, k) deg: a machine-frame vector v is the part-frame vector
-    M v, M = (R_t R_c)^T (``kinematics.table``'s rotations). M e_z is the tool axis in the part frame."""
-    A = np.atleast_2d(np.asarray(angles_deg, float))
-    n = len(A)
-    t = A[:, 0] * DEG
-    c = A[:, 1] * DEG if len(table.axes) == 2 else np.zeros(n)
-    eye = np.ascontiguousarray(np.broadcast_to(np.eye(3), (n, 3, 3)))
-    return _rotate(2, np.cos(c), -np.sin(c), _rotate(table._tilt, np.cos(t), -np.sin(t), eye))
-
-
 def tool_axis_in_part(table: OrthoglideTable, angles_deg) -> np.ndarray:
     """The tool's axis (machine +Z) in the part frame at table angles (N, k) deg, unit (N, 3)."""
-    return part_rotation(table, angles_deg)[:, :, 2]
+    return table.part_rotation(angles_deg)[:, :, 2]
 
 
 def table_angles(table: OrthoglideTable, abc: np.ndarray) -> np.ndarray:
@@ -159,9 +155,9 @@ class PoseBound:
 
 # ------------------------------------------------------------------------------------ segments
 def table_segments(motions, table: OrthoglideTable, tools: dict, arc_tolerance_mm: float):
-    """``stock.motion_segments`` (tips in the part frame) with the table angles at both ends of
+    """``segments.motion_segments`` (tips in the part frame) with the table angles at both ends of
     each segment (N, k) deg: lines and arcs move the angles linearly with their parameter."""
-    seg = st._with_a_tool(st.motion_segments(motions, arc_tolerance_mm), tools)
+    seg = with_a_tool(motion_segments(motions, arc_tolerance_mm), tools)
     m = seg.motion
     n = len(m)
     first = np.flatnonzero(np.r_[True, m[1:] != m[:-1]]) if n else np.zeros(0, int)
@@ -183,7 +179,8 @@ def tip_spiral_mm(table: OrthoglideTable, seg, ang0, ang1) -> tuple[np.ndarray, 
         return np.zeros(n), np.zeros(n)
     Q0 = table.tool_point(np.column_stack([seg.start, ang0]))
     Q1 = table.tool_point(np.column_stack([seg.end, ang1]))
-    R = (np.maximum(np.linalg.norm(Q0 - table._q0, axis=1), np.linalg.norm(Q1 - table._q0, axis=1))
+    q0 = table.tilt_centre_mm
+    R = (np.maximum(np.linalg.norm(Q0 - q0, axis=1), np.linalg.norm(Q1 - q0, axis=1))
          + float(np.linalg.norm(table.offset_mm)))
     turn = np.sum(np.abs(ang1 - ang0), axis=1) * DEG
     turns = turn > 0
@@ -217,7 +214,7 @@ class Sweeps:
                 ang = ang0[k] + u * (ang1[k] - ang0[k])
                 # the tip in the part frame: the programmed point under TCP, a spiral in identity mode
                 tips = table.tool_point_in_part(np.column_stack([seg.start[k] + u * (seg.end[k] - seg.start[k]), ang]))
-                M = part_rotation(table, ang)
+                M = table.part_rotation(ang)
                 return n, tips, M, (bound.grown(turn / n, s_mm) if turn > 0 else P), s_mm
             n, tips, M, P_k, s_mm = posed(P, bound, steps[t])
             if trim is not None:
@@ -270,7 +267,7 @@ class _CutterTrim:
 
     STEP_MM = 0.5
 
-    def __init__(self, stock: st.Stock, parts: dict, error_mm: float):
+    def __init__(self, stock: Stock, parts: dict, error_mm: float):
         from scipy.spatial import ConvexHull
         V = np.asarray(stock.solid.to_mesh64().vert_properties)[:, :3]
         self.V = V[ConvexHull(V).vertices]
@@ -288,15 +285,13 @@ class _CutterTrim:
     def variant(self, tool: int, height: float):
         """(cut height, points, bound, step) of the cutter cut off at ``height`` rounded up, None
         when that leaves it whole."""
-        import manifold3d as mf
         P, bound = self.parts[tool]
         k = max(1, math.ceil(height / self.STEP_MM - 1e-9))
         if k * self.STEP_MM >= P[:, 2].max() - 1e-9:
             return None
         key = (tool, k)
         if key not in self.cache:
-            cut = mf.Manifold.hull_points(P).trim_by_plane((0.0, 0.0, -1.0), -k * self.STEP_MM)
-            Pk = np.array(cut.to_mesh64().vert_properties, dtype=np.float64)[:, :3]
+            Pk = cut_off(P, k * self.STEP_MM)
             b = PoseBound(Pk)
             self.cache[key] = (k * self.STEP_MM, Pk, b, b.max_step_rad(self.error_mm))
         return self.cache[key]
@@ -305,7 +300,7 @@ class _CutterTrim:
 class _ConvexScreen:
     """The stock's convex hull as face planes: a point set wholly beyond one plane meets no stock."""
 
-    def __init__(self, stock: st.Stock):
+    def __init__(self, stock: Stock):
         V = np.asarray(stock.solid.to_mesh64().vert_properties)[:, :3]
         self.n, self.d = face_planes(V)
         self.box = stock.box_mm
@@ -324,11 +319,11 @@ class _ConvexScreen:
         return out
 
 
-class _PartTimeline(st._Timeline):
-    """``stock._Timeline``'s material-at-this-moment question over the part-frame cutter pieces
+class _PartTimeline(Timeline):
+    """``timeline.Timeline``'s material-at-this-moment question over the part-frame cutter pieces
     (no material-top screen: it assumes a vertical tool)."""
 
-    def __init__(self, stock: st.Stock, cuts: Sweeps):
+    def __init__(self, stock: Stock, cuts: Sweeps):
         self.stock, self.cuts, self._hulls = stock, cuts, {}
         self.lo, self.hi = cuts.lo, cuts.hi
 
@@ -344,14 +339,13 @@ class _PartTimeline(st._Timeline):
 
 
 # ------------------------------------------------------------------------------------- simulate
-def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progress=None, workers: int = 2,
-             tool_tolerance_mm: float | None = None, arc_tolerance_mm: float = st.ARC_TOLERANCE_MM,
-             files=None, chunk_sweeps: int = 256, tool_sources: dict | None = None) -> st.SimResult:
-    """``stock.simulate`` for a table machine: the removal and the moment checks in the part
+def simulate(motions, tools: dict, stock: Stock, machine: Machine, *, progress=None, workers: int = 2,
+             tool_tolerance_mm: float | None = None, arc_tolerance_mm: float = ARC_TOLERANCE_MM,
+             files=None, chunk_sweeps: int = 256, tool_sources: dict | None = None) -> SimResult:
+    """``removal.simulate`` for a table machine: the removal and the moment checks in the part
     frame (module docstring). Probe moves are not cut (nor ended where they trip: not done on a
     table machine). The default tool tolerance is ``stock.tool_tolerance_for``'s, from the cut
     depth below the stock top along the part's Z, as in 3-axis work."""
-    import manifold3d as mf
     t_start = time.perf_counter()
     if isinstance(motions, canon.Program):
         files = files or motions.files
@@ -359,22 +353,22 @@ def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progres
     table = machine.kinematics
     seg, ang0, ang1 = table_segments(motions, table, tools, arc_tolerance_mm)
     if tool_tolerance_mm is None:
-        tool_tolerance_mm = st.tool_tolerance_for(seg, stock.box_mm, tools)
+        tool_tolerance_mm = tool_tolerance_for(seg, stock.box_mm, tools)
     turns = len(seg) and bool(np.any(np.abs(ang1 - ang0) > 0))
     poly_tol = tool_tolerance_mm * (1 - ROTATION_SHARE) if turns else tool_tolerance_mm
     used = sorted({int(t) for t in np.unique(seg.tool)}) if len(seg) else []
-    solids = {t: st.tool_solid(st._tool_for(tools, t), poly_tol) for t in used}
+    solids = {t: tool_solid(tool_for(tools, t), poly_tol) for t in used}
     parts = {}
     for name in ("cutter", "shank", "holder"):
         parts[name] = {t: (getattr(s, f"{name}_points"), PoseBound(getattr(s, f"{name}_points")))
                        for t, s in solids.items() if getattr(s, f"{name}_points") is not None}
     # what holds the tool, above its modelled top, as far as the stock reaches: it goes in where
-    # the whole tool sinks into the material (stock._moment_checks' "spindle side")
+    # the whole tool sinks into the material (moments.moment_checks' "spindle side")
     span = float(np.linalg.norm(stock.box_mm[3:] - stock.box_mm[:3])) + 1.0
     parts["spindle"] = {}
     for t, s in solids.items():
-        P = st.revolve_profile([(s.top_radius_mm, s.top_mm), (s.top_radius_mm, s.top_mm + span)],
-                               st._revolution_count(s.top_radius_mm, s.tolerance_mm))
+        P = revolve_profile([(s.top_radius_mm, s.top_mm), (s.top_radius_mm, s.top_mm + span)],
+                            revolution_count(s.top_radius_mm, s.tolerance_mm))
         parts["spindle"][t] = (P, PoseBound(P))
     steps = {name: {t: b.max_step_rad(tool_tolerance_mm * ROTATION_SHARE) for t, (_, b) in p.items()}
              for name, p in parts.items()}
@@ -402,21 +396,7 @@ def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progres
     jobs = [(cuts.points[cuts.offsets[a]:cuts.offsets[min(a + chunk_sweeps, len(cuts))]],
              cuts.offsets[a:min(a + chunk_sweeps, len(cuts)) + 1] - cuts.offsets[a], clip_lo, clip_hi)
             for a in range(0, len(cuts), chunk_sweeps)]
-    pieces, worker_peak_mb = [], 0.0
-    if jobs:
-        if workers > 1 and len(jobs) > 1:
-            with st._WorkerPool(min(workers, len(jobs))) as pool:
-                for i, r in enumerate(pool.map(st._union_hulls, jobs)):
-                    pieces.append(st._from_arrays(*r))
-                    if progress:
-                        progress(i + 1, len(jobs) + 1)
-                worker_peak_mb = pool.peak_mb
-        else:
-            for i, job in enumerate(jobs):
-                pieces.append(st._from_arrays(*st._union_hulls(job)))
-                if progress:
-                    progress(i + 1, len(jobs) + 1)
-    part = mf.Manifold.batch_boolean([stock.solid] + pieces, mf.OpType.Subtract) if pieces else stock.solid
+    part, worker_peak_mb = subtract_unions(stock.solid, union_hulls, jobs, workers, progress)
     if progress:
         progress(len(jobs) + 1, len(jobs) + 1)
     findings = _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts, screen, stock,
@@ -424,39 +404,24 @@ def simulate(motions, tools: dict, stock: st.Stock, machine: Machine, *, progres
                               tool_tolerance_mm * ROTATION_SHARE, p1 - p0)
     stock_volume, part_volume = stock.volume_mm3, float(part.volume())
     bb = np.asarray(part.bounding_box(), float) if not part.is_empty() else np.full(6, np.nan)
-    return st.SimResult(part=part, stock=stock, stock_volume_mm3=stock_volume, part_volume_mm3=part_volume,
-                        removed_volume_mm3=stock_volume - part_volume, part_bbox_mm=bb, findings=findings,
-                        segments=len(seg), cutting_segments=int(keep.sum()), sweeps=len(cuts),
-                        tool_tolerance_mm=tool_tolerance_mm, arc_tolerance_mm=arc_tolerance_mm,
-                        elapsed_s=time.perf_counter() - t_start, worker_peak_mb=worker_peak_mb)
+    return SimResult(part=part, stock=stock, stock_volume_mm3=stock_volume, part_volume_mm3=part_volume,
+                     removed_volume_mm3=stock_volume - part_volume, part_bbox_mm=bb, findings=findings,
+                     segments=len(seg), cutting_segments=int(keep.sum()), sweeps=len(cuts),
+                     tool_tolerance_mm=tool_tolerance_mm, arc_tolerance_mm=arc_tolerance_mm,
+                     elapsed_s=time.perf_counter() - t_start, worker_peak_mb=worker_peak_mb)
 
 
 def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Sweeps, screen, stock,
                    max_ramp_deg, files, tool_sources, spiral, error_mm, chord):
     """RAPID_INTO_STOCK, SPINDLE_OFF_CUT, HOLDER_COLLISION and PLUNGE_FLAT in the part frame, as
-    ``stock._moment_checks`` words them; a segment is judged against the cuts of the segments
+    ``moments.moment_checks`` words them; a segment is judged against the cuts of the segments
     strictly before it. A finding's volume is the material met by the first piece of the sweep
     (two consecutive poses) that meets any: at least that much is met."""
     import manifold3d as mf
     timeline = _PartTimeline(stock, cuts)
     before = np.searchsorted(cuts.segment, np.arange(len(seg)), side="left")   # cut pieces before each
-    out = {"RAPID_INTO_STOCK": [], "SPINDLE_OFF_CUT": [], "HOLDER_COLLISION": [], "PLUNGE_FLAT": []}
-    counts = {k: 0 for k in out}
-    erred = {k: False for k in out}
-
-    def add(code, sev, k, msg, part="cutter"):
-        if sev == ERROR:
-            why = st._assumptions(code, int(seg.tool[k]), stock, tool_sources, part)
-            k0 = deep_assumed[0]
-            if k0 is not None and k > k0 and code != "HOLDER_COLLISION":
-                why = "; ".join(w for w in (why, f"the material left above T{int(seg.tool[k0])}'s assumed "
-                                                 f"flute length from line {int(seg.line[k0])}") if w)
-            if why:
-                sev, msg = WARNING, f"{msg}; a warning, not an error: it rests on {why}"
-        erred[code] |= sev == ERROR
-        counts[code] += 1
-        if counts[code] <= st._MAX_FINDINGS_PER_CODE:
-            out[code].append(Finding(sev, code, int(seg.line[k]), msg, file=st._file_name(files, seg.file[k])))
+    found = MomentFindings(seg, stock, files, tool_sources)
+    add = found.add
 
     def met(part, k):
         """Material (mm^3) still there that the ``part`` of the tool meets along segment k: that
@@ -466,7 +431,7 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
             return 0.0
         sw = Sweeps(seg, ang0, ang1, table, parts[part], steps[part], np.array([k]), spiral=spiral,
                     error_mm=error_mm)
-        thr = st._contact_threshold_mm3(solids[int(seg.tool[k])])
+        thr = contact_threshold_mm3(solids[int(seg.tool[k])])
         for g in np.flatnonzero(~screen.apart(sw)).tolist():
             v = timeline.material_met(mf.Manifold.hull_points(sw.piece(g)), sw.lo[g], sw.hi[g], int(before[k]), thr)
             if v > thr:
@@ -480,9 +445,8 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
 
     # shank and holder first: where they meet material under an assumed flute length, the
     # material the simulation leaves above the flutes may not be there, and what later meets it
-    # rests on that assumption (as in stock._moment_checks)
+    # rests on that assumption (as in moments.moment_checks)
     fed = keep & (seg.kind != canon.RAPID) & (seg.kind != canon.PROBE)
-    deep_assumed = [None]
     hitting = False
     for k in np.flatnonzero(fed).tolist():
         hit = None
@@ -498,9 +462,9 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
                                               f"material along the feed from {where(k)} (flute length "
                                               f"{sol.reach_mm:.3f} mm; part frame)", name)
         hitting = hit is not None
-        if hit and deep_assumed[0] is None and "flute length" in getattr(
+        if hit and found.deep_assumed is None and "flute length" in getattr(
                 tool_sources.get(int(seg.tool[k])), "assumed", ("flute length",)):
-            deep_assumed[0] = k
+            found.deep_assumed = k
     reported = set()
     for k in np.flatnonzero(keep & (seg.kind == canon.RAPID)).tolist():
         if int(seg.motion[k]) in reported:
@@ -533,20 +497,14 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
     angle = np.degrees(np.arctan2(down, across))
     seen = set()
     for k in np.flatnonzero(fed & flat & (down > 1e-9) & (angle > max_ramp_deg + 1e-9)).tolist():
-        if int(seg.motion[k]) in seen or counts["PLUNGE_FLAT"] >= st._MAX_FINDINGS_PER_CODE:
+        if int(seg.motion[k]) in seen or found.full("PLUNGE_FLAT"):
             continue
         if met("cutter", k):
             seen.add(int(seg.motion[k]))
             add("PLUNGE_FLAT", WARNING, k, f"flat end mill T{int(seg.tool[k])} goes down its axis at "
                                            f"{angle[k]:.1f} deg into material (machine allows "
                                            f"{max_ramp_deg:g} deg ramps); ramp or helix in instead")
-    findings = []
-    for code, lst in out.items():
-        findings += lst
-        if counts[code] > st._MAX_FINDINGS_PER_CODE:
-            findings.append(Finding(ERROR if erred[code] else WARNING, code, None,
-                                    f"{counts[code] - st._MAX_FINDINGS_PER_CODE} more like this"))
-    return findings
+    return found.findings()
 
 
 # ------------------------------------------------------------------------------------------ fit
@@ -576,9 +534,9 @@ def check_fit(stock, machine: Machine, motions, files=None) -> list[Finding]:
     table = machine.kinematics
     objects = []
     if stock is not None:
-        objects.append(("stock", st.fit_points(stock), stock.assumed if isinstance(stock, st.Stock) else ""))
+        objects.append(("stock", fit_points(stock), stock.assumed if isinstance(stock, Stock) else ""))
     if machine.fixture_box_mm is not None:
-        objects.append(("fixture", st.fit_points(np.asarray(machine.fixture_box_mm, float)), ""))
+        objects.append(("fixture", fit_points(np.asarray(machine.fixture_box_mm, float)), ""))
     if not objects:
         return []
     pivot = table.rot_point_mm
@@ -610,7 +568,7 @@ def check_fit(stock, machine: Machine, motions, files=None) -> list[Finding]:
                 over_by = np.maximum(over_by, over.max(0))
         if worst is None:
             continue
-        faces = ", ".join(f"{n} {v:.3f} mm" for n, v in zip(st.FACE_NAMES, over_by) if v > 1e-6)
+        faces = ", ".join(f"{n} {v:.3f} mm" for n, v in zip(FACE_NAMES, over_by) if v > 1e-6)
         at = ", ".join(f"{n.upper()}{v:.3f}" for n, v in zip(table.angle_names, ang[worst]))
         text = (f"the {what} on the table leaves the workspace cube at {n_out} of the {len(ang)} table "
                 f"orientations the program visits (sampled within {FIT_SAMPLE_MM:g} mm); the most at "
@@ -620,8 +578,8 @@ def check_fit(stock, machine: Machine, motions, files=None) -> list[Finding]:
         if why:
             out.append(Finding(WARNING, "STOCK_OUTSIDE_CUBE", int(lines[worst]) or None,
                                text + f"; a warning, not an error: it rests on {'; '.join(why)}",
-                               file=st._file_name(files, fidx[worst])))
+                               file=file_name(files, fidx[worst])))
         else:
             out.append(Finding(ERROR, "STOCK_OUTSIDE_CUBE", int(lines[worst]) or None, text,
-                               file=st._file_name(files, fidx[worst])))
+                               file=file_name(files, fidx[worst])))
     return out

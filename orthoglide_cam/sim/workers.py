@@ -1,0 +1,220 @@
+"""The union of the sweeps and its cut from the stock: the sweeps of a chunk unioned by a tree of
+small evaluated ``Manifold.batch_boolean`` batches (``union_tree``), chunks in worker processes
+(``python -m orthoglide_cam.sim.workers --union-worker``), their results back as exact float64
+meshes (``from_arrays``) and subtracted from the stock in one batch (``subtract_unions``). A
+3-axis chunk is hulls of tool points along paths (``union_chunk``), a table machine's is hulls of
+point sets (``union_hulls``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import OrthoglideError
+from ..processes import cleaning_up, peak_rss_mb
+from .solids import hull_of
+
+UNION_FAN_IN = 4              # solids per batch in the union tree (bench: 3-4 best on bear.nc)
+
+
+def box_manifold(lo, hi):
+    """The box [lo, hi] (mm) as a manifold3d solid."""
+    import manifold3d as mf
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return mf.Manifold.cube(tuple(hi - lo)).translate(tuple(lo))
+
+
+def union_tree(solids, fan_in: int = UNION_FAN_IN):
+    """Union of a chronological list of solids by a tree of small batches, each level evaluated
+    before the next: neighbours in time are neighbours in space, so their overlaps vanish early
+    and the higher levels handle smaller meshes (about 15 % less CPU on bear.nc than one
+    ``batch_boolean`` over the chunk, whose size-ordered reduction pairs far-apart sweeps)."""
+    import manifold3d as mf
+    while len(solids) > 1:
+        solids = [mf.Manifold.batch_boolean(solids[i:i + fan_in], mf.OpType.Add)
+                  if len(solids) - i > 1 else solids[i] for i in range(0, len(solids), fan_in)]
+        for s in solids:
+            s.status()                  # evaluate now: a lazy tree would be flattened again
+    return solids[0]
+
+
+def union_chunk(job):
+    """Worker: union of the hulls of one chunk of sweeps, clipped to (a margin around) the stock.
+    Returns float64 vertices and triangles so the exact result crosses the process boundary."""
+    paths, offsets, tool_points, tool_of, clip_lo, clip_hi = job
+    hulls = []
+    for k in range(len(offsets) - 1):
+        hulls.append(hull_of(tool_points[tool_of[k]], paths[offsets[k]:offsets[k + 1]]))
+    u = union_tree(hulls)
+    u = u ^ box_manifold(clip_lo, clip_hi)
+    m = u.to_mesh64()
+    return np.array(m.vert_properties, dtype=np.float64), np.array(m.tri_verts, dtype=np.uint64)
+
+
+def union_hulls(job):
+    """Worker: ``union_chunk`` for hulls given as point sets (``points[offsets[k]:offsets[k+1]]``
+    each: the part-frame sweep pieces of a table machine, ``table``)."""
+    points, offsets, clip_lo, clip_hi = job
+    import manifold3d as mf
+    u = union_tree([mf.Manifold.hull_points(points[offsets[k]:offsets[k + 1]]) for k in range(len(offsets) - 1)])
+    u = u ^ box_manifold(clip_lo, clip_hi)
+    m = u.to_mesh64()
+    return np.array(m.vert_properties, dtype=np.float64), np.array(m.tri_verts, dtype=np.uint64)
+
+
+class _WorkerPool:
+    """Worker processes started as ``python -m orthoglide_cam.sim.workers --union-worker`` (not fork:
+    manifold's thread pool does not survive a fork; not multiprocessing spawn: it re-runs the
+    caller's main script). Jobs and results travel pickled over the pipes; one driver thread per
+    worker keeps both busy while the main thread collects results in order. The workers are in a
+    process group of their own (the terminal's Ctrl-C goes to the command, which stops them) and
+    die with the process that started them (``processes.die_with_parent``)."""
+
+    def __init__(self, n: int):
+        import os
+        import subprocess
+        import sys
+        self.peak_mb = 0.0
+        self.procs = []
+        try:
+            for _ in range(n):
+                self.procs.append(subprocess.Popen(
+                    [sys.executable, "-m", "orthoglide_cam.sim.workers", "--union-worker", "--parent", str(os.getpid())],
+                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, process_group=0))
+        except BaseException:
+            self._kill()
+            raise
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:       # an error or an interrupt: no result is wanted any more
+            self._kill()
+            return False
+        for p in self.procs:
+            try:
+                p.stdin.close()
+            except OSError:
+                pass
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except Exception:
+                p.kill()
+                p.wait()
+        return False
+
+    def _kill(self):
+        for p in self.procs:
+            p.kill()
+        for p in self.procs:
+            p.wait()
+            for f in (p.stdin, p.stdout):
+                try:
+                    f.close()
+                except OSError:
+                    pass
+
+    def _call(self, proc, fn, job):
+        import pickle
+        data = pickle.dumps((fn.__name__, job), protocol=pickle.HIGHEST_PROTOCOL)
+        proc.stdin.write(len(data).to_bytes(8, "little") + data)
+        proc.stdin.flush()
+        head = proc.stdout.read(8)
+        if len(head) < 8:
+            raise OrthoglideError("a stock simulation worker process died")
+        ok, value, peak_mb = pickle.loads(proc.stdout.read(int.from_bytes(head, "little")))
+        self.peak_mb = max(self.peak_mb, peak_mb)
+        if not ok:
+            raise OrthoglideError(f"stock simulation worker failed: {value}")
+        return value
+
+    def map(self, fn, jobs):
+        import queue
+        from concurrent.futures import ThreadPoolExecutor
+        free = queue.Queue()
+        for p in self.procs:
+            free.put(p)
+
+        def run(job):
+            p = free.get()
+            try:
+                return self._call(p, fn, job)
+            finally:
+                free.put(p)
+        with ThreadPoolExecutor(max_workers=len(self.procs)) as ex:
+            try:
+                yield from ex.map(run, jobs)
+            except BaseException as e:
+                # the driver threads wait on the workers' pipes: end the workers first, or
+                # leaving this block would wait for the chunks they are computing
+                cleaning_up(e)
+                self._kill()
+                raise
+
+
+def _worker_main(parent_pid: int | None = None):
+    import pickle
+    import signal
+    import sys
+    from ..processes import die_with_parent
+    die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)     # the parent decides; it kills us when needed
+    fns = {"union_chunk": union_chunk, "union_hulls": union_hulls}
+    inp, out = sys.stdin.buffer, sys.stdout.buffer
+    while True:
+        head = inp.read(8)
+        if len(head) < 8:
+            return
+        name, job = pickle.loads(inp.read(int.from_bytes(head, "little")))
+        try:
+            res = (True, fns[name](job), peak_rss_mb())
+        except Exception as e:  # sent back to the parent, which raises it with context
+            res = (False, f"{type(e).__name__}: {e}", peak_rss_mb())
+        data = pickle.dumps(res, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            out.write(len(data).to_bytes(8, "little") + data)
+            out.flush()
+        except BrokenPipeError:          # the parent went away (Ctrl-C): nothing to report to
+            return
+
+
+def from_arrays(verts, tris):
+    """The solid of a worker's result: float64 vertices (V, >= 3) and triangles (T, 3), exact."""
+    import manifold3d as mf
+    if len(tris) == 0:
+        return mf.Manifold()
+    return mf.Manifold(mf.Mesh64(vert_properties=np.array(verts[:, :3], dtype=np.float64, order="C"),
+                                 tri_verts=np.array(tris, dtype=np.uint64, order="C")))
+
+
+def subtract_unions(solid, union, jobs, workers: int, progress=None):
+    """``solid`` minus the union each job's sweeps make (``union``: ``union_chunk`` or
+    ``union_hulls``), the jobs in ``workers`` processes when there are several (else here), with
+    ``progress(done, len(jobs) + 1)`` after each. Returns (the part, the largest resident set of a
+    worker process in MB, 0 when none ran)."""
+    import manifold3d as mf
+    pieces = []
+    worker_peak_mb = 0.0
+    if jobs:
+        if workers > 1 and len(jobs) > 1:
+            with _WorkerPool(min(workers, len(jobs))) as pool:
+                for i, r in enumerate(pool.map(union, jobs)):
+                    pieces.append(from_arrays(*r))
+                    if progress:
+                        progress(i + 1, len(jobs) + 1)
+                worker_peak_mb = pool.peak_mb
+        else:
+            for i, job in enumerate(jobs):
+                pieces.append(from_arrays(*union(job)))
+                if progress:
+                    progress(i + 1, len(jobs) + 1)
+    part = mf.Manifold.batch_boolean([solid] + pieces, mf.OpType.Subtract) if pieces else solid
+    return part, worker_peak_mb
+
+
+if __name__ == "__main__":
+    import sys as _sys
+    if "--union-worker" in _sys.argv:
+        _args = _sys.argv[1:]
+        _worker_main(int(_args[_args.index("--parent") + 1]) if "--parent" in _args else None)
