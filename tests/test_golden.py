@@ -2,7 +2,7 @@
 the recorded golden outputs (``tests/golden.py``; regenerate with ``python tests/golden.py
 --update`` after an intended change and say in the commit which entries changed and why).
 
-Numbers compare to 1e-9 relative (a reordered sum may move the last bits); text exactly; a setpoint
+Numbers compare to 1e-7 relative (``REL``), text exactly; a setpoint
 file by its row count and 65 sampled rows to 1e-6 mm (the file's SHA-256 is reported, not required:
 one rounding flip in the last printed digit is no change of behaviour)."""
 from __future__ import annotations
@@ -17,7 +17,16 @@ import golden
 pytestmark = pytest.mark.slow
 
 
-def _diff(a, b, where, out, rel=1e-9, abs_=1e-9):
+# Recorded floats move between dependency versions and processors without any change of ours: the
+# exact manifold3d booleans of samples/surface-finish.nc remove 15943.081995698976 mm^3 where they
+# were recorded and 15943.082087267627 here (manifold3d 4.0.0, numpy 2.4.6: 5.7e-9 relative), the
+# same for 1, 2 or 3 simulation workers. 1e-7 is 17 x the largest such drift seen; a change of
+# behaviour (a tool tolerance, a filter width, a placement, a blend) moves a cycle time or a
+# volume by orders of magnitude more, and the setpoint rows are compared to 1.5e-6 mm besides.
+REL = 1e-7
+
+
+def _diff(a, b, where, out, rel=REL, abs_=1e-9):
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b)):
             if k not in a or k not in b:
