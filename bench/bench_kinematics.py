@@ -14,13 +14,13 @@ def main(n=1_000_000, repeats=5):
     m = Machine.default()
     rng = np.random.default_rng(0)
     P = m.cube_min + rng.random((n, 3)) * (m.cube_max - m.cube_min)
-    kin.velocity_factors(P[:1000], m.leg_length)
+    kin.velocity_factors(P[:1000], m.kinematics.leg_length_mm)
     best = {}
-    for name, fn in [("ik", lambda: kin.ik(P, m.leg_length)),
-                     ("velocity_factors", lambda: kin.velocity_factors(P, m.leg_length)),
-                     ("ik + psi", lambda: (kin.ik(P, m.leg_length), kin.velocity_factors(P, m.leg_length))),
+    for name, fn in [("ik", lambda: kin.ik(P, m.kinematics.leg_length_mm)),
+                     ("velocity_factors", lambda: kin.velocity_factors(P, m.kinematics.leg_length_mm)),
+                     ("ik + psi", lambda: (kin.ik(P, m.kinematics.leg_length_mm), kin.velocity_factors(P, m.kinematics.leg_length_mm))),
                      ("numpy batched SVD of J (for comparison)",
-                      lambda: np.linalg.svd(kin.jacobian(P, m.leg_length), compute_uv=False))]:
+                      lambda: np.linalg.svd(kin.jacobian(P, m.kinematics.leg_length_mm), compute_uv=False))]:
         ts = []
         for _ in range(repeats if "SVD" not in name else 1):
             t = time.perf_counter()

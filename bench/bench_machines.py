@@ -12,7 +12,7 @@ joint speed: 2 towards Q1 = +x+y+z, 0.5 towards Q2). Every program goes through 
     python bench/bench_machines.py --folder samples
 
 Prints one row per program planned on both machines (cycle times, Cartesian / Orthoglide), the
-programs either machine refuses and why, and a summary per folder for the README.
+programs either machine refuses and why, and a summary per folder for docs/machine.md.
 """
 import argparse
 import statistics

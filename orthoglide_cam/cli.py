@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from .errors import MachineFileError, OrthoglideError
+from .errors import OrthoglideError
 from .machine import SERVO_RATE_RANGE_HZ, Machine
 
 ASSUMPTION_NOTE = ("Joint velocity, acceleration and jerk defaults (1000 mm/s, 10000 mm/s^2, "
@@ -103,23 +103,13 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
     f3 = lambda v: "[" + ", ".join(f"{x:.3f}" for x in v) + "]"  # noqa: E731
     click.echo(f"{s['name']}  ({s['source']})")
     click.echo(f"  kinematics          {s['kinematics']}")
-    if "leg_length_mm" in s:
-        click.echo(f"  leg length L        {s['leg_length_mm']:.3f} mm")
-    click.echo(f"  cube side           {s['cube_side_mm']:.3f} mm"
-               + (f", psi bounds [{s['psi_bounds'][0]:.4g}, {s['psi_bounds'][1]:.4g}]" if "psi_bounds" in s else ""))
+    for label, text in m.kinematics.design_rows():
+        click.echo(f"  {label:<19} {text}")
+    click.echo(f"  cube side           {s['cube_side_mm']:.3f} mm")
     click.echo(f"  cube (machine frame) min {f3(s['cube_min_mm'])}  max {f3(s['cube_max_mm'])} mm")
-    click.echo(f"  cube centre         {f3(s['cube_centre_mm'])} mm"
-               + (" (isotropic point at 0)" if "psi_bounds" in s else ""))
+    click.echo(f"  cube centre         {f3(s['cube_centre_mm'])} mm")
     n_rho = 3       # the positioning joints (mm); a table's angle joints follow, in degrees
     click.echo(f"  joint strokes       min {f3(s['joint_min_mm'][:n_rho])}  max {f3(s['joint_max_mm'][:n_rho])} mm")
-    if "table_mode" in s:
-        click.echo("  table mode          " + ("identity: x, y, z in the machine frame, the angles only turn the "
-                                             "part (LinuxCNC M429, trivkins)" if s["table_mode"] == "identity" else
-                                             "tcp: x, y, z in the part frame (LinuxCNC M428, xyzac-trt / xyzbc-trt)"))
-    for name, ax in s.get("table_axes", {}).items():
-        click.echo(f"  table {name.upper()} axis        {ax['range_deg'][0]:g} .. {ax['range_deg'][1]:g} deg, "
-                   f"{ax['velocity_deg_s']:g} deg/s, {ax['acceleration_deg_s2']:g} deg/s^2, "
-                   f"jerk {ax['jerk_deg_s3']:.4g} deg/s^3" + ("  (assumed)" if ax["jerk_assumed"] else ""))
     click.echo(f"  joint velocity      {f3(s['joint_velocity_mm_s'])} mm/s"
                + ("  (assumed)" if s["limits_assumed"] else ""))
     click.echo(f"  joint acceleration  {f3(s['joint_acceleration_mm_s2'])} mm/s^2"
@@ -127,7 +117,7 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
     click.echo(f"  joint jerk          {f3(s['joint_jerk_mm_s3'])} mm/s^3"
                + ("  (assumed)" if s["jerk_limit_assumed"] else ""))
     click.echo(f"  psi over the cube   [{s['psi_over_cube'][0]:.4f}, {s['psi_over_cube'][1]:.4f}]")
-    if "table_axes" in s:       # the table places the part: program zero turns with it
+    if m.kinematics.places_part:       # program zero turns with the part
         zero = m.kinematics.tool_point([0.0] * m.kinematics.n_coordinates)[0]
         click.echo(f"  program zero        {f3(zero)} mm (machine frame, every table angle 0)")
     else:
@@ -209,7 +199,8 @@ def _run_one(part, kw, show_progress):
         several = kw["several"]
         json_path = _per_program(kw["json_file"], part, several)
         report_path = _per_program(kw["report"], part, several)
-        opts = JobOptions(**kw["job"], stl=_per_program(kw["stl"], part, several), progress=progress)
+        opts = JobOptions(**kw["job"], stl=_per_program(kw["stl"], part, several), json_path=json_path,
+                          html_path=report_path, progress=progress)
         if kw["canon"]:
             from .job import canon_text_blocks
             blocks = canon_text_blocks(part, opts)
@@ -218,21 +209,10 @@ def _run_one(part, kw, show_progress):
             for block in blocks:      # streamed: memory does not grow with the program
                 click.echo(block)
             return 0, None, None
-        from .report import job_report as rep  # not needed by --canon, which must start fast
         res = run_job(part, opts, outputs=outs)
         progress.close()
-        for key, out in (("report", report_path), ("json", json_path)):
-            if out:
-                res.outputs[key] = out
-        report = rep.build_json(res)
-        if report_path:
-            with outs.writing(report_path, "HTML report") as tmp:
-                rep.write_html(res, report, tmp, staged=True)
-        if json_path:
-            with outs.writing(json_path, "JSON report") as tmp:
-                rep.write_json(report, tmp, staged=True)
         outs.commit()
-        return (0 if res.ok else 1), rep.summary_text(res, report), report
+        return (0 if res.ok else 1), res.summary, res.report
     except OrthoglideError as e:
         progress.close()
         outs.abort()
@@ -268,12 +248,11 @@ def _planned_outputs(parts, kw, check: bool) -> None:
     """Before any work: every output file of every program can be written (else the error that
     the last stage would meet), and no two programs of a batch write the same file."""
     from .output.atomic import check_writable
-    from .job import JobOptions, setpoint_path
-    opts = JobOptions(fmt=kw["job"]["fmt"], out_dir=kw["job"]["out_dir"])
+    from .job import setpoint_path
     inputs = {os.path.realpath(p): p for p in parts}
     taken: dict[str, tuple[str, str]] = {}
     for part in parts:
-        files = [] if check else [(setpoint_path(Path(part), opts), "setpoints")]
+        files = [] if check else [(setpoint_path(Path(part), kw["job"]["fmt"], kw["job"]["out_dir"]), "setpoints")]
         for key, what in (("json_file", "JSON report"), ("report", "HTML report"), ("stl", "STL")):
             out = _per_program(kw[key], part, kw["several"])
             if out:

@@ -7,6 +7,7 @@ findings, plan, simulation, outputs and per-stage timings; the CLI only turns op
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -20,8 +21,8 @@ from .errors import GCodeError, OrthoglideError, PlanningError, UnreachableError
 from .checks.findings import ERROR, INFO, WARNING, Finding, has_errors
 from .machine import ASSUMED_JERK_PER_S, Machine
 from .processes import cleaning_up, peak_rss_mb
-from .sim.tooling import (interpreter_tool_table, known_tools, resolve_tools, sidecar, undescribed_tools,
-                      with_assumed_tools)
+from .sim.tooling import (interpreter_tool_table, known_tools, sidecar, undescribed_tools,
+                          with_assumed_tools)
 
 SETPOINT_SUFFIX = {"csv": ".setpoints.csv", "hal": ".setpoints.hal", "npz": ".setpoints.npz"}
 MAX_STREAM_GB = 10.0    # default bound on a setpoint file (--max-stream-gb): 60 h at 1 kHz in CSV
@@ -42,7 +43,9 @@ class JobOptions:
     write_setpoints: bool = True               # False with --check
     force: bool = False                        # --force: setpoints also for a NOT OK verdict, flagged
     simulate: bool = True                      # False with --no-sim
-    stl: str | None = None
+    stl: str | None = None                     # the machined part, written by the simulation
+    json_path: str | None = None               # the JSON report (the document is res.report in any case)
+    html_path: str | None = None               # the HTML report
     design_stl: str | None = None
     warn_codes: tuple[str, ...] = ()
     search_path: tuple[str, ...] = ()
@@ -72,6 +75,9 @@ class JobResult:
     peak_rss_mb: dict = field(default_factory=dict)   # stage -> this process's peak so far, MB
     origin_note: str = ""
     jerk_limit_requested: bool = True          # False with --no-jerk-limit
+    table_not_plannable: bool = False          # TABLE_NOT_PLANNED: tools of different gauge lengths
+    report: dict | None = None                 # the JSON document (report.job_report.build_json)
+    summary: str = ""                          # the text the command prints
 
     @property
     def jerk_limited(self) -> bool:
@@ -103,31 +109,38 @@ def program_extent(motions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return arcs.motion_bounds(motions)
 
 
-def place_program(opts: JobOptions, motions: np.ndarray) -> tuple[Machine, str]:
-    m = opts.machine
-    if opts.origin is None:
+def place_program(m: Machine, origin, motions: np.ndarray) -> tuple[Machine, str]:
+    """``m`` with program zero at ``origin`` (None: as it is; "auto": the path's box centred in
+    the cube; (x, y, z) mm in the machine frame), and the words that say where it went."""
+    if origin is None:
         return m, ""
-    if m.has_table:
+    if m.kinematics.places_part:
         raise OrthoglideError("--origin does not apply to a machine with a rotary table: its "
                               "table.part_offset_mm places program zero on the table",
                               file=m.source if m.source not in ("built-in", "dict") else None)
-    if isinstance(opts.origin, str) and opts.origin == "auto":
+    if isinstance(origin, str) and origin == "auto":
         lo, hi = program_extent(motions)
         centre = 0.5 * (lo + hi)
         origin = frames.origin_placing(centre, m.cube_centre, m.rotation)
         return m.with_origin(origin), (f"program zero placed at {frames.at_machine(origin)} "
                                        "so its path is centred in the cube")
-    return m.with_origin(np.asarray(opts.origin, float)), ""
+    return m.with_origin(np.asarray(origin, float)), ""
 
 
-def _stage(res: JobResult, name: str, t0: float):
+@contextmanager
+def _timed(res: JobResult, name: str):
+    """A stage's wall time and this process's peak memory so far (``-v``), when it completes."""
+    t0 = time.perf_counter()
+    yield
     res.timings_s[name] = round(time.perf_counter() - t0, 4)
     res.peak_rss_mb[name] = round(peak_rss_mb(), 1)
 
 
-def setpoint_path(path: Path, opts: JobOptions) -> Path:
-    out_dir = Path(opts.out_dir) if opts.out_dir else path.parent
-    return out_dir / (path.name + SETPOINT_SUFFIX[opts.fmt])
+def setpoint_path(path: Path, fmt: str = "csv", out_dir=None) -> Path:
+    """Where the program's setpoint stream goes: ``PART.setpoints.<fmt>`` in ``out_dir`` (default
+    beside the program)."""
+    path = Path(path)
+    return (Path(out_dir) if out_dir else path.parent) / (path.name + SETPOINT_SUFFIX[fmt])
 
 
 def _stream_finding(plan, machine) -> Finding:
@@ -138,10 +151,7 @@ def _stream_finding(plan, machine) -> Finding:
     jerk = machine.jerk_limit_mm_s3
     source = (f"ASSUMED: {ASSUMED_JERK_PER_S:g} x the acceleration limit per second, "
               "joints.jerk_mm_s3 not in the machine file" if machine.jerk_assumed else "joints.jerk_mm_s3")
-    if machine.has_table:
-        source += "; table axes " + ", ".join(
-            f"{a.name.upper()} {a.jerk_limit_deg_s3:g} deg/s^3" + (" ASSUMED" if a.jerk_assumed else "")
-            for a in machine.kinematics.axes)
+    source += machine.kinematics.joint_limit_note()
     text = (f"setpoints at {plan.rate_hz:g} Hz: peak joint velocity {100 * plan.peak_joint_velocity_ratio:.1f} %, "
             f"acceleration {100 * plan.peak_joint_acceleration_ratio:.1f} %, jerk "
             f"{100 * plan.peak_joint_jerk_ratio:.1f} % of the limits (jerk up to "
@@ -150,22 +160,23 @@ def _stream_finding(plan, machine) -> Finding:
             f"{plan.cycle_time_s_without_jerk_limit:.2f} s without the jerk limit")
     if plan.ok:
         return Finding(INFO, "STREAM_WITHIN_LIMITS", None, text)
-    if machine.joint_jerk_assumed or machine.has_table:
-        # a limit we assumed is no ground for an error, and on a table machine (the filter in 5-D
-        # is new) a timing it could not bring within the limits is the tool's shortfall, not the
-        # program's: the job writes TOPP-RA's stream (every stated velocity and acceleration, the
-        # feed and the tolerance held), and the warning says why
+    rotary = machine.kinematics.n_coordinates > 3
+    if machine.joint_jerk_assumed or rotary:
+        # a limit we assumed is no ground for an error, and with rotary coordinates (the filter in
+        # 5-D is new) a timing it could not bring within the limits is the tool's shortfall, not
+        # the program's: the job writes TOPP-RA's stream (every stated velocity and acceleration,
+        # the feed and the tolerance held), and the warning says why
         return Finding(WARNING, "JERK_LIMIT_NOT_MET", None, text + (": the timing for the assumed jerk "
                        "limit did not converge, so the stream is TOPP-RA's, for the joints' velocity and "
                        "acceleration only (state the drives' joints.jerk_mm_s3 in the machine file)"
-                       if not machine.has_table else ": the jerk-limited timing did not converge, so the "
+                       if not rotary else ": the jerk-limited timing did not converge, so the "
                        "jerk limit was not applied: the stream is TOPP-RA's, for every joint's velocity and "
                        "acceleration only"))
     return Finding(ERROR, "STREAM_OVER_LIMITS", None, text + ": the jerk-limited timing did not "
                    "converge; no setpoints written")
 
 
-def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, prog, max_line: int):
+def _jerk_limited(res: JobResult, stream: StreamRequest, max_line: int, progress=None):
     """The jerk-limited plan from TOPP-RA's (``res.plan``), or TOPP-RA's with JERK_LIMIT_NOT_APPLIED:
     an info when the checks so far judge the program NOT OK (no stream will be written, unless
     --force), a warning when the moving part of the stream is more than ``--max-stream-gb`` would
@@ -173,9 +184,9 @@ def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, p
     without them)."""
     from .timing import jerk
     from .output.setpoints import stream_size
-    raw = res.plan
+    raw, machine, prog = res.plan, res.machine, res.program
     errors = sorted({f.code for f in res.findings if f.severity == ERROR})
-    if errors and not opts.force:
+    if errors and not stream.force:
         # the filter and its checked rounds cost about 13x TOPP-RA's time on the corpus (minutes on hours of
         # probing) for a stream that will not be written
         res.findings.append(Finding(INFO, "JERK_LIMIT_NOT_APPLIED", None,
@@ -185,22 +196,22 @@ def _jerk_limited(res: JobResult, opts: JobOptions, machine: Machine, motions, p
         return raw
     t0, t1 = jerk.run_times(raw)
     moving_s = float(np.sum(t1 - t0))
-    _, size = stream_size(opts.fmt, machine, machine.servo_rate_hz, moving_s, max_line)
-    if size > opts.max_stream_gb * 1e9:
+    _, size = stream_size(stream.fmt, machine, machine.servo_rate_hz, moving_s, max_line)
+    if size > stream.max_stream_gb * 1e9:
         res.findings.append(Finding(WARNING, "JERK_LIMIT_NOT_APPLIED", None,
                                     f"the program moves for {moving_s:.4g} s, {size / 1e9:.4g} GB of setpoints at "
-                                    f"{machine.servo_rate_hz:g} Hz, over the {opts.max_stream_gb:g} GB limit: "
+                                    f"{machine.servo_rate_hz:g} Hz, over the {stream.max_stream_gb:g} GB limit: "
                                     "retimed for the joints' velocity and acceleration only"))
         return raw
-    return jerk.plan(motions, machine, program=prog, reach=res.reach, toolpath=raw.toolpath,
-                     unlimited=raw, progress=opts.progress)
+    return jerk.plan(prog.motions, machine, program=prog, reach=res.reach, toolpath=raw.toolpath,
+                     unlimited=raw, progress=progress)
 
 
-def _withdraw_stale(sp: Path, opts: JobOptions, outs: OutputSet) -> str:
+def _withdraw_stale(sp: Path, stream: StreamRequest, outs: OutputSet) -> str:
     """When no setpoints are written, an earlier run's file of the same name is removed with this
     run's commit: its name says it is this program's, and a machinist must not stream it for a
     program judged NOT OK. Returns the words that say so in the finding."""
-    if not (opts.write_setpoints and (sp.exists() or sp.is_symlink())):
+    if not (stream.write and (sp.exists() or sp.is_symlink())):
         return ""
     outs.remove(sp)
     return f"; {sp}, an earlier run's, is removed"
@@ -223,30 +234,30 @@ def cycle_time_lower_bound_s(motions: np.ndarray) -> float:
     return float(np.nansum(dwell) + np.nansum(timed))
 
 
-def check_stream_size(path: Path, opts: JobOptions, machine: Machine, cycle_time_s: float,
+def check_stream_size(path: Path, stream: StreamRequest, machine: Machine, cycle_time_s: float,
                       max_line: int, bound: str):
-    """Refuse a setpoint stream larger than ``opts.max_stream_gb`` before writing any of it (a
+    """Refuse a setpoint stream larger than ``stream.max_stream_gb`` before writing any of it (a
     27,000-hour dwell would otherwise fill the disk). ``bound``: how the cycle time was found."""
     from .output.setpoints import stream_size
-    n, size = stream_size(opts.fmt, machine, machine.servo_rate_hz, cycle_time_s, max_line)
-    if size > opts.max_stream_gb * 1e9:
+    n, size = stream_size(stream.fmt, machine, machine.servo_rate_hz, cycle_time_s, max_line)
+    if size > stream.max_stream_gb * 1e9:
         raise OrthoglideError(
             f"the setpoint stream would be {size / 1e9:.4g} GB ({n:.4g} samples at "
             f"{machine.servo_rate_hz:g} Hz for a cycle time of {bound}{cycle_time_s:.4g} s = "
             f"{cycle_time_s / 3600:.4g} h, "
-            f"{opts.fmt.upper()}), over the {opts.max_stream_gb:g} GB limit: raise it with "
+            f"{stream.fmt.upper()}), over the {stream.max_stream_gb:g} GB limit: raise it with "
             f"--max-stream-gb, lower --rate, or verify only with --check", file=str(path))
 
 
-def check_arc_turns(path: Path, opts: JobOptions, motions: np.ndarray, files=()):
-    """Refuse, before any work, a program whose arcs make more than ``opts.max_arc_turns`` full
+def check_arc_turns(path: Path, max_arc_turns: int, motions: np.ndarray, files=()):
+    """Refuse, before any work, a program whose arcs make more than ``max_arc_turns`` full
     turns beyond their first (G2/G3 P): every later stage works per turn (planner gridpoints every
     0.1 rad, simulation sweeps every 0.005 mm of sagitta), while everything else in a program is
     bounded per line by the cube. The message gives the estimated work."""
     arc_rows = motions[motions["kind"] == canon.ARC]
     extra = np.maximum(np.abs(arc_rows["turns"].astype(np.int64)) - 1, 0)
     total = int(extra.sum())
-    if total <= opts.max_arc_turns:
+    if total <= max_arc_turns:
         return
     from .timing import plan as planning
     from .sim.segments import ARC_TOLERANCE_MM
@@ -257,7 +268,7 @@ def check_arc_turns(path: Path, opts: JobOptions, motions: np.ndarray, files=())
     f = int(arc_rows["file"][big])
     raise OrthoglideError(
         f"the arcs make {total:,} full turns beyond their first (this one {int(extra[big]):,}), over "
-        f"the limit of {opts.max_arc_turns:,} (--max-arc-turns): about {gridpoints:.3g} planner "
+        f"the limit of {max_arc_turns:,} (--max-arc-turns): about {gridpoints:.3g} planner "
         f"gridpoints ({gridpoints * PLAN_BYTES_PER_GRIDPOINT / 1e9:.2g} GB) and {sweeps:.3g} "
         f"simulation sweeps; nothing was checked or planned",
         file=files[f] if 0 <= f < len(files) else str(path), line=int(arc_rows["line"][big]))
@@ -266,8 +277,9 @@ def check_arc_turns(path: Path, opts: JobOptions, motions: np.ndarray, files=())
 def _interpreter_options(path, opts: JobOptions, tools=None) -> dict:
     """The job's tool table, search path and bounds, and the machine's rotary axes (the
     coordinates its kinematics controls after x, y, z), as the interpreter takes them."""
-    tools = resolve_tools(opts, Path(path)) if tools is None else tools
-    return dict(tool_table=interpreter_tool_table(opts, tools, path),
+    if tools is None:
+        tools = known_tools(opts.machine, Path(path), opts.tools, opts.tool_table)[0]
+    return dict(tool_table=interpreter_tool_table(tools, opts.tool_table),
                 controller_table=bool(opts.tool_table), search_path=opts.search_path,
                 warn_codes=opts.warn_codes, max_loop_iterations=opts.max_loop_iterations,
                 max_lines=opts.max_lines,
@@ -275,10 +287,14 @@ def _interpreter_options(path, opts: JobOptions, tools=None) -> dict:
 
 
 def interpret(path, opts: JobOptions, tools=None) -> canon.Program:
-    """The program as canonical motions (all of them, in memory)."""
+    """The program as canonical motions (all of them, in memory), as the job reads it."""
+    return interpret_file(path, _interpreter_options(path, opts, tools), _bind(opts.progress, "parse"))
+
+
+def interpret_file(path, interpreter_options: dict, progress=None) -> canon.Program:
+    """``gcode.interpret`` with a G-code error explained by what the file is (``filekind``)."""
     try:
-        return gcode.interpret(path, **_interpreter_options(path, opts, tools),
-                               progress=_bind(opts.progress, "parse"))
+        return gcode.interpret(path, **interpreter_options, progress=progress)
     except GCodeError as e:
         raise filekind.explain(e, path) from None
 
@@ -301,12 +317,13 @@ def canon_text_blocks(path, opts: JobOptions):
 
 def run_job(program_path, opts: JobOptions, outputs: OutputSet | None = None) -> JobResult:
     """Parse, check, plan and simulate one program, then export its setpoints if its verdict is OK
-    (or ``opts.force``). Raises ``errors.OrthoglideError`` only for input that cannot be read or an
+    (or ``opts.force``), then its reports: ``res.report`` (the JSON document), ``res.summary``
+    (the text the command prints) and the files ``opts.json_path`` / ``opts.html_path`` /
+    ``opts.stl``. Raises ``errors.OrthoglideError`` only for input that cannot be read or an
     output that cannot be written (exit 2); everything about the program itself is a finding.
 
     The output files are written into ``outputs`` under temporary names; without ``outputs`` they
-    are committed when the job has succeeded, else the caller commits them with its own (the
-    command adds the JSON and HTML reports) or aborts."""
+    are committed when the job has succeeded, else the caller commits them with its own or aborts."""
     own = outputs is None
     outs = OutputSet() if own else outputs
     try:
@@ -322,178 +339,278 @@ def run_job(program_path, opts: JobOptions, outputs: OutputSet | None = None) ->
 
 
 def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
-    # The planner pulls in toppra (about a second) and the simulation manifold3d: imported here,
-    # not at module level, so that `--canon` and library users who only parse stay quick.
-    from .timing import jerk, plan as planning
-    from .checks import reach
-    from .output import setpoints
-    from .sim import design, removal, simulation, stock as stocksim
+    """The stages in order; each adds its results and findings to ``res``."""
     opts.machine.check_runs_programs()
     path = Path(program_path)
     res = JobResult(program_path=str(path), machine=opts.machine, jerk_limit_requested=opts.jerk_limit)
-    progress = opts.progress
+    stream = StreamRequest(fmt=opts.fmt, out_dir=opts.out_dir, write=opts.write_setpoints, force=opts.force,
+                           max_stream_gb=opts.max_stream_gb)
+    with _timed(res, "parse"):
+        tools, sources = known_tools(opts.machine, path, opts.tools, opts.tool_table)
+        parse_program(res, path, _interpreter_options(path, opts, tools), _bind(opts.progress, "parse"))
+    facts = MotionFacts.of(res.program.motions)
+    assumed_tools = assume_tools(res, tools, sources, undescribed_tools(opts.tool_table))
+    place(res, opts.origin, opts.rate_hz, facts)
+    check_bounds(res, path, facts, stream, opts.max_arc_turns)
+    with _timed(res, "checks"):
+        choose_stock(res, path, opts.stock, facts)
+        check_reach_and_fit(res)
+    retime(res, path, facts, stream, opts.jerk_limit, outs, opts.progress)
+    if opts.simulate:
+        simulate_removal(res, facts, assumed_tools, outs, tool_tolerance_mm=opts.tool_tolerance_mm,
+                         design_stl=opts.design_stl, stl=opts.stl, progress=opts.progress)
+    export_setpoints(res, path, stream, outs, opts.progress)
+    res.findings.sort(key=lambda f: ({ERROR: 0, WARNING: 1, INFO: 2}[f.severity],
+                                     f.line if f.line is not None else -1))
+    write_reports(res, outs, json_path=opts.json_path, html_path=opts.html_path)
+    return res
 
-    t0 = time.perf_counter()
-    tools, sources = known_tools(opts, path)
-    prog = interpret(path, opts, tools)
+
+# ------------------------------------------------------------------------------------- stages
+@dataclass(frozen=True)
+class StreamRequest:
+    """The setpoint stream asked for: its format and folder, whether to write it at all
+    (``--check`` does not), whether to write it for a NOT OK verdict (``--force``), and the
+    largest file allowed (GB)."""
+    fmt: str = "csv"
+    out_dir: str | None = None
+    write: bool = True
+    force: bool = False
+    max_stream_gb: float = MAX_STREAM_GB
+
+
+@dataclass(frozen=True)
+class MotionFacts:
+    """What the stages ask of the motions as a whole (masks, not filtered copies: the records
+    are 185 B each, a million of them 185 MB)."""
+    is_move: np.ndarray          # (N,) bool: a motion record (not a dwell or an event)
+    cutting: np.ndarray          # (N,) bool: a feed move or an arc
+    moving: bool                 # some motion has non-zero length (or turns the table)
+    max_line: int                # the highest source line (sizes the stream's line column)
+
+    @classmethod
+    def of(cls, motions: np.ndarray) -> "MotionFacts":
+        kind = motions["kind"]
+        is_move = np.isin(kind, canon.MOTION_KINDS)
+        moving = bool(np.any(((np.linalg.norm(motions["end"] - motions["start"], axis=1) > 1e-9)
+                              | (np.linalg.norm(motions["end_abc"] - motions["start_abc"], axis=1) > 1e-9)
+                              | (kind == canon.ARC)) & is_move))
+        return cls(is_move, np.isin(kind, (canon.FEED, canon.ARC)), moving,
+                   int(motions["line"].max()) if len(motions) else 0)
+
+
+def parse_program(res: JobResult, path: Path, interpreter_options: dict, progress=None) -> None:
+    """The program as canonical motions (``res.program``), the interpreter's warnings, what a
+    probing program rests on, and NO_MOTION for a program that does not move."""
+    prog = interpret_file(path, interpreter_options, progress)
     res.program = prog
     for w in prog.warnings:
         res.findings.append(Finding(WARNING, w.code, w.line, w.text, _file(prog, w.file)))
-    _stage(res, "parse", t0)
-    motions = prog.motions
-    _check_rotary_axes(motions, opts.machine, prog)
+    _check_rotary_axes(prog.motions, res.machine, prog)
     res.findings += _probe_findings(prog)
-    # masks, not a filtered copy: the records are 185 B each, a million of them 185 MB
-    kind = motions["kind"]
-    is_move = np.isin(kind, canon.MOTION_KINDS)
-    cutting = np.isin(kind, (canon.FEED, canon.ARC))
-    moving = bool(np.any(((np.linalg.norm(motions["end"] - motions["start"], axis=1) > 1e-9)
-                          | (np.linalg.norm(motions["end_abc"] - motions["start_abc"], axis=1) > 1e-9)
-                          | (kind == canon.ARC)) & is_move))
-    if not moving:
+    if not MotionFacts.of(prog.motions).moving:
         res.findings.append(Finding(WARNING, "NO_MOTION", None, "the program makes no motion of non-zero length"))
 
-    # the tools every cutting move needs, described or assumed, before anything (stock,
-    # simulation) is sized by them; TOOL_ASSUMED is said where the simulation rests on them (the
-    # summary and the JSON name every tool's source in any case)
-    assumed_findings: list = []
-    tools = with_assumed_tools(tools, motions, assumed_findings, sources, undescribed_tools(opts))
-    res.tools, res.tool_sources = tools, sources
 
-    machine, note = place_program(opts, motions)
-    table_plannable = True
-    if machine.has_table:
-        machine, table_plannable = _table_tool_length(res, machine, motions, is_move)
-    if opts.rate_hz is not None:
-        machine = replace(machine, servo_rate_hz=float(opts.rate_hz)).validated()
+def assume_tools(res: JobResult, tools: dict, sources: dict, undescribed: dict) -> list:
+    """The tools every cutting move needs, described or assumed (``res.tools``, ``res.tool_sources``),
+    before anything (stock, simulation) is sized by them. Returns the TOOL_ASSUMED findings, said
+    where the simulation rests on them (the summary and the JSON name every tool's source in any
+    case)."""
+    assumed: list = []
+    res.tools = with_assumed_tools(tools, res.program.motions, assumed, sources, undescribed)
+    res.tool_sources = sources
+    return assumed
+
+
+def place(res: JobResult, origin, rate_hz: float | None, facts: MotionFacts) -> None:
+    """The machine for this program (``res.machine``): program zero where it was asked for,
+    the tools' gauge length where the kinematics takes it, the servo rate."""
+    machine, note = place_program(res.machine, origin, res.program.motions)
+    if machine.kinematics.takes_tool_offset:
+        machine = _tool_length_for_program(res, machine, res.program.motions, facts.is_move)
+    if rate_hz is not None:
+        machine = replace(machine, servo_rate_hz=float(rate_hz)).validated()
     res.machine, res.origin_note = machine, note
-    max_line = int(motions["line"].max()) if len(motions) else 0
-    check_arc_turns(path, opts, motions, prog.files)
-    if opts.write_setpoints and moving:     # before any work: the stream is at least this long
-        check_stream_size(path, opts, machine, cycle_time_lower_bound_s(motions), max_line, "at least ")
 
-    # Stock: option, sidecar, machine file, or auto.
-    t0 = time.perf_counter()
+
+def check_bounds(res: JobResult, path: Path, facts: MotionFacts, stream: StreamRequest, max_arc_turns: int) -> None:
+    """Refuse, before any work, a program whose arcs or setpoint stream would be unbounded work."""
+    motions = res.program.motions
+    check_arc_turns(path, max_arc_turns, motions, res.program.files)
+    if stream.write and facts.moving:     # the stream is at least this long
+        check_stream_size(path, stream, res.machine, cycle_time_lower_bound_s(motions), facts.max_line, "at least ")
+
+
+def choose_stock(res: JobResult, path: Path, stock_option: str | None, facts: MotionFacts) -> None:
+    """The stock (``res.stock``): the option, the CAMotics project beside the program, the
+    machine file's, or one inferred from the cutting moves."""
+    from .sim import stock as stocksim
+    motions, tools, sources, machine = res.program.motions, res.tools, res.tool_sources, res.machine
     side = sidecar(path)
     described = {n: t for n, t in tools.items() if sources.get(n) is None or sources[n].source != "assumed"}
-    if opts.stock is not None:
-        auto = str(opts.stock).strip().lower() == "auto"
-        stock_obj = stocksim.parse_stock_option(opts.stock, motions, described if auto else tools)
+    if stock_option is not None:
+        auto = str(stock_option).strip().lower() == "auto"
+        stock_obj = stocksim.parse_stock_option(stock_option, motions, described if auto else tools)
     elif side is not None:
         stock_obj = stocksim.stock_from_camotics(side, motions, tools)
     elif machine.stock_box_mm is not None:
         stock_obj = stocksim.Stock.from_box(machine.stock_box_mm, source="machine file")
-    elif cutting.any():
+    elif facts.cutting.any():
         stock_obj = stocksim.parse_stock_option("auto", motions, described)
     else:
         stock_obj = None
         res.findings.append(Finding(INFO, "NO_STOCK", None,
                                     "no cutting moves to infer a stock from: nothing to simulate"))
     res.stock = stock_obj
-    # the stock and the machine file's fixture in the cube (on a table machine, at every table
-    # orientation the motions visit: stock_table.check_fit)
-    fit = simulation.check_fit(stock_obj, machine, motions, prog.files)
-    res.reach = reach.check(motions, machine, files=prog.files)
-    if machine.has_table:
-        # no placement search: the table places the part (fit: stock_table's, its own rule on an
+
+
+def check_reach_and_fit(res: JobResult) -> None:
+    """The workspace, stroke and psi check of the path (``res.reach``) and the stock's and
+    fixture's fit in the cube; where they fail at a program zero nobody stated, the placement
+    where the program fits (ORIGIN_ASSUMED), else advice on where it would."""
+    from .checks import reach
+    from .sim import simulation
+    motions, files, machine, stock_obj = res.program.motions, res.program.files, res.machine, res.stock
+    # the stock and the machine file's fixture in the cube (where the kinematics places the part,
+    # at every orientation the motions visit)
+    fit = simulation.check_fit(stock_obj, machine, motions, files)
+    res.reach = reach.check(motions, machine, files=files)
+    if machine.kinematics.places_part:
+        # no placement search: the kinematics places the part (its fit, its own rule on an
         # assumed part offset)
         res.findings += fit + _on_part_offset(res.reach.findings, machine)
-    elif fit or not res.reach.inside:
-        # does the program fit elsewhere? re-fixture, or re-program
-        auto = machine.with_origin(place_program(replace(opts, origin="auto"), motions)[0].program_origin)
-        placed = reach.find_placement(motions, res.reach, machine, stock_obj, auto, files=prog.files)
-        if placed.machine is None and stock_obj is not None and stock_obj.assumed:
-            # a guessed stock's overhang is only a warning: it must not keep the path from a
-            # placement where the path fits
-            placed = reach.find_placement(motions, res.reach, machine, None, auto, files=prog.files)
-        at_centre = fit + res.reach.findings
-        if placed.machine is not None and machine.origin_mm is None and has_errors(at_centre):
-            # nobody stated program zero (no --origin, no program.origin_mm): the cube centre
-            # was only our default, and an error there would rest on it; the program goes where
-            # it fits, and the warning says so
-            res.findings.append(_origin_assumed(at_centre, placed, stock_obj))
-            machine, res.reach = placed.machine, placed.reach
-            res.machine = machine
-            if stock_obj is not None and not placed.with_stock:
-                # placed for the path alone: the guessed stock's overhang there (a warning)
-                res.findings += simulation.check_fit(stock_obj, machine)
-            res.origin_note = (f"program zero placed at {frames.at_machine(machine.program_origin)}, "
-                               "where the program fits (ORIGIN_ASSUMED)")
-        else:
-            res.findings += at_centre
-            res.findings.append(reach.advise_placement(placed))
-    _stage(res, "checks", t0)
+        return
+    if not (fit or not res.reach.inside):
+        return
+    # does the program fit elsewhere? re-fixture, or re-program
+    auto = machine.with_origin(place_program(machine, "auto", motions)[0].program_origin)
+    placed = reach.find_placement(motions, res.reach, machine, stock_obj, auto, files=files)
+    if placed.machine is None and stock_obj is not None and stock_obj.assumed:
+        # a guessed stock's overhang is only a warning: it must not keep the path from a
+        # placement where the path fits
+        placed = reach.find_placement(motions, res.reach, machine, None, auto, files=files)
+    at_centre = fit + res.reach.findings
+    if placed.machine is not None and machine.origin_mm is None and has_errors(at_centre):
+        # nobody stated program zero (no --origin, no program.origin_mm): the cube centre
+        # was only our default, and an error there would rest on it; the program goes where
+        # it fits, and the warning says so
+        res.findings.append(_origin_assumed(at_centre, placed, stock_obj))
+        res.machine, res.reach = placed.machine, placed.reach
+        if stock_obj is not None and not placed.with_stock:
+            # placed for the path alone: the guessed stock's overhang there (a warning)
+            res.findings += simulation.check_fit(stock_obj, res.machine)
+        res.origin_note = (f"program zero placed at {frames.at_machine(res.machine.program_origin)}, "
+                           "where the program fits (ORIGIN_ASSUMED)")
+    else:
+        res.findings += at_centre
+        res.findings.append(reach.advise_placement(placed))
 
-    sp = setpoint_path(path, opts)
-    if moving and res.reach.inside and table_plannable:
-        t0 = time.perf_counter()
+
+def retime(res: JobResult, path: Path, facts: MotionFacts, stream: StreamRequest, jerk_limit: bool,
+           outs: OutputSet, progress=None) -> None:
+    """TOPP-RA through the kinematics, then (``jerk_limit``) the jerk-limited stream checked
+    against every limit (``res.plan``, a ``timing.base.Plan``); NOT_PLANNED when the path leaves
+    the machine's reach, NOT_RETIMED when it cannot be timed."""
+    from .timing import plan as planning
+    machine, prog = res.machine, res.program
+    sp = setpoint_path(path, stream.fmt, stream.out_dir)
+    if not res.reach.inside:
+        res.findings.append(Finding(INFO, "NOT_PLANNED", None,
+                                    "not retimed and no setpoints written: the path leaves the machine's reach"
+                                    + _withdraw_stale(sp, stream, outs)))
+        return
+    if not facts.moving or res.table_not_plannable:
+        return
+    topp_ra = None
+    with _timed(res, "plan"):
         try:
-            res.plan = planning.plan(motions, machine, program=prog, reach=res.reach,
-                                     progress=_bind(progress, "plan"))
+            res.plan = topp_ra = planning.plan(prog.motions, machine, program=prog, reach=res.reach,
+                                               progress=_bind(progress, "plan"))
             # TOPP-RA's cycle time bounds the jerk-limited one from below: a stream too large is
             # refused before the filter samples it
-            if opts.write_setpoints and opts.jerk_limit:
-                check_stream_size(path, opts, machine, res.plan.cycle_time_s, max_line, "at least the retimed ")
-            topp_ra = res.plan
-            if opts.jerk_limit:
-                res.plan = _jerk_limited(res, opts, machine, motions, prog, max_line)
+            if stream.write and jerk_limit:
+                check_stream_size(path, stream, machine, res.plan.cycle_time_s, facts.max_line, "at least the retimed ")
+            if jerk_limit:
+                res.plan = _jerk_limited(res, stream, facts.max_line, progress)
         except (PlanningError, UnreachableError) as e:
             # the program is readable but cannot be timed: a finding (exit 1), not bad input
             res.findings.append(Finding(ERROR, "NOT_RETIMED", e.line, e.message + "; no setpoints written"
-                                        + _withdraw_stale(sp, opts, outs), e.file))
-        _stage(res, "plan", t0)
-        if opts.write_setpoints and res.plan is not None:
-            check_stream_size(path, opts, machine, res.plan.cycle_time_s, max_line, "")
-        if isinstance(res.plan, jerk.JerkLimitedPlan):
-            res.findings.append(_stream_finding(res.plan, machine))
-            if res.findings[-1].code == "JERK_LIMIT_NOT_MET":
-                res.plan = topp_ra
-    elif not res.reach.inside:
-        res.findings.append(Finding(INFO, "NOT_PLANNED", None,
-                                    "not retimed and no setpoints written: the path leaves the machine's reach"
-                                    + _withdraw_stale(sp, opts, outs)))
+                                        + _withdraw_stale(sp, stream, outs), e.file))
+    if stream.write and res.plan is not None:
+        check_stream_size(path, stream, machine, res.plan.cycle_time_s, facts.max_line, "")
+    if res.plan is not None and res.plan.jerk_limited:
+        res.findings.append(_stream_finding(res.plan, machine))
+        if res.findings[-1].code == "JERK_LIMIT_NOT_MET":
+            res.plan = topp_ra
 
-    if opts.simulate and stock_obj is not None and is_move.any():
-        t0 = time.perf_counter()
-        res.findings += assumed_findings
-        res.sim = simulation.simulate(from_first_position(motions), tools, stock_obj, machine, files=prog.files,
-                                      tool_tolerance_mm=opts.tool_tolerance_mm, tool_sources=sources,
-                                      progress=_bind(progress, "simulate"))
+
+def simulate_removal(res: JobResult, facts: MotionFacts, assumed_tools: list, outs: OutputSet, *,
+                     tool_tolerance_mm: float | None = None, design_stl=None, stl=None, progress=None) -> None:
+    """The stock removal with exact booleans (``res.sim``) and its findings (crashes, holder,
+    spindle, plunges), the comparison with a design model, the machined part as STL. Skipped
+    with ``--no-sim`` (the caller does not call it) or without stock or motion."""
+    from .sim import design, removal, simulation
+    if res.stock is None or not facts.is_move.any():
+        return
+    motions, prog = res.program.motions, res.program
+    with _timed(res, "simulate"):
+        res.findings += assumed_tools
+        res.sim = simulation.simulate(from_first_position(motions), res.tools, res.stock, res.machine,
+                                      files=prog.files, tool_tolerance_mm=tool_tolerance_mm,
+                                      tool_sources=res.tool_sources, progress=_bind(progress, "simulate"))
         res.findings += res.sim.findings
-        if opts.design_stl:
-            res.findings += _on_assumptions(design.compare_design(res.sim, opts.design_stl).findings,
-                                            stock_obj, sources, motions)
-        if opts.stl:
-            with outs.writing(opts.stl, "STL") as tmp:
+        if design_stl:
+            res.findings += _on_assumptions(design.compare_design(res.sim, design_stl).findings,
+                                            res.stock, res.tool_sources, motions)
+        if stl:
+            with outs.writing(stl, "STL") as tmp:
                 removal.write_stl(res.sim, tmp, staged=True)
-            res.outputs["stl"] = str(opts.stl)
-        _stage(res, "simulate", t0)
+            res.outputs["stl"] = str(stl)
 
-    # Every check and the simulation have spoken: only now is the stream exported, and only
-    # for a program judged OK unless the user forces it (then the file says so).
-    if opts.write_setpoints and res.plan is not None:
-        error_codes = sorted({f.code for f in res.findings if f.severity == ERROR})
-        if not error_codes or opts.force:
-            t0 = time.perf_counter()
-            with outs.writing(sp, "setpoints") as tmp:
-                setpoints.write(res.plan, tmp, fmt=opts.fmt, rate_hz=machine.servo_rate_hz,
-                                program_name=path.name, progress=_bind(progress, "export"),
-                                error_codes=error_codes, staged=True,
-                                origin_assumed=any(f.code == "ORIGIN_ASSUMED" for f in res.findings))
-            res.outputs["setpoints"] = str(sp)
-            _stage(res, "export", t0)
-            if error_codes:
-                res.findings.append(Finding(WARNING, "SETPOINTS_FORCED", None,
-                                            "setpoints written with --force although the verdict is NOT OK ("
-                                            + ", ".join(error_codes) + "); the file's header says so"))
-        else:
-            res.findings.append(Finding(INFO, "SETPOINTS_WITHHELD", None,
-                                        "no setpoints written: the verdict is NOT OK ("
-                                        + ", ".join(error_codes) + "); --force writes them anyway"
-                                        + _withdraw_stale(sp, opts, outs)))
-    res.findings.sort(key=lambda f: ({ERROR: 0, WARNING: 1, INFO: 2}[f.severity],
-                                     f.line if f.line is not None else -1))
-    return res
+
+def export_setpoints(res: JobResult, path: Path, stream: StreamRequest, outs: OutputSet, progress=None) -> None:
+    """Every check and the simulation have spoken: only now is the stream exported, and only
+    for a program judged OK unless the user forces it (then the file says so)."""
+    from .output import setpoints
+    if not (stream.write and res.plan is not None):
+        return
+    sp = setpoint_path(path, stream.fmt, stream.out_dir)
+    error_codes = sorted({f.code for f in res.findings if f.severity == ERROR})
+    if error_codes and not stream.force:
+        res.findings.append(Finding(INFO, "SETPOINTS_WITHHELD", None,
+                                    "no setpoints written: the verdict is NOT OK ("
+                                    + ", ".join(error_codes) + "); --force writes them anyway"
+                                    + _withdraw_stale(sp, stream, outs)))
+        return
+    with _timed(res, "export"):
+        with outs.writing(sp, "setpoints") as tmp:
+            setpoints.write(res.plan, tmp, fmt=stream.fmt, rate_hz=res.machine.servo_rate_hz,
+                            program_name=path.name, progress=_bind(progress, "export"),
+                            error_codes=error_codes, staged=True,
+                            origin_assumed=any(f.code == "ORIGIN_ASSUMED" for f in res.findings))
+        res.outputs["setpoints"] = str(sp)
+    if error_codes:
+        res.findings.append(Finding(WARNING, "SETPOINTS_FORCED", None,
+                                    "setpoints written with --force although the verdict is NOT OK ("
+                                    + ", ".join(error_codes) + "); the file's header says so"))
+
+
+def write_reports(res: JobResult, outs: OutputSet, *, json_path=None, html_path=None) -> None:
+    """The one verdict in every form: the JSON document (``res.report``), the summary the command
+    prints (``res.summary``), and the JSON and HTML files when asked for."""
+    from .report import job_report as rep
+    for key, out in (("report", html_path), ("json", json_path)):
+        if out:
+            res.outputs[key] = str(out)
+    res.report = rep.build_json(res)
+    if html_path:
+        with outs.writing(html_path, "HTML report") as tmp:
+            rep.write_html(res, res.report, tmp, staged=True)
+    if json_path:
+        with outs.writing(json_path, "JSON report") as tmp:
+            rep.write_json(res.report, tmp, staged=True)
+    res.summary = rep.summary_text(res, res.report)
 
 
 def _check_rotary_axes(motions, machine: Machine, prog):
@@ -512,11 +629,11 @@ def _check_rotary_axes(motions, machine: Machine, prog):
                               file=_file(prog, int(motions["file"][k])), line=int(motions["line"][k]))
 
 
-def _table_tool_length(res: JobResult, machine: Machine, motions, is_move):
-    """A table machine for this program: the Orthoglide's controlled point at the tools' gauge
-    length along the tool axis from the tool point (``Machine.for_tool_length``). The kinematics
-    takes one tool offset per program; tools of different gauge lengths get TABLE_NOT_PLANNED.
-    Returns (machine, whether the program can be retimed)."""
+def _tool_length_for_program(res: JobResult, machine: Machine, motions, is_move) -> Machine:
+    """A machine whose kinematics takes the tool offset (a table machine), for this program: its
+    controlled point at the tools' gauge length along the tool axis from the tool point
+    (``Machine.for_tool_length``). The kinematics takes one tool offset per program; tools of
+    different gauge lengths get TABLE_NOT_PLANNED (``res.table_not_plannable``)."""
     tools = sorted({int(t) for t in motions["tool"][is_move]})
     gauges = sorted({machine.gauge_length(t) for t in tools}) or [0.0]
     if len(gauges) > 1:
@@ -525,15 +642,15 @@ def _table_tool_length(res: JobResult, machine: Machine, motions, is_move):
                                     f"{', '.join(f'T{t}' for t in tools)} have different gauge lengths "
                                     f"({', '.join(f'{g:g}' for g in gauges)} mm), and on a machine with a "
                                     "rotary table the retiming takes one per program so far"))
-        return machine.for_tool_length(gauges[0]), False
-    return machine.for_tool_length(gauges[0]), True
+        res.table_not_plannable = True
+    return machine.for_tool_length(gauges[0])
 
 
 def _on_part_offset(findings, machine: Machine) -> list:
-    """A table machine's reach findings: an error rests on where the part sits on the table, so
-    with ``table.part_offset_mm`` not in the machine file (assumed 0, 0, 0) it is a warning that
-    says so."""
-    if not getattr(machine.kinematics, "part_offset_assumed", False):
+    """Reach findings where the kinematics places the part: an error rests on where the part
+    sits (on the table), so with ``table.part_offset_mm`` not in the machine file (assumed 0, 0, 0)
+    it is a warning that says so."""
+    if not machine.kinematics.part_offset_assumed:
         return findings
     return [replace(f, severity=WARNING, message=f"{f.message}; a warning, not an error: it rests on "
                     "program zero at the table's rotation point (table.part_offset_mm not in the machine "
@@ -543,7 +660,7 @@ def _on_part_offset(findings, machine: Machine) -> list:
 def _probe_findings(prog) -> list:
     """A program that probes: what its later moves rest on (a warning: rs274's simulated probe
     result), and why its setpoint stream is not safe to run (an error: a fact of the program and
-    of a position stream, which has no probe input; README "Probing")."""
+    of a position stream, which has no probe input; docs/retiming.md "Probing")."""
     m = prog.motions
     rows = np.flatnonzero(m["kind"] == canon.PROBE)
     if not len(rows):

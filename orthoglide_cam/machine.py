@@ -189,7 +189,7 @@ def machine_keys() -> tuple[tuple[Key, ...], dict[str, str]]:
 
 
 def keys_markdown() -> str:
-    """The README's table of machine-file keys."""
+    """The table of machine-file keys in docs/reference.md."""
     keys, owner = machine_keys()
     return schema.markdown_table(
         [replace(k, doc=f"{k.doc} ({owner[k.name]} only)") if k.name in owner else k for k in keys])
@@ -262,10 +262,6 @@ class Machine:
     cube_max = _part("kinematics", "cube_max")
     joint_min = joint_min_mm
     joint_max = joint_max_mm
-    # the Orthoglide's design (AttributeError on other kinematics)
-    design = _part("kinematics", "design")
-    leg_length_mm = _part("kinematics", "leg_length_mm")
-    leg_length = leg_length_mm
 
     @property
     def jerk_limit_mm_s3(self) -> np.ndarray:
@@ -301,38 +297,30 @@ class Machine:
         """Whether any joint's jerk limit is an assumption."""
         return self.jerk_assumed or bool(self.kinematics.extra_joint_limits["jerk_assumed"])
 
-    @property
-    def has_table(self) -> bool:
-        """The kinematics controls more than x, y, z (a rotary table's angles): programs are in
-        the part frame, which the kinematics places (not ``program_origin`` / ``rotation``)."""
-        return self.kinematics.n_coordinates > 3
-
     def with_limits_scaled(self, velocity: float, acceleration: float) -> "Machine":
         """Every joint's velocity and acceleration limits times these factors (the jerk stage
         derates the limits TOPP-RA plans with)."""
         m = self.replace(joint_velocity_mm_s=np.asarray(self.joint_velocity_mm_s, float) * velocity,
                          joint_acceleration_mm_s2=np.asarray(self.joint_acceleration_mm_s2, float) * acceleration)
-        if self.has_table:
-            m = m.replace(kinematics=m.kinematics.with_extra_limits_scaled(velocity, acceleration))
-        return m
+        k = m.kinematics.with_extra_limits_scaled(velocity, acceleration)
+        return m if k is m.kinematics else m.replace(kinematics=k)
 
     def for_tool_length(self, gauge_length_mm: float) -> "Machine":
-        """A table machine with the Orthoglide's controlled point at the tool's gauge length along
-        the tool axis from the tool point (the kinematics' tool offset); itself otherwise."""
-        if not self.has_table:
-            return self
-        return self.replace(kinematics=self.kinematics.with_tool_offset(
-            float(gauge_length_mm) * np.asarray(self.tool_axis, float)))
+        """The machine with its controlled point at the tool's gauge length along the tool axis
+        from the tool point, where the kinematics takes the tool offset (a table machine); itself
+        where the frame map carries the gauge length (``to_machine``)."""
+        k = self.kinematics.with_tool_offset(float(gauge_length_mm) * np.asarray(self.tool_axis, float))
+        return self if k is self.kinematics else self.replace(kinematics=k)
 
     # ----------------------------------------------------------------- constructors
     @classmethod
-    def from_design(cls, cube_side_mm: float = 200.0, psi_bounds=(0.5, 2.0),
+    def from_design(cls, cube_side_mm: float = 200.0, psi_range=(0.5, 2.0),
                     name: str | None = None, **overrides) -> "Machine":
         """An Orthoglide derived from a cube side and psi bounds, with the assumed drives."""
-        d = derive_design(cube_side_mm, psi_bounds)
-        m = cls(name=name or f"Orthoglide {cube_side_mm:g} mm cube, psi in "
-                             f"[{d.psi_bounds[0]:.4g}, {d.psi_bounds[1]:.4g}]",
-                kinematics=Orthoglide.from_design(d))
+        k = Orthoglide.from_design(derive_design(cube_side_mm, psi_range))
+        lo, hi = k.velocity_factor_range
+        m = cls(name=name or f"Orthoglide {cube_side_mm:g} mm cube, psi in [{lo:.4g}, {hi:.4g}]",
+                kinematics=k)
         m = m.replace(**overrides) if overrides else m
         return m.validated()
 
@@ -432,7 +420,7 @@ class Machine:
 
     def check_runs_programs(self) -> None:
         """MachineFileError when a stage cannot take this machine's controlled coordinates. The
-        job runs tables of one or two axes (``has_table``): the tool path, the retiming, the
+        job runs tables of one or two axes (``kinematics.places_part``): the tool path, the retiming, the
         reach check and the streams take the angles; a kinematics controlling anything else is
         refused here, before any stage could misread its coordinates."""
         k = self.kinematics
@@ -461,17 +449,17 @@ class Machine:
 
     def to_machine(self, p_program, gauge_length_mm=0.0) -> np.ndarray:
         """Program-frame tool-tip points (N, 3) -> controlled point P in the machine frame.
-        ``gauge_length_mm`` may be a scalar or (N,) per point. On a table machine (``has_table``)
+        ``gauge_length_mm`` may be a scalar or (N,) per point. Where the kinematics places the part (``places_part``)
         the controlled x, y, z are the tool tip in the part frame itself: the kinematics places
         the part (``table.part_offset_mm``, the pivots) and the gauge length
         (``for_tool_length``), so the points come back unchanged."""
-        if self.has_table:
+        if self.kinematics.places_part:
             return np.array(kin._points(p_program), float)
         return frames.tip_to_machine(kin._points(p_program), self.program_origin, self.rotation, gauge_length_mm, self.tool_axis)
 
     def to_program(self, P_machine, gauge_length_mm=0.0) -> np.ndarray:
         """Inverse of ``to_machine``."""
-        if self.has_table:
+        if self.kinematics.places_part:
             return np.array(kin._points(P_machine), float)
         return frames.machine_to_tip(kin._points(P_machine), self.program_origin, self.rotation, gauge_length_mm, self.tool_axis)
 

@@ -175,7 +175,7 @@ def test_samples_end_to_end_on_the_cartesian(tmp_path):
     assert r.exit_code in (0, 1), r.output
     for p in parts:
         rep = json.loads((tmp_path / (p.name + ".json")).read_text())
-        assert rep["machine"]["leg_length_mm"] is None and rep["machine"]["name"].startswith("Cartesian")
+        assert "leg_length_mm" not in rep["machine"] and rep["machine"]["name"].startswith("Cartesian")
         assert rep["ok"] == (golden[p.name]["exit"] == 0), p.name
         codes = sorted({f["code"] for f in rep["findings"] if f["severity"] == "error"})
         want = sorted({f["code"] for f in golden[p.name]["report"]["findings"] if f["severity"] == "error"})

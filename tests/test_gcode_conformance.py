@@ -216,7 +216,7 @@ def test_corpus_comp_rejection(name):
 
 
 def test_pass_counts_do_not_regress():
-    """Summary: in-scope pass counts per folder, with the lists printed for the README."""
+    """Summary: in-scope pass counts per folder, with the lists printed for docs/interpreter.md."""
     interp_pass = [n for n, a in _interp_cases()
                    if n not in OUT_OF_SCOPE and n not in NOT_DONE and n not in LINUXCNC_BUGS
                    and not _interp_result(n, a)]

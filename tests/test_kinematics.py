@@ -6,7 +6,7 @@ from orthoglide_cam import Machine
 from orthoglide_cam.kinematics import orthoglide as kin
 
 M = Machine.default()
-L = M.leg_length
+L = M.kinematics.leg_length_mm
 
 SPOT = [  # P, rho, psi (descending), kappa — the reference page's spot values (3-4 decimals)
     ((0, 0, 0), (310.583, 310.583, 310.583), (1, 1, 1), 1.0),
@@ -33,7 +33,7 @@ def test_spot_values(P, rho, psi, kappa):
 
 
 def test_exact_vertices_hit_the_bounds():
-    d = M.design
+    d = M.kinematics.design
     q1, q2 = np.full((1, 3), d.t1_mm), np.full((1, 3), d.t2_mm)
     assert np.allclose(M.velocity_factors(q1)[0], [2.0, 0.8, 0.8], atol=1e-9)
     assert np.allclose(M.velocity_factors(q2)[0], [2.0, 2.0, 0.5], atol=1e-12)

@@ -12,8 +12,8 @@ ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 
 def test_prototype_design_table():
     m = Machine.default()
-    assert math.isclose(m.leg_length, 300 * (math.sqrt(6) - math.sqrt(2)), rel_tol=1e-12)
-    assert np.allclose(m.leg_length, 310.583, atol=5e-4)
+    assert math.isclose(m.kinematics.leg_length_mm, 300 * (math.sqrt(6) - math.sqrt(2)), rel_tol=1e-12)
+    assert np.allclose(m.kinematics.leg_length_mm, 310.583, atol=5e-4)
     assert np.allclose(m.cube_min, -126.795, atol=5e-4) and np.allclose(m.cube_max, 73.205, atol=5e-4)
     assert np.allclose(m.joint_min, 126.795, atol=5e-4) and np.allclose(m.joint_max, 383.788, atol=5e-4)
     assert np.allclose(m.cube_centre, -26.795, atol=5e-4)
@@ -23,13 +23,13 @@ def test_prototype_design_table():
 
 def test_paper_design_table():
     m = Machine.paper()
-    assert np.isclose(m.leg_length, 254.265, atol=5e-4)
+    assert np.isclose(m.kinematics.leg_length_mm, 254.265, atol=5e-4)
     assert np.allclose(m.cube_min, -123.336, atol=5e-4) and np.allclose(m.cube_max, 76.664, atol=5e-4)
     assert np.allclose(m.joint_min, 61.668, atol=5e-4)
     # The reference table prints 330.917; its own rule (rho_max at (t1, 0, 0), i.e. t1 + L)
     # gives 76.664 + 254.265 = 330.928, which is what we derive. The printed figure is 0.011 mm
     # low; we keep to the rule and hold the table to 0.02 mm.
-    assert np.allclose(m.joint_max, m.design.t1_mm + m.leg_length, atol=1e-9)
+    assert np.allclose(m.joint_max, m.kinematics.design.t1_mm + m.kinematics.leg_length_mm, atol=1e-9)
     assert np.allclose(m.joint_max, 330.917, atol=0.02)
     lo, hi = m.psi_range_over_cube()
     assert math.isclose(lo, 0.4286, abs_tol=5e-5) and math.isclose(hi, 3.0, abs_tol=5e-4)
@@ -44,8 +44,8 @@ def test_joint_range_covers_whole_cube_not_only_diagonal():
     assert np.isclose(rho.min(), m.joint_min[0], atol=1e-9)
     assert np.isclose(rho.max(), m.joint_max[0], atol=1e-9)
     # rho_max is at (t1, 0, 0), beyond the diagonal vertex Q1 (366.025)
-    assert np.isclose(m.ik(np.array([[m.design.t1_mm, 0, 0]]))[0, 0], m.joint_max[0])
-    assert m.ik(np.full((1, 3), m.design.t1_mm))[0, 0] < m.joint_max[0] - 17
+    assert np.isclose(m.ik(np.array([[m.kinematics.design.t1_mm, 0, 0]]))[0, 0], m.joint_max[0])
+    assert m.ik(np.full((1, 3), m.kinematics.design.t1_mm))[0, 0] < m.joint_max[0] - 17
 
 
 def test_design_scales_with_cube_side():
@@ -64,7 +64,7 @@ def test_impossible_design_rejected(side, bounds):
 def test_example_machine_file_loads():
     m = Machine.from_toml(ROOT / "samples" / "machine-example.toml")
     d = Machine.default()
-    assert np.isclose(m.leg_length, d.leg_length)
+    assert np.isclose(m.kinematics.leg_length_mm, d.kinematics.leg_length_mm)
     assert set(m.tools) == {1, 2, 3, 4}
     assert m.tools[3].shape == "bull" and m.tools[3].corner_radius_mm == 1.0
     assert not m.limits_assumed

@@ -40,7 +40,7 @@ def machine_dicts(draw):
 
 def _check(m):
     assert isinstance(m, Machine)
-    assert math.isfinite(m.leg_length) and m.leg_length > 0
+    assert math.isfinite(m.kinematics.leg_length_mm) and m.kinematics.leg_length_mm > 0
     assert np.all(m.joint_min < m.joint_max)
     assert np.all(np.isfinite(m.ik(m.cube_centre[None, :])))
 

@@ -335,7 +335,7 @@ def _fake_interpreter(monkeypatch, motions):
     end = canon.empty(1)
     end["kind"], end["line"] = canon.END, len(motions) + 1
     prog = canon.Program(motions=np.concatenate([motions, end]), files=["fake.ngc"])
-    monkeypatch.setattr(job, "interpret", lambda path, opts, tools=None: prog)
+    monkeypatch.setattr(job, "interpret_file", lambda path, options, progress=None: prog)
 
 
 @pytest.mark.parametrize("fmt", setpoints.FORMATS)

@@ -79,3 +79,36 @@ def test_report_renders_in_chromium(pocket_report, tmp_path):
     rgb = img[..., :3]
     assert np.mean(rgb.sum(axis=2) < 2.9) > 0.02
     assert np.mean(rgb.std(axis=2) > 0.1) > 0.002
+
+
+def test_run_job_gives_what_the_command_prints_and_writes(tmp_path):
+    """A library caller gets the command's summary, its JSON document and its report files from
+    ``run_job`` alone; the command's own files and text are the same."""
+    from orthoglide_cam.cli import main
+    from click.testing import CliRunner
+    part = tmp_path / "engrave.nc"
+    shutil.copy(ROOT / "samples" / "engrave.nc", part)
+    shutil.copy(ROOT / "samples" / "engrave.camotics.json", tmp_path / "engrave.camotics.json")
+    lib = tmp_path / "lib"
+    res = run_job(part, JobOptions(out_dir=str(lib), json_path=str(tmp_path / "lib.json"),
+                                   html_path=str(tmp_path / "lib.html"), stl=str(tmp_path / "lib.stl")))
+    assert res.ok and res.report is not None and res.summary.startswith(f"{part}: OK")
+    written = json.loads((tmp_path / "lib.json").read_text())
+    assert written == json.loads(json.dumps(res.report))
+    assert written["outputs"] == {"setpoints": str(lib / "engrave.nc.setpoints.csv"),
+                                  "stl": str(tmp_path / "lib.stl"), "report": str(tmp_path / "lib.html"),
+                                  "json": str(tmp_path / "lib.json")}
+    html = (tmp_path / "lib.html").read_text()
+    assert "<h2>Summary</h2>" in html or "Summary" in html
+    assert (tmp_path / "lib.stl").stat().st_size > 0 and (lib / "engrave.nc.setpoints.csv").exists()
+    # the command: the same verdict, summary lines and JSON (but for where the files went and timings)
+    cmd = tmp_path / "cmd"
+    r = CliRunner().invoke(main, [str(part), "-o", str(cmd), "--json", str(tmp_path / "cmd.json")])
+    assert r.exit_code == 0, r.output
+    printed = [ln for ln in r.output.splitlines() if not ln.lstrip().startswith(("setpoints:",))]
+    assert printed == [ln for ln in res.summary.splitlines() if not ln.lstrip().startswith(("setpoints:",))]
+    by_cmd = json.loads((tmp_path / "cmd.json").read_text())
+    for d in (by_cmd, written):
+        for k in ("outputs", "timings_s", "peak_rss_mb"):
+            d.pop(k)
+    assert by_cmd == written

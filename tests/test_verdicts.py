@@ -68,7 +68,7 @@ def test_automatic_workpiece_follows_camotics_rule(tmp_path):
         "workpiece": {"automatic": True, "margin": 10,
                       "bounds": {"min": [-999, -999, -999], "max": [999, 999, 0]}}}))
     opts = job.JobOptions()
-    tools = tooling.resolve_tools(opts, prog)
+    tools = tooling.known_tools(opts.machine, prog, opts.tools, opts.tool_table)[0]
     motions = job.interpret(prog, opts, tools).motions
     s = stock.stock_from_camotics(tmp_path / "part.camotics.json", motions, tools)
     r = 0.125 * 25.4
@@ -87,7 +87,7 @@ def test_automatic_workpiece_matches_the_bounds_camotics_wrote():
     prog = CORPUS / "programs" / "slant_test.nc"
     project = CORPUS / "programs" / "slant_test.camotics.json"
     opts = job.JobOptions()
-    tools = tooling.resolve_tools(opts, prog)
+    tools = tooling.known_tools(opts.machine, prog, opts.tools, opts.tool_table)[0]
     motions = job.interpret(prog, opts, tools).motions
     tools = tooling.with_assumed_tools(tools, motions, [])
     b = json.loads(project.read_text())["workpiece"]["bounds"]

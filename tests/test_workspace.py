@@ -58,10 +58,10 @@ def test_pointwise_test_matches_machine_reachability(proto):
     ours = W.reachable(proto, P)
     # The only permitted difference: the far side of the parallel singularity, which the machine's
     # flags do not look at, and points within rounding of a bound.
-    det = np.linalg.det(kin.inverse_jacobian(P[kin.in_ik_domain(P, proto.leg_length)], proto.leg_length))
+    det = np.linalg.det(kin.inverse_jacobian(P[kin.in_ik_domain(P, proto.kinematics.leg_length_mm)], proto.kinematics.leg_length_mm))
     assert np.all(ours <= (flags == 0))
     far_side = np.zeros(len(P), bool)
-    far_side[kin.in_ik_domain(P, proto.leg_length)] = det <= 0
+    far_side[kin.in_ik_domain(P, proto.kinematics.leg_length_mm)] = det <= 0
     assert np.all(ours | (flags != 0) | far_side)
 
 

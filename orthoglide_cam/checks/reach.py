@@ -81,7 +81,7 @@ class Reach:
         return self.first_by_flag.get(flag)
 
     def to_json(self) -> dict:
-        """The JSON report's ``workspace`` (keys in the README)."""
+        """The JSON report's ``workspace`` (keys in docs/reference.md)."""
         return {"inside": self.inside, "min_margin_mm": self.min_margin_mm, "psi_min": self.psi_min,
                 "psi_max": self.psi_max, "kappa_max": self.kappa_max,
                 "motions_outside": self.motions_outside,
@@ -102,7 +102,7 @@ def reasons(flags: int, overhang_mm: float) -> str:
 
 @dataclass
 class _TableSegments:
-    """``stock.Segments`` of a table machine's motions with the angles (N, k) at both ends: every
+    """``sim.segments.Segments`` of a table machine's motions with the angles (N, k) at both ends: every
     motion cut as the 3-D pass cuts it, and finer where the angles turn, so that the arc a
     rotation sweeps the machine-frame tool point along is checked too (chords within
     ARC_SAGITTA_MM of it and at most ``step_mm`` long)."""
@@ -166,7 +166,9 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
     are the controlled coordinates (part-frame tip and angles; ``table_segments``) and the cube
     test applies to the machine-frame tool point (``kinematics.tool_point``)."""
     from ..sim.segments import motion_segments
-    table = machine.has_table
+    # controlled angles beyond x, y, z (a rotary table): the pieces carry them, and each tool's
+    # gauge length is the kinematics' own tool offset
+    table = machine.kinematics.n_coordinates > 3
     gl = {} if gauge_lengths is None else dict(gauge_lengths)
     out = Reach()
     bad_rows = []       # named findings: (flags, machine point, program point, kind, line, file)
@@ -295,8 +297,7 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
     # the angle joints are the angles: their travel (deg) is the strokes past the three rho
     travel_lo, travel_hi = machine.kinematics.joint_min_mm[3:], machine.kinematics.joint_max_mm[3:]
     # the frame of a table program's x, y, z (identity mode: the machine frame, from program zero)
-    frame = (" (machine frame, from program zero)" if getattr(machine.kinematics, "mode", "tcp") == "identity"
-             else " (part frame)")
+    frame = machine.kinematics.program_frame_text
     for f, Pm, prog, kind, line, fname, ang in bad_rows:
         over = float(np.max(np.maximum(machine.cube_min - Pm, 0) + np.maximum(Pm - machine.cube_max, 0)))
         at = "" if ang is None else "".join(f" {n}{v:.3f}" for n, v in zip(names, ang))

@@ -64,6 +64,14 @@ class Kinematics:
     # the part): program zero, the program frame and --origin do not apply, the kinematics'
     # own geometry puts the part on the machine.
     places_part: ClassVar[bool] = False
+    # Where the kinematics places the part is an assumption (no placement in the machine file):
+    # an error resting on it is a warning.
+    part_offset_assumed: ClassVar[bool] = False
+    # The kinematics takes the tool's gauge length as its own tool offset (``with_tool_offset``,
+    # one per program), instead of the job's frame map.
+    takes_tool_offset: ClassVar[bool] = False
+    # How findings name the frame of a program's x, y, z when the kinematics places the part.
+    program_frame_text: ClassVar[str] = ""
 
     # ------------------------------------------------------------------ to implement
     @classmethod
@@ -110,7 +118,7 @@ class Kinematics:
         raise NotImplementedError
 
     @property
-    def psi_bounds(self) -> tuple[float, float] | None:
+    def velocity_factor_range(self) -> tuple[float, float] | None:
         """Bounds the velocity factors must keep inside the workspace (None: none)."""
         return None
 
@@ -133,6 +141,33 @@ class Kinematics:
     def describe(self) -> dict:
         """Figures of the design for summaries (JSON-ready, mm)."""
         return {}
+
+    def report_fields(self, jerk_limited: bool = True) -> dict:
+        """The design figures a job's JSON report carries in its ``machine`` section (JSON-ready;
+        documented in docs/reference.md). ``jerk_limited``: whether the stream honours the jerk
+        limits (a limit the stream does not honour is reported as None)."""
+        return {}
+
+    def design_rows(self) -> list[tuple[str, str]]:
+        """(label, text) rows of the design that the machine command, the job report and the
+        machine page show, in that order, after the kinematics' name."""
+        return []
+
+    def program_zero_text(self, program_origin_mm) -> str | None:
+        """Where program zero is, as a setpoint header says it when the kinematics places the
+        part (None: the job's program zero in the machine frame, ``program_origin_mm``)."""
+        return None
+
+    def joint_limit_note(self) -> str:
+        """Words on the joints' limits beyond the drives' three, for the stream finding
+        ("; table axes A 1e+04 deg/s^3 ..."); empty when there are none."""
+        return ""
+
+    def with_tool_offset(self, offset_mm) -> "Kinematics":
+        """The mechanism with its controlled point at ``offset_mm`` (3,) from the tool point,
+        when the kinematics takes the tool's gauge length itself (a table machine, as LinuxCNC's
+        tool offset); itself when the job's frame map carries the gauge length instead."""
+        return self
 
     def validate(self) -> None:
         """Raise MachineFileError for a design that cannot work."""

@@ -585,7 +585,7 @@ class Orthoglide(Kinematics):
         return self.design.cube_max
 
     @property
-    def psi_bounds(self) -> tuple[float, float]:
+    def velocity_factor_range(self) -> tuple[float, float]:
         return self.design.psi_bounds
 
     @property
@@ -595,6 +595,13 @@ class Orthoglide(Kinematics):
     def describe(self) -> dict:
         return {"leg_length_mm": self.leg_length_mm, "cube_side_mm": self.design.cube_side_mm,
                 "psi_bounds": list(self.design.psi_bounds)}
+
+    def report_fields(self, jerk_limited: bool = True) -> dict:
+        return {"leg_length_mm": self.leg_length_mm}
+
+    def design_rows(self) -> list[tuple[str, str]]:
+        lo, hi = self.design.psi_bounds
+        return [("leg length L", f"{self.leg_length_mm:.3f} mm"), ("psi bounds", f"[{lo:.4g}, {hi:.4g}]")]
 
     # ----------------------------------------------------------------- the interface
     def in_domain(self, P) -> np.ndarray:

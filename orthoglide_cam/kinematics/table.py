@@ -71,7 +71,7 @@ the FK is p = Q - r - part_offset. A rotation does not move the tool point (``sw
 in both modes, and the part-frame tool point is ``part_point(tool_point(X), angles)``
 (``tool_point_in_part``): a spiral when the angles turn while x, y, z move.
 
-The stages past the kinematics take these coordinates through the interface (README "5-axis
+The stages past the kinematics take these coordinates through the interface (docs/machine.md "5-axis
 planning"): the tool path carries the angles, the planner and the streams run in n_joints
 dimensions with each axis' limits (``extra_joint_limits``), the reach check samples the arc a
 rotation sweeps (``sweep_radius_mm``), and the job gives the tool's gauge length as the tool
@@ -217,6 +217,7 @@ class OrthoglideTable(Kinematics):
 
     name: ClassVar[str] = "orthoglide-table"
     places_part: ClassVar[bool] = True
+    takes_tool_offset: ClassVar[bool] = True
     keys: ClassVar[tuple] = ORTHOGLIDE_KEYS + TABLE_KEYS
 
     # ------------------------------------------------------------------ construction
@@ -310,8 +311,40 @@ class OrthoglideTable(Kinematics):
         return self.orthoglide.cube_max
 
     @property
-    def psi_bounds(self):
-        return self.orthoglide.psi_bounds
+    def velocity_factor_range(self):
+        return self.orthoglide.velocity_factor_range
+
+    def report_fields(self, jerk_limited: bool = True) -> dict:
+        """The Orthoglide's, and the table: where program zero sits on it and each axis' limits (deg)."""
+        return {**self.orthoglide.report_fields(jerk_limited), "table": {
+            "layout": self.layout, "part_offset_mm": np.asarray(self.part_offset_mm, float).tolist(),
+            "part_offset_assumed": bool(self.part_offset_assumed),
+            "axes": {a.name: {"range_deg": list(a.range_deg), "velocity_deg_s": a.velocity_deg_s,
+                              "acceleration_deg_s2": a.acceleration_deg_s2,
+                              "jerk_deg_s3": a.jerk_limit_deg_s3 if jerk_limited else None,
+                              "jerk_assumed": a.jerk_assumed} for a in self.axes}}}
+
+    def design_rows(self) -> list[tuple[str, str]]:
+        mode = ("identity: x, y, z in the machine frame, the angles only turn the part (LinuxCNC M429, "
+                "trivkins)" if self.mode == "identity" else
+                "tcp: x, y, z in the part frame (LinuxCNC M428, xyzac-trt / xyzbc-trt)")
+        return self.orthoglide.design_rows() + [("table mode", mode)] + [
+            (f"table {a.name.upper()} axis", f"{a.range_deg[0]:g} .. {a.range_deg[1]:g} deg, {a.velocity_deg_s:g} "
+             f"deg/s, {a.acceleration_deg_s2:g} deg/s^2, jerk {a.jerk_limit_deg_s3:.4g} deg/s^3"
+             + ("  (assumed)" if a.jerk_assumed else "")) for a in self.axes]
+
+    @property
+    def program_frame_text(self) -> str:
+        return " (machine frame, from program zero)" if self.mode == "identity" else " (part frame)"
+
+    def program_zero_text(self, program_origin_mm) -> str:
+        return ("on the table, " + ", ".join(f"{v:.3f}" for v in self.part_offset_mm)
+                + " mm from its rotation point at every angle 0 (table.part_offset_mm)")
+
+    def joint_limit_note(self) -> str:
+        return "; table axes " + ", ".join(
+            f"{a.name.upper()} {a.jerk_limit_deg_s3:g} deg/s^3" + (" ASSUMED" if a.jerk_assumed else "")
+            for a in self.axes)
 
     @property
     def speed_bound_factor(self) -> float:

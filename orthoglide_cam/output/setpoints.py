@@ -285,10 +285,8 @@ def limits_line(plan) -> str:
 
 def _program_zero(m) -> str:
     """Where program zero is, as the HAL header says it."""
-    if m.has_table:
-        return ("on the table, " + ", ".join(f"{v:.3f}" for v in m.kinematics.part_offset_mm)
-                + " mm from its rotation point at every angle 0 (table.part_offset_mm)")
-    return frames.at_machine(m.program_origin)
+    text = m.kinematics.program_zero_text(m.program_origin)
+    return frames.at_machine(m.program_origin) if text is None else text
 
 
 def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_columns: bool = False,

@@ -644,7 +644,7 @@ def _joins(mv: _Moves, motions, machine) -> _Joins:
     # a probe move is its own motion in LinuxCNC (the queue is flushed before it, and after it
     # the machine stands where the probe stopped it): stops at both ends, never blended
     probe = mvk["kind"] == canon.PROBE
-    # where an angle changes on either side the machine stops: no 5-D blending (README "5-axis")
+    # where an angle changes on either side the machine stops: no 5-D blending (docs/machine.md "5-axis planning")
     forced_stop = event_between | mode_stop | gap[1:] | probe[:-1] | probe[1:] | turning[:-1] | turning[1:]
     smooth = phi <= TANGENT_RAD
     blendable = both_lines & ~smooth & (phi < REVERSAL_RAD) & ~forced_stop

@@ -1,6 +1,6 @@
 """What a job found, for people and for programs: the summary text, the JSON report, the HTML page.
 
-The JSON keys are stable and documented in the README; the HTML page is one self-contained file
+The JSON keys are stable and documented in docs/reference.md; the HTML page is one self-contained file
 with matplotlib figures embedded.
 """
 from __future__ import annotations
@@ -28,7 +28,7 @@ def _finite(v):
 
 
 def build_json(res) -> dict:
-    """The report as a JSON-ready dict (keys documented in the README). The workspace figures are
+    """The report as a JSON-ready dict (keys documented in docs/reference.md). The workspace figures are
     the job's reach check (``res.reach``), as the findings are."""
     from ..checks.reach import Reach
     m = res.machine
@@ -46,7 +46,7 @@ def build_json(res) -> dict:
                      for f in res.findings],
         "machine": {
             "name": m.name,
-            "leg_length_mm": m.kinematics.describe().get("leg_length_mm"),
+            **m.kinematics.report_fields(jerk_limited=res.jerk_limited),
             "cube_min_mm": m.cube_min.tolist(), "cube_max_mm": m.cube_max.tolist(),
             "joint_min_mm": m.joint_min_mm.tolist(), "joint_max_mm": m.joint_max_mm.tolist(),
             "joint_velocity_mm_s": m.joint_velocity_mm_s.tolist(),
@@ -54,9 +54,8 @@ def build_json(res) -> dict:
             "joint_jerk_mm_s3": m.jerk_limit_mm_s3.tolist() if res.jerk_limited else None,
             "jerk_limit_assumed": m.jerk_assumed,
             "limits_assumed": m.limits_assumed,
-            "origin_mm": None if m.has_table else m.program_origin.tolist(),
+            "origin_mm": None if m.kinematics.places_part else m.program_origin.tolist(),
             "rate_hz": m.servo_rate_hz,
-            **({"table": _table_json(m, res.jerk_limited)} if m.has_table else {}),
         },
         "motion": {
             "motions": int(len(moves)),
@@ -69,13 +68,12 @@ def build_json(res) -> dict:
             "path_length_mm": _finite(p.path_length_mm) if p is not None else None,
             # a table machine: the angle length of its moves of the angles alone
             **({"rotary_only_deg": _finite(p.toolpath.rotary_only_deg) if p is not None else None}
-               if res.machine.has_table else {}),
+               if res.machine.kinematics.n_coordinates > 3 else {}),
             "peak_joint_velocity_ratio": _finite(p.peak_joint_velocity_ratio) if p is not None else None,
             "peak_joint_acceleration_ratio": _finite(p.peak_joint_acceleration_ratio) if p is not None else None,
             "peak_feed_ratio": _finite(p.peak_feed_ratio) if p is not None else None,
-            "peak_joint_jerk_ratio": _finite(getattr(p, "peak_joint_jerk_ratio", None)) if p is not None else None,
-            "cycle_time_without_jerk_limit_s": (_finite(getattr(p, "cycle_time_s_without_jerk_limit", None))
-                                                if p is not None else None),
+            "peak_joint_jerk_ratio": _finite(p.peak_joint_jerk_ratio) if p is not None else None,
+            "cycle_time_without_jerk_limit_s": _finite(p.cycle_time_s_without_jerk_limit) if p is not None else None,
             "line_start_times_s": (dict(zip(map(str, p.line_numbers.tolist()),
                                             np.round(p.line_start_s, 6).tolist()))
                                    if p is not None else {}),
@@ -113,17 +111,6 @@ def write_json(report: dict, path, staged: bool = False) -> None:
     with atomic_write(path, staged=staged) as f:
         json.dump(report, f, indent=2)
         f.write("\n")
-
-
-def _table_json(m, jerk_limited: bool) -> dict:
-    """A table machine: where program zero sits on the table and each table axis' limits (deg)."""
-    k = m.kinematics
-    return {"layout": k.layout, "part_offset_mm": np.asarray(k.part_offset_mm, float).tolist(),
-            "part_offset_assumed": bool(k.part_offset_assumed),
-            "axes": {a.name: {"range_deg": list(a.range_deg), "velocity_deg_s": a.velocity_deg_s,
-                              "acceleration_deg_s2": a.acceleration_deg_s2,
-                              "jerk_deg_s3": a.jerk_limit_deg_s3 if jerk_limited else None,
-                              "jerk_assumed": a.jerk_assumed} for a in k.axes}}
 
 
 def summary_text(res, report: dict) -> str:
@@ -301,7 +288,7 @@ def fig_psi(plan):
     fig, ax = plt.subplots(2, 1, figsize=(11, 5), sharex=True)
     for k, lab in enumerate(["psi1", "psi2", "psi3"]):
         ax[0].plot(st.s, psi[:, k], lw=0.8, label=lab)
-    for y in (m.kinematics.psi_bounds or ()):
+    for y in (m.kinematics.velocity_factor_range or ()):
         ax[0].axhline(y, color="r", ls="--", lw=0.8)
     ax[0].set_ylabel("velocity factors psi")
     ax[0].legend(loc="upper right", fontsize=8)
@@ -442,6 +429,8 @@ def fig_time(plan):
 def render_html(res, report: dict) -> str:
     sections = []
     mo, ws, st = report["motion"], report["workspace"], report["stock"]
+    m = res.machine
+    k = m.kinematics
     rows = [("program", res.program_path), ("verdict", "OK" if res.ok else "NOT OK"),
             ("motions", mo["motions"]),
             ("cycle time", _hms(mo["cycle_time_s"]) if mo["cycle_time_s"] is not None else "not planned"),
@@ -461,16 +450,13 @@ def render_html(res, report: dict) -> str:
             ("removed volume", f"{st['removed_volume_mm3']:.1f} mm³" if st["removed_volume_mm3"] is not None else "-"),
             ("part volume", f"{st['part_volume_mm3']:.1f} mm³" if st["part_volume_mm3"] is not None else "-"),
             ("machine", f"{report['machine']['name']}; "
-                        + (f"L = {report['machine']['leg_length_mm']:.3f} mm; "
-                           if report['machine']['leg_length_mm'] is not None else "")
                         + f"limits {'ASSUMED' if report['machine']['limits_assumed'] else 'from the machine file'}"
                         + (f"; jerk limit {'ASSUMED' if report['machine']['jerk_limit_assumed'] else 'from the machine file'}"
                            if report['machine']['joint_jerk_mm_s3'] is not None else "; not jerk-limited (--no-jerk-limit)")),
-            ("program origin (machine frame)", ", ".join(f"{v:.3f}" for v in report["machine"]["origin_mm"]) + " mm")
-            if report["machine"]["origin_mm"] is not None else
-            ("program zero (on the table)", ", ".join(f"{v:.3f}" for v in report["machine"]["table"]["part_offset_mm"])
-             + " mm from the rotation point at every angle 0 (table.part_offset_mm"
-             + (", ASSUMED)" if report["machine"]["table"]["part_offset_assumed"] else ")"))]
+            *k.design_rows(),
+            ("program zero", k.program_zero_text(m.program_origin)
+             + (" (ASSUMED)" if k.part_offset_assumed else "")) if k.places_part else
+            ("program origin (machine frame)", ", ".join(f"{v:.3f}" for v in report["machine"]["origin_mm"]) + " mm")]
     sections.append(("Summary", htmlpage.table(rows)))
     frows = [(f.severity, f.code, f.line if f.line is not None else "", f.message) for f in res.findings]
     sections.append(("Findings", htmlpage.table(frows, ["severity", "code", "line", "message"])

@@ -104,8 +104,7 @@ def derived_rows(a: MachineAnalysis) -> list[tuple[str, str]]:
     rows = [
         ("machine", m.name), ("source", m.source),
         ("kinematics", m.kinematics.name),
-        ("leg length L", f"{d['leg_length_mm']:.3f} mm" if "leg_length_mm" in d else "-"),
-        ("psi bounds", f"[{d['psi_bounds'][0]:.4g}, {d['psi_bounds'][1]:.4g}]" if "psi_bounds" in d else "-"),
+        *m.kinematics.design_rows(),
         ("prescribed cube side", f"{d['cube_side_mm']:.3f} mm"),
         ("cube, machine frame", f"{_pt(m.cube_min)} .. {_pt(m.cube_max)} mm"),
         ("cube centre", f"{_pt(m.cube_centre)} mm (the isotropic point is the origin)"),
@@ -349,7 +348,7 @@ def fig_diagonal(a: MachineAnalysis) -> Figure:
     psi = np.full((len(P), 3), np.nan)
     ok = W.reachable(m, P, psi=False)          # within the strokes, on the isotropic side
     psi[ok] = m.kinematics.velocity_factors(P[ok])
-    lo, hi = m.kinematics.psi_bounds
+    lo, hi = m.kinematics.velocity_factor_range
     fig = Figure(figsize=(7.5, 4.2))
     ax = fig.add_subplot(1, 1, 1)
     for k, name in enumerate(("psi_1", "psi_2", "psi_3")):
@@ -368,7 +367,7 @@ def fig_diagonal(a: MachineAnalysis) -> Figure:
 
 def fig_maps(a: MachineAnalysis, n: int = 161) -> Figure:
     m = a.machine
-    lo_b, hi_b = m.kinematics.psi_bounds
+    lo_b, hi_b = m.kinematics.velocity_factor_range
     planes = a.planes
     fig = Figure(figsize=(17, 3.9 * len(planes)))
     for r, (axis, off) in enumerate(planes):
@@ -448,13 +447,13 @@ def render_machine_report(analyses) -> str:
                         for h, a in zip(heads, analyses)])),
         ("Velocity factors along the diagonal (paper 3.3)",
          _side_by_side([h + (_img(fig_diagonal(a), f"psi along the diagonal of {a.machine.name}")
-                             if a.machine.kinematics.psi_bounds is not None else _NO_PSI)
+                             if a.machine.kinematics.velocity_factor_range is not None else _NO_PSI)
                         for h, a in zip(heads, analyses)])),
     ]
     for h, a in zip(heads, analyses):
         sections.append((f"Velocity factor maps{': ' + a.machine.name if len(analyses) > 1 else ''}",
                          _img(fig_maps(a), f"psi, kappa and amplification maps of {a.machine.name}")
-                         if a.machine.kinematics.psi_bounds is not None else _NO_PSI))
+                         if a.machine.kinematics.velocity_factor_range is not None else _NO_PSI))
     for h, a in zip(heads, analyses):
         if a.table_machine is not None:
             sections.append((f"The rotary table (paper section 4){': ' + a.machine.name if len(analyses) > 1 else ''}",
@@ -485,9 +484,9 @@ def write_machine_report(machine, path, *, compare_with=None,
     return path
 
 
-def write_design_report(path, cube_side_mm: float, psi_bounds, *, compare_with=None, **kw) -> Path:
+def write_design_report(path, cube_side_mm: float, psi_range, *, compare_with=None, **kw) -> Path:
     """The page for a new design (cube side, psi bounds; L and strokes derived), beside
     ``compare_with`` (e.g. the current machine) when given."""
     from ..machine import Machine
-    design = Machine.from_design(float(cube_side_mm), tuple(float(b) for b in psi_bounds))
+    design = Machine.from_design(float(cube_side_mm), tuple(float(b) for b in psi_range))
     return write_machine_report(design, path, compare_with=compare_with, **kw)

@@ -210,10 +210,11 @@ def program_text(path: Path) -> str:
         return ""          # the interpreter says why it cannot read it
 
 
-def known_tools(opts, path: Path) -> tuple[dict[int, Tool], dict[int, ToolSource]]:
-    """Every tool described somewhere, and where. Precedence: ``--tool`` over the machine file,
-    the CAMotics project beside the program and the ``.tbl`` (for tools not known yet), over the
-    tool descriptions in the program's own comments (``toolcomments``)."""
+def known_tools(machine, path: Path, tool_specs=(), tool_table=None) -> tuple[dict[int, Tool], dict[int, ToolSource]]:
+    """Every tool described somewhere, and where. Precedence: ``--tool`` (``tool_specs``) over the
+    machine file, the CAMotics project beside the program and the ``.tbl`` (``tool_table``, for
+    tools not known yet), over the tool descriptions in the program's own comments
+    (``toolcomments``)."""
     from .toolcomments import read_tool_comments
     path = Path(path)
     tools: dict[int, Tool] = {}
@@ -232,8 +233,8 @@ def known_tools(opts, path: Path) -> tuple[dict[int, Tool], dict[int, ToolSource
         sources[n] = ToolSource("program comment", c.line, c.style,
                                 (() if c.shape_stated else ("shape",))
                                 + (() if c.flute_length_mm else ("flute length",)) + ("holder",))
-    in_file = _machine_file_assumed(opts.machine)
-    for n, t in opts.machine.tools.items():
+    in_file = _machine_file_assumed(machine)
+    for n, t in machine.tools.items():
         tools[n] = t
         sources[n] = ToolSource("machine file", assumed=in_file.get(n, ()))
     side = sidecar(path)
@@ -241,20 +242,16 @@ def known_tools(opts, path: Path) -> tuple[dict[int, Tool], dict[int, ToolSource
         for n, t in tools_from_camotics(side).items():
             tools[n] = t
             sources[n] = ToolSource(str(side), assumed=("holder",))
-    if opts.tool_table:
-        for n, t in tools_from_tbl(opts.tool_table).items():
+    if tool_table:
+        for n, t in tools_from_tbl(tool_table).items():
             if n not in tools or sources[n].source == "program comment":
                 tools[n] = t
-                sources[n] = ToolSource(str(opts.tool_table), assumed=("shape", "flute length", "holder"))
-    for spec in opts.tools:
+                sources[n] = ToolSource(str(tool_table), assumed=("shape", "flute length", "holder"))
+    for spec in tool_specs:
         t = parse_tool_option(spec)
         tools[t.number] = t
         sources[t.number] = ToolSource("--tool", assumed=("flute length", "holder"))
     return tools, sources
-
-
-def resolve_tools(opts, path: Path) -> dict[int, Tool]:
-    return known_tools(opts, path)[0]
 
 
 ASSUMED_TOOL = dict(shape="flat", diameter_mm=6.0)
@@ -303,15 +300,16 @@ def with_assumed_tools(tools: dict[int, Tool], motions: np.ndarray, findings: li
     return out
 
 
-def undescribed_tools(opts) -> dict[int, str]:
-    """Tool numbers the .tbl lists without a cutter (diameter 0), and why, for TOOL_ASSUMED."""
-    if not opts.tool_table:
+def undescribed_tools(tool_table) -> dict[int, str]:
+    """Tool numbers the .tbl (``tool_table``) lists without a cutter (diameter 0), and why, for
+    TOOL_ASSUMED."""
+    if not tool_table:
         return {}
-    return {n: f" (its diameter in {opts.tool_table} is {t.diameter_mm:g})"
-            for n, t in read_tbl(opts.tool_table).items() if t.diameter_mm <= 0}
+    return {n: f" (its diameter in {tool_table} is {t.diameter_mm:g})"
+            for n, t in read_tbl(tool_table).items() if t.diameter_mm <= 0}
 
 
-def interpreter_tool_table(opts, tools: dict[int, Tool], path=None) -> dict:
+def interpreter_tool_table(tools: dict[int, Tool], tool_table=None) -> dict:
     """What M6/G43 need: every known tool, with the .tbl's length offsets where given.
 
     Only a ``.tbl`` is the controller's tool table, whose missing tools LinuxCNC refuses
@@ -321,6 +319,6 @@ def interpreter_tool_table(opts, tools: dict[int, Tool], path=None) -> dict:
     (TOOL_OFFSET_ASSUMED), even for a tool number computed at run time (``M61 Q#<n>``), so that
     a program is not refused for a table nobody gave."""
     table = {n: TableTool(number=n, pocket=n, diameter_mm=t.diameter_mm) for n, t in tools.items()}
-    if opts.tool_table:
-        table.update(read_tbl(opts.tool_table))
+    if tool_table:
+        table.update(read_tbl(tool_table))
     return table

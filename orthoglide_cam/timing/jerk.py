@@ -26,7 +26,7 @@ Measured against the other route tried, a filter of the path parameter s(t) (exa
 construction): it must slow every G1-continuous blend so that the jump of curvature at its ends
 (a jump of joint acceleration, so jerk ~ jump x rate at the servo rate) stays under the limit and
 hold the corner speed a whole window before and after each corner: 28x TOPP-RA's time on the
-tight-blend adversarial path where this filter takes 3.7x (README "Jerk limits").
+tight-blend adversarial path where this filter takes 3.7x (docs/retiming.md "Jerk limits").
 """
 from __future__ import annotations
 
@@ -62,11 +62,11 @@ FEED_NOISE = 1e-6       # tool speed over F by less than this share is rounding 
 
 class JerkLimitedPlan:
     """A TOPP-RA plan (``raw``) with each stop-to-stop run filtered by a moving average of width
-    ``T[r]`` s. Same interface as ``plan.Plan`` for the writers and the report."""
+    ``T[r]`` s. A ``timing.base.Plan``, as TOPP-RA's is, for the writers and the report."""
 
     jerk_limited = True
 
-    def __init__(self, raw: planmod.Plan, machine, T, rate_hz: float | None = None):
+    def __init__(self, raw: planmod.ToppraPlan, machine, T, rate_hz: float | None = None):
         self.raw, self.machine, self.toolpath = raw, machine, raw.toolpath
         self.windows, self.gridpoints = raw.windows, raw.gridpoints
         self.run_i0, self.run_i1 = _run_knots(raw)
@@ -84,7 +84,8 @@ class JerkLimitedPlan:
         # the integrals are taken about a reference point (rounding); a table machine's controlled
         # coordinates (part-frame x, y, z and the angles) about 0
         self.nc = machine.kinematics.n_coordinates
-        self.ref = (np.zeros(self.nc) if machine.has_table else np.asarray(machine.cube_centre, float))
+        self.ref = (np.zeros(self.nc) if machine.kinematics.places_part
+                    else np.asarray(machine.cube_centre, float))
         self._prefix()
         self.P0 = self._raw_tip(self.raw_t0)[0]
         self.P1 = self._raw_tip(self.raw_t1)[0]
@@ -93,7 +94,7 @@ class JerkLimitedPlan:
         self.peak_joint_velocity_ratio = self.peak_joint_acceleration_ratio = np.nan
         self.peak_joint_jerk_ratio = self.peak_feed_ratio = np.nan
         self.peak_tip_acceleration_ratio = raw.peak_tip_acceleration_ratio
-        self.cycle_time_without_jerk_limit_s = raw.cycle_time_s
+        self._unlimited_cycle_time_s = raw.cycle_time_s
         self.rounds = 0
         self.planning_time_s = raw.planning_time_s
         self.line_numbers = raw.line_numbers
@@ -174,7 +175,7 @@ class JerkLimitedPlan:
     def cycle_time_s_without_jerk_limit(self) -> float:
         """TOPP-RA's cycle time at the full limits (``plan``'s ``unlimited``; before it is set,
         that of the profile the filter starts from)."""
-        return float(self.cycle_time_without_jerk_limit_s)
+        return float(self._unlimited_cycle_time_s)
 
     @property
     def path_length_mm(self):
@@ -324,10 +325,10 @@ class ProgrammedPath:
         from scipy.spatial import cKDTree
         tp0 = tpmod.build(motions, replace(machine, blend_tolerance_mm=1e-300), program=program)
         self.dense = tp0.sample_points(step_mm=0.05, arc_sag_mm=ARC_SAG_MM)
-        if machine.has_table:
-            # the part-frame x, y, z: the filter pulls a path inward only where it curves at
-            # fixed angles (blends) or along an arc, and keeps the angles linear in step with s
-            self.dense = np.ascontiguousarray(self.dense[:, :3])
+        # the x, y, z (on a table machine the part frame's): the filter pulls a path inward only
+        # where it curves at fixed angles (blends) or along an arc, and keeps the angles linear
+        # in step with s
+        self.dense = np.ascontiguousarray(self.dense[:, :3])
         self.tree = cKDTree(self.dense)
         self.a = self.dense[:-1]
         self.ab = np.diff(self.dense, axis=0)
@@ -647,7 +648,7 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
 
 
 def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_hz=None,
-         max_rounds=MAX_ROUNDS, unlimited: planmod.Plan | None = None, **plan_kw) -> JerkLimitedPlan:
+         max_rounds=MAX_ROUNDS, unlimited: planmod.ToppraPlan | None = None, **plan_kw) -> JerkLimitedPlan:
     """TOPP-RA, then the jerk-limiting filter, checked on the stream at ``rate_hz`` (the machine's
     servo rate by default) and redone until the stream is within every limit (``ok``). Runs with
     arcs or blends get ``corner_acceleration_mm_s2`` of the acceleration limit (at most all of
@@ -689,7 +690,7 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
         shares = [np.concatenate([shares[0], lo]), np.concatenate([shares[1], hi]),
                   np.concatenate([shares[2], 0.5 * cur])]
     p.ok, p.rate_hz, p.attempts = ok, rate_hz, attempts
-    p.cycle_time_without_jerk_limit_s = unlimited.cycle_time_s
+    p._unlimited_cycle_time_s = unlimited.cycle_time_s
     chk = p.check
     p.peak_joint_velocity_ratio = float(chk["velocity"].max())
     p.peak_joint_acceleration_ratio = float(chk["acceleration"].max())

@@ -25,7 +25,7 @@ construction). Derivatives are computed per window, so time and memory grow line
 seidel LP can fail numerically on a feasible window: the window is then re-solved rescaled in the
 path coordinate (``SOLVE_SCALES``), then in shorter windows, before the stretch is reported. Between
 gridpoints the path acceleration is constant (toppra's ``ParametrizeConstAccel``), which
-``Plan.state`` evaluates vectorised.
+``ToppraPlan.state`` evaluates vectorised.
 """
 from __future__ import annotations
 
@@ -216,8 +216,12 @@ class JointState:
 
 
 @dataclass
-class Plan:
+class ToppraPlan:
+    """TOPP-RA's time-optimal profile for the joints' velocity and acceleration limits, piecewise
+    constant path acceleration between knots (a ``timing.base.Plan``)."""
     jerk_limited: ClassVar[bool] = False   # TOPP-RA: velocity and acceleration only
+    peak_joint_jerk_ratio: ClassVar[None] = None              # not jerk-limited
+    cycle_time_s_without_jerk_limit: ClassVar[None] = None
     toolpath: tpmod.ToolPath
     machine: object
     knot_t: np.ndarray          # (I+1,) time at each knot
@@ -727,7 +731,7 @@ def _peaks(ctx, sd_all, chunk=1 << 16):
 
 def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=None,
          line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
-         window_points=WINDOW_POINTS, workers=None, speed_caps=None, acceleration_shares=None) -> Plan:
+         window_points=WINDOW_POINTS, workers=None, speed_caps=None, acceleration_shares=None) -> ToppraPlan:
     """Plan a canonical motion stream on ``machine``: the time-optimal timing under joint velocity
     and acceleration limits, programmed feeds and the Cartesian acceleration limit if given.
     ``density`` multiplies the gridpoints (the optimality check); ``window_points`` is the
@@ -846,7 +850,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
                                     gridpoints=int(i1 - i0 + 1), overlap_gridpoints=int(ov),
                                     ends_in_stop=bool(stop), solve_time_s=dt))
 
-    p = Plan(toolpath=tp, machine=machine, knot_t=knot_t, knot_s=knot_s, knot_sd=knot_sd,
+    p = ToppraPlan(toolpath=tp, machine=machine, knot_t=knot_t, knot_s=knot_s, knot_sd=knot_sd,
              interval_sdd=u_int, interval_segment=iseg,
              interval_line=interval_line, windows=windows,
              peak_joint_velocity_ratio=pk["velocity"], peak_joint_acceleration_ratio=pk["acceleration"],
@@ -880,7 +884,7 @@ def _gridpoint_shares(s, shares):
     return out
 
 
-def time_at_s(p: Plan, s_query) -> np.ndarray:
+def time_at_s(p: ToppraPlan, s_query) -> np.ndarray:
     """Time the path passes arc length s (after any dwell at a stop there)."""
     s_query = np.asarray(s_query, float)
     i = np.clip(np.searchsorted(p.knot_s, s_query, side="right") - 1, 0, len(p.interval_sdd) - 1)
@@ -892,7 +896,7 @@ def time_at_s(p: Plan, s_query) -> np.ndarray:
     return p.knot_t[i] + np.minimum(tau, p.knot_t[i + 1] - p.knot_t[i])
 
 
-def _line_times(p: Plan, arrival: np.ndarray):
+def _line_times(p: ToppraPlan, arrival: np.ndarray):
     """First start time of every source line: moves where their first segment starts, events at
     the arrival at their stop plus the dwells before them there. Minimum per (file, line) by a
     sort, not a Python loop over a million marks."""
@@ -912,11 +916,11 @@ def _line_times(p: Plan, arrival: np.ndarray):
         files.append(tp.motions["file"][tp.event_motion].astype(np.int64))
         lines.append(tp.motions["line"][tp.event_motion].astype(np.int64))
         times.append(ev_t)
-    f, l, t = np.concatenate(files), np.concatenate(lines), np.concatenate(times)
-    o = np.lexsort((t, l, f))
-    f, l, t = f[o], l[o], t[o]
+    f, ln, t = np.concatenate(files), np.concatenate(lines), np.concatenate(times)
+    o = np.lexsort((t, ln, f))
+    f, ln, t = f[o], ln[o], t[o]
     first = np.ones(len(f), bool)
-    first[1:] = (f[1:] != f[:-1]) | (l[1:] != l[:-1])
-    f, l, t = f[first], l[first], t[first]
+    first[1:] = (f[1:] != f[:-1]) | (ln[1:] != ln[:-1])
+    f, ln, t = f[first], ln[first], t[first]
     main = f == 0
-    p.line_numbers, p.line_start_s = l[main], t[main]
+    p.line_numbers, p.line_start_s = ln[main], t[main]
