@@ -105,8 +105,10 @@ def test_run_job_gives_what_the_command_prints_and_writes(tmp_path):
     cmd = tmp_path / "cmd"
     r = CliRunner().invoke(main, [str(part), "-o", str(cmd), "--json", str(tmp_path / "cmd.json")])
     assert r.exit_code == 0, r.output
-    printed = [ln for ln in r.output.splitlines() if not ln.lstrip().startswith(("setpoints:",))]
-    assert printed == [ln for ln in res.summary.splitlines() if not ln.lstrip().startswith(("setpoints:",))]
+    def text(summary):      # but for the lines naming the output files, which differ
+        return [ln for ln in summary.splitlines()
+                if not ln.lstrip().startswith(("setpoints:", "json:", "report:", "stl:"))]
+    assert text(r.output) == text(res.summary) and "findings: 0 error(s)" in res.summary
     by_cmd = json.loads((tmp_path / "cmd.json").read_text())
     for d in (by_cmd, written):
         for k in ("outputs", "timings_s", "peak_rss_mb"):

@@ -201,8 +201,10 @@ def test_a_program_runs_end_to_end_on_the_delta(tmp_path, delta_machine):
     assert np.all(delta_machine.kinematics.in_domain(P))
     end = delta_machine.to_machine(np.array([[-20.0, 10.0, 15.0]]))[0]
     assert np.allclose(P[-1], end, atol=1e-6)
-    # the joints were the limit, not F: some joint runs close to its velocity limit on the rapids
-    assert 0.5 < res.plan.peak_joint_velocity_ratio <= 1 + 1e-6
+    # the stream, as its own differences show it: within every joint limit of the delta, the jerk
+    # limit (assumed, 50 x the acceleration per second) binding on some joint
+    assert res.plan.peak_joint_velocity_ratio <= 1.005 and res.plan.peak_joint_acceleration_ratio <= 1.01
+    assert 0.9 < res.plan.peak_joint_jerk_ratio <= 1.01 and res.plan.peak_feed_ratio <= 1 + 1e-6
     # the reports, written by the job, name the delta's own design figures
     rep = json.loads((tmp_path / "r.json").read_text())
     assert rep == json.loads(json.dumps(res.report)) and rep["machine"]["rod_length_mm"] == 250.0
