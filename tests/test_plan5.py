@@ -338,19 +338,33 @@ def _fake_interpreter(monkeypatch, motions):
     monkeypatch.setattr(job, "interpret_file", lambda path, options, progress=None: prog)
 
 
-@pytest.mark.parametrize("fmt", setpoints.FORMATS)
-def test_the_job_runs_a_table_machine_end_to_end(fmt, tmp_path, monkeypatch):
-    _fake_interpreter(monkeypatch, simultaneous())
-    part = tmp_path / "five.ngc"
+@pytest.fixture(scope="module")
+def table_job(tmp_path_factory):
+    """The simultaneous 5-axis path through the whole job once (its simulation in the part frame
+    is the costly part, about a minute): the tests below read the one result."""
+    tmp = tmp_path_factory.mktemp("five")
+    part = tmp / "five.ngc"
     part.write_text("M2\n")
-    res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), fmt=fmt))
+    with pytest.MonkeyPatch.context() as mp:
+        _fake_interpreter(mp, simultaneous())
+        return run_job(part, JobOptions(machine=M5, out_dir=str(tmp), fmt="csv"))
+
+
+@pytest.mark.xdist_group("table_job")      # one worker computes the fixture (pytest --dist loadgroup)
+@pytest.mark.parametrize("fmt", setpoints.FORMATS)
+def test_the_job_runs_a_table_machine_end_to_end(fmt, table_job, tmp_path):
+    res = table_job
     codes = {f.code: f for f in res.findings}
     assert res.ok, res.findings
     assert res.sim is not None          # the stock removal in the part frame (stock_table)
     # the jerk-limited stream, checked by the job (STREAM_WITHIN_LIMITS) and here from the file
     assert codes["STREAM_WITHIN_LIMITS"].severity == "info" and "JERK_LIMIT_NOT_APPLIED" not in codes
     assert res.plan.jerk_limited
-    t, rho, line = setpoints.read(res.outputs["setpoints"])
+    path = Path(res.outputs["setpoints"])
+    if fmt != "csv":        # the job's own export in the other formats, from the same plan
+        path = tmp_path / ("five.ngc" + job.SETPOINT_SUFFIX[fmt])
+        setpoints.write(res.plan, path, fmt=fmt, rate_hz=res.machine.servo_rate_hz, program_name="five.ngc")
+    t, rho, line = setpoints.read(path)
     assert rho.shape[1] == 5
     r = setpoints.finite_difference_ratios(rho, M5.servo_rate_hz, res.machine)
     assert r["peak_joint_velocity_ratio"] <= 1.005 and r["peak_joint_acceleration_ratio"] <= 1.01
@@ -480,13 +494,12 @@ def test_a_rotary_axis_the_machine_does_not_have_is_an_input_error(tmp_path, mon
     assert not list(tmp_path.glob("*.setpoints.*"))
 
 
-def test_the_report_of_a_table_job_draws_the_table_axes(tmp_path, monkeypatch):
+@pytest.mark.xdist_group("table_job")
+def test_the_report_of_a_table_job_draws_the_table_axes(table_job):
     from orthoglide_cam.report import job_report as report
-    _fake_interpreter(monkeypatch, simultaneous())
-    part = tmp_path / "five.ngc"
-    part.write_text("M2\n")
-    res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), write_setpoints=False, jerk_limit=False))
-    rep = report.build_json(res)
+    res = table_job
+    rep = res.report
+    assert rep == report.build_json(res)
     assert rep["workspace"]["where"]["min_margin_mm"]["angles_deg"]
     assert rep["machine"]["origin_mm"] is None
     assert rep["machine"]["table"]["axes"]["c"]["velocity_deg_s"] == 180.0
