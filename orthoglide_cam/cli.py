@@ -187,14 +187,16 @@ class _Progress:
             self.bar = None
 
 
-def _run_one(part, kw, show_progress):
-    """One program: (exit code, text, report); text is None when it was printed already
-    (``--canon`` of one program streams). Its output files are committed together once every
-    stage has succeeded, and none of them if one fails or the run is interrupted."""
+def _run_one(part, kw, show_progress, commit: bool = True):
+    """One program: (exit code, text, report, staged outputs); text is None when it was printed
+    already (``--canon`` of one program streams). Its output files are committed together once
+    every stage has succeeded, and none of them if one fails or the run is interrupted. With
+    ``commit`` False (a batch's worker) they stay staged and go back with the result (else None):
+    the command commits them, so it knows exactly what was written when it is interrupted."""
     from .output.atomic import OutputSet
     from .job import JobOptions, run_job
     progress = _Progress(show_progress)
-    outs = OutputSet()
+    outs = OutputSet(part)
     try:
         several = kw["several"]
         json_path = _per_program(kw["json_file"], part, several)
@@ -205,24 +207,26 @@ def _run_one(part, kw, show_progress):
             from .job import canon_text_blocks
             blocks = canon_text_blocks(part, opts)
             if several:    # printed in program order once all are done
-                return 0, "\n".join(blocks), None
+                return 0, "\n".join(blocks), None, None
             for block in blocks:      # streamed: memory does not grow with the program
                 click.echo(block)
-            return 0, None, None
+            return 0, None, None, None
         res = run_job(part, opts, outputs=outs)
         progress.close()
+        if not commit:
+            return (0 if res.ok else 1), res.summary, res.report, outs
         outs.commit()
-        return (0 if res.ok else 1), res.summary, res.report
+        return (0 if res.ok else 1), res.summary, res.report, None
     except OrthoglideError as e:
         progress.close()
         outs.abort()
         if not e.file:
             e.file = part
-        return 2, str(e) + _traceback(kw), None
+        return 2, str(e) + _traceback(kw), None, None
     except Exception as e:     # a defect of ours: one line (the traceback with --debug), exit 2
         progress.close()
         outs.abort()
-        return 2, f"{part}: error: internal error: {type(e).__name__}: {e}" + _traceback(kw, True), None
+        return 2, f"{part}: error: internal error: {type(e).__name__}: {e}" + _traceback(kw, True), None, None
     except BaseException as e:      # Ctrl-C, SIGTERM: nothing of this run is left
         from .processes import cleaning_up
         cleaning_up(e)
@@ -241,15 +245,51 @@ def _traceback(kw, hint=False) -> str:
 def _run_in_pool(part, kw):
     from .processes import job_running
     with job_running():
-        return _run_one(part, kw, False)
+        return _run_one(part, kw, False, commit=False)
+
+
+def _commit_result(result, kw):
+    """A batch program's result with its staged outputs committed (by the command: it then
+    knows what was written), or its write error."""
+    code, text, rep, outs = result
+    if outs is None:
+        return result
+    try:
+        outs.commit()
+    except OrthoglideError as e:
+        outs.abort()
+        return 2, str(e) + _traceback(kw), None, None
+    except BaseException:
+        outs.abort()
+        raise
+    return code, text, rep, None
+
+
+def _output_folders(parts, kw) -> set[str]:
+    """The folders a batch's temporary files go to (beside each output, and the temporary folder
+    for outputs into devices and FIFOs)."""
+    import tempfile
+    from .job import setpoint_path
+    folders = {tempfile.gettempdir()}
+    for part in parts:
+        outs = [setpoint_path(Path(part), kw["job"]["fmt"], kw["job"]["out_dir"])]
+        outs += [_per_program(kw[key], part, kw["several"]) for key in ("json_file", "report", "stl")]
+        folders |= {os.path.dirname(os.path.realpath(o)) for o in outs if o}
+    return folders
 
 
 def _planned_outputs(parts, kw, check: bool) -> None:
     """Before any work: every output file of every program can be written (else the error that
-    the last stage would meet), and no two programs of a batch write the same file."""
-    from .output.atomic import check_writable
-    from .job import setpoint_path
-    inputs = {os.path.realpath(p): p for p in parts}
+    the last stage would meet), none is an input of the run (a program, the machine file, the
+    tool table, a stock or design file, a CAMotics project beside a program; symlinks followed),
+    and no two outputs are one file."""
+    from .output.atomic import check_writable, overwrite_error
+    from .job import JobOptions, input_files, setpoint_path
+    shared = JobOptions(**kw["job"])
+    inputs: dict[str, tuple[str, str, str]] = {}
+    for part in parts:
+        for p, role, why in input_files(part, shared):
+            inputs.setdefault(os.path.realpath(p), (role, p, why))
     taken: dict[str, tuple[str, str]] = {}
     for part in parts:
         files = [] if check else [(setpoint_path(Path(part), kw["job"]["fmt"], kw["job"]["out_dir"]), "setpoints")]
@@ -261,9 +301,12 @@ def _planned_outputs(parts, kw, check: bool) -> None:
             check_writable(out, what)
             real = os.path.realpath(out)
             if real in inputs:
-                raise OrthoglideError(f"the {what} would overwrite the program {inputs[real]}", file=part)
+                raise overwrite_error(out, what, *inputs[real])
             if real in taken:
                 other = taken[real][0]
+                if other == part and taken[real][1] != what:
+                    raise OrthoglideError(f"cannot write {what}: it is also its {taken[real][1]}: two outputs "
+                                          "cannot be one file", file=str(out))
                 raise OrthoglideError(
                     f"its {what} {out} would also be the {taken[real][1]} of {other}: "
                     + ("the program is given twice" if os.path.realpath(other) == os.path.realpath(part)
@@ -363,12 +406,21 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
         _fail(e, debug)
     stdout_json = json_file == "-"
     show_progress = (not quiet and len(parts) == 1 and sys.stderr.isatty())
+    from .processes import note_programs
+    note_programs(parts)
+    printing = dict(stdout_json=stdout_json, quiet=quiet, verbose=verbose, single=len(parts) == 1)
     if len(parts) == 1:
         results = [_run_one(parts[0], kw, show_progress)]
     else:
-        results = _run_batch(parts, kw)
+        results = _run_batch(parts, kw, printing)
+    _print_results(list(zip(results, parts)), **printing)
+    sys.exit(max(r[0] for r in results))
+
+
+def _print_results(done, *, stdout_json: bool, quiet: bool, verbose: bool, single: bool) -> None:
+    """Each program's verdict (its summary, or the JSON on stdout) and each failed one's error."""
     reports = []
-    for (code, text, rep), part in zip(results, parts):
+    for (code, text, rep, _), part in done:
         if code == 2:
             click.echo(text, err=True)
             continue
@@ -381,31 +433,47 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
                 click.echo("  peak memory: " + ", ".join(f"{k.replace('_', ' ')} {v:.0f} MB"
                                                          for k, v in rep["peak_rss_mb"].items()))
     if stdout_json:
-        click.echo(json.dumps(reports[0] if len(parts) == 1 and reports else reports, indent=2))
-    sys.exit(max(code for code, _, _ in results))
+        click.echo(json.dumps(reports[0] if single and reports else reports, indent=2))
 
 
-def _run_batch(parts, kw):
-    """Several programs on worker processes that die with the command; an interrupt stops them
-    (each removes its temporary files) before the command ends."""
+def _run_batch(parts, kw, printing):
+    """Several programs on worker processes that die with the command. Each program's outputs
+    are committed by the command as soon as its result comes back. An interrupt stops the
+    workers (each removes its temporary files; those of results not yet committed are removed
+    here), then prints the verdict of every program whose outputs were committed, before the
+    command says what was written (``processes.interrupt_message``) and ends."""
     # Imported here: about 15 ms of start-up that one program never needs.
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
+    from .output.atomic import clear_stale
     from .processes import Interrupted, cleaning_up, pool_worker_init, stop_children
     pool = ProcessPoolExecutor(max_workers=min(len(parts), os.cpu_count() or 2),
                                initializer=pool_worker_init, initargs=(os.getpid(),))
+    results: dict[int, tuple] = {}
+
+    def stop():
+        stop_children(multiprocessing.active_children())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for folder in _output_folders(parts, kw):     # the dead workers' staged files
+            clear_stale(folder, again=True)
     try:
-        results = list(pool.map(_run_in_pool, parts, [kw] * len(parts)))
+        futures = {pool.submit(_run_in_pool, p, kw): i for i, p in enumerate(parts)}
+        todo = set(futures)
+        while todo:
+            done, todo = wait(todo, return_when=FIRST_COMPLETED)
+            for f in sorted(done, key=futures.get):
+                results[futures[f]] = _commit_result(f.result(), kw)
     except Interrupted as e:
         cleaning_up(e)
-        stop_children(multiprocessing.active_children())
-        pool.shutdown(wait=False, cancel_futures=True)
+        stop()
+        _print_results([(results[i], parts[i]) for i in sorted(results)], **{**printing, "single": False})
         raise
     except BrokenProcessPool:     # a worker killed from outside (out of memory, kill -9)
-        stop_children(multiprocessing.active_children())
-        pool.shutdown(wait=False, cancel_futures=True)
-        click.echo("error: a worker process died (killed from outside, or out of memory)", err=True)
-        sys.exit(2)
-    pool.shutdown()
-    return results
+        stop()
+        for i, part in enumerate(parts):
+            results.setdefault(i, (2, f"{part}: error: a worker process died (killed from outside, or out "
+                                      "of memory): nothing written for it", None, None))
+    else:
+        pool.shutdown()
+    return [results[i] for i in range(len(parts))]

@@ -18,7 +18,7 @@ def main():
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     # first thing: Ctrl-C and SIGTERM end every stage, start-up included, quietly with exit 130
     from .processes import (INTERRUPTED_EXIT, Interrupted, cleaning_up, install_interrupt_handlers,
-                            interrupted_by)
+                            interrupt_message, interrupted_by)
     install_interrupt_handlers()
     try:
         from .cli import main as cli_main
@@ -32,11 +32,11 @@ def main():
             code = 1
     except Interrupted as e:
         cleaning_up(e)
-        print(f"interrupted ({e}): no output written", file=sys.stderr)
+        print(interrupt_message(str(e)), file=sys.stderr)
         code = INTERRUPTED_EXIT
     if interrupted_by() is not None and code != INTERRUPTED_EXIT:
         # its exception was lost (Python drops one raised in a finalizer); the commit refused
-        print("interrupted: no output written", file=sys.stderr)
+        print(interrupt_message(), file=sys.stderr)
         code = INTERRUPTED_EXIT
     for stream in (sys.stdout, sys.stderr):
         try:

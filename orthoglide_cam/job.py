@@ -6,6 +6,8 @@ findings, plan, simulation, outputs and per-stage timings; the CLI only turns op
 """
 from __future__ import annotations
 
+import os
+import stat
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
@@ -207,14 +209,58 @@ def _jerk_limited(res: JobResult, stream: StreamRequest, max_line: int, progress
                      unlimited=raw, progress=progress)
 
 
-def _withdraw_stale(sp: Path, stream: StreamRequest, outs: OutputSet) -> str:
-    """When no setpoints are written, an earlier run's file of the same name is removed with this
-    run's commit: its name says it is this program's, and a machinist must not stream it for a
-    program judged NOT OK. Returns the words that say so in the finding."""
-    if not (stream.write and (sp.exists() or sp.is_symlink())):
-        return ""
-    outs.remove(sp)
-    return f"; {sp}, an earlier run's, is removed"
+def _earlier_file(p: Path) -> bool:
+    """Whether ``p`` holds an earlier run's output: a regular file, or a link to one (a device,
+    a FIFO or a dangling link holds nothing to be taken for this run's)."""
+    try:
+        return stat.S_ISREG(os.stat(p).st_mode)
+    except (OSError, ValueError):
+        return False
+
+
+def _removable(p: Path) -> bool:
+    folder = p.parent
+    try:
+        return (not os.statvfs(folder).f_flag & os.ST_RDONLY) and os.access(folder, os.W_OK | os.X_OK)
+    except OSError:
+        return False
+
+
+def withdraw_earlier_outputs(res: JobResult, path: Path, stream: StreamRequest, outs: OutputSet,
+                             stl=None) -> None:
+    """No file of a name this run would write may stay beside its verdict from an earlier run:
+    the program's setpoint files of every format that this run does not write (``--check``, a
+    verdict NOT OK, a program not retimed, another ``--format``) and the ``--stl`` file when
+    nothing was simulated are removed with this run's commit (a machinist streams files by name,
+    and no flag inside a file stops a ``halstreamer`` reading it); ``EARLIER_OUTPUT`` says which
+    and why, a warning where the folder does not let them be removed."""
+    written = res.outputs.get("setpoints")
+    if not stream.write:
+        why = "--check writes no setpoints"
+    elif any(f.severity == ERROR for f in res.findings):
+        why = "no setpoints for a verdict NOT OK"
+    else:
+        why = "this run writes no setpoints"
+    found = []
+    for fmt in SETPOINT_SUFFIX:
+        sp = setpoint_path(path, fmt, stream.out_dir)
+        if str(sp) != written and _earlier_file(sp) and not outs.is_input(sp):
+            found.append((sp, f"this run writes {stream.fmt.upper()}" if written else why))
+    if stl and "stl" not in res.outputs and _earlier_file(Path(stl)) and not outs.is_input(stl):
+        found.append((Path(stl), "nothing was simulated"))
+    removed = [(p, w) for p, w in found if _removable(p)]
+    kept = [(p, w) for p, w in found if not _removable(p)]
+    for p, _ in removed:
+        outs.remove(p)
+    named = lambda rows: ", ".join(f"{p} ({w})" for p, w in rows)  # noqa: E731
+    if removed:
+        res.findings.append(Finding(INFO, "EARLIER_OUTPUT", None,
+                                    "removed with this run's outputs, so that none is taken for this run's: "
+                                    "an earlier run's " + named(removed)))
+    if kept:
+        res.findings.append(Finding(WARNING, "EARLIER_OUTPUT", None,
+                                    "an earlier run's " + named(kept) + " cannot be removed (its folder is "
+                                    "read-only): it is not this run's output, do not use it"))
 
 
 def cycle_time_lower_bound_s(motions: np.ndarray) -> float:
@@ -325,7 +371,7 @@ def run_job(program_path, opts: JobOptions, outputs: OutputSet | None = None) ->
     The output files are written into ``outputs`` under temporary names; without ``outputs`` they
     are committed when the job has succeeded, else the caller commits them with its own or aborts."""
     own = outputs is None
-    outs = OutputSet() if own else outputs
+    outs = OutputSet(program_path) if own else outputs
     try:
         res = _run_stages(program_path, opts, outs)
         if own:
@@ -345,9 +391,13 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     res = JobResult(program_path=str(path), machine=opts.machine, jerk_limit_requested=opts.jerk_limit)
     stream = StreamRequest(fmt=opts.fmt, out_dir=opts.out_dir, write=opts.write_setpoints, force=opts.force,
                            max_stream_gb=opts.max_stream_gb)
+    for p, role, why in input_files(path, opts):      # no output may overwrite an input
+        outs.protect(p, role, why)
     with _timed(res, "parse"):
         tools, sources = known_tools(opts.machine, path, opts.tools, opts.tool_table)
         parse_program(res, path, _interpreter_options(path, opts, tools), _bind(opts.progress, "parse"))
+    for f in res.program.files[1:]:
+        outs.protect(f, "the subroutine file")
     facts = MotionFacts.of(res.program.motions)
     assumed_tools = assume_tools(res, tools, sources, undescribed_tools(opts.tool_table))
     place(res, opts.origin, opts.rate_hz, facts)
@@ -359,11 +409,42 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     if opts.simulate:
         simulate_removal(res, facts, assumed_tools, outs, tool_tolerance_mm=opts.tool_tolerance_mm,
                          design_stl=opts.design_stl, stl=opts.stl, progress=opts.progress)
+    else:
+        res.findings.append(NOT_SIMULATED)
     export_setpoints(res, path, stream, outs, opts.progress)
+    withdraw_earlier_outputs(res, path, stream, outs, opts.stl)
     res.findings.sort(key=lambda f: ({ERROR: 0, WARNING: 1, INFO: 2}[f.severity],
                                      f.line if f.line is not None else -1))
     write_reports(res, outs, json_path=opts.json_path, html_path=opts.html_path)
     return res
+
+
+NOT_SIMULATED = Finding(INFO, "NOT_SIMULATED", None,
+                        "not simulated (--no-sim): collisions with the stock were not checked (rapids into it, "
+                        "shank and holder, cuts with the spindle stopped, plunges, probe contacts); the "
+                        "workspace, stroke, psi and stock-fit checks ran")
+
+
+def input_files(path, opts: JobOptions) -> list[tuple[str, str, str]]:
+    """The files a job on ``path`` reads, known before it runs, as (path, role, why): the program,
+    the machine file, the tool table, a stock or design file, and the CAMotics project beside the
+    program (also when it does not exist yet: the program's next run would read an output written
+    there as its tools and stock). The subroutine files it calls are known once it is parsed."""
+    from .output.atomic import INPUT
+    path = Path(path)
+    out = [(str(path), "the program", INPUT)]
+    src = opts.machine.source
+    if src and os.path.isfile(src):
+        out.append((src, "the --machine file", INPUT))
+    for given, role in ((opts.tool_table, "the --tool-table file"), (opts.stock, "the --stock file"),
+                        (opts.design_stl, "the --design model")):
+        if given and os.path.exists(given):
+            out.append((str(given), role, INPUT))
+    side = path.with_name(path.stem + ".camotics.json")
+    out.append((str(side), "the program's CAMotics project", INPUT) if os.path.exists(side) else
+               (str(side), f"where {path.name}'s CAMotics project goes",
+                f"which every run of {path.name} would read as its tools and stock"))
+    return out
 
 
 # ------------------------------------------------------------------------------------- stages
@@ -514,11 +595,9 @@ def retime(res: JobResult, path: Path, facts: MotionFacts, stream: StreamRequest
     the machine's reach, NOT_RETIMED when it cannot be timed."""
     from .timing import plan as planning
     machine, prog = res.machine, res.program
-    sp = setpoint_path(path, stream.fmt, stream.out_dir)
     if not res.reach.inside:
         res.findings.append(Finding(INFO, "NOT_PLANNED", None,
-                                    "not retimed and no setpoints written: the path leaves the machine's reach"
-                                    + _withdraw_stale(sp, stream, outs)))
+                                    "not retimed and no setpoints written: the path leaves the machine's reach"))
         return
     if not facts.moving or res.table_not_plannable:
         return
@@ -535,8 +614,8 @@ def retime(res: JobResult, path: Path, facts: MotionFacts, stream: StreamRequest
                 res.plan = _jerk_limited(res, stream, facts.max_line, progress)
         except (PlanningError, UnreachableError) as e:
             # the program is readable but cannot be timed: a finding (exit 1), not bad input
-            res.findings.append(Finding(ERROR, "NOT_RETIMED", e.line, e.message + "; no setpoints written"
-                                        + _withdraw_stale(sp, stream, outs), e.file))
+            res.findings.append(Finding(ERROR, "NOT_RETIMED", e.line, e.message + "; no setpoints written",
+                                        e.file))
     if stream.write and res.plan is not None:
         check_stream_size(path, stream, machine, res.plan.cycle_time_s, facts.max_line, "")
     if res.plan is not None and res.plan.jerk_limited:
@@ -580,15 +659,15 @@ def export_setpoints(res: JobResult, path: Path, stream: StreamRequest, outs: Ou
     if error_codes and not stream.force:
         res.findings.append(Finding(INFO, "SETPOINTS_WITHHELD", None,
                                     "no setpoints written: the verdict is NOT OK ("
-                                    + ", ".join(error_codes) + "); --force writes them anyway"
-                                    + _withdraw_stale(sp, stream, outs)))
+                                    + ", ".join(error_codes) + "); --force writes them anyway"))
         return
     with _timed(res, "export"):
         with outs.writing(sp, "setpoints") as tmp:
             setpoints.write(res.plan, tmp, fmt=stream.fmt, rate_hz=res.machine.servo_rate_hz,
                             program_name=path.name, progress=_bind(progress, "export"),
                             error_codes=error_codes, staged=True,
-                            origin_assumed=any(f.code == "ORIGIN_ASSUMED" for f in res.findings))
+                            origin_assumed=any(f.code == "ORIGIN_ASSUMED" for f in res.findings),
+                            simulated=not any(f.code == "NOT_SIMULATED" for f in res.findings))
         res.outputs["setpoints"] = str(sp)
     if error_codes:
         res.findings.append(Finding(WARNING, "SETPOINTS_FORCED", None,

@@ -167,3 +167,36 @@ def stop_children(children, timeout_s: float = 30.0, resend_s: float = 0.5) -> N
     for c in children:
         c.kill()
         c.join(5)
+
+
+# What this process has committed (renamed onto their names, streamed, removed), per program: the
+# interrupt message says exactly that (``interrupt_message``), whatever stage the signal strikes.
+_committed: dict[str, dict[str, list[str]]] = {}
+_programs: list[str] = []
+
+
+def note_programs(programs) -> None:
+    """The programs of the run, in order (the interrupt message names those with nothing written)."""
+    _programs[:] = [str(p) for p in programs]
+
+
+def note_committed(program: str | None, how: str, paths) -> None:
+    """``how``: "written", "partly written" (a stream the interrupt or an error broke off) or
+    "removed" (an earlier run's file)."""
+    if paths:
+        _committed.setdefault(str(program or ""), {}).setdefault(how, []).extend(map(str, paths))
+
+
+def interrupt_message(signame: str | None = None) -> str:
+    """One line: what was committed before the interrupt, per program, and which programs got
+    nothing; "no output written" when nothing was."""
+    head = f"interrupted ({signame})" if signame else "interrupted"
+    if not any(_committed.values()):
+        return head + ": no output written"
+    parts = []
+    for prog, done in _committed.items():
+        words = "; ".join(f"{how} {', '.join(paths)}" for how, paths in done.items())
+        parts.append(f"{prog}: {words}" if prog else words)
+    nothing = [p for p in _programs if p not in _committed]
+    return (head + ": committed before it: " + "; ".join(parts)
+            + (f"; nothing written for {', '.join(nothing)}" if nothing else ""))

@@ -3,6 +3,7 @@ import os
 import re
 import shlex
 import shutil
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -106,7 +107,30 @@ WRITE_ROWS = {   # README row -> (setup, arguments); the program ok.nc is in the
     "`-o` naming a file": (lambda t: (t / "out.txt").write_text("x"), ["ok.nc", "-o", "out.txt", "--no-sim"]),
     "`--stl` naming a folder": (lambda t: (t / "out").mkdir(), ["ok.nc", "--check", "--stl", "out"]),
     "output name too long": (lambda t: (t / LONG).write_text(OK), [LONG, "--no-sim"]),
+    # issue #29: outputs that would destroy an input or each other, outputs on devices
+    "an output that is an input": (lambda t: (t / "m.toml").write_text('[machine]\nname = "m"\n'),
+                                   ["ok.nc", "--machine", "m.toml", "--json", "m.toml", "--no-sim"]),
+    "an output where an input goes": (lambda t: None, ["ok.nc", "--json", "ok.camotics.json", "--check"]),
+    "two outputs in one file": (lambda t: None, ["ok.nc", "--json", "r.json", "--report", "r.json", "--no-sim"]),
+    "an output on a full device": (lambda t: _device(t / "full", 7), ["ok.nc", "--json", "full", "--check", "--no-sim"]),
+    "an output on a socket": (lambda t: _socket(t / "sock"), ["ok.nc", "--json", "sock", "--check", "--no-sim"]),
 }
+
+
+def _device(path, minor):
+    """A character device of the memory driver (1: 3 null, 7 full) at ``path``: made here as root
+    (a regression then replaces this node, never the machine's /dev/full), else a link to it."""
+    try:
+        os.mknod(path, 0o666 | stat.S_IFCHR, os.makedev(1, minor))
+    except PermissionError:
+        os.symlink({3: "/dev/null", 7: "/dev/full"}[minor], path)
+
+
+def _socket(path):
+    import socket
+    s = socket.socket(socket.AF_UNIX)
+    s.bind(str(path))
+    s.close()
 MOUNT_ROWS = {   # README row -> (folder, tmpfs options, arguments)
     "read-only folder": ("ro", "ro,size=64k", ["ok.nc", "-o", "ro", "--no-sim"]),
     # 10 kHz: about 80,000 rows, 4 MB, in a 256 kB file system

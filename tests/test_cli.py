@@ -66,8 +66,10 @@ def test_main_form_writes_setpoints_and_summary(small, tmp_path):
     assert "info: STREAM_WITHIN_LIMITS" in out and "jerk limited to 5e+05 mm/s^3 (assumed)" in out
     csv = tmp_path / "out" / "small.nc.setpoints.csv"
     lines = csv.read_text().splitlines()
-    assert lines[0] == "t,rho1,rho2,rho3,line"
-    data = np.loadtxt(csv, delimiter=",", skiprows=1)
+    # --no-sim: the header says the stock was not simulated (NOT_SIMULATED)
+    assert lines[0] == "# NOT SIMULATED (--no-sim, NOT_SIMULATED): collisions with the stock were not checked"
+    assert lines[1] == "t,rho1,rho2,rho3,line"
+    data = np.loadtxt(csv, delimiter=",", skiprows=2)
     assert np.allclose(np.diff(data[:, 0]), 1e-3)
     rep = json.loads((tmp_path / "r.json").read_text())
     for key in ("program", "ok", "findings", "machine", "motion", "workspace", "stock", "outputs", "timings_s"):
@@ -328,7 +330,9 @@ def test_a_program_the_retiming_cannot_time_is_a_finding_not_an_input_error(tmp_
     res = run_job(prog, JobOptions(simulate=False))
     [f] = [f for f in res.findings if f.code == "NOT_RETIMED"]
     assert f.severity == "error" and f.line == 2 and f.file == str(prog)
-    assert "no feasible timing" in f.message and f"{old}, an earlier run's, is removed" in f.message
+    assert "no feasible timing" in f.message
+    [e] = [f for f in res.findings if f.code == "EARLIER_OUTPUT"]
+    assert f"an earlier run's {old} (no setpoints for a verdict NOT OK)" in e.message and e.severity == "info"
     assert not res.ok and res.plan is None and "setpoints" not in res.outputs
     assert not old.exists()
     r = CliRunner().invoke(main, [str(prog), "--no-sim"])
@@ -362,7 +366,9 @@ def test_not_ok_program_gets_no_setpoints_unless_forced(tmp_path):
     assert code == 1 and not old.exists(), out
     rep = json.loads((tmp_path / "r.json").read_text())
     [f] = [f for f in rep["findings"] if f["code"] == "SETPOINTS_WITHHELD"]
-    assert "STOCK_OUTSIDE_CUBE" in f["message"] and f"{old}, an earlier run's, is removed" in f["message"]
+    assert "STOCK_OUTSIDE_CUBE" in f["message"]
+    [e] = [f for f in rep["findings"] if f["code"] == "EARLIER_OUTPUT"]
+    assert f"an earlier run's {old} (no setpoints for a verdict NOT OK)" in e["message"]
     assert "setpoints" not in rep["outputs"] and "SETPOINTS_WITHHELD" in out
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]
     for fmt in ("csv", "hal", "npz"):

@@ -324,7 +324,9 @@ def test_programs_run_on_a_table_machine_and_the_machine_command_describes_it(tm
     prog.write_text("G21 G90\nG0 X0 Y0 Z10\nG1 X10 F600\nM2\n")
     res = CliRunner().invoke(main, [str(prog), "--machine", str(SAMPLE), "--no-sim"])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "p.nc.setpoints.csv").read_text().splitlines()[0] == "t,rho1,rho2,rho3,a,c,line"
+    head = (tmp_path / "p.nc.setpoints.csv").read_text().splitlines()
+    assert head[0].startswith("# NOT SIMULATED (--no-sim")     # the header says what was not checked
+    assert head[1] == "t,rho1,rho2,rho3,a,c,line"
     res = CliRunner().invoke(main, ["machine", "--machine", str(SAMPLE)])
     assert res.exit_code == 0, res.output
     assert "table A axis        -30 .. 110 deg, 90 deg/s, 900 deg/s^2, jerk 4.5e+04 deg/s^3  (assumed)" in res.output

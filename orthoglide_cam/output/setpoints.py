@@ -221,9 +221,10 @@ def _times(k0: int, k1: int, rate_hz: float, t_dec: int):
     return k / rate_hz, t_scaled
 
 
-def verdict_lines(error_codes, origin_mm=None) -> list[str]:
-    """The header lines of a stream written for a program judged NOT OK (``--force``), and of one
-    placed at an assumed program zero (``origin_mm``: ``ORIGIN_ASSUMED``)."""
+def verdict_lines(error_codes, origin_mm=None, simulated: bool = True) -> list[str]:
+    """The header lines of a stream written for a program judged NOT OK (``--force``), of one
+    placed at an assumed program zero (``origin_mm``: ``ORIGIN_ASSUMED``), and of one whose
+    program was not simulated (``--no-sim``: ``NOT_SIMULATED``)."""
     lines = []
     if error_codes:
         lines += ["NOT OK: written with --force although the verification found errors: "
@@ -232,11 +233,13 @@ def verdict_lines(error_codes, origin_mm=None) -> list[str]:
     if origin_mm is not None:
         lines.append(f"program zero ASSUMED at {frames.at_machine(origin_mm)} (ORIGIN_ASSUMED): fixture "
                      "the part with program zero there before streaming")
+    if not simulated:
+        lines.append("NOT SIMULATED (--no-sim, NOT_SIMULATED): collisions with the stock were not checked")
     return lines
 
 
 def metadata(plan, rate_hz: float, program_name: str | None, n: int, fmt: str, error_codes=(),
-             origin_assumed: bool = False) -> dict:
+             origin_assumed: bool = False, simulated: bool = True) -> dict:
     m = plan.machine
     names, units = joint_columns(m)
     extra = {}
@@ -251,6 +254,7 @@ def metadata(plan, rate_hz: float, program_name: str | None, n: int, fmt: str, e
                                                            m.joint_acceleration_limits, m.joint_jerk_limits)}}
     return {"verdict": "NOT OK" if error_codes else "OK", "error_codes": list(error_codes),
             "origin_mm": np.asarray(m.program_origin, float).tolist(), "origin_assumed": bool(origin_assumed),
+            "simulated": bool(simulated),
             "format": fmt, "rate_hz": rate_hz, "samples": n, "period_s": 1.0 / rate_hz,
             "cycle_time_s": plan.cycle_time_s, "machine": m.name, "machine_source": m.source,
             "program": program_name, "columns": ["t", *names, "line"],
@@ -291,22 +295,23 @@ def _program_zero(m) -> str:
 
 def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_columns: bool = False,
           progress=None, program_name: str | None = None, chunk_samples: int = CHUNK_SAMPLES,
-          error_codes=(), origin_assumed: bool = False, staged: bool = False) -> dict:
+          error_codes=(), origin_assumed: bool = False, simulated: bool = True, staged: bool = False) -> dict:
     """Write the plan's joint setpoints to ``path`` (atomically, in chunks). Returns the metadata.
     ``staged``: ``path`` is already an ``OutputSet`` temporary file (``atomic.atomic_write``).
     ``error_codes``: the verdict's error codes when the stream is written for a program judged NOT
     OK (``--force``); they go into the file's header (CSV and HAL ``#`` lines, NPZ metadata), as
     ``origin_assumed`` does (the job placed the program where it fits: the joint positions hold
-    for the part fixtured with program zero at ``plan.machine.program_origin`` only)."""
+    for the part fixtured with program zero at ``plan.machine.program_origin`` only), and as
+    ``simulated`` False does (``--no-sim``: collisions with the stock were not checked)."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown setpoint format {fmt!r} (known: {', '.join(FORMATS)})")
     rate_hz = float(rate_hz)
     if not (rate_hz > 0 and math.isfinite(rate_hz)):
         raise ValueError(f"rate must be a positive number of Hz, got {rate_hz}")
     n = sample_count(plan.cycle_time_s, rate_hz)
-    meta = metadata(plan, rate_hz, program_name, n, fmt, error_codes, origin_assumed)
+    meta = metadata(plan, rate_hz, program_name, n, fmt, error_codes, origin_assumed, simulated)
     flagged = "".join(f"# {ln}\n" for ln in verdict_lines(
-        error_codes, plan.machine.program_origin if origin_assumed else None)).encode()
+        error_codes, plan.machine.program_origin if origin_assumed else None, simulated)).encode()
     t_dec = time_decimals(rate_hz)
     # a jerk-limited stream prints enough decimals for its third differences
     r_dec = rho_decimals(rate_hz, plan.machine) if plan.jerk_limited else RHO_DECIMALS

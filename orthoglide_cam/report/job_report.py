@@ -157,6 +157,8 @@ def summary_text(res, report: dict) -> str:
     if st["simulated"]:
         out.append(f"  removed {st['removed_volume_mm3']:.1f} mm^3, part {st['part_volume_mm3']:.1f} mm^3 "
                    f"(stock {st['source']})")
+    elif _not_simulated(res):
+        out.append("  NOT SIMULATED (--no-sim): collisions with the stock were not checked")
     forced = any(f.code == "SETPOINTS_FORCED" for f in res.findings)
     for k, v in report["outputs"].items():
         out.append(f"  {k}: {v}" + (" (the verdict is NOT OK: written with --force)" if k == "setpoints" and forced else ""))
@@ -170,6 +172,11 @@ def summary_text(res, report: dict) -> str:
     else:
         out.append("  findings: none")
     return "\n".join(out)
+
+
+def _not_simulated(res) -> bool:
+    """--no-sim (the finding NOT_SIMULATED): every form of the report says so."""
+    return any(f.code == "NOT_SIMULATED" for f in res.findings)
 
 
 def _grouped_findings(findings) -> list[str]:
@@ -449,6 +456,8 @@ def render_html(res, report: dict) -> str:
             ("stock", f"{st['box_mm']} ({st['source']})"),
             ("removed volume", f"{st['removed_volume_mm3']:.1f} mm³" if st["removed_volume_mm3"] is not None else "-"),
             ("part volume", f"{st['part_volume_mm3']:.1f} mm³" if st["part_volume_mm3"] is not None else "-"),
+            *([("simulation", "NOT SIMULATED (--no-sim): collisions with the stock were not checked")]
+              if _not_simulated(res) else []),
             ("machine", f"{report['machine']['name']}; "
                         + f"limits {'ASSUMED' if report['machine']['limits_assumed'] else 'from the machine file'}"
                         + (f"; jerk limit {'ASSUMED' if report['machine']['jerk_limit_assumed'] else 'from the machine file'}"
