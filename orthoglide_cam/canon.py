@@ -60,7 +60,7 @@ MOTION_DTYPE = np.dtype([
     ("duration_s", "f8"),    # inverse-time FEED/ARC: the move's duration; DWELL: seconds; else NaN
     ("path_mode", "i1"),     # EXACT_STOP, EXACT_PATH, BLEND
     ("blend_tol_mm", "f8"),  # G64 P; NaN = the machine file's default
-    ("naive_tol_mm", "f8"),  # G64 Q; NaN = none
+    ("naive_tol_mm", "f8"),  # G64 Q, else P (as LinuxCNC); NaN = none
     ("spindle_rpm", "f8"),   # > 0 clockwise (M3), < 0 counter-clockwise (M4), 0 stopped
     ("tool", "i4"),          # tool in the spindle (0 = none)
     ("tool_offset", "f8", 3),  # active tool length offset (already included in the positions)

@@ -91,9 +91,14 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
         if report:
             if not (0.05 <= resolution <= 100):
                 raise OrthoglideError(f"--resolution must be in [0.05, 100] mm, got {resolution}")
+            from .output.atomic import check_writable
             from .report.machine_page import write_machine_report
-            write_machine_report(m, report, compare_with=base if design_side is not None else None,
-                                 resolution_mm=resolution)
+            check_writable(report, "machine page")      # before the analysis, as the main form does
+            try:
+                write_machine_report(m, report, compare_with=base if design_side is not None else None,
+                                     resolution_mm=resolution)
+            except OSError as e:     # a full disk, a folder that cannot hold it (/proc)
+                raise OrthoglideError(f"cannot write machine page: {e.strerror or e}", file=report) from None
     except OrthoglideError as e:
         _fail(e, debug)
     s = m.summary()
@@ -384,6 +389,12 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
         if no_sim and (stl or design_stl):
             raise OrthoglideError(f"{'--stl' if stl else '--design'} needs the simulation: "
                                   f"it cannot be combined with --no-sim")
+        ignored = [name for name, given in (("--json", json_file), ("--report", report), ("--stl", stl),
+                                            ("--design", design_stl), ("-o", out_dir), ("--force", force))
+                   if given]
+        if canon and ignored:       # an output asked for and silently not written would mislead
+            raise OrthoglideError(f"--canon prints the motion stream and stops: it cannot be combined "
+                                  f"with {' or '.join(ignored)} (nothing else is written)")
         for c in warn_codes:
             if not re.fullmatch(r"[GgMm]\d+(\.\d+)?", c):
                 raise OrthoglideError(f"--warn-code takes a G or M code such as M100 or G12, got {c!r}")

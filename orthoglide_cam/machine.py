@@ -364,9 +364,14 @@ class Machine:
         except OSError as e:
             raise MachineFileError(f"cannot read machine file: {e.strerror}", file=str(path)) from None
         try:
-            data = tomllib.loads(raw.decode("utf-8"))
+            # a UTF-8 byte order mark (Windows editors write one) is no TOML statement: skipped,
+            # as in a program
+            data = tomllib.loads(raw.decode("utf-8-sig"))
         except UnicodeDecodeError:
             raise MachineFileError("machine file is not UTF-8 text", file=str(path)) from None
+        except RecursionError:       # tomllib recurses once per level of [ or {
+            raise MachineFileError("not valid TOML: arrays or inline tables nested too deeply",
+                                   file=str(path)) from None
         except tomllib.TOMLDecodeError as e:
             import re
             m = re.search(r"at line (\d+)", str(e))

@@ -4,6 +4,7 @@ import re
 import shlex
 import shutil
 import stat
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -35,12 +36,18 @@ PROGRAMS = {   # file name in the README -> its content (bytes)
     "deep.nc": b"G21\nG0 X" + b"[" * 500 + b"1" + b"]" * 500 + b"\nM2\n",
     "nested.nc": b"G21\no1 while [1]\no2 repeat [999]\nG0 X1\no2 endrepeat\no1 endwhile\nM2\n",
     "print.gcode": b"G21\nM104 S200\nG1 X10 Y10 E1.5 F1200\n",
+    # issue #29 D: what rs274 says, made visible
+    "utf32.nc": "G21\nG0 X1\nM2\n".encode("utf-32"),
+    "ctrl.nc": b"G21\nG0 X1\x01\nM2\n",
+    "wide.nc": "G21\nG0 X\uff11\uff10\nM2\n".encode(),
+    "exp.nc": b"G21\nG1 X1e300 F100\nM2\n",
 }
 MACHINES = {   # README row -> machine file content
     "wrong type": b'[joints]\nvelocity_mm_s = "fast"\n',
     "missing key": b'[[tools]]\nshape = "flat"\n',
     "unknown key": b"[joint]\nvelocity_mm_s = 3\n",
     "not TOML": b"x = = 1\n",
+    "nested too deep": b"x = " + b"[" * 5000 + b"]" * 5000 + b"\n",
     "impossible geometry": b"[design]\nleg_length_mm = 150\n",
     "psi bounds reversed": b"[design]\npsi_bounds = [2.0, 0.5]\n",
     "limits <= 0": b"[joints]\nacceleration_mm_s2 = [1000, 0, 1000]\n",
@@ -56,6 +63,26 @@ CASES = {   # README row -> (files, arguments) for rows that need more than one 
                                             b"G2 X5 Y0 Z-5 I-5 J0 P100000\nM2\n"}, ["helix.nc"]),
     "option out of range or NaN": ({}, ["ok.nc", "--rate", "1e-20", "--check"]),
     "--stl without the simulation": ({}, ["ok.nc", "--no-sim", "--stl", "part.stl"]),
+    # issue #29 D: one clean line, never a Python message
+    "--canon with an output": ({}, ["ok.nc", "--canon", "--report", "r.html"]),
+    "stock out of range": ({}, ["ok.nc", "--check", "--stock=-1e300,0,0,10,10,10"]),
+    "stock or design mesh not a solid": ({"open.stl": b"open".ljust(80) + (1).to_bytes(4, "little") + bytes(12)
+                                          + struct.pack("<9f", 0, 0, 0, 10, 0, 0, 0, 10, 0) + bytes(2)},
+                                         ["ok.nc", "--check", "--stock", "open.stl"]),
+    "STL neither binary nor text": ({"bad.stl": b"\xff\xfe\x00garbage not an stl"},
+                                    ["ok.nc", "--check", "--stock", "bad.stl"]),
+    "tool table: tool twice": ({"t.tbl": b"T1 P1 D6\nT1 P2 D8\n"}, ["ok.nc", "--check", "--tool-table", "t.tbl"]),
+    "tool table: fractional tool number": ({"t.tbl": b"T1.5 P1 D6\n"}, ["ok.nc", "--check", "--tool-table", "t.tbl"]),
+    "side file nested too deep": ({"part.nc": PART, "part.camotics.json": b"[" * 100000 + b"]" * 100000},
+                                  ["part.nc", "--check"]),
+    "side file: bounds not 3 numbers": ({"part.nc": PART, "part.camotics.json": b'{"tools": {"1": {"shape": "cylindrical", '
+                                         b'"diameter": 6, "length": 30}}, "workpiece": {"automatic": false, '
+                                         b'"bounds": {"min": [0, 0], "max": [1, 1, 1, 1]}}}'}, ["part.nc", "--check"]),
+    "side file: tool twice": ({"part.nc": PART, "part.camotics.json": b'{"tools": {"1": {"shape": "cylindrical", '
+                               b'"diameter": 6, "length": 30}, "01": {"shape": "ballnose", "diameter": 3, '
+                               b'"length": 30}}}'}, ["part.nc", "--check"]),
+    "side file: bad tool": ({"part.nc": PART, "part.camotics.json": b'{"tools": {"1": {"shape": "cylindrical"}}}'},
+                            ["part.nc", "--check"]),
     "side file not a JSON object": ({"part.nc": PART, "part.camotics.json": b"[]"}, ["part.nc", "--check"]),
     "side file not text": ({"part.nc": PART, "part.camotics.json": b"\xff\xfe\x00"}, ["part.nc", "--check"]),
 }
@@ -105,6 +132,7 @@ WRITE_ROWS = {   # README row -> (setup, arguments); the program ok.nc is in the
         lambda t: ((t / "d1").mkdir(), (t / "d1" / "part.nc").write_text(OK), (t / "part.nc").write_text(OK)),
         ["d1/part.nc", "part.nc", "-o", "out", "--no-sim"]),
     "`-o` naming a file": (lambda t: (t / "out.txt").write_text("x"), ["ok.nc", "-o", "out.txt", "--no-sim"]),
+    "`machine --report` not writable": (lambda t: (t / "out").mkdir(), ["machine", "--report", "out"]),
     "`--stl` naming a folder": (lambda t: (t / "out").mkdir(), ["ok.nc", "--check", "--stl", "out"]),
     "output name too long": (lambda t: (t / LONG).write_text(OK), [LONG, "--no-sim"]),
     # issue #29: outputs that would destroy an input or each other, outputs on devices
@@ -137,6 +165,21 @@ MOUNT_ROWS = {   # README row -> (folder, tmpfs options, arguments)
     "full disk": ("full", "size=256k", ["ok.nc", "-o", "full", "--no-sim", "--rate", "10000"]),
 }
 OK = "G21 G90\nG0 X0 Y0 Z5\nG1 X10 F600\nM2\n"
+STDOUT_ROWS = {"stdout full or closed": "/dev/full"}   # README row -> where the command's stdout goes
+
+
+def _stdout_row(tmp_path, target):
+    """The console script with its stdout on ``target`` (a broken stdout is the process's, not
+    click's): None where that device is missing."""
+    try:
+        if not stat.S_ISCHR(os.stat(target).st_mode):
+            return None
+    except OSError:
+        return None
+    with open(target, "w") as out:
+        return subprocess.run([sys.executable, "-m", "orthoglide_cam", "ok.nc", "--check", "--no-sim"],
+                              cwd=tmp_path, stdout=out, stderr=subprocess.PIPE, text=True, timeout=120,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)})
 
 
 @pytest.mark.parametrize("cls,message,code", ROWS, ids=[r[0] for r in ROWS])
@@ -146,6 +189,12 @@ def test_readme_row(tmp_path, cls, message, code):
     ok = tmp_path / "ok.nc"
     ok.write_text(OK)
     args = ["--check", "--no-sim", "--max-loop-iterations", "1000", "--max-lines", "20000"]
+    if cls in STDOUT_ROWS:
+        r = _stdout_row(tmp_path, STDOUT_ROWS[cls])
+        if r is None:
+            pytest.skip(f"no {STDOUT_ROWS[cls]} here")
+        assert (r.returncode, r.stderr.strip()) == (code, expected), r.stderr
+        return
     if cls in MOUNT_ROWS:
         folder, mount_opts, args = MOUNT_ROWS[cls]
         r = _unshare_mount(tmp_path, folder, mount_opts, args)

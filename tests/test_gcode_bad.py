@@ -79,7 +79,7 @@ def _reject(path, **kw) -> GCodeError:
 @pytest.mark.parametrize("text,line,words", [
     ("G21\nG12 X1\nM2\n", 2, "Unknown g code used: G12"),
     ("G21\nM123\nM2\n", 2, "Unknown m code used: M123"),
-    ("G21\nG1 X1.2.3 F100\nM2\n", 2, "Bad character used: ."),
+    ("G21\nG1 X1.2.3 F100\nM2\n", 2, "Bad character '.' used"),
     ("G21\nG1 X F100\nM2\n", 2, "Unknown word starting with f"),
     ("G21\nG1 X--1 F100\nM2\n", 2, "bad number format"),
     ("G21\nG0 X[10**300]\nM2\n", 2, "out of range"),

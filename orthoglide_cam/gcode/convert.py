@@ -429,9 +429,13 @@ def convert_control_mode(it, b: Block) -> None:
         s.path_mode = canon.EXACT_PATH
     else:
         s.path_mode = canon.BLEND
+        # as LinuxCNC's convert_control_mode: a P or Q not given or negative is none; the naive-CAM
+        # tolerance is Q, else P (G64 P0.01 merges collinear runs within 0.01), else 0 (none)
         p = b.words.get("p")
+        p = None if p is None or p < 0 else p
         s.blend_tol = math.nan if p is None or p == 0 else p * s.scale
         q = b.words.get("q")
+        q = p if q is None or q < 0 else q
         s.naive_tol = math.nan if q is None else q * s.scale
 
 

@@ -10,19 +10,19 @@ from __future__ import annotations
 import os
 import re
 
-from .read import Line
+from .read import Line, ascii_lower
 
 # LinuxCNC's limit on nested subroutine calls
 MAX_CALL_DEPTH = 64
 
-_OWORD_HEAD = re.compile(r"^/?(?:n[\d.]+)?o(<[^>]*>|\d+|\[)([a-z]*)")
+_OWORD_HEAD = re.compile(r"^/?(?:n[0-9.]+)?o(<[^>]*>|[0-9]+|\[)([a-z]*)")
 
 
 def _close_for_oword(text: str) -> str:
     """Cheap close of a line (comments, spaces, case) to recognise O-word headers."""
     if "(" in text:
         text = re.sub(r"\([^)]*\)", "", text)
-    return text.split(";", 1)[0].replace(" ", "").replace("\t", "").lower()
+    return ascii_lower(text.split(";", 1)[0].replace(" ", "").replace("\t", ""))
 
 
 class Frame:

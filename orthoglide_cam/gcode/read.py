@@ -34,13 +34,35 @@ CR_ONLY_MESSAGE = ("Carriage return (CR) inside the line: the file's lines end w
                    "(old Mac line ends); save it with LF or CR LF line ends")
 
 _COMMENT_SPLIT = re.compile(r"(\([^)]*\)?|;.*)")
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)")
-_INT = re.compile(r"\d+")
+# ASCII digits only, as LinuxCNC reads them (\d and float() take fullwidth and other digits)
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)")
+_INT = re.compile(r"[0-9]+")
 _NAME_OP = re.compile(r"[a-z]+")
 _WORD_LETTERS = "abcdefghijklmpqrstuvwxyz@^"
 # a line (after its line number) of words with plain numbers only, and one such word
-_NUMBER_WORDS = re.compile(r"(?:[a-mp-z@^][+-]?(?:\d+\.?\d*|\.\d+))*")
-_NUMBER_WORD = re.compile(r"([a-mp-z@^])([+-]?(?:\d+\.?\d*|\.\d+))")
+_NUMBER_WORDS = re.compile(r"(?:[a-mp-z@^][+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+))*")
+_NUMBER_WORD = re.compile(r"([a-mp-z@^])([+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+))")
+# letters lowered as LinuxCNC's tolower does: ASCII only (str.lower() makes the Kelvin sign a k)
+_ASCII_LOWER = str.maketrans("ABCDEFGHIJKLMNOPQRSTUVWXYZ", "abcdefghijklmnopqrstuvwxyz")
+
+
+def ascii_lower(text: str) -> str:
+    return text.lower() if text.isascii() else text.translate(_ASCII_LOWER)
+
+
+def bad_character(c: str) -> str:
+    """LinuxCNC's message for a character no word can start with, the character made visible as
+    rs274 shows it (a control character in octal: '\\001'); beyond ASCII its code point too."""
+    o = ord(c)
+    if 0x20 < o < 0x7f:
+        shown = f"'{c}'"
+    elif o < 0x80:
+        shown = f"'\\{o:03o}'"
+    elif c.isprintable():
+        shown = f"'{c}' (U+{o:04X})"
+    else:
+        shown = f"U+{o:04X}"
+    return f"Bad character {shown} used"
 
 # binary operators by precedence, as in LinuxCNC's interp_read.cc (higher binds tighter)
 _BINARY = {
@@ -243,7 +265,7 @@ class LineReader:
                     raise _Unreadable("Unopened comment found" if "(" not in part
                                       else "Nested comment found")
                 closed.append(part)
-        s = "".join(closed).replace(" ", "").replace("\t", "").replace("\r", "").lower()
+        s = ascii_lower("".join(closed).replace(" ", "").replace("\t", "").replace("\r", ""))
         self.s = s
         i = 0
         n = len(s)
@@ -271,7 +293,7 @@ class LineReader:
                 i = self._read_assignment(items, i)
                 continue
             if not ("a" <= c <= "z" or c in "@^"):
-                raise _Unreadable(f"Bad character used: {c}", i)
+                raise _Unreadable(bad_character(c), i)
             if c == "n":
                 raise _Unreadable("Line number N not at start of line", i)
             if c not in _WORD_LETTERS:

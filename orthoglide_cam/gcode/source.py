@@ -33,6 +33,10 @@ class SourceFile:
             raise GCodeError(f"Unable to open file: {e.strerror}", file=self.path) from None
         self.size = os.fstat(self.handle.fileno()).st_size    # bytes (0 for a pipe)
         head = self.handle.read(4)
+        if head in (b"\xff\xfe\x00\x00", b"\x00\x00\xfe\xff"):     # before UTF-16's: ff fe begins both
+            self.handle.close()
+            raise GCodeError("File is UTF-32 encoded: save the program as ASCII or UTF-8 text",
+                             file=self.path, line=1)
         if head[:2] in (b"\xff\xfe", b"\xfe\xff"):
             self.handle.close()
             raise GCodeError("File is UTF-16 encoded: save the program as ASCII or UTF-8 text",

@@ -56,7 +56,7 @@ class Setup:
     motion: int = 800                   # G80: no motion mode at start, like LinuxCNC
     path_mode: int = canon.BLEND
     blend_tol: float = math.nan         # G64 P, mm
-    naive_tol: float = math.nan         # G64 Q, mm
+    naive_tol: float = math.nan         # G64 Q, else P (LinuxCNC's naive-CAM tolerance), mm
     retract_old_z: bool = False         # G99 (R plane) is LinuxCNC's default
     cs: int = 0                         # coordinate system index: 0 = G54 .. 8 = G59.3
     origins: list = field(default_factory=lambda: [[0.0, 0.0, 0.0, 0.0] for _ in range(9)])

@@ -21,8 +21,8 @@ at many s at once. Corners:
 - G61/G61.1, reversals, and every event (dwell, M0/M1/M60, M2/M30, tool change, spindle change)
   stop the machine, as do probe moves (G38.x) at both ends: a straight feed at their F to the
   programmed target, then a connecting rapid to rs274's rest point where the program goes on.
-- G64 Q: runs of straight feeds at the same feed whose points stay within Q of one straight line
-  are merged into that line (LinuxCNC's naive CAM detector).
+- G64 Q (else P, as LinuxCNC): runs of straight feeds at the same feed whose points stay within Q
+  of one straight line are merged into that line (LinuxCNC's naive CAM detector).
 """
 from __future__ import annotations
 

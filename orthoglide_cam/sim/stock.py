@@ -7,6 +7,7 @@ depth below the stock top (``tool_tolerance_for``).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +22,9 @@ from .tooling import read_camotics_project
 MIN_TOOL_TOLERANCE_MM = 0.005  # the automatic choice (tool_tolerance_for) goes no finer (cost ~ 1/tol)
 MAX_TOOL_TOLERANCE_MM = 0.1    # and no coarser (a third of CAMotics's own 0.29 mm grid on bear.nc)
 RELIEF_DEPTH_PER_TOLERANCE = 150.0   # automatic tolerance = mean cut depth / this (see below)
+# any coordinate of a stock or a mesh (mm, program frame): beyond, no work of this machine but a
+# typing error (--stock=-1e300,... made a box the exact booleans refuse: an internal error)
+MAX_STOCK_COORDINATE_MM = 1e6
 
 
 @dataclass
@@ -38,6 +42,9 @@ class Stock:
         if not np.all(np.isfinite(b)) or np.any(b[:3] >= b[3:]):
             raise OrthoglideError(f"stock box must be XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX with min < max, "
                                   f"got {b.tolist()}")
+        if np.any(np.abs(b) > MAX_STOCK_COORDINATE_MM):
+            raise OrthoglideError(f"stock box coordinates must be within +-{MAX_STOCK_COORDINATE_MM:g} mm, "
+                                  f"got {b.tolist()}")
         solid = mf.Manifold.cube(tuple(b[3:] - b[:3])).translate(tuple(b[:3]))
         return cls(b, solid, source, assumed)
 
@@ -54,11 +61,13 @@ class Stock:
         if ax not in ("x", "y", "z"):
             raise OrthoglideError(f"cylinder stock axis must be x, y or z, got {axis!r}")
         for name, v in (("radius", radius_mm), ("length", length_mm)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise OrthoglideError(f"cylinder stock {name} must be a positive number of mm, got {v!r}")
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= MAX_STOCK_COORDINATE_MM):
+                raise OrthoglideError(f"cylinder stock {name} must be a positive number of mm, at most "
+                                      f"{MAX_STOCK_COORDINATE_MM:g}, got {v!r}")
         b = np.asarray(base_mm, float).reshape(3)
-        if not np.all(np.isfinite(b)):
-            raise OrthoglideError(f"cylinder stock end centre must be 3 finite numbers (mm), got {b.tolist()}")
+        if not np.all(np.abs(b) <= MAX_STOCK_COORDINATE_MM):      # also NaN
+            raise OrthoglideError(f"cylinder stock end centre must be 3 finite numbers within "
+                                  f"+-{MAX_STOCK_COORDINATE_MM:g} mm, got {b.tolist()}")
         half = math.acos(radius_mm / (radius_mm + tolerance_mm))
         n = max(32, 4 * math.ceil(math.pi / half / 4))
         solid = mf.Manifold.cylinder(float(length_mm), radius_mm / math.cos(math.pi / n),
@@ -83,14 +92,55 @@ class Stock:
 def read_solid(path: Path, what: str):
     """A mesh file (STL/OBJ/3MF/...) as a manifold solid; errors name the file and what it was for."""
     import trimesh
+    fail = lambda why: OrthoglideError(f"cannot read {what}: {why}", file=str(path))  # noqa: E731
+    if Path(path).suffix.lower() == ".stl" and (why := _not_stl(path)):
+        raise fail(why)
     try:
-        mesh = trimesh.load(str(path), force="mesh")
+        # unprocessed: trimesh's processing drops the triangles with a NaN vertex silently
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except ImportError:     # a format (or an STL text encoding) trimesh reads with an optional module
+        raise fail(f"not a mesh file that can be read here ({Path(path).suffix or 'no suffix'})") from None
     except Exception as e:  # trimesh raises many types for unreadable files
-        raise OrthoglideError(f"cannot read {what}: {e}", file=str(path)) from None
-    solid = manifold_from_trimesh(mesh)
+        raise fail(e) from None
+    vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), float)
+    if not len(getattr(mesh, "faces", ())):
+        raise fail("it holds no triangles")
+    if not np.all(np.isfinite(vertices)):
+        raise fail("it has vertices that are not finite numbers (NaN or infinite)")
+    if np.any(np.abs(vertices) > MAX_STOCK_COORDINATE_MM):
+        raise fail(f"its vertices must be within +-{MAX_STOCK_COORDINATE_MM:g} mm, got "
+                   f"{float(np.abs(vertices).max()):g}")
+    try:
+        solid = manifold_from_trimesh(mesh.process())    # shared vertices merged
+    except Exception as e:      # manifold3d refuses open or non-manifold meshes (ManifoldError)
+        raise OrthoglideError(f"{what} is not a closed solid ({str(e).lower() or type(e).__name__}: an "
+                              f"edge without its second triangle, or with more than two)",
+                              file=str(path)) from None
     if solid.is_empty() or solid.volume() <= 0:
         raise OrthoglideError(f"{what} is not a closed solid (not watertight)", file=str(path))
     return solid
+
+
+def _not_stl(path) -> str | None:
+    """Why the file is neither a binary STL (an 80-byte header, a triangle count, 50 bytes a
+    triangle) nor ASCII STL text; None if it may be one (trimesh tells the rest)."""
+    try:
+        size = os.path.getsize(path)
+        with open(path, "rb") as f:
+            head = f.read(84)
+            if len(head) == 84 and 84 + 50 * int.from_bytes(head[80:], "little") == size:
+                return None             # binary
+            f.seek(0)
+            text = f.read(1 << 16)
+    except OSError as e:
+        return e.strerror
+    try:
+        text.decode("utf-8")
+    except UnicodeDecodeError as e:
+        if e.start < len(text) - 3:     # not a character cut at the end of the block
+            return (f"neither a binary STL (84 + 50 bytes a triangle: {size} bytes do not fit its "
+                    f"count) nor ASCII STL text (byte 0x{text[e.start]:02x} at {e.start})")
+    return None
 
 
 def manifold_from_trimesh(mesh):
@@ -134,10 +184,16 @@ def stock_from_camotics(json_path, motions=None, tools=None) -> Stock:
                                       f"{margin:g} % margin), not a stated stock")
     try:
         b = wp["bounds"]
-        box = np.array([*b["min"], *b["max"]], float)
+        lo, hi = (np.array(b[k], float) for k in ("min", "max"))
     except (KeyError, TypeError, ValueError):
         raise OrthoglideError("no workpiece bounds min/max", file=str(json_path)) from None
-    return Stock.from_box(box, source=str(json_path))
+    if lo.shape != (3,) or hi.shape != (3,):     # 2 + 4 numbers would pass as 6
+        raise OrthoglideError(f"workpiece bounds min and max must be 3 numbers each (x, y, z; mm), got "
+                              f"min {b['min']!r}, max {b['max']!r}", file=str(json_path))
+    try:
+        return Stock.from_box(np.concatenate([lo, hi]), source=str(json_path))
+    except OrthoglideError as e:
+        raise OrthoglideError(f"workpiece bounds: {e.message}", file=str(json_path)) from None
 
 
 def camotics_automatic_box(motions, tools: dict, margin_percent: float) -> np.ndarray | None:

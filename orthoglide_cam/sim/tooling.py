@@ -72,11 +72,16 @@ def read_camotics_project(path) -> dict:
     try:
         # from bytes, json finds UTF-8, UTF-16 or UTF-32 (RFC 8259 allows all three; Windows
         # editors save UTF-16)
-        data = json.loads(path.read_bytes())
+        data = json.loads(path.read_bytes(), object_pairs_hook=_unique_keys)
     except OSError as e:
         raise OrthoglideError(f"cannot read: {e.strerror}", file=str(path)) from None
     except json.JSONDecodeError as e:
         raise OrthoglideError(f"not valid JSON: {e.msg}", file=str(path), line=e.lineno) from None
+    except _DuplicateKey as e:
+        raise OrthoglideError(f"key {e.args[0]!r} is given twice in one object (JSON keeps the last "
+                              f"silently; say it once)", file=str(path)) from None
+    except RecursionError:       # json recurses once per level of [ or {
+        raise OrthoglideError("not valid JSON: arrays or objects nested too deeply", file=str(path)) from None
     except UnicodeDecodeError as e:
         raise OrthoglideError(f"not UTF-8, UTF-16 or UTF-32 text ({e.reason} at byte {e.start})",
                               file=str(path)) from None
@@ -84,6 +89,20 @@ def read_camotics_project(path) -> dict:
         raise OrthoglideError(f"a CAMotics project must be a JSON object {{...}}, got {type(data).__name__}",
                               file=str(path))
     return data
+
+
+class _DuplicateKey(Exception):
+    pass
+
+
+def _unique_keys(pairs) -> dict:
+    """A JSON object whose keys are all different (a tool given twice under one key must not be
+    resolved silently by taking the last)."""
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen = set()
+        raise _DuplicateKey(next(k for k, _ in pairs if k in seen or seen.add(k)))
+    return out
 
 
 def camotics_mm_per_unit(units, where) -> float:
@@ -106,41 +125,60 @@ def tools_from_camotics(json_path) -> dict[int, Tool]:
     raw = data.get("tools")
     if not isinstance(raw, dict) or not raw:
         raise OrthoglideError("no 'tools' table", file=str(json_path))
-    tools = {}
+    tools, keys = {}, {}
     for key, t in raw.items():
-        where = f"{json_path}: tool {key}"
         try:
-            number = int(key)
-            k = camotics_mm_per_unit(t.get("units", data.get("units")), where)
-            shape = str(t["shape"]).lower()
-            diameter = float(t["diameter"]) * k
-            length = float(t["length"]) * k
-        except (KeyError, ValueError, TypeError, AttributeError):
-            raise OrthoglideError(f"{where}: needs shape, diameter and length", file=str(json_path)) from None
-        if shape == "cylindrical":
-            tool = Tool(number, "flat", diameter, flute_length_mm=length)
-        elif shape == "ballnose":
-            tool = Tool(number, "ball", diameter, flute_length_mm=max(length, diameter / 2))
-        elif shape == "snubnose":
-            tool = Tool(number, "flat", diameter, flute_length_mm=length)
-        elif shape == "conical":
-            # included angle of the cone that reaches the full diameter at the cutting length
-            angle = 2.0 * math.degrees(math.atan2(diameter / 2.0, length))
-            tool = Tool(number, "vee", diameter, tip_angle_deg=angle, flute_length_mm=length)
-        elif shape == "drill":
-            # not a CAMotics shape (CAMotics has none for drills): our sidecar extension,
-            # optional "angle" = included point angle in degrees
-            try:
-                angle = float(t.get("angle", DRILL_TIP_ANGLE_DEG))
-            except (TypeError, ValueError):
-                raise OrthoglideError(f"{where}: drill angle must be a number (degrees)",
-                                      file=str(json_path)) from None
-            tool = Tool(number, "drill", diameter, tip_angle_deg=angle, flute_length_mm=length)
-        else:
-            raise OrthoglideError(f"{where}: unknown CAMotics shape {shape!r} (cylindrical, ballnose, "
-                                  f"snubnose, conical, or our drill)", file=str(json_path))
-        tools[number] = tool.validate(where)
+            tools[_camotics_tool_number(key, keys)] = _camotics_tool(key, t, data)
+        except OrthoglideError as e:      # named once, as the project's
+            raise OrthoglideError(e.message, file=str(json_path), line=e.line) from None
     return tools
+
+
+def _camotics_tool_number(key, keys: dict) -> int:
+    """A tool key: digits only (``int`` would read " 1", "1_0" or "+1"), each number once ("1"
+    and "01" are both T1)."""
+    if not (isinstance(key, str) and key.isascii() and key.isdigit()):
+        raise OrthoglideError(f"tool {key!r}: a tool's key is its number (digits), e.g. \"1\"")
+    number = int(key)
+    if number in keys:
+        raise OrthoglideError(f"tool {key!r} is tool {number} again (also given as {keys[number]!r}): "
+                              f"give each tool once")
+    keys[number] = key
+    return number
+
+
+def _camotics_tool(key, t, data) -> Tool:
+    where = f"tool {key}"
+    number = int(key)
+    try:
+        k = camotics_mm_per_unit(t.get("units", data.get("units")), where)
+        shape = str(t["shape"]).lower()
+        diameter = float(t["diameter"]) * k
+        length = float(t["length"]) * k
+    except (KeyError, ValueError, TypeError, AttributeError):
+        raise OrthoglideError(f"{where}: needs shape, diameter and length") from None
+    if shape == "cylindrical":
+        tool = Tool(number, "flat", diameter, flute_length_mm=length)
+    elif shape == "ballnose":
+        tool = Tool(number, "ball", diameter, flute_length_mm=max(length, diameter / 2))
+    elif shape == "snubnose":
+        tool = Tool(number, "flat", diameter, flute_length_mm=length)
+    elif shape == "conical":
+        # included angle of the cone that reaches the full diameter at the cutting length
+        angle = 2.0 * math.degrees(math.atan2(diameter / 2.0, length))
+        tool = Tool(number, "vee", diameter, tip_angle_deg=angle, flute_length_mm=length)
+    elif shape == "drill":
+        # not a CAMotics shape (CAMotics has none for drills): our sidecar extension,
+        # optional "angle" = included point angle in degrees
+        try:
+            angle = float(t.get("angle", DRILL_TIP_ANGLE_DEG))
+        except (TypeError, ValueError):
+            raise OrthoglideError(f"{where}: drill angle must be a number (degrees)") from None
+        tool = Tool(number, "drill", diameter, tip_angle_deg=angle, flute_length_mm=length)
+    else:
+        raise OrthoglideError(f"{where}: unknown CAMotics shape {shape!r} (cylindrical, ballnose, "
+                              f"snubnose, conical, or our drill)")
+    return tool.validate(where)
 
 
 def tools_from_tbl(path, mm_per_unit: float = 1.0, shape: str = "flat") -> dict[int, Tool]:
@@ -150,8 +188,11 @@ def tools_from_tbl(path, mm_per_unit: float = 1.0, shape: str = "flat") -> dict[
     for n, t in read_tbl(path, mm_per_unit).items():
         if t.diameter_mm <= 0:
             continue
-        out[n] = Tool(n, shape, t.diameter_mm, flute_length_mm=max(4 * t.diameter_mm, 20.0),
-                      gauge_length_mm=abs(t.z_offset_mm)).validate(f"{path}: T{n}")
+        try:
+            out[n] = Tool(n, shape, t.diameter_mm, flute_length_mm=max(4 * t.diameter_mm, 20.0),
+                          gauge_length_mm=abs(t.z_offset_mm)).validate(f"T{n}")
+        except OrthoglideError as e:      # named once, as the table's
+            raise OrthoglideError(e.message, file=str(path), line=t.line) from None
     return out
 
 
@@ -189,8 +230,8 @@ def _machine_file_assumed(machine) -> dict[int, tuple[str, ...]]:
         return {}
     import tomllib
     try:
-        raw = tomllib.loads(src.read_text(encoding="utf-8")).get("tools", [])
-    except (OSError, ValueError):
+        raw = tomllib.loads(src.read_text(encoding="utf-8-sig")).get("tools", [])
+    except (OSError, ValueError, RecursionError):
         return {}
     out = {}
     for t in raw if isinstance(raw, list) else []:

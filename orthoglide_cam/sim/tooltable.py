@@ -22,6 +22,7 @@ class TableTool:
     z_offset_mm: float = 0.0
     x_offset_mm: float = 0.0
     comment: str = ""
+    line: int | None = None      # in the table file
 
 
 def parse_tbl(text: str, file: str = "<tool table>", mm_per_unit: float = 1.0) -> dict[int, TableTool]:
@@ -42,13 +43,25 @@ def parse_tbl(text: str, file: str = "<tool table>", mm_per_unit: float = 1.0) -
             raise OrthoglideError(f"cannot read tool table entry {body!r}", file=file, line=lineno)
         if "T" not in words:
             raise OrthoglideError("tool table entry without T word", file=file, line=lineno)
-        t = int(words["T"])
-        tools[t] = TableTool(number=t, pocket=int(words.get("P", t)),
+        t = _whole(words, "T", "tool number", file, lineno)
+        if t in tools:      # LinuxCNC takes one of them: which tool is meant is not known
+            raise OrthoglideError(f"tool T{t} is given twice (line {tools[t].line} and line {lineno}): "
+                                  f"give each tool once", file=file, line=lineno)
+        tools[t] = TableTool(number=t, pocket=_whole(words, "P", "pocket", file, lineno) if "P" in words else t,
                              diameter_mm=words.get("D", 0.0) * mm_per_unit,
                              z_offset_mm=words.get("Z", 0.0) * mm_per_unit,
                              x_offset_mm=words.get("X", 0.0) * mm_per_unit,
-                             comment=comment.strip())
+                             comment=comment.strip(), line=lineno)
     return tools
+
+
+def _whole(words: dict, letter: str, what: str, file: str, lineno: int) -> int:
+    """A T or P word: a whole number >= 0 (LinuxCNC reads T1.5 as T1: which tool is meant is not
+    known)."""
+    v = words[letter]
+    if not (0 <= v < 1e15 and v == int(v)):
+        raise OrthoglideError(f"{what} {letter}{v:g} must be a whole number >= 0", file=file, line=lineno)
+    return int(v)
 
 
 def read_tbl(path, mm_per_unit: float = 1.0) -> dict[int, TableTool]:
