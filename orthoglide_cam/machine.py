@@ -402,7 +402,8 @@ class Machine:
             where = f"tools[{i}]"
             if not isinstance(t, dict):
                 raise MachineFileError(f"{where} must be a table")
-            tool = tool_from_dict(t, where)
+            tool = check_tool_size(tool_from_dict(t, where), kinematics.cube_max - kinematics.cube_min,
+                                   f"{where} (T{t['number']})")
             if tool.number in tools:    # the later one would silently replace the first
                 raise MachineFileError(f"{where}: tool number {tool.number} is given twice")
             tools[tool.number] = tool
@@ -556,3 +557,35 @@ def tool_from_dict(t: dict, where: str = "tool") -> Tool:
     if kw.get("shape") == "drill":
         kw.setdefault("tip_angle_deg", DRILL_TIP_ANGLE_DEG)
     return Tool(**kw).validate(f"{where} (T{kw['number']})")
+
+MIN_TOOL_DIAMETER_MM = 0.01     # the finest micro end mills are 0.01-0.05 mm
+TOOL_LENGTH_CUBES = 2.0         # a tool's lengths: at most this many times the cube's side
+
+
+def check_tool_size(tool: Tool, cube_span_mm, where: str = "tool", lengths: bool = True) -> Tool:
+    """A tool sized for the machine (``cube_span_mm``: its workspace box's sides): the cutter's
+    diameter in [MIN_TOOL_DIAMETER_MM, the cube's side] and, with ``lengths`` (where they were
+    given, not derived from the diameter), its flutes, stick-out and holder in [MIN_TOOL_DIAMETER_MM,
+    TOOL_LENGTH_CUBES x the side], its shank and holder no wider than that. Beyond, the figure is
+    a typing or unit error, not a cutter this machine can hold: a 1e7 mm end mill, a 1e8 mm flute
+    length or a 1e-300 mm diameter were simulated (removing nothing) and judged OK."""
+    side = check_tool_diameter(tool.diameter_mm, cube_span_mm, where)
+    if not lengths:
+        return tool
+    most = TOOL_LENGTH_CUBES * side
+    for name in ("flute_length_mm", "stick_out_mm", "holder_length_mm", "shank_diameter_mm", "holder_diameter_mm"):
+        v = getattr(tool, name)
+        low = 0.0 if name in ("stick_out_mm", "holder_length_mm") else MIN_TOOL_DIAMETER_MM
+        if v is not None and not (low <= v <= most):
+            raise MachineFileError(f"{where}: {name} {v:g} mm is outside [{low:g}, {most:g}] mm "
+                                   f"({TOOL_LENGTH_CUBES:g} x the machine's {side:g} mm cube side)")
+    return tool
+
+
+def check_tool_diameter(diameter_mm: float, cube_span_mm, where: str = "tool") -> float:
+    """``check_tool_size`` of the cutter's diameter alone; returns the cube's side (mm)."""
+    side = float(np.max(cube_span_mm))
+    if not (MIN_TOOL_DIAMETER_MM <= diameter_mm <= side):
+        raise MachineFileError(f"{where}: diameter {diameter_mm:g} mm is outside [{MIN_TOOL_DIAMETER_MM:g}, "
+                               f"{side:g}] mm (at most the machine's cube side)")
+    return side

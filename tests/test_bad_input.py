@@ -54,6 +54,7 @@ MACHINES = {   # README row -> machine file content
     "servo rate out of range": b"[planning]\nservo_rate_hz = 1e12\n",
     "tool number twice": b"[[tools]]\nnumber = 1\n[[tools]]\nnumber = 1\n",
     "negative holder length": b"[[tools]]\nnumber = 1\nholder_diameter_mm = 20\nholder_length_mm = -5\n",
+    "tool size out of range": b"[[tools]]\nnumber = 1\ndiameter_mm = 1e-300\n",
 }
 PART = b"G21 G90\nG0 X0 Y0 Z5\nG1 X10 F600\nM2\n"
 CASES = {   # README row -> (files, arguments) for rows that need more than one program
@@ -85,6 +86,9 @@ CASES = {   # README row -> (files, arguments) for rows that need more than one 
                             ["part.nc", "--check"]),
     "side file not a JSON object": ({"part.nc": PART, "part.camotics.json": b"[]"}, ["part.nc", "--check"]),
     "side file not text": ({"part.nc": PART, "part.camotics.json": b"\xff\xfe\x00"}, ["part.nc", "--check"]),
+    "tool option out of range": ({}, ["ok.nc", "--tool", "1:flat:1e7", "--check"]),
+    "side file: tool size out of range": ({"part.nc": PART, "part.camotics.json": b'{"tools": {"1": {"shape": '
+                                           b'"cylindrical", "diameter": 6, "length": 500}}}'}, ["part.nc", "--check"]),
 }
 
 

@@ -73,7 +73,8 @@ from ..checks.findings import ERROR, WARNING, Finding
 from ..kinematics.table import DEG, OrthoglideTable
 from ..machine import Machine
 from .fit import FACE_NAMES, fit_points
-from .moments import MomentFindings, contact_threshold_mm3
+from .moments import (CONTACT_MM3, TIP_AREA_MM2, TIP_CONTACT_MM, TIP_HALF_MM, TIP_POINTS, MomentFindings,
+                      Plunges, descents, end_face_points, plunge_depth, ramp_depth_mm, tip_decides)
 from .removal import SimResult
 from .segments import ARC_TOLERANCE_MM, file_name, motion_segments, tool_for, with_a_tool
 from .solids import cut_off, revolution_count, revolve_profile, tool_solid
@@ -370,6 +371,11 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine, *, progress=N
         P = revolve_profile([(s.top_radius_mm, s.top_mm), (s.top_radius_mm, s.top_mm + span)],
                             revolution_count(s.top_radius_mm, s.tolerance_mm))
         parts["spindle"][t] = (P, PoseBound(P))
+    # the tip alone (whatever the tool's shape) and a flat end mill's end face: what the rapid,
+    # spindle-off and plunge checks judge by (moments.TIP_POINTS, moments.plunge_depth)
+    parts["tip"] = {t: (TIP_POINTS, PoseBound(TIP_POINTS)) for t in solids}
+    parts["face"] = {t: (end_face_points(s), PoseBound(end_face_points(s))) for t, s in solids.items()
+                     if s.tool.shape == "flat"}
     steps = {name: {t: b.max_step_rad(tool_tolerance_mm * ROTATION_SHARE) for t, (_, b) in p.items()}
              for name, p in parts.items()}
     screen = _ConvexScreen(stock)
@@ -423,20 +429,26 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
     found = MomentFindings(seg, stock, files, tool_sources)
     add = found.add
 
-    def met(part, k):
+    def met(part, k, thr=CONTACT_MM3):
         """Material (mm^3) still there that the ``part`` of the tool meets along segment k: that
-        in the first sweep piece (two poses) that meets more than the contact threshold, piece by
+        in the first sweep piece (two poses) that meets more than the threshold ``thr``, piece by
         piece (one union of a turning move's pieces costs more than the pieces one by one)."""
         if int(seg.tool[k]) not in parts[part]:
             return 0.0
         sw = Sweeps(seg, ang0, ang1, table, parts[part], steps[part], np.array([k]), spiral=spiral,
                     error_mm=error_mm)
-        thr = contact_threshold_mm3(solids[int(seg.tool[k])])
         for g in np.flatnonzero(~screen.apart(sw)).tolist():
             v = timeline.material_met(mf.Manifold.hull_points(sw.piece(g)), sw.lo[g], sw.hi[g], int(before[k]), thr)
             if v > thr:
                 return v
         return 0.0
+
+    def tip_through(k) -> float:
+        """How far (mm, at least) the tip runs through material along segment k, where that
+        decides (``moments.tip_decides``), else 0."""
+        if not tip_decides(seg.tool[k], solids, tool_sources, stock):
+            return 0.0
+        return met("tip", k, TIP_AREA_MM2 * TIP_CONTACT_MM) / TIP_AREA_MM2
 
     def where(k):
         a = ", ".join(f"{n.upper()}{v:.3f}" for n, v in zip(table.angle_names, ang0[k]))
@@ -473,8 +485,11 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
             v = met(part, k)
             if v:
                 reported.add(int(seg.motion[k]))
+                tip = tip_through(k) if part == "cutter" else 0.0
                 add("RAPID_INTO_STOCK", ERROR, k, f"rapid from {where(k)} meets at least {v:.3f} mm^3 of material "
-                                                  f"still there (the {part} of T{int(seg.tool[k])}; part frame)", part)
+                                                  f"still there (the {part} of T{int(seg.tool[k])}; part frame)"
+                    + (f"; its tip runs at least {tip:.3f} mm through it, whatever the tool's shape" if tip else ""),
+                    part, known=("shape",) if tip else ())
                 break
     stopped = seg.spindle_rpm == 0
     stretch = np.cumsum(np.r_[True, stopped[1:] != stopped[:-1]]) if len(seg) else np.zeros(0, int)
@@ -486,25 +501,41 @@ def _moment_checks(seg, ang0, ang1, keep, table, parts, steps, solids, cuts: Swe
         if v:
             done.add(int(stretch[k]))
             last = int(seg.line[np.flatnonzero(stretch == stretch[k])[-1]])
+            tip = tip_through(k)
             add("SPINDLE_OFF_CUT", ERROR, k, f"feed removes at least {v:.3f} mm^3 of material with the spindle "
-                                             f"stopped (it stays stopped through line {last})")
-    # flat end mills going down their own axis steeper than the machine allows, into material
+                                             f"stopped (it stays stopped through line {last})"
+                + (f"; its tip runs at least {tip:.3f} mm through it, whatever the tool's shape" if tip else ""),
+                known=("shape",) if tip else ())
+    # flat end mills going down their own axis steeper than the machine allows, judged by the new
+    # material under the end face along each descent (moments.plunge_depth)
     flat = np.isin(seg.tool, [t for t, s in solids.items() if s.tool.shape == "flat"])
     axis = tool_axis_in_part(table, 0.5 * (ang0 + ang1)) if len(seg) else np.zeros((0, 3))
     d = chord                               # the tip's part-frame displacement
     down = -np.einsum("ij,ij->i", d, axis)
     across = np.linalg.norm(d + down[:, None] * axis, axis=1)
     angle = np.degrees(np.arctan2(down, across))
-    seen = set()
-    for k in np.flatnonzero(fed & flat & (down > 1e-9) & (angle > max_ramp_deg + 1e-9)).tolist():
-        if int(seg.motion[k]) in seen or found.full("PLUNGE_FLAT"):
+    plunges = Plunges(max_ramp_deg, files)
+    for run in descents(seg, fed & flat & (down > 1e-9) & (angle > max_ramp_deg + 1e-9)):
+        if plunges.full(int(seg.tool[run[0]])):
+            plunges.skip(int(seg.tool[run[0]]))
             continue
-        if met("cutter", k):
-            seen.add(int(seg.motion[k]))
-            add("PLUNGE_FLAT", WARNING, k, f"flat end mill T{int(seg.tool[k])} goes down its axis at "
-                                           f"{angle[k]:.1f} deg into material (machine allows "
-                                           f"{max_ramp_deg:g} deg ramps); ramp or helix in instead")
-    return found.findings()
+        # no deeper anywhere than the descent goes down its axis (moments.moment_checks)
+        if float(down[run].sum()) + 2 * TIP_HALF_MM <= ramp_depth_mm(solids[int(seg.tool[run[0]])].tool.diameter_mm,
+                                                                     max_ramp_deg):
+            continue
+        sw = Sweeps(seg, ang0, ang1, table, parts["face"], steps["face"], np.array(run), spiral=spiral,
+                    error_mm=error_mm)
+        near = np.flatnonzero(~screen.apart(sw))
+        if not len(near):
+            continue
+        pieces = [mf.Manifold.hull_points(sw.piece(g)) for g in near.tolist()]
+        sol = solids[int(seg.tool[run[0]])]
+        depth = plunge_depth(pieces, sol.tool.diameter_mm, max_ramp_deg, stock.solid,
+                             lambda sweep, lo, hi, thr: timeline.material_met(sweep, lo, hi, int(before[run[0]]), thr),
+                             axis=axis[run].mean(axis=0))
+        if depth:
+            plunges.add(seg, run, sol, depth, float(angle[run].max()))
+    return found.findings() + plunges.findings()
 
 
 # ------------------------------------------------------------------------------------------ fit

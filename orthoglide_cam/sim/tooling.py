@@ -17,7 +17,7 @@ import numpy as np
 from .. import canon
 from ..errors import OrthoglideError
 from ..checks.findings import WARNING, Finding
-from ..machine import DRILL_TIP_ANGLE_DEG, TOOL_SHAPES, Tool
+from ..machine import DRILL_TIP_ANGLE_DEG, TOOL_SHAPES, Tool, check_tool_diameter, check_tool_size
 from .tooltable import TableTool, read_tbl
 
 _SHAPE_ALIASES = {"flat": "flat", "cylindrical": "flat", "endmill": "flat", "end": "flat",
@@ -26,10 +26,11 @@ _SHAPE_ALIASES = {"flat": "flat", "cylindrical": "flat", "endmill": "flat", "end
                   "drill": "drill", "twist": "drill"}
 
 
-def parse_tool_option(text: str) -> Tool:
+def parse_tool_option(text: str, cube_span_mm=None) -> Tool:
     """``--tool N:SHAPE:DIAMETER[:CORNER]`` (mm). CORNER is the corner radius of a bull nose or the
     included tip angle (degrees) of a vee bit or a drill (``N:drill:DIAMETER[:ANGLE]``, 118 deg
-    when not given)."""
+    when not given). With ``cube_span_mm`` (the machine's workspace box), a diameter the machine
+    cannot hold is refused (``machine.check_tool_size``)."""
     parts = [p.strip() for p in str(text).split(":")]
     where = f"--tool {text}"
     if len(parts) not in (3, 4):
@@ -60,6 +61,8 @@ def parse_tool_option(text: str) -> Tool:
         raise OrthoglideError(f"{where}: a bull nose needs its corner radius: N:bull:DIAMETER:CORNER")
     flute = max(4.0 * diameter, 20.0)
     try:
+        if cube_span_mm is not None and math.isfinite(diameter) and diameter > 0:
+            check_tool_diameter(diameter, cube_span_mm, where)
         return Tool(number=number, shape=shape, diameter_mm=diameter, flute_length_mm=flute,
                     **kw).validate(where)
     except OrthoglideError as e:
@@ -197,6 +200,17 @@ def tools_from_tbl(path, mm_per_unit: float = 1.0, shape: str = "flat") -> dict[
 
 
 
+def _sized(tool, span, where: str, file, line=None):
+    """``machine.check_tool_size`` of a tool (or of a diameter alone) read from ``file``, its error
+    naming that file (and line)."""
+    try:
+        if isinstance(tool, Tool):
+            return check_tool_size(tool, span, where)
+        return check_tool_diameter(tool, span, where)
+    except OrthoglideError as e:
+        raise OrthoglideError(e.message, file=str(file), line=line) from None
+
+
 def sidecar(path: Path) -> Path | None:
     """``PART.camotics.json`` beside a program: the tools and stock its author used."""
     p = path.with_name(path.stem + ".camotics.json")
@@ -258,6 +272,7 @@ def known_tools(machine, path: Path, tool_specs=(), tool_table=None) -> tuple[di
     (``toolcomments``)."""
     from .toolcomments import read_tool_comments
     path = Path(path)
+    span = machine.cube_max - machine.cube_min      # a tool's sizes are bounded by the machine's
     tools: dict[int, Tool] = {}
     sources: dict[int, ToolSource] = {}
     for n, c in read_tool_comments(program_text(path)).items():
@@ -268,6 +283,7 @@ def known_tools(machine, path: Path, tool_specs=(), tool_table=None) -> tuple[di
             kw["corner_radius_mm"] = c.corner_radius_mm
         flute = c.flute_length_mm or max(4.0 * c.diameter_mm, 20.0)
         try:
+            check_tool_diameter(c.diameter_mm, span)
             tools[n] = Tool(n, c.shape, c.diameter_mm, flute_length_mm=flute, **kw).validate()
         except OrthoglideError:
             continue        # a comment we misread must not stop the check: the tool stays undescribed
@@ -281,15 +297,18 @@ def known_tools(machine, path: Path, tool_specs=(), tool_table=None) -> tuple[di
     side = sidecar(path)
     if side is not None:
         for n, t in tools_from_camotics(side).items():
-            tools[n] = t
+            tools[n] = _sized(t, span, f"tool {n}", side)
             sources[n] = ToolSource(str(side), assumed=("holder",))
     if tool_table:
+        for n, row in read_tbl(tool_table).items():      # a diameter out of range, said as such
+            if row.diameter_mm > 0:
+                _sized(row.diameter_mm, span, f"T{n}", tool_table, getattr(row, "line", None))
         for n, t in tools_from_tbl(tool_table).items():
             if n not in tools or sources[n].source == "program comment":
                 tools[n] = t
                 sources[n] = ToolSource(str(tool_table), assumed=("shape", "flute length", "holder"))
     for spec in tool_specs:
-        t = parse_tool_option(spec)
+        t = parse_tool_option(spec, span)
         tools[t.number] = t
         sources[t.number] = ToolSource("--tool", assumed=("flute length", "holder"))
     return tools, sources
@@ -304,9 +323,11 @@ def with_assumed_tools(tools: dict[int, Tool], motions: np.ndarray, findings: li
     """Tools the program cuts with but nobody described: simulate a 6 mm flat end mill, and say so
     (a verifier that refuses to run without a tool table helps no one at the machine). A program
     that never selects a tool (T0, "no tool" in LinuxCNC) cuts with whatever is in the spindle:
-    the only tool described, silently, else the assumed one; a program that selects another number
-    than the only tool known runs with it too, with the warning. ``sources`` gains an entry for
-    each; ``undescribed``: why a tool number has no description (e.g. a .tbl row with diameter 0)."""
+    the only tool described, silently, else the assumed one. A program that selects another number
+    than the only tool known, or changes to T0 itself (``T0 M6``, ``M61 Q0``: an empty spindle in
+    LinuxCNC), runs with it too, with the warning, and what rests on it is a warning (its shape
+    and diameter are assumed: they are another tool's). ``sources`` gains an entry for each;
+    ``undescribed``: why a tool number has no description (e.g. a .tbl row with diameter 0)."""
     undescribed = undescribed or {}
     # a probe move is simulated with the tool in the spindle too (it ends where that tool meets
     # the stock)
@@ -314,27 +335,34 @@ def with_assumed_tools(tools: dict[int, Tool], motions: np.ndarray, findings: li
     used = sorted(int(t) for t in np.unique(motions["tool"][cutting]))
     missing = [t for t in used if t not in tools]
     out = dict(tools)
+    # the program's own change to T0 (the first), else None: T0 then is no tool, not an unknown one
+    to_t0 = np.flatnonzero((motions["kind"] == canon.TOOL_CHANGE) & (motions["tool"] == 0))
+    t0_line = int(motions["line"][to_t0[0]]) if len(to_t0) else None
+    t0_text = "the program changes to T0 here (no tool in LinuxCNC: an empty spindle) and cuts with it"
     if missing and len(tools) == 1 and used == missing and len(used) == 1:
         # one tool given, one used: the simulation takes the only tool
         (only_n, only), = tools.items()
         out[missing[0]] = only
+        silent = used == [0] and t0_line is None
         if sources is not None:
             base = sources.get(only_n, ToolSource("assumed"))
             sources[missing[0]] = ToolSource(base.source, base.line, base.style,
-                                             base.assumed + (f"that T{missing[0]} is T{only_n}",))
-        if used != [0]:
-            findings.append(Finding(WARNING, "TOOL_ASSUMED", None,
-                                    f"no description of tool T{used[0]}{undescribed.get(used[0], '')}: "
-                                    f"simulated as the only tool known, T{only.number} ({only.shape} "
+                                             base.assumed + (() if silent else tuple(
+                                                 a for a in ("shape", "diameter") if a not in base.assumed))
+                                             + (f"that T{missing[0]} is T{only_n}",))
+        if not silent:
+            what = t0_text if used == [0] else f"no description of tool T{used[0]}{undescribed.get(used[0], '')}"
+            findings.append(Finding(WARNING, "TOOL_ASSUMED", t0_line if used == [0] else None,
+                                    f"{what}: simulated as the only tool known, T{only.number} ({only.shape} "
                                     f"{only.diameter_mm:g} mm); what rests on it is a warning, not an error"))
         return out
     for t in missing:
         out[t] = Tool(number=t, **ASSUMED_TOOL)
         if sources is not None:
             sources[t] = ToolSource("assumed", assumed=("shape", "diameter", "flute length", "holder"))
-        what = ("the program never selects a tool (T0)" if t == 0
+        what = ((t0_text if t0_line is not None else "the program never selects a tool (T0)") if t == 0
                 else f"no description of tool T{t}{undescribed.get(t, '')}")
-        findings.append(Finding(WARNING, "TOOL_ASSUMED", None,
+        findings.append(Finding(WARNING, "TOOL_ASSUMED", t0_line if t == 0 else None,
                                 f"{what}: simulated as a {ASSUMED_TOOL['diameter_mm']:g} mm flat end mill; "
                                 f"what rests on it is a warning, not an error (give it with --tool "
                                 f"{t}:SHAPE:DIAMETER, a machine file, PART.camotics.json or a tool comment)"))
