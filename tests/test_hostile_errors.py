@@ -201,6 +201,20 @@ def test_machine_report_on_a_full_disk(ok):
     assert r.stdout == ""
 
 
+@pytest.mark.parametrize("tool", ["1:flat:1e300", "1:ball:1e300", "1:bull:6:1e300", "1:drill:1e300",
+                                  "1:flat:inf", "1:flat:1e20"])
+def test_absurd_tool_option(ok, tool):
+    code, out = cli(ok, "ok.nc", "--check", "--tool", tool)
+    one_clean_line(code, out, 2, f"--tool {tool}")
+
+
+@pytest.mark.parametrize("row", ["T1 P1 D1e300 Z0", "T1 P1 D1e20", "T1 P1 D1e999"])
+def test_absurd_tool_table_diameter(ok, row):
+    (ok / "t.tbl").write_text(row + " ;big\n")
+    code, out = cli(ok, "ok.nc", "--check", "--tool-table", "t.tbl")
+    assert one_clean_line(code, out).startswith("t.tbl:1: error: T1: ")
+
+
 @pytest.mark.parametrize("stock", ["-1e300,0,0,10,10,10", "0,0,0,1e300,10,10", "-1e7,-10,-10,10,10,10",
                                    "cylinder:z:1e300:10", "cylinder:z:5:1e300", "cylinder:x:5:10:1e300,0,0"])
 def test_absurd_stock(ok, stock):
