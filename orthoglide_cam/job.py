@@ -1,8 +1,13 @@
 """One job: a program through every stage, as ``orthoglide-post PART`` runs it.
 
 Library users call ``run_job(path, JobOptions(...))`` and get a ``JobResult`` with the program,
-findings, plan, simulation, outputs and per-stage timings; the CLI only turns options into
-``JobOptions`` and prints the result.
+findings, plan, simulation, reports, outputs and per-stage timings; the CLI only turns options
+into ``JobOptions`` and prints ``res.summary`` (or ``res.report``).
+
+The stages, in order, each a function with typed inputs that adds its results and findings to the
+``JobResult``: ``parse_program``, ``assume_tools``, ``place``, ``check_bounds``, ``choose_stock``,
+``check_reach_and_fit``, ``retime``, ``simulate_removal``, ``export_setpoints``, ``write_reports``.
+None of them asks which machine it runs on: what differs is a member of ``machine.kinematics``.
 """
 from __future__ import annotations
 
@@ -811,4 +816,6 @@ def _bind(progress, stage):
     return lambda done, total: progress(stage, done, total)
 
 
-__all__ = ["JobOptions", "JobResult", "interpret", "run_job", "place_program", "program_extent"]
+__all__ = ["JobOptions", "JobResult", "StreamRequest", "MotionFacts", "interpret", "run_job", "place_program",
+           "program_extent", "parse_program", "assume_tools", "place", "check_bounds", "choose_stock",
+           "check_reach_and_fit", "retime", "simulate_removal", "export_setpoints", "write_reports"]
