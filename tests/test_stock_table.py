@@ -346,8 +346,8 @@ def test_cylinder_stock():
     y = st.parse_stock_option("cylinder:y:5:10:1,2,3")
     np.testing.assert_allclose(y.box_mm[[1, 4]], [2.0, 12.0])
     for text, word in (("cylinder:q:20:40", "'q'"), ("cylinder:x:abc:40", "'abc'"),
-                       ("cylinder:x:-1:40", "radius must be a positive number of mm, got -1.0"),
-                       ("cylinder:x:20:0", "length must be a positive number of mm, got 0.0"),
+                       ("cylinder:x:-1:40", "radius must be a positive number of mm, at most 1e+06, got -1.0"),
+                       ("cylinder:x:20:0", "length must be a positive number of mm, at most 1e+06, got 0.0"),
                        ("cylinder:x:20:40:1,2", "'1,2'"), ("cylinder:x:20", "expected cylinder:AXIS")):
         with pytest.raises(OrthoglideError, match=re.escape(word)) as e:
             st.parse_stock_option(text)
