@@ -354,7 +354,11 @@ def _planned_outputs(parts, kw, check: bool) -> None:
                    "program's dwells and feeds, then from the retimed cycle time).")
 @click.option("--max-arc-turns", type=click.IntRange(0, 10**9), default=1000, show_default=True, metavar="N",
               help="Refuse, before any work, a program whose arcs make more full turns than this beyond "
-                   "their first (G2/G3 P): the work grows with the turns.")
+                   "their first (G2/G3 P), the rotary axes' turns counted too: the work grows with the turns.")
+@click.option("--max-filter-samples", type=click.IntRange(1, 10**15), default=20_000_000, show_default=True,
+              metavar="N", help="Refuse (with --check: retime without the jerk limit, and say so) a program whose "
+                                "moving stream is more samples than this: the jerk limit's filter checks every one "
+                                "of them each round.")
 @click.option("--check", is_flag=True, help="Verify only: write no setpoints.")
 @click.option("--no-jerk-limit", is_flag=True,
               help="Retime for joint velocity and acceleration only (TOPP-RA), without the joint jerk limit.")
@@ -374,7 +378,8 @@ def _planned_outputs(parts, kw, check: bool) -> None:
 @click.option("-v", "--verbose", is_flag=True, help="Also print per-stage timings and peak memory.")
 @click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
 def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out_dir, json_file,
-            report, stl, design_stl, tool_tolerance, max_stream_gb, max_arc_turns, check, no_jerk_limit, force, no_sim,
+            report, stl, design_stl, tool_tolerance, max_stream_gb, max_arc_turns, max_filter_samples, check,
+            no_jerk_limit, force, no_sim,
             canon, warn_codes, search_path, max_loop_iterations, max_lines, quiet, verbose, debug):
     """Check, retime and export PART (G-code): orthoglide-post part.nc"""
     # '--json part.nc' would read the program as the file name: take it back as a program.
@@ -405,7 +410,8 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
                    warn_codes=tuple(warn_codes), search_path=tuple(search_path),
                    max_loop_iterations=max_loop_iterations, max_lines=max_lines,
                    tool_tolerance_mm=tool_tolerance, max_stream_gb=max_stream_gb,
-                   max_arc_turns=max_arc_turns, jerk_limit=not no_jerk_limit)
+                   max_arc_turns=max_arc_turns, max_filter_samples=max_filter_samples,
+                   jerk_limit=not no_jerk_limit)
         for p in parts:
             if not os.path.exists(p):
                 raise OrthoglideError("Unable to open file: No such file or directory", file=p)

@@ -34,6 +34,7 @@ from .sim.tooling import (interpreter_tool_table, known_tools, sidecar, undescri
 SETPOINT_SUFFIX = {"csv": ".setpoints.csv", "hal": ".setpoints.hal", "npz": ".setpoints.npz"}
 MAX_STREAM_GB = 10.0    # default bound on a setpoint file (--max-stream-gb): 60 h at 1 kHz in CSV
 MAX_ARC_TURNS = 1000    # default bound on the arcs' full turns beyond their first (--max-arc-turns)
+MAX_FILTER_SAMPLES = 20_000_000   # default bound on the samples the jerk filter checks a round (--max-filter-samples)
 PLAN_BYTES_PER_GRIDPOINT = 520   # measured: a 1000-turn helix, 62,887 gridpoints, 32.5 MB traced
 
 
@@ -61,6 +62,7 @@ class JobOptions:
     tool_tolerance_mm: float | None = None     # simulated tools' polygon tolerance; None: from the cut depth
     max_stream_gb: float = MAX_STREAM_GB       # a longer setpoint stream is refused before it is written
     max_arc_turns: int = MAX_ARC_TURNS         # more extra turns in all (G2/G3 P) are refused before any work
+    max_filter_samples: int = MAX_FILTER_SAMPLES   # a longer moving stream is not jerk-limited (refused when written)
     jerk_limit: bool = True                    # False with --no-jerk-limit: TOPP-RA's velocity and acceleration only
     progress: object = None                    # callable(stage, done, total) or None
 
@@ -203,12 +205,24 @@ def _jerk_limited(res: JobResult, stream: StreamRequest, max_line: int, progress
         return raw
     t0, t1 = jerk.run_times(raw)
     moving_s = float(np.sum(t1 - t0))
-    _, size = stream_size(stream.fmt, machine, machine.servo_rate_hz, moving_s, max_line)
-    if size > stream.max_stream_gb * 1e9:
+    # the filter widens each stop-to-stop run by its window (2 A / j), sampled too: a tiny jerk
+    # limit (jerk_mm_s3 = 1e-9: 2e13 s a run) makes that, not the motion, the work
+    widths_s = len(t0) * jerk.width_bound_s(machine)
+    n, size = stream_size(stream.fmt, machine, machine.servo_rate_hz, moving_s + widths_s, max_line)
+    over_gb = size > stream.max_stream_gb * 1e9
+    if over_gb or n > stream.max_filter_samples:
+        what = (f"the program moves for {moving_s:.4g} s and the jerk filter widens its {len(t0):,} "
+                f"stop-to-stop runs by up to {widths_s:.4g} s (2 x the acceleration over the jerk limit each): "
+                f"{n:.4g} samples at {machine.servo_rate_hz:g} Hz, "
+                + (f"{size / 1e9:.4g} GB of setpoints, over the {stream.max_stream_gb:g} GB limit (--max-stream-gb)"
+                   if over_gb else f"over the {stream.max_filter_samples:,} samples the filter checks each round "
+                   "(--max-filter-samples)"))
+        if stream.write:     # the stream written would be the jerk-limited one: refused, as a long one is
+            raise OrthoglideError(f"{what}: raise the limit, lower --rate, state the drives' jerk limit "
+                                  "(joints.jerk_mm_s3), or retime without it (--no-jerk-limit) or verify only "
+                                  "(--check)", file=str(res.program_path))
         res.findings.append(Finding(WARNING, "JERK_LIMIT_NOT_APPLIED", None,
-                                    f"the program moves for {moving_s:.4g} s, {size / 1e9:.4g} GB of setpoints at "
-                                    f"{machine.servo_rate_hz:g} Hz, over the {stream.max_stream_gb:g} GB limit: "
-                                    "retimed for the joints' velocity and acceleration only"))
+                                    f"{what}: retimed for the joints' velocity and acceleration only"))
         return raw
     return jerk.plan(prog.motions, machine, program=prog, reach=res.reach, toolpath=raw.toolpath,
                      unlimited=raw, progress=progress)
@@ -308,8 +322,11 @@ def check_arc_turns(path: Path, max_arc_turns: int, motions: np.ndarray, files=(
     arc_rows = motions[motions["kind"] == canon.ARC]
     extra = np.maximum(np.abs(arc_rows["turns"].astype(np.int64)) - 1, 0)
     total = int(extra.sum())
-    if total <= max_arc_turns:
+    rotary = rotary_extra_turns(motions)
+    if total + int(rotary.sum()) <= max_arc_turns:
         return
+    if rotary.any():
+        _refuse_rotary_turns(path, max_arc_turns, motions, rotary, total, files)
     from .timing import plan as planning
     from .sim.segments import ARC_TOLERANCE_MM
     big = int(np.argmax(extra))
@@ -325,11 +342,37 @@ def check_arc_turns(path: Path, max_arc_turns: int, motions: np.ndarray, files=(
         file=files[f] if 0 <= f < len(files) else str(path), line=int(arc_rows["line"][big]))
 
 
+def rotary_extra_turns(motions: np.ndarray) -> np.ndarray:
+    """Per record, the full turns of the rotary axes beyond the first along a motion (the angle
+    changes of A, B and C summed, over 360 deg, rounded up, less one; 0 off a motion): like an
+    arc's P turns, what the cube does not bound, and what the reach check, the planner and the
+    table simulation (a pose every ~0.6 deg) work per degree of."""
+    move = np.isin(motions["kind"], canon.MOTION_KINDS)
+    sweep = np.sum(np.abs(motions["end_abc"] - motions["start_abc"]), axis=1)
+    turns = np.ceil(np.nan_to_num(sweep, posinf=1e18) / 360.0 - 1e-9) - 1
+    return np.where(move, np.clip(turns, 0, 1e15), 0).astype(np.int64)
+
+
+def _refuse_rotary_turns(path: Path, max_arc_turns: int, motions, rotary, arc_turns: int, files=()):
+    big = int(np.argmax(rotary))
+    d = np.abs(motions["end_abc"][big] - motions["start_abc"][big])
+    axes = ", ".join(f"{n} {v:,.0f} deg" for n, v in zip("ABC", d) if v > 0)
+    degrees = float(np.sum(np.abs(motions["end_abc"] - motions["start_abc"])[np.isin(motions["kind"], canon.MOTION_KINDS)]))
+    f = int(motions["file"][big])
+    raise OrthoglideError(
+        f"the rotary axes make {int(rotary.sum()):,} full turns beyond their first (this move "
+        f"{int(rotary[big]):,}: {axes})" + (f" and the arcs {arc_turns:,}" if arc_turns else "")
+        + f", over the limit of {max_arc_turns:,} (--max-arc-turns): {degrees:.3g} deg turned in all, "
+        f"which the reach check, the planner and the simulation (a pose every ~0.6 deg) work through "
+        f"degree by degree; nothing was checked or planned",
+        file=files[f] if 0 <= f < len(files) else str(path), line=int(motions["line"][big]))
+
+
 def _interpreter_options(path, opts: JobOptions, tools=None) -> dict:
     """The job's tool table, search path and bounds, and the machine's rotary axes (the
     coordinates its kinematics controls after x, y, z), as the interpreter takes them."""
     if tools is None:
-        tools = known_tools(opts.machine, Path(path), opts.tools, opts.tool_table)[0]
+        tools = known_tools(opts.machine, Path(path), opts.tools, opts.tool_table, opts.max_lines)[0]
     return dict(tool_table=interpreter_tool_table(tools, opts.tool_table),
                 controller_table=bool(opts.tool_table), search_path=opts.search_path,
                 warn_codes=opts.warn_codes, max_loop_iterations=opts.max_loop_iterations,
@@ -395,11 +438,11 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     path = Path(program_path)
     res = JobResult(program_path=str(path), machine=opts.machine, jerk_limit_requested=opts.jerk_limit)
     stream = StreamRequest(fmt=opts.fmt, out_dir=opts.out_dir, write=opts.write_setpoints, force=opts.force,
-                           max_stream_gb=opts.max_stream_gb)
+                           max_stream_gb=opts.max_stream_gb, max_filter_samples=opts.max_filter_samples)
     for p, role, why in input_files(path, opts):      # no output may overwrite an input
         outs.protect(p, role, why)
     with _timed(res, "parse"):
-        tools, sources = known_tools(opts.machine, path, opts.tools, opts.tool_table)
+        tools, sources = known_tools(opts.machine, path, opts.tools, opts.tool_table, opts.max_lines)
         parse_program(res, path, _interpreter_options(path, opts, tools), _bind(opts.progress, "parse"))
     for f in res.program.files[1:]:
         outs.protect(f, "the subroutine file")
@@ -463,6 +506,7 @@ class StreamRequest:
     write: bool = True
     force: bool = False
     max_stream_gb: float = MAX_STREAM_GB
+    max_filter_samples: int = MAX_FILTER_SAMPLES
 
 
 @dataclass(frozen=True)

@@ -358,9 +358,10 @@ class Machine:
     def from_toml(cls, path) -> "Machine":
         import tomllib   # here, not at the top: only machine files need it, and start-up counts
         from pathlib import Path
+        from .inputs import read_bytes
         path = Path(path)
         try:
-            raw = path.read_bytes()
+            raw = read_bytes(path, "machine file", error=MachineFileError)    # a regular file, bounded
         except OSError as e:
             raise MachineFileError(f"cannot read machine file: {e.strerror}", file=str(path)) from None
         try:

@@ -89,6 +89,17 @@ CASES = {   # README row -> (files, arguments) for rows that need more than one 
     "tool option out of range": ({}, ["ok.nc", "--tool", "1:flat:1e7", "--check"]),
     "side file: tool size out of range": ({"part.nc": PART, "part.camotics.json": b'{"tools": {"1": {"shape": '
                                            b'"cylindrical", "diameter": 6, "length": 500}}}'}, ["part.nc", "--check"]),
+    # issue #29 C: nothing unbounded
+    "program not a regular file": ({}, ["/dev/zero", "--check", "--no-sim"]),
+    "input file not a regular file": ({}, ["ok.nc", "--check", "--tool-table", "/dev/zero"]),
+    "input file over its size limit": ({"m.toml": b"#" * 5_000_000}, ["ok.nc", "--check", "--machine", "m.toml"]),
+    "canned cycle repeats": ({"holes.nc": b"G21 G90 G17\nG0 X0 Y0 Z5\nM3 S1000\n"
+                                          b"G91 G81 X0.01 Z-1 R1 F100 L100000000\nG90 G80\nM2\n"},
+                             ["holes.nc", "--check", "--no-sim"]),
+    "rotary axes of too many turns": ({"spin.nc": b"G21 G90\nT1 M6\nM3 S10000\nG0 X0 Y0 Z5\nG1 F100 C3600000\nM2\n"},
+                                      ["spin.nc", "--check", "--machine", str(ROOT / "samples" / "machine-5axis.toml")]),
+    "jerk filter samples": ({"long.nc": b"G21 G90\nG0 X0 Y0 Z5\nM3 S1000\nG1 X50 F100\nM2\n"},
+                            ["long.nc", "--no-sim", "--rate", "1e6"]),
 }
 
 

@@ -162,10 +162,16 @@ def test_a_line_at_the_limit_is_read(tmp_path, monkeypatch):
     assert len(interpret(p).moves) == 1
 
 
-def test_dev_zero_stops(monkeypatch):
-    """An endless file of one line (here NUL bytes, so named binary) stops at the limit."""
+def test_dev_zero_stops(tmp_path):
+    """An endless device is no program: refused from its stat, never read (issue #29 item 11); a
+    file of NUL bytes stops at its first line."""
     with pytest.raises(GCodeError) as ei:
         interpret("/dev/zero")
+    assert "it is a character device, not a regular file" in ei.value.message
+    p = tmp_path / "zeros.nc"
+    p.write_bytes(bytes(1 << 20))
+    with pytest.raises(GCodeError) as ei:
+        interpret(p)
     assert "NUL byte" in ei.value.message and ei.value.line == 1
 
 

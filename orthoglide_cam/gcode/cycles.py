@@ -76,6 +76,7 @@ def convert_cycle(it, code: int, w: dict, polar_step=None) -> None:
         bb = w[L[a2]] * u if L[a2] in w else prog[a2]
     if r < cc:
         raise it.error(f"R value less than {n_letter.upper()} value in canned cycle")
+    _count_repeats(it, code, repeats, r_u, cc_u)
     mode = s.path_mode
     s.path_mode = canon.EXACT_PATH
     try:
@@ -104,6 +105,23 @@ def convert_cycle(it, code: int, w: dict, polar_step=None) -> None:
             _cycle_body(it, code, at, r, cc, clear_cc, r_u, cc_u)
     finally:
         s.path_mode = mode
+
+
+def _count_repeats(it, code: int, repeats: int, r_u: float, cc_u: float) -> None:
+    """Each repeat of a cycle line (L), and each peck of a G73/G83 (the depth over Q), counts as a
+    line run against ``--max-lines``, checked before any is made: one line of L1000000 or of a
+    tiny Q made millions of moves (3.7 GB of records) that the lines bound never saw."""
+    pecks = 0
+    if code in (730, 830):
+        pecks = max(0, math.ceil(min((r_u - cc_u) / it.setup.cycle_q, 1e18)) - 1)
+    count = repeats * (1 + pecks)
+    if it.lines_read + count - 1 > it.max_lines:
+        what = f"L{repeats} repeats" + (f" of {pecks + 1:,} pecks each (Q{it.setup.cycle_q:g})" if pecks else "")
+        raise it.error(f"Canned cycle {_fmt_g(code)} with {what} would run {count:,} holes and pecks, past the "
+                       f"{it.max_lines:,} lines the program may run (each repeat and peck counts as a line; "
+                       "see --max-lines)")
+    if count > 1:
+        it.count_lines(count - 1)
 
 
 def _cycle_body(it, code, at, r, cc, clear_cc, r_u, cc_u):

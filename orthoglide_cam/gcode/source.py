@@ -11,6 +11,7 @@ import itertools
 import os
 
 from ..errors import GCodeError
+from ..inputs import why_not_regular
 
 READ_AHEAD_BYTES = 1 << 20
 # A longer line is refused (LinuxCNC refuses lines of more than 255 characters; real programs
@@ -26,6 +27,12 @@ class SourceFile:
         self.path = os.fspath(path)
         self.index = index       # position in Program.files
         try:
+            # a named pipe, a device, a socket: never opened (opening a pipe blocks until a
+            # writer comes, and the program is read more than once), refused as not a file
+            what = why_not_regular(self.path)
+            if what is not None and what != "a directory":
+                raise GCodeError(f"Unable to open file: it is {what}, not a regular file (save "
+                                 "the program to a file and give that)", file=self.path)
             self.handle = open(self.path, "rb")
         except IsADirectoryError:
             raise GCodeError("Unable to open file: it is a directory", file=self.path) from None

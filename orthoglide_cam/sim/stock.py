@@ -15,6 +15,7 @@ import numpy as np
 
 from .. import canon
 from ..errors import OrthoglideError
+from ..inputs import check_file
 from .segments import ARC_TOLERANCE_MM, Segments, motion_segments, tool_for
 from .solids import TOOL_TOLERANCE_MM
 from .tooling import read_camotics_project
@@ -93,6 +94,10 @@ def read_solid(path: Path, what: str):
     """A mesh file (STL/OBJ/3MF/...) as a manifold solid; errors name the file and what it was for."""
     import trimesh
     fail = lambda why: OrthoglideError(f"cannot read {what}: {why}", file=str(path))  # noqa: E731
+    try:
+        check_file(path, what, "mesh")      # a regular file (a pipe would block), bounded
+    except OSError as e:
+        raise fail(e.strerror) from None
     if Path(path).suffix.lower() == ".stl" and (why := _not_stl(path)):
         raise fail(why)
     try:

@@ -167,8 +167,10 @@ def _describe(text: str, line: int, k: float, after_required_tools: bool, same_l
     return None
 
 
-def read_tool_comments(text: str) -> dict[int, CommentTool]:
-    """Tool number -> the first description of it in the program's comments."""
+def read_tool_comments(text) -> dict[int, CommentTool]:
+    """Tool number -> the first description of it in the program's comments. ``text``: the
+    program's text, or its blocks in order, each ending at a line end (``inputs.text_blocks``:
+    a program is never held whole)."""
     found: list[dict] = []
     first_units = None
     units = None
@@ -177,13 +179,7 @@ def read_tool_comments(text: str) -> dict[int, CommentTool]:
     pending: list[dict] = []   # descriptions waiting for the next T word
     any_t = False
     after_required = False
-    lines = text.splitlines()
-    units_lines = set()
-    if _MAY_BE_UNITS.search(text):
-        starts = list(itertools.accumulate(map(len, text.splitlines(True))))
-        units_lines = {bisect.bisect_right(starts, m.start()) + 1
-                       for m in _MAY_BE_UNITS.finditer(text)}
-    for lineno, raw in enumerate(lines, 1):
+    for lineno, raw, units_lines in _numbered_lines([text] if isinstance(text, str) else text):
         if selected is None and not after_required and lineno not in units_lines and not (
                 "(" in raw or ";" in raw or "t" in raw or "T" in raw):
             continue        # no comment, T word or units word: nothing below would change
@@ -214,6 +210,8 @@ def read_tool_comments(text: str) -> dict[int, CommentTool]:
                 if d is None:
                     continue
                 d["_k_known"] = units is not None
+                if units is None:
+                    d["_raw"] = raw       # read again once the units are known
                 if d["number"] is None:
                     if selected is not None:
                         d["number"] = selected
@@ -234,8 +232,9 @@ def read_tool_comments(text: str) -> dict[int, CommentTool]:
     k0 = first_units or 1.0
     out: dict[int, CommentTool] = {}
     for d in found:
+        raw = d.pop("_raw", None)
         if not d.pop("_k_known"):
-            d = _describe_again(d, text, k0)
+            d = _describe_again(d, raw, k0)
             if d is None:
                 continue
         if d["diameter_mm"] <= 0 or d["number"] in out:
@@ -244,9 +243,25 @@ def read_tool_comments(text: str) -> dict[int, CommentTool]:
     return out
 
 
-def _describe_again(d: dict, text: str, k: float) -> dict | None:
-    """A description read before the program said its units, read again in its first units."""
-    raw = text.splitlines()[d["line"] - 1]
+def _numbered_lines(blocks):
+    """(line number, line, the numbers of the block's lines that may hold a units word) for
+    each line of the blocks."""
+    base = 0
+    for text in blocks:
+        lines = text.splitlines()
+        units_lines = set()
+        if _MAY_BE_UNITS.search(text):
+            starts = list(itertools.accumulate(map(len, text.splitlines(True))))
+            units_lines = {base + bisect.bisect_right(starts, m.start()) + 1
+                           for m in _MAY_BE_UNITS.finditer(text)}
+        for lineno, raw in enumerate(lines, base + 1):
+            yield lineno, raw, units_lines
+        base += len(lines)
+
+
+def _describe_again(d: dict, raw: str, k: float) -> dict | None:
+    """A description read before the program said its units (on the line ``raw``), read again
+    in its first units."""
     for m in _COMMENT.finditer(raw):
         body = m.group(1) if m.group(1) is not None else m.group(2)
         again = _describe(body, d["line"], k, True, d["number"])

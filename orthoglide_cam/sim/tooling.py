@@ -16,6 +16,7 @@ import numpy as np
 
 from .. import canon
 from ..errors import OrthoglideError
+from ..inputs import read_bytes
 from ..checks.findings import WARNING, Finding
 from ..machine import DRILL_TIP_ANGLE_DEG, TOOL_SHAPES, Tool, check_tool_diameter, check_tool_size
 from .tooltable import TableTool, read_tbl
@@ -75,7 +76,7 @@ def read_camotics_project(path) -> dict:
     try:
         # from bytes, json finds UTF-8, UTF-16 or UTF-32 (RFC 8259 allows all three; Windows
         # editors save UTF-16)
-        data = json.loads(path.read_bytes(), object_pairs_hook=_unique_keys)
+        data = json.loads(read_bytes(path, "CAMotics project"), object_pairs_hook=_unique_keys)
     except OSError as e:
         raise OrthoglideError(f"cannot read: {e.strerror}", file=str(path)) from None
     except json.JSONDecodeError as e:
@@ -244,8 +245,8 @@ def _machine_file_assumed(machine) -> dict[int, tuple[str, ...]]:
         return {}
     import tomllib
     try:
-        raw = tomllib.loads(src.read_text(encoding="utf-8-sig")).get("tools", [])
-    except (OSError, ValueError, RecursionError):
+        raw = tomllib.loads(read_bytes(src, "machine file").decode("utf-8-sig")).get("tools", [])
+    except (OSError, ValueError, RecursionError, OrthoglideError):
         return {}
     out = {}
     for t in raw if isinstance(raw, list) else []:
@@ -258,24 +259,27 @@ def _machine_file_assumed(machine) -> dict[int, tuple[str, ...]]:
     return out
 
 
-def program_text(path: Path) -> str:
-    try:
-        return path.read_bytes().decode("utf-8", errors="replace")
-    except OSError:
-        return ""          # the interpreter says why it cannot read it
+def program_text(path: Path, max_lines: int | None = None):
+    """The program's text in blocks (``inputs.text_blocks``: never whole in memory), its first
+    ``max_lines`` lines (no later line can run within ``--max-lines``); nothing when it is not a
+    regular file or cannot be read: the interpreter says why."""
+    from ..gcode.source import MAX_LINE_BYTES
+    from ..inputs import text_blocks
+    return text_blocks(path, max_lines, MAX_LINE_BYTES)
 
 
-def known_tools(machine, path: Path, tool_specs=(), tool_table=None) -> tuple[dict[int, Tool], dict[int, ToolSource]]:
+def known_tools(machine, path: Path, tool_specs=(), tool_table=None,
+                max_lines: int | None = None) -> tuple[dict[int, Tool], dict[int, ToolSource]]:
     """Every tool described somewhere, and where. Precedence: ``--tool`` (``tool_specs``) over the
     machine file, the CAMotics project beside the program and the ``.tbl`` (``tool_table``, for
     tools not known yet), over the tool descriptions in the program's own comments
-    (``toolcomments``)."""
+    (``toolcomments``, in its first ``max_lines`` lines)."""
     from .toolcomments import read_tool_comments
     path = Path(path)
     span = machine.cube_max - machine.cube_min      # a tool's sizes are bounded by the machine's
     tools: dict[int, Tool] = {}
     sources: dict[int, ToolSource] = {}
-    for n, c in read_tool_comments(program_text(path)).items():
+    for n, c in read_tool_comments(program_text(path, max_lines)).items():
         kw = {}
         if c.shape in ("vee", "drill"):
             kw["tip_angle_deg"] = c.tip_angle_deg or DRILL_TIP_ANGLE_DEG

@@ -65,9 +65,10 @@ def _whole(words: dict, letter: str, what: str, file: str, lineno: int) -> int:
 
 
 def read_tbl(path, mm_per_unit: float = 1.0) -> dict[int, TableTool]:
+    from ..inputs import read_bytes
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8", errors="strict")
+        text = read_bytes(path, "tool table").decode("utf-8", errors="strict")    # a regular file, bounded
     except OSError as e:
         raise OrthoglideError(f"cannot read tool table: {e.strerror}", file=str(path)) from None
     except UnicodeDecodeError:

@@ -61,6 +61,24 @@ def union_hulls(job):
     return np.array(m.vert_properties, dtype=np.float64), np.array(m.tri_verts, dtype=np.uint64)
 
 
+def subtract_pieces(job):
+    """Worker: a solid minus pieces, each given as float64 vertices and triangles
+    (``from_arrays``), in one batch; the result as arrays too."""
+    (verts, tris), pieces = job
+    import manifold3d as mf
+    solid = from_arrays(verts, tris)
+    part = mf.Manifold.batch_boolean([solid] + [from_arrays(*p) for p in pieces], mf.OpType.Subtract) \
+        if pieces else solid
+    m = part.to_mesh64()
+    return np.array(m.vert_properties, dtype=np.float64), np.array(m.tri_verts, dtype=np.uint64)
+
+
+def mesh_arrays(solid):
+    """A manifold3d solid as float64 vertices and triangles (exact: ``from_arrays`` inverts it)."""
+    m = solid.to_mesh64()
+    return np.array(m.vert_properties, dtype=np.float64), np.array(m.tri_verts, dtype=np.uint64)
+
+
 class _WorkerPool:
     """Worker processes started as ``python -m orthoglide_cam.sim.workers --union-worker`` (not fork:
     manifold's thread pool does not survive a fork; not multiprocessing spawn: it re-runs the
@@ -160,7 +178,7 @@ def _worker_main(parent_pid: int | None = None):
     from ..processes import die_with_parent
     die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the parent decides; it kills us when needed
-    fns = {"union_chunk": union_chunk, "union_hulls": union_hulls}
+    fns = {"union_chunk": union_chunk, "union_hulls": union_hulls, "subtract_pieces": subtract_pieces}
     inp, out = sys.stdin.buffer, sys.stdout.buffer
     while True:
         head = inp.read(8)
@@ -190,20 +208,25 @@ def from_arrays(verts, tris):
 
 def subtract_unions(solid, union, jobs, workers: int, progress=None):
     """``solid`` minus the union each job's sweeps make (``union``: ``union_chunk`` or
-    ``union_hulls``), the jobs in ``workers`` processes when there are several (else here), with
-    ``progress(done, len(jobs) + 1)`` after each. Returns (the part, the largest resident set of a
-    worker process in MB, 0 when none ran)."""
+    ``union_hulls``), with ``progress(done, len(jobs) + 1)`` after each. With ``workers`` > 1 the
+    jobs and the subtraction run in up to that many processes and the main thread only waits on
+    them, so Ctrl-C and SIGTERM end the run at once (a boolean as long as a whole 5-axis removal,
+    run in the main thread, held the signal for minutes); else here. Returns (the part, the
+    largest resident set of a worker process in MB, 0 when none ran)."""
     import manifold3d as mf
     pieces = []
     worker_peak_mb = 0.0
     if jobs:
-        if workers > 1 and len(jobs) > 1:
+        if workers > 1:
             with _WorkerPool(min(workers, len(jobs))) as pool:
                 for i, r in enumerate(pool.map(union, jobs)):
-                    pieces.append(from_arrays(*r))
+                    pieces.append(r)
                     if progress:
                         progress(i + 1, len(jobs) + 1)
+                [result] = list(pool.map(subtract_pieces, [(mesh_arrays(solid), pieces)]))
+                part = from_arrays(*result)
                 worker_peak_mb = pool.peak_mb
+            return part, worker_peak_mb
         else:
             for i, job in enumerate(jobs):
                 pieces.append(from_arrays(*union(job)))

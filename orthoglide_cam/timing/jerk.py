@@ -56,6 +56,7 @@ SMALL_EXCESS = 1.05      # a limit passed by less than this share is derated, no
 CAP_MARGIN = 0.97       # a capped window aims this far under the limit it passed
 MIN_CAP_MM_S = 0.1      # never cap a window's speed below this (a zero cap would stall)
 ARC_SAG_MM = 1e-5        # the programmed path's chords stay this close to its arcs (1 % of the slack)
+MAX_OVER_ROWS = 1 << 20  # limit passes one check keeps row by row (48 B each); more are merged (_compact_over)
 FEED_NOISE = 1e-6       # tool speed over F by less than this share is rounding (a cruise at F
                         # exactly; the positions are differences of prefix integrals, ~1e-10 mm)
 
@@ -383,16 +384,17 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
     tol = np.where(np.isfinite(tp.blend_tolerance_mm) & (tp.blend_tolerance_mm > 0),
                    tp.blend_tolerance_mm, m.blend_tolerance_mm).astype(float)
     R = len(p.T)
-    ks = moving_samples(p, rate_hz, n)
+    lo_m, cum = moving_ranges(p, rate_hz, n)
+    n_moving = int(cum[-1]) if len(cum) else 0
     # a position is a difference of prefix integrals over T: its rounding grows with the
     # integrals (the cycle time), ~1e-9 mm after 760 s, and shows in a slow feed's speed
     pos_noise = 8.0 * np.finfo(float).eps * float(np.abs(p.Ck).max(initial=0.0)) / max(float(p.T.min(initial=1.0)), 1e-9)
     speed_noise = 2.0 * pos_noise * rate_hz
-    n_chunks = -(-len(ks) // chunk)
-    for c0 in range(0, len(ks), chunk):
+    n_chunks = -(-n_moving // chunk)
+    for c0 in range(0, n_moving, chunk):
         if progress is not None:
             progress(c0 // chunk, n_chunks)
-        k = ks[max(0, c0 - 3):c0 + chunk]
+        k = _moving_slice(lo_m, cum, max(0, c0 - 3), min(n_moving, c0 + chunk))
         t = np.minimum(k / rate_hz, p.cycle_time_s)
         P, _, _, r, centre = p.tip_state(t, derivatives=False)
         rho = m.ik(P)
@@ -455,25 +457,68 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
                     b = ci[bad]
                     over.append(np.column_stack([s_lo[b], s_hi[b], spd[b], ratio[bad], np.full(len(b), 5),
                                                  np.full(len(b), np.nan)]))
+        if sum(map(len, over)) > MAX_OVER_ROWS:
+            over = [_compact_over(np.concatenate(over))]
     if progress is not None:
         progress(n_chunks, n_chunks)
     return dict(velocity=peak[0], acceleration=peak[1], jerk=peak[2], feed_ratio=feed_ratio,
                 deviation_ratio=dev_ratio, over=np.concatenate(over) if over else np.zeros((0, 6)))
 
 
+def _compact_over(o: np.ndarray) -> np.ndarray:
+    """``check_stream``'s limit passes, more than ``MAX_OVER_ROWS`` of them, merged per limit into
+    ``MAX_OVER_ROWS // 8`` rows of neighbours in the stream (the widest range, the highest speed and
+    ratio, the lowest F of each): at a servo rate too high for the jerk check every sample passes,
+    and one row each (48 bytes) grew to gigabytes. The caps the rounds derive stay over the same
+    ranges; the verdict is the check's, never these rows'."""
+    out = []
+    for kind in np.unique(o[:, 4]):
+        rows = o[o[:, 4] == kind]
+        at = np.linspace(0, len(rows), min(len(rows), MAX_OVER_ROWS // 8) + 1).astype(np.int64)[:-1]
+        f = rows[:, 5]
+        out.append(np.column_stack([np.minimum.reduceat(rows[:, 0], at), np.maximum.reduceat(rows[:, 1], at),
+                                    np.maximum.reduceat(rows[:, 2], at), np.maximum.reduceat(rows[:, 3], at),
+                                    np.full(len(at), kind), np.fmin.reduceat(f, at)]))
+    return np.concatenate(out)
+
+
 def moving_samples(p: JerkLimitedPlan, rate_hz: float, n: int) -> np.ndarray:
     """Sample indices of the stream where it moves: each run's and three samples either side
     (what its first to third differences see). Between runs the stream holds still (a stop,
     a dwell), so a 10,000-hour dwell costs nothing to check."""
+    lo_m, cum = moving_ranges(p, rate_hz, n)
+    return _moving_slice(lo_m, cum, 0, int(cum[-1]) if len(cum) else 0)
+
+
+def moving_ranges(p: JerkLimitedPlan, rate_hz: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``moving_samples`` as ranges: their first sample indices and the cumulative count of
+    samples at each one's end (``_moving_slice`` takes any stretch of them), so that checking a
+    stream never holds an array of all its samples (8 bytes each: 1.4 GB at the stream bound)."""
     if not len(p.T):
-        return np.zeros(0, np.int64)
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
     lo = np.maximum(np.floor(p.out_t0 * rate_hz).astype(np.int64) - 3, 0)
     hi = np.minimum(np.ceil(p.out_t1 * rate_hz).astype(np.int64) + 3, n - 1)
     # inclusive index ranges: adjacent ones merge too (end + 1 as the exclusive end)
     lo_m, end_m, _ = _merge_ranges(lo, hi + 1, np.zeros(len(lo)))
-    size = end_m.astype(np.int64) - lo_m
-    offsets = np.repeat(lo_m - np.concatenate([[0], np.cumsum(size)[:-1]]), size)
-    return np.arange(int(size.sum()), dtype=np.int64) + offsets
+    lo_m = np.asarray(lo_m).astype(np.int64)
+    return lo_m, np.cumsum(np.asarray(end_m).astype(np.int64) - lo_m)
+
+
+def _moving_slice(lo_m: np.ndarray, cum: np.ndarray, a: int, b: int) -> np.ndarray:
+    """Moving samples a .. b - 1 (in order) of the ranges ``moving_ranges`` gives."""
+    i = np.arange(a, b, dtype=np.int64)
+    r = np.searchsorted(cum, i, side="right")
+    return lo_m[r] + i - np.r_[0, cum][r]
+
+
+def width_bound_s(machine) -> float:
+    """An upper bound of the filter's width T of a run (s): 2 A / j (``_initial_widths``) at
+    TOPP-RA's peak joint acceleration A, at most the limit (5 % allowed for TOPP-RA's own
+    overshoot), widened by every round that may widen it (``_rounds``). The filter adds that much
+    to each stop-to-stop run: with a tiny jerk limit, not the motion, it is the stream."""
+    a = np.asarray(machine.joint_acceleration_limits, float)
+    j = np.asarray(machine.joint_jerk_limits, float)
+    return float(np.max(2.0 * 1.05 * a / j)) / JERK_TARGET * (SMALL_EXCESS * 1.002) ** MAX_ROUNDS
 
 
 def _initial_widths(raw, machine, rate_hz, runs):
@@ -486,10 +531,15 @@ def _initial_widths(raw, machine, rate_hz, runs):
     A = np.zeros((R, len(j)))
     step = 0.25 / rate_hz
     for r in range(R):
-        t = np.arange(runs[0][r], runs[1][r] + step, step)
+        # np.arange(start, stop, step)'s points exactly (it fills start + i x its second point's
+        # distance from the first), a block at a time: a long run at a high rate is billions
+        start, stop = runs[0][r], runs[1][r] + step
+        count = max(0, int(np.ceil((stop - start) / step)))
+        delta = (start + step) - start
         end = np.nextafter(runs[1][r], -np.inf)
-        for lo in range(0, len(t), 1 << 16):
-            st = raw.state(np.minimum(t[lo:lo + (1 << 16)], end))
+        for lo in range(0, count, 1 << 16):
+            t = start + np.arange(lo, min(count, lo + (1 << 16))) * delta
+            st = raw.state(np.minimum(t, end))
             A[r] = np.maximum(A[r], np.abs(st.rho_ddot).max(axis=0))
     return np.max(2.0 * A / j, axis=1) / JERK_TARGET + 1e-9
 
