@@ -559,6 +559,7 @@ def tool_from_dict(t: dict, where: str = "tool") -> Tool:
         kw.setdefault("tip_angle_deg", DRILL_TIP_ANGLE_DEG)
     return Tool(**kw).validate(f"{where} (T{kw['number']})")
 
+
 MIN_TOOL_DIAMETER_MM = 0.01     # the finest micro end mills are 0.01-0.05 mm
 TOOL_LENGTH_CUBES = 2.0         # a tool's lengths: at most this many times the cube's side
 

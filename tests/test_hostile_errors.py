@@ -294,6 +294,18 @@ def test_a_good_mesh_still_reads(ok):
     assert code in (0, 1) and "error: " not in out.split("findings")[0], out
 
 
+def test_program_from_a_pipe(ok):
+    for args in (["/dev/stdin", "--check", "--no-sim"], ["/dev/stdin", "--canon"]):
+        r = command(args, ok, input=OK, capture_output=True, text=True)
+        assert r.returncode == 2, r.stderr
+        # (the message is the non-regular inputs' of section C: a pipe is not read, it cannot be
+        # read twice)
+        one_clean_line(r.returncode, r.stderr, 2, "/dev/stdin: error: Unable to open file: ")
+    with open(ok / "ok.nc") as f:        # a file on stdin is a file: read as one
+        r = command(["/dev/stdin", "--check", "--no-sim"], ok, stdin=f, capture_output=True, text=True)
+    assert r.returncode == 0 and "/dev/stdin: OK" in r.stdout, r.stderr
+
+
 # ------------------------------------------------------------------------------- 15: messages
 def _program(tmp_path, text, name="p.nc"):
     p = tmp_path / name
