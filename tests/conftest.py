@@ -281,3 +281,16 @@ def hal_play_and_sample(stream: Path, n: int, tmp_path: Path, *, stream_pins: in
     r = halrun(script, tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     return np.loadtxt(out, ndmin=2)[:, -sampled:]      # halsampler may print a sample number first
+
+
+def invoke_in(cwd, *args):
+    """The command in-process, ``cwd`` (None: as it is) the working folder: click's ``Result``."""
+    from click.testing import CliRunner
+    from orthoglide_cam.cli import main
+    old = os.getcwd()
+    if cwd:
+        os.chdir(cwd)
+    try:
+        return CliRunner().invoke(main, [str(a) for a in args])
+    finally:
+        os.chdir(old)

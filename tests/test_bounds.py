@@ -1,18 +1,16 @@
 """Bounds on the work and clean refusals (issue 17): stream size, option ranges, side files,
 subcommand names, machine-file checks, small wrong outputs (time drift, tools, holders, links)."""
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 from orthoglide_cam.output import setpoints
-from orthoglide_cam.cli import main
 from orthoglide_cam.errors import MachineFileError
 from orthoglide_cam.job import JobOptions, cycle_time_lower_bound_s, interpret, run_job
 from orthoglide_cam.machine import Machine
+from conftest import invoke_in
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -20,13 +18,7 @@ SMALL = "G21 G90 G17\nG0 X0 Y0 Z5\nM3 S10000\nG1 Z-1 F300\nG1 X10 F1200\nG0 Z5\n
 
 
 def run(*args, cwd=None):
-    old = os.getcwd()
-    if cwd:
-        os.chdir(cwd)
-    try:
-        r = CliRunner().invoke(main, [str(a) for a in args])
-    finally:
-        os.chdir(old)
+    r = invoke_in(cwd, *args)
     assert "Traceback" not in r.output, r.output
     return r.exit_code, r.output
 

@@ -22,13 +22,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 from orthoglide_cam import canon, gcode
-from orthoglide_cam.cli import main
 from orthoglide_cam.errors import GCodeError
 from orthoglide_cam.machine import Machine
 from orthoglide_cam.path import toolpath
+from conftest import invoke_in
 
 ROOT = Path(__file__).resolve().parents[1]
 OK = "G21 G90\nG0 X0 Y0 Z5\nG1 X10 F600\nM2\n"
@@ -37,12 +36,7 @@ RS274 = shutil.which("rs274")
 
 def cli(tmp_path, *args):
     """The command in-process in ``tmp_path``: (exit code, output)."""
-    cwd = os.getcwd()
-    os.chdir(tmp_path)
-    try:
-        r = CliRunner().invoke(main, [str(a) for a in args])
-    finally:
-        os.chdir(cwd)
+    r = invoke_in(tmp_path, *args)
     return r.exit_code, r.output
 
 

@@ -24,9 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
-from orthoglide_cam.cli import main
+from conftest import invoke_in
 from orthoglide_cam.output.atomic import TEMP_RE
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,12 +38,7 @@ NO_SIM_LINE = "# NOT SIMULATED (--no-sim, NOT_SIMULATED): collisions with the st
 
 
 def run(cwd, *args):
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        r = CliRunner().invoke(main, [str(a) for a in args])
-    finally:
-        os.chdir(old)
+    r = invoke_in(cwd, *args)
     assert "Traceback" not in r.output, r.output
     return r
 
