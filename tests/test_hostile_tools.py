@@ -92,6 +92,18 @@ def test_a_tool_table_row_the_machine_cannot_hold_is_refused(tmp_path):
             "t.tbl", "T2: diameter 300 mm is outside [0.01, 200] mm")
 
 
+@pytest.mark.parametrize("z,shown", [("1e300", "1e+300"), ("-500", "-500"), ("401", "401")])
+def test_a_tool_table_length_offset_the_machine_cannot_hold_is_refused(tmp_path, z, shown):
+    # a length offset is a tool size too: Z1e300 swallowed every move (tool speed 0 % of F, OK)
+    refused(command(tmp_path, "--tool-table", "t.tbl", files={"t.tbl": f"T1 P1 D3 Z{z}\n"}),
+            "t.tbl:1", f"T1: length offset Z {shown} mm is outside [-400, 400] mm")
+
+
+def test_a_tool_table_length_offset_within_the_machine_is_taken(tmp_path):
+    r = command(tmp_path, "--tool-table", "t.tbl", files={"t.tbl": "T1 P1 D3 Z400\nT2 P2 D3 Z-25.5\n"})
+    assert r.exit_code in (0, 1) and "length offset" not in r.output, r.output
+
+
 def test_the_range_follows_the_machines_cube(tmp_path):
     """Relative to the cube: a 300 mm cutter on a 400 mm cube is a tool; on the default 200 mm
     cube it is not (above). ``check_tool_size`` says the same of a Tool."""

@@ -18,7 +18,8 @@ from .. import canon
 from ..errors import OrthoglideError
 from ..inputs import read_bytes
 from ..checks.findings import WARNING, Finding
-from ..machine import DRILL_TIP_ANGLE_DEG, TOOL_SHAPES, Tool, check_tool_diameter, check_tool_size
+from ..machine import (DRILL_TIP_ANGLE_DEG, TOOL_LENGTH_CUBES, TOOL_SHAPES, Tool, check_tool_diameter,
+                       check_tool_size)
 from .tooltable import TableTool, read_tbl
 
 _SHAPE_ALIASES = {"flat": "flat", "cylindrical": "flat", "endmill": "flat", "end": "flat",
@@ -307,6 +308,14 @@ def known_tools(machine, path: Path, tool_specs=(), tool_table=None,
         for n, row in read_tbl(tool_table).items():      # a diameter out of range, said as such
             if row.diameter_mm > 0:
                 _sized(row.diameter_mm, span, f"T{n}", tool_table, getattr(row, "line", None))
+            # a length offset (G43) longer than the tools the machine holds is a typing or unit
+            # error: Z1e300 swallowed every move and the program was judged OK at 0 % of F
+            most = TOOL_LENGTH_CUBES * float(np.max(span))
+            if not abs(row.z_offset_mm) <= most:
+                raise OrthoglideError(f"T{n}: length offset Z {row.z_offset_mm:g} mm is outside "
+                                      f"[{-most:g}, {most:g}] mm ({TOOL_LENGTH_CUBES:g} x the machine's "
+                                      f"{float(np.max(span)):g} mm cube side)", file=str(tool_table),
+                                      line=getattr(row, "line", None))
         for n, t in tools_from_tbl(tool_table).items():
             if n not in tools or sources[n].source == "program comment":
                 tools[n] = t
