@@ -231,6 +231,10 @@ def _run_one(part, kw, show_progress, commit: bool = True):
     except Exception as e:     # a defect of ours: one line (the traceback with --debug), exit 2
         progress.close()
         outs.abort()
+        # unless a signal came meanwhile: Ctrl-C inside an extension module's import surfaces as
+        # that import's ImportError ("initialization failed"), and the run was interrupted, not broken
+        from .processes import raise_if_interrupted
+        raise_if_interrupted()
         return 2, f"{part}: error: internal error: {type(e).__name__}: {e}" + _traceback(kw, True), None, None
     except BaseException as e:      # Ctrl-C, SIGTERM: nothing of this run is left
         from .processes import cleaning_up

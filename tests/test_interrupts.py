@@ -102,3 +102,25 @@ def test_stop_children_resends_until_a_worker_unwinds():
         print(p.exitcode, time.monotonic() - t0 < 10)
     """)
     assert r.stdout.split() == ["130", "True"], r.stdout + r.stderr
+
+
+def test_an_interrupt_surfacing_as_an_import_error_is_an_interrupt(tmp_path, monkeypatch):
+    """Ctrl-C inside an extension module's import comes out as that import's ImportError
+    ("initialization failed"): the run was interrupted (exit 130 from the console, one line),
+    not an internal error of ours."""
+    import signal
+    from click.testing import CliRunner
+    from orthoglide_cam import job, processes
+    from orthoglide_cam.cli import main
+    from orthoglide_cam.processes import Interrupted
+
+    def interrupted_import(*a, **k):
+        processes._state["signal"] = signal.SIGINT      # as the handler records it
+        raise ImportError("initialization failed")
+    monkeypatch.setattr(job, "run_job", interrupted_import)
+    monkeypatch.setitem(processes._state, "signal", None)
+    (tmp_path / "p.nc").write_text("G0 X1\nM2\n")
+    import pytest
+    with pytest.raises(Interrupted):       # a BaseException: the console turns it into exit 130
+        CliRunner().invoke(main, [str(tmp_path / "p.nc"), "-o", str(tmp_path)])
+    assert not list(tmp_path.glob("*.setpoints.*"))
