@@ -294,3 +294,14 @@ def invoke_in(cwd, *args):
         return CliRunner().invoke(main, [str(a) for a in args])
     finally:
         os.chdir(old)
+
+
+def wait_until(pred, timeout_s: float, poll_s: float = 0.05) -> bool:
+    """Poll ``pred`` until it holds (True) or ``timeout_s`` passes (False)."""
+    import time
+    t0 = time.time()
+    while time.time() - t0 < timeout_s:
+        if pred():
+            return True
+        time.sleep(poll_s)
+    return False

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import wait_until
+
 from orthoglide_cam.output.atomic import TEMP_RE
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -145,12 +147,7 @@ def test_a_failing_stage_leaves_the_previous_outputs(tmp_path, stage, mode):
 
 
 def _wait(pred, timeout):
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        if pred():
-            return True
-        time.sleep(0.05)
-    return False
+    return wait_until(pred, timeout, 0.05)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])

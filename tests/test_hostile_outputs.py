@@ -19,13 +19,12 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import invoke_in
+from conftest import invoke_in, wait_until
 from orthoglide_cam.output.atomic import TEMP_RE
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -492,12 +491,7 @@ main()
 
 
 def _wait(pred, timeout):
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        if pred():
-            return True
-        time.sleep(0.05)
-    return False
+    return wait_until(pred, timeout, 0.05)
 
 
 def _interrupt(tmp_path, target, args, ready):
