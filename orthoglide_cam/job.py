@@ -443,10 +443,9 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
         outs.protect(p, role, why)
     with _timed(res, "parse"):
         tools, sources = known_tools(opts.machine, path, opts.tools, opts.tool_table, opts.max_lines)
-        parse_program(res, path, _interpreter_options(path, opts, tools), _bind(opts.progress, "parse"))
+        facts = parse_program(res, path, _interpreter_options(path, opts, tools), _bind(opts.progress, "parse"))
     for f in res.program.files[1:]:
         outs.protect(f, "the subroutine file")
-    facts = MotionFacts.of(res.program.motions)
     assumed_tools = assume_tools(res, tools, sources, undescribed_tools(opts.tool_table))
     place(res, opts.origin, opts.rate_hz, facts)
     check_bounds(res, path, facts, stream, opts.max_arc_turns)
@@ -529,17 +528,20 @@ class MotionFacts:
                    int(motions["line"].max()) if len(motions) else 0)
 
 
-def parse_program(res: JobResult, path: Path, interpreter_options: dict, progress=None) -> None:
+def parse_program(res: JobResult, path: Path, interpreter_options: dict, progress=None) -> "MotionFacts":
     """The program as canonical motions (``res.program``), the interpreter's warnings, what a
-    probing program rests on, and NO_MOTION for a program that does not move."""
+    probing program rests on, and NO_MOTION for a program that does not move. Returns the
+    motions' ``MotionFacts``, which the later stages take."""
     prog = interpret_file(path, interpreter_options, progress)
     res.program = prog
     for w in prog.warnings:
         res.findings.append(Finding(WARNING, w.code, w.line, w.text, _file(prog, w.file)))
     _check_rotary_axes(prog.motions, res.machine, prog)
     res.findings += _probe_findings(prog)
-    if not MotionFacts.of(prog.motions).moving:
+    facts = MotionFacts.of(prog.motions)
+    if not facts.moving:
         res.findings.append(Finding(WARNING, "NO_MOTION", None, "the program makes no motion of non-zero length"))
+    return facts
 
 
 def assume_tools(res: JobResult, tools: dict, sources: dict, undescribed: dict) -> list:
