@@ -421,7 +421,12 @@ def test_jerk_limited_planning_reports_a_bar_per_round():
     p = jerk.plan(zigzag(), M, rate_hz=RATE,
                   progress=lambda stage, done, total: seen.setdefault(stage, []).append((done, total)))
     assert p.rounds >= 2 and p.attempts == 1          # this path needs more than one round
-    assert list(seen) == [f"jerk {k}" for k in range(1, p.rounds + 1)]
+    # the candidate corner shares first, then the rounds of the plan shipped
+    shares = [s for s in seen if s.startswith("jerk share ")]
+    assert shares and all(s.split()[2].split(".")[0] in {str(k + 1) for k in range(len(jerk.CORNER_CANDIDATES))}
+                          for s in shares)
+    # ... unless the chosen candidate's own plan held: then it is the plan shipped
+    assert list(seen) in (shares, shares + [f"jerk {k}" for k in range(1, p.rounds + 1)])
     for stage, calls in seen.items():
         done = [d for d, _ in calls]
         assert done == sorted(done) and calls[-1] == (100, 100), (stage, calls)

@@ -653,10 +653,11 @@ def test_a_turning_move_after_blended_fixed_angle_lines_leaves_their_filter_as_i
     assert fixed.rounds == 1 and turned.rounds == 1
     assert turned.deviation_ratio == pytest.approx(fixed.deviation_ratio, abs=1e-6)
     assert fixed.deviation_ratio < 1.0
-    # the fixed-angle run keeps its width; the turning move gets its own (the A axis' 2 A / j)
+    # the fixed-angle run keeps its width; the turning move gets its own (the A axis' A / j to
+    # 2 A / j: it cruises between its ramps, so the narrower)
     assert turned.T[0] == pytest.approx(fixed.T[0], rel=1e-9)
     a_acc, a_jerk = M5.joint_acceleration_limits[3], M5.joint_jerk_limits[3]
-    assert turned.T[1] >= 2.0 * 0.99 * a_acc / a_jerk > 10.0 * turned.T[0]
+    assert 2.0 * a_acc / a_jerk / 0.99 >= turned.T[1] >= a_acc / a_jerk > 4.0 * turned.T[0]
 
 
 def test_the_indexed_sample_is_jerk_limited_within_a_fifth_of_toppras_cycle(tmp_path):

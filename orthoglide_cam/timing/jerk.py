@@ -30,6 +30,7 @@ tight-blend adversarial path where this filter takes 3.7x (docs/retiming.md "Jer
 """
 from __future__ import annotations
 
+import math
 import time as _time
 from itertools import chain
 from dataclasses import replace
@@ -42,12 +43,15 @@ from ..path import toolpath as tpmod
 GL_X, GL_W = np.polynomial.legendre.leggauss(5)
 GL2 = np.polynomial.legendre.leggauss(2)
 CHUNK = 1 << 15
-JERK_TARGET = 0.995        # aim the measured jerk this far under the limit (the printed stream's
+JERK_TARGET = 0.998        # aim the measured jerk this far under the limit (the printed stream's
                            # rounding adds its own third differences)
 MAX_ROUNDS = 6
 FEED_AT_F_ROUND = 3      # from this round on a feed passed is capped at F over the window's range
 MAX_ATTEMPTS = 5
 CORNER_FACTOR = 0.25
+CORNER_CANDIDATES = (1.0, 2.0, 4.0)   # the shares a blended stretch may run at, x the corner share
+CANDIDATE_ROUNDS = 2     # rounds each candidate gets before it is compared
+CANDIDATE_DEVIATION = 1.5  # ... and how far past the tolerance it may be left by them
 DEVIATION_WATCH = 0.8     # windows past this share of the tolerance get a speed cap (held, or lowered)
 DEVIATION_SLACK_MM = 1e-3  # the stream may pass the tolerance by 1 um (the issue's allowance): a blend
                           # the tool path already puts at the tolerance otherwise leaves no room
@@ -57,6 +61,21 @@ CAP_MARGIN = 0.97       # a capped window aims this far under the limit it passe
 MIN_CAP_MM_S = 0.1      # never cap a window's speed below this (a zero cap would stall)
 ARC_SAG_MM = 1e-5        # the programmed path's chords stay this close to its arcs (1 % of the slack)
 MAX_OVER_ROWS = 1 << 20  # limit passes one check keeps row by row (48 B each); more are merged (_compact_over)
+SWING_STEP_PERIODS = 0.25  # the raw acceleration's samples per servo period, inverted (its swing)
+SWING_BISECTIONS = 9      # the width found to 0.1 % of 2 A / j
+SWING_STEPS_UP = 3        # widths tried up from A / j, each the change across the one before
+SWING_BLOCK = 1 << 16
+STRAIGHT_SAMPLES = 33     # points along a straight stretch where its joint-space limits are taken
+S_CURVE_CRUISE_MARGIN_S = 1e-4  # a straight stretch's cruise this much longer than A / j (s): the
+                          # width A / j then holds as the swing's samples see it
+S_CURVE_CRUISE_MARGIN = 0.003  # ... and this share of the window (the ramps' d2 rho / ds2, left out)
+STRAIGHT_SHARES = 40      # acceleration shares tried per straight stretch (1/40 .. 1)
+STRAIGHT_BISECTIONS = 30  # its cruise speed found to 1e-9 of the limit
+SWING_FINE_PERIODS = 0.02  # a short run's acceleration sampled this finely (periods)
+SWING_FINE_ROWS = 1 << 15  # ... when that takes at most this many samples
+SWING_KEEP_ROWS = 1 << 22  # a run with more samples than this keeps 2 A / j (memory, time)
+LIMIT_NOISE = 1e-6      # a joint difference over its limit by less than this share is rounding (a
+                        # profile at the limit exactly: positions are differences of prefix integrals)
 FEED_NOISE = 1e-6       # tool speed over F by less than this share is rounding (a cruise at F
                         # exactly; the positions are differences of prefix integrals, ~1e-10 mm)
 
@@ -421,7 +440,7 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
             end = np.arange(order, len(rho))[first:]
             peak[order - 1] = np.maximum(peak[order - 1], d.max(axis=0))
             worst = d.max(axis=1)
-            bad = np.flatnonzero(worst > share)
+            bad = np.flatnonzero(worst > share * (1.0 + LIMIT_NOISE))
             if len(bad):
                 e = end[bad]
                 over.append(np.column_stack([s_lo[e - order], s_hi[e], np.maximum(spd[e], spd[e - order]),
@@ -521,27 +540,216 @@ def width_bound_s(machine) -> float:
     return float(np.max(2.0 * 1.05 * a / j)) / JERK_TARGET * (SMALL_EXCESS * 1.002) ** MAX_ROUNDS
 
 
-def _initial_widths(raw, machine, rate_hz, runs):
-    """T per run from TOPP-RA's peak joint acceleration in it: 2 A / j (an acceleration that
-    swings from +A to -A needs that long at jerk j). The run's end is taken from inside it: at
-    its end time itself the profile is already in the next run (a turning move's start at its
-    table axis' limit widened the fixed-angle run before it 16-fold)."""
-    j = machine.joint_jerk_limits
+def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0):
+    """T per run: the narrowest window over which TOPP-RA's joint acceleration in the run changes
+    by at most j T (the filtered jerk is (a(t) - a(t - T)) / T), between A / j and 2 A / j at the
+    run's peak joint acceleration A (bisected). A run whose acceleration swings from +A to -A at
+    once (a short move, a reversal at a corner) needs 2 A / j; one that cruises between speeding
+    up and slowing down needs only A / j, the jerk-limited optimum's own ramp (a long rapid then
+    takes D / V + V / A + A / j, the closed-form S-curve). ``swing=False``: 2 A / j always (the
+    filter as first shipped, kept for the bench). The run's end is taken from inside it: at its
+    end time itself the profile is already in the next run (a turning move's start at its table
+    axis' limit widened the fixed-angle run before it 16-fold). ``jerk_scale``: the jerk limits
+    derated by the rounds (a window that must widen a little past a cruise jumps to the next
+    width that holds)."""
+    j = np.asarray(machine.joint_jerk_limits, float) * jerk_scale
     R = len(runs[0])
-    A = np.zeros((R, len(j)))
-    step = 0.25 / rate_hz
+    out = np.zeros(R)
     for r in range(R):
+        step = max(SWING_FINE_PERIODS, min(SWING_STEP_PERIODS, (runs[1][r] - runs[0][r]) * rate_hz / SWING_FINE_ROWS)) / rate_hz
         # np.arange(start, stop, step)'s points exactly (it fills start + i x its second point's
         # distance from the first), a block at a time: a long run at a high rate is billions
         start, stop = runs[0][r], runs[1][r] + step
         count = max(0, int(np.ceil((stop - start) / step)))
         delta = (start + step) - start
         end = np.nextafter(runs[1][r], -np.inf)
-        for lo in range(0, count, 1 << 16):
-            t = start + np.arange(lo, min(count, lo + (1 << 16))) * delta
-            st = raw.state(np.minimum(t, end))
-            A[r] = np.maximum(A[r], np.abs(st.rho_ddot).max(axis=0))
-    return np.max(2.0 * A / j, axis=1) / JERK_TARGET + 1e-9
+
+        def blocks():
+            for lo in range(0, count, SWING_BLOCK):
+                t = start + np.arange(lo, min(count, lo + SWING_BLOCK)) * delta
+                yield raw.state(np.minimum(t, end)).rho_ddot / j
+
+        keep = swing and count <= SWING_KEEP_ROWS
+        kept = []
+        peak = np.zeros(len(j))
+        for a in blocks():
+            peak = np.maximum(peak, np.abs(a).max(axis=0))
+            if keep:
+                kept.append(a)
+        T0 = float(np.max(2.0 * peak)) / JERK_TARGET + 1e-9
+        out[r] = T0
+        if not keep or not count:
+            # a run longer than the samples kept: its window is a negligible share of it (and a
+            # search would sample it again per width tried)
+            continue
+
+        def swing(T):
+            # the acceleration (over j) held at zero before and after the run; its largest
+            # change across T (m - 1 and m samples bracket it), a block at a time
+            m = int(np.ceil(T / step)) + 1
+            worst, prev = 0.0, np.zeros((m, len(j)))
+            for a in chain(kept, [np.zeros((m, len(j)))]):
+                ext = np.concatenate([prev, a])
+                for w in (m - 1, m):
+                    d = ext[m:] - ext[m - w:len(ext) - w]
+                    if len(d):
+                        worst = max(worst, float(np.abs(d).max()))
+                prev = ext[-m:]
+            return worst / JERK_TARGET
+
+        # the narrow windows first, up from A / j: the change across a window inside a cruise
+        # is A and a little more where the joints accelerate while the tool cruises (a line's
+        # joint path curves); past the cruise it jumps to 2 A, so the widths that hold are two
+        # ranges, and a bisection over both would miss the first
+        T = 0.5 * T0
+        found = False
+        for _ in range(SWING_STEPS_UP):
+            w = swing(T)
+            if w <= T * (1.0 + 1e-12):
+                found = True
+                break
+            T = w * (1.0 + 1e-6)
+            if T >= T0:
+                break
+        if found:
+            out[r] = T
+            continue
+        lo, hi = min(T, T0), T0
+        for _ in range(SWING_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if swing(mid) <= mid * (1.0 + 1e-12) else (mid, hi)
+        out[r] = hi
+    return out
+
+
+def s_curve_peaks(D, V, A, J):
+    """Peak speed and acceleration of the time-optimal rest-to-rest move over D (mm) at speed,
+    acceleration and jerk limits V, A, J (the 7-phase S-curve, closed form): at both, the
+    cruise lasts at least A / j; at A alone (too short to reach V) the speed peaks where
+    v^2 / A + v A / J = D; at neither (jerk alone, 4 phases of tau) D = 2 J tau^3."""
+    A = min(A, math.sqrt(V * J))
+    if D >= V * (V / A + A / J):
+        return V, A
+    vp = 0.5 * A * (math.sqrt((A / J) ** 2 + 4.0 * D / A) - A / J)
+    if vp >= A * A / J:
+        return vp, A
+    tau = (0.5 * D / J) ** (1.0 / 3.0)
+    return J * tau * tau, J * tau
+
+
+def _straight_run_limits(tp, machine, jerk_scale=1.0):
+    """Speed caps, acceleration shares (two (s_lo, s_hi, value) lists) and gridpoints that shape
+    TOPP-RA's profile of each straight stop-to-stop stretch (one line, or collinear ones; no
+    angles) into the one a box of width T turns into a time-optimal jerk-limited move: a
+    trapezoid whose cruise lasts at least the window T its joints' acceleration swing needs
+    (from a joint's peak to its value on the cruise, where a line's joint path curves), so that
+    T is about A' / j instead of the 2 A / j a triangle needs. Per stretch the share k of the
+    acceleration and the cruise speed v are chosen for the shortest time: for each k on a grid,
+    v bisected to the fastest cruise that still lasts T, the ramps integrated along the line at
+    its own limit k A(s) (A(s) the joints' over |d rho / ds| there; exact on a Cartesian
+    machine, where this is the closed-form S-curve). Gridpoints go where the ramps reach v (x =
+    sdot^2 is linear between gridpoints: a knee inside an interval would smear it over the
+    interval and shorten the cruise). What the model leaves out (d2 rho / ds2 on the ramps) is
+    left to the stream's check."""
+    z = np.zeros(0)
+    none = ([z, z, z], [z, z, z], z)
+    if tp.a0 is not None or not tp.n_segments:
+        return none
+    stop = tp.stop_after.copy()
+    stop[-1] = True
+    last = np.flatnonzero(stop)
+    first = np.concatenate([[0], last[:-1] + 1])
+    arcs = np.concatenate([[0], np.cumsum((tp.kind != tpmod.LINE) | tp.blend)])
+    ok = arcs[last + 1] == arcs[first]
+    # collinear: every segment's direction the first one's
+    same = np.ones(tp.n_segments, bool)
+    same[1:] = np.abs(tp.e1[1:] - tp.e1[:-1]).max(axis=1) <= 1e-9
+    bends = np.concatenate([[0], np.cumsum(~same)])
+    ok &= bends[last + 1] - bends[first + 1] == 0
+    s_lo, s_hi = tp.s0[first], tp.s0[last + 1]
+    ok &= s_hi > s_lo
+    first, last, s_lo, s_hi = first[ok], last[ok], s_lo[ok], s_hi[ok]
+    R = len(first)
+    if not R:
+        return none
+    D = s_hi - s_lo
+    d = tp.e1[first]
+    # the feed of each stretch: its segments' lowest (reduceat over [first, next first))
+    feed = np.array([float(np.min(tp.feed_mm_s[a:b + 1])) for a, b in zip(first.tolist(), last.tolist())])
+    vj = np.asarray(machine.joint_velocity_limits, float)
+    aj = np.asarray(machine.joint_acceleration_limits, float)
+    jj = np.asarray(machine.joint_jerk_limits, float) * jerk_scale
+    n = STRAIGHT_SAMPLES
+    u = np.linspace(0.0, 1.0, n)
+    P = tp.p0[first][:, None, :] + (u[None, :] * D[:, None])[:, :, None] * d[:, None, :]
+    dirs = np.repeat(d, n, axis=0)
+    _, r1, r2 = machine.joint_path(P.reshape(-1, 3), dirs, np.zeros_like(dirs))
+    nj = len(vj)
+    g = np.maximum(np.abs(r1).reshape(R, n, nj), 1e-12)
+    g2 = np.abs(r2).reshape(R, n, nj)                                  # (R, n, nj)
+    V = np.minimum((vj / g).min(axis=2).min(axis=1), feed)            # (R,)
+    A_s = (aj / g).min(axis=2)                                         # (R, n) the line's, share 1
+
+    def search(ks):
+        """Per stretch and share ks (R, K): the fastest cruise that lasts its window, and the
+        time, s1, s2 of that profile."""
+        K = ks.shape[1]
+        ds = (D / (n - 1))[:, None, None]
+        A = ks[:, :, None] * A_s[:, None, :]                               # (R, K, n)
+        step = 2.0 * 0.5 * (A[..., 1:] + A[..., :-1]) * ds
+        zero = np.zeros((R, K, 1))
+        xf = np.concatenate([zero, np.cumsum(step, axis=2)], axis=2)
+        xb = np.concatenate([np.cumsum(step[..., ::-1], axis=2)[..., ::-1], zero], axis=2)
+        vf, vb = np.sqrt(xf), np.sqrt(xb)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dtf = np.where(vf[..., 1:] + vf[..., :-1] > 0, 2.0 * ds / (vf[..., 1:] + vf[..., :-1]), 0.0)
+            dtb = np.where(vb[..., 1:] + vb[..., :-1] > 0, 2.0 * ds / (vb[..., 1:] + vb[..., :-1]), 0.0)
+        tf = np.concatenate([zero, np.cumsum(dtf, axis=2)], axis=2)
+        tb = np.concatenate([np.cumsum(dtb[..., ::-1], axis=2)[..., ::-1], zero], axis=2)
+        rows, cols, h = np.arange(R)[:, None], np.arange(K)[None, :], ds[..., 0]
+
+        def profile(v):
+            x = v * v
+            i = np.clip((xf < x[..., None]).sum(axis=2) - 1, 0, n - 2)       # xf[i] < x <= xf[i + 1]
+            f0, f1 = xf[rows, cols, i], xf[rows, cols, i + 1]
+            s1 = (i + np.clip((x - f0) / np.maximum(f1 - f0, 1e-300), 0, 1)) * h
+            t_up = tf[rows, cols, i] + 2.0 * (s1 - i * h) / np.maximum(vf[rows, cols, i] + v, 1e-300)
+            k = np.clip(n - 1 - (xb[..., ::-1] < x[..., None]).sum(axis=2) + 1, 1, n - 1)  # xb[k] < x <= xb[k-1]
+            b0, b1 = xb[rows, cols, k], xb[rows, cols, k - 1]
+            s2 = (k - np.clip((x - b0) / np.maximum(b1 - b0, 1e-300), 0, 1)) * h
+            t_dn = tb[rows, cols, k] + 2.0 * (k * h - s2) / np.maximum(vb[rows, cols, k] + v, 1e-300)
+            cruise = (s2 - s1) / np.maximum(v, 1e-300)
+            # the joints' acceleration on the cruise, next to the knees (d2 rho / ds2 v^2 there)
+            rr = np.broadcast_to(rows, i.shape)
+            c = np.maximum.reduce([g2[rr, i], g2[rr, i + 1], g2[rr, k], g2[rr, k - 1]]) * x[..., None]
+            window = ((ks[:, :, None] * aj + c) / jj).max(axis=2) / JERK_TARGET
+            return t_up + cruise + t_dn + window, cruise, window, s1, s2
+
+        lo = np.zeros((R, K))
+        hi = np.broadcast_to(V[:, None], (R, K)).copy()
+        for _ in range(STRAIGHT_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            _, cruise, window, s1, s2 = profile(mid)
+            good = (s2 >= s1) & (cruise >= window * (1.0 + S_CURVE_CRUISE_MARGIN) + S_CURVE_CRUISE_MARGIN_S)
+            lo, hi = np.where(good, mid, lo), np.where(good, hi, mid)
+        total, _, _, s1, s2 = profile(lo)
+        return lo, np.where(lo > 0, total, np.inf), s1, s2
+
+    # the share on a coarse grid, then on a fine one about the best
+    coarse = np.broadcast_to(np.linspace(1.0 / STRAIGHT_SHARES, 1.0, STRAIGHT_SHARES), (R, STRAIGHT_SHARES))
+    _, total, _, _ = search(coarse)
+    k0 = coarse[np.arange(R), np.argmin(total, axis=1)]
+    ks = np.clip(k0[:, None] + np.linspace(-1.0, 1.0, STRAIGHT_SHARES)[None, :] / STRAIGHT_SHARES, 1e-3, 1.0)
+    lo, total, s1, s2 = search(ks)
+    best = np.argmin(total, axis=1)
+    r = np.arange(R)
+    v, k, s1, s2 = lo[r, best], ks[r, best], s1[r, best], s2[r, best]
+    use = np.isfinite(total[r, best])
+    capped = use & (v < V * (1.0 - 1e-6))     # at V: TOPP-RA's own limit along the line, not its least
+    shared = use & (k < 1.0)
+    knees = np.concatenate([(s_lo + s1)[use], (s_lo + s2)[use]])
+    return ([s_lo[capped], s_hi[capped], v[capped]], [s_lo[shared], s_hi[shared], k[shared]],
+            np.sort(knees[np.isfinite(knees)]))
 
 
 def _holds(raw_t0, raw_t1, T, rate_hz):
@@ -638,7 +846,7 @@ def _round_progress(progress, label):
 
 
 def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress, max_rounds, plan_kw,
-            attempt=1):
+            attempt=1, shaped=True):
     """TOPP-RA with the given acceleration shares, filtered and checked, redone until the stream
     holds (True) or the rounds run out (False). A joint limit passed by a little (the Jacobian
     changing across a window) derates that limit for TOPP-RA, or widens the window for jerk; a
@@ -652,9 +860,16 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
         m_plan = machine.with_limits_scaled(v_scale, a_scale)
         solve_bar, check_bar = _round_progress(
             progress, f"jerk {rnd}" if attempt == 1 else f"jerk {attempt}.{rnd}")
+        run_caps, run_shares, kw = caps, shares, plan_kw
+        if shaped:
+            # the straight stretches shaped for the limits TOPP-RA plans with this round
+            s_caps, s_shares, knees = _straight_run_limits(tp, m_plan, 1.0 / t_scale)
+            run_caps = [np.concatenate([c, x]) for c, x in zip(caps, s_caps)]
+            run_shares = [np.concatenate([c, x]) for c, x in zip(shares, s_shares)]
+            kw = dict(plan_kw, extra_gridpoints=knees)
         raw = planmod.plan(motions, m_plan, program=program, toolpath=tp, progress=solve_bar,
-                           speed_caps=caps, acceleration_shares=shares, **plan_kw)
-        T = _initial_widths(raw, machine, rate_hz, run_times(raw)) * t_scale
+                           speed_caps=run_caps, acceleration_shares=run_shares, **kw)
+        T = _initial_widths(raw, machine, rate_hz, run_times(raw), swing=shaped, jerk_scale=1.0 / t_scale)
         p = JerkLimitedPlan(raw, machine, T, rate_hz)
         chk = check_stream(p, rate_hz, programmed, progress=check_bar)
         p.check, p.rounds = chk, rnd
@@ -697,8 +912,52 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
     return p, False, (r_lo[bad], r_hi[bad])
 
 
+def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw):
+    """Per stop-to-stop stretch with arcs or blends, the acceleration share (of those
+    ``CORNER_CANDIDATES`` times the corner share) whose stream is fastest there and holds every
+    limit after ``CANDIDATE_ROUNDS`` rounds: a higher share speeds up the tangential motion and
+    widens the window, which pulls blends further in, and which one wins depends on the
+    stretch (long cuts at a steady feed, or tiny blended letters). Stretches are independent:
+    each starts and ends at rest. A stretch no candidate holds keeps the lowest. Returns the
+    shares and, when every stretch chose the same candidate and its plan held, that plan."""
+    lo, hi, base = (np.asarray(x, float) for x in shares)
+    best_t = np.full(len(lo), np.inf)
+    best = base.copy()
+    held_plans = {}
+    for n, m in enumerate(CORNER_CANDIDATES):
+        cand = np.minimum(1.0, base * m)
+        p, ok, _ = _rounds(motions, machine, program, tp, programmed, rate_hz, [lo, hi, cand], progress,
+                           CANDIDATE_ROUNDS, plan_kw, attempt=f"share {n + 1}")
+        if ok:
+            held_plans[n] = (cand, p)
+        # each stretch's time (its runs, windows included) and whether a limit is passed in it
+        run_s = p.raw.knot_s[p.run_i0]
+        k = np.searchsorted(lo, run_s, side="right") - 1
+        inside = (k >= 0) & (run_s < hi[np.maximum(k, 0)])
+        t = np.zeros(len(lo))
+        np.add.at(t, k[inside], (p.out_t1 - p.out_t0)[inside])
+        o = p.check["over"]
+        # deviations under the tolerance are only watched, a little over it the final rounds'
+        # speed caps mend; a joint limit or the feed passed rules the candidate out
+        o = o[(o[:, 4] < 5) | (o[:, 3] > CANDIDATE_DEVIATION)]
+        held = np.ones(len(lo), bool)
+        if len(o):
+            mid = 0.5 * (o[:, 0] + o[:, 1])
+            ko = np.searchsorted(lo, mid, side="right") - 1
+            ko = ko[(ko >= 0) & (mid <= hi[np.maximum(ko, 0)])]
+            held[ko] = False
+        better = held & (t < best_t)
+        best_t[better], best[better] = t[better], cand[better]
+    # every stretch chose one candidate whose plan held as a whole: that plan is the one
+    for cand, p in held_plans.values():
+        if np.array_equal(cand, best):
+            return best, p
+    return best, None
+
+
 def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_hz=None,
-         max_rounds=MAX_ROUNDS, unlimited: planmod.ToppraPlan | None = None, **plan_kw) -> JerkLimitedPlan:
+         max_rounds=MAX_ROUNDS, unlimited: planmod.ToppraPlan | None = None, shaped=True,
+         **plan_kw) -> JerkLimitedPlan:
     """TOPP-RA, then the jerk-limiting filter, checked on the stream at ``rate_hz`` (the machine's
     servo rate by default) and redone until the stream is within every limit (``ok``). Runs with
     arcs or blends get ``corner_acceleration_mm_s2`` of the acceleration limit (at most all of
@@ -724,11 +983,18 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     arcs = np.concatenate([[0], np.cumsum(tp.kind != tpmod.LINE)])
     curvy = arcs[last + 1] > arcs[first]
     shares = [tp.s0[first][curvy], tp.s0[last + 1][curvy], np.full(int(curvy.sum()), corner_share)]
+    chosen = None
+    if shaped and curvy.any():
+        shares[2], chosen = _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares,
+                                           progress, plan_kw)
     attempts = 0
     while True:
         attempts += 1
-        p, ok, bad = _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress,
-                             max_rounds, plan_kw, attempts)
+        if chosen is not None:
+            p, ok, bad, chosen = chosen, True, None, None
+        else:
+            p, ok, bad = _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress,
+                                 max_rounds, plan_kw, attempts, shaped)
         lo, hi = (None, None) if ok else bad
         # another attempt lowers the shares of the runs outside the tolerance: none, none left
         if ok or attempts >= MAX_ATTEMPTS or not len(lo):

@@ -412,8 +412,10 @@ def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
 
 
 def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
-               machine=None):
+               machine=None, extra_s=None):
     """Global gridpoints: s (G,), the segment left and right of each point, and the stretch ends.
+    ``extra_s``: more points (mm along the path) inside segments, where a caller wants the
+    profile's knees exact (x = sdot^2 is linear between gridpoints).
 
     Every segment start is a gridpoint (a join: left = the segment before, right = this one);
     after a stop the end of the stopping segment is repeated as the stretch's last point, so
@@ -452,6 +454,13 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
             d = ell[rs] * (jj / J[rs]) ** 2
             parts_seg.append(rs)
             parts_sig.append(L[rs] - d if from_end else d)
+    if extra_s is not None and len(extra_s):
+        es = np.asarray(extra_s, float)
+        eseg = tp.segment_at(es)
+        esig = es - tp.s0[eseg]
+        inside = (esig > 0) & (esig < L[eseg])
+        parts_seg.append(eseg[inside])
+        parts_sig.append(esig[inside])
     stop = tp.stop_after.copy()
     stop[-1] = True
     ks = np.flatnonzero(stop)
@@ -731,7 +740,8 @@ def _peaks(ctx, sd_all, chunk=1 << 16):
 
 def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=None,
          line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
-         window_points=WINDOW_POINTS, workers=None, speed_caps=None, acceleration_shares=None) -> ToppraPlan:
+         window_points=WINDOW_POINTS, workers=None, speed_caps=None, acceleration_shares=None,
+         extra_gridpoints=None) -> ToppraPlan:
     """Plan a canonical motion stream on ``machine``: the time-optimal timing under joint velocity
     and acceleration limits, programmed feeds and the Cartesian acceleration limit if given.
     ``density`` multiplies the gridpoints (the optimality check); ``window_points`` is the
@@ -741,7 +751,8 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     speeds (mm/s) not to exceed there (the gridpoints bracketing each range are capped, so x =
     sdot^2, linear between gridpoints, stays under the cap across the whole range);
     ``acceleration_shares`` = (s_lo, s_hi, share): the joint and Cartesian acceleration limits
-    times share on the grid intervals starting in each range.
+    times share on the grid intervals starting in each range; ``extra_gridpoints``: arc lengths
+    (mm) to add to the grid (``gridpoints``' ``extra_s``).
     ``reach`` is the job's ``reach.Reach`` of these motions on this machine."""
     t_begin = _time.perf_counter()
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
@@ -761,7 +772,8 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
         raise UnreachableError(
             f"the tool path leaves the reachable domain at {np.array2string(np.array(bad.machine_mm, float), precision=3)} "
             "mm (machine frame)", file=bad.file, line=bad.line)
-    s, seg_l, seg_r, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density, machine)
+    s, seg_l, seg_r, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density, machine,
+                                          extra_s=extra_gridpoints)
     G = len(s)
     acc = machine.joint_acceleration_limits
     tip_acc = machine.cartesian_acceleration_mm_s2

@@ -1,0 +1,188 @@
+"""The jerk-limited planner against the optimum: rest-to-rest moves on the Cartesian machine
+against the closed-form 7-phase S-curve, straight stretches shaped for a window A / j, blended
+stretches at the corner share that is fastest for them, and every stream within its limits as
+the written file gives them."""
+import math
+
+import numpy as np
+import pytest
+
+from orthoglide_cam import canon
+from orthoglide_cam.machine import Machine
+from orthoglide_cam.output import setpoints
+from orthoglide_cam.path import toolpath
+from orthoglide_cam.timing import jerk, plan
+from motions import moves
+
+C = Machine.cartesian()
+M = Machine.default()
+RATE = 1000.0
+
+
+def s_curve_time(D, V, A, J):
+    """Least time (s) of a rest-to-rest move over D at speed, acceleration and jerk limits V, A,
+    J: the textbook 7-phase S-curve (Biagiotti & Melchiorri, Trajectory Planning for Automatic
+    Machines, sec. 3.4), written here apart from the planner's own closed form: first the
+    phases' durations assuming both V and A are reached, then each case that is not."""
+    # jerk phase Tj, acceleration phase Ta (incl. both jerk phases), cruise Tv
+    if V * J >= A * A:
+        Tj, Ta = A / J, A / J + V / A
+    else:
+        Tj = math.sqrt(V / J)
+        Ta = 2.0 * Tj
+    Tv = D / V - Ta
+    if Tv >= 0:
+        return 2.0 * Ta + Tv
+    # V not reached: the largest peak speed v with Tv = 0
+    if D >= 2.0 * A ** 3 / J ** 2:          # A still reached
+        Tj = A / J
+        Ta = 0.5 * (Tj + math.sqrt(Tj * Tj + 4.0 * D / A))
+        return 2.0 * Ta
+    Tj = (D / (2.0 * J)) ** (1.0 / 3.0)     # neither: jerk alone, 4 phases of Tj
+    return 4.0 * Tj
+
+
+def line_limits(m, d):
+    """A Cartesian machine's speed, acceleration and jerk limits along the unit direction d."""
+    g = np.abs(d)
+    g = g[g > 0]
+    pick = lambda lim: float(np.min(np.asarray(lim, float)[np.abs(d) > 0] / g))  # noqa: E731
+    return pick(m.joint_velocity_limits), pick(m.joint_acceleration_limits), pick(m.joint_jerk_limits)
+
+
+def test_the_reference_s_curve_formula_against_its_cases():
+    """The oracle's own figures: the three cases meet where they should and give the known
+    durations (D / V + V / A + A / J with both limits reached)."""
+    V, A, J = 1000.0, 10000.0, 5e5
+    assert s_curve_time(1000.0, V, A, J) == pytest.approx(1.0 + 0.1 + 0.02)
+    # the boundaries between the cases are continuous
+    D1 = V * (V / A + A / J)
+    assert s_curve_time(D1 * (1 - 1e-9), V, A, J) == pytest.approx(s_curve_time(D1 * (1 + 1e-9), V, A, J), rel=1e-6)
+    D2 = 2.0 * A ** 3 / J ** 2
+    assert s_curve_time(D2 * (1 - 1e-9), V, A, J) == pytest.approx(s_curve_time(D2 * (1 + 1e-9), V, A, J), rel=1e-6)
+    assert s_curve_time(7.0, V, A, J) == pytest.approx(4.0 * (3.5 / J) ** (1 / 3))
+
+
+CARTESIAN_MOVES = [  # start, direction, length (mm), feed (mm/s; None: a rapid)
+    ([-3.5, 0.0, 0.0], [1.0, 0.3, -0.2], 7.0, None),       # jerk alone
+    ([-7.5, 0.0, 0.0], [1.0, 0.3, -0.2], 15.0, None),      # acceleration reached, not the speed
+    ([-60.0, -40.0, -30.0], [120.0, 90.0, 70.0], 165.5, None),   # at the edge: both reached
+    ([-80.0, 0.0, 0.0], [1.0, 0.0, 0.0], 160.0, None),     # along an axis
+    ([-40.0, -40.0, 10.0], [1.0, 1.0, 0.0], 100.0, 250.0),  # a feed, reached with a long cruise
+    ([0.0, 0.0, 0.0], [0.0, 0.0, -1.0], 2.0, 50.0),        # a short plunge at a slow feed
+]
+
+
+@pytest.mark.parametrize("start, direction, length, feed", CARTESIAN_MOVES)
+def test_rest_to_rest_moves_on_the_cartesian_machine_within_2_percent_of_the_s_curve(start, direction, length, feed):
+    """The shipped stream (sampled at 1 kHz, counted as the drive sees it: the samples from the
+    start to the first at rest) within 1.02 x the closed-form optimum, and within every limit as
+    its third differences give them."""
+    d = np.asarray(direction, float)
+    d /= np.linalg.norm(d)
+    a = np.asarray(start, float)
+    m = moves([a, a + length * d], kind=canon.RAPID if feed is None else canon.FEED,
+              feed=feed if feed is not None else 50.0)
+    p = jerk.plan(m, C, rate_hz=RATE)
+    assert p.ok
+    V, A, J = line_limits(C, d)
+    if feed is not None:
+        V = min(V, feed)
+    ref = s_curve_time(length, V, A, J)
+    ours = (setpoints.sample_count(p.cycle_time_s, RATE) - 1) / RATE
+    old = jerk.plan(m, C, rate_hz=RATE, shaped=False)
+    print(f"{length} mm: ours {ours:.4f} s, S-curve {ref:.4f} s ({ours / ref:.3f} x), "
+          f"the filter as first shipped {old.cycle_time_s:.4f} s, TOPP-RA {p.cycle_time_s_without_jerk_limit:.4f} s")
+    assert ref * (1 - 1e-6) <= ours <= 1.02 * ref
+    t = np.arange(setpoints.sample_count(p.cycle_time_s, RATE)) / RATE
+    rho, _ = p.joint_positions(t)
+    r = setpoints.finite_difference_ratios(rho, RATE, C)
+    assert r["peak_joint_velocity_ratio"] <= 1.0 + 1e-6
+    assert r["peak_joint_acceleration_ratio"] <= 1.0 + 1e-6
+    assert r["peak_joint_jerk_ratio"] <= 1.0 + 1e-6
+
+
+def test_a_straight_stretch_is_shaped_for_a_window_of_a_over_j():
+    """The 7 mm rapid: TOPP-RA alone runs it as a triangle (its acceleration swings from +A to
+    -A at once: the window must be 2 A / j); shaped, it cruises at least A' / j between its
+    ramps, its window is A' / j, and its knees are gridpoints."""
+    d = np.array([1.0, 0.3, -0.2]) / np.linalg.norm([1.0, 0.3, -0.2])
+    m = moves([[-3.5, 0, 0], np.array([-3.5, 0, 0]) + 7.0 * d], kind=canon.RAPID)
+    tp = toolpath.build(m, C)
+    caps, shares, knees = jerk._straight_run_limits(tp, C)
+    assert len(caps[0]) == 1 and len(shares[0]) == 1 and len(knees) == 2
+    raw = plan.plan(m, C, toolpath=tp, speed_caps=caps, acceleration_shares=shares, extra_gridpoints=knees)
+    assert np.all(np.isin(knees, raw.knot_s))
+    T = jerk._initial_widths(raw, C, RATE, jerk.run_times(raw))
+    peak = np.abs(raw.state(np.linspace(0, raw.cycle_time_s, 2001)).rho_ddot).max(axis=0)
+    a_over_j = float(np.max(peak / C.joint_jerk_limits)) / jerk.JERK_TARGET
+    assert T[0] == pytest.approx(a_over_j, rel=0.01)
+    old = jerk._initial_widths(raw, C, RATE, jerk.run_times(raw), swing=False)
+    assert old[0] == pytest.approx(2.0 * a_over_j, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", ["engrave.nc", "pocket-helical.nc"])
+def test_blended_samples_are_faster_than_the_filter_as_first_shipped_and_hold(name):
+    """Blended stretches get the corner share that is fastest for them among the candidates
+    (the filter as first shipped ran them all at the lowest), and the stream still holds every
+    limit and the tolerance."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / name)
+    new = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE)
+    old = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE, shaped=False)
+    print(f"{name}: {new.cycle_time_s:.2f} s against {old.cycle_time_s:.2f} s "
+          f"(TOPP-RA {new.cycle_time_s_without_jerk_limit:.2f} s)")
+    assert new.ok and old.ok
+    assert new.cycle_time_s < 0.97 * old.cycle_time_s
+    assert new.peak_joint_jerk_ratio <= 1.0 and new.peak_joint_acceleration_ratio <= 1.0 + 1e-6
+    assert new.deviation_ratio <= 1.0 and new.peak_feed_ratio <= 1.0 + 1e-6
+
+
+def test_the_corner_share_is_the_fastest_candidate_whose_stream_holds():
+    """engrave.nc's blended stretch: each candidate share planned and checked on its own; the
+    one chosen is the fastest whose stream passes no joint limit or feed and stays within
+    1.5 x the tolerance (what the final rounds' caps mend), not simply the highest."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / "engrave.nc")
+    m = prog.motions
+    tp = toolpath.build(m, M, program=prog)
+    stop = tp.stop_after.copy()
+    stop[-1] = True
+    last = np.flatnonzero(stop)
+    first = np.concatenate([[0], last[:-1] + 1])
+    curvy = np.array([np.any(tp.kind[a:b + 1] != toolpath.LINE) for a, b in zip(first, last)])
+    base = min(1.0, jerk.corner_acceleration_mm_s2(M) / float(np.min(M.joint_acceleration_mm_s2)))
+    lo, hi = tp.s0[first][curvy], tp.s0[last + 1][curvy]
+    programmed = jerk.ProgrammedPath(m, M, prog)
+    chosen, _ = jerk._corner_shares(m, M, prog, tp, programmed, RATE, [lo, hi, np.full(len(lo), base)], None, {})
+    held = {}
+    for k in jerk.CORNER_CANDIDATES:
+        p, _, _ = jerk._rounds(m, M, prog, tp, programmed, RATE, [lo, hi, np.full(len(lo), min(1.0, k * base))],
+                               None, jerk.CANDIDATE_ROUNDS, {}, attempt="t")
+        o = p.check["over"]
+        if not np.any((o[:, 4] < 5) | (o[:, 3] > jerk.CANDIDATE_DEVIATION)):
+            held[k] = p.cycle_time_s
+    print("held candidates:", held, "chosen:", chosen / base)
+    assert len(held) >= 1 and len(held) < len(jerk.CORNER_CANDIDATES)      # one is ruled out
+    assert chosen / base == pytest.approx([min(held, key=held.get)] * len(lo))
+
+
+def test_a_program_of_two_stretches_is_faster_than_at_the_lowest_share():
+    """Two stop-to-stop stretches (a reversal between them is an exact stop): tiny blended
+    zigzags at a slow feed, then long lines with gentle corners at a fast one; the plan shipped
+    holds and is faster than the filter at the lowest share alone."""
+    zig = [[0.3 * k, 0.25 * (k % 2), 0.0] for k in range(31)]
+    back = [zig[-2]]                                                    # straight back: a stop
+    long = [[-60.0, 20.0, 0.0], [60.0, 22.0, 0.0], [-60.0, 24.0, 0.0], [60.0, 26.0, 0.0]]
+    m = moves(zig + back + long, feed=100.0, blend_tol_mm=0.01)
+    m["feed_mm_s"][len(zig):] = 800.0
+    m["line"] = np.arange(1, len(m) + 1)
+    tp = toolpath.build(m, M)
+    assert tp.stop_after[:-1].sum() >= 1
+    p = jerk.plan(m, M, rate_hz=RATE)
+    lowest = jerk.plan(m, M, rate_hz=RATE, shaped=False)
+    print(f"{p.cycle_time_s:.3f} s against {lowest.cycle_time_s:.3f} s at the lowest share")
+    assert p.ok and p.cycle_time_s < 0.9 * lowest.cycle_time_s
+    assert p.deviation_ratio <= 1.0 and p.peak_joint_jerk_ratio <= 1.0
