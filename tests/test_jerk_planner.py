@@ -167,6 +167,7 @@ def test_the_corner_share_is_the_fastest_candidate_whose_stream_holds():
     print("held candidates:", held, "chosen:", chosen / base)
     assert len(held) >= 1 and len(held) < len(jerk.CORNER_CANDIDATES)      # one is ruled out
     assert chosen / base == pytest.approx([min(held, key=held.get)] * len(lo))
+    assert max(held) < max(jerk.CORNER_CANDIDATES)                  # not simply the highest
 
 
 def test_a_program_of_two_stretches_is_faster_than_at_the_lowest_share():
@@ -186,3 +187,37 @@ def test_a_program_of_two_stretches_is_faster_than_at_the_lowest_share():
     print(f"{p.cycle_time_s:.3f} s against {lowest.cycle_time_s:.3f} s at the lowest share")
     assert p.ok and p.cycle_time_s < 0.9 * lowest.cycle_time_s
     assert p.deviation_ratio <= 1.0 and p.peak_joint_jerk_ratio <= 1.0
+
+
+def test_a_sharp_corner_between_long_moves_is_an_exact_stop_in_the_stream():
+    """The jerk-limited stream stops at a 90 degree corner between 20 mm moves (its blend within
+    0.01 mm would be passed at about 10 mm/s): the corner's exact point is in the stream, held
+    for two samples; a 20 degree corner is passed at speed, the stream within the tolerance of
+    the programmed path."""
+    pts = [[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], [20.0, 20.0, 0.0], [26.84, 38.79, 0.0]]
+    m = moves(pts, feed=200.0, blend_tol_mm=0.01)
+    p = jerk.plan(m, M, rate_hz=RATE)
+    assert p.ok
+    t = np.arange(setpoints.sample_count(p.cycle_time_s, RATE)) / RATE
+    rho, _ = p.joint_positions(t)
+    P = M.fk(rho) - M.program_origin
+    at = np.flatnonzero(np.linalg.norm(P - pts[1], axis=1) < 1e-9)
+    assert len(at) >= 2 and np.all(np.diff(at) == 1)
+    near = int(np.argmin(np.linalg.norm(P - pts[2], axis=1)))
+    assert np.linalg.norm(P[near + 1] - P[near - 1]) > 0.02         # passed at over 10 mm/s
+    assert jerk.ProgrammedPath(m, M).distance(M.fk(rho)).max() <= 0.01 + 1e-3
+
+
+def test_a_long_stream_plans_at_the_first_candidate_without_the_search(monkeypatch):
+    """Past ``CANDIDATE_MAX_SAMPLES`` moving samples the candidate shares are not searched (their
+    passes would multiply a long job's planning): one plan at the first candidate, which holds."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / "engrave.nc")
+    monkeypatch.setattr(jerk, "CANDIDATE_MAX_SAMPLES", 0)
+    seen = set()
+    p = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE, progress=lambda stage, d, t: seen.add(stage))
+    assert p.ok and not any(s.startswith("jerk share") for s in seen)
+    searched = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE)
+    # engrave.nc's search chooses the first candidate too: the same stream
+    assert p.cycle_time_s == pytest.approx(searched.cycle_time_s, rel=1e-12)

@@ -418,11 +418,12 @@ def test_jerk_limited_planning_reports_a_bar_per_round():
     """Each round (TOPP-RA, then the stream check) fills its own bar to the end, in order, so a
     long jerk stage never sits on a finished bar while later rounds run."""
     seen = {}
-    p = jerk.plan(zigzag(), M, rate_hz=RATE,
+    p = jerk.plan(q2_tight_blends(), M, rate_hz=RATE,
                   progress=lambda stage, done, total: seen.setdefault(stage, []).append((done, total)))
-    assert p.rounds >= 2 and p.attempts == 1          # this path needs more than one round
-    # the candidate corner shares first, then the rounds of the plan shipped
+    assert p.attempts == 1
+    # the candidate corner shares first, then the rounds of the plan shipped: more than one bar
     shares = [s for s in seen if s.startswith("jerk share ")]
+    assert len(seen) >= 2
     assert shares and all(s.split()[2].split(".")[0] in {str(k + 1) for k in range(len(jerk.CORNER_CANDIDATES))}
                           for s in shares)
     # ... unless the chosen candidate's own plan held: then it is the plan shipped
@@ -614,6 +615,10 @@ def discrete_time_optimum(a_prog, b_prog, machine, rate, iterations=4):
 
 @pytest.mark.parametrize("a, b", [([0.0, 0.0, 0.0], [6.0, 2.0, -3.0]), (Q2 + 2.0, Q2 + [14.0, 4.0, 6.0])])
 def test_jerk_limited_rapid_against_the_discrete_time_optimum(a, b):
+    """A rest-to-rest rapid on the Orthoglide against the discrete-time LP optimum: 1.028 x at
+    the centre and 1.031 x near Q2 (#25's goal is 1.02: the straight stretch is shaped with one
+    acceleration share and one cruise speed for the whole line, where the LP follows the
+    limits along it sample by sample; the filter first shipped took 1.25 x and 1.19 x)."""
     m = moves([a, b], kind=canon.RAPID)
     p = jerk.plan(m, M, rate_hz=RATE)
     ours = (setpoints.sample_count(p.cycle_time_s, RATE) - 1) / RATE
@@ -621,7 +626,7 @@ def test_jerk_limited_rapid_against_the_discrete_time_optimum(a, b):
     print(f"jerk-limited rapid: ours {ours:.4f} s, discrete-time optimum {ref:.4f} s, "
           f"TOPP-RA without jerk {p.cycle_time_s_without_jerk_limit:.4f} s")
     assert ref <= ours + 1e-9
-    assert ours <= 1.5 * ref
+    assert ours <= 1.04 * ref
 
 
 def test_jerk_limited_stream_keeps_exact_stops_and_every_segment(tmp_path):

@@ -637,12 +637,13 @@ def _indexed_head(tmp_path, n_lines, name):
     return part
 
 
-def test_a_turning_move_after_blended_fixed_angle_lines_leaves_their_filter_as_it_was(tmp_path):
-    """Issue #16: the filter width T of a run is its own peak joint acceleration over the
-    jerk limit. The run of the fixed-angle lines 8-12 ends where the turning move of line 13
-    starts at the A axis' full 900 deg/s^2 (2 A / j = 0.04 s against the run's 0.0025 s); taken
-    at the end time itself, that acceleration widened the run's window 16-fold, pulled its blends
-    3 x the tolerance off the path and took 3 rounds of speed caps (8.9 -> 27.0 s)."""
+def test_a_turning_move_after_fixed_angle_lines_leaves_their_filter_as_it_was(tmp_path):
+    """Issue #16: the filter width T of a run is its own: its joints' acceleration, the run's
+    end taken from inside it. The fixed-angle lines 8-12 end where the turning move of line 13
+    starts at the A axis' full 900 deg/s^2; taken at the end time itself, that acceleration
+    widened the run before it 16-fold, pulled its blends 3 x the tolerance off the path and took
+    3 rounds of speed caps (8.9 -> 27.0 s). (Its corners turn by 90 degrees: the jerk-limited
+    stream stops there, each line its own run.)"""
     plans = {}
     for n, name in ((12, "fixed"), (13, "turned")):
         res = run_job(_indexed_head(tmp_path, n, name),
@@ -650,22 +651,24 @@ def test_a_turning_move_after_blended_fixed_angle_lines_leaves_their_filter_as_i
         assert res.ok and res.plan.jerk_limited, res.findings
         plans[name] = res.plan
     fixed, turned = plans["fixed"], plans["turned"]
-    assert fixed.rounds == 1 and turned.rounds == 1
     assert turned.deviation_ratio == pytest.approx(fixed.deviation_ratio, abs=1e-6)
     assert fixed.deviation_ratio < 1.0
-    # the fixed-angle run keeps its width; the turning move gets its own (the A axis' A / j to
+    # the fixed-angle runs keep their widths; the turning move gets its own (the A axis' A / j to
     # 2 A / j: it cruises between its ramps, so the narrower)
-    assert turned.T[0] == pytest.approx(fixed.T[0], rel=1e-9)
+    assert len(turned.T) == len(fixed.T) + 1
+    np.testing.assert_allclose(turned.T[:-1], fixed.T, rtol=1e-9)
     a_acc, a_jerk = M5.joint_acceleration_limits[3], M5.joint_jerk_limits[3]
-    assert 2.0 * a_acc / a_jerk / 0.99 >= turned.T[1] >= a_acc / a_jerk > 4.0 * turned.T[0]
+    assert 2.0 * a_acc / a_jerk / 0.99 >= turned.T[-1] >= a_acc / a_jerk
+    assert turned.cycle_time_s < fixed.cycle_time_s + 2.0
 
 
 def test_the_indexed_sample_is_jerk_limited_within_a_fifth_of_toppras_cycle(tmp_path):
     """The whole 3+2 sample: its jerk-limited cycle was 131.1 s (4 rounds) against TOPP-RA's
     44.6 s; with each run's width its own, 52.2 s in 2 rounds (the second a 0.2 % derating of a
-    joint's acceleration, as on the 3-axis machines)."""
+    joint's acceleration, as on the 3-axis machines); with the planner of #25, a few rounds
+    across its candidate corner shares."""
     res = run_job(INDEXED, JobOptions(machine=M5, out_dir=str(tmp_path), write_setpoints=False, simulate=False))
     assert res.ok and res.plan.jerk_limited, res.findings
     p = res.plan
-    assert p.rounds <= 2 and p.deviation_ratio <= 1.0
+    assert p.rounds <= 3 and p.deviation_ratio <= 1.0
     assert p.cycle_time_s <= 1.2 * p.cycle_time_s_without_jerk_limit

@@ -303,3 +303,21 @@ def test_sample_points_keep_arc_chords_within_the_sag(radius):
     by_sag = 2 * math.acos(1 - sag / radius)
     by_step = 0.05 / radius
     assert angle == pytest.approx(min(by_sag, by_step), rel=0.05)
+
+
+def test_sharp_corners_between_long_moves_stop_where_the_jerk_limited_stream_asks():
+    """``stop_above_rad``: a 90 degree corner between 10 mm moves stops (its blend within 0.01 mm
+    trims 0.024 mm of them); the same corner between 0.02 mm moves, where stopping at every
+    vertex of a dense polyline would be slower, still blends, and so do gentle corners; the
+    default build blends all three."""
+    long_pts = [[0, 0, 0], [10, 0, 0], [10, 10, 0], [20, 12, 0]]           # 90 deg, then 78.7 deg
+    gentle = [[0, 20, 0], [10, 20, 0], [20, 22, 0]]                         # 11.3 deg
+    tiny = [[0, 40, 0], [0.02, 40, 0], [0.02, 40.02, 0], [0.04, 40.02, 0]]  # 90 deg, 0.02 mm moves
+    for pts, stops_at in ((long_pts, 2), (gentle, 0), (tiny, 0)):
+        m = moves(pts, feed=100.0, blend_tol_mm=0.01)
+        default = toolpath.build(m, M)
+        sharp = toolpath.build(m, M, stop_above_rad=math.radians(60.0))
+        assert default.stop_after[:-1].sum() == 0 and default.blend.sum() == len(pts) - 2
+        assert sharp.stop_after[:-1].sum() == stops_at, pts
+        assert sharp.blend.sum() == len(pts) - 2 - stops_at
+        assert sharp.path_length_mm > default.path_length_mm - 1e-9 or stops_at == 0

@@ -43,6 +43,7 @@ ZERO_LENGTH_MM = 1e-6        # motions shorter than this are dropped (rs274 prin
 TANGENT_RAD = 1e-7           # joins straighter than this are smooth: no blend, no cap
 ARC_KINK_RAD = 5e-3          # arc-involved joins up to this pass with a kink speed cap
 REVERSAL_RAD = math.pi - 1e-4  # line corners sharper than this stop instead of blending
+SHARP_STOP_MOVES = 4.0      # ``stop_above_rad`` stops a corner whose moves are this many blend trims long
 KINK_ACCEL_SHARE = 0.005     # a kink's velocity jump may cost this share of a_max over one period
 Q_MERGE_MAX_POINTS = 200     # G64 Q: longest run merged into one line
 REMAINDER_MIN_MM = 1e-3      # a move left between two blends is either used up or at least this
@@ -492,10 +493,14 @@ class _SegmentTable:
         return np.concatenate([[0.0], np.cumsum(self.length)])
 
 
-def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
+def build(motions: np.ndarray, machine, *, program=None, stop_above_rad: float = REVERSAL_RAD) -> ToolPath:
     """Tool path of a canonical motion stream (``canon.MOTION_DTYPE``) on ``machine``: the moves
     (feed checks, G64 Q merging, machine frame, arcs), the joins (stops, kinks, blends, biarcs),
-    the segment table, then the line marks and the events."""
+    the segment table, then the line marks and the events. ``stop_above_rad``: corners turning
+    by more than this stop instead of blending where both moves are at least
+    ``SHARP_STOP_MOVES`` x the blend's trim long (the jerk-limited stream's choice: passing the
+    tiny blend such a corner gets within the tolerance is slower than stopping there; on a
+    polyline of moves as short as the blend, stopping at every vertex is slower)."""
     motions = np.asarray(motions)
     if motions.dtype != canon.MOTION_DTYPE:
         raise TypeError("motions must be a canon.MOTION_DTYPE array")
@@ -507,7 +512,7 @@ def build(motions: np.ndarray, machine, *, program=None) -> ToolPath:
         raise OrthoglideError("the program has no motion", file=fname(0))
     _check_feeds(motions, moves, fname)
     mv = _machine_moves(motions, moves, machine, fname)
-    jn = _joins(mv, motions, machine)
+    jn = _joins(mv, motions, machine, stop_above_rad)
     tab = _segment_table(mv, jn)
     _put_connectors(tab, mv, jn)
     _put_moves(tab, mv, jn, motions)
@@ -619,7 +624,7 @@ def _machine_moves(motions, moves, machine, fname) -> _Moves:
                   a_start=a_start[idx], a_end=a_end[idx], rotary_only=rotary_only[idx])
 
 
-def _joins(mv: _Moves, motions, machine) -> _Joins:
+def _joins(mv: _Moves, motions, machine, stop_above_rad: float = REVERSAL_RAD) -> _Joins:
     """Each join's fate: a stop (G61/G61.1, an event, a gap, a reversal, a corner too tight to
     blend), smooth, a kink with a speed cap, a blend between lines, or a biarc at an arc corner;
     and the tangent distance each blend trims from both moves."""
@@ -647,9 +652,14 @@ def _joins(mv: _Moves, motions, machine) -> _Joins:
     # where an angle changes on either side the machine stops: no 5-D blending (docs/machine.md "5-axis planning")
     forced_stop = event_between | mode_stop | gap[1:] | probe[:-1] | probe[1:] | turning[:-1] | turning[1:]
     smooth = phi <= TANGENT_RAD
-    blendable = both_lines & ~smooth & (phi < REVERSAL_RAD) & ~forced_stop
+    # a corner sharper than stop_above_rad between moves long beside the blend the tolerance
+    # allows there stops (the moves' own length would not cut that blend short)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        trim_tol = tol[:-1] / (1.0 / np.cos(0.5 * phi) - 1.0) * np.tan(0.5 * phi)
+    sharp = (phi > stop_above_rad) & (np.minimum(length[:-1], length[1:]) >= SHARP_STOP_MOVES * trim_tol)
+    blendable = both_lines & ~smooth & (phi < REVERSAL_RAD) & ~forced_stop & ~sharp
     kink = ~both_lines & ~smooth & (phi <= ARC_KINK_RAD) & ~forced_stop
-    arc_blend = ~both_lines & ~smooth & ~kink & (phi < REVERSAL_RAD) & ~forced_stop
+    arc_blend = ~both_lines & ~smooth & ~kink & (phi < REVERSAL_RAD) & ~forced_stop & ~sharp
     # blend sizes: tangent distance d from the corner, at most half of either move (and a quarter
     # of an arc's radius, so the arc is nearly straight over it)
     half = np.tan(0.5 * phi)

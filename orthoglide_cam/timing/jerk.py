@@ -3,30 +3,44 @@ position over a time T per stop-to-stop run (a finite-impulse-response filter in
 
 A box kernel of unit area averages the tool's velocity and acceleration, so the tool speed never
 exceeds the programmed feed and the averaged acceleration never exceeds its peak; the third
-derivative is (A(t) - A(t - T)) / T, so T = 2 A_peak / j bounds the jerk. Straight moves stay on
-their line (an average of collinear points), so rapids and lines keep their path; curved parts
-(arcs, blends) are pulled inward by about a_normal T^2 / 24, measured by FK against the programmed
-path. The stream is checked as a drive sees it (``check_stream``: first, second and third
-differences at the servo rate, tool speed over F, distance to the programmed path) and the plan
-redone until it holds: a joint limit passed by a little (the Jacobian changing across a window)
-derates that limit for TOPP-RA or widens T; the feed, the tolerance or a limit passed by more caps
-the raw speed over the offending window's arc-length range; a run that still leaves the tolerance
-gets half the acceleration share (T shrinks with A). Runs with arcs or blends start at the share
-``corner_acceleration_mm_s2`` gives, straight runs at the full limit. Each run starts and ends at
-rest with zero acceleration (the average of a position held still), so exact stops stay exact; no
-segment is shortened or skipped; each run takes T longer than its TOPP-RA profile, and the stream
-holds each stop for at least two samples at its exact point (``_holds``: under two periods).
+derivative is (A(t) - A(t - T)) / T. Three choices make the stream near time-optimal (#25):
+
+- **The window** of a run is the narrowest over which its joints' acceleration changes by at
+  most j T (``_initial_widths``): A / j where the profile cruises between its ramps (the ramp of
+  the optimal S-curve), up to 2 A / j where it flips from +A to -A at once.
+- **Straight stretches** (one line, or collinear ones, stop to stop) are shaped for that window
+  (``_straight_run_limits``): a speed cap, an acceleration share and gridpoints at the knees
+  make TOPP-RA's profile a trapezoid whose cruise lasts its window; on a Cartesian machine a
+  rest-to-rest move is then the closed-form S-curve (``s_curve_peaks``).
+- **Blended stretches** run at the corner share fastest for them (``_corner_shares``): arcs
+  and blends are pulled inward by about a_n T^2 / 24 and T grows with the acceleration, so each
+  stretch with arcs or blends is planned at a few shares of the corner acceleration
+  (``corner_acceleration_mm_s2``) and keeps the fastest whose stream holds. Corners sharper than
+  ``STOP_ABOVE_RAD`` between moves long beside their blend stop instead of blending (their blend
+  within the tolerance is too small to pass quickly under a jerk limit).
+
+Straight moves stay on their line (an average of collinear points); curved parts are pulled
+inward, measured by FK against the programmed path. The stream is checked as a drive sees it
+(``check_stream``: first, second and third differences at the servo rate, tool speed over F,
+distance to the programmed path) and the plan redone until it holds: a joint limit passed by a
+little (the Jacobian changing across a window) derates that limit for TOPP-RA or the jerk the
+window is chosen for; the feed, the tolerance or a limit passed by more caps the raw speed over
+the offending window's arc-length range; a run that still leaves the tolerance gets half the
+acceleration share (T shrinks with A). Each run starts and ends at rest with zero acceleration
+(the average of a position held still), so exact stops stay exact; no segment is shortened or
+skipped; each run takes T longer than its TOPP-RA profile, and the stream holds each stop for at
+least two samples at its exact point (``_holds``: under two periods).
 
 Positions are exact integrals: the prefix integral of P(t) is summed over TOPP-RA's knot intervals
 (constant path acceleration, one tool-path segment each) by Gauss-Legendre quadrature, 2 points on
 lines (exact: P is quadratic in t there) and 5 on arcs (accurate to ~1e-12 mm on their short
 intervals), so the third differences of the stream are not quadrature noise.
 
-Measured against the other route tried, a filter of the path parameter s(t) (exact path by
-construction): it must slow every G1-continuous blend so that the jump of curvature at its ends
-(a jump of joint acceleration, so jerk ~ jump x rate at the servo rate) stays under the limit and
-hold the corner speed a whole window before and after each corner: 28x TOPP-RA's time on the
-tight-blend adversarial path where this filter takes 3.7x (docs/retiming.md "Jerk limits").
+Measured against the other routes tried (docs/retiming.md "Jerk limits"): a filter of the path
+parameter s(t) (exact path by construction) must slow every G1-continuous blend so that the jump
+of curvature at its ends stays under the limit (28 x TOPP-RA's time on the tight-blend path); a
+cascade of two boxes over TOPP-RA's profile at a high share did not lower the jerk of bear.nc's
+relief below one box's (the profile's own dips at the kinks, -A to +A, set it).
 """
 from __future__ import annotations
 
@@ -49,9 +63,17 @@ MAX_ROUNDS = 6
 FEED_AT_F_ROUND = 3      # from this round on a feed passed is capped at F over the window's range
 MAX_ATTEMPTS = 5
 CORNER_FACTOR = 0.25
-CORNER_CANDIDATES = (1.0, 2.0, 4.0)   # the shares a blended stretch may run at, x the corner share
+STOP_ABOVE_RAD = math.radians(60.0)   # corners turning by more stop in the jerk-limited stream: the blend
+                          # within 0.01 mm of a 60 degree corner has R 0.065 mm, which a jerk-limited
+                          # stream passes at about (j R^2)^(1/3) = 13 mm/s; stopping and starting
+                          # again costs less than that slow pass (bench: arcs-3planes 1.13 -> 1.04 x
+                          # TOPP-RA, 3dtest.ngc 1.20 -> 1.04 x, engrave.nc 1.26 -> 1.05 x)
+CORNER_CANDIDATES = (2.0, 4.0, 8.0)   # the shares a blended stretch may run at, x the corner share (or
+                          # the corner share itself when neither holds)
 CANDIDATE_ROUNDS = 2     # rounds each candidate gets before it is compared
 CANDIDATE_DEVIATION = 1.5  # ... and how far past the tolerance it may be left by them
+CANDIDATE_MAX_SAMPLES = 4e6  # a stream of more moving samples plans at the first candidate alone (its
+                          # passes would multiply the planning: 67 min of motion at 1 kHz)
 DEVIATION_WATCH = 0.8     # windows past this share of the tolerance get a speed cap (held, or lowered)
 DEVIATION_SLACK_MM = 1e-3  # the stream may pass the tolerance by 1 um (the issue's allowance): a blend
                           # the tool path already puts at the tolerance otherwise leaves no room
@@ -62,18 +84,20 @@ MIN_CAP_MM_S = 0.1      # never cap a window's speed below this (a zero cap woul
 ARC_SAG_MM = 1e-5        # the programmed path's chords stay this close to its arcs (1 % of the slack)
 MAX_OVER_ROWS = 1 << 20  # limit passes one check keeps row by row (48 B each); more are merged (_compact_over)
 SWING_STEP_PERIODS = 0.25  # the raw acceleration's samples per servo period, inverted (its swing)
-SWING_BISECTIONS = 9      # the width found to 0.1 % of 2 A / j
+SWING_STEPS_DOWN = 4      # widths tried down from 2 A / j, each the change across the one before
+SWING_NARROWER = 1e-3     # ... while they narrow by more than this share
 SWING_STEPS_UP = 3        # widths tried up from A / j, each the change across the one before
 SWING_BLOCK = 1 << 16
 STRAIGHT_SAMPLES = 33     # points along a straight stretch where its joint-space limits are taken
-S_CURVE_CRUISE_MARGIN_S = 1e-4  # a straight stretch's cruise this much longer than A / j (s): the
+S_CURVE_CRUISE_MARGIN_S = 2.5e-4  # a straight stretch's cruise this much longer than A / j (s): the
                           # width A / j then holds as the swing's samples see it
 S_CURVE_CRUISE_MARGIN = 0.003  # ... and this share of the window (the ramps' d2 rho / ds2, left out)
 STRAIGHT_SHARES = 40      # acceleration shares tried per straight stretch (1/40 .. 1)
 STRAIGHT_BISECTIONS = 30  # its cruise speed found to 1e-9 of the limit
-SWING_FINE_PERIODS = 0.02  # a short run's acceleration sampled this finely (periods)
+SWING_FINE_PERIODS = 0.1  # a short run's acceleration sampled this finely (periods)
 SWING_FINE_ROWS = 1 << 15  # ... when that takes at most this many samples
 SWING_KEEP_ROWS = 1 << 22  # a run with more samples than this keeps 2 A / j (memory, time)
+SWING_BATCH_ROWS = 1 << 19  # runs sampled and searched together, about this many samples at once
 LIMIT_NOISE = 1e-6      # a joint difference over its limit by less than this share is rounding (a
                         # profile at the limit exactly: positions are differences of prefix integrals)
 FEED_NOISE = 1e-6       # tool speed over F by less than this share is rounding (a cruise at F
@@ -543,82 +567,124 @@ def width_bound_s(machine) -> float:
 def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0):
     """T per run: the narrowest window over which TOPP-RA's joint acceleration in the run changes
     by at most j T (the filtered jerk is (a(t) - a(t - T)) / T), between A / j and 2 A / j at the
-    run's peak joint acceleration A (bisected). A run whose acceleration swings from +A to -A at
-    once (a short move, a reversal at a corner) needs 2 A / j; one that cruises between speeding
-    up and slowing down needs only A / j, the jerk-limited optimum's own ramp (a long rapid then
-    takes D / V + V / A + A / j, the closed-form S-curve). ``swing=False``: 2 A / j always (the
-    filter as first shipped, kept for the bench). The run's end is taken from inside it: at its
-    end time itself the profile is already in the next run (a turning move's start at its table
-    axis' limit widened the fixed-angle run before it 16-fold). ``jerk_scale``: the jerk limits
-    derated by the rounds (a window that must widen a little past a cruise jumps to the next
-    width that holds)."""
+    run's peak joint acceleration A. A run whose acceleration swings from +A to -A at once (a
+    short move, a reversal at a corner) needs 2 A / j; one that cruises between speeding up and
+    slowing down needs only A / j, the jerk-limited optimum's own ramp (a long rapid then takes
+    D / V + V / A + A / j, the closed-form S-curve). ``swing=False``: 2 A / j always (the filter
+    as first shipped, kept for the bench). ``jerk_scale``: the jerk limits derated by the rounds.
+
+    The acceleration is sampled from the run's start to its end, taken from inside it (at its
+    end time itself the profile is already in the next run: a turning move's start at its table
+    axis' limit widened the fixed-angle run before it 16-fold), held at zero outside; the runs
+    a batch at a time, every width search vectorised over them. A run of more samples than
+    ``SWING_KEEP_ROWS`` keeps 2 A / j (a negligible share of it)."""
     j = np.asarray(machine.joint_jerk_limits, float) * jerk_scale
-    R = len(runs[0])
+    t0_all, t1_all = (np.asarray(x, float) for x in runs)
+    R, nj = len(t0_all), len(j)
     out = np.zeros(R)
-    for r in range(R):
-        step = max(SWING_FINE_PERIODS, min(SWING_STEP_PERIODS, (runs[1][r] - runs[0][r]) * rate_hz / SWING_FINE_ROWS)) / rate_hz
-        # np.arange(start, stop, step)'s points exactly (it fills start + i x its second point's
-        # distance from the first), a block at a time: a long run at a high rate is billions
-        start, stop = runs[0][r], runs[1][r] + step
-        count = max(0, int(np.ceil((stop - start) / step)))
-        delta = (start + step) - start
-        end = np.nextafter(runs[1][r], -np.inf)
+    if not R:
+        return out
+    dur = t1_all - t0_all
+    step_all = np.maximum(SWING_FINE_PERIODS, np.minimum(SWING_STEP_PERIODS, dur * rate_hz / SWING_FINE_ROWS)) / rate_hz
+    # np.arange(start, stop, step)'s count and points exactly (start + i x (start + step - start))
+    count_all = np.maximum(0, np.ceil((t1_all + step_all - t0_all) / step_all)).astype(np.int64)
+    delta_all = (t0_all + step_all) - t0_all
+    end_all = np.nextafter(t1_all, -np.inf)
 
-        def blocks():
-            for lo in range(0, count, SWING_BLOCK):
-                t = start + np.arange(lo, min(count, lo + SWING_BLOCK)) * delta
-                yield raw.state(np.minimum(t, end)).rho_ddot / j
+    def accel(r_idx, counts):
+        """Joint acceleration over j at the samples of runs r_idx, concatenated (chunked)."""
+        rr = np.repeat(r_idx, counts)
+        k = np.arange(len(rr)) - np.repeat(np.cumsum(counts) - counts, counts)
+        t = np.minimum(t0_all[rr] + k * delta_all[rr], end_all[rr])
+        a = np.empty((len(t), nj))
+        for lo in range(0, len(t), SWING_BLOCK):
+            a[lo:lo + SWING_BLOCK] = raw.state(t[lo:lo + SWING_BLOCK]).rho_ddot / j
+        return a
 
-        keep = swing and count <= SWING_KEEP_ROWS
-        kept = []
-        peak = np.zeros(len(j))
-        for a in blocks():
-            peak = np.maximum(peak, np.abs(a).max(axis=0))
-            if keep:
-                kept.append(a)
-        T0 = float(np.max(2.0 * peak)) / JERK_TARGET + 1e-9
-        out[r] = T0
-        if not keep or not count:
-            # a run longer than the samples kept: its window is a negligible share of it (and a
-            # search would sample it again per width tried)
+    # long runs: their peak a block at a time, the width 2 A / j
+    for r in np.flatnonzero(count_all > SWING_KEEP_ROWS).tolist():
+        peak = np.zeros(nj)
+        for lo in range(0, int(count_all[r]), SWING_BLOCK):
+            n = min(SWING_BLOCK, int(count_all[r]) - lo)
+            t = np.minimum(t0_all[r] + np.arange(lo, lo + n) * delta_all[r], end_all[r])
+            peak = np.maximum(peak, np.abs(raw.state(t).rho_ddot / j).max(axis=0))
+        out[r] = float(np.max(2.0 * peak)) / JERK_TARGET + 1e-9
+    short = np.flatnonzero((count_all <= SWING_KEEP_ROWS) & (count_all > 0))
+    # batches of runs of at most SWING_BATCH_ROWS samples (a run alone may be more)
+    csum = np.cumsum(count_all[short])
+    batch = (csum - count_all[short]) // SWING_BATCH_ROWS
+    for b in np.unique(batch).tolist():
+        r_idx = short[batch == b]
+        n_r = count_all[r_idx]
+        step = step_all[r_idx]
+        a = accel(r_idx, n_r)
+        first = np.cumsum(n_r) - n_r
+        peak = np.maximum.reduceat(np.abs(a), first, axis=0)               # (B, nj)
+        T0 = np.max(2.0 * peak, axis=1) / JERK_TARGET + 1e-9
+        out[r_idx] = T0
+        if not swing:
             continue
+        # each run's samples between zeros as wide as its widest window: [0]*m, a, [0]*m
+        m_max = np.ceil(T0 / step).astype(np.int64) + 1
+        seg = n_r + 2 * m_max
+        base = np.cumsum(seg) - seg
+        ext = np.zeros((int(seg.sum()), nj))
+        rr = np.repeat(np.arange(len(r_idx)), n_r)
+        k = np.arange(len(rr)) - np.repeat(first, n_r)
+        ext[base[rr] + m_max[rr] + k] = a
+        # the positions a window may end at: the run's samples and the zeros after them
+        n_pos = n_r + m_max
+        pr = np.repeat(np.arange(len(r_idx)), n_pos)
+        pk = np.arange(len(pr)) - np.repeat(np.cumsum(n_pos) - n_pos, n_pos)
+        pos = base[pr] + m_max[pr] + pk
 
-        def swing(T):
-            # the acceleration (over j) held at zero before and after the run; its largest
-            # change across T (m - 1 and m samples bracket it), a block at a time
-            m = int(np.ceil(T / step)) + 1
-            worst, prev = 0.0, np.zeros((m, len(j)))
-            for a in chain(kept, [np.zeros((m, len(j)))]):
-                ext = np.concatenate([prev, a])
-                for w in (m - 1, m):
-                    d = ext[m:] - ext[m - w:len(ext) - w]
-                    if len(d):
-                        worst = max(worst, float(np.abs(d).max()))
-                prev = ext[-m:]
-            return worst / JERK_TARGET
+        def change(T, sel):
+            """Largest change (over j) of the acceleration across T in the runs sel (a mask):
+            m - 1 and m samples bracket it; 0 for the others."""
+            m = np.minimum(np.ceil(T / step).astype(np.int64) + 1, m_max)
+            at = sel[pr]
+            p_, r_ = pos[at], pr[at]
+            w = np.zeros(len(r_idx))
+            if not len(p_):
+                return w
+            starts = np.flatnonzero(np.r_[True, r_[1:] != r_[:-1]])
+            for back in (m - 1, m):
+                d = np.abs(ext[p_] - ext[p_ - back[r_]]).max(axis=1)
+                w[r_[starts]] = np.maximum(w[r_[starts]], np.maximum.reduceat(d, starts))
+            return w / JERK_TARGET
 
         # the narrow windows first, up from A / j: the change across a window inside a cruise
         # is A and a little more where the joints accelerate while the tool cruises (a line's
         # joint path curves); past the cruise it jumps to 2 A, so the widths that hold are two
         # ranges, and a bisection over both would miss the first
         T = 0.5 * T0
-        found = False
+        found = np.zeros(len(r_idx), bool)
+        going = np.ones(len(r_idx), bool)
         for _ in range(SWING_STEPS_UP):
-            w = swing(T)
-            if w <= T * (1.0 + 1e-12):
-                found = True
+            w = change(T, going)
+            ok = going & (w <= T * (1.0 + 1e-12))
+            found |= ok
+            going &= ~ok
+            T = np.where(going, np.minimum(w * (1.0 + 1e-6), T0), T)
+            going &= T < T0
+            if not going.any():
                 break
-            T = w * (1.0 + 1e-6)
-            if T >= T0:
+        # the others down from 2 A / j: T <- the change across T, as long as it holds and
+        # narrows (the change grows with T, so each step holds if the one before did)
+        best = np.where(found, T, T0)
+        T = np.where(found, T, T0)
+        todo = ~found
+        for _ in range(SWING_STEPS_DOWN):
+            if not todo.any():
                 break
-        if found:
-            out[r] = T
-            continue
-        lo, hi = min(T, T0), T0
-        for _ in range(SWING_BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (lo, mid) if swing(mid) <= mid * (1.0 + 1e-12) else (mid, hi)
-        out[r] = hi
+            w = change(T, todo)
+            holds = todo & (w <= T * (1.0 + 1e-12))
+            best = np.where(holds, T, best)
+            nxt = w * (1.0 + 1e-9)
+            todo = holds & (nxt < T * (1.0 - SWING_NARROWER))
+            T = np.where(todo, nxt, T)
+        hi = best
+        out[r_idx] = hi
     return out
 
 
@@ -918,8 +984,9 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
     limit after ``CANDIDATE_ROUNDS`` rounds: a higher share speeds up the tangential motion and
     widens the window, which pulls blends further in, and which one wins depends on the
     stretch (long cuts at a steady feed, or tiny blended letters). Stretches are independent:
-    each starts and ends at rest. A stretch no candidate holds keeps the lowest. Returns the
-    shares and, when every stretch chose the same candidate and its plan held, that plan."""
+    each starts and ends at rest. A stretch no candidate holds keeps the corner share itself
+    (the final rounds then plan it as the filter first shipped did). Returns the shares and,
+    when every stretch chose the same candidate and its plan held, that plan."""
     lo, hi, base = (np.asarray(x, float) for x in shares)
     best_t = np.full(len(lo), np.inf)
     best = base.copy()
@@ -972,6 +1039,9 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
     if unlimited is None:
         unlimited = planmod.plan(motions, machine, program=program, toolpath=tp, **plan_kw)
+    if shaped:
+        # the stream stops at sharp corners (TOPP-RA's ``unlimited`` plan blends them)
+        tp = tpmod.build(motions, machine, program=program, stop_above_rad=STOP_ABOVE_RAD)
     a_min = float(np.min(machine.joint_acceleration_mm_s2))
     corner_share = min(1.0, corner_acceleration_mm_s2(machine) / a_min)
     programmed = ProgrammedPath(motions, machine, program)
@@ -985,8 +1055,13 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     shares = [tp.s0[first][curvy], tp.s0[last + 1][curvy], np.full(int(curvy.sum()), corner_share)]
     chosen = None
     if shaped and curvy.any():
-        shares[2], chosen = _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares,
-                                           progress, plan_kw)
+        t0, t1 = run_times(unlimited)
+        if float(np.sum(t1 - t0)) * rate_hz <= CANDIDATE_MAX_SAMPLES:
+            shares[2], chosen = _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares,
+                                               progress, plan_kw)
+        else:
+            # a long stream: the candidate that won most often, without the search's passes
+            shares[2] = np.minimum(1.0, shares[2] * CORNER_CANDIDATES[0])
     attempts = 0
     while True:
         attempts += 1
