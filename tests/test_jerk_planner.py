@@ -156,7 +156,7 @@ def test_the_corner_share_is_the_fastest_candidate_whose_stream_holds():
     base = min(1.0, jerk.corner_acceleration_mm_s2(M) / float(np.min(M.joint_acceleration_mm_s2)))
     lo, hi = tp.s0[first][curvy], tp.s0[last + 1][curvy]
     programmed = jerk.ProgrammedPath(m, M, prog)
-    chosen, _ = jerk._corner_shares(m, M, prog, tp, programmed, RATE, [lo, hi, np.full(len(lo), base)], None, {})
+    chosen, _, _ = jerk._corner_shares(m, M, prog, tp, programmed, RATE, [lo, hi, np.full(len(lo), base)], None, {})
     held = {}
     for k in jerk.CORNER_CANDIDATES:
         p, _, _ = jerk._rounds(m, M, prog, tp, programmed, RATE, [lo, hi, np.full(len(lo), min(1.0, k * base))],
@@ -208,16 +208,35 @@ def test_a_sharp_corner_between_long_moves_is_an_exact_stop_in_the_stream():
     assert jerk.ProgrammedPath(m, M).distance(M.fk(rho)).max() <= 0.01 + 1e-3
 
 
-def test_a_long_stream_plans_at_the_first_candidate_without_the_search(monkeypatch):
-    """Past ``CANDIDATE_MAX_SAMPLES`` moving samples the candidate shares are not searched (their
-    passes would multiply a long job's planning): one plan at the first candidate, which holds."""
+@pytest.mark.parametrize("bound", ["CANDIDATE_MAX_SAMPLES", "CANDIDATE_MAX_SEGMENTS"])
+def test_a_long_stream_plans_at_the_first_candidate_without_the_search(monkeypatch, bound):
+    """Past ``CANDIDATE_MAX_SAMPLES`` moving samples or ``CANDIDATE_MAX_SEGMENTS`` segments the
+    candidate shares are not searched and the second route is not planned (their passes would
+    multiply a long job's planning): one plan at the first candidate, which holds."""
     from pathlib import Path
     from orthoglide_cam import gcode
     prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / "engrave.nc")
-    monkeypatch.setattr(jerk, "CANDIDATE_MAX_SAMPLES", 0)
+    monkeypatch.setattr(jerk, bound, 0)
     seen = set()
     p = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE, progress=lambda stage, d, t: seen.add(stage))
-    assert p.ok and not any(s.startswith("jerk share") for s in seen)
+    assert p.ok and not any(s.startswith(("jerk share", "jerk first filter")) for s in seen)
+    monkeypatch.undo()
     searched = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE)
-    # engrave.nc's search chooses the first candidate too: the same stream
-    assert p.cycle_time_s == pytest.approx(searched.cycle_time_s, rel=1e-12)
+    # the search and the second route are never slower (engrave.nc: 11.66 s against 12.06 s)
+    assert searched.cycle_time_s <= p.cycle_time_s * (1 + 1e-12)
+
+
+def test_the_stream_shipped_is_never_slower_than_the_first_filter():
+    """The two routes are both planned and checked; the faster that holds ships. A path whose
+    feed changes at every join (wave.gcode's pattern: 4 mm moves up and down, each its own F)
+    ran slower shaped than under the first filter: the first filter's stream ships there."""
+    rng = np.random.default_rng(7)
+    x = np.arange(0, 41, 4.0)
+    pts = np.column_stack([x - 20.0, np.zeros_like(x), -rng.uniform(0.5, 2.5, len(x))])
+    m = moves(pts, feed=5.0, blend_tol_mm=0.01)
+    m["feed_mm_s"] = rng.uniform(4.0, 7.5, len(m))
+    p = jerk.plan(m, M, rate_hz=RATE)
+    first = jerk.plan(m, M, rate_hz=RATE, shaped=False)
+    assert p.ok and first.ok
+    assert p.cycle_time_s <= first.cycle_time_s * (1 + 1e-12)
+    assert p.peak_feed_ratio <= 1.0 + 1e-6 and p.deviation_ratio <= 1.0

@@ -421,17 +421,21 @@ def test_jerk_limited_planning_reports_a_bar_per_round():
     p = jerk.plan(q2_tight_blends(), M, rate_hz=RATE,
                   progress=lambda stage, done, total: seen.setdefault(stage, []).append((done, total)))
     assert p.attempts == 1
-    # the candidate corner shares first, then the rounds of the plan shipped: more than one bar
+    # the candidate corner shares first, then the final rounds (none when the chosen candidate's
+    # own plan held), then the second route's (the filter as first shipped): in that order
     shares = [s for s in seen if s.startswith("jerk share ")]
-    assert len(seen) >= 2
     assert shares and all(s.split()[2].split(".")[0] in {str(k + 1) for k in range(len(jerk.CORNER_CANDIDATES))}
                           for s in shares)
-    # ... unless the chosen candidate's own plan held: then it is the plan shipped
-    assert list(seen) in (shares, shares + [f"jerk {k}" for k in range(1, p.rounds + 1)])
+    assert any(s.startswith("jerk first filter ") for s in seen)
+    group = [0 if s.startswith("jerk share ") else 2 if s.startswith("jerk first filter ") else 1 for s in seen]
+    assert group == sorted(group)
+    assert all(s.split()[1].isdigit() for s, g in zip(seen, group) if g == 1)
     for stage, calls in seen.items():
         done = [d for d, _ in calls]
         assert done == sorted(done) and calls[-1] == (100, 100), (stage, calls)
-        assert any(0 < d < 50 for d in done) and any(50 <= d < 100 for d in done)
+        assert any(50 <= d < 100 for d in done)
+    # TOPP-RA's solve reports its windows in the first half (the second route's path is one)
+    assert all(any(0 < d < 50 for d, _ in seen[s]) for s in shares)
 
 
 def test_feed_limited_moves_run_at_the_feed_from_a_stop():

@@ -57,7 +57,7 @@ from ..path import toolpath as tpmod
 GL_X, GL_W = np.polynomial.legendre.leggauss(5)
 GL2 = np.polynomial.legendre.leggauss(2)
 CHUNK = 1 << 15
-JERK_TARGET = 0.998        # aim the measured jerk this far under the limit (the printed stream's
+JERK_TARGET = 0.995        # aim the measured jerk this far under the limit (the printed stream's
                            # rounding adds its own third differences)
 MAX_ROUNDS = 6
 FEED_AT_F_ROUND = 3      # from this round on a feed passed is capped at F over the window's range
@@ -72,8 +72,10 @@ CORNER_CANDIDATES = (2.0, 4.0, 8.0)   # the shares a blended stretch may run at,
                           # the corner share itself when neither holds)
 CANDIDATE_ROUNDS = 2     # rounds each candidate gets before it is compared
 CANDIDATE_DEVIATION = 1.5  # ... and how far past the tolerance it may be left by them
-CANDIDATE_MAX_SAMPLES = 4e6  # a stream of more moving samples plans at the first candidate alone (its
-                          # passes would multiply the planning: 67 min of motion at 1 kHz)
+CANDIDATE_MAX_SAMPLES = 4e6  # a stream of more moving samples, or a path of more segments, plans at
+CANDIDATE_MAX_SEGMENTS = 100_000  # the first candidate alone, by one route (the search's passes and the
+                          # second route would multiply a long job's planning: 67 min of motion at
+                          # 1 kHz; a 67k-motion relief)
 DEVIATION_WATCH = 0.8     # windows past this share of the tolerance get a speed cap (held, or lowered)
 DEVIATION_SLACK_MM = 1e-3  # the stream may pass the tolerance by 1 um (the issue's allowance): a blend
                           # the tool path already puts at the tolerance otherwise leaves no room
@@ -985,8 +987,10 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
     widens the window, which pulls blends further in, and which one wins depends on the
     stretch (long cuts at a steady feed, or tiny blended letters). Stretches are independent:
     each starts and ends at rest. A stretch no candidate holds keeps the corner share itself
-    (the final rounds then plan it as the filter first shipped did). Returns the shares and,
-    when every stretch chose the same candidate and its plan held, that plan."""
+    (the final rounds then plan it as the filter first shipped did). Returns the shares, the
+    plan to ship when every stretch chose the same candidate and its plan held, and otherwise
+    the fastest candidate plan that held as a whole (shipped if the final rounds come out
+    slower)."""
     lo, hi, base = (np.asarray(x, float) for x in shares)
     best_t = np.full(len(lo), np.inf)
     best = base.copy()
@@ -1015,36 +1019,23 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
             held[ko] = False
         better = held & (t < best_t)
         best_t[better], best[better] = t[better], cand[better]
-    # every stretch chose one candidate whose plan held as a whole: that plan is the one
+    # every stretch chose one candidate whose plan held as a whole: that plan is the one; else
+    # the fastest that held is kept against the final rounds (their speed caps may cost more
+    # than a stretch's faster candidate won)
     for cand, p in held_plans.values():
         if np.array_equal(cand, best):
-            return best, p
-    return best, None
+            return best, p, None
+    fallback = min((p for _, p in held_plans.values()), key=lambda q: q.cycle_time_s, default=None)
+    return best, None, fallback
 
 
-def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_hz=None,
-         max_rounds=MAX_ROUNDS, unlimited: planmod.ToppraPlan | None = None, shaped=True,
-         **plan_kw) -> JerkLimitedPlan:
-    """TOPP-RA, then the jerk-limiting filter, checked on the stream at ``rate_hz`` (the machine's
-    servo rate by default) and redone until the stream is within every limit (``ok``). Runs with
-    arcs or blends get ``corner_acceleration_mm_s2`` of the acceleration limit (at most all of
-    it), straight runs all of it; a run the rounds cannot bring inside the tolerance gets half
-    as much again (the pull of a window across a sharp corner the profile slows for grows with
-    A T^2 ~ A^3). ``unlimited``: TOPP-RA's plan of the same path at the full limits (planned here
-    when not given), whose cycle time is the one "without the jerk limit". ``progress(stage, done,
-    total)``: a bar per round, its stage "jerk 1", "jerk 2", ... ("jerk 2.1" in a second attempt),
-    since how many rounds a path needs is known only when its stream holds."""
-    t_begin = _time.perf_counter()
-    rate_hz = float(machine.servo_rate_hz if rate_hz is None else rate_hz)
-    tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
-    if unlimited is None:
-        unlimited = planmod.plan(motions, machine, program=program, toolpath=tp, **plan_kw)
-    if shaped:
-        # the stream stops at sharp corners (TOPP-RA's ``unlimited`` plan blends them)
-        tp = tpmod.build(motions, machine, program=program, stop_above_rad=STOP_ABOVE_RAD)
+def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rounds, plan_kw, *,
+           shaped, searched=True, label=None):
+    """One route of ``plan`` on tool path ``tp``: the corner shares (searched per stretch when
+    ``shaped`` and ``searched``), then rounds and attempts until the stream holds. Returns the
+    plan, whether it holds, and the attempts taken. ``label``: its progress stages' prefix."""
     a_min = float(np.min(machine.joint_acceleration_mm_s2))
     corner_share = min(1.0, corner_acceleration_mm_s2(machine) / a_min)
-    programmed = ProgrammedPath(motions, machine, program)
     # stop-to-stop stretches of the tool path with an arc or a blend in them
     stop = tp.stop_after.copy()
     stop[-1] = True
@@ -1053,12 +1044,11 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     arcs = np.concatenate([[0], np.cumsum(tp.kind != tpmod.LINE)])
     curvy = arcs[last + 1] > arcs[first]
     shares = [tp.s0[first][curvy], tp.s0[last + 1][curvy], np.full(int(curvy.sum()), corner_share)]
-    chosen = None
+    chosen = fallback = None
     if shaped and curvy.any():
-        t0, t1 = run_times(unlimited)
-        if float(np.sum(t1 - t0)) * rate_hz <= CANDIDATE_MAX_SAMPLES:
-            shares[2], chosen = _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares,
-                                               progress, plan_kw)
+        if searched:
+            shares[2], chosen, fallback = _corner_shares(motions, machine, program, tp, programmed, rate_hz,
+                                                         shares, progress, plan_kw)
         else:
             # a long stream: the candidate that won most often, without the search's passes
             shares[2] = np.minimum(1.0, shares[2] * CORNER_CANDIDATES[0])
@@ -1069,7 +1059,7 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
             p, ok, bad, chosen = chosen, True, None, None
         else:
             p, ok, bad = _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress,
-                                 max_rounds, plan_kw, attempts, shaped)
+                                 max_rounds, plan_kw, attempts if label is None else f"{label} {attempts}", shaped)
         lo, hi = (None, None) if ok else bad
         # another attempt lowers the shares of the runs outside the tolerance: none, none left
         if ok or attempts >= MAX_ATTEMPTS or not len(lo):
@@ -1080,6 +1070,53 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
             cur[k] = float(np.min(shares[2][hit])) if hit.any() else 1.0
         shares = [np.concatenate([shares[0], lo]), np.concatenate([shares[1], hi]),
                   np.concatenate([shares[2], 0.5 * cur])]
+    if fallback is not None and (not ok or fallback.cycle_time_s < p.cycle_time_s):
+        p, ok = fallback, True
+    return p, ok, attempts
+
+
+def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_hz=None,
+         max_rounds=MAX_ROUNDS, unlimited: planmod.ToppraPlan | None = None, shaped=True,
+         **plan_kw) -> JerkLimitedPlan:
+    """TOPP-RA, then the jerk-limiting filter, checked on the stream at ``rate_hz`` (the machine's
+    servo rate by default) and redone until the stream is within every limit (``ok``). Two
+    routes, each checked the same way, the faster stream that holds shipped: the planner of #25
+    (sharp corners stopped, straight stretches shaped, each blended stretch at its fastest
+    candidate corner share) and, unless the stream or the path is longer than
+    ``CANDIDATE_MAX_SAMPLES`` / ``CANDIDATE_MAX_SEGMENTS``, the filter as first shipped (``shaped=False`` plans that one alone: every run with arcs or
+    blends at ``corner_acceleration_mm_s2``, 2 A / j per run). A run the rounds cannot bring
+    inside the tolerance gets half its share again (the pull of a window across a sharp corner
+    the profile slows for grows with A T^2 ~ A^3). ``unlimited``: TOPP-RA's plan of the same
+    path at the full limits (planned here when not given), whose cycle time is the one "without
+    the jerk limit". ``progress(stage, done, total)``: a bar per round, its stage "jerk 1",
+    "jerk 2", ... ("jerk 2.1" in a second attempt, "jerk share 1.1" for a candidate share,
+    "jerk first filter 1.1" for the second route), since how many rounds a path needs is known
+    only when its stream holds."""
+    t_begin = _time.perf_counter()
+    rate_hz = float(machine.servo_rate_hz if rate_hz is None else rate_hz)
+    tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
+    if unlimited is None:
+        unlimited = planmod.plan(motions, machine, program=program, toolpath=tp, **plan_kw)
+    programmed = ProgrammedPath(motions, machine, program)
+    t0, t1 = run_times(unlimited)
+    searched = (float(np.sum(t1 - t0)) * rate_hz <= CANDIDATE_MAX_SAMPLES
+                and tp.n_segments <= CANDIDATE_MAX_SEGMENTS)
+    if not shaped:
+        p, ok, attempts = _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rounds,
+                                 plan_kw, shaped=False)
+    else:
+        # the stream stops at sharp corners (TOPP-RA's ``unlimited`` plan blends them)
+        tp_stops = tpmod.build(motions, machine, program=program, stop_above_rad=STOP_ABOVE_RAD)
+        p, ok, attempts = _route(motions, machine, program, tp_stops, programmed, rate_hz, progress,
+                                 max_rounds, plan_kw, shaped=True, searched=searched)
+        if searched:
+            # and the filter as first shipped, checked the same way: the faster stream that holds
+            # (a path whose feed changes at every join ran slower shaped: wave.gcode 1.50 x TOPP-RA
+            # against 1.46 x)
+            q, q_ok, q_att = _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rounds,
+                                    plan_kw, shaped=False, label="first filter")
+            if (q_ok, -q.cycle_time_s) > (ok, -p.cycle_time_s):
+                p, ok, attempts = q, q_ok, q_att
     p.ok, p.rate_hz, p.attempts = ok, rate_hz, attempts
     p._unlimited_cycle_time_s = unlimited.cycle_time_s
     chk = p.check
