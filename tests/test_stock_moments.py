@@ -62,7 +62,9 @@ def test_moment_findings_match_the_exhaustive_check(program, monkeypatch):
 
     monkeypatch.setattr(simulation, "simulate", both)
     try:
-        run_job(program, JobOptions(write_setpoints=False))
+        # the simulation reads the tool path and TOPP-RA's line times; the jerk-limited stream
+        # is not what this compares (and its planning was most of the test's time)
+        run_job(program, JobOptions(write_setpoints=False, jerk_limit=False))
     except Exception as e:          # unreadable programs (exit 2) have no simulation to compare
         if not calls:
             pytest.skip(f"no simulation: {e}")

@@ -72,6 +72,9 @@ CORNER_CANDIDATES = (2.0, 4.0, 8.0)   # the shares a blended stretch may run at,
                           # the corner share itself when neither holds)
 CANDIDATE_ROUNDS = 2     # rounds each candidate gets before it is compared
 CANDIDATE_DEVIATION = 1.5  # ... and how far past the tolerance it may be left by them
+SECOND_ROUTE_ABOVE = 1.05  # the first filter is planned too where the planner's stream takes more
+                          # than this x TOPP-RA's time (within it the first filter won by 0.06 % at most
+                          # on the golden programs, and its route costs a third of the planning)
 CANDIDATE_MAX_SAMPLES = 4e6  # a stream of more moving samples, or a path of more segments, plans at
 CANDIDATE_MAX_SEGMENTS = 100_000  # the first candidate alone, by one route (the search's passes and the
                           # second route would multiply a long job's planning: 67 min of motion at
@@ -1082,7 +1085,8 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     servo rate by default) and redone until the stream is within every limit (``ok``). Two
     routes, each checked the same way, the faster stream that holds shipped: the planner of #25
     (sharp corners stopped, straight stretches shaped, each blended stretch at its fastest
-    candidate corner share) and, unless the stream or the path is longer than
+    candidate corner share) and, where that stream takes more than ``SECOND_ROUTE_ABOVE`` x
+    TOPP-RA's time (or does not hold) and unless the stream or the path is longer than
     ``CANDIDATE_MAX_SAMPLES`` / ``CANDIDATE_MAX_SEGMENTS``, the filter as first shipped (``shaped=False`` plans that one alone: every run with arcs or
     blends at ``corner_acceleration_mm_s2``, 2 A / j per run). A run the rounds cannot bring
     inside the tolerance gets half its share again (the pull of a window across a sharp corner
@@ -1109,7 +1113,7 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
         tp_stops = tpmod.build(motions, machine, program=program, stop_above_rad=STOP_ABOVE_RAD)
         p, ok, attempts = _route(motions, machine, program, tp_stops, programmed, rate_hz, progress,
                                  max_rounds, plan_kw, shaped=True, searched=searched)
-        if searched:
+        if searched and (not ok or p.cycle_time_s > SECOND_ROUTE_ABOVE * unlimited.cycle_time_s):
             # and the filter as first shipped, checked the same way: the faster stream that holds
             # (a path whose feed changes at every join ran slower shaped: wave.gcode 1.50 x TOPP-RA
             # against 1.46 x)
