@@ -427,9 +427,13 @@ def test_jerk_limited_planning_reports_a_bar_per_round():
     assert shares and all(s.split()[2].split(".")[0] in {str(k + 1) for k in range(len(jerk.CORNER_CANDIDATES))}
                           for s in shares)
     assert any(s.startswith("jerk first filter ") for s in seen)
-    group = [0 if s.startswith("jerk share ") else 2 if s.startswith("jerk first filter ") else 1 for s in seen]
-    assert group == sorted(group)
-    assert all(s.split()[1].isdigit() for s, g in zip(seen, group) if g == 1)
+    # the routes on the blended path after the planner's own (each its candidate shares first)
+    i_blended = min(i for i, s in enumerate(seen) if s.startswith("jerk blended "))
+    i_first = min(i for i, s in enumerate(seen) if s.startswith("jerk first filter "))
+    assert 0 < i_blended < i_first
+    stages = list(seen)
+    assert all(s.startswith(("jerk share ", "jerk blended ", "jerk first filter ")) or s.split()[1].isdigit()
+               for s in stages)
     for stage, calls in seen.items():
         done = [d for d, _ in calls]
         assert done == sorted(done) and calls[-1] == (100, 100), (stage, calls)

@@ -983,7 +983,7 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
     return p, False, (r_lo[bad], r_hi[bad])
 
 
-def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw):
+def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw, label=None):
     """Per stop-to-stop stretch with arcs or blends, the acceleration share (of those
     ``CORNER_CANDIDATES`` times the corner share) whose stream is fastest there and holds every
     limit after ``CANDIDATE_ROUNDS`` rounds: a higher share speeds up the tangential motion and
@@ -1001,7 +1001,8 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
     for n, m in enumerate(CORNER_CANDIDATES):
         cand = np.minimum(1.0, base * m)
         p, ok, _ = _rounds(motions, machine, program, tp, programmed, rate_hz, [lo, hi, cand], progress,
-                           CANDIDATE_ROUNDS, plan_kw, attempt=f"share {n + 1}")
+                           CANDIDATE_ROUNDS, plan_kw,
+                           attempt=f"share {n + 1}" if label is None else f"{label} share {n + 1}")
         if ok:
             held_plans[n] = (cand, p)
         # each stretch's time (its runs, windows included) and whether a limit is passed in it
@@ -1051,7 +1052,7 @@ def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rou
     if shaped and curvy.any():
         if searched:
             shares[2], chosen, fallback = _corner_shares(motions, machine, program, tp, programmed, rate_hz,
-                                                         shares, progress, plan_kw)
+                                                         shares, progress, plan_kw, label)
         else:
             # a long stream: the candidate that won most often, without the search's passes
             shares[2] = np.minimum(1.0, shares[2] * CORNER_CANDIDATES[0])
@@ -1087,15 +1088,16 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     (sharp corners stopped, straight stretches shaped, each blended stretch at its fastest
     candidate corner share) and, where that stream takes more than ``SECOND_ROUTE_ABOVE`` x
     TOPP-RA's time (or does not hold) and unless the stream or the path is longer than
-    ``CANDIDATE_MAX_SAMPLES`` / ``CANDIDATE_MAX_SEGMENTS``, the filter as first shipped (``shaped=False`` plans that one alone: every run with arcs or
+    ``CANDIDATE_MAX_SAMPLES`` / ``CANDIDATE_MAX_SEGMENTS``, the same planner on the blended
+    tool path (sharp corners blended) and the filter as first shipped (``shaped=False`` plans that one alone: every run with arcs or
     blends at ``corner_acceleration_mm_s2``, 2 A / j per run). A run the rounds cannot bring
     inside the tolerance gets half its share again (the pull of a window across a sharp corner
     the profile slows for grows with A T^2 ~ A^3). ``unlimited``: TOPP-RA's plan of the same
     path at the full limits (planned here when not given), whose cycle time is the one "without
     the jerk limit". ``progress(stage, done, total)``: a bar per round, its stage "jerk 1",
     "jerk 2", ... ("jerk 2.1" in a second attempt, "jerk share 1.1" for a candidate share,
-    "jerk first filter 1.1" for the second route), since how many rounds a path needs is known
-    only when its stream holds."""
+    "jerk blended 1.1" and "jerk first filter 1.1" for the routes on the blended path), since
+    how many rounds a path needs is known only when its stream holds."""
     t_begin = _time.perf_counter()
     rate_hz = float(machine.servo_rate_hz if rate_hz is None else rate_hz)
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
@@ -1114,13 +1116,15 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
         p, ok, attempts = _route(motions, machine, program, tp_stops, programmed, rate_hz, progress,
                                  max_rounds, plan_kw, shaped=True, searched=searched)
         if searched and (not ok or p.cycle_time_s > SECOND_ROUTE_ABOVE * unlimited.cycle_time_s):
-            # and the filter as first shipped, checked the same way: the faster stream that holds
-            # (a path whose feed changes at every join ran slower shaped: wave.gcode 1.50 x TOPP-RA
-            # against 1.46 x)
-            q, q_ok, q_att = _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rounds,
-                                    plan_kw, shaped=False, label="first filter")
-            if (q_ok, -q.cycle_time_s) > (ok, -p.cycle_time_s):
-                p, ok, attempts = q, q_ok, q_att
+            # and on the blended tool path, the planner and the filter as first shipped, checked
+            # the same way: the fastest stream that holds (bear.nc's raster ran faster blended at
+            # its corners, 254.2 s against 268.2 s; a path whose feed changes at every join ran
+            # slower shaped: wave.gcode 1.50 x TOPP-RA against 1.46 x)
+            for kw in (dict(shaped=True, label="blended"), dict(shaped=False, label="first filter")):
+                q, q_ok, q_att = _route(motions, machine, program, tp, programmed, rate_hz, progress,
+                                        max_rounds, plan_kw, **kw)
+                if (q_ok, -q.cycle_time_s) > (ok, -p.cycle_time_s):
+                    p, ok, attempts = q, q_ok, q_att
     p.ok, p.rate_hz, p.attempts = ok, rate_hz, attempts
     p._unlimited_cycle_time_s = unlimited.cycle_time_s
     chk = p.check
