@@ -626,7 +626,7 @@ def test_jerk_limited_rapid_against_the_discrete_time_optimum(a, b):
     """A rest-to-rest rapid on the Orthoglide against the discrete-time LP optimum: 1.028 x at
     the centre and 1.031 x near Q2 (#25's goal is 1.02: the straight stretch is shaped with one
     acceleration share and one cruise speed for the whole line, where the LP follows the
-    limits along it sample by sample; the filter first shipped took 1.25 x and 1.19 x)."""
+    limits along it sample by sample; the filter first shipped took 1.25 x and 1.20 x)."""
     m = moves([a, b], kind=canon.RAPID)
     p = jerk.plan(m, M, rate_hz=RATE)
     ours = (setpoints.sample_count(p.cycle_time_s, RATE) - 1) / RATE

@@ -1120,7 +1120,11 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
             # the same way: the fastest stream that holds (bear.nc's raster ran faster blended at
             # its corners, 254.2 s against 268.2 s; a path whose feed changes at every join ran
             # slower shaped: wave.gcode 1.50 x TOPP-RA against 1.46 x)
-            for kw in (dict(shaped=True, label="blended"), dict(shaped=False, label="first filter")):
+            # (where no corner was sharp enough to stop, the blended path is the same path and
+            # its planner route the same plan)
+            same = tp.n_segments == tp_stops.n_segments and np.array_equal(tp.stop_after, tp_stops.stop_after)
+            routes = ([] if same else [dict(shaped=True, label="blended")]) + [dict(shaped=False, label="first filter")]
+            for kw in routes:
                 q, q_ok, q_att = _route(motions, machine, program, tp, programmed, rate_hz, progress,
                                         max_rounds, plan_kw, **kw)
                 if (q_ok, -q.cycle_time_s) > (ok, -p.cycle_time_s):
