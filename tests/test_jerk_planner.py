@@ -148,10 +148,7 @@ def test_the_corner_share_is_the_fastest_candidate_whose_stream_holds():
     prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / "engrave.nc")
     m = prog.motions
     tp = toolpath.build(m, M, program=prog)
-    stop = tp.stop_after.copy()
-    stop[-1] = True
-    last = np.flatnonzero(stop)
-    first = np.concatenate([[0], last[:-1] + 1])
+    first, last = jerk._stretches(tp)
     curvy = np.array([np.any(tp.kind[a:b + 1] != toolpath.LINE) for a, b in zip(first, last)])
     base = min(1.0, jerk.corner_acceleration_mm_s2(M) / float(np.min(M.joint_acceleration_mm_s2)))
     lo, hi = tp.s0[first][curvy], tp.s0[last + 1][curvy]

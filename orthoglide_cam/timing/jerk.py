@@ -688,8 +688,7 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0):
             nxt = w * (1.0 + 1e-9)
             todo = holds & (nxt < T * (1.0 - SWING_NARROWER))
             T = np.where(todo, nxt, T)
-        hi = best
-        out[r_idx] = hi
+        out[r_idx] = best
     return out
 
 
@@ -706,6 +705,14 @@ def s_curve_peaks(D, V, A, J):
         return vp, A
     tau = (0.5 * D / J) ** (1.0 / 3.0)
     return J * tau * tau, J * tau
+
+
+def _stretches(tp):
+    """First and last segment of each stop-to-stop stretch of the tool path."""
+    stop = tp.stop_after.copy()
+    stop[-1] = True
+    last = np.flatnonzero(stop)
+    return np.concatenate([[0], last[:-1] + 1]), last
 
 
 def _straight_run_limits(tp, machine, jerk_scale=1.0):
@@ -726,10 +733,9 @@ def _straight_run_limits(tp, machine, jerk_scale=1.0):
     none = ([z, z, z], [z, z, z], z)
     if tp.a0 is not None or not tp.n_segments:
         return none
-    stop = tp.stop_after.copy()
-    stop[-1] = True
-    last = np.flatnonzero(stop)
-    first = np.concatenate([[0], last[:-1] + 1])
+    first, last = _stretches(tp)
+    # the feed of each stretch: its segments' lowest
+    feed = np.minimum.reduceat(np.asarray(tp.feed_mm_s, float), first)
     arcs = np.concatenate([[0], np.cumsum((tp.kind != tpmod.LINE) | tp.blend)])
     ok = arcs[last + 1] == arcs[first]
     # collinear: every segment's direction the first one's
@@ -739,14 +745,12 @@ def _straight_run_limits(tp, machine, jerk_scale=1.0):
     ok &= bends[last + 1] - bends[first + 1] == 0
     s_lo, s_hi = tp.s0[first], tp.s0[last + 1]
     ok &= s_hi > s_lo
-    first, last, s_lo, s_hi = first[ok], last[ok], s_lo[ok], s_hi[ok]
+    first, last, s_lo, s_hi, feed = first[ok], last[ok], s_lo[ok], s_hi[ok], feed[ok]
     R = len(first)
     if not R:
         return none
     D = s_hi - s_lo
     d = tp.e1[first]
-    # the feed of each stretch: its segments' lowest (reduceat over [first, next first))
-    feed = np.array([float(np.min(tp.feed_mm_s[a:b + 1])) for a, b in zip(first.tolist(), last.tolist())])
     vj = np.asarray(machine.joint_velocity_limits, float)
     aj = np.asarray(machine.joint_acceleration_limits, float)
     jj = np.asarray(machine.joint_jerk_limits, float) * jerk_scale
@@ -1041,10 +1045,7 @@ def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rou
     a_min = float(np.min(machine.joint_acceleration_mm_s2))
     corner_share = min(1.0, corner_acceleration_mm_s2(machine) / a_min)
     # stop-to-stop stretches of the tool path with an arc or a blend in them
-    stop = tp.stop_after.copy()
-    stop[-1] = True
-    last = np.flatnonzero(stop)
-    first = np.concatenate([[0], last[:-1] + 1])
+    first, last = _stretches(tp)
     arcs = np.concatenate([[0], np.cumsum(tp.kind != tpmod.LINE)])
     curvy = arcs[last + 1] > arcs[first]
     shares = [tp.s0[first][curvy], tp.s0[last + 1][curvy], np.full(int(curvy.sum()), corner_share)]
@@ -1089,8 +1090,9 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     candidate corner share) and, where that stream takes more than ``SECOND_ROUTE_ABOVE`` x
     TOPP-RA's time (or does not hold) and unless the stream or the path is longer than
     ``CANDIDATE_MAX_SAMPLES`` / ``CANDIDATE_MAX_SEGMENTS``, the same planner on the blended
-    tool path (sharp corners blended) and the filter as first shipped (``shaped=False`` plans that one alone: every run with arcs or
-    blends at ``corner_acceleration_mm_s2``, 2 A / j per run). A run the rounds cannot bring
+    tool path (sharp corners blended) and the filter as first shipped (``shaped=False`` plans
+    that one alone: every run with arcs or blends at ``corner_acceleration_mm_s2``, 2 A / j per
+    run). A run the rounds cannot bring
     inside the tolerance gets half its share again (the pull of a window across a sharp corner
     the profile slows for grows with A T^2 ~ A^3). ``unlimited``: TOPP-RA's plan of the same
     path at the full limits (planned here when not given), whose cycle time is the one "without
