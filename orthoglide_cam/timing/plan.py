@@ -48,6 +48,7 @@ from ..path import frames
 from .. import kinematics as kin
 from ..path import toolpath as tpmod
 from ..errors import PlanningError, UnreachableError
+from . import topp_kernel
 
 logging.getLogger("toppra").setLevel(logging.ERROR)
 
@@ -287,6 +288,13 @@ class ToppraPlan:
                           rho_ddot=r2 * (sd * sd)[:, None] + r1 * u[:, None], position=P,
                           speed_mm_s=tp.feed_speed(dP, seg) * sd, line=line)
 
+    def joint_acceleration(self, t) -> np.ndarray:
+        """rho_ddot (N,3) at times t: ``state``'s, without what the jerk filter's width search
+        does not read."""
+        t, i, s, sd, u = self._locate(t)
+        _, r1, r2 = self.machine.joint_path(*self.toolpath.evaluate(s, self.interval_segment[i]))
+        return r2 * (sd * sd)[:, None] + r1 * u[:, None]
+
     def joint_positions(self, t) -> np.ndarray:
         """rho (N,3) only: the setpoint writer's fast path."""
         t, i, s, sd, u = self._locate(t)
@@ -497,16 +505,26 @@ def _x_upper(tp, machine, seg, dP, drho):
 
 
 # ================================================================================ planning
-def _solve(jp, grid_local, x_up, accel_constraints, sd_start, sd_end, margin=None):
+def _solve(jp, grid_local, x_up, accel_constraints, sd_start, sd_end, margin=None, compiled=True):
     """accel_constraints: OneSidedAccelerationConstraint objects reused across windows (building
-    one formats its limits into a string, which costs more than a short window's solve)."""
+    one formats its limits into a string, which costs more than a short window's solve).
+    ``compiled``: toppra's passes as ``topp_kernel`` compiles them (the same profile), else
+    toppra's own ``TOPPRA`` (the reference)."""
     for c in accel_constraints:
         c.margin = margin
     cons = [PathSpeedConstraint(x_up, jp.dof), *accel_constraints]
-    algo = talgo.TOPPRA(cons, jp, gridpoints=grid_local, parametrizer="ParametrizeConstAccel",
-                        solver_wrapper="seidel")
+    if compiled:
+        grid = np.array(grid_local)
+        rows = topp_kernel.stage_rows(cons, jp, grid)
+        deltas = grid[1:] - grid[:-1]
+    else:
+        algo = talgo.TOPPRA(cons, jp, gridpoints=grid_local, parametrizer="ParametrizeConstAccel",
+                            solver_wrapper="seidel")
     for attempt in range(4):
-        sdd, sd, _ = algo.compute_parameterization(sd_start, sd_end)
+        if compiled:
+            sd, _ = topp_kernel.solve(*rows, deltas, float(sd_start), float(sd_end))
+        else:
+            sdd, sd, _ = algo.compute_parameterization(sd_start, sd_end)
         if sd is not None and np.all(np.isfinite(sd)):
             return np.maximum(sd, 0.0)
         sd_start *= 0.999   # numerically just outside the controllable set: shave and retry
@@ -591,7 +609,7 @@ def _solve_range(ctx, lo, hi, sd_start, scale=1.0):
             cons.append(OneSidedAccelerationConstraint(np.full(3, ctx["tip_acc"]), "tip"))
         ctx["accel_constraints"] = cons
     sd = _solve(jp, grid_local, d["x_up"] / (k * k), ctx["accel_constraints"], sd_start / k, 0.0,
-                d["acc_margin"])
+                d["acc_margin"], compiled=ctx.get("solver", "compiled") == "compiled")
     return None if sd is None else sd * k
 
 
@@ -741,7 +759,7 @@ def _peaks(ctx, sd_all, chunk=1 << 16):
 def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=None,
          line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
          window_points=WINDOW_POINTS, workers=None, speed_caps=None, acceleration_shares=None,
-         extra_gridpoints=None) -> ToppraPlan:
+         extra_gridpoints=None, solver="compiled") -> ToppraPlan:
     """Plan a canonical motion stream on ``machine``: the time-optimal timing under joint velocity
     and acceleration limits, programmed feeds and the Cartesian acceleration limit if given.
     ``density`` multiplies the gridpoints (the optimality check); ``window_points`` is the
@@ -752,7 +770,8 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     sdot^2, linear between gridpoints, stays under the cap across the whole range);
     ``acceleration_shares`` = (s_lo, s_hi, share): the joint and Cartesian acceleration limits
     times share on the grid intervals starting in each range; ``extra_gridpoints``: arc lengths
-    (mm) to add to the grid (``gridpoints``' ``extra_s``).
+    (mm) to add to the grid (``gridpoints``' ``extra_s``). ``solver``: "compiled" (toppra's
+    passes compiled, ``topp_kernel``) or "toppra" (toppra itself, the reference; same profile).
     ``reach`` is the job's ``reach.Reach`` of these motions on this machine."""
     t_begin = _time.perf_counter()
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
@@ -787,7 +806,8 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     starts = np.concatenate([[0], ends[:-1] + 1])
     ctx = dict(tp=tp, machine=machine, s=s, seg_l=seg_l, seg_r=seg_r, stop_pt=stop_pt, acc=acc,
                tip_acc=tip_acc, cap_at=cap_at, cap_x=cap_x, where=where,
-               x_cap=_gridpoint_caps(s, speed_caps), acc_share=_gridpoint_shares(s, acceleration_shares))
+               x_cap=_gridpoint_caps(s, speed_caps), acc_share=_gridpoint_shares(s, acceleration_shares),
+               solver=solver)
 
     def overlap_points(i, toward):
         """Gridpoints beyond i (toward +1/-1) covering a braking distance from the local top speed."""
