@@ -121,6 +121,27 @@ def test_a_straight_stretch_is_shaped_for_a_window_of_a_over_j():
     assert old[0] == pytest.approx(2.0 * a_over_j, rel=1e-6)
 
 
+@pytest.mark.parametrize("name", ["engrave.nc", "pocket-helical.nc", "arcs-3planes.nc",
+                                  "../../shared/corpus/programs/engrave.ngc"])
+def test_the_compiled_width_search_gives_the_numpy_reference_widths(name):
+    """``filter_kernels.acceleration_change`` against its numpy form: the same widths, bit for
+    bit, for every run of a program (blended, helical, arcs in three planes, a corpus engraving
+    of 13 runs), at two jerk scales."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    path = Path(__file__).resolve().parents[1] / "samples" / name
+    if not path.exists():
+        pytest.skip("shared corpus absent")
+    prog = gcode.interpret(path)
+    raw = plan.plan(prog.motions, M, program=prog)
+    runs = jerk.run_times(raw)
+    for scale in (1.0, 0.8):
+        ref = jerk._initial_widths(raw, M, RATE, runs, jerk_scale=scale, compiled=False)
+        got = jerk._initial_widths(raw, M, RATE, runs, jerk_scale=scale, compiled=True)
+        np.testing.assert_array_equal(got, ref)
+        assert len(ref) >= 1 and np.all(ref > 0)
+
+
 @pytest.mark.parametrize("name", ["engrave.nc", "pocket-helical.nc"])
 def test_blended_samples_are_faster_than_the_filter_as_first_shipped_and_hold(name):
     """Blended stretches get the corner share that is fastest for them among the candidates

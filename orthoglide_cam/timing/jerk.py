@@ -51,6 +51,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from . import filter_kernels
 from . import plan as planmod
 from ..path import toolpath as tpmod
 
@@ -103,6 +104,7 @@ SWING_FINE_PERIODS = 0.1  # a short run's acceleration sampled this finely (peri
 SWING_FINE_ROWS = 1 << 15  # ... when that takes at most this many samples
 SWING_KEEP_ROWS = 1 << 22  # a run with more samples than this keeps 2 A / j (memory, time)
 SWING_BATCH_ROWS = 1 << 19  # runs sampled and searched together, about this many samples at once
+QUERY_WORKERS = -1       # the path-deviation check's KD-tree queries on every core (same answers)
 LIMIT_NOISE = 1e-6      # a joint difference over its limit by less than this share is rounding (a
                         # profile at the limit exactly: positions are differences of prefix integrals)
 FEED_NOISE = 1e-6       # tool speed over F by less than this share is rounding (a cruise at F
@@ -398,9 +400,9 @@ class ProgrammedPath:
         out = np.empty(len(points))
         for lo in range(0, len(points), chunk):
             P = points[lo:lo + chunk]
-            best = self.tree.query(P)[0]
+            best = self.tree.query(P, workers=QUERY_WORKERS)[0]
             for idx, half, tree in self.groups:
-                near = tree.query_ball_point(P, best + half + 1e-12)
+                near = tree.query_ball_point(P, best + half + 1e-12, workers=QUERY_WORKERS)
                 counts = np.fromiter(map(len, near), np.int64, len(near))
                 chord = idx[np.fromiter(chain.from_iterable(near), np.int64, int(counts.sum()))]
                 row = np.repeat(np.arange(len(P)), counts)
@@ -569,7 +571,7 @@ def width_bound_s(machine) -> float:
     return float(np.max(2.0 * 1.05 * a / j)) / JERK_TARGET * (SMALL_EXCESS * 1.002) ** MAX_ROUNDS
 
 
-def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0):
+def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, compiled=True):
     """T per run: the narrowest window over which TOPP-RA's joint acceleration in the run changes
     by at most j T (the filtered jerk is (a(t) - a(t - T)) / T), between A / j and 2 A / j at the
     run's peak joint acceleration A. A run whose acceleration swings from +A to -A at once (a
@@ -582,7 +584,8 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0):
     end time itself the profile is already in the next run: a turning move's start at its table
     axis' limit widened the fixed-angle run before it 16-fold), held at zero outside; the runs
     a batch at a time, every width search vectorised over them. A run of more samples than
-    ``SWING_KEEP_ROWS`` keeps 2 A / j (a negligible share of it)."""
+    ``SWING_KEEP_ROWS`` keeps 2 A / j (a negligible share of it). ``compiled``: the width search's
+    inner loop compiled (``filter_kernels``), else in numpy (the reference; the same widths)."""
     j = np.asarray(machine.joint_jerk_limits, float) * jerk_scale
     t0_all, t1_all = (np.asarray(x, float) for x in runs)
     R, nj = len(t0_all), len(j)
@@ -603,7 +606,7 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0):
         t = np.minimum(t0_all[rr] + k * delta_all[rr], end_all[rr])
         a = np.empty((len(t), nj))
         for lo in range(0, len(t), SWING_BLOCK):
-            a[lo:lo + SWING_BLOCK] = raw.state(t[lo:lo + SWING_BLOCK]).rho_ddot / j
+            a[lo:lo + SWING_BLOCK] = raw.joint_acceleration(t[lo:lo + SWING_BLOCK]) / j
         return a
 
     # long runs: their peak a block at a time, the width 2 A / j
@@ -612,7 +615,7 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0):
         for lo in range(0, int(count_all[r]), SWING_BLOCK):
             n = min(SWING_BLOCK, int(count_all[r]) - lo)
             t = np.minimum(t0_all[r] + np.arange(lo, lo + n) * delta_all[r], end_all[r])
-            peak = np.maximum(peak, np.abs(raw.state(t).rho_ddot / j).max(axis=0))
+            peak = np.maximum(peak, np.abs(raw.joint_acceleration(t) / j).max(axis=0))
         out[r] = float(np.max(2.0 * peak)) / JERK_TARGET + 1e-9
     short = np.flatnonzero((count_all <= SWING_KEEP_ROWS) & (count_all > 0))
     # batches of runs of at most SWING_BATCH_ROWS samples (a run alone may be more)
@@ -639,23 +642,19 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0):
         ext[base[rr] + m_max[rr] + k] = a
         # the positions a window may end at: the run's samples and the zeros after them
         n_pos = n_r + m_max
-        pr = np.repeat(np.arange(len(r_idx)), n_pos)
-        pk = np.arange(len(pr)) - np.repeat(np.cumsum(n_pos) - n_pos, n_pos)
-        pos = base[pr] + m_max[pr] + pk
+        if not compiled:
+            pr = np.repeat(np.arange(len(r_idx)), n_pos)
+            pk = np.arange(len(pr)) - np.repeat(np.cumsum(n_pos) - n_pos, n_pos)
+            pos = base[pr] + m_max[pr] + pk
 
         def change(T, sel):
             """Largest change (over j) of the acceleration across T in the runs sel (a mask):
             m - 1 and m samples bracket it; 0 for the others."""
             m = np.minimum(np.ceil(T / step).astype(np.int64) + 1, m_max)
-            at = sel[pr]
-            p_, r_ = pos[at], pr[at]
-            w = np.zeros(len(r_idx))
-            if not len(p_):
-                return w
-            starts = np.flatnonzero(np.r_[True, r_[1:] != r_[:-1]])
-            for back in (m - 1, m):
-                d = np.abs(ext[p_] - ext[p_ - back[r_]]).max(axis=1)
-                w[r_[starts]] = np.maximum(w[r_[starts]], np.maximum.reduceat(d, starts))
+            if compiled:
+                w = filter_kernels.acceleration_change(ext, base + m_max, n_pos, m, sel, np.zeros(len(r_idx)))
+            else:
+                w = _acceleration_change(ext, pos, pr, m, sel)
             return w / JERK_TARGET
 
         # the narrow windows first, up from A / j: the change across a window inside a cruise
@@ -690,6 +689,21 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0):
             T = np.where(todo, nxt, T)
         out[r_idx] = best
     return out
+
+
+def _acceleration_change(ext, pos, pr, m, sel):
+    """``filter_kernels.acceleration_change`` in numpy (the reference): ``pos`` the positions of
+    every run (``pr`` their runs), m the samples across the window per run."""
+    at = sel[pr]
+    p_, r_ = pos[at], pr[at]
+    w = np.zeros(len(sel))
+    if not len(p_):
+        return w
+    starts = np.flatnonzero(np.r_[True, r_[1:] != r_[:-1]])
+    for back in (m - 1, m):
+        d = np.abs(ext[p_] - ext[p_ - back[r_]]).max(axis=1)
+        w[r_[starts]] = np.maximum(w[r_[starts]], np.maximum.reduceat(d, starts))
+    return w
 
 
 def s_curve_peaks(D, V, A, J):
