@@ -1,5 +1,6 @@
-"""Planning and setpoint-export speed on the shared CAM programs (targets: >= 10,000 motions/s
-planned, >= 1e6 setpoint samples/s written), plus the quality figures of the same runs.
+"""Planning and setpoint-export speed on the shared CAM programs (targets: >= 50,000 motions/s
+planned, >= 5e6 setpoint samples/s written as CSV), plus the quality figures of the same runs;
+the plan with toppra's own passes beside the compiled ones (``plan.plan(solver="toppra")``).
 
     python bench/bench_plan.py [--repeats 3] [--dense] [--jerk] [PROGRAM.canon ...]
 
@@ -114,11 +115,16 @@ def main(argv=None):
         tp, t_tp = best_of(lambda: toolpath.build(prog.motions, m, program=prog), a.repeats)
         p, t_plan = best_of(lambda: plan.plan(prog.motions, m, program=prog, workers=a.workers),
                             a.repeats, key="plan")
+        # toppra itself (the reference the compiled passes reproduce), in the same run
+        p_ref, t_ref = best_of(lambda: plan.plan(prog.motions, m, program=prog, workers=a.workers,
+                                                 solver="toppra"), a.repeats, key="plan_toppra")
+        same = bool(np.array_equal(p_ref.knot_sd, p.knot_sd))
         row = {"program": name, "motions": n_moves, "segments": tp.n_segments,
                "gridpoints": p.gridpoints, "windows": len(p.windows),
                "toolpath_s": t_tp, "plan_s": t_plan, "motions_per_s": n_moves / t_plan,
                "plan_cpu_s": CPU["plan"], "motions_per_cpu_s": n_moves / CPU["plan"],
-               "cycle_time_s": p.cycle_time_s, "path_length_mm": p.path_length_mm}
+               "cycle_time_s": p.cycle_time_s, "path_length_mm": p.path_length_mm,
+               "toppra_plan_s": t_ref, "toppra_motions_per_s": n_moves / t_ref}
         with tempfile.TemporaryDirectory() as d:
             for fmt in setpoints.FORMATS:
                 out = Path(d) / f"sp.{fmt}"
@@ -142,6 +148,8 @@ def main(argv=None):
         print(f"  tool path {t_tp:.3f} s; planning (incl. tool path) {t_plan:.3f} s = "
               f"{row['motions_per_s']:,.0f} motions/s (CPU {row['plan_cpu_s']:.3f} s = "
               f"{row['motions_per_cpu_s']:,.0f} motions per CPU second)")
+        print(f"  with toppra's own passes {t_ref:.3f} s = {row['toppra_motions_per_s']:,.0f} motions/s "
+              f"({t_ref / t_plan:.2f} x the compiled passes' time; profiles identical: {same})")
         print(f"  cycle time {p.cycle_time_s:.3f} s over {p.path_length_mm:.1f} mm; "
               f"{row['samples']:,} samples at 1 kHz")
         for fmt in setpoints.FORMATS:

@@ -45,13 +45,13 @@ relief below one box's (the profile's own dips at the kinks, -A to +A, set it).
 from __future__ import annotations
 
 import math
+import sys
 import time as _time
 from itertools import chain
 from dataclasses import replace
 
 import numpy as np
 
-from . import filter_kernels
 from . import plan as planmod
 from ..path import toolpath as tpmod
 
@@ -104,6 +104,9 @@ SWING_FINE_PERIODS = 0.1  # a short run's acceleration sampled this finely (peri
 SWING_FINE_ROWS = 1 << 15  # ... when that takes at most this many samples
 SWING_KEEP_ROWS = 1 << 22  # a run with more samples than this keeps 2 A / j (memory, time)
 SWING_BATCH_ROWS = 1 << 19  # runs sampled and searched together, about this many samples at once
+PLANS_EXPECTED = 8        # TOPP-RA plans a jerk-limited plan makes, about (bear.nc: 21; a sample: 4-10)
+COMPILED_MIN_SAMPLES = 300_000  # the width search compiled from this many acceleration samples a
+#   batch on (or once loaded): numba's start-up (0.3 s) against numpy's 1 us more per sample
 QUERY_WORKERS = -1       # the path-deviation check's KD-tree queries on every core (same answers)
 LIMIT_NOISE = 1e-6      # a joint difference over its limit by less than this share is rounding (a
                         # profile at the limit exactly: positions are differences of prefix integrals)
@@ -571,7 +574,7 @@ def width_bound_s(machine) -> float:
     return float(np.max(2.0 * 1.05 * a / j)) / JERK_TARGET * (SMALL_EXCESS * 1.002) ** MAX_ROUNDS
 
 
-def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, compiled=True):
+def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, compiled="auto"):
     """T per run: the narrowest window over which TOPP-RA's joint acceleration in the run changes
     by at most j T (the filtered jerk is (a(t) - a(t - T)) / T), between A / j and 2 A / j at the
     run's peak joint acceleration A. A run whose acceleration swings from +A to -A at once (a
@@ -584,8 +587,9 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, com
     end time itself the profile is already in the next run: a turning move's start at its table
     axis' limit widened the fixed-angle run before it 16-fold), held at zero outside; the runs
     a batch at a time, every width search vectorised over them. A run of more samples than
-    ``SWING_KEEP_ROWS`` keeps 2 A / j (a negligible share of it). ``compiled``: the width search's
-    inner loop compiled (``filter_kernels``), else in numpy (the reference; the same widths)."""
+    ``SWING_KEEP_ROWS`` keeps 2 A / j (a negligible share of it). ``compiled``: True, the width search's
+    inner loop compiled (``filter_kernels``); False, in numpy (the reference; the same widths);
+    "auto", compiled on ``COMPILED_MIN_SAMPLES`` or more (or once loaded)."""
     j = np.asarray(machine.joint_jerk_limits, float) * jerk_scale
     t0_all, t1_all = (np.asarray(x, float) for x in runs)
     R, nj = len(t0_all), len(j)
@@ -642,7 +646,9 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, com
         ext[base[rr] + m_max[rr] + k] = a
         # the positions a window may end at: the run's samples and the zeros after them
         n_pos = n_r + m_max
-        if not compiled:
+        use_kernel = compiled is True or (compiled == "auto" and (
+            int(n_pos.sum()) >= COMPILED_MIN_SAMPLES or f"{__package__}.filter_kernels" in sys.modules))
+        if not use_kernel:
             pr = np.repeat(np.arange(len(r_idx)), n_pos)
             pk = np.arange(len(pr)) - np.repeat(np.cumsum(n_pos) - n_pos, n_pos)
             pos = base[pr] + m_max[pr] + pk
@@ -651,7 +657,8 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, com
             """Largest change (over j) of the acceleration across T in the runs sel (a mask):
             m - 1 and m samples bracket it; 0 for the others."""
             m = np.minimum(np.ceil(T / step).astype(np.int64) + 1, m_max)
-            if compiled:
+            if use_kernel:
+                from . import filter_kernels    # numba loads on first use
                 w = filter_kernels.acceleration_change(ext, base + m_max, n_pos, m, sel, np.zeros(len(r_idx)))
             else:
                 w = _acceleration_change(ext, pos, pr, m, sel)
@@ -1119,6 +1126,10 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
     if unlimited is None:
         unlimited = planmod.plan(motions, machine, program=program, toolpath=tp, **plan_kw)
+    if plan_kw.get("solver", "auto") == "auto" and unlimited.gridpoints * PLANS_EXPECTED >= planmod.COMPILED_MIN_GRIDPOINTS:
+        # the rounds, candidates and routes plan this grid again and again: the compiled passes
+        # pay for numba's start-up where one plan of it would not
+        plan_kw = dict(plan_kw, solver="compiled")
     programmed = ProgrammedPath(motions, machine, program)
     t0, t1 = run_times(unlimited)
     searched = (float(np.sum(t1 - t0)) * rate_hz <= CANDIDATE_MAX_SAMPLES

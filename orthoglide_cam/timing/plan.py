@@ -33,6 +33,7 @@ import functools
 import logging
 import math
 import multiprocessing as mp
+import sys
 import time as _time
 from dataclasses import dataclass, field
 from typing import ClassVar
@@ -48,7 +49,6 @@ from ..path import frames
 from .. import kinematics as kin
 from ..path import toolpath as tpmod
 from ..errors import PlanningError, UnreachableError
-from . import topp_kernel
 
 logging.getLogger("toppra").setLevel(logging.ERROR)
 
@@ -71,6 +71,9 @@ ARC_ACCEL_MARGIN = 0.6    # acceleration limit at gridpoints on arcs: a / (1 + t
 WINDOW_POINTS = 2000      # gridpoints kept per window on long stop-free stretches
 SOLVE_SCALES = (1.0, 10.0, 0.1, 100.0)  # path-coordinate scalings tried in turn (see _solve_range)
 MIN_WINDOW_POINTS = 50    # shortest window tried when toppra fails numerically on a longer one
+COMPILED_MIN_GRIDPOINTS = 30_000  # solver="auto" takes toppra's passes compiled from this many
+#   gridpoints on (or once they are loaded): numba's start-up, about 0.5 s (its import, loading the
+#   cached kernels), is what toppra's own passes take on 30k gridpoints (measured: 17 us each saved)
 OVERLAP_FACTOR = 2.0      # overlap = this x a braking-distance bound
 
 
@@ -514,6 +517,7 @@ def _solve(jp, grid_local, x_up, accel_constraints, sd_start, sd_end, margin=Non
         c.margin = margin
     cons = [PathSpeedConstraint(x_up, jp.dof), *accel_constraints]
     if compiled:
+        from . import topp_kernel      # numba loads on first use: a short program never pays it
         grid = np.array(grid_local)
         rows = topp_kernel.stage_rows(cons, jp, grid)
         deltas = grid[1:] - grid[:-1]
@@ -759,7 +763,7 @@ def _peaks(ctx, sd_all, chunk=1 << 16):
 def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=None,
          line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
          window_points=WINDOW_POINTS, workers=None, speed_caps=None, acceleration_shares=None,
-         extra_gridpoints=None, solver="compiled") -> ToppraPlan:
+         extra_gridpoints=None, solver="auto") -> ToppraPlan:
     """Plan a canonical motion stream on ``machine``: the time-optimal timing under joint velocity
     and acceleration limits, programmed feeds and the Cartesian acceleration limit if given.
     ``density`` multiplies the gridpoints (the optimality check); ``window_points`` is the
@@ -771,7 +775,8 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     ``acceleration_shares`` = (s_lo, s_hi, share): the joint and Cartesian acceleration limits
     times share on the grid intervals starting in each range; ``extra_gridpoints``: arc lengths
     (mm) to add to the grid (``gridpoints``' ``extra_s``). ``solver``: "compiled" (toppra's
-    passes compiled, ``topp_kernel``) or "toppra" (toppra itself, the reference; same profile).
+    passes compiled, ``topp_kernel``), "toppra" (toppra itself, the reference; the same profile)
+    or "auto" (compiled on ``COMPILED_MIN_GRIDPOINTS`` gridpoints or more, or once loaded).
     ``reach`` is the job's ``reach.Reach`` of these motions on this machine."""
     t_begin = _time.perf_counter()
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
@@ -807,7 +812,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     ctx = dict(tp=tp, machine=machine, s=s, seg_l=seg_l, seg_r=seg_r, stop_pt=stop_pt, acc=acc,
                tip_acc=tip_acc, cap_at=cap_at, cap_x=cap_x, where=where,
                x_cap=_gridpoint_caps(s, speed_caps), acc_share=_gridpoint_shares(s, acceleration_shares),
-               solver=solver)
+               solver=_solver(solver, G))
 
     def overlap_points(i, toward):
         """Gridpoints beyond i (toward +1/-1) covering a braking distance from the local top speed."""
@@ -890,6 +895,16 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     _line_times(p, arrival)
     p.planning_time_s = _time.perf_counter() - t_begin
     return p
+
+
+def _solver(solver, G):
+    """"compiled" or "toppra" for a plan of G gridpoints (see ``plan``'s ``solver``)."""
+    if solver == "auto":
+        loaded = f"{__package__}.topp_kernel" in sys.modules
+        return "compiled" if loaded or G >= COMPILED_MIN_GRIDPOINTS else "toppra"
+    if solver not in ("compiled", "toppra"):
+        raise ValueError(f"solver: 'auto', 'compiled' or 'toppra', not {solver!r}")
+    return solver
 
 
 def _gridpoint_caps(s, speed_caps):
