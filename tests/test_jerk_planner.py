@@ -142,6 +142,45 @@ def test_the_compiled_width_search_gives_the_numpy_reference_widths(name):
         assert len(ref) >= 1 and np.all(ref > 0)
 
 
+def test_the_widths_searched_in_worker_processes_are_the_same(monkeypatch):
+    """The width search's batches of runs (and a long run's blocks) in two forked processes:
+    the same widths as in this process (engrave.ngc's 13 runs in batches of one or two)."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    path = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus" / "programs" / "engrave.ngc"
+    if not path.exists():
+        pytest.skip("shared corpus absent")
+    prog = gcode.interpret(path)
+    raw = plan.plan(prog.motions, M, program=prog)
+    runs = jerk.run_times(raw)
+    monkeypatch.setattr(jerk, "SWING_BATCH_ROWS", 1 << 12)
+    monkeypatch.setattr(jerk, "SWING_KEEP_ROWS", 1 << 15)     # the longest runs by blocks
+    monkeypatch.setattr(jerk, "SWING_BLOCK", 1 << 12)
+    here = jerk._initial_widths(raw, M, RATE, runs, workers=1)
+    pool = jerk._initial_widths(raw, M, RATE, runs, workers=2)
+    np.testing.assert_array_equal(pool, here)
+    assert len(here) == 13
+
+
+def test_the_stream_checked_in_worker_processes_gives_the_same_result():
+    """check_stream's chunks in two forked processes: the same peaks, ratios and limit passes,
+    in the same order, as in this process (here 22 chunks of 512 samples; a round of the
+    planner with its caps, so that the passes are many)."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / "engrave.nc")
+    raw = plan.plan(prog.motions, M, program=prog)
+    T = jerk._initial_widths(raw, M, RATE, jerk.run_times(raw)) * 0.6     # too narrow: passes
+    p = jerk.JerkLimitedPlan(raw, M, T, RATE)
+    programmed = jerk.ProgrammedPath(prog.motions, M, prog)
+    here = jerk.check_stream(p, RATE, programmed, chunk=1 << 9, workers=1)
+    pool = jerk.check_stream(p, RATE, programmed, chunk=1 << 9, workers=2)
+    assert len(here["over"]) > 100
+    assert set(here) == set(pool)
+    for key in here:
+        np.testing.assert_array_equal(np.asarray(pool[key]), np.asarray(here[key]), err_msg=key)
+
+
 @pytest.mark.parametrize("name", ["engrave.nc", "pocket-helical.nc"])
 def test_blended_samples_are_faster_than_the_filter_as_first_shipped_and_hold(name):
     """Blended stretches get the corner share that is fastest for them among the candidates

@@ -45,6 +45,8 @@ relief below one box's (the profile's own dips at the kinks, -A to +A, set it).
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
+import os
 import sys
 import time as _time
 from itertools import chain
@@ -107,6 +109,8 @@ SWING_BATCH_ROWS = 1 << 19  # runs sampled and searched together, about this man
 PLANS_EXPECTED = 8        # TOPP-RA plans a jerk-limited plan makes, about (bear.nc: 21; a sample: 4-10)
 COMPILED_MIN_SAMPLES = 300_000  # the width search compiled from this many acceleration samples a
 #   batch on (or once loaded): numba's start-up (0.3 s) against numpy's 1 us more per sample
+PARALLEL_CHECK_CHUNKS = 4  # a stream of this many check chunks (2^17 samples each) is checked on every core
+PARALLEL_WIDTH_SAMPLES = 1 << 21  # ... and the widths searched on every core from this many samples
 QUERY_WORKERS = -1       # the path-deviation check's KD-tree queries on every core (same answers)
 LIMIT_NOISE = 1e-6      # a joint difference over its limit by less than this share is rounding (a
                         # profile at the limit exactly: positions are differences of prefix integrals)
@@ -418,7 +422,7 @@ class ProgrammedPath:
 
 # ================================================================================ the check
 def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath | None = None,
-                 chunk=1 << 17, progress=None) -> dict:
+                 chunk=1 << 17, progress=None, workers=None) -> dict:
     """The stream as a drive sees it, sampled at ``rate_hz``: per joint the peak first, second and
     third differences over the machine's limits, the tool speed over the programmed feed of the
     segment at the window's centre, and (with ``programmed``) the distance to the programmed path
@@ -426,17 +430,15 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
     averages collinear points and stays on the line). ``over`` lists where a limit is passed: the
     raw arc-length range the window averaged, the raw path speed there, the ratio, which limit
     (1 velocity, 2 acceleration, 3 jerk, 4 feed, 5 path deviation) and, for the feed, F (mm/s).
-    ``progress(done, total)``: after each chunk of samples."""
+    ``progress(done, total)``: after each chunk of samples. ``workers``: processes the chunks are
+    checked in (forked; default: one per core from ``PARALLEL_CHECK_CHUNKS`` chunks on, else
+    here), the results the same as here: they are merged in the stream's order."""
     m = p.machine
     lims = [m.joint_velocity_limits, m.joint_acceleration_limits, m.joint_jerk_limits]
     n = int(np.ceil(p.cycle_time_s * rate_hz - 1e-9)) + 1
-    peak = np.zeros((3, m.kinematics.n_joints))
-    over = []
-    feed_ratio = dev_ratio = 0.0
     tp = p.toolpath
     tol = np.where(np.isfinite(tp.blend_tolerance_mm) & (tp.blend_tolerance_mm > 0),
                    tp.blend_tolerance_mm, m.blend_tolerance_mm).astype(float)
-    R = len(p.T)
     lo_m, cum = moving_ranges(p, rate_hz, n)
     n_moving = int(cum[-1]) if len(cum) else 0
     # a position is a difference of prefix integrals over T: its rounding grows with the
@@ -444,78 +446,102 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
     pos_noise = 8.0 * np.finfo(float).eps * float(np.abs(p.Ck).max(initial=0.0)) / max(float(p.T.min(initial=1.0)), 1e-9)
     speed_noise = 2.0 * pos_noise * rate_hz
     n_chunks = -(-n_moving // chunk)
-    for c0 in range(0, n_moving, chunk):
+    ctx = dict(p=p, rate_hz=rate_hz, programmed=programmed, lims=lims, tol=tol, lo_m=lo_m, cum=cum,
+               n_moving=n_moving, chunk=chunk, speed_noise=speed_noise)
+    peak = np.zeros((3, m.kinematics.n_joints))
+    over = []
+    feed_ratio = dev_ratio = 0.0
+    if workers is None:
+        workers = len(os.sched_getaffinity(0)) if n_chunks >= PARALLEL_CHECK_CHUNKS else 1
+    chunks = range(0, n_moving, chunk)
+    for i, (c_peak, c_over, c_feed, c_dev) in enumerate(_ordered_map(_check_chunk, ctx, chunks, workers)):
         if progress is not None:
-            progress(c0 // chunk, n_chunks)
-        k = _moving_slice(lo_m, cum, max(0, c0 - 3), min(n_moving, c0 + chunk))
-        t = np.minimum(k / rate_hz, p.cycle_time_s)
-        P, _, _, r, centre = p.tip_state(t, derivatives=False)
-        rho = m.ik(P)
-        rc = np.maximum(r, 0)
-        if R:
-            tau = t - p.out_t0[rc]
-            s_hi = np.where(r >= 0, p._raw_s(rc, tau), 0.0)
-            s_lo = np.where(r >= 0, p._raw_s(rc, tau - p.T[rc]), 0.0)
-            c_s = p.raw.path_state(np.clip(centre, 0, p.raw.cycle_time_s))[0]
-            s_hi, s_lo = np.where(r >= 0, s_hi, c_s), np.where(r >= 0, s_lo, c_s)
-        else:
-            s_lo = s_hi = p.raw.path_state(np.clip(centre, 0, p.raw.cycle_time_s))[0]
-        spd = np.maximum.reduce([p.raw.path_state(np.clip(centre + o * 0.5 * p.T[rc] if R else centre, 0, p.raw.cycle_time_s))[1]
-                                 for o in (-1.0, 0.0, 1.0)])
-        skip = c0 - max(0, c0 - 3)           # rows already seen in the previous chunk
-        for order in (1, 2, 3):
-            if len(rho) <= order:
-                continue
-            share = JERK_TARGET if order == 3 else 1.0
-            d = np.abs(np.diff(rho, order, axis=0)) * rate_hz ** order / lims[order - 1]
-            d[k[order:] - k[:-order] != order] = 0.0        # across a rest left out: no difference
-            first = max(0, skip - order)
-            d = d[first:]
-            end = np.arange(order, len(rho))[first:]
-            peak[order - 1] = np.maximum(peak[order - 1], d.max(axis=0))
-            worst = d.max(axis=1)
-            bad = np.flatnonzero(worst > share * (1.0 + LIMIT_NOISE))
-            if len(bad):
-                e = end[bad]
-                over.append(np.column_stack([s_lo[e - order], s_hi[e], np.maximum(spd[e], spd[e - order]),
-                                             worst[bad] / share, np.full(len(bad), order),
-                                             np.full(len(bad), np.nan)]))
-        seg = p.segment_at(t)
-        feed = tp.feed_mm_s[seg]
-        speed = (np.linalg.norm(np.diff(P, axis=0), axis=1) if tp.a0 is None
-                 else tp.feed_speed(np.diff(P, axis=0), seg[1:])) * rate_hz
-        f = np.minimum(feed[1:], feed[:-1])
-        fm = np.isfinite(f) & ~tp.rapid[seg[1:]] & ~tp.rapid[seg[:-1]] & (np.diff(k) == 1)
-        fm[:max(0, skip - 1)] = False
-        if fm.any():
-            ratio = np.where(fm, speed / np.where(fm, f, 1.0), 0.0)
-            feed_ratio = max(feed_ratio, float(ratio.max()))
-            bad = np.flatnonzero(fm & (speed > f * (1.0 + FEED_NOISE) + speed_noise))
-            if len(bad):
-                over.append(np.column_stack([s_lo[bad], s_hi[bad + 1], np.maximum(spd[bad], spd[bad + 1]),
-                                             ratio[bad], np.full(len(bad), 4), f[bad]]))
-        if programmed is not None and R:
-            a_seg, b_seg = tp.segment_at(s_lo), tp.segment_at(s_hi)
-            b_seg = np.where((b_seg > a_seg) & (s_hi <= tp.s0[b_seg] + 1e-12), b_seg - 1, b_seg)
-            curved = (r >= 0) & ((a_seg != b_seg) | (tp.kind[a_seg] != tpmod.LINE))
-            curved[:skip] = False
-            ci = np.flatnonzero(curved)
-            if len(ci):
-                dev = programmed.distance(P[ci, :3])
-                allowed = np.minimum(tol[a_seg[ci]], tol[b_seg[ci]]) + DEVIATION_SLACK_MM
-                ratio = dev / allowed
-                dev_ratio = max(dev_ratio, float(ratio.max()))
-                bad = ratio > DEVIATION_WATCH
-                if bad.any():
-                    b = ci[bad]
-                    over.append(np.column_stack([s_lo[b], s_hi[b], spd[b], ratio[bad], np.full(len(b), 5),
-                                                 np.full(len(b), np.nan)]))
+            progress(i, n_chunks)
+        peak = np.maximum(peak, c_peak)
+        over.extend(c_over)
+        feed_ratio, dev_ratio = max(feed_ratio, c_feed), max(dev_ratio, c_dev)
         if sum(map(len, over)) > MAX_OVER_ROWS:
             over = [_compact_over(np.concatenate(over))]
     if progress is not None:
         progress(n_chunks, n_chunks)
     return dict(velocity=peak[0], acceleration=peak[1], jerk=peak[2], feed_ratio=feed_ratio,
                 deviation_ratio=dev_ratio, over=np.concatenate(over) if over else np.zeros((0, 6)))
+
+
+def _check_chunk(ctx, c0):
+    """``check_stream`` on the moving samples c0 .. c0 + chunk - 1 (and the three before, which
+    its differences need): (peak ratios (3, joints), limit passes, feed ratio, deviation ratio)."""
+    p, rate_hz, programmed, lims, tol = ctx["p"], ctx["rate_hz"], ctx["programmed"], ctx["lims"], ctx["tol"]
+    lo_m, cum, n_moving, chunk = ctx["lo_m"], ctx["cum"], ctx["n_moving"], ctx["chunk"]
+    speed_noise = ctx["speed_noise"]
+    m, tp, R = p.machine, p.toolpath, len(p.T)
+    peak = np.zeros((3, m.kinematics.n_joints))
+    over = []
+    feed_ratio = dev_ratio = 0.0
+    k = _moving_slice(lo_m, cum, max(0, c0 - 3), min(n_moving, c0 + chunk))
+    t = np.minimum(k / rate_hz, p.cycle_time_s)
+    P, _, _, r, centre = p.tip_state(t, derivatives=False)
+    rho = m.ik(P)
+    rc = np.maximum(r, 0)
+    if R:
+        tau = t - p.out_t0[rc]
+        s_hi = np.where(r >= 0, p._raw_s(rc, tau), 0.0)
+        s_lo = np.where(r >= 0, p._raw_s(rc, tau - p.T[rc]), 0.0)
+        c_s = p.raw.path_state(np.clip(centre, 0, p.raw.cycle_time_s))[0]
+        s_hi, s_lo = np.where(r >= 0, s_hi, c_s), np.where(r >= 0, s_lo, c_s)
+    else:
+        s_lo = s_hi = p.raw.path_state(np.clip(centre, 0, p.raw.cycle_time_s))[0]
+    spd = np.maximum.reduce([p.raw.path_state(np.clip(centre + o * 0.5 * p.T[rc] if R else centre, 0, p.raw.cycle_time_s))[1]
+                             for o in (-1.0, 0.0, 1.0)])
+    skip = c0 - max(0, c0 - 3)           # rows already seen in the previous chunk
+    for order in (1, 2, 3):
+        if len(rho) <= order:
+            continue
+        share = JERK_TARGET if order == 3 else 1.0
+        d = np.abs(np.diff(rho, order, axis=0)) * rate_hz ** order / lims[order - 1]
+        d[k[order:] - k[:-order] != order] = 0.0        # across a rest left out: no difference
+        first = max(0, skip - order)
+        d = d[first:]
+        end = np.arange(order, len(rho))[first:]
+        peak[order - 1] = np.maximum(peak[order - 1], d.max(axis=0))
+        worst = d.max(axis=1)
+        bad = np.flatnonzero(worst > share * (1.0 + LIMIT_NOISE))
+        if len(bad):
+            e = end[bad]
+            over.append(np.column_stack([s_lo[e - order], s_hi[e], np.maximum(spd[e], spd[e - order]),
+                                         worst[bad] / share, np.full(len(bad), order),
+                                         np.full(len(bad), np.nan)]))
+    seg = p.segment_at(t)
+    feed = tp.feed_mm_s[seg]
+    speed = (np.linalg.norm(np.diff(P, axis=0), axis=1) if tp.a0 is None
+             else tp.feed_speed(np.diff(P, axis=0), seg[1:])) * rate_hz
+    f = np.minimum(feed[1:], feed[:-1])
+    fm = np.isfinite(f) & ~tp.rapid[seg[1:]] & ~tp.rapid[seg[:-1]] & (np.diff(k) == 1)
+    fm[:max(0, skip - 1)] = False
+    if fm.any():
+        ratio = np.where(fm, speed / np.where(fm, f, 1.0), 0.0)
+        feed_ratio = max(feed_ratio, float(ratio.max()))
+        bad = np.flatnonzero(fm & (speed > f * (1.0 + FEED_NOISE) + speed_noise))
+        if len(bad):
+            over.append(np.column_stack([s_lo[bad], s_hi[bad + 1], np.maximum(spd[bad], spd[bad + 1]),
+                                         ratio[bad], np.full(len(bad), 4), f[bad]]))
+    if programmed is not None and R:
+        a_seg, b_seg = tp.segment_at(s_lo), tp.segment_at(s_hi)
+        b_seg = np.where((b_seg > a_seg) & (s_hi <= tp.s0[b_seg] + 1e-12), b_seg - 1, b_seg)
+        curved = (r >= 0) & ((a_seg != b_seg) | (tp.kind[a_seg] != tpmod.LINE))
+        curved[:skip] = False
+        ci = np.flatnonzero(curved)
+        if len(ci):
+            dev = programmed.distance(P[ci, :3])
+            allowed = np.minimum(tol[a_seg[ci]], tol[b_seg[ci]]) + DEVIATION_SLACK_MM
+            ratio = dev / allowed
+            dev_ratio = max(dev_ratio, float(ratio.max()))
+            bad = ratio > DEVIATION_WATCH
+            if bad.any():
+                b = ci[bad]
+                over.append(np.column_stack([s_lo[b], s_hi[b], spd[b], ratio[bad], np.full(len(b), 5),
+                                             np.full(len(b), np.nan)]))
+    return peak, over, feed_ratio, dev_ratio
 
 
 def _compact_over(o: np.ndarray) -> np.ndarray:
@@ -574,7 +600,7 @@ def width_bound_s(machine) -> float:
     return float(np.max(2.0 * 1.05 * a / j)) / JERK_TARGET * (SMALL_EXCESS * 1.002) ** MAX_ROUNDS
 
 
-def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, compiled="auto"):
+def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, compiled="auto", workers=None):
     """T per run: the narrowest window over which TOPP-RA's joint acceleration in the run changes
     by at most j T (the filtered jerk is (a(t) - a(t - T)) / T), between A / j and 2 A / j at the
     run's peak joint acceleration A. A run whose acceleration swings from +A to -A at once (a
@@ -589,7 +615,9 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, com
     a batch at a time, every width search vectorised over them. A run of more samples than
     ``SWING_KEEP_ROWS`` keeps 2 A / j (a negligible share of it). ``compiled``: True, the width search's
     inner loop compiled (``filter_kernels``); False, in numpy (the reference; the same widths);
-    "auto", compiled on ``COMPILED_MIN_SAMPLES`` or more (or once loaded)."""
+    "auto", compiled on ``COMPILED_MIN_SAMPLES`` or more (or once loaded). ``workers``: processes
+    the batches of runs are searched in (forked; default one per core from
+    ``PARALLEL_WIDTH_SAMPLES`` samples on), the widths the same as here."""
     j = np.asarray(machine.joint_jerk_limits, float) * jerk_scale
     t0_all, t1_all = (np.asarray(x, float) for x in runs)
     R, nj = len(t0_all), len(j)
@@ -600,102 +628,155 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, com
     step_all = np.maximum(SWING_FINE_PERIODS, np.minimum(SWING_STEP_PERIODS, dur * rate_hz / SWING_FINE_ROWS)) / rate_hz
     # np.arange(start, stop, step)'s count and points exactly (start + i x (start + step - start))
     count_all = np.maximum(0, np.ceil((t1_all + step_all - t0_all) / step_all)).astype(np.int64)
-    delta_all = (t0_all + step_all) - t0_all
-    end_all = np.nextafter(t1_all, -np.inf)
-
-    def accel(r_idx, counts):
-        """Joint acceleration over j at the samples of runs r_idx, concatenated (chunked)."""
-        rr = np.repeat(r_idx, counts)
-        k = np.arange(len(rr)) - np.repeat(np.cumsum(counts) - counts, counts)
-        t = np.minimum(t0_all[rr] + k * delta_all[rr], end_all[rr])
-        a = np.empty((len(t), nj))
-        for lo in range(0, len(t), SWING_BLOCK):
-            a[lo:lo + SWING_BLOCK] = raw.joint_acceleration(t[lo:lo + SWING_BLOCK]) / j
-        return a
-
+    ctx = dict(raw=raw, j=j, t0=t0_all, delta=(t0_all + step_all) - t0_all, end=np.nextafter(t1_all, -np.inf),
+               step=step_all, count=count_all, swing=swing, compiled=compiled)
+    if workers is None:
+        workers = len(os.sched_getaffinity(0)) if int(count_all.sum()) >= PARALLEL_WIDTH_SAMPLES else 1
     # long runs: their peak a block at a time, the width 2 A / j
-    for r in np.flatnonzero(count_all > SWING_KEEP_ROWS).tolist():
-        peak = np.zeros(nj)
-        for lo in range(0, int(count_all[r]), SWING_BLOCK):
-            n = min(SWING_BLOCK, int(count_all[r]) - lo)
-            t = np.minimum(t0_all[r] + np.arange(lo, lo + n) * delta_all[r], end_all[r])
-            peak = np.maximum(peak, np.abs(raw.joint_acceleration(t) / j).max(axis=0))
-        out[r] = float(np.max(2.0 * peak)) / JERK_TARGET + 1e-9
+    long_runs = np.flatnonzero(count_all > SWING_KEEP_ROWS).tolist()
+    blocks = [(r, lo, min(SWING_BLOCK, int(count_all[r]) - lo)) for r in long_runs
+              for lo in range(0, int(count_all[r]), SWING_BLOCK)]
+    peaks = {r: np.zeros(nj) for r in long_runs}
+    for (r, _, _), block_peak in zip(blocks, _ordered_map(_block_peak, ctx, blocks, workers)):
+        peaks[r] = np.maximum(peaks[r], block_peak)
+    for r in long_runs:
+        out[r] = float(np.max(2.0 * peaks[r])) / JERK_TARGET + 1e-9
     short = np.flatnonzero((count_all <= SWING_KEEP_ROWS) & (count_all > 0))
     # batches of runs of at most SWING_BATCH_ROWS samples (a run alone may be more)
     csum = np.cumsum(count_all[short])
     batch = (csum - count_all[short]) // SWING_BATCH_ROWS
-    for b in np.unique(batch).tolist():
-        r_idx = short[batch == b]
-        n_r = count_all[r_idx]
-        step = step_all[r_idx]
-        a = accel(r_idx, n_r)
-        first = np.cumsum(n_r) - n_r
-        peak = np.maximum.reduceat(np.abs(a), first, axis=0)               # (B, nj)
-        T0 = np.max(2.0 * peak, axis=1) / JERK_TARGET + 1e-9
-        out[r_idx] = T0
-        if not swing:
-            continue
-        # each run's samples between zeros as wide as its widest window: [0]*m, a, [0]*m
-        m_max = np.ceil(T0 / step).astype(np.int64) + 1
-        seg = n_r + 2 * m_max
-        base = np.cumsum(seg) - seg
-        ext = np.zeros((int(seg.sum()), nj))
-        rr = np.repeat(np.arange(len(r_idx)), n_r)
-        k = np.arange(len(rr)) - np.repeat(first, n_r)
-        ext[base[rr] + m_max[rr] + k] = a
-        # the positions a window may end at: the run's samples and the zeros after them
-        n_pos = n_r + m_max
-        use_kernel = compiled is True or (compiled == "auto" and (
-            int(n_pos.sum()) >= COMPILED_MIN_SAMPLES or f"{__package__}.filter_kernels" in sys.modules))
-        if not use_kernel:
-            pr = np.repeat(np.arange(len(r_idx)), n_pos)
-            pk = np.arange(len(pr)) - np.repeat(np.cumsum(n_pos) - n_pos, n_pos)
-            pos = base[pr] + m_max[pr] + pk
-
-        def change(T, sel):
-            """Largest change (over j) of the acceleration across T in the runs sel (a mask):
-            m - 1 and m samples bracket it; 0 for the others."""
-            m = np.minimum(np.ceil(T / step).astype(np.int64) + 1, m_max)
-            if use_kernel:
-                from . import filter_kernels    # numba loads on first use
-                w = filter_kernels.acceleration_change(ext, base + m_max, n_pos, m, sel, np.zeros(len(r_idx)))
-            else:
-                w = _acceleration_change(ext, pos, pr, m, sel)
-            return w / JERK_TARGET
-
-        # the narrow windows first, up from A / j: the change across a window inside a cruise
-        # is A and a little more where the joints accelerate while the tool cruises (a line's
-        # joint path curves); past the cruise it jumps to 2 A, so the widths that hold are two
-        # ranges, and a bisection over both would miss the first
-        T = 0.5 * T0
-        found = np.zeros(len(r_idx), bool)
-        going = np.ones(len(r_idx), bool)
-        for _ in range(SWING_STEPS_UP):
-            w = change(T, going)
-            ok = going & (w <= T * (1.0 + 1e-12))
-            found |= ok
-            going &= ~ok
-            T = np.where(going, np.minimum(w * (1.0 + 1e-6), T0), T)
-            going &= T < T0
-            if not going.any():
-                break
-        # the others down from 2 A / j: T <- the change across T, as long as it holds and
-        # narrows (the change grows with T, so each step holds if the one before did)
-        best = np.where(found, T, T0)
-        T = np.where(found, T, T0)
-        todo = ~found
-        for _ in range(SWING_STEPS_DOWN):
-            if not todo.any():
-                break
-            w = change(T, todo)
-            holds = todo & (w <= T * (1.0 + 1e-12))
-            best = np.where(holds, T, best)
-            nxt = w * (1.0 + 1e-9)
-            todo = holds & (nxt < T * (1.0 - SWING_NARROWER))
-            T = np.where(todo, nxt, T)
-        out[r_idx] = best
+    groups = [short[batch == b] for b in np.unique(batch).tolist()]
+    for r_idx, widths in zip(groups, _ordered_map(_batch_widths, ctx, groups, workers)):
+        out[r_idx] = widths
     return out
+
+
+def _run_accelerations(ctx, r_idx, counts):
+    """Joint acceleration over j at the samples of runs r_idx, concatenated (chunked)."""
+    raw, j = ctx["raw"], ctx["j"]
+    rr = np.repeat(r_idx, counts)
+    k = np.arange(len(rr)) - np.repeat(np.cumsum(counts) - counts, counts)
+    t = np.minimum(ctx["t0"][rr] + k * ctx["delta"][rr], ctx["end"][rr])
+    a = np.empty((len(t), len(j)))
+    for lo in range(0, len(t), SWING_BLOCK):
+        a[lo:lo + SWING_BLOCK] = raw.joint_acceleration(t[lo:lo + SWING_BLOCK]) / j
+    return a
+
+
+def _block_peak(ctx, block):
+    """Peak |joint acceleration| / j per joint over samples lo .. lo + n - 1 of run r."""
+    r, lo, n = block
+    t = np.minimum(ctx["t0"][r] + np.arange(lo, lo + n) * ctx["delta"][r], ctx["end"][r])
+    return np.abs(ctx["raw"].joint_acceleration(t) / ctx["j"]).max(axis=0)
+
+
+def _batch_widths(ctx, r_idx):
+    """``_initial_widths`` of the runs r_idx (a batch)."""
+    nj = len(ctx["j"])
+    compiled = ctx["compiled"]
+    n_r = ctx["count"][r_idx]
+    step = ctx["step"][r_idx]
+    a = _run_accelerations(ctx, r_idx, n_r)
+    first = np.cumsum(n_r) - n_r
+    peak = np.maximum.reduceat(np.abs(a), first, axis=0)               # (B, nj)
+    T0 = np.max(2.0 * peak, axis=1) / JERK_TARGET + 1e-9
+    if not ctx["swing"]:
+        return T0
+    # each run's samples between zeros as wide as its widest window: [0]*m, a, [0]*m
+    m_max = np.ceil(T0 / step).astype(np.int64) + 1
+    seg = n_r + 2 * m_max
+    base = np.cumsum(seg) - seg
+    ext = np.zeros((int(seg.sum()), nj))
+    rr = np.repeat(np.arange(len(r_idx)), n_r)
+    k = np.arange(len(rr)) - np.repeat(first, n_r)
+    ext[base[rr] + m_max[rr] + k] = a
+    # the positions a window may end at: the run's samples and the zeros after them
+    n_pos = n_r + m_max
+    use_kernel = compiled is True or (compiled == "auto" and (
+        int(n_pos.sum()) >= COMPILED_MIN_SAMPLES or f"{__package__}.filter_kernels" in sys.modules))
+    if not use_kernel:
+        pr = np.repeat(np.arange(len(r_idx)), n_pos)
+        pk = np.arange(len(pr)) - np.repeat(np.cumsum(n_pos) - n_pos, n_pos)
+        pos = base[pr] + m_max[pr] + pk
+
+    def change(T, sel):
+        """Largest change (over j) of the acceleration across T in the runs sel (a mask):
+        m - 1 and m samples bracket it; 0 for the others."""
+        m = np.minimum(np.ceil(T / step).astype(np.int64) + 1, m_max)
+        if use_kernel:
+            from . import filter_kernels    # numba loads on first use
+            w = filter_kernels.acceleration_change(ext, base + m_max, n_pos, m, sel, np.zeros(len(r_idx)))
+        else:
+            w = _acceleration_change(ext, pos, pr, m, sel)
+        return w / JERK_TARGET
+
+    # the narrow windows first, up from A / j: the change across a window inside a cruise
+    # is A and a little more where the joints accelerate while the tool cruises (a line's
+    # joint path curves); past the cruise it jumps to 2 A, so the widths that hold are two
+    # ranges, and a bisection over both would miss the first
+    T = 0.5 * T0
+    found = np.zeros(len(r_idx), bool)
+    going = np.ones(len(r_idx), bool)
+    for _ in range(SWING_STEPS_UP):
+        w = change(T, going)
+        ok = going & (w <= T * (1.0 + 1e-12))
+        found |= ok
+        going &= ~ok
+        T = np.where(going, np.minimum(w * (1.0 + 1e-6), T0), T)
+        going &= T < T0
+        if not going.any():
+            break
+    # the others down from 2 A / j: T <- the change across T, as long as it holds and
+    # narrows (the change grows with T, so each step holds if the one before did)
+    best = np.where(found, T, T0)
+    T = np.where(found, T, T0)
+    todo = ~found
+    for _ in range(SWING_STEPS_DOWN):
+        if not todo.any():
+            break
+        w = change(T, todo)
+        holds = todo & (w <= T * (1.0 + 1e-12))
+        best = np.where(holds, T, best)
+        nxt = w * (1.0 + 1e-9)
+        todo = holds & (nxt < T * (1.0 - SWING_NARROWER))
+        T = np.where(todo, nxt, T)
+    return best
+
+
+_POOL_TASK = None
+
+
+def _pool_worker_init():
+    global QUERY_WORKERS
+    import signal
+    from ..processes import die_with_parent
+    die_with_parent()
+    # the parent decides on an interrupt (it stops the pool); the command's handlers, inherited
+    # through the fork, would unwind a job that is not running here
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    QUERY_WORKERS = 1          # the cores are the pool's
+
+
+def _pool_task(item):
+    fn, ctx = _POOL_TASK
+    return fn(ctx, item)
+
+
+def _ordered_map(fn, ctx, items, workers):
+    """fn(ctx, item) for the items, in order: here, or in ``workers`` forked processes that
+    inherit ctx (the plan, the programmed path: nothing large is pickled, only the results)."""
+    if workers <= 1 or len(items) < 2 or "fork" not in mp.get_all_start_methods():
+        for item in items:
+            yield fn(ctx, item)
+        return
+    global _POOL_TASK
+    _POOL_TASK = (fn, ctx)
+    try:
+        with mp.get_context("fork").Pool(min(workers, len(items)), initializer=_pool_worker_init) as pool:
+            yield from pool.imap(_pool_task, items, chunksize=1)
+    finally:
+        _POOL_TASK = None
 
 
 def _acceleration_change(ext, pos, pr, m, sel):
