@@ -194,6 +194,59 @@ def test_naive_cam_merging():
     assert len(set(tp.line.tolist())) == 40
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_point_at_the_chord_end_merges_however_the_sums_round(compiled):
+    """G64 Q: a point at the end of the chord (t = 1 but for rounding: here 1 + 1e-13) is on
+    it; one 1 um past the end is not (a reversal)."""
+    for past, merged in ((1e-12, True), (1e-3, False)):
+        m = moves(np.array([[0.0, 0, 0], [10.0 + past, 0, 0], [10.0, 0, 0]]), naive_tol_mm=0.01)
+        keep, _, _ = toolpath._merge_collinear(m, np.arange(len(m)), compiled=compiled)
+        assert len(keep) == (1 if merged else 2), past
+
+
+def _merge_inputs(m):
+    """_merge_collinear's rows for motions m: every row a move."""
+    return m, np.arange(len(m))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_compiled_merge_gives_the_reference_runs(seed):
+    """G64 Q's compiled merge against its numpy form on wavy rasters (points on both sides of Q,
+    reversals, zero-length moves, runs longer than Q_MERGE_MAX_POINTS): the same runs and ends."""
+    rng = np.random.default_rng(seed)
+    n = 3000
+    x = np.cumsum(rng.choice([0.0, 0.05, 0.2, 1.0], n, p=[0.02, 0.5, 0.4, 0.08]) * rng.choice([1, 1, 1, -1], n))
+    pts = np.c_[x, 1e-3 * rng.normal(size=n) + 0.004 * np.sin(x), 1e-3 * rng.normal(size=n)]
+    m = moves(pts, naive_tol_mm=float(rng.choice([0.001, 0.003, 0.01])))
+    ref = toolpath._merge_collinear(*_merge_inputs(m), compiled=False)
+    got = toolpath._merge_collinear(*_merge_inputs(m), compiled=True)
+    np.testing.assert_array_equal(got[0], ref[0])
+    np.testing.assert_array_equal(got[1], ref[1])
+    for a, b in zip(got[2], ref[2]):
+        np.testing.assert_array_equal(a, b)
+    assert 10 < len(ref[0]) < n - 10          # some merged, some not
+
+
+def test_the_compiled_merge_gives_the_reference_runs_on_corpus_programs():
+    """The same on corpus programs with G64 P (Q = P): a V-carving, a PCB isolation job."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    corpus = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus"
+    names = ["programs/vcarve.ngc", "programs-more/pcb2gcode__example_board__front.ngc"]
+    if not all((corpus / n).exists() for n in names):
+        pytest.skip("shared corpus absent")
+    merged = 0
+    for n in names:
+        mo = gcode.interpret(corpus / n).motions
+        rows = np.flatnonzero(np.isin(mo["kind"], [canon.FEED, canon.RAPID, canon.ARC]))
+        ref = toolpath._merge_collinear(mo, rows, compiled=False)
+        got = toolpath._merge_collinear(mo, rows, compiled=True)
+        for a, b in zip((got[0], got[1], *got[2]), (ref[0], ref[1], *ref[2])):
+            np.testing.assert_array_equal(a, b)
+        merged += len(rows) - len(ref[0])
+    assert merged > 100
+
+
 def test_feed_required_and_inverse_time():
     m = moves([[0, 0, 0], [10, 0, 0]])
     m["feed_mm_s"] = np.nan

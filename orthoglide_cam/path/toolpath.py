@@ -46,6 +46,9 @@ REVERSAL_RAD = math.pi - 1e-4  # line corners sharper than this stop instead of 
 SHARP_STOP_MOVES = 4.0      # ``stop_above_rad`` stops a corner whose moves are this many blend trims long
 KINK_ACCEL_SHARE = 0.005     # a kink's velocity jump may cost this share of a_max over one period
 Q_MERGE_MAX_POINTS = 200     # G64 Q: longest run merged into one line
+MERGE_COMPILED_MIN = 20_000  # ... merged by the compiled loop from this many moves on
+MERGE_T_SLACK = 1e-12        # ... a point at a chord's end (t = 1, a repeated point) is on it, however
+#   the sums round (rounded to 1 + 2e-16 by BLAS, it broke vcarve.ngc's runs 20 times)
 REMAINDER_MIN_MM = 1e-3      # a move left between two blends is either used up or at least this
 
 
@@ -255,9 +258,12 @@ class _Rows:
         return len(self.index)
 
 
-def _merge_collinear(motions: np.ndarray, moves: np.ndarray):
+def _merge_collinear(motions: np.ndarray, moves: np.ndarray, compiled="auto"):
     """G64 Q: merge runs of straight feeds within Q of one line. Returns the kept move indices,
-    their new end points and, per kept move, the original moves it absorbed."""
+    their new end points and, per kept move, the first and last original move of its run
+    (``(first, last)`` arrays of motion indices; a run is consecutive motions). ``compiled``:
+    the loop compiled (``merge_kernel``), numpy (False: the reference, the same runs), or
+    "auto": compiled from ``MERGE_COMPILED_MIN`` moves on (numba's start-up is 0.5 s)."""
     mv = motions[moves]
     q = mv["naive_tol_mm"]
     start, end = mv["start"], mv["end"]
@@ -268,26 +274,42 @@ def _merge_collinear(motions: np.ndarray, moves: np.ndarray):
     joins[1:] = (mergeable[1:] & mergeable[:-1] & (moves[1:] == moves[:-1] + 1)
                  & (mv["feed_mm_s"][1:] == mv["feed_mm_s"][:-1]) & (mv["tool"][1:] == mv["tool"][:-1])
                  & np.all(start[1:] == end[:-1], axis=1))
-    keep, ends, absorbed = [], [], []
-    i, n = 0, len(mv)
+    if compiled is True or (compiled == "auto" and len(mv) >= MERGE_COMPILED_MIN):
+        from .merge_kernel import merge_runs
+        first, last = merge_runs(np.ascontiguousarray(start), np.ascontiguousarray(end), q, mergeable,
+                                 joins, Q_MERGE_MAX_POINTS, ZERO_LENGTH_MM ** 2, MERGE_T_SLACK)
+    else:
+        first, last = _merge_runs_numpy(start, end, q, mergeable, joins)
+    return moves[first], end[last].reshape(-1, 3), (moves[first], moves[last])
+
+
+def _merge_runs_numpy(start, end, q, mergeable, joins):
+    """``merge_kernel.merge_runs`` in numpy (the reference): the sums of products written out
+    in the kernel's order."""
+    first, last = [], []
+    i, n = 0, len(start)
+    zero_length2 = ZERO_LENGTH_MM ** 2
     while i < n:
         j = i
         if mergeable[i]:
             a = start[i]
             while j + 1 < n and joins[j + 1] and j + 1 - i < Q_MERGE_MAX_POINTS:
                 d = end[j + 1] - a
-                L2 = float(d @ d)
-                if L2 < ZERO_LENGTH_MM ** 2:
+                L2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+                if L2 < zero_length2:
                     break
                 rel = end[i:j + 1] - a                  # the intermediate points stay within Q
-                t = rel @ d / L2
-                dist2 = ((rel - t[:, None] * d) ** 2).sum(1)
-                if np.any(dist2 > q[i] * q[i]) or np.any(np.diff(t) < 0) or t.min() < 0 or t.max() > 1:
+                t = (rel[:, 0] * d[0] + rel[:, 1] * d[1] + rel[:, 2] * d[2]) / L2
+                e = rel - t[:, None] * d
+                dist2 = e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1] + e[:, 2] * e[:, 2]
+                if (np.any(dist2 > q[i] * q[i]) or np.any(np.diff(t) < -MERGE_T_SLACK)
+                        or t.min() < -MERGE_T_SLACK or t.max() > 1.0 + MERGE_T_SLACK):
                     break
                 j += 1
-        keep.append(moves[i]); ends.append(end[j]); absorbed.append(list(moves[i:j + 1]))
+        first.append(i)
+        last.append(j)
         i = j + 1
-    return np.array(keep, dtype=np.intp), np.array(ends).reshape(-1, 3), absorbed
+    return np.array(first, np.intp), np.array(last, np.intp)
 
 
 def _arc_through(P, t, Q):
@@ -387,7 +409,7 @@ class _Moves:
     A: np.ndarray              # (n,3) start and end points
     B: np.ndarray
     events_before: np.ndarray  # (n,) events in the stream before each move
-    absorbed: list | None      # G64 Q: per kept move the motions merged into it
+    absorbed: tuple | None     # G64 Q: (first, last) motion of each kept move's merged run
     a_start: np.ndarray = None  # (n, k) a table machine's angles at each move's start and end, deg
     a_end: np.ndarray = None    # (k = 0 on a 3-D machine)
     rotary_only: np.ndarray = None  # (n,) a move of the angles alone: its length is in degrees
@@ -920,19 +942,20 @@ def _line_marks(tab: _SegmentTable, s0, mv: _Moves, jn: _Joins, motions, ev, ev_
     mark_file = [motions["file"][mot[have]]]
     if mv.absorbed is not None:
         d_in, d_out = jn.trim_in, jn.trim_out
-        kept_pos = {int(m_): i for i, m_ in enumerate(mot)}
-        extra_s, extra_l, extra_f = [], [], []
-        for group in mv.absorbed:
-            if len(group) < 2 or int(group[0]) not in kept_pos:
-                continue
-            i = kept_pos[int(group[0])]
-            base = s0[first_seg_of_kept[i]] + d_in[i]
-            for g_ in group[1:]:
-                off = np.linalg.norm(motions["start"][g_] - motions["start"][group[0]])
-                extra_s.append(base + min(off, mv.length[i] - d_in[i] - d_out[i]))
-                extra_l.append(motions["line"][g_]); extra_f.append(motions["file"][g_])
-        mark_s.append(np.array(extra_s, float)); mark_line.append(np.array(extra_l, np.int64))
-        mark_file.append(np.array(extra_f, np.int64))
+        g_first, g_last = mv.absorbed
+        # runs of more than one move whose first is kept (not dropped as zero length): the kept
+        # move's position i, its absorbed motions g in order
+        at = np.clip(np.searchsorted(mot, g_first), 0, len(mot) - 1)
+        use = (g_last > g_first) & (mot[at] == g_first)
+        counts = (g_last - g_first)[use]
+        i = np.repeat(at[use], counts)
+        g0 = np.repeat(g_first[use], counts)
+        g = g0 + 1 + (np.arange(len(g0)) - np.repeat(np.cumsum(counts) - counts, counts))
+        base = s0[first_seg_of_kept[i]] + d_in[i]
+        off = np.linalg.norm(motions["start"][g] - motions["start"][g0], axis=1)
+        mark_s.append(base + np.minimum(off, mv.length[i] - d_in[i] - d_out[i]))
+        mark_line.append(motions["line"][g].astype(np.int64))
+        mark_file.append(motions["file"][g].astype(np.int64))
     if len(ev):
         mark_s.insert(0, s0[ev_stop]); mark_line.insert(0, motions["line"][ev])
         mark_file.insert(0, motions["file"][ev])
