@@ -265,6 +265,31 @@ def test_a_sharp_corner_between_long_moves_is_an_exact_stop_in_the_stream():
     assert jerk.ProgrammedPath(m, M).distance(M.fk(rho)).max() <= 0.01 + 1e-3
 
 
+@pytest.mark.parametrize("watch", [0.3, 0.8, 5.0])
+def test_the_deviation_ratios_are_exact_where_they_matter(watch):
+    """ProgrammedPath.deviation_ratios against every distance computed exactly, on engrave.nc's
+    stream: the largest ratio and every one above ``watch`` are the exact ones, bit for bit; the
+    others are bounds from above that pass neither, found without the ball query."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / "engrave.nc")
+    p = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE)
+    P = p.tip_state(np.arange(0.0, p.cycle_time_s, 1.0 / RATE), derivatives=False)[0]
+    pp = jerk.ProgrammedPath(prog.motions, M, prog)
+    allowed = np.full(len(P), 0.011)
+    exact = pp.distance(P) / allowed
+    queried = []
+    distance = pp.distance
+    pp.distance = lambda pts: queried.append(len(pts)) or distance(pts)
+    got = pp.deviation_ratios(P, allowed.copy(), watch)
+    assert got.max() == exact.max()
+    assert np.array_equal(got > watch, exact > watch)
+    np.testing.assert_array_equal(got[exact > watch], exact[exact > watch])
+    assert np.all(got >= exact)
+    # the ball queries were for the samples above watch and a few near the largest only
+    assert sum(queried) <= (exact > watch).sum() + 4096 and sum(queried) < 0.5 * len(P)
+
+
 @pytest.mark.parametrize("bound", ["CANDIDATE_MAX_SAMPLES", "CANDIDATE_MAX_SEGMENTS"])
 def test_a_long_stream_plans_at_the_first_candidate_without_the_search(monkeypatch, bound):
     """Past ``CANDIDATE_MAX_SAMPLES`` moving samples or ``CANDIDATE_MAX_SEGMENTS`` segments the

@@ -400,6 +400,41 @@ class ProgrammedPath:
             idx = np.flatnonzero(group == g)
             self.groups.append((idx, float(half[idx].max()), cKDTree(mid[idx])))
 
+    def upper_bound(self, points):
+        """A bound from above of ``distance`` that needs no ball query: the distance to the
+        nearest dense point and to the two chords through it (``distance`` takes the minimum over
+        a superset of these, computed the same way, so it never exceeds this)."""
+        points = np.asarray(points, float).reshape(-1, 3)
+        if not len(points) or len(self.dense) < 2:
+            return np.zeros(len(points))
+        ub, k = self.tree.query(points, workers=QUERY_WORKERS)
+        for c in (k - 1, k):                 # chord c joins dense points c and c + 1
+            valid = (c >= 0) & (c < len(self.a))
+            cc = np.clip(c, 0, len(self.a) - 1)
+            a, ab = self.a[cc], self.ab[cc]
+            t = np.clip(((points - a) * ab).sum(1) / self.ab_len2[cc], 0.0, 1.0)
+            ub = np.where(valid, np.minimum(ub, np.linalg.norm(points - (a + t[:, None] * ab), axis=1)), ub)
+        return ub
+
+    def deviation_ratios(self, points, allowed, watch, batch=1 << 12):
+        """distance / allowed, exact where it may pass ``watch`` and for the largest of all;
+        elsewhere the upper bound, which passes neither (both come out as from ``distance``
+        everywhere: a stream's samples mostly lie far inside the tolerance, and the ball query of
+        every one took 2/3 of a raster's check)."""
+        ratio = self.upper_bound(points) / allowed
+        exact = ratio > watch
+        if exact.any():
+            ratio[exact] = self.distance(points[exact]) / allowed[exact]
+        best = float(ratio[exact].max()) if exact.any() else -np.inf
+        while True:           # the largest: the bounds above the largest exact ratio so far, in turn
+            cand = np.flatnonzero(~exact & (ratio > best))
+            if not len(cand):
+                return ratio
+            top = cand[np.argsort(-ratio[cand], kind="stable")[:batch]]
+            ratio[top] = self.distance(points[top]) / allowed[top]
+            exact[top] = True
+            best = max(best, float(ratio[top].max()))
+
     def distance(self, points, chunk=1 << 14):
         points = np.asarray(points, float).reshape(-1, 3)
         if not len(points) or len(self.dense) < 2:
@@ -532,9 +567,8 @@ def _check_chunk(ctx, c0):
         curved[:skip] = False
         ci = np.flatnonzero(curved)
         if len(ci):
-            dev = programmed.distance(P[ci, :3])
             allowed = np.minimum(tol[a_seg[ci]], tol[b_seg[ci]]) + DEVIATION_SLACK_MM
-            ratio = dev / allowed
+            ratio = programmed.deviation_ratios(P[ci, :3], allowed, DEVIATION_WATCH)
             dev_ratio = max(dev_ratio, float(ratio.max()))
             bad = ratio > DEVIATION_WATCH
             if bad.any():
