@@ -23,7 +23,8 @@ gridpoints is solved in overlapping windows: each to a stop at the end of an ove
 braking distance, only its head kept, the next starting at the kept end speed (feasible by
 construction). Derivatives are computed per window, so time and memory grow linearly. toppra's
 seidel LP can fail numerically on a feasible window: the window is then re-solved rescaled in the
-path coordinate (``SOLVE_SCALES``), then in shorter windows, before the stretch is reported. Between
+path coordinate (``SOLVE_SCALES``), then in shorter windows, before the stretch is reported. Large
+plans run toppra's two passes compiled (``topp_kernel``: the same profile bit for bit). Between
 gridpoints the path acceleration is constant (toppra's ``ParametrizeConstAccel``), which
 ``ToppraPlan.state`` evaluates vectorised.
 """
