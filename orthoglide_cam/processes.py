@@ -131,6 +131,53 @@ def pool_worker_init(parent_pid: int) -> None:
     install_interrupt_handlers()
 
 
+_FORKED_TASK = None
+
+
+def _forked_init(initializer):
+    import signal
+    die_with_parent()
+    # the parent decides on an interrupt (it stops the pool); the command's handlers, inherited
+    # through the fork, would unwind a job that is not running here
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if initializer is not None:
+        initializer()
+
+
+def _forked_task(item):
+    fn, ctx = _FORKED_TASK
+    return fn(ctx, item)
+
+
+def forked_map(fn, ctx, items, workers: int, initializer=None):
+    """fn(ctx, item) for the items, in order: here, or in ``workers`` forked processes that
+    inherit ctx (a plan, a path: nothing large is pickled, only the results), which die with this
+    one and leave interrupts to it (leaving the loop early stops them). ``initializer()`` runs in
+    each worker first. The results are those of the loop here: work that divides."""
+    import multiprocessing as mp
+    if workers <= 1 or len(items) < 2 or "fork" not in mp.get_all_start_methods():
+        for item in items:
+            yield fn(ctx, item)
+        return
+    global _FORKED_TASK
+    _FORKED_TASK = (fn, ctx)
+    try:
+        with mp.get_context("fork").Pool(min(workers, len(items)), initializer=_forked_init,
+                                         initargs=(initializer,)) as pool:
+            yield from pool.imap(_forked_task, items, chunksize=1)
+    finally:
+        _FORKED_TASK = None
+
+
+def cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
 class job_running:
     """``with job_running():`` around a job in a pool worker: an interrupt now unwinds it."""
 

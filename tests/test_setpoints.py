@@ -99,6 +99,31 @@ def test_npz_stream_and_chunking(small_plan, tmp_path):
     assert a.read_bytes() == b.read_bytes()
 
 
+@pytest.mark.parametrize("fmt", setpoints.FORMATS)
+def test_the_export_on_every_core_writes_the_same_file(small_plan, tmp_path, monkeypatch, fmt):
+    """Blocks of a jerk-limited stream computed and formatted in forked workers: the file byte
+    for byte the one written here (blocks of 8 x 50 samples)."""
+    p = jerklib.plan(small_plan.toolpath.motions, M, toolpath=small_plan.toolpath, unlimited=small_plan,
+                     rate_hz=1000.0)
+    assert setpoints.sample_count(p.cycle_time_s, 1000.0) > 8 * 50 * 2
+    here, pool = tmp_path / f"here.{fmt}", tmp_path / f"pool.{fmt}"
+    setpoints.write(p, here, fmt=fmt, chunk_samples=50)
+    workers = []
+    forked_map = setpoints.forked_map
+    with monkeypatch.context() as mp:
+        mp.setattr(setpoints, "PARALLEL_EXPORT_SAMPLES", 0)
+        mp.setattr(setpoints, "cores", lambda: 2)
+        mp.setattr(setpoints, "forked_map", lambda *a: workers.append(a[3]) or forked_map(*a))
+        setpoints.write(p, pool, fmt=fmt, chunk_samples=50)
+    assert workers == [2]
+    if fmt == "npz":
+        with np.load(here) as a, np.load(pool) as b:
+            for k in a.files:
+                assert np.array_equal(a[k], b[k]), k
+    else:
+        assert here.read_bytes() == pool.read_bytes()
+
+
 def test_other_rates_are_exact(small_plan, tmp_path):
     for rate, dec in ((4000, 5), (250, 3), (3000, 9)):
         assert setpoints.time_decimals(rate) == dec

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..path import frames
+from ..processes import cores, forked_map
 from .atomic import atomic_path, atomic_write
 
 FORMATS = ("csv", "hal", "npz")
@@ -28,6 +29,9 @@ CHUNK_SAMPLES = 1 << 15    # a chunk's (N, 3) temporaries stay in the cache (ben
 RHO_DECIMALS = 6          # mm: 1 nm at least, far below any encoder
 JERK_NOISE_SHARE = 1e-3   # printed rounding may add at most this share of the jerk limit
 RATE_DECIMALS = 3         # mm/s and mm/s^2 of the extra columns
+BLOCK_CHUNKS = 8          # chunks a block of the export holds (what a worker formats at once)
+PARALLEL_EXPORT_SAMPLES = 1 << 20  # a jerk-limited stream of this many samples is computed and
+#   formatted on every core (forked workers; the file the same bytes)
 
 
 
@@ -339,26 +343,60 @@ def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_column
                     f"# program: {program_name or '-'}\n"
                     f"# limits: {limits_line(plan)}\n"
                     f"# columns: {_unit_groups(names, units)}\n".encode())
-        for k0 in range(0, n, chunk_samples):
-            k1 = min(n, k0 + chunk_samples)
-            t, t_scaled = _times(k0, k1, rate_hz, t_dec)
-            if fmt == "csv":
-                if extra_columns:
-                    st = plan.state(t)
-                    rho, line = st.rho, st.line
-                    extra = [st.rho_dot[:, i] for i in range(nj)] + [st.rho_ddot[:, i] for i in range(nj)]
-                else:
-                    rho, line = plan.joint_positions(t)
-                    extra = []
-                cols_v = [t_scaled, *(rho[:, i] for i in range(nj)), np.asarray(line, np.int64)] + extra
-                decs = [t_dec, *[r_dec] * nj, 0] + [RATE_DECIMALS] * len(extra)
-                f.write(format_rows(cols_v, decs))
-            else:
-                rho, _ = plan.joint_positions(t)
-                f.write(format_rows([rho[:, i] for i in range(nj)], [r_dec] * nj, sep=b" "))
+        ctx = dict(plan=plan, fmt=fmt, rate_hz=rate_hz, t_dec=t_dec, r_dec=r_dec, nj=nj,
+                   extra_columns=extra_columns, chunk=chunk_samples)
+        for (_, k1), data in _blocks(_text_block, ctx, n, chunk_samples):
+            f.write(data)
             if progress:
                 progress(k1, n)
     return meta
+
+
+def _blocks(fn, ctx, n, chunk):
+    """(block, fn(ctx, block)) for blocks covering samples 0 .. n-1, in order: of ``BLOCK_CHUNKS``
+    chunks each on every core for a jerk-limited stream of ``PARALLEL_EXPORT_SAMPLES`` samples or
+    more, else a chunk each here (measured on flower_mold.nc's 2.9 M samples: the jerk-limited
+    stream 1.03 -> 1.56 M samples/s as CSV, 1.18 -> 1.81 M as NPZ; TOPP-RA's, cheap to evaluate,
+    4.19 -> 3.91 M and 6.77 -> 5.46 M: the pipes cost more than the workers save)."""
+    workers = cores() if n >= PARALLEL_EXPORT_SAMPLES and ctx["plan"].jerk_limited else 1
+    step = chunk * (BLOCK_CHUNKS if workers > 1 else 1)
+    blocks = [(k0, min(n, k0 + step)) for k0 in range(0, n, step)]
+    return zip(blocks, forked_map(fn, ctx, blocks, workers))
+
+
+def _text_block(ctx, block):
+    """The CSV or HAL rows of samples block[0] .. block[1] - 1, chunk by chunk."""
+    plan, fmt, rate_hz, t_dec, r_dec, nj = (ctx[k] for k in ("plan", "fmt", "rate_hz", "t_dec", "r_dec", "nj"))
+    out = []
+    for k0 in range(block[0], block[1], ctx["chunk"]):
+        k1 = min(block[1], k0 + ctx["chunk"])
+        t, t_scaled = _times(k0, k1, rate_hz, t_dec)
+        if fmt == "csv":
+            if ctx["extra_columns"]:
+                st = plan.state(t)
+                rho, line = st.rho, st.line
+                extra = [st.rho_dot[:, i] for i in range(nj)] + [st.rho_ddot[:, i] for i in range(nj)]
+            else:
+                rho, line = plan.joint_positions(t)
+                extra = []
+            cols_v = [t_scaled, *(rho[:, i] for i in range(nj)), np.asarray(line, np.int64)] + extra
+            decs = [t_dec, *[r_dec] * nj, 0] + [RATE_DECIMALS] * len(extra)
+            out.append(format_rows(cols_v, decs))
+        else:
+            rho, _ = plan.joint_positions(t)
+            out.append(format_rows([rho[:, i] for i in range(nj)], [r_dec] * nj, sep=b" "))
+    return b"".join(out)
+
+
+def _npz_block(ctx, block):
+    """The NPZ's rho and line bytes of samples block[0] .. block[1] - 1, chunk by chunk."""
+    rho_parts, line_parts = [], []
+    for k0 in range(block[0], block[1], ctx["chunk"]):
+        k1 = min(block[1], k0 + ctx["chunk"])
+        rho, line = ctx["plan"].joint_positions(np.arange(k0, k1, dtype=np.int64) / ctx["rate_hz"])
+        rho_parts.append(np.ascontiguousarray(rho, "<f8").tobytes())
+        line_parts.append(np.asarray(line, "<i4").tobytes())
+    return b"".join(rho_parts), b"".join(line_parts)
 
 
 def _write_npz(plan, path, n, rate_hz, meta, chunk, progress, staged=False):
@@ -377,11 +415,10 @@ def _write_npz(plan, path, n, rate_hz, meta, chunk, progress, staged=False):
                 for k0 in range(0, n, chunk):
                     f.write((np.arange(k0, min(n, k0 + chunk), dtype=np.int64) / rate_hz).astype("<f8").tobytes())
             with member(zf, "rho", np.dtype("<f8"), (n, plan.machine.kinematics.n_joints)) as f:
-                for k0 in range(0, n, chunk):
-                    k1 = min(n, k0 + chunk)
-                    rho, line = plan.joint_positions(np.arange(k0, k1, dtype=np.int64) / rate_hz)
-                    f.write(np.ascontiguousarray(rho, "<f8").tobytes())
-                    lines.write(np.asarray(line, "<i4").tobytes())
+                for (_, k1), (rho_bytes, line_bytes) in _blocks(_npz_block, dict(plan=plan, rate_hz=rate_hz,
+                                                                                 chunk=chunk), n, chunk):
+                    f.write(rho_bytes)
+                    lines.write(line_bytes)
                     if progress:
                         progress(k1, n)
             lines.seek(0)

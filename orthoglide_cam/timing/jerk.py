@@ -45,8 +45,6 @@ relief below one box's (the profile's own dips at the kinks, -A to +A, set it).
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
-import os
 import sys
 import time as _time
 from itertools import chain
@@ -54,6 +52,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..processes import cores, forked_map
 from . import plan as planmod
 from ..path import toolpath as tpmod
 
@@ -487,7 +486,7 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
     over = []
     feed_ratio = dev_ratio = 0.0
     if workers is None:
-        workers = len(os.sched_getaffinity(0)) if n_chunks >= PARALLEL_CHECK_CHUNKS else 1
+        workers = cores() if n_chunks >= PARALLEL_CHECK_CHUNKS else 1
     chunks = range(0, n_moving, chunk)
     for i, (c_peak, c_over, c_feed, c_dev) in enumerate(_ordered_map(_check_chunk, ctx, chunks, workers)):
         if progress is not None:
@@ -665,7 +664,7 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, com
     ctx = dict(raw=raw, j=j, t0=t0_all, delta=(t0_all + step_all) - t0_all, end=np.nextafter(t1_all, -np.inf),
                step=step_all, count=count_all, swing=swing, compiled=compiled)
     if workers is None:
-        workers = len(os.sched_getaffinity(0)) if int(count_all.sum()) >= PARALLEL_WIDTH_SAMPLES else 1
+        workers = cores() if int(count_all.sum()) >= PARALLEL_WIDTH_SAMPLES else 1
     # long runs: their peak a block at a time, the width 2 A / j
     long_runs = np.flatnonzero(count_all > SWING_KEEP_ROWS).tolist()
     blocks = [(r, lo, min(SWING_BLOCK, int(count_all[r]) - lo)) for r in long_runs
@@ -777,40 +776,14 @@ def _batch_widths(ctx, r_idx):
     return best
 
 
-_POOL_TASK = None
-
-
-def _pool_worker_init():
+def _one_query_thread():
+    """A forked worker's KD-tree queries in one thread: the cores are the pool's."""
     global QUERY_WORKERS
-    import signal
-    from ..processes import die_with_parent
-    die_with_parent()
-    # the parent decides on an interrupt (it stops the pool); the command's handlers, inherited
-    # through the fork, would unwind a job that is not running here
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    QUERY_WORKERS = 1          # the cores are the pool's
-
-
-def _pool_task(item):
-    fn, ctx = _POOL_TASK
-    return fn(ctx, item)
+    QUERY_WORKERS = 1
 
 
 def _ordered_map(fn, ctx, items, workers):
-    """fn(ctx, item) for the items, in order: here, or in ``workers`` forked processes that
-    inherit ctx (the plan, the programmed path: nothing large is pickled, only the results)."""
-    if workers <= 1 or len(items) < 2 or "fork" not in mp.get_all_start_methods():
-        for item in items:
-            yield fn(ctx, item)
-        return
-    global _POOL_TASK
-    _POOL_TASK = (fn, ctx)
-    try:
-        with mp.get_context("fork").Pool(min(workers, len(items)), initializer=_pool_worker_init) as pool:
-            yield from pool.imap(_pool_task, items, chunksize=1)
-    finally:
-        _POOL_TASK = None
+    return forked_map(fn, ctx, items, workers, initializer=_one_query_thread)
 
 
 def _acceleration_change(ext, pos, pr, m, sel):
