@@ -280,7 +280,7 @@ def _merge_collinear(motions: np.ndarray, moves: np.ndarray, compiled="auto"):
                                  joins, Q_MERGE_MAX_POINTS, ZERO_LENGTH_MM ** 2, MERGE_T_SLACK)
     else:
         first, last = _merge_runs_numpy(start, end, q, mergeable, joins)
-    return moves[first], end[last].reshape(-1, 3), (moves[first], moves[last])
+    return moves[first], end[last], (moves[first], moves[last])
 
 
 def _merge_runs_numpy(start, end, q, mergeable, joins):

@@ -522,14 +522,17 @@ def _solve(jp, grid_local, x_up, accel_constraints, sd_start, sd_end, margin=Non
         grid = np.array(grid_local)
         rows = topp_kernel.stage_rows(cons, jp, grid)
         deltas = grid[1:] - grid[:-1]
+
+        def path_speeds(sd0):
+            return topp_kernel.solve(*rows, deltas, float(sd0), float(sd_end))[0]
     else:
         algo = talgo.TOPPRA(cons, jp, gridpoints=grid_local, parametrizer="ParametrizeConstAccel",
                             solver_wrapper="seidel")
+
+        def path_speeds(sd0):
+            return algo.compute_parameterization(sd0, sd_end)[1]
     for attempt in range(4):
-        if compiled:
-            sd, _ = topp_kernel.solve(*rows, deltas, float(sd_start), float(sd_end))
-        else:
-            sdd, sd, _ = algo.compute_parameterization(sd_start, sd_end)
+        sd = path_speeds(sd_start)
         if sd is not None and np.all(np.isfinite(sd)):
             return np.maximum(sd, 0.0)
         sd_start *= 0.999   # numerically just outside the controllable set: shave and retry

@@ -57,7 +57,6 @@ def _lp2d(v0, v1, a, b, c, low0, low1, high0, high1, active, index_map, a_1d, b_
     rows in ``active`` (updated in place on success). Writes (u, x) to ``out``; False if
     infeasible. toppra's ``cy_solve_lp2d``, statement for statement."""
     nrows = len(a)
-    act0, act1 = 0, 0
     cur0 = high0 if v0 > SEIDEL_TINY else low0
     act0 = -2 if v0 > SEIDEL_TINY else -1
     cur1 = high1 if v1 > SEIDEL_TINY else low1
