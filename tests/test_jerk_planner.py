@@ -142,6 +142,35 @@ def test_the_compiled_width_search_gives_the_numpy_reference_widths(name):
         assert len(ref) >= 1 and np.all(ref > 0)
 
 
+@pytest.mark.parametrize("name", ["drill-canned.nc", "surface-finish.nc", "engrave.nc",
+                                  "../../shared/corpus/programs/bear.nc", "random rapids"])
+def test_the_compiled_straight_stretch_search_gives_the_numpy_reference(name):
+    """``filter_kernels.straight_search`` against its numpy form: the same speed caps, shares
+    and knees, bit for bit, for every straight stop-to-stop stretch of a program (and of 300
+    random rapids across the Orthoglide's cube, from 0.01 mm to 150 mm), on both machines and
+    at two jerk scales."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    if name == "random rapids":
+        rng = np.random.default_rng(7)
+        ends = rng.uniform(-90.0, 90.0, (301, 3))
+        ends[1:] = ends[:-1] + (ends[1:] - ends[:-1]) * np.logspace(-4, 0, 300)[rng.permutation(300), None]
+        mo, prog = moves(ends, kind=canon.RAPID), None
+    else:
+        path = Path(__file__).resolve().parents[1] / "samples" / name
+        if not path.exists():
+            pytest.skip("shared corpus absent")
+        prog = gcode.interpret(path)
+        mo = prog.motions
+    for machine in (M, C):
+        tp = toolpath.build(mo, machine, program=prog, stop_above_rad=jerk.STOP_ABOVE_RAD)
+        for scale in (1.0, 0.8):
+            ref = jerk._straight_run_limits(tp, machine, scale, compiled=False)
+            got = jerk._straight_run_limits(tp, machine, scale, compiled=True)
+            for a, b in zip(ref[0] + ref[1] + [ref[2]], got[0] + got[1] + [got[2]]):
+                np.testing.assert_array_equal(b, a)
+            assert len(ref[2]) >= 2
+
 def test_the_widths_searched_in_worker_processes_are_the_same(monkeypatch):
     """The width search's batches of runs (and a long run's blocks) in two forked processes:
     the same widths as in this process (engrave.ngc's 13 runs in batches of one or two)."""

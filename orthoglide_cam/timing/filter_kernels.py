@@ -2,6 +2,7 @@
 reference the tests compare them with (tests/test_jerk_planner.py)."""
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 
@@ -22,3 +23,103 @@ def acceleration_change(ext, first, count, back, sel, out):
                             w = d
         out[r] = w
     return out
+
+
+@njit(cache=True)
+def straight_search(D, A_s, V, g2, aj, jj, ks, bisections, jerk_target, margin, margin_s,
+                    out_v, out_total, out_s1, out_s2):
+    """``jerk._straight_search_numpy`` per stretch r and share ks[r, c], in the same operations
+    in the same order (so the same bits): the fastest cruise speed whose cruise lasts its window
+    (bisected), and the time, s1, s2 of that profile (``jerk._straight_run_limits``)."""
+    R, n = A_s.shape
+    K = ks.shape[1]
+    nj = len(aj)
+    xf = np.empty(n)
+    xb = np.empty(n)
+    vf = np.empty(n)
+    vb = np.empty(n)
+    tf = np.empty(n)
+    tb = np.empty(n)
+    prof = np.empty(5)
+    for r in range(R):
+        ds = D[r] / (n - 1)
+        h = ds
+        for c in range(K):
+            k_share = ks[r, c]
+            xf[0] = 0.0
+            for j in range(n - 1):
+                xf[j + 1] = xf[j] + 1.0 * (k_share * A_s[r, j + 1] + k_share * A_s[r, j]) * ds
+            xb[n - 1] = 0.0
+            for j in range(n - 2, -1, -1):
+                xb[j] = xb[j + 1] + 1.0 * (k_share * A_s[r, j + 1] + k_share * A_s[r, j]) * ds
+            for j in range(n):
+                vf[j] = np.sqrt(xf[j])
+                vb[j] = np.sqrt(xb[j])
+            tf[0] = 0.0
+            for j in range(n - 1):
+                sf = vf[j + 1] + vf[j]
+                tf[j + 1] = tf[j] + (2.0 * ds / sf if sf > 0 else 0.0)
+            tb[n - 1] = 0.0
+            for j in range(n - 2, -1, -1):
+                sb = vb[j + 1] + vb[j]
+                tb[j] = tb[j + 1] + (2.0 * ds / sb if sb > 0 else 0.0)
+            lo = 0.0
+            hi = V[r]
+            for _ in range(bisections):
+                mid = 0.5 * (lo + hi)
+                _straight_profile(mid, xf, xb, vf, vb, tf, tb, g2[r], aj, jj, k_share, h, jerk_target, prof)
+                cruise, window, s1, s2 = prof[1], prof[2], prof[3], prof[4]
+                if (s2 >= s1) and (cruise >= window * (1.0 + margin) + margin_s):
+                    lo = mid
+                else:
+                    hi = mid
+            _straight_profile(lo, xf, xb, vf, vb, tf, tb, g2[r], aj, jj, k_share, h, jerk_target, prof)
+            out_v[r, c] = lo
+            out_total[r, c] = prof[0] if lo > 0 else np.inf
+            out_s1[r, c] = prof[3]
+            out_s2[r, c] = prof[4]
+
+
+@njit(cache=True)
+def _straight_profile(v, xf, xb, vf, vb, tf, tb, g2, aj, jj, k_share, h, jerk_target, out):
+    """One profile of ``straight_search`` at cruise speed v: out = total, cruise, window, s1, s2."""
+    n = len(xf)
+    x = v * v
+    # the counts of xf < x and xb < x, by bisection: xf rises, xb falls (sums of ramps >= 0)
+    a, b = 0, n
+    while a < b:
+        m = (a + b) // 2
+        if xf[m] < x:
+            a = m + 1
+        else:
+            b = m
+    below_f = a
+    a, b = 0, n
+    while a < b:
+        m = (a + b) // 2
+        if xb[m] < x:
+            b = m
+        else:
+            a = m + 1
+    below_b = n - a
+    i = min(max(below_f - 1, 0), n - 2)
+    f0, f1 = xf[i], xf[i + 1]
+    s1 = (i + min(max((x - f0) / max(f1 - f0, 1e-300), 0.0), 1.0)) * h
+    t_up = tf[i] + 2.0 * (s1 - i * h) / max(vf[i] + v, 1e-300)
+    k = min(max(n - 1 - below_b + 1, 1), n - 1)
+    b0, b1 = xb[k], xb[k - 1]
+    s2 = (k - min(max((x - b0) / max(b1 - b0, 1e-300), 0.0), 1.0)) * h
+    t_dn = tb[k] + 2.0 * (k * h - s2) / max(vb[k] + v, 1e-300)
+    cruise = (s2 - s1) / max(v, 1e-300)
+    window = -np.inf
+    for j in range(len(aj)):
+        c = max(max(max(g2[i, j], g2[i + 1, j]), g2[k, j]), g2[k - 1, j]) * x
+        w = (k_share * aj[j] + c) / jj[j]
+        if w > window:
+            window = w
+    window = window / jerk_target
+    out[0] = t_up + cruise + t_dn + window
+    out[1] = cruise
+    out[2] = window
+    out[3] = s1
+    out[4] = s2

@@ -101,6 +101,7 @@ S_CURVE_CRUISE_MARGIN_S = 2.5e-4  # a straight stretch's cruise this much longer
 S_CURVE_CRUISE_MARGIN = 0.003  # ... and this share of the window (the ramps' d2 rho / ds2, left out)
 STRAIGHT_SHARES = 40      # acceleration shares tried per straight stretch (1/40 .. 1)
 STRAIGHT_BISECTIONS = 30  # its cruise speed found to 1e-9 of the limit
+STRAIGHT_COMPILED_MIN = 500  # stretches from which their search runs compiled (filter_kernels)
 SWING_FINE_PERIODS = 0.1  # a short run's acceleration sampled this finely (periods)
 SWING_FINE_ROWS = 1 << 15  # ... when that takes at most this many samples
 SWING_KEEP_ROWS = 1 << 22  # a run with more samples than this keeps 2 A / j (memory, time)
@@ -824,7 +825,7 @@ def _stretches(tp):
     return np.concatenate([[0], last[:-1] + 1]), last
 
 
-def _straight_run_limits(tp, machine, jerk_scale=1.0):
+def _straight_run_limits(tp, machine, jerk_scale=1.0, compiled="auto"):
     """Speed caps, acceleration shares (two (s_lo, s_hi, value) lists) and gridpoints that shape
     TOPP-RA's profile of each straight stop-to-stop stretch (one line, or collinear ones; no
     angles) into the one a box of width T turns into a time-optimal jerk-limited move: a
@@ -874,57 +875,12 @@ def _straight_run_limits(tp, machine, jerk_scale=1.0):
     V = np.minimum((vj / g).min(axis=2).min(axis=1), feed)            # (R,)
     A_s = (aj / g).min(axis=2)                                         # (R, n) the line's, share 1
 
-    def search(ks):
-        """Per stretch and share ks (R, K): the fastest cruise that lasts its window, and the
-        time, s1, s2 of that profile."""
-        K = ks.shape[1]
-        ds = (D / (n - 1))[:, None, None]
-        A = ks[:, :, None] * A_s[:, None, :]                               # (R, K, n)
-        step = 2.0 * 0.5 * (A[..., 1:] + A[..., :-1]) * ds
-        zero = np.zeros((R, K, 1))
-        xf = np.concatenate([zero, np.cumsum(step, axis=2)], axis=2)
-        xb = np.concatenate([np.cumsum(step[..., ::-1], axis=2)[..., ::-1], zero], axis=2)
-        vf, vb = np.sqrt(xf), np.sqrt(xb)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dtf = np.where(vf[..., 1:] + vf[..., :-1] > 0, 2.0 * ds / (vf[..., 1:] + vf[..., :-1]), 0.0)
-            dtb = np.where(vb[..., 1:] + vb[..., :-1] > 0, 2.0 * ds / (vb[..., 1:] + vb[..., :-1]), 0.0)
-        tf = np.concatenate([zero, np.cumsum(dtf, axis=2)], axis=2)
-        tb = np.concatenate([np.cumsum(dtb[..., ::-1], axis=2)[..., ::-1], zero], axis=2)
-        rows, cols, h = np.arange(R)[:, None], np.arange(K)[None, :], ds[..., 0]
-
-        def profile(v):
-            x = v * v
-            i = np.clip((xf < x[..., None]).sum(axis=2) - 1, 0, n - 2)       # xf[i] < x <= xf[i + 1]
-            f0, f1 = xf[rows, cols, i], xf[rows, cols, i + 1]
-            s1 = (i + np.clip((x - f0) / np.maximum(f1 - f0, 1e-300), 0, 1)) * h
-            t_up = tf[rows, cols, i] + 2.0 * (s1 - i * h) / np.maximum(vf[rows, cols, i] + v, 1e-300)
-            k = np.clip(n - 1 - (xb[..., ::-1] < x[..., None]).sum(axis=2) + 1, 1, n - 1)  # xb[k] < x <= xb[k-1]
-            b0, b1 = xb[rows, cols, k], xb[rows, cols, k - 1]
-            s2 = (k - np.clip((x - b0) / np.maximum(b1 - b0, 1e-300), 0, 1)) * h
-            t_dn = tb[rows, cols, k] + 2.0 * (k * h - s2) / np.maximum(vb[rows, cols, k] + v, 1e-300)
-            cruise = (s2 - s1) / np.maximum(v, 1e-300)
-            # the joints' acceleration on the cruise, next to the knees (d2 rho / ds2 v^2 there)
-            rr = np.broadcast_to(rows, i.shape)
-            c = np.maximum.reduce([g2[rr, i], g2[rr, i + 1], g2[rr, k], g2[rr, k - 1]]) * x[..., None]
-            window = ((ks[:, :, None] * aj + c) / jj).max(axis=2) / JERK_TARGET
-            return t_up + cruise + t_dn + window, cruise, window, s1, s2
-
-        lo = np.zeros((R, K))
-        hi = np.broadcast_to(V[:, None], (R, K)).copy()
-        for _ in range(STRAIGHT_BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            _, cruise, window, s1, s2 = profile(mid)
-            good = (s2 >= s1) & (cruise >= window * (1.0 + S_CURVE_CRUISE_MARGIN) + S_CURVE_CRUISE_MARGIN_S)
-            lo, hi = np.where(good, mid, lo), np.where(good, hi, mid)
-        total, _, _, s1, s2 = profile(lo)
-        return lo, np.where(lo > 0, total, np.inf), s1, s2
-
     # the share on a coarse grid, then on a fine one about the best
     coarse = np.broadcast_to(np.linspace(1.0 / STRAIGHT_SHARES, 1.0, STRAIGHT_SHARES), (R, STRAIGHT_SHARES))
-    _, total, _, _ = search(coarse)
+    _, total, _, _ = _straight_search(D, A_s, V, g2, aj, jj, coarse, compiled)
     k0 = coarse[np.arange(R), np.argmin(total, axis=1)]
     ks = np.clip(k0[:, None] + np.linspace(-1.0, 1.0, STRAIGHT_SHARES)[None, :] / STRAIGHT_SHARES, 1e-3, 1.0)
-    lo, total, s1, s2 = search(ks)
+    lo, total, s1, s2 = _straight_search(D, A_s, V, g2, aj, jj, ks, compiled)
     best = np.argmin(total, axis=1)
     r = np.arange(R)
     v, k, s1, s2 = lo[r, best], ks[r, best], s1[r, best], s2[r, best]
@@ -934,6 +890,75 @@ def _straight_run_limits(tp, machine, jerk_scale=1.0):
     knees = np.concatenate([(s_lo + s1)[use], (s_lo + s2)[use]])
     return ([s_lo[capped], s_hi[capped], v[capped]], [s_lo[shared], s_hi[shared], k[shared]],
             np.sort(knees[np.isfinite(knees)]))
+
+
+def _straight_search_numpy(D, A_s, V, g2, aj, jj, ks):
+    """Per straight stretch r (length D[r], its line's acceleration A_s[r] at share 1 and
+    |d2 rho / ds2| g2[r] at ``STRAIGHT_SAMPLES`` points, speed limit V[r]) and share ks[r, c]:
+    the fastest cruise that lasts its window, and the time, s1, s2 of that profile
+    (``_straight_run_limits``; ``filter_kernels.straight_search`` compiled, the same bits)."""
+    R, n = A_s.shape
+    K = ks.shape[1]
+    ds = (D / (n - 1))[:, None, None]
+    A = ks[:, :, None] * A_s[:, None, :]                               # (R, K, n)
+    step = 2.0 * 0.5 * (A[..., 1:] + A[..., :-1]) * ds
+    zero = np.zeros((R, K, 1))
+    xf = np.concatenate([zero, np.cumsum(step, axis=2)], axis=2)
+    xb = np.concatenate([np.cumsum(step[..., ::-1], axis=2)[..., ::-1], zero], axis=2)
+    vf, vb = np.sqrt(xf), np.sqrt(xb)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dtf = np.where(vf[..., 1:] + vf[..., :-1] > 0, 2.0 * ds / (vf[..., 1:] + vf[..., :-1]), 0.0)
+        dtb = np.where(vb[..., 1:] + vb[..., :-1] > 0, 2.0 * ds / (vb[..., 1:] + vb[..., :-1]), 0.0)
+    tf = np.concatenate([zero, np.cumsum(dtf, axis=2)], axis=2)
+    tb = np.concatenate([np.cumsum(dtb[..., ::-1], axis=2)[..., ::-1], zero], axis=2)
+    rows, cols, h = np.arange(R)[:, None], np.arange(K)[None, :], ds[..., 0]
+
+    def profile(v):
+        x = v * v
+        i = np.clip((xf < x[..., None]).sum(axis=2) - 1, 0, n - 2)       # xf[i] < x <= xf[i + 1]
+        f0, f1 = xf[rows, cols, i], xf[rows, cols, i + 1]
+        s1 = (i + np.clip((x - f0) / np.maximum(f1 - f0, 1e-300), 0, 1)) * h
+        t_up = tf[rows, cols, i] + 2.0 * (s1 - i * h) / np.maximum(vf[rows, cols, i] + v, 1e-300)
+        k = np.clip(n - 1 - (xb[..., ::-1] < x[..., None]).sum(axis=2) + 1, 1, n - 1)  # xb[k] < x <= xb[k-1]
+        b0, b1 = xb[rows, cols, k], xb[rows, cols, k - 1]
+        s2 = (k - np.clip((x - b0) / np.maximum(b1 - b0, 1e-300), 0, 1)) * h
+        t_dn = tb[rows, cols, k] + 2.0 * (k * h - s2) / np.maximum(vb[rows, cols, k] + v, 1e-300)
+        cruise = (s2 - s1) / np.maximum(v, 1e-300)
+        # the joints' acceleration on the cruise, next to the knees (d2 rho / ds2 v^2 there)
+        rr = np.broadcast_to(rows, i.shape)
+        c = np.maximum.reduce([g2[rr, i], g2[rr, i + 1], g2[rr, k], g2[rr, k - 1]]) * x[..., None]
+        window = ((ks[:, :, None] * aj + c) / jj).max(axis=2) / JERK_TARGET
+        return t_up + cruise + t_dn + window, cruise, window, s1, s2
+
+    lo = np.zeros((R, K))
+    hi = np.broadcast_to(V[:, None], (R, K)).copy()
+    for _ in range(STRAIGHT_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        _, cruise, window, s1, s2 = profile(mid)
+        good = (s2 >= s1) & (cruise >= window * (1.0 + S_CURVE_CRUISE_MARGIN) + S_CURVE_CRUISE_MARGIN_S)
+        lo, hi = np.where(good, mid, lo), np.where(good, hi, mid)
+    total, _, _, s1, s2 = profile(lo)
+    return lo, np.where(lo > 0, total, np.inf), s1, s2
+
+
+def _straight_search(D, A_s, V, g2, aj, jj, ks, compiled="auto"):
+    """``_straight_search_numpy``, compiled (``filter_kernels.straight_search``) when
+    ``compiled`` is True, or "auto" and there are ``STRAIGHT_COMPILED_MIN`` stretches or more
+    (or numba is loaded already): the relief's 5,000 straight stretches took 7 s a round in
+    numpy."""
+    R = len(D)
+    if compiled is True or (compiled == "auto" and (
+            R >= STRAIGHT_COMPILED_MIN or f"{__package__}.filter_kernels" in sys.modules)):
+        from . import filter_kernels    # numba loads on first use
+        K = ks.shape[1]
+        out = [np.empty((R, K)) for _ in range(4)]
+        filter_kernels.straight_search(
+            np.ascontiguousarray(D, float), np.ascontiguousarray(A_s, float), np.ascontiguousarray(V, float),
+            np.ascontiguousarray(g2, float), np.ascontiguousarray(aj, float), np.ascontiguousarray(jj, float),
+            np.ascontiguousarray(ks, float), STRAIGHT_BISECTIONS, JERK_TARGET, S_CURVE_CRUISE_MARGIN,
+            S_CURVE_CRUISE_MARGIN_S, *out)
+        return tuple(out)
+    return _straight_search_numpy(D, A_s, V, g2, aj, jj, ks)
 
 
 def _holds(raw_t0, raw_t1, T, rate_hz):
