@@ -33,7 +33,6 @@ def straight_search(D, A_s, V, g2, aj, jj, ks, bisections, jerk_target, margin, 
     (bisected), and the time, s1, s2 of that profile (``jerk._straight_run_limits``)."""
     R, n = A_s.shape
     K = ks.shape[1]
-    nj = len(aj)
     xf = np.empty(n)
     xb = np.empty(n)
     vf = np.empty(n)
