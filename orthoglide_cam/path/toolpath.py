@@ -264,17 +264,20 @@ def _merge_collinear(motions: np.ndarray, moves: np.ndarray, compiled="auto"):
     (``(first, last)`` arrays of motion indices; a run is consecutive motions). ``compiled``:
     the loop compiled (``merge_kernel``), numpy (False: the reference, the same runs), or
     "auto": compiled from ``MERGE_COMPILED_MIN`` moves on (numba's start-up is 0.5 s)."""
-    mv = motions[moves]
-    q = mv["naive_tol_mm"]
-    start, end = mv["start"], mv["end"]
-    mergeable = ((mv["kind"] == canon.FEED) & np.isfinite(q) & (q > 0) & (mv["path_mode"] == canon.BLEND)
-                 & np.isnan(mv["duration_s"]) & np.all(mv["start_abc"] == mv["end_abc"], axis=1))
+    def field(name):        # one field at a time: a copy of the moves' rows is 260 MB on 1M lines
+        return motions[name][moves]
+    q = field("naive_tol_mm")
+    start, end = field("start"), field("end")
+    mergeable = ((field("kind") == canon.FEED) & np.isfinite(q) & (q > 0) & (field("path_mode") == canon.BLEND)
+                 & np.isnan(field("duration_s")) & np.all(field("start_abc") == field("end_abc"), axis=1))
     # move j can extend a run ending at move j-1: same feed and tool, no event between, joined
-    joins = np.zeros(len(mv), bool)
+    joins = np.zeros(len(moves), bool)
+    feed, tool = field("feed_mm_s"), field("tool")
     joins[1:] = (mergeable[1:] & mergeable[:-1] & (moves[1:] == moves[:-1] + 1)
-                 & (mv["feed_mm_s"][1:] == mv["feed_mm_s"][:-1]) & (mv["tool"][1:] == mv["tool"][:-1])
+                 & (feed[1:] == feed[:-1]) & (tool[1:] == tool[:-1])
                  & np.all(start[1:] == end[:-1], axis=1))
-    if compiled is True or (compiled == "auto" and len(mv) >= MERGE_COMPILED_MIN):
+    del feed, tool
+    if compiled is True or (compiled == "auto" and len(moves) >= MERGE_COMPILED_MIN):
         from .merge_kernel import merge_runs
         first, last = merge_runs(np.ascontiguousarray(start), np.ascontiguousarray(end), q, mergeable,
                                  joins, Q_MERGE_MAX_POINTS, ZERO_LENGTH_MM ** 2, MERGE_T_SLACK)

@@ -33,7 +33,7 @@ def build_json(res) -> dict:
     from ..checks.reach import Reach
     m = res.machine
     motions = res.program.motions if res.program is not None else canon.empty(0)
-    moves = motions[np.isin(motions["kind"], canon.MOTION_KINDS)]
+    kind = motions["kind"]           # counted in place: a copy of the moves is 260 MB on 1M lines
     p = res.plan
     workspace = (res.reach if res.reach is not None else Reach()).to_json()
     stock = res.stock
@@ -58,11 +58,11 @@ def build_json(res) -> dict:
             "rate_hz": m.servo_rate_hz,
         },
         "motion": {
-            "motions": int(len(moves)),
-            "rapids": int(np.sum(moves["kind"] == canon.RAPID)),
-            "feeds": int(np.sum(moves["kind"] == canon.FEED)),
-            "arcs": int(np.sum(moves["kind"] == canon.ARC)),
-            "probes": int(np.sum(moves["kind"] == canon.PROBE)),
+            "motions": int(np.isin(kind, canon.MOTION_KINDS).sum()),
+            "rapids": int(np.sum(kind == canon.RAPID)),
+            "feeds": int(np.sum(kind == canon.FEED)),
+            "arcs": int(np.sum(kind == canon.ARC)),
+            "probes": int(np.sum(kind == canon.PROBE)),
             "planned": p is not None,
             "cycle_time_s": _finite(p.cycle_time_s) if p is not None else None,
             "path_length_mm": _finite(p.path_length_mm) if p is not None else None,
@@ -148,7 +148,7 @@ def summary_text(res, report: dict) -> str:
                    f"closest approach to the cube's faces {ws['min_margin_mm']:.1f} mm")
     if report["origin_note"]:
         out.append(f"  {report['origin_note']}")
-    used = sorted({int(t) for t in res.program.motions["tool"]}) if res.program is not None else []
+    used = np.unique(res.program.motions["tool"]).tolist() if res.program is not None else []
     described = [f"T{n} {res.tools[n].diameter_mm:g} mm {res.tools[n].shape} ("
                  + (res.tool_sources[n].describe() if n in res.tool_sources else "?") + ")"
                  for n in used if n in res.tools]
