@@ -35,6 +35,7 @@ import numpy as np
 from . import arcs, frames
 from .. import canon
 from ..errors import OrthoglideError
+from ..compiled import use_compiled
 
 LINE = 0
 ARC = 1
@@ -277,7 +278,7 @@ def _merge_collinear(motions: np.ndarray, moves: np.ndarray, compiled="auto"):
                  & (feed[1:] == feed[:-1]) & (tool[1:] == tool[:-1])
                  & np.all(start[1:] == end[:-1], axis=1))
     del feed, tool
-    if compiled is True or (compiled == "auto" and len(moves) >= MERGE_COMPILED_MIN):
+    if use_compiled(compiled, len(moves), MERGE_COMPILED_MIN):
         from .merge_kernel import merge_runs
         first, last = merge_runs(np.ascontiguousarray(start), np.ascontiguousarray(end), q, mergeable,
                                  joins, Q_MERGE_MAX_POINTS, ZERO_LENGTH_MM ** 2, MERGE_T_SLACK)

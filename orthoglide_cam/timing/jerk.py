@@ -45,7 +45,6 @@ relief below one box's (the profile's own dips at the kinks, -A to +A, set it).
 from __future__ import annotations
 
 import math
-import sys
 import time as _time
 from itertools import chain
 from dataclasses import replace
@@ -53,6 +52,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..processes import cores, forked_map
+from ..compiled import use_compiled
 from . import plan as planmod
 from ..path import toolpath as tpmod
 
@@ -726,8 +726,7 @@ def _batch_widths(ctx, r_idx):
     ext[base[rr] + m_max[rr] + k] = a
     # the positions a window may end at: the run's samples and the zeros after them
     n_pos = n_r + m_max
-    use_kernel = compiled is True or (compiled == "auto" and (
-        int(n_pos.sum()) >= COMPILED_MIN_SAMPLES or f"{__package__}.filter_kernels" in sys.modules))
+    use_kernel = use_compiled(compiled, int(n_pos.sum()), COMPILED_MIN_SAMPLES)
     if not use_kernel:
         pr = np.repeat(np.arange(len(r_idx)), n_pos)
         pk = np.arange(len(pr)) - np.repeat(np.cumsum(n_pos) - n_pos, n_pos)
@@ -943,12 +942,10 @@ def _straight_search_numpy(D, A_s, V, g2, aj, jj, ks):
 
 def _straight_search(D, A_s, V, g2, aj, jj, ks, compiled="auto"):
     """``_straight_search_numpy``, compiled (``filter_kernels.straight_search``) when
-    ``compiled`` is True, or "auto" and there are ``STRAIGHT_COMPILED_MIN`` stretches or more
-    (or numba is loaded already): the relief's 5,000 straight stretches took 7 s a round in
-    numpy."""
+    ``compiled`` (``compiled.use_compiled``) from ``STRAIGHT_COMPILED_MIN`` stretches: the
+    relief's 5,000 straight stretches took 7 s a round in numpy."""
     R = len(D)
-    if compiled is True or (compiled == "auto" and (
-            R >= STRAIGHT_COMPILED_MIN or f"{__package__}.filter_kernels" in sys.modules)):
+    if use_compiled(compiled, R, STRAIGHT_COMPILED_MIN):
         from . import filter_kernels    # numba loads on first use
         K = ks.shape[1]
         out = [np.empty((R, K)) for _ in range(4)]

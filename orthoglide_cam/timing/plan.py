@@ -34,7 +34,6 @@ import functools
 import logging
 import math
 import multiprocessing as mp
-import sys
 import time as _time
 from dataclasses import dataclass, field
 from typing import ClassVar
@@ -50,6 +49,7 @@ from ..path import frames
 from .. import kinematics as kin
 from ..path import toolpath as tpmod
 from ..errors import PlanningError, UnreachableError
+from ..compiled import use_compiled
 
 logging.getLogger("toppra").setLevel(logging.ERROR)
 
@@ -904,8 +904,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
 def _solver(solver, G):
     """"compiled" or "toppra" for a plan of G gridpoints (see ``plan``'s ``solver``)."""
     if solver == "auto":
-        loaded = f"{__package__}.topp_kernel" in sys.modules
-        return "compiled" if loaded or G >= COMPILED_MIN_GRIDPOINTS else "toppra"
+        return "compiled" if use_compiled("auto", G, COMPILED_MIN_GRIDPOINTS) else "toppra"
     if solver not in ("compiled", "toppra"):
         raise ValueError(f"solver: 'auto', 'compiled' or 'toppra', not {solver!r}")
     return solver
