@@ -13,7 +13,7 @@ from orthoglide_cam.job import JobOptions, run_job
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
-SECTIONS = ["Summary", "Findings", "Tool path in the workspace cube",
+SECTIONS = ["Summary", "Findings", "The part and the path in 3D, and the program", "Tool path in the workspace cube",
             "Joint position, velocity and acceleration", "Tool speed and programmed feed",
             "Velocity factors and condition number along the path", "Where the time goes",
             "The machined part", "Timings and memory"]
@@ -50,9 +50,53 @@ def test_report_has_every_figure(pocket_report):
     assert text.count("<img ") == 6            # tool path, joints, speed, psi, time, part
     assert text.count("data:image/png;base64,") == 6
     assert "src=\"http" not in text and "<link" not in text     # self-contained
+    # three.js and its controls inline, behind an import map, with the licence beside them
+    assert text.count("data:text/javascript;base64,") == 2 and '<script type="importmap">' in text
+    assert (ROOT / "orthoglide_cam" / "report" / "assets" / "LICENSE-three.txt").read_text().count("MIT") >= 1
     assert "RAPID_INTO_STOCK" in text                           # the findings table, with its line
     assert "<td>11</td>" in text
     json.dumps(data)                                            # JSON-serialisable as it stands
+
+
+def test_time_accounting_adds_up_to_the_cycle_time(pocket_report):
+    """The seconds per cause and per line (JSON ``time_accounting``) each sum to the cycle time;
+    every line that moves has a time, and a line's time lost against F is within its time."""
+    res, data, _ = pocket_report
+    acc = data["time_accounting"]
+    T = res.plan.cycle_time_s
+    assert sum(acc["by_cause_s"].values()) == pytest.approx(T, rel=1e-9)
+    pl = acc["per_line"]
+    assert sum(pl["time_s"]) == pytest.approx(T, rel=1e-9)
+    assert set(pl["line"]) == set(rep.time_per_line(res.plan))
+    assert all(0 <= lost <= t + 1e-12 for t, lost in zip(pl["time_s"], pl["lost_vs_feed_s"]))
+    assert acc["resolution_s"] <= 1e-3 and len(acc["causes"]) == 9
+
+
+@pytest.mark.parametrize("jerk_limited", [False, True])
+def test_a_joint_acceleration_bound_program_is_charged_to_that_joint(jerk_limited):
+    """40 mm moves back and forth along x at 1000 mm/s, which the first leg drives: nearly all the
+    cycle is rho1's acceleration under TOPP-RA (99.6 %), and on the stream that ships it is the
+    largest limit beside the jerk limit's ramps (45 %); no other joint's limit takes time; the
+    cycle time adds up either way."""
+    from motions import moves
+    from orthoglide_cam.machine import Machine
+    from orthoglide_cam.report import view3d
+    from orthoglide_cam.timing import jerk, plan
+    m = Machine.default()
+    pts = [[-20.0, 0, 0]] + [[20.0 if k % 2 else -20.0, 0.0, 0.0] for k in range(1, 9)]
+    mo = moves(pts, feed=1000.0, path_mode=0)
+    p = plan.plan(mo, m)
+    if jerk_limited:
+        p = jerk.plan(mo, m, unlimited=p)
+    acc = view3d.time_accounting(p)
+    by = acc["by_cause_s"]
+    assert sum(by.values()) == pytest.approx(p.cycle_time_s, rel=1e-9)
+    limits = {c: v for c, v in by.items() if c not in ("jerk limit and transitions", "at rest")}
+    assert max(limits, key=limits.get) == "rho1 acceleration"
+    assert by["rho1 acceleration"] > (0.35 if jerk_limited else 0.95) * p.cycle_time_s
+    assert by["rho2 velocity"] == by["rho3 velocity"] == by["rho2 acceleration"] == by["rho3 acceleration"] == 0
+    if not jerk_limited:
+        assert all(acc["causes"][c] == "rho1 acceleration" for c in acc["per_line"]["cause"])
 
 
 def test_time_per_line_adds_up(pocket_report):

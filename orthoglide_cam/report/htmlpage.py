@@ -38,11 +38,11 @@ th { background: #eee; } img { max-width: 100%; display: block; margin: 0.5em 0;
 """
 
 
-def page(title: str, sections) -> str:
-    """sections: iterable of (heading, html_body)."""
+def page(title: str, sections, style: str = "") -> str:
+    """sections: iterable of (heading, html_body); ``style``: CSS added to the page's own."""
     body = [f"<h1>{html.escape(title)}</h1>"]
     for heading, content in sections:
         body.append(f"<h2>{html.escape(heading)}</h2>\n{content}")
     return ("<!DOCTYPE html>\n<html><head><meta charset='utf-8'>"
-            f"<title>{html.escape(title)}</title><style>{STYLE}</style></head><body>\n"
+            f"<title>{html.escape(title)}</title><style>{STYLE}{style}</style></head><body>\n"
             + "\n".join(body) + "\n</body></html>\n")

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from .. import canon
-from . import htmlpage
+from . import htmlpage, view3d
 from ..output.atomic import atomic_write
 from ..checks.findings import ERROR, WARNING
 
@@ -79,6 +79,8 @@ def build_json(res) -> dict:
                                    if p is not None else {}),
         },
         "workspace": workspace,
+        # where the seconds go, per cause and per line (report/view3d.py; keys in docs/reference.md)
+        "time_accounting": view3d.accounting_json(p),
         "tools": {str(n): {"shape": t.shape, "diameter_mm": t.diameter_mm,
                            "flute_length_mm": t.flute_length_mm,
                            **(res.tool_sources[n].to_dict() if n in res.tool_sources else {"source": None})}
@@ -470,6 +472,7 @@ def render_html(res, report: dict) -> str:
     frows = [(f.severity, f.code, f.line if f.line is not None else "", f.message) for f in res.findings]
     sections.append(("Findings", htmlpage.table(frows, ["severity", "code", "line", "message"])
                      if frows else "<p class='ok'>No findings.</p>"))
+    sections.append(("The part and the path in 3D, and the program", view3d.section_html(res, report)))
     sections.append(("Tool path in the workspace cube", _img(fig_toolpath(res), "tool path")))
     if res.plan is not None:
         sections.append(("Joint position, velocity and acceleration", _img(fig_joints(res.plan), "joints")))
@@ -477,7 +480,8 @@ def render_html(res, report: dict) -> str:
             sections.append(("Table axes: angle, rate and acceleration", _img(fig_table_axes(res.plan), "table axes")))
         sections.append(("Tool speed and programmed feed", _img(fig_speed(res.plan), "speed")))
         sections.append(("Velocity factors and condition number along the path", _img(fig_psi(res.plan), "psi")))
-        sections.append(("Where the time goes", _img(fig_time(res.plan), "time per line")))
+        sections.append(("Where the time goes", view3d.cause_table(view3d.accounting_of(res.plan))
+                         + _img(fig_time(res.plan), "time per line")))
     if res.sim is not None:
         f = fig_part(res.sim)
         sections.append(("The machined part", _img(f, "part") if f is not None else "<p>Nothing left of the stock.</p>"))
@@ -488,7 +492,7 @@ def render_html(res, report: dict) -> str:
                             if "simulation_workers" in peaks else []),
                          ["stage", "time", "peak memory so far"])
     sections.append(("Timings and memory", tim))
-    return htmlpage.page(f"orthoglide-post: {html.escape(res.program_path)}", sections)
+    return htmlpage.page(f"orthoglide-post: {html.escape(res.program_path)}", sections, view3d.VIEW_STYLE)
 
 
 def _workspace_verdict(ws) -> str:
