@@ -379,13 +379,9 @@ def fig_toolpath(res):
 def fig_part(sim, max_triangles: int = 60000):
     plt = _plt()
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-    part = sim.part
-    if part.is_empty():
+    if sim.part.is_empty():
         return None
-    tol = 0.02
-    while part.num_tri() > max_triangles and tol < 5:
-        part = sim.part.simplify(tol)
-        tol *= 2
+    part, _ = view3d.simplified_part(sim, max_triangles)
     mesh = part.to_mesh()
     V = np.asarray(mesh.vert_properties)[:, :3]
     F = np.asarray(mesh.tri_verts)

@@ -114,8 +114,8 @@ def accounting_csv(acc: dict) -> str:
     names, pl, cell = acc["causes"], acc["per_line"], acc["_cells"]
     out = ["line,time_s,lost_vs_feed_s,main_cause," + ",".join(f'"{c} (s)"' for c in names)]
     for i, ln in enumerate(pl["line"]):
-        out.append(f"{ln},{pl['time_s'][i]:.6f},{pl['lost_vs_feed_s'][i]:.6f},\"{names[pl['cause'][i]]}\","
-                   + ",".join(f"{v:.6f}" for v in cell[i]))
+        out.append(f"{ln},{pl['time_s'][i]:.6g},{pl['lost_vs_feed_s'][i]:.6g},\"{names[pl['cause'][i]]}\","
+                   + ",".join(f"{v:.6g}" if v else "0" for v in cell[i]))
     return "\n".join(out) + "\n"
 
 
@@ -149,22 +149,33 @@ def stream_samples(plan, max_points: int = MAX_PATH_POINTS) -> np.ndarray:
     return idx / rate, k
 
 
+def simplified_part(sim, max_triangles: int):
+    """The machined part with at most ``max_triangles`` (manifold3d's ``simplify``, tolerances
+    0.01, 0.02, 0.04 ... mm each applied to the step before, so the view's mesh and the report's
+    picture share the work), and the bound on how far it moved from the simulated part (mm: the
+    sum of the steps; 0 when it was small enough)."""
+    chain = sim.__dict__.setdefault("_simplified", [(0.0, sim.part)])
+    for err, solid in chain:
+        if solid.num_tri() <= max_triangles:
+            return solid, err
+    err, solid = chain[-1]
+    tol = 0.01 * 2 ** (len(chain) - 1)
+    while solid.num_tri() > max_triangles and tol <= 5.0:
+        solid = solid.simplify(tol)
+        err += tol
+        chain.append((err, solid))
+        tol *= 2.0
+    return solid, err
+
+
 def part_mesh(sim, max_triangles: int = MAX_PART_TRIANGLES):
-    """The machined part's vertices and triangles (program frame), simplified to at most
-    ``max_triangles`` by manifold3d's ``simplify``; and the tolerance it took (mm, 0 when none)."""
-    part = sim.part
-    if part.is_empty():
+    """The machined part's vertices and triangles (program frame), at most ``max_triangles``
+    (``simplified_part``), and the bound on its simplification (mm)."""
+    if sim.part.is_empty():
         return None, None, 0.0
-    tol = 0.0
-    if part.num_tri() > max_triangles:
-        tol = 0.01
-        while True:
-            part = sim.part.simplify(tol)
-            if part.num_tri() <= max_triangles or tol > 5.0:
-                break
-            tol *= 2.0
+    part, err = simplified_part(sim, max_triangles)
     mesh = part.to_mesh()
-    return np.asarray(mesh.vert_properties)[:, :3], np.asarray(mesh.tri_verts), tol
+    return np.asarray(mesh.vert_properties)[:, :3], np.asarray(mesh.tri_verts), err
 
 
 def scene(res, report: dict) -> dict:
@@ -201,9 +212,10 @@ def scene(res, report: dict) -> dict:
             rapid[sl] = ~np.isfinite(feed) & (st.speed_mm_s >= REST_MM_S)
             kappa[sl] = m.condition_number(st.position) if k.n_coordinates == 3 else 1.0
         out["path"] = {"n": int(len(t)), "stride": int(stride), "rate_hz": float(m.servo_rate_hz),
-                       "t": _b64(t, np.float64), "xyz": _b64(P, np.float32), "line": _b64(line, np.int32),
+                       "t_last": float(t[-1]),     # sample i at i * stride / rate_hz, the last at t_last
+                       "xyz": _b64(P, np.float32), "line": _b64(line, np.int32),
                        "speed": _b64(speed, np.float32), "feed_ratio": _b64(ratio, np.float32),
-                       "binding": _b64(code, np.int32), "kappa": _b64(np.nan_to_num(kappa, nan=1.0), np.float32),
+                       "binding": _b64(code, np.uint8), "kappa": _b64(np.nan_to_num(kappa, nan=1.0), np.float32),
                        "rapid": _b64(rapid, np.uint8)}
         ln, ls = np.asarray(plan.line_numbers), np.asarray(plan.line_start_s)
         if len(ln):
@@ -262,6 +274,7 @@ marked where their line starts. Click a finding or a line of the program to find
   </div>
   <div id="view3d"></div>
   <div id="legend"></div>
+  <div id="view-note"></div>
   <div id="time-row"><input id="time-slider" type="range" min="0" max="0" value="0" step="1">
    <span id="time-label"></span></div>
   <div id="line-info"></div>
@@ -285,7 +298,7 @@ VIEW_STYLE = """
 #toolbar, #time-row { margin: 4px 0; } #time-slider { width: 560px; vertical-align: middle; }
 #legend { font-size: 12px; margin: 4px 0; } #legend span { display: inline-block; margin-right: 10px; }
 #legend i { display: inline-block; width: 12px; height: 12px; margin-right: 3px; vertical-align: middle; }
-#line-info { font-size: 13px; min-height: 1.4em; }
+#line-info { font-size: 13px; min-height: 1.4em; } #view-note { font-size: 12px; color: #555; }
 #findings-list { max-height: 160px; overflow-y: auto; font-size: 12px; border: 1px solid #ccc; margin-bottom: 6px; }
 .finding { padding: 2px 4px; cursor: pointer; border-bottom: 1px solid #eee; }
 .finding:hover { background: #eef; }

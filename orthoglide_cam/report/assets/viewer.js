@@ -56,10 +56,12 @@ const bounds = new THREE.Box3();
 if (P) {
   xyz = typed(P.xyz, Float32Array);
   lineOf = typed(P.line, Int32Array);
-  times = typed(P.t, Float64Array);
+  times = new Float64Array(P.n);
+  for (let i = 0; i < P.n; i++) times[i] = i * P.stride / P.rate_hz;
+  times[P.n - 1] = P.t_last;
   quantity.speed = typed(P.speed, Float32Array);
   quantity.feed_ratio = typed(P.feed_ratio, Float32Array);
-  quantity.binding = typed(P.binding, Int32Array);
+  quantity.binding = typed(P.binding, Uint8Array);
   quantity.kappa = typed(P.kappa, Float32Array);
   const rapid = typed(P.rapid, Uint8Array);
   const feedIdx = [], rapidIdx = [];
@@ -242,6 +244,12 @@ fl.addEventListener("click", (e) => {
   const f = D.findings[Number(el.dataset.k)];
   if (f.line != null) selectLine(f.line, f.at);
 });
+
+// what the view leaves out, stated
+const notes = [];
+if (P) notes.push(`path: ${P.n} setpoints, every ${P.stride}${P.stride > 1 ? "th" : ""} of the stream (${(1000 * P.stride / P.rate_hz).toPrecision(3)} ms apart)`);
+if (D.part) notes.push(`part: ${D.part.n_tri} triangles` + (D.part.simplified_mm > 0 ? `, simplified within ${D.part.simplified_mm.toPrecision(3)} mm` : ", as simulated"));
+document.getElementById("view-note").textContent = notes.join("; ");
 
 document.getElementById("colour-by").addEventListener("change", (e) => colourBy(e.target.value));
 document.getElementById("reset-view").addEventListener("click", home);
