@@ -69,15 +69,15 @@ def test_time_accounting_adds_up_to_the_cycle_time(pocket_report):
     assert sum(pl["time_s"]) == pytest.approx(T, rel=1e-9)
     assert set(pl["line"]) == set(rep.time_per_line(res.plan))
     assert all(0 <= lost <= t + 1e-12 for t, lost in zip(pl["time_s"], pl["lost_vs_feed_s"]))
-    assert acc["resolution_s"] <= 1e-3 and len(acc["causes"]) == 9
+    assert acc["resolution_s"] <= 1e-3 and len(acc["causes"]) == 12      # F, v, a, j of 3 joints, 2 more
 
 
 @pytest.mark.parametrize("jerk_limited", [False, True])
 def test_a_joint_acceleration_bound_program_is_charged_to_that_joint(jerk_limited):
     """40 mm moves back and forth along x at 1000 mm/s, which the first leg drives: nearly all the
-    cycle is rho1's acceleration under TOPP-RA (99.6 %), and on the stream that ships it is the
-    largest limit beside the jerk limit's ramps (45 %); no other joint's limit takes time; the
-    cycle time adds up either way."""
+    cycle is rho1's acceleration under TOPP-RA (99.6 %); on the stream that ships, rho1's
+    acceleration (45 %) and its jerk (52 %, the S-curves' ramps); no other joint's limit takes
+    time; the cycle time adds up either way."""
     from motions import moves
     from orthoglide_cam.machine import Machine
     from orthoglide_cam.report import view3d
@@ -90,12 +90,14 @@ def test_a_joint_acceleration_bound_program_is_charged_to_that_joint(jerk_limite
         p = jerk.plan(mo, m, unlimited=p)
     acc = view3d.time_accounting(p)
     by = acc["by_cause_s"]
-    assert sum(by.values()) == pytest.approx(p.cycle_time_s, rel=1e-9)
-    limits = {c: v for c, v in by.items() if c not in ("jerk limit and transitions", "at rest")}
-    assert max(limits, key=limits.get) == "rho1 acceleration"
-    assert by["rho1 acceleration"] > (0.35 if jerk_limited else 0.95) * p.cycle_time_s
-    assert by["rho2 velocity"] == by["rho3 velocity"] == by["rho2 acceleration"] == by["rho3 acceleration"] == 0
-    if not jerk_limited:
+    T = p.cycle_time_s
+    assert sum(by.values()) == pytest.approx(T, rel=1e-9)
+    others = [c for c in by if c.startswith(("rho2", "rho3")) or c == "feed F" or c == "rho1 velocity"]
+    assert all(by[c] == 0 for c in others), {c: by[c] for c in others}
+    if jerk_limited:
+        assert by["rho1 acceleration"] > 0.35 * T and by["rho1 acceleration"] + by["rho1 jerk"] > 0.9 * T
+    else:
+        assert by["rho1 acceleration"] > 0.95 * T
         assert all(acc["causes"][c] == "rho1 acceleration" for c in acc["per_line"]["cause"])
 
 

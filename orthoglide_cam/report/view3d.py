@@ -29,30 +29,42 @@ REST_MM_S = 1e-6              # slower than this the tool is at rest (a stop, a 
 
 def causes(machine, jerk_limited: bool) -> list[str]:
     """The causes a sample's time is charged to, in a fixed order (their index is the binding code
-    of the view's "binding limit" colouring)."""
+    of the view's "binding limit" colouring): F, each joint's velocity, acceleration and (on a
+    jerk-limited stream) jerk, then the transitions between them, then rest."""
     names = list(machine.kinematics.joint_names)
     return (["feed F"] + [f"{n} velocity" for n in names] + [f"{n} acceleration" for n in names]
-            + ["jerk limit and transitions" if jerk_limited else "between limits", "at rest"])
+            + ([f"{n} jerk" for n in names] if jerk_limited else [])
+            + ["transitions (ramps, blends)" if jerk_limited else "between limits", "at rest"])
 
 
-def binding(plan, st) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per sample of ``plan.state`` ``st``: the index of the cause that binds (``causes``), the
-    programmed feed (NaN on rapids) and the tool speed's share of it. A limit binds where it is
-    used to ``NEAR_LIMIT`` or more, the most used one if several; below all of them the time is
-    the jerk limit's and the transitions' (ramps, blends), or rest where the tool stands."""
+def binding(plan, t) -> tuple:
+    """The plan's state at times t, and per sample the index of the cause that binds
+    (``causes``), the programmed feed (NaN on rapids) and the tool speed's share of it. A limit
+    binds where it is used to ``NEAR_LIMIT`` or more, the most used one if several; below all of
+    them the time is the transitions' (ramps below a limit, blends), or rest where the tool
+    stands. A joint's jerk is the change of its acceleration across a quarter servo period."""
     m, tp = plan.machine, plan.toolpath
-    nj = m.kinematics.n_joints
+    t = np.asarray(t, float)
+    st = plan.state(t)
     seg = tp.segment_at(st.s)
     feed = np.where(tp.rapid[seg] | ~np.isfinite(tp.feed_mm_s[seg]), np.nan, tp.feed_mm_s[seg])
     with np.errstate(divide="ignore", invalid="ignore"):
         feed_ratio = np.where(np.isfinite(feed) & (feed > 0), st.speed_mm_s / feed, 0.0)
-    use = np.column_stack([feed_ratio, np.abs(st.rho_dot) / m.joint_velocity_limits,
-                           np.abs(st.rho_ddot) / m.joint_acceleration_limits])
+    use = [feed_ratio[:, None], np.abs(st.rho_dot) / m.joint_velocity_limits,
+           np.abs(st.rho_ddot) / m.joint_acceleration_limits]
+    if plan.jerk_limited:
+        h = 0.25 / float(m.servo_rate_hz)
+        t0, t1 = np.clip(t - h, 0.0, plan.cycle_time_s), np.clip(t + h, 0.0, plan.cycle_time_s)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            jerk = (plan.state(t1).rho_ddot - plan.state(t0).rho_ddot) / np.maximum(t1 - t0, 1e-12)[:, None]
+        use.append(np.abs(jerk) / m.joint_jerk_limits)
+    use = np.column_stack(use)
     k = np.argmax(use, axis=1)
     top = use[np.arange(len(k)), k]
-    code = np.where(top >= NEAR_LIMIT, k, 1 + 2 * nj)
-    code = np.where(st.speed_mm_s < REST_MM_S, 2 + 2 * nj, code)
-    return code.astype(np.int32), feed, feed_ratio
+    n_limits = use.shape[1]
+    code = np.where(top >= NEAR_LIMIT, k, n_limits)
+    code = np.where(st.speed_mm_s < REST_MM_S, n_limits + 1, code)
+    return st, code.astype(np.int32), feed, feed_ratio
 
 
 def time_accounting(plan, max_samples: int = ACCOUNT_SAMPLES) -> dict:
@@ -72,8 +84,7 @@ def time_accounting(plan, max_samples: int = ACCOUNT_SAMPLES) -> dict:
     code, line, lost = [], [], []
     for lo in range(0, n, 1 << 16):
         t = (np.arange(lo, min(n, lo + (1 << 16))) + 0.5) * dt
-        st = plan.state(t)
-        c, feed, ratio = binding(plan, st)
+        st, c, feed, ratio = binding(plan, t)
         code.append(c)
         line.append(np.asarray(st.line, np.int64))
         lost.append(np.where(np.isfinite(feed), dt * np.clip(1.0 - ratio, 0.0, None), 0.0))
@@ -205,8 +216,7 @@ def scene(res, report: dict) -> dict:
         rapid = np.empty(len(t), bool)
         for lo in range(0, len(t), 1 << 16):
             sl = slice(lo, lo + (1 << 16))
-            st = plan.state(t[sl])
-            c, feed, r = binding(plan, st)
+            st, c, feed, r = binding(plan, t[sl])
             P[sl] = plan.tip_position(t[sl])[:, :3]
             line[sl], speed[sl], ratio[sl], code[sl] = st.line, st.speed_mm_s, r, c
             rapid[sl] = ~np.isfinite(feed) & (st.speed_mm_s >= REST_MM_S)

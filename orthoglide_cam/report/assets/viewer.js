@@ -98,7 +98,7 @@ const CAUSE_COLOURS = ["#2ca02c", "#1f77b4", "#17becf", "#9467bd", "#d62728", "#
   "#e377c2", "#bcbd22", "#7f7f7f", "#aec7e8", "#ffbb78", "#98df8a", "#c5b0d5"];
 function causeColour(k) {
   if (k === D.causes.length - 1) return "#cccccc";            // at rest
-  if (k === D.causes.length - 2) return "#bcbd22";            // jerk limit and transitions
+  if (k === D.causes.length - 2) return "#bcbd22";            // transitions (ramps, blends)
   return CAUSE_COLOURS[k % CAUSE_COLOURS.length];
 }
 const legend = document.getElementById("legend");
