@@ -166,3 +166,29 @@ def test_the_report_of_a_corpus_cam_program_in_chromium(browser, tmp_path):
     check_view(browser, res, html, csv, tmp_path, shot_path("report-3d-corpus.png"))
     if any(f.line is not None for f in res.findings):
         click_a_finding(browser, res)
+
+
+def test_a_long_programs_listing_stays_virtual(browser, tmp_path):
+    """40,000 lines: the listing holds only the rows in view (the page stays light), and a
+    line far down is brought into view, highlighted, with its own text."""
+    prog = tmp_path / "raster.nc"
+    rows = ["G21 G90 G64 P0.01", "G0 Z5", "G0 X-20 Y-20", "G1 Z-1 F600", "F2400"]
+    for j in range(40):
+        for i in range(1000):
+            x = -20.0 + 40.0 * (i if j % 2 == 0 else 999 - i) / 999
+            rows.append(f"X{x:.4f} Y{-20.0 + j:.4f} Z{-1.0 - 0.2 * np.sin(x / 5.0):.4f}")
+    rows += ["G0 Z5", "M2"]
+    prog.write_text("\n".join(rows) + "\n")
+    html = tmp_path / "raster.html"
+    run_job(prog, JobOptions(html_path=str(html), write_setpoints=False, simulate=False))
+    open_report(browser, html)
+    assert browser.execute_script("return document.querySelectorAll('.gline').length") < 200
+    line = 35_003
+    browser.execute_script("window.VIEW.selectLine(arguments[0])", line)
+    row = browser.find_element("css selector", f".gline[data-line='{line}']")
+    assert "sel" in row.get_attribute("class") and rows[line - 1] in row.text
+    box = browser.find_element("id", "listing")
+    top = browser.execute_script("return arguments[0].offsetTop - arguments[1].scrollTop", row, box)
+    assert 0 <= top <= box.size["height"] - 16
+    assert browser.execute_script("return document.querySelectorAll('.gline').length") < 200
+    no_errors_and_offline(browser)
