@@ -101,6 +101,22 @@ def test_a_joint_acceleration_bound_program_is_charged_to_that_joint(jerk_limite
         assert all(acc["causes"][c] == "rho1 acceleration" for c in acc["per_line"]["cause"])
 
 
+def test_the_accounting_says_near_which_face_a_cause_takes_its_time():
+    """The same moves 10 mm from the cube's -Y face (machine frame) are rho1's acceleration near
+    the -Y face, and the HTML's lead sentence says so; at the cube's centre no face is named."""
+    from motions import moves
+    from orthoglide_cam.machine import Machine
+    from orthoglide_cam.report import view3d
+    from orthoglide_cam.timing import plan
+    m = Machine.default()
+    for y, face in ((-90.0, "-Y"), (0.0, None)):
+        pts = [[-20.0, y, 0]] + [[20.0 if k % 2 else -20.0, y, 0.0] for k in range(1, 9)]
+        acc = view3d.time_accounting(plan.plan(moves(pts, feed=1000.0, path_mode=0), m))
+        assert acc["near_face"].get("rho1 acceleration") == face
+        lead = view3d.cause_table(acc).split("</b>")[0]
+        assert "of the cycle is rho1 acceleration" in lead and (f"near the cube's {face} face" in lead) == (face is not None)
+
+
 def test_time_per_line_adds_up(pocket_report):
     res, _, _ = pocket_report
     per_line = rep.time_per_line(res.plan)

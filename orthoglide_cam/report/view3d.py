@@ -25,6 +25,7 @@ MAX_PART_TRIANGLES = 120_000  # the machined part simplified to at most this (it
 ACCOUNT_SAMPLES = 400_000     # samples the time accounting takes over the cycle (at most 1 ms apart)
 NEAR_LIMIT = 0.98             # a limit binds where it is used to at least this share
 REST_MM_S = 1e-6              # slower than this the tool is at rest (a stop, a dwell, a hold)
+FACES = ["-X", "-Y", "-Z", "+X", "+Y", "+Z"]
 
 
 def causes(machine, jerk_limited: bool) -> list[str]:
@@ -76,25 +77,43 @@ def time_accounting(plan, max_samples: int = ACCOUNT_SAMPLES) -> dict:
     T = float(plan.cycle_time_s)
     names = causes(plan.machine, plan.jerk_limited)
     if not (T > 0):
-        return {"resolution_s": None, "causes": names, "by_cause_s": {c: 0.0 for c in names},
+        return {"resolution_s": None, "causes": names, "by_cause_s": {c: 0.0 for c in names}, "near_face": {},
                 "per_line": {"line": [], "time_s": [], "lost_vs_feed_s": [], "cause": []},
                 "_cells": np.zeros((0, len(names)))}
     n = int(min(max_samples, max(2, math.ceil(T * 1000.0))))
     dt = T / n
-    code, line, lost = [], [], []
+    code, line, lost, face = [], [], [], []
+    m = plan.machine
     for lo in range(0, n, 1 << 16):
         t = (np.arange(lo, min(n, lo + (1 << 16))) + 0.5) * dt
         st, c, feed, ratio = binding(plan, t)
+        if not m.kinematics.places_part:
+            P = st.position[:, :3]
+            dist = np.column_stack([P - m.cube_min, m.cube_max - P])
+            f = np.argmin(dist, axis=1)
+            # near: in the outer quarter of the cube's half side from that face
+            near_face = dist[np.arange(len(f)), f] < 0.125 * float(np.min(m.cube_max - m.cube_min))
+            face.append(np.where(near_face, f, 6))
         code.append(c)
         line.append(np.asarray(st.line, np.int64))
         lost.append(np.where(np.isfinite(feed), dt * np.clip(1.0 - ratio, 0.0, None), 0.0))
     code, line, lost = np.concatenate(code), np.concatenate(line), np.concatenate(lost)
     per_cause = np.bincount(code, minlength=len(names)) * dt
+    near = {}
+    if face:
+        # the cube face a cause's samples are nearest, where one holds most of its time
+        f = np.concatenate(face)
+        cells = np.zeros((len(names), 7))
+        np.add.at(cells, (code, f), dt)
+        for j in np.flatnonzero(per_cause > 0):
+            if cells[j, :6].max() >= 0.5 * per_cause[j]:
+                near[names[j]] = FACES[int(np.argmax(cells[j, :6]))]
     lines, inv = np.unique(line, return_inverse=True)
     cell = np.zeros((len(lines), len(names)))
     np.add.at(cell, (inv, code), dt)
     return {"resolution_s": dt, "causes": names,
             "by_cause_s": {c: float(v) for c, v in zip(names, per_cause)},
+            "near_face": near,      # cause -> the cube face (machine frame) within 1/8 of the side of which it takes most of its time
             # per source line, as columns (a 1M-line program has a million of them)
             "per_line": {"line": lines.tolist(), "time_s": cell.sum(axis=1).tolist(),
                          "lost_vs_feed_s": np.bincount(inv, weights=lost, minlength=len(lines)).tolist(),
@@ -213,6 +232,7 @@ def scene(res, report: dict) -> dict:
         ratio = np.empty(len(t))
         code = np.empty(len(t), np.int32)
         kappa = np.empty(len(t))
+        psi_min = np.empty(len(t))
         rapid = np.empty(len(t), bool)
         for lo in range(0, len(t), 1 << 16):
             sl = slice(lo, lo + (1 << 16))
@@ -220,12 +240,17 @@ def scene(res, report: dict) -> dict:
             P[sl] = plan.tip_position(t[sl])[:, :3]
             line[sl], speed[sl], ratio[sl], code[sl] = st.line, st.speed_mm_s, r, c
             rapid[sl] = ~np.isfinite(feed) & (st.speed_mm_s >= REST_MM_S)
-            kappa[sl] = m.condition_number(st.position) if k.n_coordinates == 3 else 1.0
+            if k.n_coordinates == 3:
+                psi = m.velocity_factors(st.position)
+                kappa[sl], psi_min[sl] = psi[:, 0] / psi[:, 2], psi[:, 2]
+            else:
+                kappa[sl], psi_min[sl] = 1.0, 1.0
         out["path"] = {"n": int(len(t)), "stride": int(stride), "rate_hz": float(m.servo_rate_hz),
                        "t_last": float(t[-1]),     # sample i at i * stride / rate_hz, the last at t_last
                        "xyz": _b64(P, np.float32), "line": _b64(line, np.int32),
                        "speed": _b64(speed, np.float32), "feed_ratio": _b64(ratio, np.float32),
                        "binding": _b64(code, np.uint8), "kappa": _b64(np.nan_to_num(kappa, nan=1.0), np.float32),
+                       "psi_min": _b64(np.nan_to_num(psi_min, nan=1.0), np.float32),
                        "rapid": _b64(rapid, np.uint8)}
         ln, ls = np.asarray(plan.line_numbers), np.asarray(plan.line_start_s)
         if len(ln):
@@ -279,6 +304,7 @@ marked where their line starts. Click a finding or a line of the program to find
     <option value="speed">tool speed</option>
     <option value="binding">the limit that binds</option>
     <option value="kappa">kappa (conditioning)</option>
+    <option value="psi_min">psi, the smallest velocity factor</option>
    </select></label>
    <button id="reset-view" type="button">reset view</button>
   </div>
@@ -333,7 +359,12 @@ def cause_table(acc: dict) -> str:
     if not pl.get("line"):
         return "<p>Not planned.</p>"
     names = acc["causes"]
-    rows = [(c, f"{s:.2f} s", f"{100 * sh:.1f} %") for c, s, sh in cause_summary(acc)]
+    near = acc.get("near_face", {})
+    rows = [(c, f"{s:.2f} s", f"{100 * sh:.1f} %", f"near the {near[c]} face" if c in near else "")
+            for c, s, sh in cause_summary(acc)]
+    head = cause_summary(acc)[0]
+    lead = (f"<p><b>{100 * head[2]:.0f} % of the cycle is {head[0]}"
+            + (f" near the cube's {near[head[0]]} face" if head[0] in near else "") + ".</b></p>")
     order = np.argsort(-np.asarray(pl["time_s"]), kind="stable")[:25]
     lrows = [(pl["line"][i], f"{pl['time_s'][i]:.3f} s", f"{pl['lost_vs_feed_s'][i]:.3f} s", names[pl["cause"][i]])
              for i in order.tolist()]
@@ -345,5 +376,5 @@ def cause_table(acc: dict) -> str:
         link = f"<p>{len(pl['line'])} lines: the per-line figures are in the JSON (time_accounting.per_line).</p>"
     return (f"<p>Each sample of the cycle (every {1000 * acc['resolution_s']:.3g} ms) is charged to the limit "
             f"that binds there (used to {100 * NEAR_LIMIT:.0f} % or more; the most used if several).</p>"
-            + htmlpage.table(rows, ["cause", "time", "share of the cycle"])
+            + lead + htmlpage.table(rows, ["cause", "time", "share of the cycle", "where, mostly"])
             + htmlpage.table(lrows, ["line", "time", "lost against F", "binds most"]) + link)

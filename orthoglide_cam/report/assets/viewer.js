@@ -63,6 +63,7 @@ if (P) {
   quantity.feed_ratio = typed(P.feed_ratio, Float32Array);
   quantity.binding = typed(P.binding, Uint8Array);
   quantity.kappa = typed(P.kappa, Float32Array);
+  quantity.psi_min = typed(P.psi_min, Float32Array);
   const rapid = typed(P.rapid, Uint8Array);
   const feedIdx = [], rapidIdx = [];
   for (let i = 0; i + 1 < P.n; i++) (rapid[i] || rapid[i + 1] ? rapidIdx : feedIdx).push(i, i + 1);
@@ -110,7 +111,7 @@ function colourBy(mode) {
   let lo = 0, hi = 1, label = "";
   if (mode === "speed") { hi = 0; for (const v of q) hi = Math.max(hi, v); label = "mm/s"; }
   if (mode === "feed_ratio") { hi = 1; label = "of F"; }
-  if (mode === "kappa") { lo = Infinity; hi = -Infinity; for (const v of q) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
+  if (mode === "kappa" || mode === "psi_min") { lo = Infinity; hi = -Infinity; for (const v of q) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
     if (!(hi > lo)) hi = lo + 1e-6; }
   const c = new THREE.Color();
   for (let i = 0; i < P.n; i++) {
@@ -124,7 +125,7 @@ function colourBy(mode) {
     const seen = new Set(q);
     legend.innerHTML = D.causes.map((n, k) => seen.has(k) ? `<span><i style="background:${causeColour(k)}"></i>${n}</span>` : "").join("");
   } else {
-    const f = (v) => (mode === "feed_ratio" ? `${(100 * v).toFixed(0)} %` : v.toFixed(mode === "kappa" ? 3 : 1));
+    const f = (v) => (mode === "feed_ratio" ? `${(100 * v).toFixed(0)} %` : v.toFixed(mode === "kappa" || mode === "psi_min" ? 3 : 1));
     legend.innerHTML = RAMP.map((r, k) => `<span><i style="background:rgb(${r.map((x) => Math.round(255 * x)).join(",")})"></i>` +
       `${f(lo + (hi - lo) * k / (RAMP.length - 1))}</span>`).join("") + ` ${label}; rapids dashed red`;
   }
