@@ -103,6 +103,11 @@ def _clean_report(rep: dict) -> dict:
     rep.pop("timings_s", None)
     rep.pop("peak_rss_mb", None)
     rep.pop("outputs", None)
+    # views of what is compared already (the plan, the reach check): where the seconds go, and
+    # --origin best's comparison (none without it)
+    rep.pop("time_accounting", None)
+    if rep.get("placement") is None:
+        rep.pop("placement", None)
     rep["program"] = Path(rep["program"]).name
     motion = rep.get("motion") or {}
     starts = motion.get("line_start_times_s")

@@ -105,6 +105,8 @@ def build_json(res) -> dict:
                         **({"simulation_workers": round(sim.worker_peak_mb, 1)}
                            if sim is not None and sim.worker_peak_mb else {})},
         "origin_note": res.origin_note or None,
+        # --origin best: the centre's, auto's and the chosen placement's figures (null otherwise)
+        "placement": res.placement,
     }
 
 

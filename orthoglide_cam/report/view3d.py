@@ -215,7 +215,7 @@ def scene(res, report: dict) -> dict:
     at the tool's place when their line starts, the program's text and its per-line times."""
     m, plan = res.machine, res.plan
     k = m.kinematics
-    out = {"causes": report.get("time_accounting", {}).get("causes", []), "findings": [], "path": None,
+    out = {"causes": (report.get("time_accounting") or {}).get("causes", []), "findings": [], "path": None,
            "part": None, "stock": None, "cube": None, "lines": [], "line_time": None}
     if not k.places_part:
         t0 = m.to_machine(np.zeros((1, 3)), 0.0)[0]
@@ -237,7 +237,7 @@ def scene(res, report: dict) -> dict:
         for lo in range(0, len(t), 1 << 16):
             sl = slice(lo, lo + (1 << 16))
             st, c, feed, r = binding(plan, t[sl])
-            P[sl] = plan.tip_position(t[sl])[:, :3]
+            P[sl] = st.position[:, :3] if k.places_part else plan.tip_position(t[sl])[:, :3]
             line[sl], speed[sl], ratio[sl], code[sl] = st.line, st.speed_mm_s, r, c
             rapid[sl] = ~np.isfinite(feed) & (st.speed_mm_s >= REST_MM_S)
             if k.n_coordinates == 3:
@@ -254,7 +254,9 @@ def scene(res, report: dict) -> dict:
                        "rapid": _b64(rapid, np.uint8)}
         ln, ls = np.asarray(plan.line_numbers), np.asarray(plan.line_start_s)
         if len(ln):
-            tips = plan.tip_position(np.clip(ls, 0.0, plan.cycle_time_s))[:, :3]
+            at = np.clip(ls, 0.0, plan.cycle_time_s)
+            # on a table machine the controlled x, y, z are the tool tip in the part frame already
+            tips = plan.state(at).position[:, :3] if k.places_part else plan.tip_position(at)[:, :3]
             start_of = {int(a): tips[i].tolist() for i, a in enumerate(ln.tolist())}
     for f in res.findings:
         out["findings"].append({"severity": f.severity, "code": f.code, "line": f.line, "message": f.message,
