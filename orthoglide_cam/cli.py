@@ -133,14 +133,14 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
 
 # ----------------------------------------------------------------------------------- main form
 def _parse_origin(text):
-    if text is None or text == "auto":
+    if text is None or text in ("auto", "best"):
         return text
     try:
         vals = tuple(float(v) for v in text.split(","))
     except ValueError:
         vals = ()
     if len(vals) != 3 or not all(abs(v) < 1e6 for v in vals):
-        raise OrthoglideError(f"--origin must be X,Y,Z (mm, machine frame) or 'auto', got {text!r}")
+        raise OrthoglideError(f"--origin must be X,Y,Z (mm, machine frame), 'auto' or 'best', got {text!r}")
     return vals
 
 
@@ -329,9 +329,10 @@ def _planned_outputs(parts, kw, check: bool) -> None:
 @click.argument("parts", nargs=-1, metavar="PART...")
 @click.option("--machine", "machine_opt", metavar="FILE.toml|prototype|paper|cartesian",
               help="Machine file or built-in preset (default: the prototype).")
-@click.option("--origin", metavar="X,Y,Z|auto",
-              help="Program zero in the machine frame (mm); 'auto' centres the tool path in the cube. "
-                   "Default: the machine file's, or the cube centre.")
+@click.option("--origin", metavar="X,Y,Z|auto|best",
+              help="Program zero in the machine frame (mm); 'auto' centres the tool path in the cube; "
+                   "'best' puts it where the path and the stock fit with the least kappa max (the "
+                   "machine best conditioned). Default: the machine file's, or the cube centre.")
 @click.option("--stock", metavar="X0,Y0,Z0,X1,Y1,Z1|auto|FILE|cylinder:AXIS:R:L[:X,Y,Z]",
               help="Stock box in program coordinates (mm), 'auto', an STL/OBJ/3MF/.camotics.json, or "
                    "round bar along x, y or z (radius, length, end face centre; default program zero). "

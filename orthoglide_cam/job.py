@@ -41,7 +41,7 @@ PLAN_BYTES_PER_GRIDPOINT = 520   # measured: a 1000-turn helix, 62,887 gridpoint
 @dataclass
 class JobOptions:
     machine: Machine = field(default_factory=Machine.default)
-    origin: str | tuple | None = None          # None: the machine file's (cube centre); "auto"; (x, y, z)
+    origin: str | tuple | None = None          # None: the machine file's (cube centre); "auto"; "best"; (x, y, z)
     stock: str | None = None                   # "auto", "X0,Y0,Z0,X1,Y1,Z1", a mesh file; None: sidecar/machine/auto
     tools: tuple[str, ...] = ()                # --tool N:SHAPE:DIAMETER[:CORNER]
     tool_table: str | None = None              # LinuxCNC .tbl
@@ -83,6 +83,7 @@ class JobResult:
     timings_s: dict = field(default_factory=dict)
     peak_rss_mb: dict = field(default_factory=dict)   # stage -> this process's peak so far, MB
     origin_note: str = ""
+    placement: dict | None = None              # --origin best: "centre", "auto", "best" -> their figures
     jerk_limit_requested: bool = True          # False with --no-jerk-limit
     table_not_plannable: bool = False          # TABLE_NOT_PLANNED: tools of different gauge lengths
     report: dict | None = None                 # the JSON document (report.job_report.build_json)
@@ -120,13 +121,16 @@ def program_extent(motions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def place_program(m: Machine, origin, motions: np.ndarray) -> tuple[Machine, str]:
     """``m`` with program zero at ``origin`` (None: as it is; "auto": the path's box centred in
-    the cube; (x, y, z) mm in the machine frame), and the words that say where it went."""
+    the cube; (x, y, z) mm in the machine frame; "best": as it is until ``check_reach_and_fit``
+    knows the stock), and the words that say where it went."""
     if origin is None:
         return m, ""
     if m.kinematics.places_part:
         raise OrthoglideError("--origin does not apply to a machine with a rotary table: its "
                               "table.part_offset_mm places program zero on the table",
                               file=m.source if m.source not in ("built-in", "dict") else None)
+    if isinstance(origin, str) and origin == "best":
+        return m, ""            # placed once the stock is known (check_reach_and_fit)
     if isinstance(origin, str) and origin == "auto":
         lo, hi = program_extent(motions)
         centre = 0.5 * (lo + hi)
@@ -451,7 +455,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     check_bounds(res, path, facts, stream, opts.max_arc_turns)
     with _timed(res, "checks"):
         choose_stock(res, path, opts.stock, facts)
-        check_reach_and_fit(res)
+        check_reach_and_fit(res, opts.origin)
     retime(res, path, facts, stream, opts.jerk_limit, outs, opts.progress)
     if opts.simulate:
         simulate_removal(res, facts, assumed_tools, outs, tool_tolerance_mm=opts.tool_tolerance_mm,
@@ -597,13 +601,36 @@ def choose_stock(res: JobResult, path: Path, stock_option: str | None, facts: Mo
     res.stock = stock_obj
 
 
-def check_reach_and_fit(res: JobResult) -> None:
+def _place_best(res: JobResult) -> None:
+    """``--origin best``: program zero at ``checks.placement.best_placement``'s winner, the
+    figures of the centre, ``auto`` and the winner in ``res.placement``; where nothing fits, the
+    centre stays and the usual advice follows."""
+    from .checks import placement, reach
+    motions, files, machine = res.program.motions, res.program.files, res.machine
+    first = reach.check(motions, machine, files=files)
+    auto = machine.with_origin(place_program(machine, "auto", motions)[0].program_origin)
+    trials = placement.best_placement(motions, first, machine, res.stock, auto, program=res.program, files=files)
+    if not trials or "best" not in trials:
+        res.findings.append(Finding(INFO, "PLACEMENT_ADVICE", None,
+                                    "--origin best: no placement of program zero keeps the path in reach and "
+                                    "the stock in the cube; program zero stays at the cube centre"))
+        return
+    res.machine = trials["best"].machine
+    res.placement = {n: t.to_json() for n, t in trials.items()}
+    res.origin_note = placement.describe(trials)
+
+
+def check_reach_and_fit(res: JobResult, origin=None) -> None:
     """The workspace, stroke and psi check of the path (``res.reach``) and the stock's and
     fixture's fit in the cube; where they fail at a program zero nobody stated, the placement
-    where the program fits (ORIGIN_ASSUMED), else advice on where it would."""
+    where the program fits (ORIGIN_ASSUMED), else advice on where it would. ``origin`` "best":
+    program zero where the path is best conditioned (``checks.placement``)."""
     from .checks import reach
     from .sim import simulation
     motions, files, machine, stock_obj = res.program.motions, res.program.files, res.machine, res.stock
+    if origin == "best" and not machine.kinematics.places_part:
+        _place_best(res)
+        machine = res.machine
     # the stock and the machine file's fixture in the cube (where the kinematics places the part,
     # at every orientation the motions visit)
     fit = simulation.check_fit(stock_obj, machine, motions, files)

@@ -1,0 +1,183 @@
+"""``--origin best``: program zero where the machine is best conditioned along the path.
+
+The Orthoglide's condition number kappa (psi_1 / psi_3 of its Jacobian) is 1 at the isotropic
+point and grows toward the cube's faces; with it grow the amplification of joint errors into tool
+errors and the loss of stiffness. Where the part goes is free within the origins that keep the
+path and the stock in the cube, and the search takes the one whose worst kappa along the path is
+least: a grid over that box, then a pattern search about its best points down to
+``MIN_STEP_MM``, on the path's own points (the reach check's piece ends: ``SEARCH_POINTS`` of
+them, with the whole path's worst at the origins found added until their maximum is the whole
+path's); the candidates, the cube centre and ``--origin auto``'s placement are then checked
+for real (the reach check on every point, the stock's fit) and timed by TOPP-RA, and the fitting
+one with the least kappa max wins, the shorter cycle within ``KAPPA_TIE`` of it. So it is never
+worse conditioned than the centre or ``auto`` where those fit. On a machine whose kappa is 1
+everywhere (the Cartesian one) the cycle time decides.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+GRID = 9                 # points per axis of the coarse grid over the box of fitting origins
+SEARCH_POINTS = 3000     # path points the search evaluates kappa on (the real check takes all)
+MIN_STEP_MM = 0.5        # the pattern search stops at this step
+REFINED = 4              # grid points refined and confirmed
+KAPPA_TIE = 2e-3         # kappa maxima within this share are a tie, the cycle time decides
+ACTIVE_ROUNDS = 4        # searches redone with the worst points of the whole path added
+ACTIVE_POINTS = 200      # ... this many of them per origin found
+
+
+@dataclass
+class Trial:
+    """One placement, checked: where program zero goes and what the machine has there."""
+    name: str                 # "centre", "auto", "best"
+    machine: object
+    reach: object
+    fits: bool                # the path in reach and the stock in the cube
+    cycle_time_s: float | None = None
+
+    def to_json(self) -> dict:
+        r = self.reach
+        return {"origin_mm": self.machine.program_origin.tolist(), "fits": self.fits,
+                "kappa_max": r.kappa_max, "psi_min": r.psi_min, "psi_max": r.psi_max,
+                "min_margin_mm": r.min_margin_mm, "cycle_time_s": self.cycle_time_s}
+
+
+def origin_box(reach, machine, stock=None):
+    """(lo, hi) of the program origins (machine frame) that keep the path's checked extent and
+    the stock's inside the cube, or None when they are wider than the cube along an axis."""
+    from ..sim.fit import fit_points
+    if reach.extent_mm is None:
+        return None
+    lo, hi = (np.asarray(v, float) for v in reach.extent_mm)
+    if stock is not None:
+        S = machine.to_machine(fit_points(stock), 0.0) - machine.program_origin
+        lo, hi = np.minimum(lo, S.min(0)), np.maximum(hi, S.max(0))
+    o_lo, o_hi = machine.cube_min - lo, machine.cube_max - hi
+    if np.any(o_lo > o_hi + 1e-9):
+        return None
+    return o_lo, np.maximum(o_hi, o_lo)
+
+
+def path_points(reach, machine) -> np.ndarray:
+    """The path's points relative to program zero (machine axes): the reach check's piece ends."""
+    P = np.unique(np.asarray(reach.pieces_mm, float).reshape(-1, 3), axis=0)
+    return P - machine.program_origin
+
+
+def subsample(rel, n: int = SEARCH_POINTS) -> np.ndarray:
+    """At most n of the points, evenly taken, and the extreme ones along each axis."""
+    if len(rel) <= n:
+        return rel
+    keep = np.unique(np.concatenate([np.linspace(0, len(rel) - 1, n).astype(int),
+                                     np.argmin(rel, axis=0), np.argmax(rel, axis=0)]))
+    return rel[keep]
+
+
+def kappa_max(machine, rel, origins) -> np.ndarray:
+    """The largest kappa over the points ``rel`` (relative to program zero) with program zero at
+    each of ``origins`` (K, 3); inf where a point leaves the IK domain."""
+    origins = np.atleast_2d(origins)
+    out = np.empty(len(origins))
+    for k, o in enumerate(origins):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            kap = machine.condition_number(rel + o)
+        out[k] = np.inf if not np.all(np.isfinite(kap)) else float(kap.max(initial=1.0))
+    return out
+
+
+def search(machine, all_rel, box, rounds: int = ACTIVE_ROUNDS) -> np.ndarray:
+    """Origins (K, 3) the search ends at: the ``REFINED`` best of the grid, each refined, on a
+    subsample of the path's points; the points worst conditioned at the origins found are added
+    and the search redone until the subsample's kappa max is the whole path's (to 1e-4)."""
+    rel = subsample(all_rel)
+    for _ in range(rounds):
+        found = _search(machine, rel, box)
+        worst, done = [], True
+        for o in found:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                kap = np.nan_to_num(machine.condition_number(all_rel + o), nan=np.inf)
+            if kap.max() > kappa_max(machine, rel, o)[0] * (1 + 1e-4):
+                done = False
+                worst.append(all_rel[np.argsort(-kap)[:ACTIVE_POINTS]])
+        if done:
+            return found
+        rel = np.unique(np.concatenate([rel, *worst]), axis=0)
+    return found
+
+
+def _search(machine, rel, box) -> np.ndarray:
+    """Origins (K, 3) the search ends at: the ``REFINED`` best of the grid, each refined."""
+    lo, hi = box
+    axes = [np.linspace(lo[i], hi[i], GRID) if hi[i] - lo[i] > 1e-9 else np.array([lo[i]]) for i in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    score = kappa_max(machine, rel, grid)
+    out = []
+    for g in np.argsort(score, kind="stable")[:REFINED]:
+        o, best = grid[g].copy(), score[g]
+        step = np.array([(hi[i] - lo[i]) / (GRID - 1) if len(axes[i]) > 1 else 0.0 for i in range(3)]) / 2
+        while step.max() >= MIN_STEP_MM:
+            moved = False
+            for i in np.flatnonzero(step > 0):
+                for sgn in (-1.0, 1.0):
+                    c = o.copy()
+                    c[i] = np.clip(c[i] + sgn * step[i], lo[i], hi[i])
+                    v = kappa_max(machine, rel, c)[0]
+                    if v < best - 1e-12:
+                        o, best, moved = c, v, True
+            if not moved:
+                step = step / 2
+        out.append(np.round(o, 3))
+    return np.unique(np.array(out), axis=0)
+
+
+def best_placement(motions, reach, machine, stock, auto_machine, *, program=None, files=None):
+    """The placements tried, checked and timed: {"centre", "auto", "best"} -> ``Trial`` ("best"
+    the winner: one of the searched origins, or the centre or auto where they do better), or
+    None when no origin keeps the path and the stock's extents in the cube."""
+    from . import reach as reachmod
+    from ..sim.simulation import check_fit
+    from ..timing import plan as planmod
+    box = origin_box(reach, machine, stock)
+    if box is None:
+        return None
+    rel = path_points(reach, machine)
+
+    def trial(name, m):
+        r = reachmod.check(motions, m, files=files)
+        fits = r.inside and not (stock is not None and check_fit(stock, m))
+        t = None
+        if fits:
+            t = planmod.plan(motions, m, program=program).cycle_time_s
+        return Trial(name, m, r, fits, t)
+
+    trials = [trial("centre", machine)]
+    if auto_machine is not None:
+        trials.append(trial("auto", auto_machine))
+    found = [trial("searched", machine.with_origin(o)) for o in search(machine, rel, box)]
+    fitting = [t for t in trials + found if t.fits and t.reach.kappa_max is not None]
+    out = {t.name: t for t in trials}
+    if not fitting:
+        return out
+    least = min(t.reach.kappa_max for t in fitting)
+    tied = [t for t in fitting if t.reach.kappa_max <= least * (1.0 + KAPPA_TIE)]
+    win = min(tied, key=lambda t: (t.cycle_time_s, t.reach.kappa_max))
+    out["best"] = Trial("best", win.machine, win.reach, True, win.cycle_time_s)
+    return out
+
+
+def describe(trials) -> str:
+    """The summary's line: where program zero went and how it compares."""
+    from ..path.frames import at_machine
+    b = trials["best"]
+
+    def figs(t):
+        r = t.reach
+        return (f"kappa max {r.kappa_max:.3f}, psi [{r.psi_min:.3f}, {r.psi_max:.3f}]"
+                + (f", cycle {t.cycle_time_s:.2f} s" if t.cycle_time_s is not None else "")
+                if r.kappa_max is not None else "no figures")
+    others = "; ".join(f"{n} {figs(trials[n])}" + ("" if trials[n].fits else " (does not fit)")
+                       for n in ("centre", "auto") if n in trials)
+    return (f"program zero placed at {at_machine(b.machine.program_origin)} (--origin best): {figs(b)} "
+            f"(TOPP-RA); {others}")
