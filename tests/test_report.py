@@ -176,3 +176,14 @@ def test_run_job_gives_what_the_command_prints_and_writes(tmp_path):
         for k in ("outputs", "timings_s", "peak_rss_mb"):
             d.pop(k)
     assert by_cmd == written
+
+
+def test_the_3d_view_draws_the_machine_files_fixture(tmp_path):
+    """A fixture box in the machine file is in the view's scene, with the stock and the cube."""
+    from orthoglide_cam.machine import Machine
+    from orthoglide_cam.report import view3d
+    m = Machine.from_dict({"stock": {"fixture_box_mm": [-30.0, -30.0, -40.0, 30.0, 30.0, -12.0]}})
+    res = run_job(ROOT / "samples" / "drill-canned.nc", JobOptions(machine=m, write_setpoints=False, simulate=False))
+    sc = view3d.scene(res, res.report)
+    assert sc["fixture"] == [[-30.0, -30.0, -40.0], [30.0, 30.0, -12.0]]
+    assert sc["stock"] is not None and sc["cube"] is not None and sc["path"]["n"] > 100

@@ -156,16 +156,21 @@ def test_the_report_of_a_sample_in_chromium(browser, tmp_path):
 
 
 def test_the_report_of_a_corpus_cam_program_in_chromium(browser, tmp_path):
-    """A corpus CAM program (engrave.ngc, its stock inferred): the same checks."""
-    prog = CORPUS / "engrave.ngc"
+    """A corpus CAM program (buildbotics.gcode with its CAMotics project: its stock overhangs the
+    cube at the centre, so it is placed where it fits, ORIGIN_ASSUMED at line 7): the same checks,
+    and its finding's click."""
+    prog = CORPUS / "buildbotics.gcode"
     if not prog.exists():
         pytest.skip("shared corpus absent")
     part = tmp_path / prog.name
     shutil.copy(prog, part)
+    side = prog.with_suffix(".camotics.json")
+    if side.exists():
+        shutil.copy(side, tmp_path / side.name)
     res, html, csv = report_of(part, tmp_path)
     check_view(browser, res, html, csv, tmp_path, shot_path("report-3d-corpus.png"))
-    if any(f.line is not None for f in res.findings):
-        click_a_finding(browser, res)
+    assert any(f.line is not None for f in res.findings)
+    click_a_finding(browser, res)
 
 
 def test_a_long_programs_listing_stays_virtual(browser, tmp_path):

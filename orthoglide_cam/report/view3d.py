@@ -216,13 +216,16 @@ def scene(res, report: dict) -> dict:
     m, plan = res.machine, res.plan
     k = m.kinematics
     out = {"causes": (report.get("time_accounting") or {}).get("causes", []), "findings": [], "path": None,
-           "part": None, "stock": None, "cube": None, "lines": [], "line_time": None}
+           "part": None, "stock": None, "fixture": None, "cube": None, "lines": [], "line_time": None}
     if not k.places_part:
         t0 = m.to_machine(np.zeros((1, 3)), 0.0)[0]
         out["cube"] = _box_corners(m.cube_min - t0, m.cube_max - t0)
     if res.stock is not None:
         b = np.asarray(res.stock.box_mm, float)
         out["stock"] = _box_corners(b[:3], b[3:])
+    if m.fixture_box_mm is not None:          # the machine file's fixture (program frame)
+        b = np.asarray(m.fixture_box_mm, float)
+        out["fixture"] = _box_corners(b[:3], b[3:])
     start_of = {}
     if plan is not None and plan.cycle_time_s > 0:
         t, stride = stream_samples(plan)
@@ -296,7 +299,7 @@ def section_html(res, report: dict) -> str:
     part = "" if res.sim is None else " the machined part (grey),"
     return f"""
 <p>Drag to turn, right-drag to pan, wheel to zoom. The path is the stream's setpoints (tool tip,
-program frame),{part} the stock orange, the workspace cube black, rapids dashed red; findings are
+program frame),{part} the stock orange, the fixture brown, the workspace cube black, rapids dashed red; findings are
 marked where their line starts. Click a finding or a line of the program to find it.</p>
 <div id="viewer-wrap">
  <div id="viewer-left">

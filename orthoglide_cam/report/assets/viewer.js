@@ -36,6 +36,7 @@ function boxEdges(lo, hi, color) {
 }
 if (D.cube) boxEdges(D.cube[0], D.cube[1], 0x000000);
 if (D.stock) boxEdges(D.stock[0], D.stock[1], 0xff8c00);
+if (D.fixture) boxEdges(D.fixture[0], D.fixture[1], 0x8b5a2b);
 
 if (D.part) {
   const g = new THREE.BufferGeometry();
@@ -248,7 +249,7 @@ fl.addEventListener("click", (e) => {
 
 // what the view leaves out, stated
 const notes = [];
-if (P) notes.push(`path: ${P.n} setpoints, every ${P.stride}${P.stride > 1 ? "th" : ""} of the stream (${(1000 * P.stride / P.rate_hz).toPrecision(3)} ms apart)`);
+if (P) notes.push(`path: ${P.n} setpoints, ${P.stride > 1 ? "one in " + P.stride + " of the stream's" : "every one of the stream"} (${(1000 * P.stride / P.rate_hz).toPrecision(3)} ms apart)`);
 if (D.part) notes.push(`part: ${D.part.n_tri} triangles` + (D.part.simplified_mm > 0 ? `, simplified within ${D.part.simplified_mm.toPrecision(3)} mm` : ", as simulated"));
 document.getElementById("view-note").textContent = notes.join("; ");
 
