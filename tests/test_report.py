@@ -76,7 +76,7 @@ def test_time_accounting_adds_up_to_the_cycle_time(pocket_report):
 def test_a_joint_acceleration_bound_program_is_charged_to_that_joint(jerk_limited):
     """40 mm moves back and forth along x at 1000 mm/s, which the first leg drives: nearly all the
     cycle is rho1's acceleration under TOPP-RA (99.6 %); on the stream that ships, rho1's
-    acceleration (45 %) and its jerk (52 %, the S-curves' ramps); no other joint's limit takes
+    acceleration (45 %) and its jerk (49 %, the S-curves' ramps); no other joint's limit takes
     time; the cycle time adds up either way."""
     from motions import moves
     from orthoglide_cam.machine import Machine

@@ -12,6 +12,7 @@ the view are the same for TOPP-RA's plan and the jerk-limited stream that ships.
 from __future__ import annotations
 
 import base64
+import dataclasses
 import json
 import math
 from functools import lru_cache
@@ -43,10 +44,22 @@ def binding(plan, t) -> tuple:
     (``causes``), the programmed feed (NaN on rapids) and the tool speed's share of it. A limit
     binds where it is used to ``NEAR_LIMIT`` or more, the most used one if several; below all of
     them the time is the transitions' (ramps below a limit, blends), or rest where the tool
-    stands. A joint's jerk is the change of its acceleration across a quarter servo period."""
+    stands. A joint's jerk is the change of its acceleration between the neighbouring samples
+    (t sorted, at most 1 ms apart in the accounting: the S-curves' ramps last A / j, 20 ms at
+    the assumed limit)."""
     m, tp = plan.machine, plan.toolpath
     t = np.asarray(t, float)
-    st = plan.state(t)
+    if plan.jerk_limited and len(t) > 1:
+        # one more sample on either side: the jerk from the neighbours' accelerations, no
+        # evaluation of its own (the accounting runs on every job)
+        T = plan.cycle_time_s
+        ext = np.concatenate([[max(0.0, 2 * t[0] - t[1])], t, [min(T, 2 * t[-1] - t[-2])]])
+        full = plan.state(ext)
+        st = dataclasses.replace(full, **{f.name: getattr(full, f.name)[1:-1] for f in dataclasses.fields(full)})
+        with np.errstate(divide="ignore", invalid="ignore"):
+            jerk = (full.rho_ddot[2:] - full.rho_ddot[:-2]) / np.maximum(ext[2:] - ext[:-2], 1e-12)[:, None]
+    else:
+        st, jerk = plan.state(t), None
     seg = tp.segment_at(st.s)
     feed = np.where(tp.rapid[seg] | ~np.isfinite(tp.feed_mm_s[seg]), np.nan, tp.feed_mm_s[seg])
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -54,11 +67,7 @@ def binding(plan, t) -> tuple:
     use = [feed_ratio[:, None], np.abs(st.rho_dot) / m.joint_velocity_limits,
            np.abs(st.rho_ddot) / m.joint_acceleration_limits]
     if plan.jerk_limited:
-        h = 0.25 / float(m.servo_rate_hz)
-        t0, t1 = np.clip(t - h, 0.0, plan.cycle_time_s), np.clip(t + h, 0.0, plan.cycle_time_s)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            jerk = (plan.state(t1).rho_ddot - plan.state(t0).rho_ddot) / np.maximum(t1 - t0, 1e-12)[:, None]
-        use.append(np.abs(jerk) / m.joint_jerk_limits)
+        use.append(np.abs(jerk) / m.joint_jerk_limits if jerk is not None else np.zeros_like(st.rho_ddot))
     use = np.column_stack(use)
     k = np.argmax(use, axis=1)
     top = use[np.arange(len(k)), k]
