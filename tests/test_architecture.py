@@ -108,16 +108,20 @@ def test_both_planners_give_the_plan_protocol(tmp_path):
 
 
 def test_one_rule_says_when_a_compiled_kernel_runs():
-    """``compiled.use_compiled``: True and False as asked, "auto" from the size on (numba not
-    loaded in a fresh interpreter), anything else refused."""
+    """``compiled.use_compiled``: True and False as asked, "auto" from the size on, or once the
+    kernel's own module is loaded (numba alone is not enough: a forked worker would load the
+    kernel module in every fork), anything else refused."""
     import subprocess
     import sys
     code = ("from orthoglide_cam.compiled import use_compiled as u\n"
-            "assert u(True, 0, 10) and not u(False, 99, 10)\n"
-            "assert not u('auto', 9, 10) and u('auto', 10, 10)\n"
+            "k = 'orthoglide_cam.timing.filter_kernels'\n"
+            "assert u(True, 0, 10, k) and not u(False, 99, 10, k)\n"
+            "assert not u('auto', 9, 10, k) and u('auto', 10, 10, k)\n"
             "import numba\n"
-            "assert u('auto', 0, 10)\n"
-            "try:\n    u('yes', 0, 10)\nexcept ValueError:\n    pass\nelse:\n    raise SystemExit('accepted')\n")
+            "assert not u('auto', 0, 10, k)\n"
+            "import orthoglide_cam.timing.filter_kernels\n"
+            "assert u('auto', 0, 10, k)\n"
+            "try:\n    u('yes', 0, 10, k)\nexcept ValueError:\n    pass\nelse:\n    raise SystemExit('accepted')\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        cwd=str(PKG.parent))
     assert r.returncode == 0, r.stderr

@@ -278,7 +278,7 @@ def _merge_collinear(motions: np.ndarray, moves: np.ndarray, compiled="auto"):
                  & (feed[1:] == feed[:-1]) & (tool[1:] == tool[:-1])
                  & np.all(start[1:] == end[:-1], axis=1))
     del feed, tool
-    if use_compiled(compiled, len(moves), MERGE_COMPILED_MIN):
+    if use_compiled(compiled, len(moves), MERGE_COMPILED_MIN, f"{__package__}.merge_kernel"):
         from .merge_kernel import merge_runs
         first, last = merge_runs(np.ascontiguousarray(start), np.ascontiguousarray(end), q, mergeable,
                                  joins, Q_MERGE_MAX_POINTS, ZERO_LENGTH_MM ** 2, MERGE_T_SLACK)

@@ -726,7 +726,7 @@ def _batch_widths(ctx, r_idx):
     ext[base[rr] + m_max[rr] + k] = a
     # the positions a window may end at: the run's samples and the zeros after them
     n_pos = n_r + m_max
-    use_kernel = use_compiled(compiled, int(n_pos.sum()), COMPILED_MIN_SAMPLES)
+    use_kernel = use_compiled(compiled, int(n_pos.sum()), COMPILED_MIN_SAMPLES, f"{__package__}.filter_kernels")
     if not use_kernel:
         pr = np.repeat(np.arange(len(r_idx)), n_pos)
         pk = np.arange(len(pr)) - np.repeat(np.cumsum(n_pos) - n_pos, n_pos)
@@ -945,7 +945,7 @@ def _straight_search(D, A_s, V, g2, aj, jj, ks, compiled="auto"):
     ``compiled`` (``compiled.use_compiled``) from ``STRAIGHT_COMPILED_MIN`` stretches: the
     relief's 5,000 straight stretches took 7 s a round in numpy."""
     R = len(D)
-    if use_compiled(compiled, R, STRAIGHT_COMPILED_MIN):
+    if use_compiled(compiled, R, STRAIGHT_COMPILED_MIN, f"{__package__}.filter_kernels"):
         from . import filter_kernels    # numba loads on first use
         K = ks.shape[1]
         out = [np.empty((R, K)) for _ in range(4)]

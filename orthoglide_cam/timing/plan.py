@@ -904,7 +904,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
 def _solver(solver, G):
     """"compiled" or "toppra" for a plan of G gridpoints (see ``plan``'s ``solver``)."""
     if solver == "auto":
-        return "compiled" if use_compiled("auto", G, COMPILED_MIN_GRIDPOINTS) else "toppra"
+        return "compiled" if use_compiled("auto", G, COMPILED_MIN_GRIDPOINTS, f"{__package__}.topp_kernel") else "toppra"
     if solver not in ("compiled", "toppra"):
         raise ValueError(f"solver: 'auto', 'compiled' or 'toppra', not {solver!r}")
     return solver
