@@ -45,8 +45,8 @@ def binding(plan, t) -> tuple:
     binds where it is used to ``NEAR_LIMIT`` or more, the most used one if several; below all of
     them the time is the transitions' (ramps below a limit, blends), or rest where the tool
     stands. A joint's jerk is the change of its acceleration between the neighbouring samples
-    (t sorted, at most 1 ms apart in the accounting: the S-curves' ramps last A / j, 20 ms at
-    the assumed limit)."""
+    (t sorted, about 1 ms apart in the accounting of a cycle up to 400 s: the S-curves' ramps
+    last A / j, 20 ms at the assumed limit)."""
     m, tp = plan.machine, plan.toolpath
     t = np.asarray(t, float)
     if plan.jerk_limited and len(t) > 1:
@@ -79,7 +79,8 @@ def binding(plan, t) -> tuple:
 
 def time_accounting(plan, max_samples: int = ACCOUNT_SAMPLES) -> dict:
     """Where the cycle's seconds go: per cause and per source line, from samples dt apart (the
-    midpoints of n equal steps, n at most ``max_samples`` and dt at most 1 ms), each charged to
+    midpoints of n equal steps: dt about 1 ms, longer on a cycle of more than ``max_samples`` ms,
+    at most ``max_samples`` samples), each charged to
     the cause that binds there (``binding``). The seconds per cause sum to the cycle time. A
     line's time lost against F is what it takes beyond its feed moves at F (rapids have none).
     Keys: docs/reference.md."""
