@@ -113,7 +113,8 @@ function colourBy(mode) {
   if (mode === "speed") { hi = 0; for (const v of q) hi = Math.max(hi, v); label = "mm/s"; }
   if (mode === "feed_ratio") { hi = 1; label = "of F"; }
   if (mode === "kappa" || mode === "psi_min") { lo = Infinity; hi = -Infinity; for (const v of q) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
-    if (!(hi > lo)) hi = lo + 1e-6; }
+  }
+  if (!(hi > lo)) hi = lo + 1e-6;            // one value everywhere: no division by zero
   const c = new THREE.Color();
   for (let i = 0; i < P.n; i++) {
     let rgb;
