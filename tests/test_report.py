@@ -67,23 +67,26 @@ def test_time_accounting_adds_up_to_the_cycle_time(pocket_report):
     assert sum(acc["by_cause_s"].values()) == pytest.approx(T, rel=1e-9)
     pl = acc["per_line"]
     assert sum(pl["time_s"]) == pytest.approx(T, rel=1e-9)
-    assert set(pl["line"]) == set(rep.time_per_line(res.plan))
+    # the lines executed, sampled independently of the accounting
+    t = np.linspace(0.0, T, 200_001)
+    assert set(pl["line"]) == set(np.unique(res.plan.line_of(t)).tolist())
+    assert rep.time_per_line(res.plan) == dict(zip(pl["line"], pl["time_s"]))
     assert all(0 <= lost <= t + 1e-12 for t, lost in zip(pl["time_s"], pl["lost_vs_feed_s"]))
     assert acc["resolution_s"] <= 1e-3 and len(acc["causes"]) == 12      # F, v, a, j of 3 joints, 2 more
 
 
 @pytest.mark.parametrize("jerk_limited", [False, True])
 def test_a_joint_acceleration_bound_program_is_charged_to_that_joint(jerk_limited):
-    """40 mm moves back and forth along x at 1000 mm/s, which the first leg drives: nearly all the
-    cycle is rho1's acceleration under TOPP-RA (99.6 %); on the stream that ships, rho1's
-    acceleration (45 %) and its jerk (49 %, the S-curves' ramps); no other joint's limit takes
-    time; the cycle time adds up either way."""
+    """80 mm moves back and forth along x at 1000 mm/s, which the first leg drives: rho1's
+    acceleration is the cause that dominates, 100 % of the cycle under TOPP-RA and 58 % on the
+    stream that ships (its jerk, the S-curves' ramps, 36 %); no other joint's limit takes time;
+    the cycle time adds up either way."""
     from motions import moves
     from orthoglide_cam.machine import Machine
     from orthoglide_cam.report import view3d
     from orthoglide_cam.timing import jerk, plan
     m = Machine.default()
-    pts = [[-20.0, 0, 0]] + [[20.0 if k % 2 else -20.0, 0.0, 0.0] for k in range(1, 9)]
+    pts = [[-40.0, 0, 0]] + [[40.0 if k % 2 else -40.0, 0.0, 0.0] for k in range(1, 9)]
     mo = moves(pts, feed=1000.0, path_mode=0)
     p = plan.plan(mo, m)
     if jerk_limited:
@@ -92,10 +95,11 @@ def test_a_joint_acceleration_bound_program_is_charged_to_that_joint(jerk_limite
     by = acc["by_cause_s"]
     T = p.cycle_time_s
     assert sum(by.values()) == pytest.approx(T, rel=1e-9)
+    assert max(by, key=by.get) == "rho1 acceleration" and by["rho1 acceleration"] > 0.5 * T
     others = [c for c in by if c.startswith(("rho2", "rho3")) or c == "feed F" or c == "rho1 velocity"]
     assert all(by[c] == 0 for c in others), {c: by[c] for c in others}
     if jerk_limited:
-        assert by["rho1 acceleration"] > 0.35 * T and by["rho1 acceleration"] + by["rho1 jerk"] > 0.9 * T
+        assert by["rho1 acceleration"] + by["rho1 jerk"] > 0.9 * T
     else:
         assert by["rho1 acceleration"] > 0.95 * T
         assert all(acc["causes"][c] == "rho1 acceleration" for c in acc["per_line"]["cause"])

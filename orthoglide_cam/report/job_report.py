@@ -404,15 +404,11 @@ def fig_part(sim, max_triangles: int = 60000):
     return fig
 
 
-def time_per_line(plan, max_samples: int = 400000):
-    """Seconds spent on each source line (all its executions), from the plan's timing."""
-    T = plan.cycle_time_s
-    n = int(min(max_samples, max(2, T * 1000)))
-    dt = T / n
-    t = (np.arange(n) + 0.5) * dt
-    lines = plan.line_of(t)
-    u, c = np.unique(lines, return_counts=True)
-    return dict(zip(u.tolist(), (c * dt).tolist()))
+def time_per_line(plan):
+    """Seconds spent on each source line (all its executions): the time accounting's
+    (``view3d.accounting_of``, the same samples the JSON and the tables read)."""
+    pl = view3d.accounting_of(plan)["per_line"]
+    return dict(zip(pl["line"], pl["time_s"]))
 
 
 def fig_time(plan):

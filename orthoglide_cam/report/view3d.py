@@ -375,9 +375,10 @@ def cause_table(acc: dict) -> str:
         return "<p>Not planned.</p>"
     names = acc["causes"]
     near = acc.get("near_face", {})
+    summary = cause_summary(acc)
     rows = [(c, f"{s:.2f} s", f"{100 * sh:.1f} %", f"near the {near[c]} face" if c in near else "")
-            for c, s, sh in cause_summary(acc)]
-    head = cause_summary(acc)[0]
+            for c, s, sh in summary]
+    head = summary[0]
     lead = (f"<p><b>{100 * head[2]:.0f} % of the cycle is {head[0]}"
             + (f" near the cube's {near[head[0]]} face" if head[0] in near else "") + ".</b></p>")
     order = np.argsort(-np.asarray(pl["time_s"]), kind="stable")[:25]
