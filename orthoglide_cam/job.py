@@ -601,10 +601,11 @@ def choose_stock(res: JobResult, path: Path, stock_option: str | None, facts: Mo
     res.stock = stock_obj
 
 
-def _place_best(res: JobResult) -> None:
+def _place_best(res: JobResult):
     """``--origin best``: program zero at ``checks.placement.best_placement``'s winner, the
-    figures of the centre, ``auto`` and the winner in ``res.placement``; where nothing fits, the
-    centre stays and the usual advice follows."""
+    figures of the centre, ``auto`` and the winner in ``res.placement``; returns the reach check
+    there, or the centre's where nothing fits (the centre then stays and the usual advice
+    follows)."""
     from .checks import placement, reach
     motions, files, machine = res.program.motions, res.program.files, res.machine
     first = reach.check(motions, machine, files=files)
@@ -614,10 +615,11 @@ def _place_best(res: JobResult) -> None:
         res.findings.append(Finding(INFO, "PLACEMENT_ADVICE", None,
                                     "--origin best: no placement of program zero keeps the path in reach and "
                                     "the stock in the cube; program zero stays at the cube centre"))
-        return
+        return first
     res.machine = trials["best"].machine
     res.placement = {n: t.to_json() for n, t in trials.items()}
     res.origin_note = placement.describe(trials)
+    return trials["best"].reach
 
 
 def check_reach_and_fit(res: JobResult, origin=None) -> None:
@@ -628,13 +630,14 @@ def check_reach_and_fit(res: JobResult, origin=None) -> None:
     from .checks import reach
     from .sim import simulation
     motions, files, machine, stock_obj = res.program.motions, res.program.files, res.machine, res.stock
+    checked = None
     if origin == "best" and not machine.kinematics.places_part:
-        _place_best(res)
+        checked = _place_best(res)         # the reach check where program zero went
         machine = res.machine
     # the stock and the machine file's fixture in the cube (where the kinematics places the part,
     # at every orientation the motions visit)
     fit = simulation.check_fit(stock_obj, machine, motions, files)
-    res.reach = reach.check(motions, machine, files=files)
+    res.reach = checked if checked is not None else reach.check(motions, machine, files=files)
     if machine.kinematics.places_part:
         # no placement search: the kinematics places the part (its fit, its own rule on an
         # assumed part offset)

@@ -46,15 +46,12 @@ class Trial:
 
 def origin_box(reach, machine, stock=None):
     """(lo, hi) of the program origins (machine frame) that keep the path's checked extent and
-    the stock's inside the cube, or None when they are wider than the cube along an axis."""
-    from ..sim.fit import fit_points
+    the stock's inside the cube (``reach.origin_range``), or None when they are wider than the
+    cube along an axis."""
+    from .reach import origin_range
     if reach.extent_mm is None:
         return None
-    lo, hi = (np.asarray(v, float) for v in reach.extent_mm)
-    if stock is not None:
-        S = machine.to_machine(fit_points(stock), 0.0) - machine.program_origin
-        lo, hi = np.minimum(lo, S.min(0)), np.maximum(hi, S.max(0))
-    o_lo, o_hi = machine.cube_min - lo, machine.cube_max - hi
+    o_lo, o_hi, _, _ = origin_range(reach, machine, stock)
     if np.any(o_lo > o_hi + 1e-9):
         return None
     return o_lo, np.maximum(o_hi, o_lo)
@@ -133,7 +130,8 @@ def _search(machine, rel, box) -> np.ndarray:
 
 
 def best_placement(motions, reach, machine, stock, auto_machine, *, program=None, files=None):
-    """The placements tried, checked and timed: {"centre", "auto", "best"} -> ``Trial`` ("best"
+    """``reach``: the check of the path at ``machine`` (the centre). The placements tried,
+    checked and timed: {"centre", "auto", "best"} -> ``Trial`` ("best"
     the winner: one of the searched origins, or the centre or auto where they do better), or
     None when no origin keeps the path and the stock's extents in the cube."""
     from . import reach as reachmod
@@ -144,15 +142,15 @@ def best_placement(motions, reach, machine, stock, auto_machine, *, program=None
         return None
     rel = path_points(reach, machine)
 
-    def trial(name, m):
-        r = reachmod.check(motions, m, files=files)
+    def trial(name, m, r=None):
+        r = r if r is not None else reachmod.check(motions, m, files=files)
         fits = r.inside and not (stock is not None and check_fit(stock, m))
         t = None
         if fits:
             t = planmod.plan(motions, m, program=program).cycle_time_s
         return Trial(name, m, r, fits, t)
 
-    trials = [trial("centre", machine)]
+    trials = [trial("centre", machine, reach)]
     if auto_machine is not None:
         trials.append(trial("auto", auto_machine))
     found = [trial("searched", machine.with_origin(o)) for o in search(machine, rel, box)]

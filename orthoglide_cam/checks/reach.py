@@ -330,6 +330,19 @@ class Placement:
     with_stock: bool = False   # the stock was to fit too (else the path alone)
 
 
+def origin_range(reach: Reach, machine, stock=None):
+    """(o_lo, o_hi, lo, hi): the program origins (machine frame) that keep the extent of the
+    checked points (``reach.extent_mm``, relative to program zero; none: a point at it) and the
+    stock's inside the cube, from that extent (lo, hi). An axis with o_lo > o_hi fits none."""
+    from ..sim.fit import fit_points
+    lo, hi = (np.asarray(v, float) for v in reach.extent_mm) if reach.extent_mm is not None \
+        else (np.zeros(3), np.zeros(3))
+    if stock is not None:
+        S = machine.to_machine(fit_points(stock), 0.0) - machine.program_origin
+        lo, hi = np.minimum(lo, S.min(0)), np.maximum(hi, S.max(0))
+    return machine.cube_min - lo, machine.cube_max - hi, lo, hi
+
+
 def find_placement(motions, reach: Reach, machine, stock=None, auto_machine=None, *,
                    files=None) -> Placement:
     """A placement of program zero where the path and the stock fit the cube and every joint
@@ -337,17 +350,11 @@ def find_placement(motions, reach: Reach, machine, stock=None, auto_machine=None
     ``auto_machine`` (``--origin auto``, which centres the path's extent), then the middle of the
     origins that keep the extents of the checked points (``reach.extent_mm``) and of the stock
     inside the cube. When those extents are wider than the cube along an axis, none fits."""
-    from ..sim.fit import fit_points
     from ..sim.simulation import check_fit
     path_lo, path_hi = (np.asarray(v, float) for v in reach.extent_mm) if reach.extent_mm is not None \
         else (np.zeros(3), np.zeros(3))
-    lo, hi = path_lo, path_hi
-    what = "the path"
-    if stock is not None:
-        S = machine.to_machine(fit_points(stock), 0.0) - machine.program_origin
-        lo, hi = np.minimum(lo, S.min(0)), np.maximum(hi, S.max(0))
-        what = "the path and the stock"
-    o_lo, o_hi = machine.cube_min - lo, machine.cube_max - hi      # origins keeping both inside
+    what = "the path and the stock" if stock is not None else "the path"
+    o_lo, o_hi, lo, hi = origin_range(reach, machine, stock)      # origins keeping both inside
     side = machine.cube_max - machine.cube_min
     wide = np.flatnonzero(o_lo > o_hi + 1e-9)
     if len(wide):
@@ -403,4 +410,4 @@ def _file_name(files, index):
     return None
 
 
-__all__ = ["Placement", "Reach", "Where", "advise_placement", "check", "find_placement", "reasons", "STEP_MM", "ARC_SAGITTA_MM"]
+__all__ = ["Placement", "Reach", "Where", "advise_placement", "check", "find_placement", "origin_range", "reasons", "STEP_MM", "ARC_SAGITTA_MM"]
