@@ -75,9 +75,17 @@ def main():
                    "With --design, the new design beside --machine (or the prototype).")
 @click.option("--resolution", type=float, default=4.0, show_default=True, metavar="MM",
               help="Octree cell size for --report.")
+@click.option("--stock", "stock_box", metavar="X0,Y0,Z0,X1,Y1,Z1",
+              help="A stock box (program frame, placed at the program origin): also compute the "
+                   "workspace the body leaves free of it (and of the fixture and the table).")
+@click.option("--fixture", "fixture_box", metavar="X0,Y0,Z0,X1,Y1,Z1",
+              help="A fixture box (program frame; default: the machine file's), as --stock.")
+@click.option("--origin", metavar="X,Y,Z", help="Program zero in the machine frame for --stock/--fixture "
+              "(default: the machine file's, else the cube centre).")
 @click.option("--debug", is_flag=True, help="Show tracebacks.")
-def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, debug):
-    """Show the derived machine: L, the cube, joint ranges, limits and psi over the cube."""
+def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, stock_box, fixture_box, origin, debug):
+    """Show the derived machine: L, the cube, joint ranges, limits and psi over the cube; with
+    --stock or --fixture, the workspace the machine's body leaves free of them."""
     try:
         base = load_machine(machine_opt, runs_programs=False)
         if design_side is not None:
@@ -88,20 +96,32 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
             m = Machine.from_design(design_side, (lo, hi))
         else:
             m = base
+        obstacles = None
+        if stock_box is not None or fixture_box is not None:
+            m, obstacles = _machine_obstacles(m, stock_box, fixture_box, origin)
+        elif origin is not None:
+            raise OrthoglideError("--origin places --stock and --fixture: give one of them")
+        if (report or obstacles is not None) and not (0.05 <= resolution <= 100):
+            raise OrthoglideError(f"--resolution must be in [0.05, 100] mm, got {resolution}")
         if report:
-            if not (0.05 <= resolution <= 100):
-                raise OrthoglideError(f"--resolution must be in [0.05, 100] mm, got {resolution}")
             from .output.atomic import check_writable
-            from .report.machine_page import write_machine_report
             check_writable(report, "machine page")      # before the analysis, as the main form does
+        ow = None
+        if obstacles is not None:
+            from .checks import body
+            ow = body.obstacle_workspace(m, obstacles, resolution_mm=resolution)
+        if report:
+            from .report.machine_page import write_machine_report
             try:
                 write_machine_report(m, report, compare_with=base if design_side is not None else None,
-                                     resolution_mm=resolution)
+                                     resolution_mm=resolution, obstacles=obstacles, obstacle_workspace=ow)
             except OSError as e:     # a full disk, a folder that cannot hold it (/proc)
                 raise OrthoglideError(f"cannot write machine page: {e.strerror or e}", file=report) from None
     except OrthoglideError as e:
         _fail(e, debug)
     s = m.summary()
+    if ow is not None:
+        s["obstacle_workspace"] = ow.to_json()
     if json_out:
         click.echo(json.dumps(s, indent=2))
         return
@@ -127,8 +147,43 @@ def machine_cmd(machine_opt, design_side, psi, json_out, report, resolution, deb
         click.echo(f"  program zero        {f3(zero)} mm (machine frame, every table angle 0)")
     else:
         click.echo(f"  program origin      {f3(s['origin_mm'])} mm (machine frame)")
+    if ow is not None:
+        w = s["obstacle_workspace"]
+        click.echo("  obstacles           " + "; ".join(o["text"] for o in w["obstacles"]) + " (machine frame)")
+        click.echo(f"  workspace free of the obstacles  {w['volume_mm3'] / 1e6:.3f} +- "
+                   f"{w['volume_error_mm3'] / 1e6:.3f} dm^3 (octree, {w['cell_mm']:.2f} mm cells; Monte Carlo "
+                   f"{w['monte_carlo_mm3'] / 1e6:.3f} +- {w['monte_carlo_error_mm3'] / 1e6:.3f}); without them "
+                   f"{w['free_volume_mm3'] / 1e6:.3f} +- {w['free_volume_error_mm3'] / 1e6:.3f} dm^3")
     if report:
         click.echo(f"  machine page        {report}")
+
+
+def _machine_obstacles(m, stock_box, fixture_box, origin):
+    """The machine placed at --origin and its obstacles for ``machine --stock/--fixture``."""
+    import numpy as np
+    from .checks import body
+    from .sim.stock import Stock
+    if m.kinematics.places_part or m.kinematics.body is None:
+        raise OrthoglideError(f"the {m.kinematics.name} kinematics has no model of its body: "
+                              "no workspace with obstacles")
+    if origin is not None:
+        o = _parse_origin(origin)
+        if not isinstance(o, tuple):
+            raise OrthoglideError(f"--origin must be X,Y,Z here, got {origin!r}")
+        m = m.with_origin(o)
+    boxes = {}
+    for name, text in (("--stock", stock_box), ("--fixture", fixture_box)):
+        if text is None:
+            continue
+        try:
+            v = np.array([float(x) for x in text.split(",")])
+        except ValueError:
+            v = np.zeros(0)
+        if v.shape != (6,) or not np.all(np.isfinite(v)) or np.any(v[:3] >= v[3:]):
+            raise OrthoglideError(f"{name} must be X0,Y0,Z0,X1,Y1,Z1 with X0 < X1, Y0 < Y1, Z0 < Z1, got {text!r}")
+        boxes[name] = v
+    stock = Stock.from_box(boxes["--stock"], source="--stock") if "--stock" in boxes else None
+    return m, body.obstacles_of(m, stock, boxes.get("--fixture"))
 
 
 # ----------------------------------------------------------------------------------- main form

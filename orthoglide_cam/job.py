@@ -76,6 +76,7 @@ class JobResult:
     plan: object = None
     sim: object = None
     reach: object = None                       # reach.Reach: the workspace verdict and figures
+    body: object = None                        # checks.body.BodyCheck: the machine's body along the stream
     stock: object = None                       # stock.Stock
     tools: dict = field(default_factory=dict)
     tool_sources: dict = field(default_factory=dict)   # number -> tooling.ToolSource
@@ -462,6 +463,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
                          design_stl=opts.design_stl, stl=opts.stl, progress=opts.progress)
     else:
         res.findings.append(NOT_SIMULATED)
+    check_body(res)
     export_setpoints(res, path, stream, outs, opts.progress)
     withdraw_earlier_outputs(res, path, stream, outs, opts.stl)
     res.findings.sort(key=lambda f: ({ERROR: 0, WARNING: 1, INFO: 2}[f.severity],
@@ -472,7 +474,8 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
 
 NOT_SIMULATED = Finding(INFO, "NOT_SIMULATED", None,
                         "not simulated (--no-sim): collisions with the stock were not checked (rapids into it, "
-                        "shank and holder, cuts with the spindle stopped, plunges, probe contacts); the "
+                        "shank and holder, cuts with the spindle stopped, plunges, probe contacts, the machine's "
+                        "body against it); the "
                         "workspace, stroke, psi and stock-fit checks ran")
 
 
@@ -610,11 +613,13 @@ def _place_best(res: JobResult):
     motions, files, machine = res.program.motions, res.program.files, res.machine
     first = reach.check(motions, machine, files=files)
     auto = machine.with_origin(place_program(machine, "auto", motions)[0].program_origin)
-    trials = placement.best_placement(motions, first, machine, res.stock, auto, program=res.program, files=files)
+    trials = placement.best_placement(motions, first, machine, res.stock, auto, program=res.program, files=files,
+                                      tools=res.tools)
     if not trials or "best" not in trials:
         res.findings.append(Finding(INFO, "PLACEMENT_ADVICE", None,
-                                    "--origin best: no placement of program zero keeps the path in reach and "
-                                    "the stock in the cube; program zero stays at the cube centre"))
+                                    "--origin best: no placement of program zero keeps the path in reach, "
+                                    "the stock and the fixture in the cube and the machine's body clear of "
+                                    "them; program zero stays at the cube centre"))
         return first
     res.machine = trials["best"].machine
     res.placement = {n: t.to_json() for n, t in trials.items()}
@@ -727,6 +732,18 @@ def simulate_removal(res: JobResult, facts: MotionFacts, assumed_tools: list, ou
             with outs.writing(stl, "STL") as tmp:
                 removal.write_stl(res.sim, tmp, staged=True)
             res.outputs["stl"] = str(stl)
+
+
+def check_body(res: JobResult) -> None:
+    """The machine's legs, carriages, platform and spindle housing along the stream against the
+    stock, the fixture, the table and each other (``res.body``, BODY_COLLISION findings)."""
+    from .checks import body
+    if res.plan is None:
+        return
+    with _timed(res, "body"):
+        res.body = body.check(res.plan, res.machine, res.stock, res.tools, res.sim,
+                              origin_assumed=any(f.code == "ORIGIN_ASSUMED" for f in res.findings))
+        res.findings += res.body.findings
 
 
 def export_setpoints(res: JobResult, path: Path, stream: StreamRequest, outs: OutputSet, progress=None) -> None:

@@ -8,8 +8,10 @@ least: a grid over that box, then a pattern search about its best points down to
 ``MIN_STEP_MM``, on the path's own points (the reach check's piece ends: ``SEARCH_POINTS`` of
 them, with the whole path's worst at the origins found added until their maximum is the whole
 path's); the candidates, the cube centre and ``--origin auto``'s placement are then checked
-for real (the reach check on every point, the stock's fit) and timed by TOPP-RA, and the fitting
-one with the least kappa max wins, the shorter cycle within ``KAPPA_TIE`` of it. So it is never
+for real (the reach check on every point, the stock's and the fixture's fit, the machine's body
+clear of them along TOPP-RA's timing: ``checks.body``; when the body rules out every searched
+origin, the grid's next best ones in order) and timed by TOPP-RA, and the fitting one with the
+least kappa max wins, the shorter cycle within ``KAPPA_TIE`` of it. So it is never
 worse conditioned than the centre or ``auto`` where those fit. On a machine whose kappa is 1
 everywhere (the Cartesian one) the cycle time decides.
 """
@@ -26,6 +28,7 @@ REFINED = 4              # grid points refined and confirmed
 KAPPA_TIE = 2e-3         # kappa maxima within this share are a tie, the cycle time decides
 ACTIVE_ROUNDS = 4        # searches redone with the worst points of the whole path added
 ACTIVE_POINTS = 200      # ... this many of them per origin found
+BODY_FALLBACK = 40       # grid origins tried, best conditioned first, when the body rules out the search's
 
 
 @dataclass
@@ -34,14 +37,16 @@ class Trial:
     name: str                 # "centre", "auto", "best"
     machine: object
     reach: object
-    fits: bool                # the path in reach and the stock in the cube
+    fits: bool                # the path in reach, the stock in the cube, the body clear
     cycle_time_s: float | None = None
+    body_clearance_mm: float | None = None   # the body's least to the fixture, table, other legs (None: not checked)
 
     def to_json(self) -> dict:
         r = self.reach
         return {"origin_mm": self.machine.program_origin.tolist(), "fits": self.fits,
                 "kappa_max": r.kappa_max, "psi_min": r.psi_min, "psi_max": r.psi_max,
-                "min_margin_mm": r.min_margin_mm, "cycle_time_s": self.cycle_time_s}
+                "min_margin_mm": r.min_margin_mm, "cycle_time_s": self.cycle_time_s,
+                "body_clearance_mm": self.body_clearance_mm}
 
 
 def origin_box(reach, machine, stock=None):
@@ -104,11 +109,24 @@ def search(machine, all_rel, box, rounds: int = ACTIVE_ROUNDS) -> np.ndarray:
     return found
 
 
+def _grid(box):
+    lo, hi = box
+    axes = [np.linspace(lo[i], hi[i], GRID) if hi[i] - lo[i] > 1e-9 else np.array([lo[i]]) for i in range(3)]
+    return axes, np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _grid_by_kappa(machine, rel, box) -> np.ndarray:
+    """The coarse grid's origins, best conditioned first (finite kappa only)."""
+    _, grid = _grid(box)
+    score = kappa_max(machine, rel, grid)
+    order = np.argsort(score, kind="stable")
+    return grid[order[np.isfinite(score[order])]]
+
+
 def _search(machine, rel, box) -> np.ndarray:
     """Origins (K, 3) the search ends at: the ``REFINED`` best of the grid, each refined."""
     lo, hi = box
-    axes = [np.linspace(lo[i], hi[i], GRID) if hi[i] - lo[i] > 1e-9 else np.array([lo[i]]) for i in range(3)]
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    axes, grid = _grid(box)
     score = kappa_max(machine, rel, grid)
     out = []
     for g in np.argsort(score, kind="stable")[:REFINED]:
@@ -129,13 +147,16 @@ def _search(machine, rel, box) -> np.ndarray:
     return np.unique(np.array(out), axis=0)
 
 
-def best_placement(motions, reach, machine, stock, auto_machine, *, program=None, files=None):
+def best_placement(motions, reach, machine, stock, auto_machine, *, program=None, files=None, tools=None):
     """``reach``: the check of the path at ``machine`` (the centre). The placements tried,
     checked and timed: {"centre", "auto", "best"} -> ``Trial`` ("best"
     the winner: one of the searched origins, or the centre or auto where they do better), or
-    None when no origin keeps the path and the stock's extents in the cube."""
-    from . import reach as reachmod
+    None when no origin keeps the path and the stock's extents in the cube. A placement fits
+    when, besides, the machine's body keeps clear of the stock's box, the fixture, the table and
+    itself along TOPP-RA's timing (``checks.body``, where the kinematics models its body)."""
+    from . import body, reach as reachmod
     from ..sim.simulation import check_fit
+    from ..path import toolpath as tpmod
     from ..timing import plan as planmod
     box = origin_box(reach, machine, stock)
     if box is None:
@@ -145,15 +166,30 @@ def best_placement(motions, reach, machine, stock, auto_machine, *, program=None
     def trial(name, m, r=None):
         r = r if r is not None else reachmod.check(motions, m, files=files)
         fits = r.inside and not (stock is not None and check_fit(stock, m))
-        t = None
+        t = clear = None
+        if fits:
+            # the body first, on the tool path alone (TOPP-RA follows it exactly): a placement
+            # it rules out is not timed
+            b = body.check_path(tpmod.build(motions, m, program=program), 0.0, m, stock, tools)
+            if b.modelled:
+                clear = b.least_to_facts_mm
+                fits = not b.findings
         if fits:
             t = planmod.plan(motions, m, program=program).cycle_time_s
-        return Trial(name, m, r, fits, t)
+        return Trial(name, m, r, fits, t, clear)
 
     trials = [trial("centre", machine, reach)]
     if auto_machine is not None:
         trials.append(trial("auto", auto_machine))
     found = [trial("searched", machine.with_origin(o)) for o in search(machine, rel, box)]
+    if not any(t.fits for t in found):
+        # the best conditioned origins do not fit (the body meets the fixture there, say): the
+        # grid's next best, in order, until one fits
+        for o in _grid_by_kappa(machine, subsample(rel), box)[:BODY_FALLBACK]:
+            t = trial("searched", machine.with_origin(o))
+            found.append(t)
+            if t.fits:
+                break
     fitting = [t for t in trials + found if t.fits and t.reach.kappa_max is not None]
     out = {t.name: t for t in trials}
     if not fitting:
@@ -161,7 +197,7 @@ def best_placement(motions, reach, machine, stock, auto_machine, *, program=None
     least = min(t.reach.kappa_max for t in fitting)
     tied = [t for t in fitting if t.reach.kappa_max <= least * (1.0 + KAPPA_TIE)]
     win = min(tied, key=lambda t: (t.cycle_time_s, t.reach.kappa_max))
-    out["best"] = Trial("best", win.machine, win.reach, True, win.cycle_time_s)
+    out["best"] = Trial("best", win.machine, win.reach, True, win.cycle_time_s, win.body_clearance_mm)
     return out
 
 
@@ -174,6 +210,7 @@ def describe(trials) -> str:
         r = t.reach
         return (f"kappa max {r.kappa_max:.3f}, psi [{r.psi_min:.3f}, {r.psi_max:.3f}]"
                 + (f", cycle {t.cycle_time_s:.2f} s" if t.cycle_time_s is not None else "")
+                + (f", body {t.body_clearance_mm:.1f} mm clear" if t.body_clearance_mm is not None else "")
                 if r.kappa_max is not None else "no figures")
     others = "; ".join(f"{n} {figs(trials[n])}" + ("" if trials[n].fits else " (does not fit)")
                        for n in ("centre", "auto") if n in trials)

@@ -332,13 +332,17 @@ class Placement:
 
 def origin_range(reach: Reach, machine, stock=None):
     """(o_lo, o_hi, lo, hi): the program origins (machine frame) that keep the extent of the
-    checked points (``reach.extent_mm``, relative to program zero; none: a point at it) and the
-    stock's inside the cube, from that extent (lo, hi). An axis with o_lo > o_hi fits none."""
+    checked points (``reach.extent_mm``, relative to program zero; none: a point at it), the
+    stock's and the machine file's fixture's inside the cube, from that extent (lo, hi). An axis
+    with o_lo > o_hi fits none."""
     from ..sim.fit import fit_points
     lo, hi = (np.asarray(v, float) for v in reach.extent_mm) if reach.extent_mm is not None \
         else (np.zeros(3), np.zeros(3))
-    if stock is not None:
-        S = machine.to_machine(fit_points(stock), 0.0) - machine.program_origin
+    solids = [fit_points(stock)] if stock is not None else []
+    if machine.fixture_box_mm is not None:
+        solids.append(fit_points(np.asarray(machine.fixture_box_mm, float)))
+    for pts in solids:
+        S = machine.to_machine(pts, 0.0) - machine.program_origin
         lo, hi = np.minimum(lo, S.min(0)), np.maximum(hi, S.max(0))
     return machine.cube_min - lo, machine.cube_max - hi, lo, hi
 

@@ -187,9 +187,10 @@ def compute(machine, *, resolution_mm: float = DEFAULT_RESOLUTION_MM, psi: bool 
 
 
 def monte_carlo_volume(machine, n: int = 2_000_000, *, psi: bool = True, seed: int = 0,
-                       box=None, chunk: int = 500_000) -> tuple[float, float]:
-    """Workspace volume (mm^3) and its standard error from n uniform points in the root cube."""
-    limits = limits_of(machine, psi)
+                       box=None, chunk: int = 500_000, limits=None) -> tuple[float, float]:
+    """Workspace volume (mm^3) and its standard error from n uniform points in the root cube
+    (``limits``: other cell bounds, e.g. ``checks.body.obstacle_cells``)."""
+    limits = limits or limits_of(machine, psi)
     if box is None:
         lo, side = limits.root_box()
         hi = lo + side

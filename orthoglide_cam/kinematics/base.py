@@ -131,6 +131,21 @@ class Kinematics:
         MachineFileError when part of the box is out of reach."""
         raise NotImplementedError
 
+    # The moving body's dimensions (``kinematics.body.BodyGeometry``), None where the kinematics
+    # has no model of its body (the body check and the obstacle workspace then say so).
+    body = None
+
+    def body_pose(self, P, nose):
+        """The moving body's solids (``kinematics.body.BodyPose``) at machine-frame controlled
+        points P (N, 3) with the spindle's gauge line at ``nose`` (N, 3); None when the kinematics
+        has no model of its body (the body check then says so)."""
+        return None
+
+    def body_motion_bound(self, box_min, box_max) -> np.ndarray:
+        """The most any point of the body moves per mm the controlled point moves, over each box
+        (N,) (the obstacle workspace's cell bound); only where ``body_pose`` is not None."""
+        raise NotImplementedError(f"the {self.name} kinematics has no model of its body")
+
     def workspace_cells(self, psi: bool = True):
         """Sound per-cell bounds for the workspace octree (``workspace.py``): an object with
         ``classify_boxes(lo, hi)`` (INSIDE / OUTSIDE / BOUNDARY per box from bounds over the whole

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import MachineFileError
 from ..schema import Key
+from . import body as bodymod
 from .base import (OK, OUTSIDE_CUBE, OUTSIDE_IK_DOMAIN, OUTSIDE_STROKE, PSI_OUT_OF_BOUNDS,  # noqa: F401
                    REASON_TEXT, Kinematics, points)
 
@@ -526,7 +527,7 @@ KEYS = (
     Key("design.leg_length_mm", "number", "override the derived leg length L (the strokes are "
         "re-derived for the cube)", default_text="derived: 310.583 for the prototype",
         bound=_leg_length_bound),
-)
+) + bodymod.KEYS
 
 
 @dataclass(frozen=True)
@@ -538,6 +539,7 @@ class Orthoglide(Kinematics):
     joint_min_mm: np.ndarray
     joint_max_mm: np.ndarray
     joint_offset_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    body: bodymod.BodyGeometry = field(default_factory=bodymod.BodyGeometry)   # the legs' solids, for the body check
 
     name: ClassVar[str] = "orthoglide"
     joint_names: ClassVar[tuple[str, ...]] = ("rho1", "rho2", "rho3")
@@ -567,7 +569,7 @@ class Orthoglide(Kinematics):
             jmin = values["joints.stroke_min_mm"]
         if "joints.stroke_max_mm" in given:
             jmax = values["joints.stroke_max_mm"]
-        return cls(d, L, jmin, jmax, values["joints.offset_mm"])
+        return cls(d, L, jmin, jmax, values["joints.offset_mm"], bodymod.BodyGeometry.from_config(values, given))
 
     def validate(self) -> None:
         if np.any(self.joint_min_mm >= self.joint_max_mm) or np.any(self.joint_min_mm <= 0):
@@ -655,6 +657,22 @@ class Orthoglide(Kinematics):
     def joint_range(self, box_min, box_max) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = cube_joint_range(box_min, box_max, self.leg_length_mm)
         return lo + self.joint_offset_mm, hi + self.joint_offset_mm
+
+    def body_pose(self, P, nose) -> bodymod.BodyPose:
+        """The legs' bars, carriages, platform and spindle housing at controlled points P with the
+        spindle's gauge line at ``nose`` (``kinematics.body``)."""
+        return bodymod.pose(self.body, P, nose, -leg_vectors(P, self.leg_length_mm))
+
+    def body_motion_bound(self, box_min, box_max) -> np.ndarray:
+        """The most any point of the body moves per mm the controlled point moves, over each box
+        (N,): the platform 1:1, carriage i by |d rho_i| <= |row i of J^-1| |dP| = (L / r_i) |dP|, a
+        bar point between its two ends; +inf where the box leaves the IK domain."""
+        lo, hi = np.atleast_2d(np.asarray(box_min, float)), np.atleast_2d(np.asarray(box_max, float))
+        far2 = np.maximum(lo * lo, hi * hi)
+        rad_min = self.leg_length_mm ** 2 - _others(far2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = np.where(rad_min > 0, self.leg_length_mm / np.sqrt(np.maximum(rad_min, 0.0)), np.inf)
+        return np.maximum(1.0, g.max(axis=1))
 
     def workspace_cells(self, psi: bool = True) -> OrthoglideCells:
         return OrthoglideCells(float(self.leg_length_mm), np.asarray(self.joint_min_mm, float),

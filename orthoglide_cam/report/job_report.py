@@ -104,6 +104,8 @@ def build_json(res) -> dict:
         "peak_rss_mb": {**res.peak_rss_mb,
                         **({"simulation_workers": round(sim.worker_peak_mb, 1)}
                            if sim is not None and sim.worker_peak_mb else {})},
+        # the legs, carriages, platform and spindle housing along the stream (checks/body.py)
+        "body": res.body.to_json() if res.body is not None else None,
         "origin_note": res.origin_note or None,
         # --origin best: the centre's, auto's and the chosen placement's figures (null otherwise)
         "placement": res.placement,
@@ -152,6 +154,9 @@ def summary_text(res, report: dict) -> str:
                    f"closest approach to the cube's faces {ws['min_margin_mm']:.1f} mm")
     if report["origin_note"]:
         out.append(f"  {report['origin_note']}")
+    line = res.body.summary_line() if res.body is not None else None
+    if line:
+        out.append(f"  {line}")
     used = np.unique(res.program.motions["tool"]).tolist() if res.program is not None else []
     described = [f"T{n} {res.tools[n].diameter_mm:g} mm {res.tools[n].shape} ("
                  + (res.tool_sources[n].describe() if n in res.tool_sources else "?") + ")"
@@ -429,6 +434,21 @@ def fig_time(plan):
     return fig
 
 
+def _body_rows(b) -> list[tuple[str, str]]:
+    """The JSON's ``body`` as summary rows: each part's least clearance, its line."""
+    if b is None:
+        return []
+    if not b["modelled"]:
+        return [("machine body", b["note"])]
+    rows = [(f"clearance: {p['part']}", f"{p['clearance_mm']:.2f} mm to the {p['against']} (line {p['line']})"
+             if p["part"] != "legs" else f"{p['clearance_mm']:.2f} mm ({p['against']}, line {p['line']})")
+            for p in b["closest"]]
+    rows.append(("machine body", f"{b['collisions']} collision finding(s); sampled every {b['max_step_mm']:.2f} mm "
+                 f"of body motion (at most {b['between_samples_mm']:.2f} mm closer between samples); geometry "
+                 + ("ASSUMED: " + ", ".join(b["geometry_assumed"]) if b["geometry_assumed"] else "from the machine file")))
+    return rows
+
+
 def render_html(res, report: dict) -> str:
     sections = []
     mo, ws, st = report["motion"], report["workspace"], report["stock"]
@@ -449,6 +469,7 @@ def render_html(res, report: dict) -> str:
                           if ws["kappa_max"] is not None else "-"),
             ("closest approach to the cube faces", f"{ws['min_margin_mm']:.2f} mm (line {_line(ws, 'min_margin_mm')})"
                                                    if ws["min_margin_mm"] is not None else "-"),
+            *_body_rows(report["body"]),
             ("stock", f"{st['box_mm']} ({st['source']})"),
             ("removed volume", f"{st['removed_volume_mm3']:.1f} mm³" if st["removed_volume_mm3"] is not None else "-"),
             ("part volume", f"{st['part_volume_mm3']:.1f} mm³" if st["part_volume_mm3"] is not None else "-"),

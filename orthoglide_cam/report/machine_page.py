@@ -339,6 +339,65 @@ def _rect_patch(x, y, w, h):
     return Rectangle((x, y), w, h, fill=False, edgecolor="crimson", lw=1.6)
 
 
+OBSTACLE_CMAP = ListedColormap(["#ffffff", "#e8a09a", "#8fc98f"])
+
+
+def fig_obstacles(machine, ow, planes, n: int = 201) -> Figure:
+    """Sections of the workspace with obstacles beside the free one: green where the spindle's
+    gauge line can go with the body clear of every obstacle, red where the machine reaches but its
+    body would meet one, the obstacles' outlines (blue; the table's top as a line) and the cube."""
+    from ..checks import body
+    cells = body.obstacle_cells(machine, ow.obstacles)
+    lo, hi = machine.cube_min - 40.0, machine.cube_max + 40.0
+    cols = min(2, len(planes))
+    rows = -(-len(planes) // cols)
+    fig = Figure(figsize=(6.2 * cols, 5.6 * rows))
+    for k, (axis, off) in enumerate(planes):
+        ua, va = [x for x in range(3) if x != axis]
+        u = np.linspace(lo[ua], hi[ua], n)
+        v = np.linspace(lo[va], hi[va], n)
+        U, V = np.meshgrid(u, v)
+        P = np.zeros((U.size, 3))
+        P[:, ua], P[:, va], P[:, axis] = U.ravel(), V.ravel(), off
+        reach = cells.base.reachable(P)
+        free = cells.reachable(P)
+        cat = np.where(free, 2, np.where(reach, 1, 0)).reshape(U.shape)
+        ax = fig.add_subplot(rows, cols, k + 1)
+        ax.imshow(cat, origin="lower", extent=(lo[ua], hi[ua], lo[va], hi[va]), cmap=OBSTACLE_CMAP,
+                  vmin=0, vmax=2, interpolation="nearest")
+        from matplotlib.patches import Rectangle
+        for ob in ow.obstacles:
+            c, h = ob.centre, ob.world_half
+            if ob.name == "table":
+                top = c[2] + h[2]
+                if axis != 2:
+                    ax.axhline(top, color="#1f4e9f", lw=1.2) if va == 2 else ax.axvline(top, color="#1f4e9f", lw=1.2)
+                continue
+            if c[axis] - h[axis] <= off <= c[axis] + h[axis]:
+                ax.add_patch(Rectangle((c[ua] - h[ua], c[va] - h[va]), 2 * h[ua], 2 * h[va], fill=False,
+                                       edgecolor="#1f4e9f", lw=1.4))
+        cmin, cmax = machine.cube_min, machine.cube_max
+        if cmin[axis] <= off <= cmax[axis]:
+            ax.add_patch(_rect_patch(cmin[ua], cmin[va], cmax[ua] - cmin[ua], cmax[va] - cmin[va]))
+        ax.set_xlim(lo[ua], hi[ua]); ax.set_ylim(lo[va], hi[va]); ax.set_aspect("equal")
+        ax.set_xlabel(f"{AXES[ua]} mm"); ax.set_ylabel(f"{AXES[va]} mm")
+        ax.set_title(f"section {AXES[axis]} = {off:.1f} mm", fontsize=10)
+    fig.suptitle("Where the gauge line can go: green with the body clear of the obstacles, red where the "
+                 "body would meet one; blue the obstacles, red box the cube", fontsize=9)
+    return fig
+
+
+def obstacle_rows(ow) -> list[tuple[str, str]]:
+    w, f = ow.workspace, ow.free
+    v, s = ow.monte_carlo_mm3
+    return [("obstacles (machine frame)", "; ".join(o.describe() for o in ow.obstacles)),
+            ("workspace free of them", f"{w.volume_mm3 / 1e6:.3f} +- {w.volume_error_mm3 / 1e6:.3f} dm^3 "
+                                       f"(octree, {w.cell_mm:.2f} mm cells)"),
+            ("  Monte-Carlo check", f"{v / 1e6:.3f} +- {s / 1e6:.3f} dm^3 (1 sigma): "
+                                    + ("within" if ow.agrees else "OUTSIDE") + " the octree's bracket"),
+            ("workspace without them", f"{f.volume_mm3 / 1e6:.3f} +- {f.volume_error_mm3 / 1e6:.3f} dm^3")]
+
+
 def fig_diagonal(a: MachineAnalysis) -> Figure:
     """psi_1..3 along the diagonal p = t (1,1,1): where the design puts Q1 and Q2."""
     m = a.machine
@@ -422,7 +481,7 @@ def _side_by_side(parts) -> str:
 _NO_PSI = "<p>No psi bounds: this kinematics' velocity factors are constant (J = I, psi = 1).</p>"
 
 
-def render_machine_report(analyses) -> str:
+def render_machine_report(analyses, obstacle_workspace=None) -> str:
     analyses = list(analyses)
     names = [a.machine.name for a in analyses]
     if len(analyses) == 1:
@@ -464,20 +523,37 @@ def render_machine_report(analyses) -> str:
                              "rotation.</p>"
                              + _img(fig_part_regions(a.table_machine),
                                     f"part-frame regions inside the cube of {a.machine.name}")))
+    if obstacle_workspace is not None:
+        a = analyses[0]
+        sections.append(("Workspace with obstacles",
+                         htmlpage.table(obstacle_rows(obstacle_workspace), header=("figure", "value"))
+                         + "<p>The region the spindle's gauge line can reach with the legs, carriages, "
+                         "platform and spindle housing clear of the stock, the fixture and the table "
+                         "(octree with obstacles: a cell is clear when the body's clearance at its centre "
+                         "exceeds how far any body point can move within it). The body's geometry is "
+                         + ("the machine file's" if not a.machine.kinematics.body.assumed else
+                            "ASSUMED (state it under [body] in the machine file)") + ".</p>"
+                         + _img(fig_obstacles(a.machine, obstacle_workspace, a.planes),
+                                f"workspace sections with obstacles of {a.machine.name}")))
     title = "Machine analysis: " + " vs ".join(names)
     return htmlpage.page(title, sections)
 
 
 def write_machine_report(machine, path, *, compare_with=None,
                          resolution_mm: float = W.DEFAULT_RESOLUTION_MM, planes=None,
-                         monte_carlo_points: int = 500_000, direction=(1.0, 0.0, 0.0)) -> Path:
+                         monte_carlo_points: int = 500_000, direction=(1.0, 0.0, 0.0),
+                         obstacles=None, obstacle_workspace=None) -> Path:
     """Analyse the machine (and ``compare_with``, another Machine, side by side) and write the page
     through atomic_write. ``planes``: section planes like 'z=0' (default: through Q2, the cube
-    centre, the isotropic point and Q1)."""
+    centre, the isotropic point and Q1). ``obstacles`` (``checks.body.Obstacle``): also the
+    workspace the body leaves free of them (or the ``obstacle_workspace`` computed already)."""
     machines = [machine] + ([compare_with] if compare_with is not None else [])
     analyses = [analyse(m, resolution_mm=resolution_mm, planes=planes,
                         monte_carlo_points=monte_carlo_points, direction=direction) for m in machines]
-    text = render_machine_report(analyses)
+    if obstacles is not None and obstacle_workspace is None:
+        from ..checks import body
+        obstacle_workspace = body.obstacle_workspace(machine, obstacles, resolution_mm=resolution_mm)
+    text = render_machine_report(analyses, obstacle_workspace)
     path = Path(path)
     with atomic_write(path) as f:
         f.write(text)

@@ -66,6 +66,22 @@ class SimResult:
     elapsed_s: float = 0.0
     worker_peak_mb: float = 0.0        # largest resident set of a worker process (0: none ran)
     probes: list = field(default_factory=list)   # ProbeContact per probe move, in program order
+    # the cuts in program order (the moment checks' ``Timeline``) and the motion each starts at:
+    # "is there material here at this moment" for the checks after the simulation (the body's)
+    timeline: object = field(default=None, repr=False)
+    group_first_motion: np.ndarray | None = field(default=None, repr=False)
+
+    def material_after(self, solid, lo, hi, motion: int, threshold_mm3: float = 0.0) -> float:
+        """Volume (mm^3) of stock inside ``solid`` (a manifold with box [lo, hi], program frame)
+        once every cut up to and through motion ``motion`` is made (cuts that run on past it
+        too): material that is certainly there while that motion runs."""
+        if self.timeline is None or self.group_first_motion is None:
+            return float((solid ^ self.part).volume())
+        before = int(np.searchsorted(self.group_first_motion, motion, side="right"))
+        # every cut that has begun by then is subtracted: a superset of what is cut at that moment
+        n = len(self.group_first_motion)
+        return self.timeline.material_met(solid, np.asarray(lo, float), np.asarray(hi, float),
+                                          before if before <= n else n, threshold_mm3)
 
     @property
     def watertight(self) -> bool:
@@ -274,7 +290,8 @@ def simulate(motions, tools: dict, stock: Stock, machine: Machine | None = None,
                      segments=K, cutting_segments=int(keep.sum()), sweeps=G,
                      tool_tolerance_mm=tool_tolerance_mm, arc_tolerance_mm=arc_tolerance_mm,
                      elapsed_s=time.perf_counter() - t_start, worker_peak_mb=worker_peak_mb,
-                     probes=probes)
+                     probes=probes, timeline=timeline,
+                     group_first_motion=(seg.motion[kept[first_of]].astype(np.int64) if G else np.zeros(0, np.int64)))
 
 
 def write_stl(result: SimResult, path, staged: bool = False) -> None:

@@ -39,6 +39,10 @@ class Plan(Protocol):
     def motions_planned(self) -> int: ...
 
     @property
+    def max_path_deviation_mm(self) -> float:
+        """How far the stream may stray from ``toolpath`` (mm): the body check's bound."""
+
+    @property
     def line_start_times_s(self) -> dict: ...
 
     def state(self, t):
@@ -49,6 +53,9 @@ class Plan(Protocol):
 
     def line_of(self, t) -> np.ndarray:
         """Source line executed at times t."""
+
+    def tool_at(self, t) -> np.ndarray:
+        """Tool number in the spindle at times t."""
 
     def tip_position(self, t) -> np.ndarray:
         """Tool tip in the program frame (mm) at times t."""

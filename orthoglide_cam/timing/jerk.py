@@ -244,6 +244,16 @@ class JerkLimitedPlan:
         return self.raw.motions_planned
 
     @property
+    def max_path_deviation_mm(self) -> float:
+        """The stream is within its measured share of the tolerance (+ 1 um) of the programmed
+        path, and the tool path within the tolerance of it: so within their sum of the tool path."""
+        tp = self.toolpath
+        tol = tp.blend_tolerance_mm[np.isfinite(tp.blend_tolerance_mm)] if tp.blend_tolerance_mm is not None else []
+        tol_max = max(float(np.max(tol, initial=0.0)), float(self.machine.blend_tolerance_mm))
+        ratio = max(float(getattr(self, "deviation_ratio", 1.0)), 0.0)   # set by the stream's check
+        return (1.0 + ratio) * tol_max + 1e-3
+
+    @property
     def line_start_times_s(self) -> dict:
         return dict(zip(self.line_numbers.tolist(), self.line_start_s.tolist()))
 
@@ -345,12 +355,14 @@ class JerkLimitedPlan:
         i = np.clip(np.searchsorted(self.raw.knot_t, c, side="right") - 1, 0, len(self.raw.interval_segment) - 1)
         return self.raw.interval_segment[i]
 
+    def tool_at(self, t):
+        tp = self.toolpath
+        return tp.motions["tool"][tp.motion[self.segment_at(t)]]
+
     def tip_position(self, t):
         t = np.asarray(t, float).ravel()
         P = self.tip_state(t, derivatives=False)[0]
-        tp = self.toolpath
-        seg = self.segment_at(t)
-        tools = tp.motions["tool"][tp.motion[seg]]
+        tools = self.tool_at(t)
         gauge = np.array([self.machine.gauge_length(int(k)) for k in tools]) if len(tools) else np.zeros(0)
         return self.machine.to_program(P, gauge)
 

@@ -264,6 +264,10 @@ class ToppraPlan:
     def motions_planned(self) -> int:
         return int(len(np.unique(self.toolpath.motion)))
 
+    @property
+    def max_path_deviation_mm(self) -> float:
+        return 0.0                    # TOPP-RA times the tool path itself
+
     def _locate(self, t):
         t = np.asarray(t, float).ravel()
         i = np.clip(np.searchsorted(self.knot_t, t, side="right") - 1, 0, len(self.interval_sdd) - 1)
@@ -312,6 +316,12 @@ class ToppraPlan:
         t, i, s_, _, _ = self._locate(t)
         line = self.toolpath.line_at(s_)
         return np.where(self.interval_line[i] >= 0, self.interval_line[i], line)
+
+    def tool_at(self, t) -> np.ndarray:
+        """Tool number in the spindle at times t."""
+        t, i, _, _, _ = self._locate(t)
+        tp = self.toolpath
+        return tp.motions["tool"][tp.motion[self.interval_segment[i]]]
 
     def tip_position(self, t) -> np.ndarray:
         """Tool tip in the program frame (mm) at times t: the canonical position minus the tool
