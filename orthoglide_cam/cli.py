@@ -386,8 +386,9 @@ def _planned_outputs(parts, kw, check: bool) -> None:
               help="Machine file or built-in preset (default: the prototype).")
 @click.option("--origin", metavar="X,Y,Z|auto|best",
               help="Program zero in the machine frame (mm); 'auto' centres the tool path in the cube; "
-                   "'best' puts it where the path and the stock fit with the least kappa max (the "
-                   "machine best conditioned). Default: the machine file's, or the cube centre.")
+                   "'best' puts it where the path, the stock and the machine's body fit with the least "
+                   "kappa max (the machine best conditioned; on a rotary-table machine: the part's "
+                   "place on the table). Default: the machine file's, or the cube centre.")
 @click.option("--stock", metavar="X0,Y0,Z0,X1,Y1,Z1|auto|FILE|cylinder:AXIS:R:L[:X,Y,Z]",
               help="Stock box in program coordinates (mm), 'auto', an STL/OBJ/3MF/.camotics.json, or "
                    "round bar along x, y or z (radius, length, end face centre; default program zero). "

@@ -126,12 +126,12 @@ def place_program(m: Machine, origin, motions: np.ndarray) -> tuple[Machine, str
     knows the stock), and the words that say where it went."""
     if origin is None:
         return m, ""
-    if m.kinematics.places_part:
-        raise OrthoglideError("--origin does not apply to a machine with a rotary table: its "
-                              "table.part_offset_mm places program zero on the table",
-                              file=m.source if m.source not in ("built-in", "dict") else None)
     if isinstance(origin, str) and origin == "best":
         return m, ""            # placed once the stock is known (check_reach_and_fit)
+    if m.kinematics.places_part:
+        raise OrthoglideError("--origin does not apply to a machine with a rotary table: its "
+                              "table.part_offset_mm places program zero on the table (--origin best "
+                              "searches that)", file=m.source if m.source not in ("built-in", "dict") else None)
     if isinstance(origin, str) and origin == "auto":
         lo, hi = program_extent(motions)
         centre = 0.5 * (lo + hi)
@@ -627,6 +627,26 @@ def _place_best(res: JobResult):
     return trials["best"].reach
 
 
+def _place_best_on_table(res: JobResult):
+    """``--origin best`` on a rotary-table machine: the part on the table (``table.part_offset_mm``)
+    where the path is best conditioned (``checks.placement.best_part_offset``); the machine
+    file's place and the winner's figures in ``res.placement``; returns the reach check there."""
+    from .checks import placement, reach
+    motions, files, machine = res.program.motions, res.program.files, res.machine
+    given = reach.check(motions, machine, files=files)
+    trials = placement.best_part_offset(motions, given, machine, res.stock, program=res.program, files=files)
+    if "best" not in trials:
+        res.findings.append(Finding(INFO, "PLACEMENT_ADVICE", None,
+                                    "--origin best: no place of the part on the table keeps the path in "
+                                    "reach and the stock in the cube at every orientation; the machine "
+                                    "file's table.part_offset_mm stays"))
+        return given
+    res.machine = trials["best"].machine
+    res.placement = {n: t.to_json() for n, t in trials.items()}
+    res.origin_note = placement.describe_table(trials)
+    return trials["best"].reach
+
+
 def check_reach_and_fit(res: JobResult, origin=None) -> None:
     """The workspace, stroke and psi check of the path (``res.reach``) and the stock's and
     fixture's fit in the cube; where they fail at a program zero nobody stated, the placement
@@ -636,8 +656,9 @@ def check_reach_and_fit(res: JobResult, origin=None) -> None:
     from .sim import simulation
     motions, files, machine, stock_obj = res.program.motions, res.program.files, res.machine, res.stock
     checked = None
-    if origin == "best" and not machine.kinematics.places_part:
-        checked = _place_best(res)         # the reach check where program zero went
+    if origin == "best":
+        # the reach check where program zero went (on a table machine: the part on the table)
+        checked = _place_best_on_table(res) if machine.kinematics.places_part else _place_best(res)
         machine = res.machine
     # the stock and the machine file's fixture in the cube (where the kinematics places the part,
     # at every orientation the motions visit)

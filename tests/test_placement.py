@@ -83,3 +83,39 @@ def test_origin_best_on_the_command_line(tmp_path):
                                   "--no-jerk-limit"])
     assert r.exit_code == 0, r.output
     assert "(--origin best): kappa max" in r.output and "; centre kappa max" in r.output
+
+
+def test_best_part_offset_on_the_table_machine():
+    """--origin best on the 5-axis table machine searches the part's place on the table
+    (table.part_offset_mm): kappa max there is at most the machine file's place's and a
+    brute-force grid's least over the same box (7 x 7 x 7, on the same points), it fits, and the
+    cycle time is reported."""
+    from dataclasses import replace as dc_replace
+    m = Machine.from_toml(ROOT / "samples" / "machine-5axis.toml")
+    path = ROOT / "samples" / "5axis" / "indexed-ac.nc"
+    res = run_job(path, JobOptions(machine=m, origin="best", simulate=False, jerk_limit=False, write_setpoints=False))
+    pl = res.placement
+    best, given = pl["best"], pl["given"]
+    assert best["fits"] and best["cycle_time_s"] > 0 and given["cycle_time_s"] > 0
+    assert best["kappa_max"] <= given["kappa_max"] + 1e-12
+    assert np.allclose(res.machine.kinematics.part_offset_mm, best["part_offset_mm"])
+    assert not {f.code for f in res.findings} & {"OUT_OF_WORKSPACE", "STOCK_OUTSIDE_CUBE", "PLACEMENT_ADVICE"}
+    assert "table.part_offset_mm" in res.report["origin_note"]
+    kin = m.kinematics
+    seg = reach.table_segments(res.program.motions, m)
+    X = placement.subsample(np.unique(np.concatenate([np.c_[seg.start, seg.start_angles],
+                                                      np.c_[seg.end, seg.end_angles]]), axis=0))
+    side = kin.cube_max - kin.cube_min
+    lo, hi = kin.part_offset_mm - side / 2, kin.part_offset_mm + side / 2
+    axes = [np.linspace(lo[i], hi[i], 7) for i in range(3)]
+
+    def kmax(o):
+        k = dc_replace(kin, part_offset_mm=np.asarray(o, float))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.inf if np.any(k.reachability(X)) else float(k.condition_number(X).max())
+    brute = min(kmax(o) for o in np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3))
+    assert kmax(best["part_offset_mm"]) <= brute * (1 + 1e-3)
+    # and --origin X,Y,Z still does not apply there
+    from orthoglide_cam.errors import OrthoglideError
+    with pytest.raises(OrthoglideError, match="--origin best searches that"):
+        run_job(path, JobOptions(machine=m, origin=(0.0, 0.0, 0.0), simulate=False, write_setpoints=False))

@@ -43,7 +43,10 @@ class Trial:
 
     def to_json(self) -> dict:
         r = self.reach
-        return {"origin_mm": self.machine.program_origin.tolist(), "fits": self.fits,
+        k = self.machine.kinematics
+        where = ({"part_offset_mm": np.asarray(k.part_offset_mm, float).tolist()} if k.places_part
+                 else {"origin_mm": self.machine.program_origin.tolist()})
+        return {**where, "fits": self.fits,
                 "kappa_max": r.kappa_max, "psi_min": r.psi_min, "psi_max": r.psi_max,
                 "min_margin_mm": r.min_margin_mm, "cycle_time_s": self.cycle_time_s,
                 "body_clearance_mm": self.body_clearance_mm}
@@ -216,3 +219,91 @@ def describe(trials) -> str:
                        for n in ("centre", "auto") if n in trials)
     return (f"program zero placed at {at_machine(b.machine.program_origin)} (--origin best): {figs(b)} "
             f"(TOPP-RA); {others}")
+
+
+# ------------------------------------------------------------------- on a rotary table
+def best_part_offset(motions, reach, machine, stock, *, program=None, files=None) -> dict:
+    """On a machine whose kinematics places the part (a rotary table): the part's place on the
+    table, ``table.part_offset_mm``, where the path is best conditioned. The table turns the
+    part, so an offset is no translation of the machine-frame path: each candidate is scored
+    whole, on the path's controlled coordinates (``reach.table_segments``' ends, ``SEARCH_POINTS``
+    of them), kappa max where every point is in reach (the cube, the strokes, psi), over a box of
+    a cube's side about the machine file's offset: the coarse grid, then the pattern search
+    about its ``REFINED`` best. The winners are checked for real (the reach check on every
+    point, the stock's and fixture's fit at every orientation the program visits) and timed by
+    TOPP-RA; {"given", "best"} -> ``Trial`` (no "best" where none fits)."""
+    from dataclasses import replace as dc_replace
+
+    from . import reach as reachmod
+    from ..sim.simulation import check_fit
+    from ..timing import plan as planmod
+    kin = machine.kinematics
+    seg = reachmod.table_segments(motions, machine)
+    X = np.unique(np.concatenate([np.c_[seg.start, seg.start_angles], np.c_[seg.end, seg.end_angles]]), axis=0)
+    X = subsample(X)
+    given = np.asarray(kin.part_offset_mm, float)
+
+    def score(offsets) -> np.ndarray:
+        out = np.empty(len(offsets))
+        for i, o in enumerate(np.atleast_2d(offsets)):
+            k = dc_replace(kin, part_offset_mm=np.asarray(o, float))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ok = not np.any(k.reachability(X))
+                out[i] = float(k.condition_number(X).max()) if ok else np.inf
+        return out
+
+    def at(o):
+        return machine.replace(kinematics=dc_replace(kin, part_offset_mm=np.asarray(o, float),
+                                                     part_offset_assumed=False))
+
+    def trial(name, m, r=None):
+        r = r if r is not None else reachmod.check(motions, m, files=files)
+        fits = r.inside and not check_fit(stock, m, motions, files)
+        t = planmod.plan(motions, m, program=program).cycle_time_s if fits else None
+        return Trial(name, m, r, fits, t)
+
+    side = kin.cube_max - kin.cube_min
+    box = (given - side / 2, given + side / 2)
+    axes, grid = _grid(box)
+    s = score(grid)
+    found = []
+    for g in np.argsort(s, kind="stable")[:REFINED]:
+        if not np.isfinite(s[g]):
+            break
+        o, best = grid[g].copy(), s[g]
+        step = (box[1] - box[0]) / (GRID - 1) / 2
+        while step.max() >= MIN_STEP_MM:
+            moved = False
+            for i in range(3):
+                for sgn in (-1.0, 1.0):
+                    c = o.copy()
+                    c[i] = np.clip(c[i] + sgn * step[i], box[0][i], box[1][i])
+                    v = score(c)[0]
+                    if v < best - 1e-12:
+                        o, best, moved = c, v, True
+            if not moved:
+                step = step / 2
+        found.append(np.round(o, 3))
+    out = {"given": trial("given", machine, reach)}
+    tried = [out["given"]] + [trial("searched", at(o)) for o in (np.unique(np.array(found), axis=0) if found else [])]
+    fitting = [t for t in tried if t.fits and t.reach.kappa_max is not None]
+    if fitting:
+        least = min(t.reach.kappa_max for t in fitting)
+        tied = [t for t in fitting if t.reach.kappa_max <= least * (1.0 + KAPPA_TIE)]
+        win = min(tied, key=lambda t: (t.cycle_time_s, t.reach.kappa_max))
+        out["best"] = Trial("best", win.machine, win.reach, True, win.cycle_time_s)
+    return out
+
+
+def describe_table(trials) -> str:
+    """The summary's line on a table machine: where the part went on the table."""
+    b, g = trials["best"], trials["given"]
+
+    def figs(t):
+        r = t.reach
+        return (f"kappa max {r.kappa_max:.3f}, psi [{r.psi_min:.3f}, {r.psi_max:.3f}]"
+                + (f", cycle {t.cycle_time_s:.2f} s" if t.cycle_time_s is not None else "")
+                if r.kappa_max is not None else "no figures")
+    off = ", ".join(f"{v:.3f}" for v in b.machine.kinematics.part_offset_mm)
+    return (f"the part placed on the table at table.part_offset_mm = [{off}] (--origin best): {figs(b)} "
+            f"(TOPP-RA); the machine file's place: {figs(g)}" + ("" if g.fits else " (does not fit)"))
