@@ -323,3 +323,30 @@ def test_the_shipped_sample_drives_a_leg_into_its_clamp():
     assert [(f.severity, f.line) for f in hits] == [("error", 9)] and "12.52 mm deep" in hits[0].message
     assert "leg y -12.5 (fixture)" in res.summary and not res.ok
     assert "leg-into-fixture.nc" in (ROOT / "samples" / "README.md").read_text()
+
+
+def test_on_the_table_machine_the_part_frame_distances_are_the_turned_obstacle_s():
+    """On a rotary-table machine the obstacles stay in the part frame the table turns: at table
+    angles A the part-frame distances (body carried into the part frame per sample) equal the
+    machine-frame ones against the obstacle turned by A (an oriented box), for the bars and the
+    boxes alike; and the shipped 5-axis sample keeps the body clear."""
+    tm = Machine.from_toml(ROOT / "samples" / "machine-5axis.toml")
+    kin = tm.kinematics
+    rng = np.random.default_rng(3)
+    P = rng.uniform(-90, 50, (40, 3))
+    pose = kin.body_pose(P, P)
+    box = body.Obstacle("fixture", np.array([10.0, -20.0, 40.0]), np.eye(3), np.array([30.0, 15.0, 60.0]))
+    for A in ([0.0, 0.0], [35.0, 20.0], [90.0, -120.0]):
+        angles = np.tile(A, (len(P), 1))
+        got = {p: d for p, _, d in body.part_frame_distances(pose, kin, angles, [box], prune=False)}
+        c = kin.machine_point(box.centre[None], np.array([A]))[0]
+        axes = np.array([kin.machine_point((box.centre + e)[None], np.array([A]))[0] - c for e in np.eye(3)])
+        turned = body.Obstacle("fixture", c, axes, box.half)
+        want = {p: d for p, _, d in body.part_distances(pose, [turned], prune=False)}
+        for part in pose.parts:
+            apart = want[part] > 0      # overlaps: both negative (the boxes' depth measures differ)
+            assert np.allclose(got[part][apart], want[part][apart], atol=0.01), (A, part)
+            assert np.all((got[part] <= 0) == (want[part] <= 0)), (A, part)
+    res = run_job(ROOT / "samples" / "5axis" / "indexed-ac.nc", JobOptions(machine=tm, write_setpoints=False))
+    assert res.report["body"]["modelled"] and not [f for f in res.findings if f.code == "BODY_COLLISION"]
+    assert all(p["clearance_mm"] > 0 for p in res.report["body"]["closest"])

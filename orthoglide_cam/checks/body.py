@@ -13,6 +13,10 @@ to segments) and says what they rest on.
   body moves at most ``MAX_STEP_MM`` between two samples and comes at most half that closer than
   the nearer sample shows; the stream strays from the path by at most ``plan.max_path_deviation_mm``,
   which moves the body by at most g times that. The JSON states the sum (``between_samples_mm``).
+* **A rotary table** turns the part under the body: the stock and the fixture stay in the part
+  frame and the body is carried into it at every sample (``part_frame_distances``), the samples
+  refined until no body point moves more than ``MAX_STEP_MM`` relative to the part
+  (``table_samples``).
 * **Exactness.** The signed distance of a point to a box is convex, so its minimum along a segment
   is found by golden-section search to 1e-9 of the segment's length; a box against a box by their
   edges (exact when they are apart); segments against segments in closed form. Bounding boxes
@@ -184,6 +188,89 @@ def obstacles_of(machine, stock=None, fixture_box=None) -> list[Obstacle]:
     return out
 
 
+def part_obstacles(machine, stock=None) -> list[Obstacle]:
+    """On a rotary-table machine: the stock and the fixture in the part frame (the program's),
+    where they stay while the table turns them. The rotary table's own plate is no half-space
+    (tilted, it would fill half the machine) and has no dimensions in the machine file: give it as
+    the fixture box (``body.table_z_mm`` is a fixed table's, the 3-axis machine's)."""
+    out = []
+    for name, box, assumed in (("stock", None if stock is None else stock.box_mm, getattr(stock, "assumed", "")),
+                               ("fixture", machine.fixture_box_mm, "")):
+        if box is not None:
+            box = np.asarray(box, float)
+            out.append(Obstacle(name, 0.5 * (box[:3] + box[3:]), np.eye(3), 0.5 * (box[3:] - box[:3]), assumed))
+    return out
+
+
+def _key_points(pose) -> np.ndarray:
+    """(N, K, 3) points whose motion bounds every body point's: the bars' ends and the boxes' corners."""
+    corners = pose.box_centre[:, :, None, :] + _CORNERS[None, None] * pose.box_half_mm[None, :, None, :]
+    return np.concatenate([pose.capsule_a, pose.capsule_b, corners.reshape(len(corners), -1, 3)], axis=1)
+
+
+def table_samples(tp, kin, step_mm: float, rounds: int = 4):
+    """``path_samples`` on a rotary-table machine, refined until no point of the body moves more
+    than ``MAX_STEP_MM`` relative to the part between two samples: the table's turns move the part
+    under the body, which the path's own length does not measure."""
+    for s, seg in path_samples(tp, step_mm):
+        for _ in range(rounds):
+            if len(s) < 2:
+                break
+            X = tp.position(s, seg)
+            P = kin.tool_point(X)
+            pts = _key_points(kin.body_pose(P, P))
+            A = np.repeat(X[:, 3:], pts.shape[1], axis=0)
+            part = kin.part_point(pts.reshape(-1, 3), A).reshape(pts.shape)
+            moved = np.linalg.norm(np.diff(part, axis=0), axis=2).max(axis=1)
+            over = np.flatnonzero(moved > MAX_STEP_MM)
+            if not len(over):
+                break
+            k = np.minimum(np.ceil(moved[over] / MAX_STEP_MM), 64).astype(int)
+            extra = np.concatenate([s[i] + (s[i + 1] - s[i]) * np.arange(1, n) / n for i, n in zip(over, k)])
+            extra_seg = np.concatenate([np.full(n - 1, seg[i]) for i, n in zip(over, k)])
+            order = np.argsort(np.concatenate([s, extra]), kind="stable")
+            s, seg = np.concatenate([s, extra])[order], np.concatenate([seg, extra_seg])[order]
+        yield s, seg
+
+
+def part_frame_distances(pose, kin, angles, obstacles, prune: bool = True):
+    """``part_distances`` where the obstacles are in the part frame a rotary table turns: the
+    body's solids carried into it per sample (``kin.part_point`` at that sample's angles), the
+    obstacles' edges into the machine frame against the body's boxes."""
+    n = len(angles)
+
+    def to_part(pts):                       # (N, K, 3) machine frame -> part frame, per sample
+        k = pts.shape[1]
+        return kin.part_point(pts.reshape(-1, 3), np.repeat(angles, k, axis=0)).reshape(pts.shape)
+
+    a_p = to_part(pose.capsule_a)
+    b_p = to_part(pose.capsule_b)
+    corners = pose.box_centre[:, :, None, :] + _CORNERS[None, None] * pose.box_half_mm[None, :, None, :]
+    c_p = to_part(corners.reshape(n, -1, 3)).reshape(corners.shape)
+    eye = np.eye(3)
+    for ob in obstacles:
+        olo, ohi = ob.centre - ob.world_half, ob.centre + ob.world_half
+        o_corners = ob.centre + (_CORNERS * ob.half) @ ob.axes                           # (8, 3) part frame
+        o_m = kin.machine_point(np.tile(o_corners, (n, 1)), np.repeat(angles, 8, axis=0)).reshape(n, 8, 3)
+        for c, name in enumerate(pose.capsule_names):
+            a, b, r = a_p[:, c], b_p[:, c], pose.capsule_radius_mm[c]
+            exact = lambda idx: segment_box_distance(a[idx], b[idx], ob.centre, ob.axes, ob.half) - r  # noqa: E731
+            lb = _aabb_gap(np.minimum(a, b) - r, np.maximum(a, b) + r, olo, ohi) if prune else None
+            yield name, ob.name, (_pruned(lb, exact) if prune else exact(slice(None)))
+        for k, name in enumerate(pose.box_names):
+            cp, cm, h = c_p[:, k], pose.box_centre[:, k], pose.box_half_mm[k]
+
+            def exact(idx, cp=cp, cm=cm, h=h):
+                best = np.full(len(cp[idx]), np.inf)
+                for e0, e1 in _EDGES:               # the body box's edges in the part frame
+                    best = np.minimum(best, segment_box_distance(cp[idx, e0], cp[idx, e1], ob.centre, ob.axes, ob.half))
+                for e0, e1 in _EDGES:               # the obstacle's edges in the machine frame
+                    best = np.minimum(best, segment_box_distance(o_m[idx, e0], o_m[idx, e1], cm[idx], eye, h))
+                return best
+            lb = _aabb_gap(cp.min(axis=1), cp.max(axis=1), olo, ohi) if prune else None
+            yield name, ob.name, (_pruned(lb, exact) if prune else exact(slice(None)))
+
+
 # ------------------------------------------------------------------------------ the check
 @dataclass
 class PartClearance:
@@ -267,9 +354,9 @@ class _Contacts:
     worst_part: str = ""
     lines: set = field(default_factory=set)
     unstated_tools: set = field(default_factory=set)
-    solids: dict = field(default_factory=dict)       # (line, part) -> (depth, points (machine frame), motion)
+    solids: dict = field(default_factory=dict)       # (line, part) -> (depth, points (program frame), motion)
 
-    def add(self, d, lines, part, pose, idx, unstated, motion):
+    def add(self, d, lines, part, pose, idx, unstated, motion, to_program):
         j = int(np.argmin(d))
         if d[j] < self.worst_mm:
             self.worst_mm, self.worst_part = float(d[j]), part
@@ -280,7 +367,8 @@ class _Contacts:
             k = sel[np.argmin(d[sel])]
             key = (int(ln), part)
             if key not in self.solids or d[k] < self.solids[key][0]:
-                self.solids[key] = (float(d[k]), _solid_points(pose, part, int(idx[k])), int(motion[k]))
+                j = int(idx[k])
+                self.solids[key] = (float(d[k]), to_program(_solid_points(pose, part, j), j), int(motion[k]))
         if len(self.solids) > 4 * CONFIRMED_SOLIDS:
             keep = sorted(self.solids.items(), key=lambda kv: kv[1][0])[:CONFIRMED_SOLIDS]
             self.solids = dict(keep)
@@ -297,8 +385,7 @@ def check_path(tp, deviation_mm: float, machine, stock=None, tools=None, sim=Non
     """``check`` on a tool path (``path.toolpath.ToolPath``) a stream follows within
     ``deviation_mm``: what needs no timing (the placement search's, before it plans)."""
     kin = machine.kinematics
-    if kin.places_part:
-        return BodyCheck(False, "not modelled on a rotary-table machine: the part turns under the legs")
+    on_table = kin.places_part          # the part turns under the body: judged in the part frame
     if kin.body is None:
         return BodyCheck(False, f"the {kin.name} kinematics has no model of its body")
     axis = np.asarray(machine.tool_axis, float)
@@ -315,7 +402,7 @@ def check_path(tp, deviation_mm: float, machine, stock=None, tools=None, sim=Non
     if not math.isfinite(g):
         return BodyCheck(False, "not modelled: the body cannot be bounded over the cube (a leg leaves its reach)")
     step = MAX_STEP_MM / g
-    obstacles = obstacles_of(machine, stock)
+    obstacles = part_obstacles(machine, stock) if on_table else obstacles_of(machine, stock)
     # per tool: its gauge length, and its length from tip to gauge line (the gauge length when
     # stated, else its own solids', else a default tool's: both assumptions the finding names)
     numbers = np.unique(tp.motions["tool"][tp.motion]).astype(np.int64)
@@ -325,8 +412,17 @@ def check_path(tp, deviation_mm: float, machine, stock=None, tools=None, sim=Non
     best: dict = {}                 # (group, against) -> (clearance, line)
     contacts: dict = {}             # (group, against) -> _Contacts
     n = 0
-    for s, seg in path_samples(tp, step):
-        P = tp.position(s, seg)
+    R = np.asarray(machine.rotation, float)
+    for s, seg in (table_samples(tp, kin, step) if on_table else path_samples(tp, step)):
+        X = tp.position(s, seg)
+        P = kin.tool_point(X) if on_table else X       # the Orthoglide's controlled point
+        angles = X[:, 3:]
+        if on_table:
+            def to_program(pts, j, angles=angles):
+                return kin.part_point(pts, np.broadcast_to(angles[j], (len(pts), angles.shape[1])))
+        else:
+            def to_program(pts, j):
+                return (pts - machine.program_origin) @ R
         motion = tp.motion[seg]
         tool_no = tp.motions["tool"][motion]
         lines = tp.line[seg]
@@ -344,9 +440,11 @@ def check_path(tp, deviation_mm: float, machine, stock=None, tools=None, sim=Non
             hit = np.flatnonzero(d <= CONTACT_MM)
             if len(hit):
                 c = contacts.setdefault(key, _Contacts(int(lines[hit[0]])))
-                c.add(d[hit], lines[hit], part, pose, hit, set(tool_no[hit][gauge[hit] <= 0].tolist()), motion[hit])
+                c.add(d[hit], lines[hit], part, pose, hit, set(tool_no[hit][gauge[hit] <= 0].tolist()), motion[hit],
+                      to_program)
 
-        for part, against, d in part_distances(pose, obstacles):
+        for part, against, d in (part_frame_distances(pose, kin, angles, obstacles) if on_table
+                                 else part_distances(pose, obstacles)):
             offer(groups[pose.parts.index(part)], against, d, part)
         nc = len(pose.capsule_names)
         for c1 in range(nc):            # the legs' bars against each other's
@@ -466,12 +564,12 @@ def _icosphere() -> np.ndarray:
 _SPHERE = _icosphere()
 
 
-def _material_inside(sim, machine, points, motion: int) -> float:
-    """Volume (mm^3) of stock inside the hull of ``points`` (machine frame) that is certainly
-    there while ``motion`` runs: every cut begun by its end already made (``SimResult.material_after``)."""
+def _material_inside(sim, points, motion: int) -> float:
+    """Volume (mm^3) of stock inside the hull of ``points`` (program frame, the simulation's) that
+    is certainly there while ``motion`` runs: every cut begun by its end already made
+    (``SimResult.material_after``)."""
     from manifold3d import Manifold
-    prog = (points - machine.program_origin) @ np.asarray(machine.rotation, float)
-    return sim.material_after(Manifold.hull_points(prog), prog.min(axis=0), prog.max(axis=0), motion,
+    return sim.material_after(Manifold.hull_points(points), points.min(axis=0), points.max(axis=0), motion,
                               MATERIAL_MM3)
 
 
@@ -491,7 +589,7 @@ def _finding(group, against, c: _Contacts, ob, geometry, origin_assumed, machine
                 return None
             deepest = sorted(c.solids.items(), key=lambda kv: kv[1][0])[:CONFIRMED_SOLIDS]
             met = [(ln, p, v) for (ln, p), (_, pts, mo) in deepest
-                   if (v := _material_inside(sim, machine, pts, mo)) > 0]
+                   if (v := _material_inside(sim, pts, mo)) > 0]
             if not met:
                 return None
             ln, p, v = met[0]

@@ -385,6 +385,19 @@ class OrthoglideTable(Kinematics):
                                                 acceleration_deg_s2=a.acceleration_deg_s2 * acceleration)
                                         for a in self.axes))
 
+    # ------------------------------------------------------------------ the body: the Orthoglide's
+    @property
+    def body(self):
+        return self.orthoglide.body
+
+    def body_pose(self, P, nose):
+        """The Orthoglide's body at its controlled points P (machine frame): the table turns the
+        part under it, which the body check handles (``checks.body``, part frame per sample)."""
+        return self.orthoglide.body_pose(P, nose)
+
+    def body_motion_bound(self, box_min, box_max) -> np.ndarray:
+        return self.orthoglide.body_motion_bound(box_min, box_max)
+
     def sweep_radius_mm(self, X) -> np.ndarray:
         """(N,) a bound on the tool point's distance from every table axis: |w - r| + |d| (the C
         axis passes through r, the tilting axis through r + d), the radius of the machine-frame
