@@ -163,7 +163,10 @@ def _machine_obstacles(m, stock_box, fixture_box, origin):
     import numpy as np
     from .checks import body
     from .sim.stock import Stock
-    if m.kinematics.places_part or m.kinematics.body is None:
+    if m.kinematics.places_part:
+        raise OrthoglideError("on a rotary-table machine the stock and the fixture turn with the table: "
+                              "no one workspace with obstacles (the body check along a program judges them)")
+    if m.kinematics.body is None:
         raise OrthoglideError(f"the {m.kinematics.name} kinematics has no model of its body: "
                               "no workspace with obstacles")
     if origin is not None:

@@ -286,6 +286,8 @@ def test_machine_command_with_a_fixture(tmp_path):
     assert r.exit_code != 0 and "--fixture must be X0,Y0,Z0,X1,Y1,Z1" in r.output
     r = invoke_in(tmp_path, "machine", "--machine", "cartesian", "--fixture=-30,66,-99,30,96,80")
     assert r.exit_code != 0 and "no model of its body" in r.output
+    r = invoke_in(tmp_path, "machine", "--machine", ROOT / "samples" / "machine-5axis.toml", "--fixture=0,0,0,1,1,1")
+    assert r.exit_code != 0 and "turn with the table" in r.output
 
 
 def test_origin_best_keeps_the_body_clear(tmp_path):

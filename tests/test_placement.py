@@ -98,6 +98,7 @@ def test_best_part_offset_on_the_table_machine():
     best, given = pl["best"], pl["given"]
     assert best["fits"] and best["cycle_time_s"] > 0 and given["cycle_time_s"] > 0
     assert best["kappa_max"] <= given["kappa_max"] + 1e-12
+    assert best["body_clearance_mm"] is not None and best["body_clearance_mm"] > 0
     assert np.allclose(res.machine.kinematics.part_offset_mm, best["part_offset_mm"])
     assert not {f.code for f in res.findings} & {"OUT_OF_WORKSPACE", "STOCK_OUTSIDE_CUBE", "PLACEMENT_ADVICE"}
     assert "table.part_offset_mm" in res.report["origin_note"]

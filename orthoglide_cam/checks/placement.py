@@ -230,11 +230,12 @@ def best_part_offset(motions, reach, machine, stock, *, program=None, files=None
     of them), kappa max where every point is in reach (the cube, the strokes, psi), over a box of
     a cube's side about the machine file's offset: the coarse grid, then the pattern search
     about its ``REFINED`` best. The winners are checked for real (the reach check on every
-    point, the stock's and fixture's fit at every orientation the program visits) and timed by
-    TOPP-RA; {"given", "best"} -> ``Trial`` (no "best" where none fits)."""
+    point, the stock's and fixture's fit at every orientation the program visits, the body clear
+    of them) and timed by TOPP-RA; {"given", "best"} -> ``Trial`` (no "best" where none fits)."""
     from dataclasses import replace as dc_replace
 
-    from . import reach as reachmod
+    from . import body, reach as reachmod
+    from ..path import toolpath as tpmod
     from ..sim.simulation import check_fit
     from ..timing import plan as planmod
     kin = machine.kinematics
@@ -259,8 +260,13 @@ def best_part_offset(motions, reach, machine, stock, *, program=None, files=None
     def trial(name, m, r=None):
         r = r if r is not None else reachmod.check(motions, m, files=files)
         fits = r.inside and not check_fit(stock, m, motions, files)
+        clear = None
+        if fits:        # the body clear of the part and the fixture the table turns
+            b = body.check_path(tpmod.build(motions, m, program=program), 0.0, m, stock)
+            if b.modelled:
+                clear, fits = b.least_to_facts_mm, not b.findings
         t = planmod.plan(motions, m, program=program).cycle_time_s if fits else None
-        return Trial(name, m, r, fits, t)
+        return Trial(name, m, r, fits, t, clear)
 
     side = kin.cube_max - kin.cube_min
     box = (given - side / 2, given + side / 2)
@@ -291,7 +297,7 @@ def best_part_offset(motions, reach, machine, stock, *, program=None, files=None
         least = min(t.reach.kappa_max for t in fitting)
         tied = [t for t in fitting if t.reach.kappa_max <= least * (1.0 + KAPPA_TIE)]
         win = min(tied, key=lambda t: (t.cycle_time_s, t.reach.kappa_max))
-        out["best"] = Trial("best", win.machine, win.reach, True, win.cycle_time_s)
+        out["best"] = Trial("best", win.machine, win.reach, True, win.cycle_time_s, win.body_clearance_mm)
     return out
 
 
@@ -303,6 +309,7 @@ def describe_table(trials) -> str:
         r = t.reach
         return (f"kappa max {r.kappa_max:.3f}, psi [{r.psi_min:.3f}, {r.psi_max:.3f}]"
                 + (f", cycle {t.cycle_time_s:.2f} s" if t.cycle_time_s is not None else "")
+                + (f", body {t.body_clearance_mm:.1f} mm clear" if t.body_clearance_mm is not None else "")
                 if r.kappa_max is not None else "no figures")
     off = ", ".join(f"{v:.3f}" for v in b.machine.kinematics.part_offset_mm)
     return (f"the part placed on the table at table.part_offset_mm = [{off}] (--origin best): {figs(b)} "
