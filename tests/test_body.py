@@ -245,9 +245,10 @@ def test_the_body_is_not_modelled_on_the_cartesian_machine():
     assert not [f for f in res.findings if f.code == "BODY_COLLISION"]
 
 
-@pytest.mark.parametrize("name", ["pocket-helical.nc", "engrave.nc", "surface-finish.nc", "drill-canned.nc"])
+@pytest.mark.parametrize("name", ["pocket-helical.nc", "engrave.nc", "drill-canned.nc"])
 def test_ordinary_samples_keep_the_body_clear(name):
-    """The samples' ordinary work: no body finding, every part's clearance positive."""
+    """The samples' ordinary work: no body finding, every part's clearance positive (the golden
+    outputs hold every sample's and corpus program's figures too)."""
     res = run_job(ROOT / "samples" / name, JobOptions(write_setpoints=False))
     assert not [f for f in res.findings if f.code == "BODY_COLLISION"]
     assert all(p["clearance_mm"] > 0 for p in res.report["body"]["closest"])
