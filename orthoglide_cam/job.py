@@ -605,45 +605,30 @@ def choose_stock(res: JobResult, path: Path, stock_option: str | None, facts: Mo
 
 
 def _place_best(res: JobResult):
-    """``--origin best``: program zero at ``checks.placement.best_placement``'s winner, the
-    figures of the centre, ``auto`` and the winner in ``res.placement``; returns the reach check
-    there, or the centre's where nothing fits (the centre then stays and the usual advice
-    follows)."""
+    """``--origin best``: program zero at ``checks.placement.best_placement``'s winner (on a
+    rotary-table machine the part's place on the table, ``best_part_offset``), the figures of
+    the placements compared in ``res.placement``; returns the reach check there, or the one as
+    given where nothing fits (which then stays, and the usual advice follows)."""
     from .checks import placement, reach
     motions, files, machine = res.program.motions, res.program.files, res.machine
     first = reach.check(motions, machine, files=files)
-    auto = machine.with_origin(place_program(machine, "auto", motions)[0].program_origin)
-    trials = placement.best_placement(motions, first, machine, res.stock, auto, program=res.program, files=files,
-                                      tools=res.tools)
+    if machine.kinematics.places_part:
+        trials = placement.best_part_offset(motions, first, machine, res.stock, program=res.program, files=files)
+        none_fits = ("no place of the part on the table keeps the path in reach, the stock in the cube at "
+                     "every orientation and the machine's body clear; the machine file's "
+                     "table.part_offset_mm stays")
+    else:
+        auto = machine.with_origin(place_program(machine, "auto", motions)[0].program_origin)
+        trials = placement.best_placement(motions, first, machine, res.stock, auto, program=res.program,
+                                          files=files, tools=res.tools)
+        none_fits = ("no placement of program zero keeps the path in reach, the stock and the fixture in "
+                     "the cube and the machine's body clear of them; program zero stays at the cube centre")
     if not trials or "best" not in trials:
-        res.findings.append(Finding(INFO, "PLACEMENT_ADVICE", None,
-                                    "--origin best: no placement of program zero keeps the path in reach, "
-                                    "the stock and the fixture in the cube and the machine's body clear of "
-                                    "them; program zero stays at the cube centre"))
+        res.findings.append(Finding(INFO, "PLACEMENT_ADVICE", None, "--origin best: " + none_fits))
         return first
     res.machine = trials["best"].machine
     res.placement = {n: t.to_json() for n, t in trials.items()}
     res.origin_note = placement.describe(trials)
-    return trials["best"].reach
-
-
-def _place_best_on_table(res: JobResult):
-    """``--origin best`` on a rotary-table machine: the part on the table (``table.part_offset_mm``)
-    where the path is best conditioned (``checks.placement.best_part_offset``); the machine
-    file's place and the winner's figures in ``res.placement``; returns the reach check there."""
-    from .checks import placement, reach
-    motions, files, machine = res.program.motions, res.program.files, res.machine
-    given = reach.check(motions, machine, files=files)
-    trials = placement.best_part_offset(motions, given, machine, res.stock, program=res.program, files=files)
-    if "best" not in trials:
-        res.findings.append(Finding(INFO, "PLACEMENT_ADVICE", None,
-                                    "--origin best: no place of the part on the table keeps the path in "
-                                    "reach and the stock in the cube at every orientation; the machine "
-                                    "file's table.part_offset_mm stays"))
-        return given
-    res.machine = trials["best"].machine
-    res.placement = {n: t.to_json() for n, t in trials.items()}
-    res.origin_note = placement.describe_table(trials)
     return trials["best"].reach
 
 
@@ -658,7 +643,7 @@ def check_reach_and_fit(res: JobResult, origin=None) -> None:
     checked = None
     if origin == "best":
         # the reach check where program zero went (on a table machine: the part on the table)
-        checked = _place_best_on_table(res) if machine.kinematics.places_part else _place_best(res)
+        checked = _place_best(res)
         machine = res.machine
     # the stock and the machine file's fixture in the cube (where the kinematics places the part,
     # at every orientation the motions visit)

@@ -126,28 +126,48 @@ def _grid_by_kappa(machine, rel, box) -> np.ndarray:
     return grid[order[np.isfinite(score[order])]]
 
 
-def _search(machine, rel, box) -> np.ndarray:
-    """Origins (K, 3) the search ends at: the ``REFINED`` best of the grid, each refined."""
+def grid_and_refine(score, box) -> list:
+    """The coarse grid over ``box`` scored by ``score`` (origins (K, 3) -> (K,), inf where none
+    fits), then a pattern search about its ``REFINED`` best down to ``MIN_STEP_MM``: the points
+    it ends at."""
     lo, hi = box
     axes, grid = _grid(box)
-    score = kappa_max(machine, rel, grid)
+    values = score(grid)
+    step0 = np.array([(hi[i] - lo[i]) / (GRID - 1) if len(axes[i]) > 1 else 0.0 for i in range(3)]) / 2
     out = []
-    for g in np.argsort(score, kind="stable")[:REFINED]:
-        o, best = grid[g].copy(), score[g]
-        step = np.array([(hi[i] - lo[i]) / (GRID - 1) if len(axes[i]) > 1 else 0.0 for i in range(3)]) / 2
+    for g in np.argsort(values, kind="stable")[:REFINED]:
+        o, best, step = grid[g].copy(), values[g], step0.copy()
         while step.max() >= MIN_STEP_MM:
             moved = False
             for i in np.flatnonzero(step > 0):
                 for sgn in (-1.0, 1.0):
                     c = o.copy()
                     c[i] = np.clip(c[i] + sgn * step[i], lo[i], hi[i])
-                    v = kappa_max(machine, rel, c)[0]
+                    v = score(c[None])[0]
                     if v < best - 1e-12:
                         o, best, moved = c, v, True
             if not moved:
                 step = step / 2
         out.append(np.round(o, 3))
-    return np.unique(np.array(out), axis=0)
+    return out
+
+
+def _search(machine, rel, box) -> np.ndarray:
+    """Origins (K, 3) the search ends at: the ``REFINED`` best of the grid, each refined."""
+    found = grid_and_refine(lambda origins: kappa_max(machine, rel, origins), box)
+    return np.unique(np.array(found), axis=0) if found else np.zeros((0, 3))
+
+
+def _winner(tried):
+    """The fitting trial with the least kappa max, the shortest cycle within ``KAPPA_TIE`` of it,
+    as "best"; None when none fits."""
+    fitting = [t for t in tried if t.fits and t.reach.kappa_max is not None]
+    if not fitting:
+        return None
+    least = min(t.reach.kappa_max for t in fitting)
+    tied = [t for t in fitting if t.reach.kappa_max <= least * (1.0 + KAPPA_TIE)]
+    win = min(tied, key=lambda t: (t.cycle_time_s, t.reach.kappa_max))
+    return Trial("best", win.machine, win.reach, True, win.cycle_time_s, win.body_clearance_mm)
 
 
 def best_placement(motions, reach, machine, stock, auto_machine, *, program=None, files=None, tools=None):
@@ -193,28 +213,32 @@ def best_placement(motions, reach, machine, stock, auto_machine, *, program=None
             found.append(t)
             if t.fits:
                 break
-    fitting = [t for t in trials + found if t.fits and t.reach.kappa_max is not None]
     out = {t.name: t for t in trials}
-    if not fitting:
-        return out
-    least = min(t.reach.kappa_max for t in fitting)
-    tied = [t for t in fitting if t.reach.kappa_max <= least * (1.0 + KAPPA_TIE)]
-    win = min(tied, key=lambda t: (t.cycle_time_s, t.reach.kappa_max))
-    out["best"] = Trial("best", win.machine, win.reach, True, win.cycle_time_s, win.body_clearance_mm)
+    win = _winner(trials + found)
+    if win is not None:
+        out["best"] = win
     return out
 
 
+def _figures(t) -> str:
+    r = t.reach
+    return (f"kappa max {r.kappa_max:.3f}, psi [{r.psi_min:.3f}, {r.psi_max:.3f}]"
+            + (f", cycle {t.cycle_time_s:.2f} s" if t.cycle_time_s is not None else "")
+            + (f", body {t.body_clearance_mm:.1f} mm clear" if t.body_clearance_mm is not None else "")
+            if r.kappa_max is not None else "no figures")
+
+
 def describe(trials) -> str:
-    """The summary's line: where program zero went and how it compares."""
+    """The summary's line: where program zero (on a table machine: the part) went and how it
+    compares."""
     from ..path.frames import at_machine
     b = trials["best"]
-
-    def figs(t):
-        r = t.reach
-        return (f"kappa max {r.kappa_max:.3f}, psi [{r.psi_min:.3f}, {r.psi_max:.3f}]"
-                + (f", cycle {t.cycle_time_s:.2f} s" if t.cycle_time_s is not None else "")
-                + (f", body {t.body_clearance_mm:.1f} mm clear" if t.body_clearance_mm is not None else "")
-                if r.kappa_max is not None else "no figures")
+    figs = _figures
+    if "given" in trials:
+        g = trials["given"]
+        off = ", ".join(f"{v:.3f}" for v in b.machine.kinematics.part_offset_mm)
+        return (f"the part placed on the table at table.part_offset_mm = [{off}] (--origin best): {figs(b)} "
+                f"(TOPP-RA); the machine file's place: {figs(g)}" + ("" if g.fits else " (does not fit)"))
     others = "; ".join(f"{n} {figs(trials[n])}" + ("" if trials[n].fits else " (does not fit)")
                        for n in ("centre", "auto") if n in trials)
     return (f"program zero placed at {at_machine(b.machine.program_origin)} (--origin best): {figs(b)} "
@@ -269,48 +293,10 @@ def best_part_offset(motions, reach, machine, stock, *, program=None, files=None
         return Trial(name, m, r, fits, t, clear)
 
     side = kin.cube_max - kin.cube_min
-    box = (given - side / 2, given + side / 2)
-    axes, grid = _grid(box)
-    s = score(grid)
-    found = []
-    for g in np.argsort(s, kind="stable")[:REFINED]:
-        if not np.isfinite(s[g]):
-            break
-        o, best = grid[g].copy(), s[g]
-        step = (box[1] - box[0]) / (GRID - 1) / 2
-        while step.max() >= MIN_STEP_MM:
-            moved = False
-            for i in range(3):
-                for sgn in (-1.0, 1.0):
-                    c = o.copy()
-                    c[i] = np.clip(c[i] + sgn * step[i], box[0][i], box[1][i])
-                    v = score(c)[0]
-                    if v < best - 1e-12:
-                        o, best, moved = c, v, True
-            if not moved:
-                step = step / 2
-        found.append(np.round(o, 3))
+    found = grid_and_refine(score, (given - side / 2, given + side / 2))
     out = {"given": trial("given", machine, reach)}
-    tried = [out["given"]] + [trial("searched", at(o)) for o in (np.unique(np.array(found), axis=0) if found else [])]
-    fitting = [t for t in tried if t.fits and t.reach.kappa_max is not None]
-    if fitting:
-        least = min(t.reach.kappa_max for t in fitting)
-        tied = [t for t in fitting if t.reach.kappa_max <= least * (1.0 + KAPPA_TIE)]
-        win = min(tied, key=lambda t: (t.cycle_time_s, t.reach.kappa_max))
-        out["best"] = Trial("best", win.machine, win.reach, True, win.cycle_time_s, win.body_clearance_mm)
+    win = _winner([out["given"]] + [trial("searched", at(o)) for o in (np.unique(np.array(found), axis=0)
+                                                                         if found else [])])
+    if win is not None:
+        out["best"] = win
     return out
-
-
-def describe_table(trials) -> str:
-    """The summary's line on a table machine: where the part went on the table."""
-    b, g = trials["best"], trials["given"]
-
-    def figs(t):
-        r = t.reach
-        return (f"kappa max {r.kappa_max:.3f}, psi [{r.psi_min:.3f}, {r.psi_max:.3f}]"
-                + (f", cycle {t.cycle_time_s:.2f} s" if t.cycle_time_s is not None else "")
-                + (f", body {t.body_clearance_mm:.1f} mm clear" if t.body_clearance_mm is not None else "")
-                if r.kappa_max is not None else "no figures")
-    off = ", ".join(f"{v:.3f}" for v in b.machine.kinematics.part_offset_mm)
-    return (f"the part placed on the table at table.part_offset_mm = [{off}] (--origin best): {figs(b)} "
-            f"(TOPP-RA); the machine file's place: {figs(g)}" + ("" if g.fits else " (does not fit)"))
