@@ -78,10 +78,6 @@ class BodyGeometry:
                    values["body.spindle_length_mm"], tuple(np.asarray(values["body.carriage_size_mm"], float)),
                    values.get("body.table_z_mm"), tuple(k.name for k in GEOMETRY_KEYS if k.name not in given))
 
-    @property
-    def stated(self) -> bool:
-        return not self.assumed
-
     def spacing_axis(self, leg: int) -> np.ndarray:
         return np.eye(3)[AXES.index(self.bar_spacing_axes[leg])]
 
@@ -90,8 +86,7 @@ class BodyGeometry:
 class BodyPose:
     """The moving body at N poses, machine frame (mm). Capsules: segment a->b and radius (the bars);
     boxes: centre and half sizes along the machine axes (orientation never changes: the platform
-    translates, the carriages slide). ``*_leg`` names the leg a part belongs to (0, 1, 2; -1 for the
-    platform and spindle, which belong to none)."""
+    translates, the carriages slide). ``capsule_leg`` is the leg a bar belongs to (0, 1, 2)."""
     capsule_a: np.ndarray        # (N, C, 3)
     capsule_b: np.ndarray        # (N, C, 3)
     capsule_radius_mm: np.ndarray  # (C,)
@@ -100,7 +95,6 @@ class BodyPose:
     box_centre: np.ndarray       # (N, K, 3)
     box_half_mm: np.ndarray      # (K, 3)
     box_names: tuple
-    box_leg: np.ndarray          # (K,)
 
     @property
     def parts(self) -> tuple:
@@ -118,7 +112,7 @@ def pose(geometry: BodyGeometry, P, nose, legs) -> BodyPose:
     C = nose + g.spindle_length_mm * up
     half_a = g.platform_size_mm / 2.0
     ca, cb, names, leg_of = [], [], [], []
-    box_c, box_h, box_names, box_leg = [], [], [], []
+    box_c, box_h, box_names = [], [], []
     for i, ax in enumerate(AXES):
         e = np.eye(3)[i]
         u = g.spacing_axis(i)
@@ -134,17 +128,13 @@ def pose(geometry: BodyGeometry, P, nose, legs) -> BodyPose:
         box_c.append(joint + legs[:, i])
         box_h.append(half)
         box_names.append(f"carriage {ax}")
-        box_leg.append(i)
     box_c.append(C)
     box_h.append(np.full(3, half_a))
     box_names.append("platform")
-    box_leg.append(-1)
     r = g.spindle_diameter_mm / 2.0
     box_c.append(nose + 0.5 * g.spindle_length_mm * up)
     box_h.append(np.array([r, r, 0.5 * g.spindle_length_mm]))
     box_names.append("spindle housing")
-    box_leg.append(-1)
     return BodyPose(np.stack(ca, axis=1).reshape(n, -1, 3), np.stack(cb, axis=1).reshape(n, -1, 3),
                     np.full(len(names), g.bar_diameter_mm / 2.0), tuple(names), np.array(leg_of),
-                    np.stack(box_c, axis=1).reshape(n, -1, 3), np.array(box_h), tuple(box_names),
-                    np.array(box_leg))
+                    np.stack(box_c, axis=1).reshape(n, -1, 3), np.array(box_h), tuple(box_names))
