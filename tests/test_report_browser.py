@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import wait_until
 from orthoglide_cam.job import JobOptions, run_job
 from orthoglide_cam.output import setpoints
 
@@ -190,10 +191,17 @@ def test_a_long_programs_listing_stays_virtual(browser, tmp_path):
     assert browser.execute_script("return document.querySelectorAll('.gline').length") < 200
     line = 35_003
     browser.execute_script("window.VIEW.selectLine(arguments[0])", line)
-    row = browser.find_element("css selector", f".gline[data-line='{line}']")
-    assert "sel" in row.get_attribute("class") and rows[line - 1] in row.text
-    box = browser.find_element("id", "listing")
-    top = browser.execute_script("return arguments[0].offsetTop - arguments[1].scrollTop", row, box)
-    assert 0 <= top <= box.size["height"] - 16
+
+    def row_state():
+        # one script reads the row: the listing re-renders its rows as it scrolls, so a row
+        # element found by one call may be gone by the next (a slow machine showed it)
+        return browser.execute_script(
+            "const r = document.querySelector(\".gline[data-line='\" + arguments[0] + \"']\");"
+            "const box = document.getElementById('listing');"
+            "return r ? [r.className, r.textContent, r.offsetTop - box.scrollTop, box.clientHeight] : null;", line)
+    assert wait_until(lambda: (st := row_state()) is not None and "sel" in st[0], 10.0)
+    cls, text, top, height = row_state()
+    assert "sel" in cls and rows[line - 1] in text
+    assert 0 <= top <= height - 16
     assert browser.execute_script("return document.querySelectorAll('.gline').length") < 200
     no_errors_and_offline(browser)
