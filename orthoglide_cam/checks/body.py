@@ -202,9 +202,14 @@ def part_obstacles(machine, stock=None) -> list[Obstacle]:
     return out
 
 
+def _box_corners(pose) -> np.ndarray:
+    """(N, K, 8, 3) the corners of every box of the body at every sample."""
+    return pose.box_centre[:, :, None, :] + _CORNERS[None, None] * pose.box_half_mm[None, :, None, :]
+
+
 def _key_points(pose) -> np.ndarray:
     """(N, K, 3) points whose motion bounds every body point's: the bars' ends and the boxes' corners."""
-    corners = pose.box_centre[:, :, None, :] + _CORNERS[None, None] * pose.box_half_mm[None, :, None, :]
+    corners = _box_corners(pose)
     return np.concatenate([pose.capsule_a, pose.capsule_b, corners.reshape(len(corners), -1, 3)], axis=1)
 
 
@@ -245,7 +250,7 @@ def part_frame_distances(pose, kin, angles, obstacles, prune: bool = True):
 
     a_p = to_part(pose.capsule_a)
     b_p = to_part(pose.capsule_b)
-    corners = pose.box_centre[:, :, None, :] + _CORNERS[None, None] * pose.box_half_mm[None, :, None, :]
+    corners = _box_corners(pose)
     c_p = to_part(corners.reshape(n, -1, 3)).reshape(corners.shape)
     eye = np.eye(3)
     for ob in obstacles:
@@ -474,7 +479,7 @@ def check_path(tp, deviation_mm: float, machine, stock=None, tools=None, sim=Non
                     parts=parts, geometry_assumed=geometry.assumed, least_mm=least)
     obstacle_of = {ob.name: ob for ob in obstacles}
     for (group, against), c in contacts.items():
-        f = _finding(group, against, c, obstacle_of.get(against), geometry, origin_assumed, machine, sim)
+        f = _finding(against, c, obstacle_of.get(against), geometry, origin_assumed, sim)
         if f is not None:
             res.findings.append(f)
     return res
@@ -573,7 +578,7 @@ def _material_inside(sim, points, motion: int) -> float:
                               MATERIAL_MM3)
 
 
-def _finding(group, against, c: _Contacts, ob, geometry, origin_assumed, machine, sim) -> Finding | None:
+def _finding(against, c: _Contacts, ob, geometry, origin_assumed, sim) -> Finding | None:
     """BODY_COLLISION for one part and one obstacle, or None: a contact with the stock's box
     only where the simulation shows material there at that moment (without a simulation the
     stock is not judged: NOT_SIMULATED says so)."""
@@ -595,9 +600,7 @@ def _finding(group, against, c: _Contacts, ob, geometry, origin_assumed, machine
             ln, p, v = met[0]
             confirmed = f"; {v:.2f} mm^3 of material still there inside {p} at line {ln}"
             hit_lines = sorted({m[0] for m in met})
-            if ob.assumed:
-                rests_on.append(ob.assumed)
-        elif ob.assumed:
+        if ob.assumed:
             rests_on.append(ob.assumed)
         if origin_assumed:
             rests_on.append("program zero (ORIGIN_ASSUMED)")

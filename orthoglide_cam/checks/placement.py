@@ -233,15 +233,14 @@ def describe(trials) -> str:
     compares."""
     from ..path.frames import at_machine
     b = trials["best"]
-    figs = _figures
     if "given" in trials:
         g = trials["given"]
         off = ", ".join(f"{v:.3f}" for v in b.machine.kinematics.part_offset_mm)
-        return (f"the part placed on the table at table.part_offset_mm = [{off}] (--origin best): {figs(b)} "
-                f"(TOPP-RA); the machine file's place: {figs(g)}" + ("" if g.fits else " (does not fit)"))
-    others = "; ".join(f"{n} {figs(trials[n])}" + ("" if trials[n].fits else " (does not fit)")
+        return (f"the part placed on the table at table.part_offset_mm = [{off}] (--origin best): {_figures(b)} "
+                f"(TOPP-RA); the machine file's place: {_figures(g)}" + ("" if g.fits else " (does not fit)"))
+    others = "; ".join(f"{n} {_figures(trials[n])}" + ("" if trials[n].fits else " (does not fit)")
                        for n in ("centre", "auto") if n in trials)
-    return (f"program zero placed at {at_machine(b.machine.program_origin)} (--origin best): {figs(b)} "
+    return (f"program zero placed at {at_machine(b.machine.program_origin)} (--origin best): {_figures(b)} "
             f"(TOPP-RA); {others}")
 
 
