@@ -52,7 +52,10 @@ def recorded():
     return json.loads(golden.GOLDEN.read_text())
 
 
-@pytest.mark.parametrize("folder", ["samples", "programs", "programs-more"])
+# programs-more/ (40 programs, about 200 s of the default suite's 13 min under load) runs with
+# -m nightly; the samples and programs/ guard every change in the default run
+@pytest.mark.parametrize("folder", ["samples", "programs",
+                                    pytest.param("programs-more", marks=pytest.mark.nightly)])
 def test_outputs_equal_golden(recorded, folder):
     if folder not in golden.folders():
         pytest.skip("shared corpus absent")

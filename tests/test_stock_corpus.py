@@ -28,9 +28,9 @@ CASES = [
     # and nothing restarts it. A shallow relief (1.25 mm mean depth under a 6.25 mm ball): at a
     # fixed 0.05 mm tolerance the circumscribed tool's skin is +0.98 %; its own 0.0084 mm, +0.37 %
     ("wave.gcode", "wave", 0.05, {"SPINDLE_OFF_CUT"}),
-    ("bear.nc", "bear", 0.05, set()),
+    pytest.param("bear.nc", "bear", 0.05, set(), marks=pytest.mark.nightly),   # 29 s
     # a 1 mm flat end mill rastering down slopes steeper than the 5 deg the machine allows
-    ("flower_mold.nc", "flower_mold", 0.05, {"PLUNGE_FLAT"}),
+    pytest.param("flower_mold.nc", "flower_mold", 0.05, {"PLUNGE_FLAT"}, marks=pytest.mark.nightly),  # 25 s
 ]
 
 # the tolerance each program gets by default (mean depth / 150, clipped)
@@ -38,7 +38,8 @@ EXPECTED_TOLERANCE_MM = {"vcarve.ngc": 0.005, "wave.gcode": 0.0084, "bear.nc": 0
                          "flower_mold.nc": 0.0373}
 
 
-@pytest.mark.parametrize("name,base,cell,expected", CASES, ids=[c[0] for c in CASES])
+@pytest.mark.parametrize("name,base,cell,expected", CASES,
+                         ids=[(c.values if hasattr(c, "values") else c)[0] for c in CASES])
 def test_corpus_removed_volume_matches_height_map(name, base, cell, expected):
     from canon_reader import read_canon
     motions = read_canon(CORPUS / f"{name}.canon").motions

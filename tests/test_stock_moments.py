@@ -22,8 +22,9 @@ SUFFIXES = (".nc", ".ngc", ".gcode")
 LONG = {"tort.ngc", "cncjs__tball-pocket.gcode", "cncjs__tball-pocket-laser.gcode", "ugs__rotation.ngc",
         "cncjs__octocat.gcode", "cncjs__sample.gcode", "ugs__communicator.nc", "ugs__simple.g2.nc",
         "ugs__electric_turtle.nc", "ugs__ordbot_handle.nc"}
-# in the default run: the samples and the corpus programs whose checks find something
-QUICK = {"vcarve.ngc", "wave.gcode", "flower_mold.nc", "engrave.ngc", "tiny_cat_outline.ngc"}
+# in the default run: the samples and the corpus programs whose checks find something, but not
+# flower_mold.nc and vcarve.ngc (47 and 26 s of the default suite's 13 min; -m nightly runs them)
+QUICK = {"wave.gcode", "engrave.ngc", "tiny_cat_outline.ngc"}
 
 
 def _programs():
