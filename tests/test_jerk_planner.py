@@ -171,6 +171,32 @@ def test_the_compiled_straight_stretch_search_gives_the_numpy_reference(name):
                 np.testing.assert_array_equal(b, a)
             assert len(ref[2]) >= 2
 
+@pytest.mark.parametrize("name", ["pocket-helical.nc", "arcs-3planes.nc", "engrave.nc"])
+def test_the_compiled_stream_integrals_give_the_numpy_reference(name):
+    """``filter_kernels.partial_integrals`` (the stream's evaluation: each sample integrates the
+    raw position over TOPP-RA's intervals) against its numpy form ``_partial_numpy``: bit for bit
+    on 200,000 random partial intervals of lines, arcs in three planes and helices, on both
+    machines, and the written stream the same in both."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / name)
+    rng = np.random.default_rng(3)
+    for machine in (M, C):
+        raw = plan.plan(prog.motions, machine, program=prog)
+        p = jerk.plan(prog.motions, machine, program=prog, rate_hz=RATE, unlimited=raw)
+        r = p.raw
+        assert np.any(p.toolpath.kind[r.interval_segment] != toolpath.LINE)     # arcs are met
+        i = rng.integers(0, len(r.interval_sdd), 200_000)
+        t_end = r.knot_t[i] + rng.random(len(i)) * (r.knot_t[i + 1] - r.knot_t[i])
+        np.testing.assert_array_equal(p._partial(i, t_end, compiled=True), p._partial_numpy(i, t_end))
+        t = np.arange(0.0, p.cycle_time_s, 1.0 / RATE)
+        compiled = p.tip_position(t)
+        with pytest.MonkeyPatch.context() as mp:        # every kernel choice in jerk.py: numpy
+            mp.setattr(jerk, "use_compiled", lambda *a: False)
+            reference = p.tip_position(t)
+        np.testing.assert_array_equal(compiled, reference)
+
+
 def test_the_widths_searched_in_worker_processes_are_the_same(monkeypatch):
     """The width search's batches of runs (and a long run's blocks) in two forked processes:
     the same widths as in this process (engrave.ngc's 13 runs in batches of one or two)."""

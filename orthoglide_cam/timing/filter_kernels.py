@@ -122,3 +122,45 @@ def _straight_profile(v, xf, xb, vf, vb, tf, tb, g2, aj, jj, k_share, h, jerk_ta
     out[2] = window
     out[3] = s1
     out[4] = s2
+
+
+@njit(cache=True)
+def partial_integrals(ii, h, knot_s, knot_sd, interval_sdd, interval_segment, kind, s0, p0, e1, e2,
+                      nn, r0, dr, sweep, rise, ref, x_line, w_line, x_arc, w_arc, out):
+    """out[r] = the integral of P - ref over the first h[r] seconds of TOPP-RA's interval ii[r]
+    (3 coordinates): ``jerk.JerkLimitedPlan._partial_numpy``, the same Gauss-Legendre rule (2
+    points on lines, 5 on arcs) point by point, without its (N, points, 3) temporaries."""
+    for r in range(len(ii)):
+        i = ii[r]
+        k = interval_segment[i]
+        line = kind[k] == 0
+        x = x_line if line else x_arc
+        w = w_line if line else w_arc
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for g in range(len(x)):
+            tau = 0.5 * h[r] * (x[g] + 1.0)
+            s = knot_s[i] + knot_sd[i] * tau + 0.5 * interval_sdd[i] * tau * tau
+            s = min(max(s, knot_s[i]), knot_s[i + 1])
+            sigma = s - s0[k]
+            if line:
+                q0 = e1[k, 0] * sigma + p0[k, 0]
+                q1 = e1[k, 1] * sigma + p0[k, 1]
+                q2 = e1[k, 2] * sigma + p0[k, 2]
+            else:
+                Th = sweep[k]
+                th = sigma * (Th / (s0[k + 1] - s0[k]))
+                rad = r0[k] + (dr[k] / Th) * th
+                c, sn = np.cos(th), np.sin(th)
+                hr = rise[k] / Th * th
+                q0 = p0[k, 0] + rad * (c * e1[k, 0] + sn * e2[k, 0]) + hr * nn[k, 0]
+                q1 = p0[k, 1] + rad * (c * e1[k, 1] + sn * e2[k, 1]) + hr * nn[k, 1]
+                q2 = p0[k, 2] + rad * (c * e1[k, 2] + sn * e2[k, 2]) + hr * nn[k, 2]
+            a0 += w[g] * (q0 - ref[0])
+            a1 += w[g] * (q1 - ref[1])
+            a2 += w[g] * (q2 - ref[2])
+        out[r, 0] = 0.5 * h[r] * a0
+        out[r, 1] = 0.5 * h[r] * a1
+        out[r, 2] = 0.5 * h[r] * a2
+    return out

@@ -101,6 +101,7 @@ S_CURVE_CRUISE_MARGIN_S = 2.5e-4  # a straight stretch's cruise this much longer
 S_CURVE_CRUISE_MARGIN = 0.003  # ... and this share of the window (the ramps' d2 rho / ds2, left out)
 STRAIGHT_SHARES = 40      # acceleration shares tried per straight stretch (1/40 .. 1)
 STRAIGHT_BISECTIONS = 30  # its cruise speed found to 1e-9 of the limit
+PARTIAL_COMPILED_MIN = 50_000  # rows of a stream's integrals from which they run compiled (filter_kernels)
 STRAIGHT_COMPILED_MIN = 500  # stretches from which their search runs compiled (filter_kernels)
 SWING_FINE_PERIODS = 0.1  # a short run's acceleration sampled this finely (periods)
 SWING_FINE_ROWS = 1 << 15  # ... when that takes at most this many samples
@@ -170,9 +171,23 @@ class JerkLimitedPlan:
         _, i, s, _, _ = raw._locate(t)
         return self.toolpath.position(s, raw.interval_segment[i])
 
-    def _partial(self, i, t_end):
+    def _partial(self, i, t_end, compiled="auto"):
         """Integral of P - ref over [knot_t[i], t_end] (inside interval i), (N,3): Gauss-Legendre,
-        2 points on lines (P is quadratic in t there: exact), 5 on arcs."""
+        2 points on lines (P is quadratic in t there: exact), 5 on arcs. Compiled
+        (``filter_kernels.partial_integrals``) on a 3-coordinate path from ``PARTIAL_COMPILED_MIN``
+        rows: the stream's evaluation (each sample integrates at t - T and t) and every plan's
+        prefix; the numpy form (``_partial_numpy``) is the reference, equal to rounding."""
+        i = np.asarray(i, np.intp)
+        if self.nc == 3 and use_compiled(compiled, len(i), PARTIAL_COMPILED_MIN, f"{__package__}.filter_kernels"):
+            from . import filter_kernels    # numba loads on first use
+            raw, tp = self.raw, self.toolpath
+            return filter_kernels.partial_integrals(
+                i, np.asarray(t_end, float) - raw.knot_t[i], raw.knot_s, raw.knot_sd, raw.interval_sdd,
+                raw.interval_segment, tp.kind, tp.s0, tp.p0, tp.e1, tp.e2, tp.n, tp.r0, tp.dr, tp.sweep,
+                tp.rise, np.asarray(self.ref, float), GL2[0], GL2[1], GL_X, GL_W, np.empty((len(i), 3)))
+        return self._partial_numpy(i, t_end)
+
+    def _partial_numpy(self, i, t_end):
         raw, tp = self.raw, self.toolpath
         out = np.empty((len(i), self.nc))
         arc = tp.kind[raw.interval_segment[i]] != tpmod.LINE
