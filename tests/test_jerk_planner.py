@@ -197,6 +197,24 @@ def test_the_compiled_stream_integrals_give_the_numpy_reference(name):
         np.testing.assert_array_equal(compiled, reference)
 
 
+def test_a_feed_changed_at_every_join_keeps_its_speed():
+    """wave.gcode's kind of path: 4 mm moves up and down a relief, each with its own feed (4.5-8.3
+    mm/s). The speed caps at the feed joins hold over their ranges only, so the jerk-limited
+    stream takes 1.016 x TOPP-RA's time (1.13 x when a cap's bracketing gridpoints, the whole
+    line, were capped), within every limit."""
+    rng = np.random.default_rng(5)
+    x = np.arange(31) * 4.0
+    pts = np.column_stack([x - 60, np.zeros(31), -rng.uniform(0.3, 2.3, 31)])
+    mo = moves(pts, feed=5.0, blend_tol_mm=0.01)
+    mo["feed_mm_s"] = rng.uniform(4.5, 8.3, len(mo))
+    raw = plan.plan(mo, M)
+    p = jerk.plan(mo, M, rate_hz=RATE, unlimited=raw)
+    assert p.ok and p.cycle_time_s <= 1.03 * raw.cycle_time_s
+    rho, _ = p.joint_positions(np.arange(setpoints.sample_count(p.cycle_time_s, RATE)) / RATE)
+    r = setpoints.finite_difference_ratios(rho, RATE, M)
+    assert r["peak_joint_jerk_ratio"] <= 1.01 and r["peak_joint_acceleration_ratio"] <= 1.01
+
+
 def test_the_widths_searched_in_worker_processes_are_the_same(monkeypatch):
     """The width search's batches of runs (and a long run's blocks) in two forked processes:
     the same widths as in this process (engrave.ngc's 13 runs in batches of one or two)."""

@@ -569,6 +569,19 @@ def test_rescaled_solve_is_the_same_profile():
         assert np.allclose(plan._solve_range(ctx, 0, hi, 0.0, k), ref, rtol=1e-6, atol=1e-9)
 
 
+def test_a_speed_cap_holds_over_its_range_and_only_there():
+    """A cap's range ends are gridpoints: the raw speed is at the cap from one end to the other and
+    back at F 2 mm beyond them, on a line whose grid (5 mm) would otherwise cap it from 15 to 25
+    mm (the bracketing gridpoints): wave.gcode's feed joins cost 13 % of its time so."""
+    line = _moves([[-20, 0, 0], [20, 0, 0]], feed=50.0)
+    p = plan.plan(line, M, speed_caps=(np.array([18.0]), np.array([22.0]), np.array([20.0])))
+    s = np.array([10.0, 15.9, 18.0, 20.0, 22.0, 24.1, 30.0])
+    v = p.state(plan.time_at_s(p, s)).speed_mm_s
+    np.testing.assert_allclose(v, [50, 50, 20, 20, 20, 50, 50], rtol=1e-9)
+    inside = np.linspace(18.0, 22.0, 41)
+    assert np.all(p.state(plan.time_at_s(p, inside)).speed_mm_s <= 20.0 * (1 + 1e-9))
+
+
 # ------------------------------------------------------------------ jerk-limited optimality
 def discrete_time_optimum(a_prog, b_prog, machine, rate, iterations=4):
     """Fewest servo periods for a rest-to-rest straight move whose joint positions (held before

@@ -784,8 +784,9 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     kept length of a window on long stop-free stretches; ``workers`` > 1 solves windows on that
     many forked processes (same result; worth it only on idle cores), 1 (default) chains them in
     this process. ``speed_caps`` = (s_lo, s_hi, v): arrays of arc-length ranges (mm) and path
-    speeds (mm/s) not to exceed there (the gridpoints bracketing each range are capped, so x =
-    sdot^2, linear between gridpoints, stays under the cap across the whole range);
+    speeds (mm/s) not to exceed there (each range's ends become gridpoints and the gridpoints
+    from one to the other are capped, so x = sdot^2, linear between gridpoints, stays under the
+    cap across the whole range and only there);
     ``acceleration_shares`` = (s_lo, s_hi, share): the joint and Cartesian acceleration limits
     times share on the grid intervals starting in each range; ``extra_gridpoints``: arc lengths
     (mm) to add to the grid (``gridpoints``' ``extra_s``). ``solver``: "compiled" (toppra's
@@ -810,6 +811,15 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
         raise UnreachableError(
             f"the tool path leaves the reachable domain at {np.array2string(np.array(bad.machine_mm, float), precision=3)} "
             "mm (machine frame)", file=bad.file, line=bad.line)
+    if speed_caps is not None and len(speed_caps[0]):
+        # a cap's range ends are gridpoints: the bracketing gridpoints are capped, and on a line
+        # of one grid interval that was the whole line (wave.gcode's feed joins: 13 % of its time),
+        # and points half the range's length outside it let the profile rise again between two
+        lo, hi = np.asarray(speed_caps[0], float), np.asarray(speed_caps[1], float)
+        d = 0.5 * (hi - lo)
+        ends = np.concatenate([lo, hi, lo - d, hi + d])
+        extra_gridpoints = np.concatenate([np.zeros(0) if extra_gridpoints is None else
+                                           np.asarray(extra_gridpoints, float), ends[np.isfinite(ends)]])
     s, seg_l, seg_r, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density, machine,
                                           extra_s=extra_gridpoints)
     G = len(s)
