@@ -81,7 +81,8 @@ CANDIDATE_MAX_SAMPLES = 4e6  # a stream of more moving samples, or a path of mor
 CANDIDATE_MAX_SEGMENTS = 100_000  # the first candidate alone, by one route (the search's passes and the
                           # second route would multiply a long job's planning: 67 min of motion at
                           # 1 kHz; a 67k-motion relief)
-DEVIATION_WATCH = 0.8     # windows past this share of the tolerance get a speed cap (held, or lowered)
+DEVIATION_WATCH = 0.8     # windows past this share of the tolerance are reported (the candidate
+                          # search reads them); one past the tolerance is capped to this share
 DEVIATION_SLACK_MM = 1e-3  # the stream may pass the tolerance by 1 um (the allowance): a blend
                           # the tool path already puts at the tolerance otherwise leaves no room
                           # for any pull, and the rounds only approach it from above
@@ -1121,7 +1122,10 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
                     a_scale *= 0.998 / f
                 else:
                     t_scale *= f * 1.002
-        ob = o[~small]
+        # a window inside the tolerance keeps its speed: capping every watched one whenever some
+        # other limit was passed slowed blended paths round by round, where the blend itself, not
+        # the pull, puts the stream near the tolerance (bear.nc 251.6 -> 239.4 s at 1 kHz)
+        ob = o[~small & ~((kind == 5) & (ratio <= 1.0))]
         if len(ob):
             power = np.where(ob[:, 4] == 2, 2.0, np.where(ob[:, 4] == 3, 2.0, 1.0))
             margin = np.where(ob[:, 4] == 5, 0.95 * DEVIATION_WATCH, CAP_MARGIN)
