@@ -171,6 +171,7 @@ def test_the_compiled_straight_stretch_search_gives_the_numpy_reference(name):
                 np.testing.assert_array_equal(b, a)
             assert len(ref[2]) >= 2
 
+
 @pytest.mark.parametrize("name", ["pocket-helical.nc", "arcs-3planes.nc", "engrave.nc"])
 def test_the_compiled_stream_integrals_give_the_numpy_reference(name):
     """``filter_kernels.partial_integrals`` (the stream's evaluation: each sample integrates the

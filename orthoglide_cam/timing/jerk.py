@@ -177,7 +177,7 @@ class JerkLimitedPlan:
         2 points on lines (P is quadratic in t there: exact), 5 on arcs. Compiled
         (``filter_kernels.partial_integrals``) on a 3-coordinate path from ``PARTIAL_COMPILED_MIN``
         rows: the stream's evaluation (each sample integrates at t - T and t) and every plan's
-        prefix; the numpy form (``_partial_numpy``) is the reference, equal to rounding."""
+        prefix; the numpy form (``_partial_numpy``) is the reference (the same bits, tested)."""
         i = np.asarray(i, np.intp)
         if self.nc == 3 and use_compiled(compiled, len(i), PARTIAL_COMPILED_MIN, f"{__package__}.filter_kernels"):
             from . import filter_kernels    # numba loads on first use

@@ -812,9 +812,9 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
             f"the tool path leaves the reachable domain at {np.array2string(np.array(bad.machine_mm, float), precision=3)} "
             "mm (machine frame)", file=bad.file, line=bad.line)
     if speed_caps is not None and len(speed_caps[0]):
-        # a cap's range ends are gridpoints: the bracketing gridpoints are capped, and on a line
-        # of one grid interval that was the whole line (wave.gcode's feed joins: 13 % of its time),
-        # and points half the range's length outside it let the profile rise again between two
+        # a cap's range ends are gridpoints (capping the gridpoints that bracket a range capped a
+        # line of one grid interval whole: wave.gcode's feed joins, 13 % of its time), and so are
+        # points half the range's length outside it, where the profile rises again between caps
         lo, hi = np.asarray(speed_caps[0], float), np.asarray(speed_caps[1], float)
         d = 0.5 * (hi - lo)
         ends = np.concatenate([lo, hi, lo - d, hi + d])
