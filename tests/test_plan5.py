@@ -350,6 +350,9 @@ def table_job(tmp_path_factory):
         return run_job(part, JobOptions(machine=M5, out_dir=str(tmp), fmt="csv"))
 
 
+# -m nightly: the fixture's simulation in the part frame is 80-90 s of the default suite (the
+# sample's 5-axis job end to end stays there: tests/test_stock_table.py)
+@pytest.mark.nightly
 @pytest.mark.xdist_group("table_job")      # one worker computes the fixture (pytest --dist loadgroup)
 @pytest.mark.parametrize("fmt", setpoints.FORMATS)
 def test_the_job_runs_a_table_machine_end_to_end(fmt, table_job, tmp_path):

@@ -22,9 +22,10 @@ SUFFIXES = (".nc", ".ngc", ".gcode")
 LONG = {"tort.ngc", "cncjs__tball-pocket.gcode", "cncjs__tball-pocket-laser.gcode", "ugs__rotation.ngc",
         "cncjs__octocat.gcode", "cncjs__sample.gcode", "ugs__communicator.nc", "ugs__simple.g2.nc",
         "ugs__electric_turtle.nc", "ugs__ordbot_handle.nc"}
-# in the default run: the samples and the corpus programs whose checks find something, but not
-# flower_mold.nc and vcarve.ngc (47 and 26 s of the default suite's 13 min; -m nightly runs them)
-QUICK = {"wave.gcode", "engrave.ngc", "tiny_cat_outline.ngc"}
+# in the default run: the samples and engrave.ngc; the other corpus programs whose checks find
+# something (flower_mold.nc, vcarve.ngc, tiny_cat_outline.ngc, wave.gcode: 47, 26, 24 and 22 s of
+# the default suite's 11-14 min) run with -m nightly
+QUICK = {"engrave.ngc"}
 
 
 def _programs():
