@@ -497,10 +497,14 @@ def test_a_rotary_axis_the_machine_does_not_have_is_an_input_error(tmp_path, mon
     assert not list(tmp_path.glob("*.setpoints.*"))
 
 
-@pytest.mark.xdist_group("table_job")
-def test_the_report_of_a_table_job_draws_the_table_axes(table_job):
+def test_the_report_of_a_table_job_draws_the_table_axes(tmp_path, monkeypatch):
+    """The report of the simultaneous path's job (without its simulation, which the report's
+    table rows do not read: the nightly fixture's costly part)."""
     from orthoglide_cam.report import job_report as report
-    res = table_job
+    part = tmp_path / "five.ngc"
+    part.write_text("M2\n")
+    _fake_interpreter(monkeypatch, simultaneous())
+    res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), simulate=False, write_setpoints=False))
     rep = res.report
     assert rep == report.build_json(res)
     assert rep["workspace"]["where"]["min_margin_mm"]["angles_deg"]
