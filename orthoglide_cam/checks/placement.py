@@ -158,6 +158,25 @@ def _search(machine, rel, box) -> np.ndarray:
     return np.unique(np.array(found), axis=0) if found else np.zeros((0, 3))
 
 
+def _checked_trial(name, m, r, fits, motions, stock, program, tools) -> Trial:
+    """A placement that keeps the path in reach and the stock in the cube (``fits``), checked for
+    the machine's body and then timed: the body first, on the tool path alone (TOPP-RA follows
+    it exactly), so a placement it rules out is not timed; TOPP-RA plans the same tool path with
+    the same reach check."""
+    from . import body
+    from ..path import toolpath as tpmod
+    from ..timing import plan as planmod
+    t = clear = None
+    if fits:
+        tp = tpmod.build(motions, m, program=program)
+        b = body.check_path(tp, 0.0, m, stock, tools)
+        if b.modelled:
+            clear, fits = b.least_to_facts_mm, not b.findings
+        if fits:
+            t = planmod.plan(motions, m, program=program, toolpath=tp, reach=r).cycle_time_s
+    return Trial(name, m, r, fits, t, clear)
+
+
 def _winner(tried):
     """The fitting trial with the least kappa max, the shortest cycle within ``KAPPA_TIE`` of it,
     as "best"; None when none fits."""
@@ -177,10 +196,8 @@ def best_placement(motions, reach, machine, stock, auto_machine, *, program=None
     None when no origin keeps the path and the stock's extents in the cube. A placement fits
     when, besides, the machine's body keeps clear of the stock's box, the fixture, the table and
     itself along TOPP-RA's timing (``checks.body``, where the kinematics models its body)."""
-    from . import body, reach as reachmod
+    from . import reach as reachmod
     from ..sim.simulation import check_fit
-    from ..path import toolpath as tpmod
-    from ..timing import plan as planmod
     box = origin_box(reach, machine, stock)
     if box is None:
         return None
@@ -189,17 +206,7 @@ def best_placement(motions, reach, machine, stock, auto_machine, *, program=None
     def trial(name, m, r=None):
         r = r if r is not None else reachmod.check(motions, m, files=files)
         fits = r.inside and not (stock is not None and check_fit(stock, m))
-        t = clear = None
-        if fits:
-            # the body first, on the tool path alone (TOPP-RA follows it exactly): a placement
-            # it rules out is not timed
-            b = body.check_path(tpmod.build(motions, m, program=program), 0.0, m, stock, tools)
-            if b.modelled:
-                clear = b.least_to_facts_mm
-                fits = not b.findings
-        if fits:
-            t = planmod.plan(motions, m, program=program).cycle_time_s
-        return Trial(name, m, r, fits, t, clear)
+        return _checked_trial(name, m, r, fits, motions, stock, program, tools)
 
     trials = [trial("centre", machine, reach)]
     if auto_machine is not None:
@@ -257,10 +264,8 @@ def best_part_offset(motions, reach, machine, stock, *, program=None, files=None
     of them) and timed by TOPP-RA; {"given", "best"} -> ``Trial`` (no "best" where none fits)."""
     from dataclasses import replace as dc_replace
 
-    from . import body, reach as reachmod
-    from ..path import toolpath as tpmod
+    from . import reach as reachmod
     from ..sim.simulation import check_fit
-    from ..timing import plan as planmod
     kin = machine.kinematics
     seg = reachmod.table_segments(motions, machine)
     X = np.unique(np.concatenate([np.c_[seg.start, seg.start_angles], np.c_[seg.end, seg.end_angles]]), axis=0)
@@ -283,13 +288,8 @@ def best_part_offset(motions, reach, machine, stock, *, program=None, files=None
     def trial(name, m, r=None):
         r = r if r is not None else reachmod.check(motions, m, files=files)
         fits = r.inside and not check_fit(stock, m, motions, files)
-        clear = None
-        if fits:        # the body clear of the part and the fixture the table turns
-            b = body.check_path(tpmod.build(motions, m, program=program), 0.0, m, stock)
-            if b.modelled:
-                clear, fits = b.least_to_facts_mm, not b.findings
-        t = planmod.plan(motions, m, program=program).cycle_time_s if fits else None
-        return Trial(name, m, r, fits, t, clear)
+        # the body clear of the part and the fixture the table turns
+        return _checked_trial(name, m, r, fits, motions, stock, program, None)
 
     side = kin.cube_max - kin.cube_min
     found = grid_and_refine(score, (given - side / 2, given + side / 2))
