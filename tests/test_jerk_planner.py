@@ -287,10 +287,10 @@ def test_the_corner_share_is_the_fastest_candidate_whose_stream_holds():
     base = min(1.0, jerk.corner_acceleration_mm_s2(M) / float(np.min(M.joint_acceleration_mm_s2)))
     lo, hi = tp.s0[first][curvy], tp.s0[last + 1][curvy]
     programmed = jerk.ProgrammedPath(m, M, prog)
-    chosen, _, _ = jerk._corner_shares(m, M, prog, tp, programmed, RATE, [lo, hi, np.full(len(lo), base)], None, {})
+    chosen, _, _, _, _ = jerk._corner_shares(m, M, prog, tp, programmed, RATE, [lo, hi, np.full(len(lo), base)], None, {})
     held = {}
     for k in jerk.CORNER_CANDIDATES:
-        p, _, _ = jerk._rounds(m, M, prog, tp, programmed, RATE, [lo, hi, np.full(len(lo), min(1.0, k * base))],
+        p, _, _, _ = jerk._rounds(m, M, prog, tp, programmed, RATE, [lo, hi, np.full(len(lo), min(1.0, k * base))],
                                None, jerk.CANDIDATE_ROUNDS, {}, attempt="t")
         o = p.check["over"]
         if not np.any((o[:, 4] < 5) | (o[:, 3] > jerk.CANDIDATE_DEVIATION)):
@@ -396,3 +396,49 @@ def test_the_stream_shipped_is_never_slower_than_the_first_filter():
     assert p.ok and first.ok
     assert p.cycle_time_s <= first.cycle_time_s * (1 + 1e-12)
     assert p.peak_feed_ratio <= 1.0 + 1e-6 and p.deviation_ratio <= 1.0
+
+
+def _pocket_sample():
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / "pocket-helical.nc")
+    tp = toolpath.build(prog.motions, M, program=prog, stop_above_rad=jerk.STOP_ABOVE_RAD)
+    return prog, tp, jerk.ProgrammedPath(prog.motions, M, prog)
+
+
+def test_rounds_started_from_what_they_learned_give_the_same_stream_at_once():
+    """The caps and derates a route's rounds learned, handed to new rounds, reproduce the stream
+    they ended with in one round: what the final rounds inherit from the corner-share search,
+    and an attempt from the one before it, is what those rounds would have found again
+    (bear.nc: 31 -> 18 rounds, its stream 239.41 -> 239.52 s)."""
+    prog, tp, programmed = _pocket_sample()
+    first, last = jerk._stretches(tp)
+    shares = [tp.s0[first], tp.s0[last + 1], np.full(len(first), 0.5)]
+    p, ok, _, learned = jerk._rounds(prog.motions, M, prog, tp, programmed, RATE, shares, None,
+                                     jerk.MAX_ROUNDS, {}, attempt="t")
+    assert ok and p.rounds >= 2 and len(learned.caps[0])        # it took caps to hold
+    again, ok2, _, learned2 = jerk._rounds(prog.motions, M, prog, tp, programmed, RATE, shares, None,
+                                           jerk.MAX_ROUNDS, {}, attempt="t", learned=learned)
+    assert ok2 and again.rounds == 1
+    assert again.cycle_time_s == p.cycle_time_s
+    assert all(np.array_equal(a, b) for a, b in zip(learned.caps, learned2.caps))
+    # a run whose share changes starts afresh: its caps are left behind, the others kept
+    mid = 0.5 * (learned.caps[0] + learned.caps[1])
+    lo, hi = [float(mid[0]) - 1e-6], [float(mid[0]) + 1e-6]
+    kept = learned.outside(lo, hi)
+    assert len(kept.caps[0]) == len(mid) - int(np.sum(np.abs(mid - mid[0]) <= 1e-6))
+    assert kept.t_scale == learned.t_scale
+
+
+def test_a_route_that_cannot_beat_the_stream_in_hand_is_left_early():
+    """A second route stops as soon as its candidates' bound or a round's stream is no faster
+    than the stream that already holds (its rounds only add caps); given room, it plans what it
+    plans without the bound."""
+    prog, tp, programmed = _pocket_sample()
+    args = (prog.motions, M, prog, tp, programmed, RATE, None, jerk.MAX_ROUNDS, {})
+    p, ok, _ = jerk._route(*args, shaped=True)
+    assert ok
+    assert jerk._route(*args, shaped=True, beat=0.9 * p.cycle_time_s) is None
+    assert jerk._route(*args, shaped=False, beat=0.9 * p.cycle_time_s) is None
+    q, q_ok, _ = jerk._route(*args, shaped=True, beat=2.0 * p.cycle_time_s)
+    assert q_ok and q.cycle_time_s == p.cycle_time_s

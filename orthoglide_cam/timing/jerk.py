@@ -47,7 +47,7 @@ from __future__ import annotations
 import math
 import time as _time
 from itertools import chain
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -1079,17 +1079,54 @@ def _round_progress(progress, label):
     return part(0), part(50)
 
 
+@dataclass
+class Learned:
+    """What a route's rounds learned, carried into its next rounds so that they start where
+    those left off: the speed caps (s_lo, s_hi, v arrays) they put on the raw speed (the feed
+    joins' own caps left out) and the derates of TOPP-RA's velocity, acceleration and the jerk
+    the window is chosen for."""
+    caps: list = field(default_factory=lambda: [np.zeros(0), np.zeros(0), np.zeros(0)])
+    v_scale: float = 1.0
+    a_scale: float = 1.0
+    t_scale: float = 1.0
+
+    def outside(self, lo, hi) -> "Learned":
+        """The caps whose range's centre is outside every range (lo, hi): those runs' shares
+        change, and what was learned at the old ones would slow them for nothing."""
+        keep = ~_within(0.5 * (self.caps[0] + self.caps[1]), lo, hi)
+        return Learned([c[keep] for c in self.caps], self.v_scale, self.a_scale, self.t_scale)
+
+
+def _within(x, lo, hi):
+    """Whether each x lies in one of the sorted, disjoint ranges [lo, hi]."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    if not len(lo):
+        return np.zeros(len(x), bool)
+    k = np.searchsorted(lo, x, side="right") - 1
+    return (k >= 0) & (x <= hi[np.maximum(k, 0)])
+
+
 def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress, max_rounds, plan_kw,
-            attempt=1, shaped=True):
+            attempt=1, shaped=True, learned: Learned | None = None, beat=None):
     """TOPP-RA with the given acceleration shares, filtered and checked, redone until the stream
     holds (True) or the rounds run out (False). A joint limit passed by a little (the Jacobian
     changing across a window) derates that limit for TOPP-RA, or widens the window for jerk; a
     limit passed by more, the feed or the tolerance caps the raw speed over the window's range at
     the speed that would have met it (velocity, feed and a window spanning a sharp corner scale
-    with the speed, acceleration and jerk about with its square). Returns the plan, whether it
-    holds, and the arc-length ranges of the runs still outside the tolerance."""
-    v_scale = a_scale = t_scale = 1.0
-    caps = _feed_join_caps(tp, machine)
+    with the speed, acceleration and jerk about with its square). ``learned``: earlier rounds'
+    caps and derates to start from. Returns the plan, whether it holds, the arc-length ranges of
+    the runs still outside the tolerance and what these rounds learned (``Learned``, the caps
+    the last check asked for included); None as soon as a round's stream takes ``beat`` (s) or
+    longer: the rounds after it only slow it down."""
+    learned = Learned() if learned is None else learned
+    v_scale, a_scale, t_scale = learned.v_scale, learned.a_scale, learned.t_scale
+    feed_caps = _feed_join_caps(tp, machine)
+    n_feed = len(feed_caps[0])
+    caps = [np.concatenate([f, c]) for f, c in zip(feed_caps, learned.caps)]
+
+    def learnt():
+        return Learned([c[n_feed:] for c in caps], v_scale, a_scale, t_scale)
+
     for rnd in range(1, max_rounds + 1):
         m_plan = machine.with_limits_scaled(v_scale, a_scale)
         solve_bar, check_bar = _round_progress(
@@ -1103,13 +1140,18 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
             kw = dict(plan_kw, extra_gridpoints=knees)
         raw = planmod.plan(motions, m_plan, program=program, toolpath=tp, progress=solve_bar,
                            speed_caps=run_caps, acceleration_shares=run_shares, **kw)
+        # the filter adds its window to every run
+        if beat is not None and raw.cycle_time_s >= beat:
+            return None
         T = _initial_widths(raw, machine, rate_hz, run_times(raw), swing=shaped, jerk_scale=1.0 / t_scale)
         p = JerkLimitedPlan(raw, machine, T, rate_hz)
+        if beat is not None and p.cycle_time_s >= beat:
+            return None
         chk = check_stream(p, rate_hz, programmed, progress=check_bar)
         p.check, p.rounds = chk, rnd
         o = chk["over"]
         if not len(o) or (chk["deviation_ratio"] <= 1.0 and not np.any(o[:, 4] < 5)):
-            return p, True, None
+            return p, True, None, learnt()
         kind, ratio = o[:, 4], o[:, 3]
         small = (ratio < SMALL_EXCESS) & (kind <= 3)
         for k in (1, 2, 3):
@@ -1146,7 +1188,7 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
     if len(dev):
         r = np.clip(np.searchsorted(r_lo, 0.5 * (dev[:, 0] + dev[:, 1]), side="right") - 1, 0, len(i0) - 1)
         bad[r] = True
-    return p, False, (r_lo[bad], r_hi[bad])
+    return p, False, (r_lo[bad], r_hi[bad]), learnt()
 
 
 def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw, label=None):
@@ -1159,16 +1201,23 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
     (the final rounds then plan it as the filter first shipped did). Returns the shares, the
     plan to ship when every stretch chose the same candidate and its plan held, and otherwise
     the fastest candidate plan that held as a whole (shipped if the final rounds come out
-    slower)."""
+    slower), what the chosen candidates' rounds learned in their stretches (``Learned``: the
+    final rounds start from it) and a lower bound of the cycle time the final rounds can reach
+    (each stretch's time at its chosen candidate, or at the fastest where none held: the final
+    rounds only add caps, and a lower share is slower)."""
     lo, hi, base = (np.asarray(x, float) for x in shares)
     best_t = np.full(len(lo), np.inf)
+    fastest_t = np.full(len(lo), np.inf)
+    rest_t = np.inf
     best = base.copy()
-    held_plans = {}
+    chose = np.full(len(lo), -1)
+    held_plans, learned = {}, []
     for n, m in enumerate(CORNER_CANDIDATES):
         cand = np.minimum(1.0, base * m)
-        p, ok, _ = _rounds(motions, machine, program, tp, programmed, rate_hz, [lo, hi, cand], progress,
-                           CANDIDATE_ROUNDS, plan_kw,
-                           attempt=f"share {n + 1}" if label is None else f"{label} share {n + 1}")
+        p, ok, _, lrn = _rounds(motions, machine, program, tp, programmed, rate_hz, [lo, hi, cand], progress,
+                                CANDIDATE_ROUNDS, plan_kw,
+                                attempt=f"share {n + 1}" if label is None else f"{label} share {n + 1}")
+        learned.append(lrn)
         if ok:
             held_plans[n] = (cand, p)
         # each stretch's time (its runs, windows included) and whether a limit is passed in it
@@ -1177,6 +1226,8 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
         inside = (k >= 0) & (run_s < hi[np.maximum(k, 0)])
         t = np.zeros(len(lo))
         np.add.at(t, k[inside], (p.out_t1 - p.out_t0)[inside])
+        fastest_t = np.minimum(fastest_t, t)
+        rest_t = min(rest_t, p.cycle_time_s - float(t.sum()))
         o = p.check["over"]
         # deviations under the tolerance are only watched, a little over it the final rounds'
         # speed caps mend; a joint limit or the feed passed rules the candidate out
@@ -1188,22 +1239,41 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
             ko = ko[(ko >= 0) & (mid <= hi[np.maximum(ko, 0)])]
             held[ko] = False
         better = held & (t < best_t)
-        best_t[better], best[better] = t[better], cand[better]
+        best_t[better], best[better], chose[better] = t[better], cand[better], n
+    bound = rest_t + float(np.where(np.isfinite(best_t), best_t, fastest_t).sum())
+    # each chosen candidate's caps in the stretches that chose it; the first candidate's outside
+    # every blended stretch (the straight ones are planned alike at each); the stretches none held
+    # start afresh at their lower share
+    parts = []
+    for n, lrn in enumerate(learned):
+        mid = 0.5 * (lrn.caps[0] + lrn.caps[1])
+        k = np.clip(np.searchsorted(lo, mid, side="right") - 1, 0, max(len(lo) - 1, 0))
+        mine = _within(mid, lo, hi)
+        keep = (mine & (chose[k] == n)) if len(lo) else np.zeros(len(mid), bool)
+        if n == 0:
+            keep |= ~mine
+        parts.append([c[keep] for c in lrn.caps])
+    used = [learned[n] for n in np.unique(chose[chose >= 0]).tolist()] or [Learned()]
+    carried = Learned([np.concatenate([q[i] for q in parts]) for i in range(3)],
+                      min(q.v_scale for q in used), min(q.a_scale for q in used), max(q.t_scale for q in used))
     # every stretch chose one candidate whose plan held as a whole: that plan is the one; else
     # the fastest that held is kept against the final rounds (their speed caps may cost more
     # than a stretch's faster candidate won)
     for cand, p in held_plans.values():
         if np.array_equal(cand, best):
-            return best, p, None
+            return best, p, None, carried, bound
     fallback = min((p for _, p in held_plans.values()), key=lambda q: q.cycle_time_s, default=None)
-    return best, None, fallback
+    return best, None, fallback, carried, bound
 
 
 def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rounds, plan_kw, *,
-           shaped, searched=True, label=None):
+           shaped, searched=True, label=None, beat=None):
     """One route of ``plan`` on tool path ``tp``: the corner shares (searched per stretch when
-    ``shaped`` and ``searched``), then rounds and attempts until the stream holds. Returns the
-    plan, whether it holds, and the attempts taken. ``label``: its progress stages' prefix."""
+    ``shaped`` and ``searched``), then rounds and attempts until the stream holds, each
+    starting from what the ones before learned. Returns the plan, whether it holds, and the
+    attempts taken; None as soon as it cannot come in under ``beat`` (s, the cycle time of a
+    stream that already holds): the search's bound, or a round's stream, takes as long.
+    ``label``: its progress stages' prefix."""
     a_min = float(np.min(machine.joint_acceleration_mm_s2))
     corner_share = min(1.0, corner_acceleration_mm_s2(machine) / a_min)
     # stop-to-stop stretches of the tool path with an arc or a blend in them
@@ -1211,11 +1281,15 @@ def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rou
     arcs = np.concatenate([[0], np.cumsum(tp.kind != tpmod.LINE)])
     curvy = arcs[last + 1] > arcs[first]
     shares = [tp.s0[first][curvy], tp.s0[last + 1][curvy], np.full(int(curvy.sum()), corner_share)]
-    chosen = fallback = None
+    chosen = fallback = learned = None
     if shaped and curvy.any():
         if searched:
-            shares[2], chosen, fallback = _corner_shares(motions, machine, program, tp, programmed, rate_hz,
-                                                         shares, progress, plan_kw, label)
+            shares[2], chosen, fallback, learned, bound = _corner_shares(
+                motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw, label)
+            if beat is not None and bound >= beat:
+                # its rounds would only add caps to the candidates' times (bear.nc's blended
+                # route: 242.5 s at best against 239.4 s stopped at its sharp corners)
+                return None
         else:
             # a long stream: the candidate that won most often, without the search's passes
             shares[2] = np.minimum(1.0, shares[2] * CORNER_CANDIDATES[0])
@@ -1225,12 +1299,21 @@ def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rou
         if chosen is not None:
             p, ok, bad, chosen = chosen, True, None, None
         else:
-            p, ok, bad = _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress,
-                                 max_rounds, plan_kw, attempts if label is None else f"{label} {attempts}", shaped)
+            res = _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress, max_rounds,
+                          plan_kw, attempts if label is None else f"{label} {attempts}", shaped, learned, beat)
+            if res is None:
+                # slower than the stream to beat, and only slower to come
+                if fallback is not None and fallback.cycle_time_s < beat:
+                    return fallback, True, attempts
+                return None
+            p, ok, bad, learned = res
         lo, hi = (None, None) if ok else bad
         # another attempt lowers the shares of the runs outside the tolerance: none, none left
         if ok or attempts >= MAX_ATTEMPTS or not len(lo):
             break
+        # and keeps what was learned elsewhere (bear.nc's second attempt re-learned the first's
+        # caps in five rounds)
+        learned = learned.outside(lo, hi)
         cur = np.ones(len(lo))
         for k, (a, b) in enumerate(zip(lo, hi)):
             hit = (shares[0] <= b) & (shares[1] >= a)
@@ -1293,8 +1376,11 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
             same = tp.n_segments == tp_stops.n_segments and np.array_equal(tp.stop_after, tp_stops.stop_after)
             routes = ([] if same else [dict(shaped=True, label="blended")]) + [dict(shaped=False, label="first filter")]
             for kw in routes:
-                q, q_ok, q_att = _route(motions, machine, program, tp, programmed, rate_hz, progress,
-                                        max_rounds, plan_kw, **kw)
+                routed = _route(motions, machine, program, tp, programmed, rate_hz, progress,
+                                max_rounds, plan_kw, beat=p.cycle_time_s if ok else None, **kw)
+                if routed is None:
+                    continue
+                q, q_ok, q_att = routed
                 if (q_ok, -q.cycle_time_s) > (ok, -p.cycle_time_s):
                     p, ok, attempts = q, q_ok, q_att
     p.ok, p.rate_hz, p.attempts = ok, rate_hz, attempts
