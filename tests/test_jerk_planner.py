@@ -442,3 +442,28 @@ def test_a_route_that_cannot_beat_the_stream_in_hand_is_left_early():
     assert jerk._route(*args, shaped=False, beat=0.9 * p.cycle_time_s) is None
     q, q_ok, _ = jerk._route(*args, shaped=True, beat=2.0 * p.cycle_time_s)
     assert q_ok and q.cycle_time_s == p.cycle_time_s
+
+
+def test_blends_within_a_share_of_the_tolerance_leave_the_filter_room_on_a_relief_row():
+    """One row of bear.nc's relief (89 moves of 0.16-1.5 mm turning by 2-36 degrees, F100): the
+    window pulls each kink inward on top of its blend, so blends within ``STREAM_BLEND_SHARE``
+    of the tolerance let the stream run faster than blends at the whole of it (1.047 s against
+    1.200 s), both within the tolerance of the programmed path; the route shipped is the
+    faster."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    path = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus" / "programs" / "bear.nc"
+    if not path.exists():
+        pytest.skip("shared corpus absent")
+    mo = gcode.interpret(path).motions[8263:8352]
+    programmed = jerk.ProgrammedPath(mo, M)
+    got = {}
+    for share in (1.0, jerk.STREAM_BLEND_SHARE):
+        tp = toolpath.build(mo, M, stop_above_rad=jerk.STOP_ABOVE_RAD, blend_share=share)
+        p, ok, _ = jerk._route(mo, M, None, tp, programmed, RATE, None, jerk.MAX_ROUNDS, {}, shaped=True)
+        assert ok and p.check["deviation_ratio"] <= 1.0 and p.check["jerk"].max() <= 1.0
+        got[share] = p.cycle_time_s
+    print(got)
+    assert got[jerk.STREAM_BLEND_SHARE] < 0.92 * got[1.0]
+    shipped = jerk.plan(mo, M, rate_hz=RATE)
+    assert shipped.ok and shipped.cycle_time_s <= min(got.values()) * (1 + 1e-9)

@@ -104,6 +104,25 @@ def test_blend_stays_within_tolerance_and_is_tangent():
         assert dev <= tol + 1e-9 and dev > 0.5 * tol
 
 
+@pytest.mark.parametrize("share", [0.3, 0.5])
+def test_blends_keep_to_their_share_of_the_tolerance(share):
+    """``blend_share``: line blends and an arc corner's biarc stay within that share of the
+    tolerance, and reach most of it; the tolerance the stream may use stays the whole one."""
+    tol = 0.02
+    pts = [[0, 0, 0], [20, 0, 0], [20, 15, 5], [0, 30, 0], [5, 30, 0]]
+    a = arc([5, 30, 0], [10, 25, 0], [10, 30, 0], line=99)         # arrives heading -y: a corner
+    m = np.concatenate([moves(pts, blend_tol_mm=tol), a])
+    m["blend_tol_mm"] = tol
+    whole = toolpath.build(m, M)
+    tp = toolpath.build(m, M, blend_share=share)
+    assert tp.blend.sum() == whole.blend.sum() >= 4 and not tp.stop_after[:-1].any()
+    np.testing.assert_array_equal(tp.blend_tolerance_mm, whole.blend_tolerance_mm)
+    P = M.to_program(tp.sample_points(step_mm=0.001, arc_step_rad=0.001))
+    for corner in np.asarray(pts)[1:]:
+        dev = np.min(np.linalg.norm(P - corner, axis=1))
+        assert 0.2 * share * tol < dev <= share * tol + 1e-6     # the samples 1 um apart
+
+
 def test_machine_default_tolerance_and_short_segments():
     pts = [[0, 0, 0], [0.05, 0, 0], [0.05, 0.05, 0]]   # lines too short for the tolerance
     tp = toolpath.build(moves(pts), M)

@@ -453,6 +453,7 @@ class _Joins:
     """What happens at each join between kept moves j and j + 1 (arrays of n - 1, except the
     per-move ``tolerance``, ``gap`` and tangents)."""
     tolerance: np.ndarray      # (n,) blend tolerance of each move (G64 P, else the machine's)
+    blend_tolerance: np.ndarray  # (n,) what its blends and biarcs take of it (``build``'s blend_share)
     gap: np.ndarray            # (n,) a connecting rapid before move j (the stream jumps)
     t_start: np.ndarray        # (n,3) tangents at each move's start and end
     t_end: np.ndarray
@@ -519,14 +520,19 @@ class _SegmentTable:
         return np.concatenate([[0.0], np.cumsum(self.length)])
 
 
-def build(motions: np.ndarray, machine, *, program=None, stop_above_rad: float = REVERSAL_RAD) -> ToolPath:
+def build(motions: np.ndarray, machine, *, program=None, stop_above_rad: float = REVERSAL_RAD,
+          blend_share: float = 1.0) -> ToolPath:
     """Tool path of a canonical motion stream (``canon.MOTION_DTYPE``) on ``machine``: the moves
     (feed checks, G64 Q merging, machine frame, arcs), the joins (stops, kinks, blends, biarcs),
     the segment table, then the line marks and the events. ``stop_above_rad``: corners turning
     by more than this stop instead of blending where both moves are at least
     ``SHARP_STOP_MOVES`` x the blend's trim long (the jerk-limited stream's choice: passing the
     tiny blend such a corner gets within the tolerance is slower than stopping there; on a
-    polyline of moves as short as the blend, stopping at every vertex is slower)."""
+    polyline of moves as short as the blend, stopping at every vertex is slower).
+    ``blend_share``: the blends and biarcs stay within this share of each corner's tolerance
+    (the jerk-limited stream's tool path leaves the rest to its filter, whose window pulls the
+    path inward on top of the blend); ``blend_tolerance_mm`` stays the whole tolerance, what the
+    stream may deviate by."""
     motions = np.asarray(motions)
     if motions.dtype != canon.MOTION_DTYPE:
         raise TypeError("motions must be a canon.MOTION_DTYPE array")
@@ -538,7 +544,7 @@ def build(motions: np.ndarray, machine, *, program=None, stop_above_rad: float =
         raise OrthoglideError("the program has no motion", file=fname(0))
     _check_feeds(motions, moves, fname)
     mv = _machine_moves(motions, moves, machine, fname)
-    jn = _joins(mv, motions, machine, stop_above_rad)
+    jn = _joins(mv, motions, machine, stop_above_rad, blend_share)
     tab = _segment_table(mv, jn)
     _put_connectors(tab, mv, jn)
     _put_moves(tab, mv, jn, motions)
@@ -650,7 +656,7 @@ def _machine_moves(motions, moves, machine, fname) -> _Moves:
                   a_start=a_start[idx], a_end=a_end[idx], rotary_only=rotary_only[idx])
 
 
-def _joins(mv: _Moves, motions, machine, stop_above_rad: float = REVERSAL_RAD) -> _Joins:
+def _joins(mv: _Moves, motions, machine, stop_above_rad: float = REVERSAL_RAD, blend_share: float = 1.0) -> _Joins:
     """Each join's fate: a stop (G61/G61.1, an event, a gap, a reversal, a corner too tight to
     blend), smooth, a kink with a speed cap, a blend between lines, or a biarc at an arc corner;
     and the tangent distance each blend trims from both moves."""
@@ -667,6 +673,7 @@ def _joins(mv: _Moves, motions, machine, stop_above_rad: float = REVERSAL_RAD) -
 
     ptol = mvk["blend_tol_mm"]
     tol = np.where(np.isfinite(ptol) & (ptol > 0), ptol, machine.blend_tolerance_mm)
+    tol_b = tol * blend_share            # what the blends and biarcs may take of it
     cosphi = np.clip((t_end[:-1] * t_start[1:]).sum(1), -1.0, 1.0)
     phi = np.arccos(cosphi)
     event_between = ev_k[1:] > ev_k[:-1]
@@ -681,7 +688,7 @@ def _joins(mv: _Moves, motions, machine, stop_above_rad: float = REVERSAL_RAD) -
     # a corner sharper than stop_above_rad between moves long beside the blend the tolerance
     # allows there stops (the moves' own length would not cut that blend short)
     with np.errstate(divide="ignore", invalid="ignore"):
-        trim_tol = tol[:-1] / (1.0 / np.cos(0.5 * phi) - 1.0) * np.tan(0.5 * phi)
+        trim_tol = tol_b[:-1] / (1.0 / np.cos(0.5 * phi) - 1.0) * np.tan(0.5 * phi)
     sharp = (phi > stop_above_rad) & (np.minimum(length[:-1], length[1:]) >= SHARP_STOP_MOVES * trim_tol)
     blendable = both_lines & ~smooth & (phi < REVERSAL_RAD) & ~forced_stop & ~sharp
     kink = ~both_lines & ~smooth & (phi <= ARC_KINK_RAD) & ~forced_stop
@@ -691,7 +698,7 @@ def _joins(mv: _Moves, motions, machine, stop_above_rad: float = REVERSAL_RAD) -
     half = np.tan(0.5 * phi)
     radius = np.where(kind == ARC, np.minimum(r0, r0 + dr), np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
-        R_tol = tol[:-1] / (1.0 / np.cos(0.5 * phi) - 1.0)
+        R_tol = tol_b[:-1] / (1.0 / np.cos(0.5 * phi) - 1.0)
         d_all = np.minimum.reduce([R_tol * half, 0.5 * length[:-1], 0.5 * length[1:],
                                    0.25 * radius[:-1], 0.25 * radius[1:]])
         d = np.where(blendable | arc_blend, d_all, 0.0)
@@ -703,7 +710,7 @@ def _joins(mv: _Moves, motions, machine, stop_above_rad: float = REVERSAL_RAD) -
     d = _no_sliver_remainders(d, length)
     with np.errstate(divide="ignore", invalid="ignore"):
         Rb = np.where(blendable, d / np.where(half > 0, half, 1.0), 0.0)
-    jn = _Joins(tolerance=tol, gap=gap, t_start=t_start, t_end=t_end, phi=phi, stop=forced_stop,
+    jn = _Joins(tolerance=tol, blend_tolerance=tol_b, gap=gap, t_start=t_start, t_end=t_end, phi=phi, stop=forced_stop,
                 kink=kink, blend=blendable, blend_radius=Rb, trim=d, biarc=arc_blend)
     _fit_biarcs(jn, mv)
     jn.stop = forced_stop | (~smooth & ~blendable & ~kink & ~jn.biarc)
@@ -717,7 +724,7 @@ def _fit_biarcs(jn: _Joins, mv: _Moves):
     if not len(ab):
         jn.biarc_at = ab
         return
-    d, tol, B = jn.trim, jn.tolerance, mv.B
+    d, tol, B = jn.trim, jn.blend_tolerance, mv.B
     for _ in range(8):
         PA, tA = _move_point(*mv.rows(ab), mv.length[ab] - d[ab])
         PB, tB = _move_point(*mv.rows(ab + 1), d[ab])

@@ -65,6 +65,8 @@ MAX_ROUNDS = 6
 FEED_AT_F_ROUND = 3      # from this round on a feed passed is capped at F over the window's range
 MAX_ATTEMPTS = 5
 CORNER_FACTOR = 0.25
+STREAM_BLEND_SHARE = 0.3   # the first route's blends keep to this share of the tolerance, the rest left to
+                           # the filter's pull (bear.nc 239.5 -> 214.4 s at 1 kHz; 0.25: 215.4, 0.4: 224.5)
 STOP_ABOVE_RAD = math.radians(60.0)   # corners turning by more stop in the jerk-limited stream: the blend
                           # within 0.01 mm of a 60 degree corner has R 0.065 mm, which a jerk-limited
                           # stream passes at about (j R^2)^(1/3) = 13 mm/s; stopping and starting
@@ -74,9 +76,12 @@ CORNER_CANDIDATES = (2.0, 4.0, 8.0)   # the shares a blended stretch may run at,
                           # the corner share itself when neither holds)
 CANDIDATE_ROUNDS = 2     # rounds each candidate gets before it is compared
 CANDIDATE_DEVIATION = 1.5  # ... and how far past the tolerance it may be left by them
-SECOND_ROUTE_ABOVE = 1.05  # the first filter is planned too where the planner's stream takes more
+SECOND_ROUTE_ABOVE = 1.05  # the other routes are planned too where the first one's stream takes more
                           # than this x TOPP-RA's time (within it the first filter won by 0.06 % at most
-                          # on the golden programs, and its route costs a third of the planning)
+                          # on the golden programs, and its route costs a third of the planning) ...
+WHOLE_BLENDS_SAMPLES = 2e5  # ... and the one with whole blends where it is this many moving samples or
+                          # fewer (200 s at 1 kHz: seconds of planning; samples/engrave.nc 11.56 s at
+                          # 0.3 of the blends, 11.47 s at the whole tolerance)
 CANDIDATE_MAX_SAMPLES = 4e6  # a stream of more moving samples, or a path of more segments, plans at
 CANDIDATE_MAX_SEGMENTS = 100_000  # the first candidate alone, by one route (the search's passes and the
                           # second route would multiply a long job's planning: 67 min of motion at
@@ -1329,22 +1334,24 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
          max_rounds=MAX_ROUNDS, unlimited: planmod.ToppraPlan | None = None, shaped=True,
          **plan_kw) -> JerkLimitedPlan:
     """TOPP-RA, then the jerk-limiting filter, checked on the stream at ``rate_hz`` (the machine's
-    servo rate by default) and redone until the stream is within every limit (``ok``). Two
-    routes, each checked the same way, the faster stream that holds shipped: the planner of #25
-    (sharp corners stopped, straight stretches shaped, each blended stretch at its fastest
-    candidate corner share) and, where that stream takes more than ``SECOND_ROUTE_ABOVE`` x
-    TOPP-RA's time (or does not hold) and unless the stream or the path is longer than
-    ``CANDIDATE_MAX_SAMPLES`` / ``CANDIDATE_MAX_SEGMENTS``, the same planner on the blended
-    tool path (sharp corners blended) and the filter as first shipped (``shaped=False`` plans
-    that one alone: every run with arcs or blends at ``corner_acceleration_mm_s2``, 2 A / j per
-    run). A run the rounds cannot bring
-    inside the tolerance gets half its share again (the pull of a window across a sharp corner
+    servo rate by default) and redone until the stream is within every limit (``ok``). Routes,
+    each checked the same way, the fastest stream that holds shipped: the planner of #25 (sharp
+    corners stopped, blends within ``STREAM_BLEND_SHARE`` of the tolerance, straight stretches
+    shaped, each blended stretch at its fastest candidate corner share) and, where that stream
+    takes more than ``SECOND_ROUTE_ABOVE`` x TOPP-RA's time (or does not hold) or is at most
+    ``WHOLE_BLENDS_SAMPLES`` long, and unless the stream or the path is longer than
+    ``CANDIDATE_MAX_SAMPLES`` / ``CANDIDATE_MAX_SEGMENTS``, the same planner with blends at the
+    whole tolerance, then on the blended tool path (sharp corners blended), and the filter as
+    first shipped (``shaped=False`` plans that one alone: every run with arcs or blends at
+    ``corner_acceleration_mm_s2``, 2 A / j per run); a route is left as soon as it cannot beat
+    the stream in hand (a short stream that is within ``SECOND_ROUTE_ABOVE`` gets the route with
+    whole blends alone). A run the rounds cannot bring inside the tolerance gets half its share again (the pull of a window across a sharp corner
     the profile slows for grows with A T^2 ~ A^3). ``unlimited``: TOPP-RA's plan of the same
     path at the full limits (planned here when not given), whose cycle time is the one "without
     the jerk limit". ``progress(stage, done, total)``: a bar per round, its stage "jerk 1",
     "jerk 2", ... ("jerk 2.1" in a second attempt, "jerk share 1.1" for a candidate share,
-    "jerk blended 1.1" and "jerk first filter 1.1" for the routes on the blended path), since
-    how many rounds a path needs is known only when its stream holds."""
+    "jerk whole blends 1.1", "jerk blended 1.1" and "jerk first filter 1.1" for the other
+    routes), since how many rounds a path needs is known only when its stream holds."""
     t_begin = _time.perf_counter()
     rate_hz = float(machine.servo_rate_hz if rate_hz is None else rate_hz)
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
@@ -1356,27 +1363,36 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
         plan_kw = dict(plan_kw, solver="compiled")
     programmed = ProgrammedPath(motions, machine, program)
     t0, t1 = run_times(unlimited)
-    searched = (float(np.sum(t1 - t0)) * rate_hz <= CANDIDATE_MAX_SAMPLES
+    moving = float(np.sum(t1 - t0)) * rate_hz
+    searched = (moving <= CANDIDATE_MAX_SAMPLES
                 and tp.n_segments <= CANDIDATE_MAX_SEGMENTS)
     if not shaped:
         p, ok, attempts = _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rounds,
                                  plan_kw, shaped=False)
     else:
-        # the stream stops at sharp corners (TOPP-RA's ``unlimited`` plan blends them)
-        tp_stops = tpmod.build(motions, machine, program=program, stop_above_rad=STOP_ABOVE_RAD)
-        p, ok, attempts = _route(motions, machine, program, tp_stops, programmed, rate_hz, progress,
+        # the stream stops at sharp corners (TOPP-RA's ``unlimited`` plan blends them), and its
+        # blends keep to STREAM_BLEND_SHARE of the tolerance: the window's pull adds to theirs
+        tp_tight = tpmod.build(motions, machine, program=program, stop_above_rad=STOP_ABOVE_RAD,
+                               blend_share=STREAM_BLEND_SHARE)
+        p, ok, attempts = _route(motions, machine, program, tp_tight, programmed, rate_hz, progress,
                                  max_rounds, plan_kw, shaped=True, searched=searched)
-        if searched and (not ok or p.cycle_time_s > SECOND_ROUTE_ABOVE * unlimited.cycle_time_s):
-            # and on the blended tool path, the planner and the filter as first shipped, checked
-            # the same way: the fastest stream that holds (bear.nc's raster ran faster blended at
-            # its corners, 254.2 s against 268.2 s; a path whose feed changes at every join ran
-            # slower shaped: wave.gcode 1.50 x TOPP-RA against 1.46 x)
-            # (where no corner was sharp enough to stop, the blended path is the same path and
-            # its planner route the same plan)
+        slow = not ok or p.cycle_time_s > SECOND_ROUTE_ABOVE * unlimited.cycle_time_s
+        if searched and (slow or moving <= WHOLE_BLENDS_SAMPLES):
+            # and with blends at the whole tolerance, stopped at sharp corners and not, and the
+            # filter as first shipped, checked the same way: the fastest stream that holds
+            # (pcb2gcode's multivibrator front: 53.6 s at whole blends, 57.6 s at 0.3 of them;
+            # bear.nc's raster ran faster blended at its corners, 254.2 s against 268.2 s; a
+            # path whose feed changes at every join ran slower shaped: wave.gcode 1.50 x
+            # TOPP-RA against 1.46 x) (where no corner was sharp enough to stop, the blended
+            # path is the same path and its planner route the same plan)
+            tp_stops = tpmod.build(motions, machine, program=program, stop_above_rad=STOP_ABOVE_RAD)
             same = tp.n_segments == tp_stops.n_segments and np.array_equal(tp.stop_after, tp_stops.stop_after)
-            routes = ([] if same else [dict(shaped=True, label="blended")]) + [dict(shaped=False, label="first filter")]
-            for kw in routes:
-                routed = _route(motions, machine, program, tp, programmed, rate_hz, progress,
+            routes = [(tp_stops, dict(shaped=True, label="whole blends"))]
+            if slow:
+                routes += (([] if same else [(tp, dict(shaped=True, label="blended"))])
+                           + [(tp, dict(shaped=False, label="first filter"))])
+            for path, kw in routes:
+                routed = _route(motions, machine, program, path, programmed, rate_hz, progress,
                                 max_rounds, plan_kw, beat=p.cycle_time_s if ok else None, **kw)
                 if routed is None:
                     continue
