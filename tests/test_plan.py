@@ -427,17 +427,22 @@ def test_jerk_limited_planning_reports_a_bar_per_round():
     assert shares and all(s.split()[2].split(".")[0] in {str(k + 1) for k in range(len(jerk.CORNER_CANDIDATES))}
                           for s in shares)
     assert any(s.startswith("jerk first filter ") for s in seen)
-    # the routes on the blended path after the planner's own (each its candidate shares first)
+    # the other routes after the planner's own (each its candidate shares first): blends at the
+    # whole tolerance, the blended path, the filter as first shipped
+    i_whole = min(i for i, s in enumerate(seen) if s.startswith("jerk whole blends "))
     i_blended = min(i for i, s in enumerate(seen) if s.startswith("jerk blended "))
     i_first = min(i for i, s in enumerate(seen) if s.startswith("jerk first filter "))
-    assert 0 < i_blended < i_first
+    assert 0 < i_whole < i_blended < i_first
     stages = list(seen)
-    assert all(s.startswith(("jerk share ", "jerk blended ", "jerk first filter ")) or s.split()[1].isdigit()
-               for s in stages)
+    assert all(s.startswith(("jerk share ", "jerk whole blends ", "jerk blended ", "jerk first filter "))
+               or s.split()[1].isdigit() for s in stages)
     for stage, calls in seen.items():
         done = [d for d, _ in calls]
+        # every bar fills to its end, a round left before its check too (it cannot beat the
+        # stream in hand)
         assert done == sorted(done) and calls[-1] == (100, 100), (stage, calls)
-        assert any(50 <= d < 100 for d in done)
+    # the first route's rounds are all checked: the check fills the second half
+    assert all(any(50 <= d < 100 for d, _ in seen[s]) for s in shares)
     # TOPP-RA's solve reports its windows in the first half (the second route's path is one)
     assert all(any(0 < d < 50 for d, _ in seen[s]) for s in shares)
 

@@ -80,8 +80,9 @@ SECOND_ROUTE_ABOVE = 1.05  # the other routes are planned too where the first on
                           # than this x TOPP-RA's time (within it the first filter won by 0.06 % at most
                           # on the golden programs, and its route costs a third of the planning) ...
 WHOLE_BLENDS_SAMPLES = 2e5  # ... and the one with whole blends where it is this many moving samples or
-                          # fewer (200 s at 1 kHz: seconds of planning; samples/engrave.nc 11.56 s at
-                          # 0.3 of the blends, 11.47 s at the whole tolerance)
+WHOLE_BLENDS_ABOVE = 1.02   # fewer and more than this x TOPP-RA's time (200 s at 1 kHz: seconds of
+                          # planning; samples/engrave.nc 11.56 s at 0.3 of the blends, 11.47 s at the
+                          # whole tolerance; within 1.02 x no sample gained)
 CANDIDATE_MAX_SAMPLES = 4e6  # a stream of more moving samples, or a path of more segments, plans at
 CANDIDATE_MAX_SEGMENTS = 100_000  # the first candidate alone, by one route (the search's passes and the
                           # second route would multiply a long job's planning: 67 min of motion at
@@ -1084,6 +1085,13 @@ def _round_progress(progress, label):
     return part(0), part(50)
 
 
+def _left(check_bar):
+    """A round left before its check: its bar finished all the same."""
+    if check_bar is not None:
+        check_bar(1, 1)
+    return None
+
+
 @dataclass
 class Learned:
     """What a route's rounds learned, carried into its next rounds so that they start where
@@ -1147,11 +1155,11 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
                            speed_caps=run_caps, acceleration_shares=run_shares, **kw)
         # the filter adds its window to every run
         if beat is not None and raw.cycle_time_s >= beat:
-            return None
+            return _left(check_bar)
         T = _initial_widths(raw, machine, rate_hz, run_times(raw), swing=shaped, jerk_scale=1.0 / t_scale)
         p = JerkLimitedPlan(raw, machine, T, rate_hz)
         if beat is not None and p.cycle_time_s >= beat:
-            return None
+            return _left(check_bar)
         chk = check_stream(p, rate_hz, programmed, progress=check_bar)
         p.check, p.rounds = chk, rnd
         o = chk["over"]
@@ -1330,22 +1338,33 @@ def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rou
     return p, ok, attempts
 
 
+def _same_path(a, b) -> bool:
+    """Whether two tool paths of one program are the same segments (their routes, the same plan)."""
+    return (a.n_segments == b.n_segments and np.array_equal(a.s0, b.s0) and np.array_equal(a.kind, b.kind)
+            and np.array_equal(a.stop_after, b.stop_after))
+
+
 def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_hz=None,
          max_rounds=MAX_ROUNDS, unlimited: planmod.ToppraPlan | None = None, shaped=True,
          **plan_kw) -> JerkLimitedPlan:
     """TOPP-RA, then the jerk-limiting filter, checked on the stream at ``rate_hz`` (the machine's
     servo rate by default) and redone until the stream is within every limit (``ok``). Routes,
-    each checked the same way, the fastest stream that holds shipped: the planner of #25 (sharp
-    corners stopped, blends within ``STREAM_BLEND_SHARE`` of the tolerance, straight stretches
-    shaped, each blended stretch at its fastest candidate corner share) and, where that stream
-    takes more than ``SECOND_ROUTE_ABOVE`` x TOPP-RA's time (or does not hold) or is at most
-    ``WHOLE_BLENDS_SAMPLES`` long, and unless the stream or the path is longer than
-    ``CANDIDATE_MAX_SAMPLES`` / ``CANDIDATE_MAX_SEGMENTS``, the same planner with blends at the
-    whole tolerance, then on the blended tool path (sharp corners blended), and the filter as
-    first shipped (``shaped=False`` plans that one alone: every run with arcs or blends at
-    ``corner_acceleration_mm_s2``, 2 A / j per run); a route is left as soon as it cannot beat
-    the stream in hand (a short stream that is within ``SECOND_ROUTE_ABOVE`` gets the route with
-    whole blends alone). A run the rounds cannot bring inside the tolerance gets half its share again (the pull of a window across a sharp corner
+    each checked the same way, the fastest stream that holds shipped:
+
+    - the planner of #25: sharp corners stopped, blends within ``STREAM_BLEND_SHARE`` of the
+      tolerance, straight stretches shaped, each blended stretch at its fastest candidate
+      corner share;
+    - where that stream takes more than ``SECOND_ROUTE_ABOVE`` x TOPP-RA's time (or does not
+      hold): the same planner with blends at the whole tolerance, then on the blended tool path
+      (sharp corners blended), and the filter as first shipped (``shaped=False`` plans that one
+      alone: every run with arcs or blends at ``corner_acceleration_mm_s2``, 2 A / j per run);
+    - where it takes more than ``WHOLE_BLENDS_ABOVE`` x and is at most ``WHOLE_BLENDS_SAMPLES``
+      long: the route with whole blends alone;
+    - none of those where the stream or the path is longer than ``CANDIDATE_MAX_SAMPLES`` /
+      ``CANDIDATE_MAX_SEGMENTS``.
+
+    A route is left as soon as it cannot beat the stream in hand. A run the rounds cannot bring
+    inside the tolerance gets half its share again (the pull of a window across a sharp corner
     the profile slows for grows with A T^2 ~ A^3). ``unlimited``: TOPP-RA's plan of the same
     path at the full limits (planned here when not given), whose cycle time is the one "without
     the jerk limit". ``progress(stage, done, total)``: a bar per round, its stage "jerk 1",
@@ -1377,19 +1396,20 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
         p, ok, attempts = _route(motions, machine, program, tp_tight, programmed, rate_hz, progress,
                                  max_rounds, plan_kw, shaped=True, searched=searched)
         slow = not ok or p.cycle_time_s > SECOND_ROUTE_ABOVE * unlimited.cycle_time_s
-        if searched and (slow or moving <= WHOLE_BLENDS_SAMPLES):
+        short = moving <= WHOLE_BLENDS_SAMPLES and p.cycle_time_s > WHOLE_BLENDS_ABOVE * unlimited.cycle_time_s
+        if searched and (slow or short):
             # and with blends at the whole tolerance, stopped at sharp corners and not, and the
             # filter as first shipped, checked the same way: the fastest stream that holds
             # (pcb2gcode's multivibrator front: 53.6 s at whole blends, 57.6 s at 0.3 of them;
             # bear.nc's raster ran faster blended at its corners, 254.2 s against 268.2 s; a
             # path whose feed changes at every join ran slower shaped: wave.gcode 1.50 x
-            # TOPP-RA against 1.46 x) (where no corner was sharp enough to stop, the blended
-            # path is the same path and its planner route the same plan)
+            # TOPP-RA against 1.46 x)
+            # (a path the same as one planned already plans the same: no corner blended, or
+            # none sharp enough to stop)
             tp_stops = tpmod.build(motions, machine, program=program, stop_above_rad=STOP_ABOVE_RAD)
-            same = tp.n_segments == tp_stops.n_segments and np.array_equal(tp.stop_after, tp_stops.stop_after)
-            routes = [(tp_stops, dict(shaped=True, label="whole blends"))]
+            routes = [] if _same_path(tp_stops, tp_tight) else [(tp_stops, dict(shaped=True, label="whole blends"))]
             if slow:
-                routes += (([] if same else [(tp, dict(shaped=True, label="blended"))])
+                routes += (([] if _same_path(tp, tp_stops) else [(tp, dict(shaped=True, label="blended"))])
                            + [(tp, dict(shaped=False, label="first filter"))])
             for path, kw in routes:
                 routed = _route(motions, machine, program, path, programmed, rate_hz, progress,
