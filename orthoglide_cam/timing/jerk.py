@@ -17,7 +17,11 @@ derivative is (A(t) - A(t - T)) / T. Three choices make the stream near time-opt
   stretch with arcs or blends is planned at a few shares of the corner acceleration
   (``corner_acceleration_mm_s2``) and keeps the fastest whose stream holds. Corners sharper than
   ``STOP_ABOVE_RAD`` between moves long beside their blend stop instead of blending (their blend
-  within the tolerance is too small to pass quickly under a jerk limit).
+  within the tolerance is too small to pass quickly under a jerk limit). The blends keep to
+  ``STREAM_BLEND_SHARE`` of the tolerance (``toolpath.build(blend_share=)``): the window's pull
+  adds to the blend's at every kink. Where that stream is slow, other routes (blends at the whole
+  tolerance, the blended path, the filter as first shipped) are planned and checked the same way
+  and the fastest that holds ships (``plan``); a route is left once it cannot win.
 
 Straight moves stay on their line (an average of collinear points); curved parts are pulled
 inward, measured by FK against the programmed path. The stream is checked as a drive sees it
@@ -1300,8 +1304,8 @@ def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rou
             shares[2], chosen, fallback, learned, bound = _corner_shares(
                 motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw, label)
             if beat is not None and bound >= beat:
-                # its rounds would only add caps to the candidates' times (bear.nc's blended
-                # route: 242.5 s at best against 239.4 s stopped at its sharp corners)
+                # its rounds would only add caps to the candidates' times (bear.nc's routes with
+                # whole blends: about 242 s at best against the first route's 214.4 s)
                 return None
         else:
             # a long stream: the candidate that won most often, without the search's passes
