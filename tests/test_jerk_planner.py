@@ -467,3 +467,27 @@ def test_blends_within_a_share_of_the_tolerance_leave_the_filter_room_on_a_relie
     assert got[jerk.STREAM_BLEND_SHARE] < 0.92 * got[1.0]
     shipped = jerk.plan(mo, M, rate_hz=RATE)
     assert shipped.ok and shipped.cycle_time_s <= min(got.values()) * (1 + 1e-9)
+
+
+def test_a_short_stream_gets_the_whole_blend_route_only_where_it_can_differ_and_is_slow():
+    """samples/engrave.nc at 0.3 of its blends takes 1.036 x TOPP-RA (more than
+    ``WHOLE_BLENDS_ABOVE``, a short stream): the route with whole blends is planned too and its
+    faster stream ships (11.465 s against 11.561 s). arcs-3planes.nc has no blend to tighten:
+    its tool path with whole blends is the same path, not planned again."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    root = Path(__file__).resolve().parents[1] / "samples"
+    for name, whole in (("engrave.nc", True), ("arcs-3planes.nc", False)):
+        prog = gcode.interpret(root / name)
+        seen = set()
+        p = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE,
+                      progress=lambda stage, done, total: seen.add(stage))
+        assert p.ok
+        assert any(s.startswith("jerk whole blends ") for s in seen) == whole, (name, sorted(seen))
+        assert not any(s.startswith(("jerk blended ", "jerk first filter ")) for s in seen)
+        if whole:
+            tight = toolpath.build(prog.motions, M, program=prog, stop_above_rad=jerk.STOP_ABOVE_RAD,
+                                   blend_share=jerk.STREAM_BLEND_SHARE)
+            q, ok, _ = jerk._route(prog.motions, M, prog, tight, jerk.ProgrammedPath(prog.motions, M, prog),
+                                   RATE, None, jerk.MAX_ROUNDS, {}, shaped=True)
+            assert ok and p.cycle_time_s < q.cycle_time_s
