@@ -1110,17 +1110,19 @@ class Learned:
     def outside(self, lo, hi) -> "Learned":
         """The caps whose range's centre is outside every range (lo, hi): those runs' shares
         change, and what was learned at the old ones would slow them for nothing."""
-        keep = ~_within(0.5 * (self.caps[0] + self.caps[1]), lo, hi)
+        keep = _range_of(0.5 * (self.caps[0] + self.caps[1]), lo, hi) < 0
         return Learned([c[keep] for c in self.caps], self.v_scale, self.a_scale, self.t_scale)
 
 
-def _within(x, lo, hi):
-    """Whether each x lies in one of the sorted, disjoint ranges [lo, hi]."""
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+def _range_of(x, lo, hi, closed=True):
+    """Which of the sorted, disjoint ranges [lo, hi] (``closed``, else [lo, hi)) each x lies in;
+    -1 for none."""
+    x, lo, hi = np.asarray(x, float), np.asarray(lo, float), np.asarray(hi, float)
     if not len(lo):
-        return np.zeros(len(x), bool)
+        return np.full(len(x), -1)
     k = np.searchsorted(lo, x, side="right") - 1
-    return (k >= 0) & (x <= hi[np.maximum(k, 0)])
+    end = hi[np.maximum(k, 0)]
+    return np.where((k >= 0) & ((x <= end) if closed else (x < end)), k, -1)
 
 
 def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress, max_rounds, plan_kw,
@@ -1238,9 +1240,8 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
         if ok:
             held_plans[n] = (cand, p)
         # each stretch's time (its runs, windows included) and whether a limit is passed in it
-        run_s = p.raw.knot_s[p.run_i0]
-        k = np.searchsorted(lo, run_s, side="right") - 1
-        inside = (k >= 0) & (run_s < hi[np.maximum(k, 0)])
+        k = _range_of(p.raw.knot_s[p.run_i0], lo, hi, closed=False)
+        inside = k >= 0
         t = np.zeros(len(lo))
         np.add.at(t, k[inside], (p.out_t1 - p.out_t0)[inside])
         fastest_t = np.minimum(fastest_t, t)
@@ -1251,10 +1252,8 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
         o = o[(o[:, 4] < 5) | (o[:, 3] > CANDIDATE_DEVIATION)]
         held = np.ones(len(lo), bool)
         if len(o):
-            mid = 0.5 * (o[:, 0] + o[:, 1])
-            ko = np.searchsorted(lo, mid, side="right") - 1
-            ko = ko[(ko >= 0) & (mid <= hi[np.maximum(ko, 0)])]
-            held[ko] = False
+            ko = _range_of(0.5 * (o[:, 0] + o[:, 1]), lo, hi)
+            held[ko[ko >= 0]] = False
         better = held & (t < best_t)
         best_t[better], best[better], chose[better] = t[better], cand[better], n
     bound = rest_t + float(np.where(np.isfinite(best_t), best_t, fastest_t).sum())
@@ -1263,12 +1262,9 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
     # start afresh at their lower share
     parts = []
     for n, lrn in enumerate(learned):
-        mid = 0.5 * (lrn.caps[0] + lrn.caps[1])
-        k = np.clip(np.searchsorted(lo, mid, side="right") - 1, 0, max(len(lo) - 1, 0))
-        mine = _within(mid, lo, hi)
-        keep = (mine & (chose[k] == n)) if len(lo) else np.zeros(len(mid), bool)
-        if n == 0:
-            keep |= ~mine
+        k = _range_of(0.5 * (lrn.caps[0] + lrn.caps[1]), lo, hi)
+        keep = (k < 0) if n == 0 else np.zeros(len(k), bool)
+        keep[k >= 0] = chose[k[k >= 0]] == n
         parts.append([c[keep] for c in lrn.caps])
     used = [learned[n] for n in np.unique(chose[chose >= 0]).tolist()] or [Learned()]
     carried = Learned([np.concatenate([q[i] for q in parts]) for i in range(3)],
