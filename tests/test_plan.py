@@ -699,3 +699,63 @@ def test_samples_default_streams_respect_every_limit(name, tmp_path):
                              mot["blend_tol_mm"], M.blend_tolerance_mm))
     for fmt in setpoints.FORMATS:
         check_stream(res.plan, mot, tmp_path, tol, fmt)
+
+
+BATCH_POINTS = plan.BATCH_POINTS
+
+
+def _plans_batched_and_not(monkeypatch, motions, machine, program, tp, points=(0, BATCH_POINTS, 40)):
+    out = []
+    for n in points:
+        monkeypatch.setattr(plan, "BATCH_POINTS", n)
+        out.append(plan.plan(motions, machine, program=program, toolpath=tp, solver="compiled"))
+    return out
+
+
+def _same_plan(a, b):
+    for k in ("knot_t", "knot_s", "knot_sd", "interval_sdd", "interval_segment", "interval_line"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    assert [(w.first_segment, w.last_segment, w.gridpoints, w.ends_in_stop) for w in a.windows] == \
+        [(w.first_segment, w.last_segment, w.gridpoints, w.ends_in_stop) for w in b.windows]
+
+
+@pytest.mark.parametrize("sample,machine", [
+    ("drill-canned.nc", lambda: M), ("pocket-helical.nc", lambda: M),
+    ("engrave.nc", lambda: replace(M, cartesian_acceleration_mm_s2=3000.0)),
+    ("5axis/indexed-ac.nc", lambda: Machine.from_toml(ROOT / "samples" / "machine-5axis.toml"))])
+def test_one_window_stretches_solved_together_are_the_same_profile(monkeypatch, sample, machine):
+    """The one-window stretches between stops solved in one pass (``plan._solve_stretches``) give
+    the profile window-by-window solving gives, to the bit: on the stop-rich tool paths the
+    jerk-limited planner plans (a stop at every sharp corner), with the Cartesian acceleration
+    limit's rows and on the table machine; in batches of every size down to 40 gridpoints."""
+    from orthoglide_cam.job import JobOptions, run_job
+    res = run_job(ROOT / "samples" / sample, JobOptions(machine=machine(), simulate=False,
+                                                      write_setpoints=False, jerk_limit=False))
+    motions, m = res.plan.toolpath.motions, res.machine
+    tp = toolpath.build(motions, m, program=res.program, stop_above_rad=jerk.STOP_ABOVE_RAD)
+    assert int(tp.stop_after.sum()) >= 5
+    one, *batched = _plans_batched_and_not(monkeypatch, motions, m, res.program, tp)
+    for b in batched:
+        _same_plan(one, b)
+
+
+def test_a_stretch_that_fails_in_a_batch_is_solved_again_the_robust_way(monkeypatch):
+    """A stretch the one-pass solve reports failed is solved window by window, rescaled as
+    ``_solve_range_robust`` does: the plan is the one window-by-window solving gives."""
+    from orthoglide_cam.timing import topp_kernel
+    m = zigzag()
+    tp = toolpath.build(m, M, stop_above_rad=jerk.STOP_ABOVE_RAD)
+    assert int(tp.stop_after.sum()) >= 3
+    one, = _plans_batched_and_not(monkeypatch, m, M, None, tp, points=(0,))
+    solve = topp_kernel.solve_stretches
+    failed = []
+
+    def every_other_fails(*args):
+        sd, ok = solve(*args)
+        ok[::2] = False
+        failed.append(int((~ok).sum()))
+        return sd, ok
+    monkeypatch.setattr(topp_kernel, "solve_stretches", every_other_fails)
+    two, = _plans_batched_and_not(monkeypatch, m, M, None, tp, points=(BATCH_POINTS,))
+    assert sum(failed) >= 2
+    _same_plan(one, two)

@@ -77,7 +77,9 @@ def test_random_instances_match_toppra(seed):
 
 
 def _comparing(monkeypatch):
-    """plan._solve solving every window both ways and requiring the same profile."""
+    """plan._solve solving every window both ways and requiring the same profile (window by
+    window: the one-pass solve of short stretches is the same profile, test_plan says)."""
+    monkeypatch.setattr(planmod, "BATCH_POINTS", 0)
     solve = planmod._solve
     count = {"windows": 0, "gridpoints": 0}
 

@@ -76,6 +76,7 @@ COMPILED_MIN_GRIDPOINTS = 30_000  # solver="auto" takes toppra's passes compiled
 #   gridpoints on (or once they are loaded): numba's start-up, about 0.5 s (its import, loading the
 #   cached kernels), is what toppra's own passes take on 30k gridpoints (measured: 17 us each saved)
 OVERLAP_FACTOR = 2.0      # overlap = this x a braking-distance bound
+BATCH_POINTS = 1 << 14    # gridpoints of one-window stretches solved in one pass (0: window by window)
 
 
 # ================================================================================ joint path
@@ -164,6 +165,8 @@ class OneSidedAccelerationConstraint(tcon.JointAccelerationConstraint):
         super().__init__(alim, discretization_scheme=tcon.DiscretizationType.Interpolation)
         self.which = which
         self.margin = margin        # (N,) share of the limit allowed at the ends of each interval
+        self.last = None            # (N+1,) bool: stretches' last gridpoints inside the grid, when
+        #                             the gridpoints are several stretches' (``_solve_stretches``)
 
     def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
         (aL, bL), (aR, bR) = path.sides(gridpoints, self.which)
@@ -175,12 +178,14 @@ class OneSidedAccelerationConstraint(tcon.JointAccelerationConstraint):
         a[:, :d], b[:, :d] = aR, bR
         a[:-1, d:] = aL[1:] + 2 * delta * bL[1:]
         b[:-1, d:] = bL[1:]
-        a[-1, :d], b[-1, :d] = aL[-1], bL[-1]       # the last point has no interval after it
-        a[-1, d:], b[-1, d:] = aL[-1], bL[-1]
+        last = -1 if self.last is None else self.last
+        a[last, :d], b[last, :d] = aL[last], bL[last]   # a last point has no interval after it
+        a[last, d:], b[last, d:] = aL[last], bL[last]
         if self.margin is not None:
-            scale = np.concatenate([1.0 / np.asarray(self.margin, float), [1.0]])[:, None]
-            a *= scale
-            b *= scale
+            scale = np.concatenate([1.0 / np.asarray(self.margin, float), [1.0]])
+            scale[last] = 1.0
+            a *= scale[:, None]
+            b *= scale[:, None]
         F1 = np.vstack([np.eye(d), -np.eye(d)])
         g1 = np.concatenate([self.alim[:, 1], -self.alim[:, 0]])
         F = np.zeros((4 * d, 2 * d))
@@ -646,44 +651,124 @@ def _infeasible(ctx, i):
 
 
 def _solve_sequential(ctx, starts, ends, window_points, overlap_points, progress, G):
-    """Windows chained along each stretch: window k+1 starts at the speed window k kept."""
+    """Windows chained along each stretch: window k+1 starts at the speed window k kept. Runs of
+    consecutive stretches of one window each go to ``_solve_stretches`` together (a relief's
+    thousands of short stop-to-stop stretches cost Python per window, not in the solve)."""
     sd_all = np.zeros(G)
     windows_raw = []   # (i0, i1_kept, overlap, solve_time, stop)
     done = 0
-    for a, b in zip(starts, ends):
-        i0, sd0 = a, 0.0
-        wp = window_points
-        while True:
-            i1 = i0 + wp
-            e = b if i1 >= b else int(min(b, max(i1 + 2, overlap_points(i1, +1))))
-            final = e >= b
-            t0 = _time.perf_counter()
-            sd = _solve_range_robust(ctx, i0, e, sd0)
-            if sd is None:
-                # toppra's LP can fail numerically on a long, feasible window (its controllable
-                # sets accumulate rounding): retry the same start with shorter windows before
-                # calling the stretch infeasible
-                if wp > MIN_WINDOW_POINTS:
-                    wp = max(MIN_WINDOW_POINTS, wp // 4)
-                    continue
-                raise _infeasible(ctx, i0)
-            wp = window_points
-            dt = _time.perf_counter() - t0
-            if final:
-                sd_all[i0:b + 1] = sd
-                windows_raw.append((i0, b, 0, dt, True))
-                done += b + 1 - i0
-                if progress:
-                    progress(done, G)
-                break
-            keep = i1 - i0
-            sd_all[i0:i1 + 1] = sd[:keep + 1]
-            windows_raw.append((i0, i1, e - i1, dt, False))
-            done += keep
+    one_window = (ends - starts <= window_points) & (ends > starts)
+    batching = BATCH_POINTS > 0 and ctx.get("solver") == "compiled"
+    k, K = 0, len(starts)
+    while k < K:
+        if not (batching and one_window[k]):
+            done = _solve_stretch(ctx, starts[k], ends[k], window_points, overlap_points, sd_all,
+                                  windows_raw, done, progress, G)
+            k += 1
+            continue
+        j, n = k, 0
+        while j < K and one_window[j] and (j == k or n + ends[j] - starts[j] + 1 <= BATCH_POINTS):
+            n += ends[j] - starts[j] + 1
+            j += 1
+        t0 = _time.perf_counter()
+        sd, ok = _solve_stretches(ctx, starts[k:j], ends[k:j])
+        dt = (_time.perf_counter() - t0) / n
+        lo = starts[k]
+        for m in range(k, j):
+            a, b = starts[m], ends[m]
+            if ok[m - k]:
+                sd_all[a:b + 1] = sd[a - lo:b + 1 - lo]
+                windows_raw.append((a, b, 0, dt * (b + 1 - a), True))
+                done += b + 1 - a
+            else:         # the robust way, window by window (rescaled, then shorter windows)
+                done = _solve_stretch(ctx, a, b, window_points, overlap_points, sd_all, windows_raw,
+                                      done, None, G)
             if progress:
                 progress(done, G)
-            i0, sd0 = i1, float(sd[keep])
+        k = j
     return sd_all, windows_raw
+
+
+def _solve_stretch(ctx, a, b, window_points, overlap_points, sd_all, windows_raw, done, progress, G):
+    """One stretch a..b (gridpoints) from rest to rest, window after window, into ``sd_all`` and
+    ``windows_raw``; returns the gridpoints done."""
+    i0, sd0 = a, 0.0
+    wp = window_points
+    while True:
+        i1 = i0 + wp
+        e = b if i1 >= b else int(min(b, max(i1 + 2, overlap_points(i1, +1))))
+        final = e >= b
+        t0 = _time.perf_counter()
+        sd = _solve_range_robust(ctx, i0, e, sd0)
+        if sd is None:
+            # toppra's LP can fail numerically on a long, feasible window (its controllable
+            # sets accumulate rounding): retry the same start with shorter windows before
+            # calling the stretch infeasible
+            if wp > MIN_WINDOW_POINTS:
+                wp = max(MIN_WINDOW_POINTS, wp // 4)
+                continue
+            raise _infeasible(ctx, i0)
+        wp = window_points
+        dt = _time.perf_counter() - t0
+        if final:
+            sd_all[i0:b + 1] = sd
+            windows_raw.append((i0, b, 0, dt, True))
+            done += b + 1 - i0
+            if progress:
+                progress(done, G)
+            return done
+        keep = i1 - i0
+        sd_all[i0:i1 + 1] = sd[:keep + 1]
+        windows_raw.append((i0, i1, e - i1, dt, False))
+        done += keep
+        if progress:
+            progress(done, G)
+        i0, sd0 = i1, float(sd[keep])
+
+
+class _StretchSides:
+    """The one-sided derivatives of several stretches' gridpoints, for the constraints' rows."""
+
+    def __init__(self, sides, dof):
+        self._sides, self.dof = sides, dof
+
+    def sides(self, ss, which: str):
+        L, R = self._sides[which + "_left"], self._sides[which + "_right"]
+        return (L[1], L[2]), (R[1], R[2])
+
+
+def _solve_stretches(ctx, firsts, lasts):
+    """Consecutive stretches firsts[k]..lasts[k] (gridpoints, each one window) from rest to rest,
+    compiled, in one pass: the rows ``_solve_range`` builds window by window, built once for all
+    of them (the same arithmetic per gridpoint: the same profile to the bit, tested), and one
+    ``topp_kernel.solve`` per stretch. Returns (sd over firsts[0]..lasts[-1], ok per stretch: a
+    stretch that failed is solved again the robust way)."""
+    from . import topp_kernel
+    lo, hi = int(firsts[0]), int(lasts[-1])
+    d = _window_data(ctx, lo, hi)
+    tp = ctx["tp"]
+    f, l = np.asarray(firsts) - lo, np.asarray(lasts) - lo
+    s = d["s"]
+    grid = s - np.repeat(s[f], l - f + 1)           # each stretch's own path coordinate, 0 at its start
+    last = np.zeros(len(s), bool)
+    last[l] = True
+    xyz = (lambda side: side) if tp.n_angles == 0 else (lambda side: tuple(a[:, :3] for a in side))
+    path = _StretchSides({"joint_left": d["JL"], "joint_right": d["JR"], "tip_left": xyz(d["PL"]),
+                          "tip_right": xyz(d["PR"])}, ctx["machine"].kinematics.n_joints)
+    if "accel_constraints" not in ctx:
+        cons = [OneSidedAccelerationConstraint(ctx["acc"], "joint")]
+        if ctx["tip_acc"] is not None:
+            cons.append(OneSidedAccelerationConstraint(np.full(3, ctx["tip_acc"]), "tip"))
+        ctx["accel_constraints"] = cons
+    for c in ctx["accel_constraints"]:
+        c.margin, c.last = d["acc_margin"], last
+    try:
+        rows = topp_kernel.stage_rows([PathSpeedConstraint(d["x_up"], path.dof), *ctx["accel_constraints"]],
+                                      path, grid)
+    finally:
+        for c in ctx["accel_constraints"]:
+            c.last = None
+    return topp_kernel.solve_stretches(*rows, grid[1:] - grid[:-1], f, l)
 
 
 _CTX = None

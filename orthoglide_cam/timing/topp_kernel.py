@@ -203,6 +203,29 @@ def solve(a_arr, b_arr, c_arr, x_low, x_high, deltas, sd_start, sd_end):
     return sd, K
 
 
+@njit(cache=True)
+def solve_stretches(a_arr, b_arr, c_arr, x_low, x_high, deltas, first, last):
+    """``solve`` from rest to rest on each stretch first[k]..last[k] of rows built for several
+    stretches at once (``deltas[i]`` the step after gridpoint i; the steps between stretches are
+    not read). Returns (sd (N+1,), NaN on a stretch that failed, ok (K,)); sd is clipped at 0 as
+    ``plan._solve`` does."""
+    sd_all = np.full(len(x_low), np.nan)
+    ok = np.zeros(len(first), np.bool_)
+    for k in range(len(first)):
+        i0, i1 = first[k], last[k]
+        sd, _ = solve(a_arr[i0:i1 + 1], b_arr[i0:i1 + 1], c_arr[i0:i1 + 1], x_low[i0:i1 + 1],
+                      x_high[i0:i1 + 1], deltas[i0:i1], 0.0, 0.0)
+        good = True
+        for i in range(i1 - i0 + 1):
+            if not np.isfinite(sd[i]):
+                good = False
+        if good:
+            for i in range(i1 - i0 + 1):
+                sd_all[i0 + i] = max(sd[i], 0.0)
+        ok[k] = good
+    return sd_all, ok
+
+
 def stage_rows(constraints, path, gridpoints):
     """The seidel wrapper's rows for toppra constraint objects, assembled as
     ``seidelWrapper.__init__`` does (same products, same order): (a, b, c) of shape (N+1, 2 +
