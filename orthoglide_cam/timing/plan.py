@@ -747,11 +747,11 @@ def _solve_stretches(ctx, firsts, lasts):
     lo, hi = int(firsts[0]), int(lasts[-1])
     d = _window_data(ctx, lo, hi)
     tp = ctx["tp"]
-    f, l = np.asarray(firsts) - lo, np.asarray(lasts) - lo
+    first, final = np.asarray(firsts) - lo, np.asarray(lasts) - lo
     s = d["s"]
-    grid = s - np.repeat(s[f], l - f + 1)           # each stretch's own path coordinate, 0 at its start
+    grid = s - np.repeat(s[first], final - first + 1)   # each stretch's own path coordinate, 0 at its start
     last = np.zeros(len(s), bool)
-    last[l] = True
+    last[final] = True
     xyz = (lambda side: side) if tp.n_angles == 0 else (lambda side: tuple(a[:, :3] for a in side))
     path = _StretchSides({"joint_left": d["JL"], "joint_right": d["JR"], "tip_left": xyz(d["PL"]),
                           "tip_right": xyz(d["PR"])}, ctx["machine"].kinematics.n_joints)
@@ -768,7 +768,7 @@ def _solve_stretches(ctx, firsts, lasts):
     finally:
         for c in ctx["accel_constraints"]:
             c.last = None
-    return topp_kernel.solve_stretches(*rows, grid[1:] - grid[:-1], f, l)
+    return topp_kernel.solve_stretches(*rows, grid[1:] - grid[:-1], first, final)
 
 
 _CTX = None
