@@ -333,6 +333,31 @@ def test_windows_match_one_solve_and_carry_speed():
     assert np.allclose(split.state(t).rho, whole.state(t).rho, atol=0.05)
 
 
+def test_an_overlap_longer_than_the_window_widens_what_the_window_keeps(monkeypatch):
+    """Blended rapids (fast: a braking distance of hundreds of gridpoints) planned in windows of
+    40: a window keeps as much as it overlaps, so each gridpoint is solved about twice, not over
+    ten times; the profile is the one-solve profile."""
+    c = M.to_program(M.cube_centre)[0]
+    pts = [c + [(-30.0 if i % 2 else 30.0), 0.3 * i - 30.0, 0.0] for i in range(200)]
+    m = moves(pts, kind=canon.RAPID, blend_tol_mm=0.05)
+    solved = {"points": 0}
+    solve = plan._solve_range
+
+    def counting(ctx, lo, hi, sd_start, scale=1.0):
+        solved["points"] += hi - lo + 1
+        return solve(ctx, lo, hi, sd_start, scale)
+    whole = plan.plan(m, M, window_points=10 ** 9)
+    monkeypatch.setattr(plan, "_solve_range", counting)
+    split = plan.plan(m, M, window_points=40)
+    inner = [w for w in split.windows if not w.ends_in_stop]
+    assert len(inner) >= 3 and all(w.overlap_gridpoints > 40 for w in inner)
+    assert any(w.gridpoints - w.overlap_gridpoints > 80 for w in inner)    # kept: more than 40
+    assert solved["points"] <= 3 * split.gridpoints, (solved, split.gridpoints)
+    assert abs(split.cycle_time_s / whole.cycle_time_s - 1) < 1e-6
+    t = np.linspace(0, whole.cycle_time_s, 2000)
+    assert np.allclose(split.state(t).rho, whole.state(t).rho, atol=1e-3)
+
+
 # ------------------------------------------------------------------ feeds, dwells, line times
 def test_feed_cruise_and_accel_overhead():
     F = 40.0

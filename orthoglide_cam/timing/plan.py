@@ -697,6 +697,12 @@ def _solve_stretch(ctx, a, b, window_points, overlap_points, sd_all, windows_raw
     while True:
         i1 = i0 + wp
         e = b if i1 >= b else int(min(b, max(i1 + 2, overlap_points(i1, +1))))
+        if wp == window_points and e - i1 > wp and e < b:
+            # an overlap longer than the window (a rapid's braking distance over dense
+            # gridpoints): keep as much as it overlaps, so each kept gridpoint is solved at most
+            # about twice, not up to 6 times
+            i1 = i0 + (e - i1)
+            e = b if i1 >= b else int(min(b, max(i1 + 2, overlap_points(i1, +1))))
         final = e >= b
         t0 = _time.perf_counter()
         sd = _solve_range_robust(ctx, i0, e, sd0)
