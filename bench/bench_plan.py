@@ -2,9 +2,10 @@
 planned, >= 5e6 setpoint samples/s written as CSV), plus the quality figures of the same runs;
 the plan with toppra's own passes beside the compiled ones (``plan.plan(solver="toppra")``).
 
-    python bench/bench_plan.py [--repeats 3] [--dense] [--jerk] [PROGRAM.canon ...]
+    python bench/bench_plan.py [--repeats 3] [--dense] [--jerk] [PROGRAM ...] [relief:60000]
 
 Reads rs274's canonical output beside the corpus programs (../shared/corpus/programs/*.canon);
+``relief:N`` is bench_relief.py's generated relief of about N motions, interpreted here;
 uses the G-code interpreter instead when it is importable and ``--gcode`` is given. Times are
 the best of the repeats (the machine is shared: compare ratios within one run). ``--dense`` also
 plans every program on a 4x denser grid and prints the cycle-time ratio (optimality check).
@@ -35,6 +36,14 @@ DEFAULT = ["bear.nc", "flower_mold.nc"]
 
 
 def load(name, use_gcode):
+    if name.startswith("relief:"):     # the generated relief of bench_relief.py, this many motions
+        sys.path.insert(0, str(ROOT / "bench"))
+        import relief_program
+        from orthoglide_cam import gcode
+        with tempfile.TemporaryDirectory() as d:
+            nc = Path(d) / "relief.nc"
+            nc.write_text(relief_program.program(relief_program.width_for(int(name.split(":")[1]))))
+            return gcode.interpret(nc)
     if use_gcode:
         from orthoglide_cam import gcode
         return gcode.interpret(CORPUS / name)
