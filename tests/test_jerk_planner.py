@@ -365,10 +365,11 @@ def test_the_deviation_ratios_are_exact_where_they_matter(watch):
 
 
 @pytest.mark.parametrize("bound", ["CANDIDATE_MAX_SAMPLES", "CANDIDATE_MAX_SEGMENTS"])
-def test_a_long_stream_plans_at_the_first_candidate_without_the_search(monkeypatch, bound):
+def test_a_long_stream_plans_at_one_candidate_without_the_search(monkeypatch, bound):
     """Past ``CANDIDATE_MAX_SAMPLES`` moving samples or ``CANDIDATE_MAX_SEGMENTS`` segments the
     candidate shares are not searched and the second route is not planned (their passes would
-    multiply a long job's planning): one plan at the first candidate, which holds."""
+    multiply a long job's planning): one plan at ``LONG_STREAM_CANDIDATE``, which holds and beats
+    the lowest candidate (the one taken before session 16: engrave.nc 12.06 s against 11.85 s)."""
     from pathlib import Path
     from orthoglide_cam import gcode
     prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / "engrave.nc")
@@ -376,6 +377,9 @@ def test_a_long_stream_plans_at_the_first_candidate_without_the_search(monkeypat
     seen = set()
     p = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE, progress=lambda stage, d, t: seen.add(stage))
     assert p.ok and not any(s.startswith(("jerk share", "jerk first filter")) for s in seen)
+    monkeypatch.setattr(jerk, "LONG_STREAM_CANDIDATE", jerk.CORNER_CANDIDATES[0])
+    lowest = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE)
+    assert lowest.ok and p.cycle_time_s < lowest.cycle_time_s
     monkeypatch.undo()
     searched = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE)
     # the search and the second route are never slower (engrave.nc: 11.66 s against 12.06 s)

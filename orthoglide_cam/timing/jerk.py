@@ -88,9 +88,14 @@ WHOLE_BLENDS_ABOVE = 1.02   # fewer and more than this x TOPP-RA's time (200 s a
                           # planning; samples/engrave.nc 11.56 s at 0.3 of the blends, 11.47 s at the
                           # whole tolerance; within 1.02 x no sample gained)
 CANDIDATE_MAX_SAMPLES = 4e6  # a stream of more moving samples, or a path of more segments, plans at
-CANDIDATE_MAX_SEGMENTS = 100_000  # the first candidate alone, by one route (the search's passes and the
+CANDIDATE_MAX_SEGMENTS = 100_000  # one candidate alone, by one route (the search's passes and the
                           # second route would multiply a long job's planning: 67 min of motion at
-                          # 1 kHz; a 67k-motion relief)
+                          # 1 kHz; a 67k-motion relief) ...
+LONG_STREAM_CANDIDATE = CORNER_CANDIDATES[1]  # ... this one, the search's most frequent choice on
+                          # the first route (bear.nc: 275 of its 300 blended stretches). Unsearched, 1 kHz:
+                          # bear.nc 266.6 s at x2, 214.8 at x4 (214.4 searched), 697.8 at x8; engrave.ngc
+                          # 55.0 / 50.7 / 62.4; flower_mold.nc 3052 / 2968 / 2905; the 60k relief 1413.6 /
+                          # 1393.2 / 1389.1 (x8 everywhere when searched)
 DEVIATION_WATCH = 0.8     # windows past this share of the tolerance are reported (the candidate
                           # search reads them); one past the tolerance is capped to this share
 DEVIATION_SLACK_MM = 1e-3  # the stream may pass the tolerance by 1 um (the allowance): a blend
@@ -1304,8 +1309,8 @@ def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rou
                 # whole blends: about 242 s at best against the first route's 214.4 s)
                 return None
         else:
-            # a long stream: the candidate that won most often, without the search's passes
-            shares[2] = np.minimum(1.0, shares[2] * CORNER_CANDIDATES[0])
+            # a long stream: the candidate the search chooses most often, without its passes
+            shares[2] = np.minimum(1.0, shares[2] * LONG_STREAM_CANDIDATE)
     attempts = 0
     while True:
         attempts += 1
