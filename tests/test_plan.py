@@ -729,11 +729,11 @@ def test_samples_default_streams_respect_every_limit(name, tmp_path):
 BATCH_POINTS = plan.BATCH_POINTS
 
 
-def _plans_batched_and_not(monkeypatch, motions, machine, program, tp, points=(0, BATCH_POINTS, 40)):
+def _plans_batched_and_not(monkeypatch, motions, machine, program, tp, points=(0, BATCH_POINTS, 40), **kw):
     out = []
     for n in points:
         monkeypatch.setattr(plan, "BATCH_POINTS", n)
-        out.append(plan.plan(motions, machine, program=program, toolpath=tp, solver="compiled"))
+        out.append(plan.plan(motions, machine, program=program, toolpath=tp, solver="compiled", **kw))
     return out
 
 
@@ -760,6 +760,15 @@ def test_one_window_stretches_solved_together_are_the_same_profile(monkeypatch, 
     tp = toolpath.build(motions, m, program=res.program, stop_above_rad=jerk.STOP_ABOVE_RAD)
     assert int(tp.stop_after.sum()) >= 5
     one, *batched = _plans_batched_and_not(monkeypatch, motions, m, res.program, tp)
+    for b in batched:
+        _same_plan(one, b)
+    # and with what the jerk planner's rounds add: speed caps over ranges, acceleration shares
+    L = float(tp.s0[-1])
+    caps = (np.array([0.1, 0.5]) * L, np.array([0.2, 0.6]) * L, np.array([5.0, 2.0]))
+    shares = (np.array([0.0, 0.7]) * L, np.array([0.4, 1.0]) * L, np.array([0.5, 0.25]))
+    one, *batched = _plans_batched_and_not(monkeypatch, motions, m, res.program, tp, speed_caps=caps,
+                                           acceleration_shares=shares)
+    assert one.cycle_time_s > _plans_batched_and_not(monkeypatch, motions, m, res.program, tp, points=(0,))[0].cycle_time_s
     for b in batched:
         _same_plan(one, b)
 
