@@ -872,9 +872,9 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     """Plan a canonical motion stream on ``machine``: the time-optimal timing under joint velocity
     and acceleration limits, programmed feeds and the Cartesian acceleration limit if given.
     ``density`` multiplies the gridpoints (the optimality check); ``window_points`` is the
-    kept length of a window on long stop-free stretches; ``workers`` > 1 solves windows on that
-    many forked processes (same result; worth it only on idle cores), 1 (default) chains them in
-    this process. ``speed_caps`` = (s_lo, s_hi, v): arrays of arc-length ranges (mm) and path
+    kept length of a window on long stop-free stretches (as long as its overlap where that is
+    longer); ``workers`` > 1 solves windows on that many forked processes (same result; worth it
+    only on idle cores), 1 (default) chains them in this process. ``speed_caps`` = (s_lo, s_hi, v): arrays of arc-length ranges (mm) and path
     speeds (mm/s) not to exceed there (each range's ends become gridpoints and the gridpoints
     from one to the other are capped, so x = sdot^2, linear between gridpoints, stays under the
     cap across the whole range and only there);
