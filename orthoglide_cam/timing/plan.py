@@ -615,25 +615,36 @@ def _solve_range(ctx, lo, hi, sd_start, scale=1.0):
     grid_local = s - base
     grid_local[0] = 0.0
     k = float(scale)
-
-    def scaled(side):
-        return side if k == 1.0 else (side[0], side[1] * k, side[2] * (k * k))
-    # the Cartesian acceleration limit applies to x, y, z (part frame on a table machine)
-    xyz = (lambda side: side) if tp.n_angles == 0 else (lambda side: tuple(a[:, :3] for a in side))
-    sides = {"joint_left": scaled(d["JL"]), "joint_right": scaled(d["JR"]),
-             "tip_left": scaled(xyz(d["PL"])), "tip_right": scaled(xyz(d["PR"]))}
+    sides = _constraint_sides(tp, d)
     if k != 1.0:
+        sides = {name: (side[0], side[1] * k, side[2] * (k * k)) for name, side in sides.items()}
         grid_local = grid_local / k
     jp = JointPath(tp, ctx["machine"], base, s[-1], d["seg_r"][0], d["seg_l"][-1],
                    grid=grid_local, sides=sides, interval_end=grid_local[-1])
+    sd = _solve(jp, grid_local, d["x_up"] / (k * k), _accel_constraints(ctx), sd_start / k, 0.0,
+                d["acc_margin"], compiled=ctx.get("solver", "compiled") == "compiled")
+    return None if sd is None else sd * k
+
+
+def _constraint_sides(tp, d):
+    """Both one-sided derivatives of the joint and tool paths at a window's gridpoints (``d``:
+    ``_window_data``), as the acceleration constraints read them: the Cartesian limit applies
+    to x, y, z (part frame on a table machine)."""
+    def xyz(side):
+        return side if tp.n_angles == 0 else tuple(a[:, :3] for a in side)
+    return {"joint_left": d["JL"], "joint_right": d["JR"], "tip_left": xyz(d["PL"]), "tip_right": xyz(d["PR"])}
+
+
+def _accel_constraints(ctx):
+    """The plan's acceleration constraint objects (joints, and the Cartesian limit if set),
+    made once and reused by every window (building one formats its limits into a string, which
+    costs more than a short window's solve)."""
     if "accel_constraints" not in ctx:
         cons = [OneSidedAccelerationConstraint(ctx["acc"], "joint")]
         if ctx["tip_acc"] is not None:
             cons.append(OneSidedAccelerationConstraint(np.full(3, ctx["tip_acc"]), "tip"))
         ctx["accel_constraints"] = cons
-    sd = _solve(jp, grid_local, d["x_up"] / (k * k), ctx["accel_constraints"], sd_start / k, 0.0,
-                d["acc_margin"], compiled=ctx.get("solver", "compiled") == "compiled")
-    return None if sd is None else sd * k
+    return ctx["accel_constraints"]
 
 
 def _solve_range_robust(ctx, lo, hi, sd_start):
@@ -758,21 +769,14 @@ def _solve_stretches(ctx, firsts, lasts):
     grid = s - np.repeat(s[first], final - first + 1)   # each stretch's own path coordinate, 0 at its start
     last = np.zeros(len(s), bool)
     last[final] = True
-    xyz = (lambda side: side) if tp.n_angles == 0 else (lambda side: tuple(a[:, :3] for a in side))
-    path = _StretchSides({"joint_left": d["JL"], "joint_right": d["JR"], "tip_left": xyz(d["PL"]),
-                          "tip_right": xyz(d["PR"])}, ctx["machine"].kinematics.n_joints)
-    if "accel_constraints" not in ctx:
-        cons = [OneSidedAccelerationConstraint(ctx["acc"], "joint")]
-        if ctx["tip_acc"] is not None:
-            cons.append(OneSidedAccelerationConstraint(np.full(3, ctx["tip_acc"]), "tip"))
-        ctx["accel_constraints"] = cons
-    for c in ctx["accel_constraints"]:
+    path = _StretchSides(_constraint_sides(tp, d), ctx["machine"].kinematics.n_joints)
+    cons = _accel_constraints(ctx)
+    for c in cons:
         c.margin, c.last = d["acc_margin"], last
     try:
-        rows = topp_kernel.stage_rows([PathSpeedConstraint(d["x_up"], path.dof), *ctx["accel_constraints"]],
-                                      path, grid)
+        rows = topp_kernel.stage_rows([PathSpeedConstraint(d["x_up"], path.dof), *cons], path, grid)
     finally:
-        for c in ctx["accel_constraints"]:
+        for c in cons:
             c.last = None
     return topp_kernel.solve_stretches(*rows, grid[1:] - grid[:-1], first, final)
 
