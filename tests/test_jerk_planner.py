@@ -467,7 +467,6 @@ def test_blends_within_a_share_of_the_tolerance_leave_the_filter_room_on_a_relie
         p, ok, _ = jerk._route(mo, M, None, tp, programmed, RATE, None, jerk.MAX_ROUNDS, {}, shaped=True)
         assert ok and p.check["deviation_ratio"] <= 1.0 and p.check["jerk"].max() <= 1.0
         got[share] = p.cycle_time_s
-    print(got)
     assert got[jerk.STREAM_BLEND_SHARE] < 0.92 * got[1.0]
     shipped = jerk.plan(mo, M, rate_hz=RATE)
     assert shipped.ok and shipped.cycle_time_s <= min(got.values()) * (1 + 1e-9)

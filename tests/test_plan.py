@@ -759,16 +759,16 @@ def test_one_window_stretches_solved_together_are_the_same_profile(monkeypatch, 
     motions, m = res.plan.toolpath.motions, res.machine
     tp = toolpath.build(motions, m, program=res.program, stop_above_rad=jerk.STOP_ABOVE_RAD)
     assert int(tp.stop_after.sum()) >= 5
-    one, *batched = _plans_batched_and_not(monkeypatch, motions, m, res.program, tp)
+    plain, *batched = _plans_batched_and_not(monkeypatch, motions, m, res.program, tp)
     for b in batched:
-        _same_plan(one, b)
+        _same_plan(plain, b)
     # and with what the jerk planner's rounds add: speed caps over ranges, acceleration shares
     L = float(tp.s0[-1])
     caps = (np.array([0.1, 0.5]) * L, np.array([0.2, 0.6]) * L, np.array([5.0, 2.0]))
     shares = (np.array([0.0, 0.7]) * L, np.array([0.4, 1.0]) * L, np.array([0.5, 0.25]))
     one, *batched = _plans_batched_and_not(monkeypatch, motions, m, res.program, tp, speed_caps=caps,
                                            acceleration_shares=shares)
-    assert one.cycle_time_s > _plans_batched_and_not(monkeypatch, motions, m, res.program, tp, points=(0,))[0].cycle_time_s
+    assert one.cycle_time_s > plain.cycle_time_s
     for b in batched:
         _same_plan(one, b)
 
