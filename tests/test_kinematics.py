@@ -185,3 +185,24 @@ def test_near_singular_points_stay_finite_and_are_flagged():
     # and at the cube's faces psi stays inside the bounds (to rounding)
     face = np.array([[M.cube_max[0], 0, 0], [M.cube_min[0], M.cube_min[1], 0], [0, 0, M.cube_min[2]]])
     assert np.all(M.reachability(face) == 0)
+
+
+def test_the_compiled_joint_acceleration_is_the_numpy_one_bit_for_bit():
+    """``Orthoglide.joint_acceleration(compiled=True)`` (orthoglide_kernels, numba) against its
+    numpy form (``joint_path``'s rho' and rho'' with sdot and sddot) on 200,000 random points of
+    the cube with random path derivatives and speeds: the same bits, the jerk filter's width
+    search reading millions of them a plan. The Cartesian machine keeps the numpy form."""
+    rng = np.random.default_rng(11)
+    n = 200_000
+    P = M.cube_min + rng.random((n, 3)) * (M.cube_max - M.cube_min)
+    dP = rng.normal(size=(n, 3))
+    dP /= np.linalg.norm(dP, axis=1, keepdims=True)
+    ddP = rng.normal(size=(n, 3)) * rng.choice([0.0, 0.1, 30.0], n)[:, None]
+    sd, sdd = rng.uniform(0, 1000, n), rng.uniform(-1e4, 1e4, n)
+    k = M.kinematics
+    ref = k.joint_acceleration(P, dP, ddP, sd, sdd)
+    _, r1, r2 = M.joint_path(P, dP, ddP)
+    np.testing.assert_array_equal(ref, r2 * (sd * sd)[:, None] + r1 * sdd[:, None])
+    np.testing.assert_array_equal(k.joint_acceleration(P, dP, ddP, sd, sdd, compiled=True), ref)
+    C = Machine.cartesian()
+    np.testing.assert_array_equal(C.kinematics.joint_acceleration(P, dP, ddP, sd, sdd, compiled=True), ddP * (sd * sd)[:, None] + dP * sdd[:, None])

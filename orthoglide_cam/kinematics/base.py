@@ -106,6 +106,14 @@ class Kinematics:
         P''(s) (N, n_coordinates): rho' = J^-1 P', rho'' = J^-1 P'' + (d J^-1 / ds) P'."""
         raise NotImplementedError
 
+    def joint_acceleration(self, P, dP, ddP, sd, sdd, compiled: bool = False) -> np.ndarray:
+        """Joint acceleration rho'' sdot^2 + rho' sddot (N, n_joints) of a path moving at sdot
+        ``sd`` and sddot ``sdd`` (N,) through P(s), P'(s), P''(s) (``joint_path``'s). A machine
+        with a compiled form uses it when ``compiled`` (the same bits: the jerk filter's width
+        search reads millions of these a plan)."""
+        _, r1, r2 = self.joint_path(P, dP, ddP)
+        return r2 * (sd * sd)[:, None] + r1 * sdd[:, None]
+
     def velocity_factors(self, P) -> np.ndarray:
         """psi_1 >= psi_2 >= psi_3 (N, 3): the singular values of J (tool speed per joint speed)."""
         raise NotImplementedError

@@ -637,6 +637,14 @@ class Orthoglide(Kinematics):
         rho, d1, d2 = joint_path(P, dP, ddP, self.leg_length_mm)
         return rho + self.joint_offset_mm, d1, d2
 
+    def joint_acceleration(self, P, dP, ddP, sd, sdd, compiled: bool = False) -> np.ndarray:
+        if not compiled:
+            return super().joint_acceleration(P, dP, ddP, sd, sdd)
+        from .orthoglide_kernels import joint_acceleration    # numba loads on first use
+        P, dP, ddP = (np.ascontiguousarray(_points(x), dtype=float) for x in (P, dP, ddP))
+        return joint_acceleration(P, dP, ddP, np.ascontiguousarray(sd, float), np.ascontiguousarray(sdd, float),
+                                  float(self.leg_length_mm), np.empty((len(P), 3)))
+
     def velocity_factors(self, P) -> np.ndarray:
         return velocity_factors(P, self.leg_length_mm)
 

@@ -569,8 +569,12 @@ def _check_chunk(ctx, c0):
         s_hi, s_lo = np.where(r >= 0, s_hi, c_s), np.where(r >= 0, s_lo, c_s)
     else:
         s_lo = s_hi = p.raw.path_state(np.clip(centre, 0, p.raw.cycle_time_s))[0]
-    spd = np.maximum.reduce([p.raw.path_state(np.clip(centre + o * 0.5 * p.T[rc] if R else centre, 0, p.raw.cycle_time_s))[1]
-                             for o in (-1.0, 0.0, 1.0)])
+    def spd(i):
+        """The raw path speed a window at rows i averaged (its centre and both ends): only where
+        a limit is passed (the rows ``over`` lists), a small share of the samples."""
+        c, T = centre[i], (p.T[rc[i]] if R else 0.0)
+        return np.maximum.reduce([p.raw.path_state(np.clip(c + o * 0.5 * T, 0, p.raw.cycle_time_s))[1]
+                                  for o in (-1.0, 0.0, 1.0)])
     skip = c0 - max(0, c0 - 3)           # rows already seen in the previous chunk
     for order in (1, 2, 3):
         if len(rho) <= order:
@@ -586,7 +590,7 @@ def _check_chunk(ctx, c0):
         bad = np.flatnonzero(worst > share * (1.0 + LIMIT_NOISE))
         if len(bad):
             e = end[bad]
-            over.append(np.column_stack([s_lo[e - order], s_hi[e], np.maximum(spd[e], spd[e - order]),
+            over.append(np.column_stack([s_lo[e - order], s_hi[e], np.maximum(spd(e), spd(e - order)),
                                          worst[bad] / share, np.full(len(bad), order),
                                          np.full(len(bad), np.nan)]))
     seg = p.segment_at(t)
@@ -601,7 +605,7 @@ def _check_chunk(ctx, c0):
         feed_ratio = max(feed_ratio, float(ratio.max()))
         bad = np.flatnonzero(fm & (speed > f * (1.0 + FEED_NOISE) + speed_noise))
         if len(bad):
-            over.append(np.column_stack([s_lo[bad], s_hi[bad + 1], np.maximum(spd[bad], spd[bad + 1]),
+            over.append(np.column_stack([s_lo[bad], s_hi[bad + 1], np.maximum(spd(bad), spd(bad + 1)),
                                          ratio[bad], np.full(len(bad), 4), f[bad]]))
     if programmed is not None and R:
         a_seg, b_seg = tp.segment_at(s_lo), tp.segment_at(s_hi)
@@ -616,7 +620,7 @@ def _check_chunk(ctx, c0):
             bad = ratio > DEVIATION_WATCH
             if bad.any():
                 b = ci[bad]
-                over.append(np.column_stack([s_lo[b], s_hi[b], spd[b], ratio[bad], np.full(len(b), 5),
+                over.append(np.column_stack([s_lo[b], s_hi[b], spd(b), ratio[bad], np.full(len(b), 5),
                                              np.full(len(b), np.nan)]))
     return peak, over, feed_ratio, dev_ratio
 
@@ -709,6 +713,9 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, com
                step=step_all, count=count_all, swing=swing, compiled=compiled)
     if workers is None:
         workers = cores() if int(count_all.sum()) >= PARALLEL_WIDTH_SAMPLES else 1
+    if workers > 1 and use_compiled(compiled, int(count_all.sum()), COMPILED_MIN_SAMPLES, f"{__package__}.filter_kernels"):
+        # the kernels loaded here, not once in every forked worker (numba's load, each round)
+        _raw_joint_acceleration(raw, t0_all[:1], True)
     # long runs: their peak a block at a time, the width 2 A / j
     long_runs = np.flatnonzero(count_all > SWING_KEEP_ROWS).tolist()
     blocks = [(r, lo, min(SWING_BLOCK, int(count_all[r]) - lo)) for r in long_runs
@@ -735,16 +742,36 @@ def _run_accelerations(ctx, r_idx, counts):
     k = np.arange(len(rr)) - np.repeat(np.cumsum(counts) - counts, counts)
     t = np.minimum(ctx["t0"][rr] + k * ctx["delta"][rr], ctx["end"][rr])
     a = np.empty((len(t), len(j)))
+    compiled = use_compiled(ctx["compiled"], len(t), COMPILED_MIN_SAMPLES, f"{__package__}.filter_kernels")
     for lo in range(0, len(t), SWING_BLOCK):
-        a[lo:lo + SWING_BLOCK] = raw.joint_acceleration(t[lo:lo + SWING_BLOCK]) / j
+        a[lo:lo + SWING_BLOCK] = _raw_joint_acceleration(raw, t[lo:lo + SWING_BLOCK], compiled) / j
     return a
+
+
+def _raw_joint_acceleration(raw, t, compiled: bool):
+    """TOPP-RA's joint acceleration at times t (``raw.joint_acceleration``): with ``compiled``,
+    on a 3-coordinate path, its path state from ``filter_kernels.path_derivatives`` and the
+    kinematics' compiled ``joint_acceleration`` where it has one (the same bits)."""
+    tp = raw.toolpath
+    if not compiled or tp.a0 is not None:
+        return raw.joint_acceleration(t)
+    from . import filter_kernels    # numba loads on first use
+    t = np.asarray(t, float).ravel()
+    n = len(t)
+    P, dP, ddP = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    sd, u = np.empty(n), np.empty(n)
+    filter_kernels.path_derivatives(t, raw.knot_t, raw.knot_s, raw.knot_sd, raw.interval_sdd, raw.interval_segment,
+                                    tp.kind, tp.s0, tp.p0, tp.e1, tp.e2, tp.n, tp.r0, tp.dr, tp.sweep, tp.rise,
+                                    P, dP, ddP, sd, u)
+    return raw.machine.kinematics.joint_acceleration(P, dP, ddP, sd, u, compiled=True)
 
 
 def _block_peak(ctx, block):
     """Peak |joint acceleration| / j per joint over samples lo .. lo + n - 1 of run r."""
     r, lo, n = block
     t = np.minimum(ctx["t0"][r] + np.arange(lo, lo + n) * ctx["delta"][r], ctx["end"][r])
-    return np.abs(ctx["raw"].joint_acceleration(t) / ctx["j"]).max(axis=0)
+    compiled = use_compiled(ctx["compiled"], n, COMPILED_MIN_SAMPLES, f"{__package__}.filter_kernels")
+    return np.abs(_raw_joint_acceleration(ctx["raw"], t, compiled) / ctx["j"]).max(axis=0)
 
 
 def _batch_widths(ctx, r_idx):

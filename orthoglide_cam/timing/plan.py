@@ -305,8 +305,7 @@ class ToppraPlan:
         """rho_ddot (N,3) at times t: ``state``'s, without what the jerk filter's width search
         does not read."""
         t, i, s, sd, u = self._locate(t)
-        _, r1, r2 = self.machine.joint_path(*self.toolpath.evaluate(s, self.interval_segment[i]))
-        return r2 * (sd * sd)[:, None] + r1 * u[:, None]
+        return self.machine.kinematics.joint_acceleration(*self.toolpath.evaluate(s, self.interval_segment[i]), sd, u)
 
     def joint_positions(self, t) -> np.ndarray:
         """rho (N,3) only: the setpoint writer's fast path."""
