@@ -211,3 +211,18 @@ def path_derivatives(t, knot_t, knot_s, knot_sd, interval_sdd, interval_segment,
                 P[r, c] = p0[k, c] + rad * radial + (hr * th) * nn[k, c]
                 dP[r, c] = kk * (drr * radial + rad * tang + hr * nn[k, c])
                 ddP[r, c] = (kk * kk) * (2 * drr * tang - rad * radial)
+
+
+@njit(cache=True)
+def run_sample_times(t0, delta, end, first, lo, out):
+    """The width search's sample times lo .. lo + len(out) - 1 of runs laid end to end: run r's
+    from index first[r], its k-th min(t0[r] + k delta[r], end[r]) (``jerk._run_accelerations``'
+    numpy spelling, the same bits), without the run and sample index arrays."""
+    r = 0
+    while r + 1 < len(first) and first[r + 1] <= lo:
+        r += 1
+    for q in range(len(out)):
+        while r + 1 < len(first) and first[r + 1] <= lo + q:
+            r += 1
+        out[q] = min(t0[r] + float(lo + q - first[r]) * delta[r], end[r])
+    return out

@@ -738,14 +738,29 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, com
 def _run_accelerations(ctx, r_idx, counts):
     """Joint acceleration over j at the samples of runs r_idx, concatenated (chunked)."""
     raw, j = ctx["raw"], ctx["j"]
+    total = int(np.sum(counts))
+    a = np.empty((total, len(j)))
+    compiled = use_compiled(ctx["compiled"], total, COMPILED_MIN_SAMPLES, f"{__package__}.filter_kernels")
+    first = np.cumsum(counts) - counts
+    if compiled and raw.toolpath.a0 is None:
+        # the samples' times made a block at a time (filter_kernels.run_sample_times)
+        from . import filter_kernels    # numba loads on first use
+        t0, delta, end = (np.ascontiguousarray(ctx[k][r_idx], dtype=float) for k in ("t0", "delta", "end"))
+        for lo in range(0, total, SWING_BLOCK):
+            t = filter_kernels.run_sample_times(t0, delta, end, first, lo, np.empty(min(SWING_BLOCK, total - lo)))
+            a[lo:lo + len(t)] = _raw_joint_acceleration(raw, t, True) / j
+        return a
     rr = np.repeat(r_idx, counts)
-    k = np.arange(len(rr)) - np.repeat(np.cumsum(counts) - counts, counts)
+    k = np.arange(len(rr)) - np.repeat(first, counts)
     t = np.minimum(ctx["t0"][rr] + k * ctx["delta"][rr], ctx["end"][rr])
-    a = np.empty((len(t), len(j)))
-    compiled = use_compiled(ctx["compiled"], len(t), COMPILED_MIN_SAMPLES, f"{__package__}.filter_kernels")
     for lo in range(0, len(t), SWING_BLOCK):
         a[lo:lo + SWING_BLOCK] = _raw_joint_acceleration(raw, t[lo:lo + SWING_BLOCK], compiled) / j
     return a
+
+
+def _path_arrays(n: int):
+    """P, P', P'' (n, 3), sdot and sddot (n,): what ``filter_kernels``' path-state kernels fill."""
+    return np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n)
 
 
 def _raw_joint_acceleration(raw, t, compiled: bool):
@@ -757,13 +772,10 @@ def _raw_joint_acceleration(raw, t, compiled: bool):
         return raw.joint_acceleration(t)
     from . import filter_kernels    # numba loads on first use
     t = np.asarray(t, float).ravel()
-    n = len(t)
-    P, dP, ddP = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
-    sd, u = np.empty(n), np.empty(n)
+    out = _path_arrays(len(t))
     filter_kernels.path_derivatives(t, raw.knot_t, raw.knot_s, raw.knot_sd, raw.interval_sdd, raw.interval_segment,
-                                    tp.kind, tp.s0, tp.p0, tp.e1, tp.e2, tp.n, tp.r0, tp.dr, tp.sweep, tp.rise,
-                                    P, dP, ddP, sd, u)
-    return raw.machine.kinematics.joint_acceleration(P, dP, ddP, sd, u, compiled=True)
+                                    tp.kind, tp.s0, tp.p0, tp.e1, tp.e2, tp.n, tp.r0, tp.dr, tp.sweep, tp.rise, *out)
+    return raw.machine.kinematics.joint_acceleration(*out, compiled=True)
 
 
 def _block_peak(ctx, block):
