@@ -226,3 +226,15 @@ def run_sample_times(t0, delta, end, first, lo, out):
             r += 1
         out[q] = min(t0[r] + float(lo + q - first[r]) * delta[r], end[r])
     return out
+
+
+@njit(cache=True)
+def place_runs(a, first, count, at, ext):
+    """ext[at[r] + k] = a[first[r] + k] for k < count[r]: ``jerk._batch_widths`` puts each run's
+    accelerations between its zeros (a copy; numpy's spelling builds two index arrays of every
+    sample first)."""
+    for r in range(len(first)):
+        for k in range(count[r]):
+            for j in range(a.shape[1]):
+                ext[at[r] + k, j] = a[first[r] + k, j]
+    return ext

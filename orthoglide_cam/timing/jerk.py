@@ -803,12 +803,16 @@ def _batch_widths(ctx, r_idx):
     seg = n_r + 2 * m_max
     base = np.cumsum(seg) - seg
     ext = np.zeros((int(seg.sum()), nj))
-    rr = np.repeat(np.arange(len(r_idx)), n_r)
-    k = np.arange(len(rr)) - np.repeat(first, n_r)
-    ext[base[rr] + m_max[rr] + k] = a
     # the positions a window may end at: the run's samples and the zeros after them
     n_pos = n_r + m_max
     use_kernel = use_compiled(compiled, int(n_pos.sum()), COMPILED_MIN_SAMPLES, f"{__package__}.filter_kernels")
+    if use_kernel:
+        from . import filter_kernels    # numba loads on first use
+        filter_kernels.place_runs(a, first, n_r, base + m_max, ext)
+    else:
+        rr = np.repeat(np.arange(len(r_idx)), n_r)
+        k = np.arange(len(rr)) - np.repeat(first, n_r)
+        ext[base[rr] + m_max[rr] + k] = a
     if not use_kernel:
         pr = np.repeat(np.arange(len(r_idx)), n_pos)
         pk = np.arange(len(pr)) - np.repeat(np.cumsum(n_pos) - n_pos, n_pos)
