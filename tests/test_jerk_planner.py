@@ -366,29 +366,41 @@ def test_a_sharp_corner_between_long_moves_is_an_exact_stop_in_the_stream():
     assert jerk.ProgrammedPath(m, M).distance(M.fk(rho)).max() <= 0.01 + 1e-3
 
 
+@pytest.mark.parametrize("follows", [None, "stream", "gaps"])
 @pytest.mark.parametrize("watch", [0.3, 0.8, 5.0])
-def test_the_deviation_ratios_are_exact_where_they_matter(watch):
+def test_the_deviation_ratios_are_exact_where_they_matter(watch, follows):
     """ProgrammedPath.deviation_ratios against every distance computed exactly, on engrave.nc's
     stream: the largest ratio and every one above ``watch`` are the exact ones, bit for bit; the
-    others are bounds from above that pass neither, found without the ball query."""
+    others are bounds from above that pass neither, found without the ball query. ``follows``:
+    the samples bounded by the compiled search along the chords from the sample before
+    (``filter_kernels.followed_chord_bound``), every one or all but one in twenty (restarts
+    from the nearest-point query)."""
     from pathlib import Path
     from orthoglide_cam import gcode
+    from orthoglide_cam.timing import filter_kernels  # noqa: F401 (loaded: the compiled search runs)
     prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / "engrave.nc")
     p = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE)
     P = p.tip_state(np.arange(0.0, p.cycle_time_s, 1.0 / RATE), derivatives=False)[0]
     pp = jerk.ProgrammedPath(prog.motions, M, prog)
     allowed = np.full(len(P), 0.011)
-    exact = pp.distance(P) / allowed
+    d = pp.distance(P)
+    exact = d / allowed
+    if follows is not None:
+        follows = np.ones(len(P), bool) if follows == "stream" else np.arange(len(P)) % 20 != 0
+        bound = pp.upper_bound(P, follows)
+        assert np.all(bound >= d)
+        assert np.mean(bound <= pp.upper_bound(P)) > 0.99       # as near as the query's: the search follows
     queried = []
     distance = pp.distance
     pp.distance = lambda pts: queried.append(len(pts)) or distance(pts)
-    got = pp.deviation_ratios(P, allowed.copy(), watch)
+    got = pp.deviation_ratios(P, allowed.copy(), watch, follows=follows)
     assert got.max() == exact.max()
     assert np.array_equal(got > watch, exact > watch)
     np.testing.assert_array_equal(got[exact > watch], exact[exact > watch])
     assert np.all(got >= exact)
-    # the ball queries were for the samples above watch and a few near the largest only
-    assert sum(queried) <= (exact > watch).sum() + 4096 and sum(queried) < 0.5 * len(P)
+    # the ball queries were for the samples above watch and a few near the largest only (and,
+    # followed, a few whose search along the chords stopped short: a retract up its own plunge)
+    assert sum(queried) <= (exact > watch).sum() + 4096 + 0.001 * len(P) and sum(queried) < 0.5 * len(P)
 
 
 @pytest.mark.parametrize("bound", ["CANDIDATE_MAX_SAMPLES", "CANDIDATE_MAX_SEGMENTS"])

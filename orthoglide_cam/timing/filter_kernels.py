@@ -238,3 +238,41 @@ def place_runs(a, first, count, at, ext):
             for j in range(a.shape[1]):
                 ext[at[r] + k, j] = a[first[r] + k, j]
     return ext
+
+
+@njit(cache=True)
+def _chord_distance(points, q, c, a, ab, ab_len2):
+    """|points[q] - chord c| as ``jerk.ProgrammedPath`` computes it in numpy (the same bits)."""
+    d0, d1, d2 = points[q, 0] - a[c, 0], points[q, 1] - a[c, 1], points[q, 2] - a[c, 2]
+    t = min(max((d0 * ab[c, 0] + d1 * ab[c, 1] + d2 * ab[c, 2]) / ab_len2[c], 0.0), 1.0)
+    x0 = points[q, 0] - (a[c, 0] + t * ab[c, 0])
+    x1 = points[q, 1] - (a[c, 1] + t * ab[c, 1])
+    x2 = points[q, 2] - (a[c, 2] + t * ab[c, 2])
+    return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+
+
+@njit(cache=True)
+def followed_chord_bound(points, start, follows, a, ab, ab_len2, reach, out):
+    """out[q] = the distance from points[q] to the nearest chord a local search along the
+    programmed polyline finds: from the chord where the point before it ended (``follows[q]``,
+    the stream's next sample) or from ``start[q]``, on to the best chord within ``reach`` while
+    that is nearer. Any chord's distance bounds the distance to the path from above; the stream
+    moves along the path, so the search's start is near its end."""
+    n = len(a)
+    c = 0
+    for q in range(len(points)):
+        if not follows[q]:
+            c = min(max(start[q], 0), n - 1)
+        best = _chord_distance(points, q, c, a, ab, ab_len2)
+        while True:
+            nxt = c
+            for cc in range(max(0, c - reach), min(n, c + reach + 1)):
+                d = _chord_distance(points, q, cc, a, ab, ab_len2)
+                if d < best:
+                    best = d
+                    nxt = cc
+            if nxt == c:
+                break
+            c = nxt
+        out[q] = best
+    return out

@@ -128,6 +128,7 @@ COMPILED_MIN_SAMPLES = 300_000  # the width search compiled from this many accel
 #   batch on (or once loaded): numba's start-up (0.3 s) against numpy's 1 us more per sample
 PARALLEL_CHECK_CHUNKS = 4  # a stream of this many check chunks (2^17 samples each) is checked on every core
 PARALLEL_WIDTH_SAMPLES = 1 << 21  # ... and the widths searched on every core from this many samples
+FOLLOW_REACH = 2         # the chords either side a followed sample's bound searches at each step
 QUERY_WORKERS = -1       # the path-deviation check's KD-tree queries on every core (same answers)
 LIMIT_NOISE = 1e-6      # a joint difference over its limit by less than this share is rounding (a
                         # profile at the limit exactly: positions are differences of prefix integrals)
@@ -443,13 +444,25 @@ class ProgrammedPath:
             idx = np.flatnonzero(group == g)
             self.groups.append((idx, float(half[idx].max()), cKDTree(mid[idx])))
 
-    def upper_bound(self, points):
+    def upper_bound(self, points, follows=None):
         """A bound from above of ``distance`` that needs no ball query: the distance to the
         nearest dense point and to the two chords through it (``distance`` takes the minimum over
-        a superset of these, computed the same way, so it never exceeds this)."""
+        a superset of these, computed the same way, so it never exceeds this). ``follows`` (a
+        mask): the points that are the stream's next sample after the one before them; those
+        are bounded by a local search along the chords from where that one's ended
+        (``filter_kernels.followed_chord_bound``, compiled: a nearest-point query of every
+        sample was a third of the check), the others by the query."""
         points = np.asarray(points, float).reshape(-1, 3)
         if not len(points) or len(self.dense) < 2:
             return np.zeros(len(points))
+        if follows is not None and use_compiled("auto", len(points), PARTIAL_COMPILED_MIN, f"{__package__}.filter_kernels"):
+            from . import filter_kernels    # numba loads on first use
+            follows = np.asarray(follows, bool).copy()
+            follows[0] = False
+            start = np.zeros(len(points), np.int64)
+            start[~follows] = self.tree.query(points[~follows], workers=QUERY_WORKERS)[1]
+            return filter_kernels.followed_chord_bound(np.ascontiguousarray(points), start, follows, self.a, self.ab,
+                                                       self.ab_len2, FOLLOW_REACH, np.empty(len(points)))
         ub, k = self.tree.query(points, workers=QUERY_WORKERS)
         for c in (k - 1, k):                 # chord c joins dense points c and c + 1
             valid = (c >= 0) & (c < len(self.a))
@@ -459,12 +472,12 @@ class ProgrammedPath:
             ub = np.where(valid, np.minimum(ub, np.linalg.norm(points - (a + t[:, None] * ab), axis=1)), ub)
         return ub
 
-    def deviation_ratios(self, points, allowed, watch, batch=1 << 12):
+    def deviation_ratios(self, points, allowed, watch, batch=1 << 12, follows=None):
         """distance / allowed, exact where it may pass ``watch`` and for the largest of all;
-        elsewhere the upper bound, which passes neither (both come out as from ``distance``
-        everywhere: a stream's samples mostly lie far inside the tolerance, and the ball query of
-        every one took 2/3 of a raster's check)."""
-        ratio = self.upper_bound(points) / allowed
+        elsewhere the upper bound (``follows``: ``upper_bound``'s), which passes neither (both
+        come out as from ``distance`` everywhere: a stream's samples mostly lie far inside the
+        tolerance, and the ball query of every one took 2/3 of a raster's check)."""
+        ratio = self.upper_bound(points, follows) / allowed
         exact = ratio > watch
         if exact.any():
             ratio[exact] = self.distance(points[exact]) / allowed[exact]
@@ -615,7 +628,8 @@ def _check_chunk(ctx, c0):
         ci = np.flatnonzero(curved)
         if len(ci):
             allowed = np.minimum(tol[a_seg[ci]], tol[b_seg[ci]]) + DEVIATION_SLACK_MM
-            ratio = programmed.deviation_ratios(P[ci, :3], allowed, DEVIATION_WATCH)
+            ratio = programmed.deviation_ratios(P[ci, :3], allowed, DEVIATION_WATCH,
+                                                follows=np.r_[False, (np.diff(ci) == 1) & (np.diff(k[ci]) == 1)])
             dev_ratio = max(dev_ratio, float(ratio.max()))
             bad = ratio > DEVIATION_WATCH
             if bad.any():
