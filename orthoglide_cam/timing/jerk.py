@@ -1220,7 +1220,7 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
             run_shares = [np.concatenate([c, x]) for c, x in zip(shares, s_shares)]
             kw = dict(plan_kw, extra_gridpoints=knees)
         raw = planmod.plan(motions, m_plan, program=program, toolpath=tp, progress=solve_bar,
-                           speed_caps=run_caps, acceleration_shares=run_shares, **kw)
+                           speed_caps=run_caps, acceleration_shares=run_shares, peaks=False, **kw)
         # the filter adds its window to every run
         if beat is not None and raw.cycle_time_s >= beat:
             return _left(check_bar)

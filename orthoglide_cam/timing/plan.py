@@ -871,7 +871,7 @@ def _peaks(ctx, sd_all, chunk=1 << 16):
 def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=None,
          line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
          window_points=WINDOW_POINTS, workers=None, speed_caps=None, acceleration_shares=None,
-         extra_gridpoints=None, solver="auto") -> ToppraPlan:
+         extra_gridpoints=None, solver="auto", peaks: bool = True) -> ToppraPlan:
     """Plan a canonical motion stream on ``machine``: the time-optimal timing under joint velocity
     and acceleration limits, programmed feeds and the Cartesian acceleration limit if given.
     ``density`` multiplies the gridpoints (the optimality check); ``window_points`` is the
@@ -886,7 +886,9 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     (mm) to add to the grid (``gridpoints``' ``extra_s``). ``solver``: "compiled" (toppra's
     passes compiled, ``topp_kernel``), "toppra" (toppra itself, the reference; the same profile)
     or "auto" (compiled on ``COMPILED_MIN_GRIDPOINTS`` gridpoints or more, or once loaded).
-    ``reach`` is the job's ``reach.Reach`` of these motions on this machine."""
+    ``reach`` is the job's ``reach.Reach`` of these motions on this machine. ``peaks`` False:
+    the peak ratios at the gridpoints are left NaN unless a Cartesian acceleration limit is set
+    (the jerk planner's rounds read their streams' own, and TOPP-RA's cost a fifth of a plan)."""
     t_begin = _time.perf_counter()
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
     files = list(getattr(program, "files", []) or [])
@@ -994,7 +996,8 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     arrival = np.zeros(tp.n_segments + 1)
     arrival[seg_l[ends] + 1] = t_of_grid[ends]
 
-    pk = _peaks(ctx, sd_all)
+    pk = (_peaks(ctx, sd_all) if peaks or tip_acc is not None
+          else {"velocity": np.nan, "acceleration": np.nan, "feed": np.nan, "tip": None})
 
     windows = []
     for wi, (i0, i1, ov, dt, stop) in enumerate(windows_raw):
