@@ -1188,7 +1188,7 @@ def _range_of(x, lo, hi, closed=True):
 
 
 def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress, max_rounds, plan_kw,
-            attempt=1, shaped=True, learned: Learned | None = None, beat=None):
+            attempt=1, shaped=True, learned: Learned | None = None, beat=None, straight: dict | None = None):
     """TOPP-RA with the given acceleration shares, filtered and checked, redone until the stream
     holds (True) or the rounds run out (False). A joint limit passed by a little (the Jacobian
     changing across a window) derates that limit for TOPP-RA, or widens the window for jerk; a
@@ -1198,8 +1198,11 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
     caps and derates to start from. Returns the plan, whether it holds, the arc-length ranges of
     the runs still outside the tolerance and what these rounds learned (``Learned``, the caps
     the last check asked for included); None as soon as a round's stream takes ``beat`` (s) or
-    longer: the rounds after it only slow it down."""
+    longer: the rounds after it only slow it down. ``straight``: the straight stretches' shapes
+    already found on ``tp``, by the limits' scales (a route's rounds and candidates mostly plan
+    at the same ones)."""
     learned = Learned() if learned is None else learned
+    straight = {} if straight is None else straight
     v_scale, a_scale, t_scale = learned.v_scale, learned.a_scale, learned.t_scale
     feed_caps = _feed_join_caps(tp, machine)
     n_feed = len(feed_caps[0])
@@ -1215,7 +1218,10 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
         run_caps, run_shares, kw = caps, shares, plan_kw
         if shaped:
             # the straight stretches shaped for the limits TOPP-RA plans with this round
-            s_caps, s_shares, knees = _straight_run_limits(tp, m_plan, 1.0 / t_scale)
+            key = (v_scale, a_scale, t_scale)
+            if key not in straight:
+                straight[key] = _straight_run_limits(tp, m_plan, 1.0 / t_scale)
+            s_caps, s_shares, knees = straight[key]
             run_caps = [np.concatenate([c, x]) for c, x in zip(caps, s_caps)]
             run_shares = [np.concatenate([c, x]) for c, x in zip(shares, s_shares)]
             kw = dict(plan_kw, extra_gridpoints=knees)
@@ -1272,7 +1278,8 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
     return p, False, (r_lo[bad], r_hi[bad]), learnt()
 
 
-def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw, label=None):
+def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw, label=None,
+                   straight=None):
     """Per stop-to-stop stretch with arcs or blends, the acceleration share (of those
     ``CORNER_CANDIDATES`` times the corner share) whose stream is fastest there and holds every
     limit after ``CANDIDATE_ROUNDS`` rounds: a higher share speeds up the tangential motion and
@@ -1297,7 +1304,8 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
         cand = np.minimum(1.0, base * m)
         p, ok, _, lrn = _rounds(motions, machine, program, tp, programmed, rate_hz, [lo, hi, cand], progress,
                                 CANDIDATE_ROUNDS, plan_kw,
-                                attempt=f"share {n + 1}" if label is None else f"{label} share {n + 1}")
+                                attempt=f"share {n + 1}" if label is None else f"{label} share {n + 1}",
+                                straight=straight)
         learned.append(lrn)
         if ok:
             held_plans[n] = (cand, p)
@@ -1357,10 +1365,11 @@ def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rou
     curvy = arcs[last + 1] > arcs[first]
     shares = [tp.s0[first][curvy], tp.s0[last + 1][curvy], np.full(int(curvy.sum()), corner_share)]
     chosen = fallback = learned = None
+    straight = {}       # the straight stretches' shapes on tp, by the limits' scales
     if shaped and curvy.any():
         if searched:
             shares[2], chosen, fallback, learned, bound = _corner_shares(
-                motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw, label)
+                motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw, label, straight)
             if beat is not None and bound >= beat:
                 # its rounds would only add caps to the candidates' times (bear.nc's routes with
                 # whole blends: about 242 s at best against the first route's 214.4 s)
@@ -1375,7 +1384,8 @@ def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rou
             p, ok, bad, chosen = chosen, True, None, None
         else:
             res = _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress, max_rounds,
-                          plan_kw, attempts if label is None else f"{label} {attempts}", shaped, learned, beat)
+                          plan_kw, attempts if label is None else f"{label} {attempts}", shaped, learned, beat,
+                          straight)
             if res is None:
                 # slower than the stream to beat, and only slower to come
                 if fallback is not None and fallback.cycle_time_s < beat:
