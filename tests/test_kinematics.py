@@ -206,3 +206,16 @@ def test_the_compiled_joint_acceleration_is_the_numpy_one_bit_for_bit():
     np.testing.assert_array_equal(k.joint_acceleration(P, dP, ddP, sd, sdd, compiled=True), ref)
     C = Machine.cartesian()
     np.testing.assert_array_equal(C.kinematics.joint_acceleration(P, dP, ddP, sd, sdd, compiled=True), ddP * (sd * sd)[:, None] + dP * sdd[:, None])
+
+
+def test_the_compiled_joint_path_is_the_numpy_one_bit_for_bit():
+    """``Orthoglide.joint_path(compiled=True)`` (orthoglide_kernels, numba: TOPP-RA's windows read
+    every gridpoint's) against its numpy form: rho with the joint offsets, rho' and rho'', the
+    same bits on 200,000 random points of the cube with random path derivatives."""
+    rng = np.random.default_rng(12)
+    n = 200_000
+    P = M.cube_min + rng.random((n, 3)) * (M.cube_max - M.cube_min)
+    dP = rng.normal(size=(n, 3))
+    ddP = rng.normal(size=(n, 3)) * rng.choice([0.0, 0.1, 30.0], n)[:, None]
+    for a, b in zip(M.joint_path(P, dP, ddP, compiled=True), M.joint_path(P, dP, ddP)):
+        np.testing.assert_array_equal(a, b)

@@ -393,3 +393,22 @@ def test_sharp_corners_between_long_moves_stop_where_the_jerk_limited_stream_ask
         assert sharp.stop_after[:-1].sum() == stops_at, pts
         assert sharp.blend.sum() == len(pts) - 2 - stops_at
         assert sharp.path_length_mm > default.path_length_mm - 1e-9 or stops_at == 0
+
+
+@pytest.mark.parametrize("name", ["pocket-helical.nc", "arcs-3planes.nc", "engrave.nc"])
+def test_the_compiled_evaluation_is_the_numpy_one_bit_for_bit(name):
+    """``ToolPath.evaluate(compiled=True)`` (``evaluate_kernel``, numba: TOPP-RA's windows read
+    every gridpoint) against its numpy form on lines, arcs in three planes and helices: the same
+    P, P', P'' bits at 100,000 random arc lengths, the segments' starts and ends, on the segment
+    found and on a forced one (the left side of a join)."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / name)
+    tp = toolpath.build(prog.motions, Machine.default(), program=prog)
+    assert np.any(tp.kind != toolpath.LINE)
+    rng = np.random.default_rng(9)
+    s = np.concatenate([rng.uniform(0, tp.s0[-1], 100_000), tp.s0])
+    seg = tp.segment_at(s)
+    for forced in (None, np.maximum(seg - (s == tp.s0[seg]), 0)):
+        for a, b in zip(tp.evaluate(s, forced, compiled=True), tp.evaluate(s, forced)):
+            np.testing.assert_array_equal(a, b)

@@ -152,10 +152,20 @@ class ToolPath:
         return self.mark_line[i]
 
     # ------------------------------------------------------------------ evaluation
-    def evaluate(self, s, seg=None):
+    def evaluate(self, s, seg=None, compiled: bool = False):
         """P, dP/ds, d2P/ds2 (each (N,3), machine frame, mm) at arc lengths s (N,); on a table
         machine the controlled coordinates (N, 3 + k): part-frame x, y, z and the angles.
-        ``seg`` forces the segment (to take the left side of a join)."""
+        ``seg`` forces the segment (to take the left side of a join). ``compiled``: on a
+        3-coordinate path, by ``evaluate_kernel`` (the same bits)."""
+        if compiled and self.a0 is None:
+            from .evaluate_kernel import evaluate    # numba loads on first use
+            s = np.ascontiguousarray(np.asarray(s, float).ravel())
+            seg = self.segment_at(s) if seg is None else np.ascontiguousarray(np.asarray(seg, np.intp).ravel())
+            n = len(s)
+            out = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+            evaluate(s, seg, self.kind, self.s0, self.p0, self.e1, self.e2, self.n, self.r0, self.dr,
+                     self.sweep, self.rise, *out)
+            return out
         s, seg, sigma = self._where(s, seg)
         P = self._line_points(seg, sigma)      # the arcs' rows are replaced below
         dP = self.e1[seg]

@@ -565,14 +565,16 @@ def _window_data(ctx, lo, hi):
     tp, machine = ctx["tp"], ctx["machine"]
     sl = slice(lo, hi + 1)
     s, seg_l, seg_r = ctx["s"][sl], ctx["seg_l"][sl], ctx["seg_r"][sl]
-    PR = tp.evaluate(s, seg_r)
-    JR = machine.joint_path(*PR)
+    # with the compiled passes the path and joints are evaluated compiled too (the same bits)
+    compiled = ctx.get("solver", "compiled") == "compiled"
+    PR = tp.evaluate(s, seg_r, compiled=compiled)
+    JR = machine.joint_path(*PR, compiled=compiled)
     two = np.flatnonzero(seg_l != seg_r)
     if len(two):
         PL = tuple(a.copy() for a in PR)
         JL = tuple(a.copy() for a in JR)
-        pl = tp.evaluate(s[two], seg_l[two])
-        jl = machine.joint_path(*pl)
+        pl = tp.evaluate(s[two], seg_l[two], compiled=compiled)
+        jl = machine.joint_path(*pl, compiled=compiled)
         for full, part in zip(PL + JL, pl + jl):
             full[two] = part
     else:
