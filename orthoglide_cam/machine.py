@@ -493,8 +493,11 @@ class Machine:
         return self.kinematics.condition_number(P)
 
     def joint_path(self, P, dP, ddP, compiled: bool = False):
-        """rho (with offsets), rho', rho'' along a machine-frame path (``Kinematics.joint_path``)."""
-        return self.kinematics.joint_path(P, dP, ddP, compiled=compiled)
+        """rho (with offsets), rho', rho'' along a machine-frame path (``Kinematics.joint_path``;
+        ``compiled``: ``Kinematics.compiled_joint_path``, the same bits)."""
+        if compiled:
+            return self.kinematics.compiled_joint_path(P, dP, ddP)
+        return self.kinematics.joint_path(P, dP, ddP)
 
     def reachability(self, P, cube_tolerance_mm: float = 1e-6) -> np.ndarray:
         """Bit flags per machine-frame point (kinematics.OUTSIDE_*); 0 means fine."""

@@ -125,7 +125,7 @@ def test_a_straight_stretch_is_shaped_for_a_window_of_a_over_j():
                                   "../../shared/corpus/programs/engrave.ngc"])
 def test_the_compiled_width_search_gives_the_numpy_reference_widths(name):
     """The width search compiled (``filter_kernels.acceleration_change``, the raw joint
-    acceleration from ``filter_kernels.path_derivatives`` and the Orthoglide's
+    acceleration from ``filter_kernels.path_state``, ``path.evaluate_kernel`` and the Orthoglide's
     ``joint_acceleration`` kernel) against its numpy form: the same widths, bit for bit, for
     every run of a program (blended, helical, arcs in three planes, a corpus engraving of 13
     runs), at two jerk scales."""
@@ -146,25 +146,23 @@ def test_the_compiled_width_search_gives_the_numpy_reference_widths(name):
 
 @pytest.mark.parametrize("name", ["pocket-helical.nc", "arcs-3planes.nc", "engrave.nc"])
 def test_the_compiled_path_state_is_the_numpy_one_bit_for_bit(name):
-    """``filter_kernels.path_derivatives`` (the width search's path state: s, sdot, sddot and
-    P, P', P'' on lines, arcs in three planes and helices) against ``ToppraPlan._locate`` and
-    ``ToolPath.evaluate``: the same bits at 100,000 random times, the knots themselves and
-    times before the start and after the end, and so the same joint accelerations."""
+    """``filter_kernels.path_state`` (the width search's s, its segment, sdot and sddot) against
+    ``ToppraPlan._locate``: the same bits at 100,000 random times, the knots themselves and
+    times before the start and after the end; and so, with the compiled evaluations of the tool
+    path (lines, arcs in three planes, helices) and the joints, the same joint accelerations."""
     from pathlib import Path
     from orthoglide_cam import gcode
     from orthoglide_cam.timing import filter_kernels
     prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / name)
     raw = plan.plan(prog.motions, M, program=prog)
-    tp = raw.toolpath
-    assert np.any(tp.kind[raw.interval_segment] != toolpath.LINE)
+    assert np.any(raw.toolpath.kind[raw.interval_segment] != toolpath.LINE)
     rng = np.random.default_rng(5)
     t = np.concatenate([rng.uniform(-0.1, raw.cycle_time_s + 0.1, 100_000), raw.knot_t, [-1.0, 1e9]])
     n = len(t)
-    got = [np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n)]
-    filter_kernels.path_derivatives(t, raw.knot_t, raw.knot_s, raw.knot_sd, raw.interval_sdd, raw.interval_segment,
-                                    tp.kind, tp.s0, tp.p0, tp.e1, tp.e2, tp.n, tp.r0, tp.dr, tp.sweep, tp.rise, *got)
+    got = [np.empty(n), np.empty(n, np.int64), np.empty(n), np.empty(n)]
+    filter_kernels.path_state(t, raw.knot_t, raw.knot_s, raw.knot_sd, raw.interval_sdd, raw.interval_segment, *got)
     _, i, s, sd, u = raw._locate(t)
-    for a, b in zip(got, (*tp.evaluate(s, raw.interval_segment[i]), sd, u)):
+    for a, b in zip(got, (s, raw.interval_segment[i], sd, u)):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(jerk._raw_joint_acceleration(raw, t, True), raw.joint_acceleration(t))
 

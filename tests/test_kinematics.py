@@ -209,7 +209,7 @@ def test_the_compiled_joint_acceleration_is_the_numpy_one_bit_for_bit():
 
 
 def test_the_compiled_joint_path_is_the_numpy_one_bit_for_bit():
-    """``Orthoglide.joint_path(compiled=True)`` (orthoglide_kernels, numba: TOPP-RA's windows read
+    """``Orthoglide.compiled_joint_path`` (orthoglide_kernels, numba: TOPP-RA's windows read
     every gridpoint's) against its numpy form: rho with the joint offsets, rho' and rho'', the
     same bits on 200,000 random points of the cube with random path derivatives."""
     rng = np.random.default_rng(12)
@@ -218,4 +218,7 @@ def test_the_compiled_joint_path_is_the_numpy_one_bit_for_bit():
     dP = rng.normal(size=(n, 3))
     ddP = rng.normal(size=(n, 3)) * rng.choice([0.0, 0.1, 30.0], n)[:, None]
     for a, b in zip(M.joint_path(P, dP, ddP, compiled=True), M.joint_path(P, dP, ddP)):
+        np.testing.assert_array_equal(a, b)
+    C = Machine.cartesian()           # no kernel: the member is joint_path itself
+    for a, b in zip(C.joint_path(P, dP, ddP, compiled=True), C.joint_path(P, dP, ddP)):
         np.testing.assert_array_equal(a, b)

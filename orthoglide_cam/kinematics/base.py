@@ -101,12 +101,15 @@ class Kinematics:
         """J^-1 (N, n_joints, n_coordinates): joint rates = J^-1 @ tool velocity."""
         raise NotImplementedError
 
-    def joint_path(self, P, dP, ddP, compiled: bool = False):
+    def joint_path(self, P, dP, ddP):
         """rho (offsets included), rho' and rho'' (N, n_joints) along a path given P(s), P'(s),
-        P''(s) (N, n_coordinates): rho' = J^-1 P', rho'' = J^-1 P'' + (d J^-1 / ds) P'.
-        ``compiled``: a machine with a compiled form uses it (the same bits; TOPP-RA's windows
-        read every gridpoint's)."""
+        P''(s) (N, n_coordinates): rho' = J^-1 P', rho'' = J^-1 P'' + (d J^-1 / ds) P'."""
         raise NotImplementedError
+
+    def compiled_joint_path(self, P, dP, ddP):
+        """``joint_path`` by a compiled kernel where the machine has one (the same bits: TOPP-RA's
+        windows read every gridpoint's); ``joint_path`` itself by default."""
+        return self.joint_path(P, dP, ddP)
 
     def joint_acceleration(self, P, dP, ddP, sd, sdd, compiled: bool = False) -> np.ndarray:
         """Joint acceleration rho'' sdot^2 + rho' sddot (N, n_joints) of a path moving at sdot

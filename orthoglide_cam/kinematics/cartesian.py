@@ -114,7 +114,7 @@ class Cartesian(Kinematics):
     def inverse_jacobian(self, P) -> np.ndarray:
         return np.broadcast_to(np.eye(3), (len(points(P)), 3, 3)).copy()
 
-    def joint_path(self, P, dP, ddP, compiled: bool = False):
+    def joint_path(self, P, dP, ddP):
         return points(P) + self.joint_offset_mm, points(dP).copy(), points(ddP).copy()
 
     def velocity_factors(self, P) -> np.ndarray:

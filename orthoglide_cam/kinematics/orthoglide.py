@@ -633,15 +633,16 @@ class Orthoglide(Kinematics):
     def jacobian(self, P) -> np.ndarray:
         return jacobian(P, self.leg_length_mm)
 
-    def joint_path(self, P, dP, ddP, compiled: bool = False):
-        if compiled:
-            from .orthoglide_kernels import joint_path as kernel    # numba loads on first use
-            P, dP, ddP = (np.ascontiguousarray(_points(x), dtype=float) for x in (P, dP, ddP))
-            n = len(P)
-            return kernel(P, dP, ddP, float(self.leg_length_mm), np.asarray(self.joint_offset_mm, float) * np.ones(3),
-                          np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
+    def joint_path(self, P, dP, ddP):
         rho, d1, d2 = joint_path(P, dP, ddP, self.leg_length_mm)
         return rho + self.joint_offset_mm, d1, d2
+
+    def compiled_joint_path(self, P, dP, ddP):
+        from .orthoglide_kernels import joint_path as kernel    # numba loads on first use
+        P, dP, ddP = (np.ascontiguousarray(_points(x), dtype=float) for x in (P, dP, ddP))
+        n = len(P)
+        return kernel(P, dP, ddP, float(self.leg_length_mm), np.asarray(self.joint_offset_mm, float) * np.ones(3),
+                      np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
 
     def joint_acceleration(self, P, dP, ddP, sd, sdd, compiled: bool = False) -> np.ndarray:
         if not compiled:

@@ -1,5 +1,5 @@
-"""The Orthoglide's hot loop, compiled (numba): ``orthoglide.joint_path``'s joint acceleration,
-the numpy form its reference (the same operations in the same order: the same bits, tested in
+"""The Orthoglide's hot loops, compiled (numba): ``orthoglide.joint_path`` and the joint
+acceleration from it, the numpy forms their reference (the same operations in the same order: the same bits, tested in
 tests/test_kinematics.py). Imported only where a kernel is asked for: numba costs about 0.5 s
 to load."""
 from __future__ import annotations
@@ -10,31 +10,35 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def _leg(LL, sq, a, pdp, b, q, c, dp, ddp, v2, sdd):
+def _sums(P, dP, ddP, n):
+    """Per coordinate p_j^2, p_j p_j', p_j'^2 + p_j p_j'' and their sums over j, at point n."""
+    a0, a1, a2 = P[n, 0] * P[n, 0], P[n, 1] * P[n, 1], P[n, 2] * P[n, 2]
+    b0, b1, b2 = P[n, 0] * dP[n, 0], P[n, 1] * dP[n, 1], P[n, 2] * dP[n, 2]
+    c0 = dP[n, 0] * dP[n, 0] + P[n, 0] * ddP[n, 0]
+    c1 = dP[n, 1] * dP[n, 1] + P[n, 1] * ddP[n, 1]
+    c2 = dP[n, 2] * dP[n, 2] + P[n, 2] * ddP[n, 2]
+    return (a0, a1, a2), (b0, b1, b2), (c0, c1, c2), (a0 + a1) + a2, (b0 + b1) + b2, (c0 + c1) + c2
+
+
+@njit(cache=True, inline="always")
+def _leg(LL, sq, a, pdp, b, q, c, dp, ddp):
+    """Leg i's r_i = sqrt(L^2 - sum_{j != i} p_j^2), rho_i' and rho_i'' (``orthoglide.joint_path``):
+    the sums over j != i as the sum over all less the own term, as numpy forms them."""
     r = math.sqrt(LL - (sq - a))
     s1 = pdp - b
-    d1 = dp - s1 / r
-    d2 = ddp - (q - c) / r - s1 * s1 / (r * r * r)
-    return d2 * v2 + d1 * sdd
+    return r, dp - s1 / r, ddp - (q - c) / r - s1 * s1 / (r * r * r)
 
 
 @njit(cache=True)
 def joint_acceleration(P, dP, ddP, sd, sdd, L, out):
-    """out[n, i] = rho_i'' sdot^2 + rho_i' sddot at each point (``Orthoglide.joint_acceleration``):
-    r_i = sqrt(L^2 - sum_{j != i} p_j^2), rho_i' = p_i' - s1_i / r_i,
-    rho_i'' = p_i'' - s2_i / r_i - s1_i^2 / r_i^3 (``orthoglide.joint_path``)."""
+    """out[n, i] = rho_i'' sdot^2 + rho_i' sddot at each point (``Orthoglide.joint_acceleration``)."""
     LL = L * L
     for n in range(P.shape[0]):
-        a0, a1, a2 = P[n, 0] * P[n, 0], P[n, 1] * P[n, 1], P[n, 2] * P[n, 2]
-        b0, b1, b2 = P[n, 0] * dP[n, 0], P[n, 1] * dP[n, 1], P[n, 2] * dP[n, 2]
-        c0 = dP[n, 0] * dP[n, 0] + P[n, 0] * ddP[n, 0]
-        c1 = dP[n, 1] * dP[n, 1] + P[n, 1] * ddP[n, 1]
-        c2 = dP[n, 2] * dP[n, 2] + P[n, 2] * ddP[n, 2]
-        sq, pdp, q = (a0 + a1) + a2, (b0 + b1) + b2, (c0 + c1) + c2
+        a, b, c, sq, pdp, q = _sums(P, dP, ddP, n)
         v2, u = sd[n] * sd[n], sdd[n]
-        out[n, 0] = _leg(LL, sq, a0, pdp, b0, q, c0, dP[n, 0], ddP[n, 0], v2, u)
-        out[n, 1] = _leg(LL, sq, a1, pdp, b1, q, c1, dP[n, 1], ddP[n, 1], v2, u)
-        out[n, 2] = _leg(LL, sq, a2, pdp, b2, q, c2, dP[n, 2], ddP[n, 2], v2, u)
+        for i in range(3):
+            _, d1, d2 = _leg(LL, sq, a[i], pdp, b[i], q, c[i], dP[n, i], ddP[n, i])
+            out[n, i] = d2 * v2 + d1 * u
     return out
 
 
@@ -43,19 +47,8 @@ def joint_path(P, dP, ddP, L, offset, rho, d1, d2):
     """``orthoglide.joint_path`` (rho with the joint offsets, rho', rho''), point by point."""
     LL = L * L
     for n in range(P.shape[0]):
-        a0, a1, a2 = P[n, 0] * P[n, 0], P[n, 1] * P[n, 1], P[n, 2] * P[n, 2]
-        b0, b1, b2 = P[n, 0] * dP[n, 0], P[n, 1] * dP[n, 1], P[n, 2] * dP[n, 2]
-        c0 = dP[n, 0] * dP[n, 0] + P[n, 0] * ddP[n, 0]
-        c1 = dP[n, 1] * dP[n, 1] + P[n, 1] * ddP[n, 1]
-        c2 = dP[n, 2] * dP[n, 2] + P[n, 2] * ddP[n, 2]
-        sq, pdp, q = (a0 + a1) + a2, (b0 + b1) + b2, (c0 + c1) + c2
+        a, b, c, sq, pdp, q = _sums(P, dP, ddP, n)
         for i in range(3):
-            a = a0 if i == 0 else (a1 if i == 1 else a2)
-            b = b0 if i == 0 else (b1 if i == 1 else b2)
-            c = c0 if i == 0 else (c1 if i == 1 else c2)
-            r = math.sqrt(LL - (sq - a))
-            s1 = pdp - b
+            r, d1[n, i], d2[n, i] = _leg(LL, sq, a[i], pdp, b[i], q, c[i], dP[n, i], ddP[n, i])
             rho[n, i] = (P[n, i] + r) + offset[i]
-            d1[n, i] = dP[n, i] - s1 / r
-            d2[n, i] = ddP[n, i] - (q - c) / r - s1 * s1 / (r * r * r)
     return rho, d1, d2

@@ -541,7 +541,7 @@ class OrthoglideTable(Kinematics):
         Jinv[:, idx, idx] = 1.0
         return Jinv
 
-    def joint_path(self, X, dX, ddX, compiled: bool = False):
+    def joint_path(self, X, dX, ddX):
         """Joints (offsets included), their first and second derivatives (N, 3 + k) along a path
         X(s), X'(s), X''(s) of controlled coordinates (the module docstring's Q', Q'')."""
         X, dX, ddX = self.coordinates(X), self.coordinates(dX), self.coordinates(ddX)

@@ -167,12 +167,11 @@ def partial_integrals(ii, h, knot_s, knot_sd, interval_sdd, interval_segment, ki
 
 
 @njit(cache=True)
-def path_derivatives(t, knot_t, knot_s, knot_sd, interval_sdd, interval_segment, kind, s0, p0, e1, e2,
-                     nn, r0, dr, sweep, rise, P, dP, ddP, sd_out, u_out):
-    """TOPP-RA's path state at times t: P, dP/ds, d2P/ds2 (3 coordinates) and sdot, sddot, as
-    ``plan.ToppraPlan._locate`` and ``toolpath.ToolPath.evaluate`` give them in numpy (the
-    reference: the same operations in the same order, the same bits), point by point without
-    their temporaries. The width search's raw joint acceleration reads it."""
+def path_state(t, knot_t, knot_s, knot_sd, interval_sdd, interval_segment, s_out, seg_out, sd_out, u_out):
+    """TOPP-RA's path state at times t: s, its segment, sdot and sddot, as ``plan.ToppraPlan.
+    _locate`` gives them in numpy (the reference: the same operations in the same order, the same
+    bits), point by point without its temporaries; ``path.evaluate_kernel.evaluate`` then gives
+    P, P', P'' there (the width search's raw joint acceleration)."""
     n = len(interval_sdd)
     for r in range(len(t)):
         x = t[r]
@@ -187,30 +186,10 @@ def path_derivatives(t, knot_t, knot_s, knot_sd, interval_sdd, interval_segment,
         i = min(max(a - 1, 0), n - 1)
         tau = min(max(x - knot_t[i], 0.0), knot_t[i + 1] - knot_t[i])
         v0, u = knot_sd[i], interval_sdd[i]
-        s = min(max(knot_s[i] + v0 * tau + 0.5 * u * tau * tau, knot_s[i]), knot_s[i + 1])
+        s_out[r] = min(max(knot_s[i] + v0 * tau + 0.5 * u * tau * tau, knot_s[i]), knot_s[i + 1])
+        seg_out[r] = interval_segment[i]
         sd_out[r] = max(v0 + u * tau, 0.0)
         u_out[r] = u
-        k = interval_segment[i]
-        sigma = s - s0[k]
-        if kind[k] == 0:
-            for c in range(3):
-                P[r, c] = e1[k, c] * sigma + p0[k, c]
-                dP[r, c] = e1[k, c]
-                ddP[r, c] = 0.0
-        else:
-            Th = sweep[k]
-            kk = Th / (s0[k + 1] - s0[k])
-            th = sigma * kk
-            drr = dr[k] / Th
-            rad = r0[k] + drr * th
-            co, sn = np.cos(th), np.sin(th)
-            hr = rise[k] / Th
-            for c in range(3):
-                radial = co * e1[k, c] + sn * e2[k, c]
-                tang = co * e2[k, c] - sn * e1[k, c]
-                P[r, c] = p0[k, c] + rad * radial + (hr * th) * nn[k, c]
-                dP[r, c] = kk * (drr * radial + rad * tang + hr * nn[k, c])
-                ddP[r, c] = (kk * kk) * (2 * drr * tang - rad * radial)
 
 
 @njit(cache=True)

@@ -772,24 +772,20 @@ def _run_accelerations(ctx, r_idx, counts):
     return a
 
 
-def _path_arrays(n: int):
-    """P, P', P'' (n, 3), sdot and sddot (n,): what ``filter_kernels``' path-state kernels fill."""
-    return np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n)
-
-
 def _raw_joint_acceleration(raw, t, compiled: bool):
     """TOPP-RA's joint acceleration at times t (``raw.joint_acceleration``): with ``compiled``,
-    on a 3-coordinate path, its path state from ``filter_kernels.path_derivatives`` and the
-    kinematics' compiled ``joint_acceleration`` where it has one (the same bits)."""
+    on a 3-coordinate path, its path state from ``filter_kernels.path_state`` and the tool
+    path's and the kinematics' compiled evaluations (the same bits)."""
     tp = raw.toolpath
     if not compiled or tp.a0 is not None:
         return raw.joint_acceleration(t)
     from . import filter_kernels    # numba loads on first use
-    t = np.asarray(t, float).ravel()
-    out = _path_arrays(len(t))
-    filter_kernels.path_derivatives(t, raw.knot_t, raw.knot_s, raw.knot_sd, raw.interval_sdd, raw.interval_segment,
-                                    tp.kind, tp.s0, tp.p0, tp.e1, tp.e2, tp.n, tp.r0, tp.dr, tp.sweep, tp.rise, *out)
-    return raw.machine.kinematics.joint_acceleration(*out, compiled=True)
+    t = np.ascontiguousarray(np.asarray(t, float).ravel())
+    n = len(t)
+    s, seg, sd, u = np.empty(n), np.empty(n, np.int64), np.empty(n), np.empty(n)
+    filter_kernels.path_state(t, raw.knot_t, raw.knot_s, raw.knot_sd, raw.interval_sdd, raw.interval_segment,
+                              s, seg, sd, u)
+    return raw.machine.kinematics.joint_acceleration(*tp.evaluate(s, seg, compiled=True), sd, u, compiled=True)
 
 
 def _block_peak(ctx, block):
