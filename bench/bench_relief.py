@@ -7,7 +7,8 @@ venv) for the ratio.
         [--corpus programs/tort.ngc,programs-more/cncjs__tball-pocket.gcode] [--timeout 3600] [--only-before]
 
 Wall time and CPU time (this process's children: the command and its union workers) per run,
-the JSON's per-stage timings and the findings' codes, which must be the same before and after.
+the JSON's per-stage timings and peak memory (the command's at the end of each stage, its
+simulation workers') and the findings' codes, which must be the same before and after.
 Figures: bench/README.md.
 """
 from __future__ import annotations
@@ -52,6 +53,7 @@ def run(python: str, program: Path, extra: list[str], timeout: float, tmp: Path)
     if code is not None and rep.exists():
         d = json.loads(rep.read_text())
         out["timings_s"] = d.get("timings_s")
+        out["peak_rss_mb"] = d.get("peak_rss_mb") or {}
         out["motions"] = (d.get("motion") or {}).get("motions")
         out["findings"] = [(f["code"], f["line"], f["message"]) for f in d["findings"]]
     return out
@@ -66,6 +68,10 @@ def show(label: str, r: dict) -> None:
     codes = sorted({f[0] for f in r.get("findings", [])})
     print(f"  {label:7s} exit {r['exit']} wall {r['wall_s']:7.1f} s  cpu {r['cpu_s']:7.1f} s  [{stages}]  "
           f"findings {codes}", flush=True)
+    # the command's peak resident memory at the end of each stage, and its simulation workers'
+    peaks = r.get("peak_rss_mb") or {}
+    if peaks:
+        print("          peak RSS MB [" + " ".join(f"{k} {v:.0f}" for k, v in peaks.items()) + "]", flush=True)
 
 
 def main():
