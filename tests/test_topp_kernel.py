@@ -130,3 +130,27 @@ def test_every_window_matches_toppra(monkeypatch, case):
             continue
         planned += res.plan is not None
     assert planned >= 1 and count["windows"] >= 5, count
+
+
+@pytest.mark.parametrize("name", ["pocket-helical.nc", "rapid-into-stock.nc", "engrave.nc"])
+def test_the_compiled_speed_bounds_are_the_numpy_ones_bit_for_bit(name):
+    """``topp_kernel.speed_bounds`` (a window's bounds on sdot^2 from the joint velocity limits
+    and the feed) against ``plan._x_upper``'s numpy form at every gridpoint of a program, both
+    sides of every join, on both machines: the same bits, rapids' infinite bound included,
+    and a tangent of zero length (the feed bound infinite by IEEE division, as in numpy)."""
+    from orthoglide_cam import gcode
+    from orthoglide_cam.path import toolpath as tpmod
+    prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / name)
+    for machine in (Machine.default(), Machine.cartesian()):
+        tp = tpmod.build(prog.motions, machine, program=prog)
+        s = np.linspace(0.0, tp.s0[-1], 20_001)
+        for seg in (tp.segment_at(s), np.maximum(tp.segment_at(s) - 1, 0)):
+            P, dP, ddP = tp.evaluate(s, seg)
+            dP[::997] = 0.0
+            _, drho, _ = machine.joint_path(P, dP, ddP)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ref = planmod._x_upper(tp, machine, seg, dP, drho)
+            got = planmod._x_upper(tp, machine, seg, dP, drho, compiled=True)
+            assert np.isinf(ref[1]).any()
+            for a, b in zip(got, ref):
+                np.testing.assert_array_equal(a, b)

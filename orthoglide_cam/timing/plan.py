@@ -512,9 +512,17 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
     return s, seg_left, seg_right, end_pt
 
 
-def _x_upper(tp, machine, seg, dP, drho):
-    """Upper bounds on sdot^2 at gridpoints: (joint velocity, feed)."""
+def _x_upper(tp, machine, seg, dP, drho, compiled=False):
+    """Upper bounds on sdot^2 at gridpoints: (joint velocity, feed). ``compiled``: on a
+    3-coordinate path by ``topp_kernel.speed_bounds`` (the same bits)."""
     v = machine.joint_velocity_limits
+    if compiled and tp.a0 is None:
+        from . import topp_kernel      # numba loads on first use
+        n = len(seg)
+        xj, xf = np.empty(n), np.empty(n)
+        topp_kernel.speed_bounds(np.ascontiguousarray(drho, dtype=float), np.ascontiguousarray(dP, dtype=float),
+                                 np.asarray(v, float), np.ascontiguousarray(tp.feed_mm_s[seg], dtype=float), xj, xf)
+        return xj, xf
     with np.errstate(divide="ignore", over="ignore"):
         xj = np.min((v / np.maximum(np.abs(drho), 1e-300)) ** 2, axis=1)
         feed = tp.feed_mm_s[seg]
@@ -579,8 +587,8 @@ def _window_data(ctx, lo, hi):
             full[two] = part
     else:
         PL, JL = PR, JR
-    xj_r, xf_r = _x_upper(tp, machine, seg_r, PR[1], JR[1])
-    xj_l, xf_l = _x_upper(tp, machine, seg_l, PL[1], JL[1])
+    xj_r, xf_r = _x_upper(tp, machine, seg_r, PR[1], JR[1], compiled)
+    xj_l, xf_l = _x_upper(tp, machine, seg_l, PL[1], JL[1], compiled)
     x_joint, x_feed = np.minimum(xj_r, xj_l), np.minimum(xf_r, xf_l)
     iseg = seg_r[:-1]
     delta = np.where(tp.kind[iseg] == tpmod.ARC, tp.sweep[iseg] * np.diff(s)

@@ -248,3 +248,20 @@ def stage_rows(constraints, path, gridpoints):
     return (np.ascontiguousarray(np.concatenate(a_cols, axis=1)),
             np.ascontiguousarray(np.concatenate(b_cols, axis=1)),
             np.ascontiguousarray(np.concatenate(c_cols, axis=1)), x_low, x_high)
+
+
+@njit(cache=True, error_model="numpy")
+def speed_bounds(drho, dP, v, feed, xj, xf):
+    """``plan._x_upper`` on a 3-coordinate path, point by point (the same bits): xj the least
+    (v_j / |rho_j'|)^2 over the joints, xf (F / |P'|)^2 (inf on rapids, IEEE division)."""
+    for r in range(drho.shape[0]):
+        m = 0.0
+        for j in range(drho.shape[1]):
+            q = v[j] / max(abs(drho[r, j]), 1e-300)
+            q = q * q
+            if j == 0 or q < m:
+                m = q
+        xj[r] = m
+        n = np.sqrt(dP[r, 0] * dP[r, 0] + dP[r, 1] * dP[r, 1] + dP[r, 2] * dP[r, 2])
+        f = feed[r] / n
+        xf[r] = f * f
