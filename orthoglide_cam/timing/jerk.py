@@ -823,7 +823,6 @@ def _batch_widths(ctx, r_idx):
         rr = np.repeat(np.arange(len(r_idx)), n_r)
         k = np.arange(len(rr)) - np.repeat(first, n_r)
         ext[base[rr] + m_max[rr] + k] = a
-    if not use_kernel:
         pr = np.repeat(np.arange(len(r_idx)), n_pos)
         pk = np.arange(len(pr)) - np.repeat(np.cumsum(n_pos) - n_pos, n_pos)
         pos = base[pr] + m_max[pr] + pk
