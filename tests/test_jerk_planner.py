@@ -531,3 +531,24 @@ def test_a_short_stream_gets_the_whole_blend_route_only_where_it_can_differ_and_
             q, ok, _ = jerk._route(prog.motions, M, prog, tight, jerk.ProgrammedPath(prog.motions, M, prog),
                                    RATE, None, jerk.MAX_ROUNDS, {}, shaped=True)
             assert ok and p.cycle_time_s < q.cycle_time_s
+
+
+@pytest.mark.parametrize("name", ["drill-canned.nc", "engrave.nc", "pocket-helical.nc"])
+def test_the_exact_deviation_is_the_least_over_every_chord(name):
+    """``ProgrammedPath.distance`` (the nearest dense point, then a ball query per chord group:
+    a drilling cycle's retracts pass the same points again and again) against the minimum over
+    every chord of the programmed path, the same formula: bit for bit, on points along the path,
+    beside it and far from it."""
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / name)
+    pp = jerk.ProgrammedPath(prog.motions, M, prog)
+    rng = np.random.default_rng(4)
+    base = pp.dense[rng.integers(0, len(pp.dense), 600)]
+    pts = base + rng.normal(size=base.shape) * rng.choice([0.0, 0.003, 0.02, 2.0], (len(base), 1))
+    got = pp.distance(pts)
+    brute = np.empty(len(pts))
+    for i, q in enumerate(pts):
+        t = np.clip(((q - pp.a) * pp.ab).sum(1) / pp.ab_len2, 0.0, 1.0)
+        brute[i] = np.linalg.norm(q - (pp.a + t[:, None] * pp.ab), axis=1).min()
+    np.testing.assert_array_equal(got, brute)
