@@ -547,8 +547,6 @@ def test_the_exact_deviation_is_the_least_over_every_chord(name):
     base = pp.dense[rng.integers(0, len(pp.dense), 600)]
     pts = base + rng.normal(size=base.shape) * rng.choice([0.0, 0.003, 0.02, 2.0], (len(base), 1))
     got = pp.distance(pts)
-    brute = np.empty(len(pts))
-    for i, q in enumerate(pts):
-        t = np.clip(((q - pp.a) * pp.ab).sum(1) / pp.ab_len2, 0.0, 1.0)
-        brute[i] = np.linalg.norm(q - (pp.a + t[:, None] * pp.ab), axis=1).min()
+    every = np.arange(len(pp.a))
+    brute = np.array([pp.chord_distances(q[None, :], every).min() for q in pts])
     np.testing.assert_array_equal(got, brute)

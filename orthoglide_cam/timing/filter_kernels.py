@@ -221,7 +221,7 @@ def place_runs(a, first, count, at, ext):
 
 @njit(cache=True)
 def _chord_distance(points, q, c, a, ab, ab_len2):
-    """|points[q] - chord c| as ``jerk.ProgrammedPath`` computes it in numpy (the same bits)."""
+    """|points[q] - chord c| as ``jerk.ProgrammedPath.chord_distances`` computes it (the same bits)."""
     d0, d1, d2 = points[q, 0] - a[c, 0], points[q, 1] - a[c, 1], points[q, 2] - a[c, 2]
     t = min(max((d0 * ab[c, 0] + d1 * ab[c, 1] + d2 * ab[c, 2]) / ab_len2[c], 0.0), 1.0)
     x0 = points[q, 0] - (a[c, 0] + t * ab[c, 0])

@@ -466,11 +466,16 @@ class ProgrammedPath:
         ub, k = self.tree.query(points, workers=QUERY_WORKERS)
         for c in (k - 1, k):                 # chord c joins dense points c and c + 1
             valid = (c >= 0) & (c < len(self.a))
-            cc = np.clip(c, 0, len(self.a) - 1)
-            a, ab = self.a[cc], self.ab[cc]
-            t = np.clip(((points - a) * ab).sum(1) / self.ab_len2[cc], 0.0, 1.0)
-            ub = np.where(valid, np.minimum(ub, np.linalg.norm(points - (a + t[:, None] * ab), axis=1)), ub)
+            ub = np.where(valid, np.minimum(ub, self.chord_distances(points, np.clip(c, 0, len(self.a) - 1))), ub)
         return ub
+
+    def chord_distances(self, points, chord):
+        """|points - chord| (points (..., 3) against chord indices (...)): the one formula of
+        every distance here (``filter_kernels._chord_distance`` its compiled twin), so a
+        minimum taken over any set of chords is the same bits wherever it is taken."""
+        a, ab = self.a[chord], self.ab[chord]
+        t = np.clip(((points - a) * ab).sum(-1) / self.ab_len2[chord], 0.0, 1.0)
+        return np.linalg.norm(points - (a + t[..., None] * ab), axis=-1)
 
     def deviation_ratios(self, points, allowed, watch, batch=1 << 12, follows=None):
         """distance / allowed, exact where it may pass ``watch`` and for the largest of all;
@@ -504,9 +509,7 @@ class ProgrammedPath:
                 counts = np.fromiter(map(len, near), np.int64, len(near))
                 chord = idx[np.fromiter(chain.from_iterable(near), np.int64, int(counts.sum()))]
                 row = np.repeat(np.arange(len(P)), counts)
-                a, ab = self.a[chord], self.ab[chord]
-                t = np.clip(((P[row] - a) * ab).sum(1) / self.ab_len2[chord], 0.0, 1.0)
-                np.minimum.at(best, row, np.linalg.norm(P[row] - (a + t[:, None] * ab), axis=1))
+                np.minimum.at(best, row, self.chord_distances(P[row], chord))
             out[lo:lo + chunk] = best
         return out
 
