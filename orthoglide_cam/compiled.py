@@ -18,3 +18,16 @@ def use_compiled(compiled, size: int, min_size: int, module: str) -> bool:
     if compiled not in (True, False):
         raise ValueError(f"compiled: True, False or 'auto', not {compiled!r}")
     return bool(compiled)
+
+
+def loop_kernel(fn):
+    """``numba.njit(cache=True)`` with the runtime's reference counts off (``_nrt=False``), for a
+    kernel whose loop hands arrays to inlined helpers: numba otherwise counts a reference up and
+    down, atomically, per array per call (numba issue #2345; measured: the filter's integrals
+    with the shared ``evaluate_kernel.point``, 225 against 72 ns a row). Such a kernel allocates
+    no array. It releases the GIL (``nogil``): the setpoint export runs its kernels on every core
+    in threads. Plain ``njit`` on a numba that has no such option."""
+    from numba import njit
+    from numba.core import cpu
+    options = {"_nrt": False} if hasattr(cpu.CPUTargetOptions, "_nrt") else {}
+    return njit(cache=True, nogil=True, **options)(fn)

@@ -170,6 +170,31 @@ def forked_map(fn, ctx, items, workers: int, initializer=None):
         _FORKED_TASK = None
 
 
+def threaded_map(fn, ctx, items, workers: int):
+    """fn(ctx, item) for the items, in order, in ``workers`` threads: for work whose compiled
+    kernels release the GIL (no fork, nothing pickled). At most two results a thread wait to be
+    taken; leaving the loop early cancels the rest."""
+    items = list(items)
+    if workers <= 1 or len(items) < 2:
+        for item in items:
+            yield fn(ctx, item)
+        return
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+    pool = ThreadPoolExecutor(workers)
+    try:
+        rest = iter(items)
+        pending = deque(pool.submit(fn, ctx, item) for _, item in zip(range(2 * workers), rest))
+        while pending:
+            result = pending.popleft().result()
+            for item in rest:
+                pending.append(pool.submit(fn, ctx, item))
+                break
+            yield result
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def cores() -> int:
     """The cores this process may run on."""
     try:

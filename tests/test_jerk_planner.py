@@ -202,7 +202,12 @@ def test_the_compiled_stream_integrals_give_the_numpy_reference(name):
     """``filter_kernels.partial_integrals`` (the stream's evaluation: each sample integrates the
     raw position over TOPP-RA's intervals) against its numpy form ``_partial_numpy``: bit for bit
     on 200,000 random partial intervals of lines, arcs in three planes and helices, on both
-    machines, and the written stream the same in both."""
+    machines, and the written stream the same in both. And the stream's sample kernels
+    (``timing.stream_kernels``: TOPP-RA's positions and lines, the filtered positions, each run
+    and window centre; the kinematics' ``compiled_ik``) against the numpy forms, bit for bit: at
+    the servo samples in order (each search stepping on from the last), at random times out of
+    order, at the runs' and intervals' ends, before the start and after the end; the stream's
+    check the same in both."""
     from pathlib import Path
     from orthoglide_cam import gcode
     prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / name)
@@ -220,7 +225,25 @@ def test_the_compiled_stream_integrals_give_the_numpy_reference(name):
         with pytest.MonkeyPatch.context() as mp:        # every kernel choice in jerk.py: numpy
             mp.setattr(jerk, "use_compiled", lambda *a: False)
             reference = p.tip_position(t)
+            check_numpy = jerk.check_stream(p, RATE, jerk.ProgrammedPath(prog.motions, machine, prog), workers=1)
         np.testing.assert_array_equal(compiled, reference)
+        times = np.concatenate([t, rng.uniform(-0.5, p.cycle_time_s + 0.5, 20_000), r.knot_t, p.out_t0,
+                                p.out_t1, p.out_t0 + p.T, [-1.0, 1e9, p.cycle_time_s]])
+        for tt in (t, times):
+            for a, b in zip(r.joint_positions(tt, compiled=True), r.joint_positions(tt)):
+                np.testing.assert_array_equal(a, b)
+            np.testing.assert_array_equal(r.line_of(tt, compiled=True), r.line_of(tt))
+            got, want = p.tip_state(tt, derivatives=False, compiled=True), p.tip_state(tt, derivatives=False)
+            for k in (0, 3, 4):             # P, the run, the window's centre
+                np.testing.assert_array_equal(got[k], want[k])
+            for a, b in zip(p.joint_positions(tt, compiled=True), p.joint_positions(tt)):
+                np.testing.assert_array_equal(a, b)
+        assert np.any(got[3] < 0) and np.any(got[3] >= 0)          # samples at rest and moving
+        with pytest.MonkeyPatch.context() as mp:        # the check's positions through the kernels
+            mp.setattr(jerk, "use_compiled", lambda c, n, m, module: module.endswith("stream_kernels"))
+            check = jerk.check_stream(p, RATE, jerk.ProgrammedPath(prog.motions, machine, prog), workers=1)
+        for k, v in check_numpy.items():
+            np.testing.assert_array_equal(check[k], v)
 
 
 def test_a_feed_changed_at_every_join_keeps_its_speed():

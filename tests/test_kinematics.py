@@ -222,3 +222,24 @@ def test_the_compiled_joint_path_is_the_numpy_one_bit_for_bit():
     C = Machine.cartesian()           # no kernel: the member is joint_path itself
     for a, b in zip(C.joint_path(P, dP, ddP, compiled=True), C.joint_path(P, dP, ddP)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_compiled_inverse_kinematics_is_the_numpy_one_bit_for_bit():
+    """``Orthoglide.compiled_ik`` (orthoglide_kernels, numba: the setpoint writers' and the
+    stream check's millions of points) against ``ik``: the same bits on 200,000 random points of
+    the cube, joint offsets included; a point outside the domain raises as ``ik`` does; a machine
+    without a kernel gives ``ik`` itself."""
+    from orthoglide_cam import UnreachableError
+    rng = np.random.default_rng(13)
+    P = M.cube_min + rng.random((200_000, 3)) * (M.cube_max - M.cube_min)
+    for machine in (M, Machine.from_dict({"joints": {"offset_mm": [10.0, -3.0, 0.5]}})):
+        k = machine.kinematics
+        np.testing.assert_array_equal(k.compiled_ik(P), k.ik(P))
+        far = np.vstack([P[:5], [[0.0, 0.0, 2.0 * k.leg_length_mm]]])
+        with pytest.raises(UnreachableError) as compiled:
+            k.compiled_ik(far)
+        with pytest.raises(UnreachableError) as numpy_form:
+            k.ik(far)
+        assert str(compiled.value) == str(numpy_form.value)
+    C = Machine.cartesian().kinematics
+    np.testing.assert_array_equal(C.compiled_ik(P), C.ik(P))

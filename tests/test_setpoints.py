@@ -99,29 +99,56 @@ def test_npz_stream_and_chunking(small_plan, tmp_path):
     assert a.read_bytes() == b.read_bytes()
 
 
+@pytest.fixture(scope="module")
+def small_jerk_plan(small_plan):
+    return jerklib.plan(small_plan.toolpath.motions, M, toolpath=small_plan.toolpath, unlimited=small_plan,
+                        rate_hz=1000.0)
+
+
+def _same_file(a, b, fmt):
+    if fmt == "npz":
+        with np.load(a) as x, np.load(b) as y:
+            assert x.files == y.files
+            for k in x.files:
+                assert np.array_equal(x[k], y[k]), k
+    assert a.read_bytes() == b.read_bytes()
+
+
 @pytest.mark.parametrize("fmt", setpoints.FORMATS)
-def test_the_export_on_every_core_writes_the_same_file(small_plan, tmp_path, monkeypatch, fmt):
-    """Blocks of a jerk-limited stream computed and formatted in forked workers: the file byte
-    for byte the one written here (blocks of 8 x 50 samples)."""
-    p = jerklib.plan(small_plan.toolpath.motions, M, toolpath=small_plan.toolpath, unlimited=small_plan,
-                     rate_hz=1000.0)
+@pytest.mark.parametrize("kind, compiled", [("jerk", False), ("jerk", True), ("topp", True)])
+def test_the_export_on_every_core_writes_the_same_file(small_plan, small_jerk_plan, tmp_path, monkeypatch, fmt,
+                                                       kind, compiled):
+    """Blocks of the stream computed and formatted on two cores (blocks of 8 x 50 samples): the
+    numpy forms of a jerk-limited stream in forked workers, the compiled kernels of either
+    stream in threads. The file is byte for byte the one the numpy forms write here."""
+    p = small_jerk_plan if kind == "jerk" else small_plan
     assert setpoints.sample_count(p.cycle_time_s, 1000.0) > 8 * 50 * 2
     here, pool = tmp_path / f"here.{fmt}", tmp_path / f"pool.{fmt}"
-    setpoints.write(p, here, fmt=fmt, chunk_samples=50)
-    workers = []
-    forked_map = setpoints.forked_map
+    setpoints.write(p, here, fmt=fmt, chunk_samples=50, compiled=False)
+    used = []
     with monkeypatch.context() as mp:
         mp.setattr(setpoints, "PARALLEL_EXPORT_SAMPLES", 0)
         mp.setattr(setpoints, "cores", lambda: 2)
-        mp.setattr(setpoints, "forked_map", lambda *a: workers.append(a[3]) or forked_map(*a))
-        setpoints.write(p, pool, fmt=fmt, chunk_samples=50)
-    assert workers == [2]
-    if fmt == "npz":
-        with np.load(here) as a, np.load(pool) as b:
-            for k in a.files:
-                assert np.array_equal(a[k], b[k]), k
-    else:
-        assert here.read_bytes() == pool.read_bytes()
+        for name in ("forked_map", "threaded_map"):
+            real = getattr(setpoints, name)
+            mp.setattr(setpoints, name, lambda *a, real=real, name=name: used.append((name, a[3])) or real(*a))
+        setpoints.write(p, pool, fmt=fmt, chunk_samples=50, compiled=compiled)
+    assert used == [("threaded_map" if compiled else "forked_map", 2)]
+    _same_file(here, pool, fmt)
+
+
+@pytest.mark.parametrize("fmt", setpoints.FORMATS)
+def test_the_compiled_export_writes_the_numpy_forms_bytes(small_plan, small_jerk_plan, tmp_path, fmt):
+    """One core, chunks of 97 samples: the compiled kernels' file is the numpy forms' file, for
+    TOPP-RA's stream and the jerk-limited one, extra CSV columns included."""
+    for p in (small_plan, small_jerk_plan):
+        for extra in ((False, True) if fmt == "csv" else (False,)):
+            a, b = tmp_path / f"numpy.{fmt}", tmp_path / f"compiled.{fmt}"
+            setpoints.write(p, a, fmt=fmt, chunk_samples=97, compiled=False, extra_columns=extra)
+            setpoints.write(p, b, fmt=fmt, chunk_samples=97, compiled=True, extra_columns=extra)
+            _same_file(a, b, fmt)
+    with pytest.raises(ValueError):
+        setpoints.write(small_plan, tmp_path / "x.csv", compiled="yes")
 
 
 def test_other_rates_are_exact(small_plan, tmp_path):
@@ -167,12 +194,13 @@ def test_bad_arguments(small_plan, tmp_path):
         setpoints.write(small_plan, tmp_path / "x", rate_hz=0)
 
 
-def test_fixed_point_printer_matches_python_formatting():
+@pytest.mark.parametrize("compiled", [False, True])
+def test_fixed_point_printer_matches_python_formatting(compiled):
     rng = np.random.default_rng(1)
     v = np.concatenate([rng.uniform(-1000, 1000, 2000), [0.0, -0.0, 1e-9, -1e-9, 0.5e-6, 999.9999996,
                                                          -5e-7, 123456.25]])
     i = rng.integers(-10 ** 6, 10 ** 6, len(v))
-    out = setpoints.format_rows([v, v, i], [6, 2, 0]).decode().splitlines()
+    out = setpoints.format_rows([v, v, i], [6, 2, 0], compiled=compiled).decode().splitlines()
     for k, row in enumerate(out):
         a, b, c = row.split(",")
         assert float(a) == pytest.approx(float(f"{v[k]:.6f}"), abs=1.1e-6)
@@ -194,6 +222,35 @@ def test_fixed_point_printer_both_ways_match_python(monkeypatch, rows_per_layout
     want = [f"{a / 1000:.3f},{b:.6f},{c}".replace("-0.000000", "0.000000")
             for a, b, c in zip(t, v, line)]
     assert out == want
+
+
+def test_the_compiled_printer_prints_the_numpy_printers_bytes():
+    """``format_kernel.rows`` against the numpy printer, both of its ways: every decimal count
+    0..12, signs, zeros, values whose rounding carries into a new digit, integers up to 18
+    digits, one column and several, both separators. (A column of small values at 10 or more
+    decimals used to stop the numpy printer: it divided 32-bit integers by 10**decimals.)"""
+    rng = np.random.default_rng(7)
+    n = 3000
+    cols = [rng.uniform(-1e4, 1e4, n), rng.normal(0, 1e-3, n), np.round(rng.uniform(-1, 1, n), 3),
+            rng.choice([0.0, -0.0, 9.9999995, -9.9999995, 99.5, 1e-13, -4e-7, 5e5], n),
+            rng.integers(-10 ** 18, 10 ** 18, n), rng.integers(0, 10, n)]
+    for decimals in range(13):
+        for sep in (b",", b" "):
+            for k in (1, len(cols)):
+                c, d = cols[:k], [decimals] * k
+                want = setpoints.format_rows(c, d, sep=sep)
+                assert setpoints.format_rows(c, d, sep=sep, compiled=True) == want
+    for rows_per_layout in (1, 10 ** 9):
+        setpoints._ROWS_PER_LAYOUT, keep = rows_per_layout, setpoints._ROWS_PER_LAYOUT
+        try:
+            assert setpoints.format_rows(cols, [7, 7, 3, 9, 0, 0], compiled=True) == \
+                setpoints.format_rows(cols, [7, 7, 3, 9, 0, 0])
+        finally:
+            setpoints._ROWS_PER_LAYOUT = keep
+    assert setpoints.format_rows([np.zeros(0)], [3], compiled=True) == b""
+    small = [np.array([1e-4, -3e-5, 0.0])]
+    for compiled in (False, True):
+        assert setpoints.format_rows(small, [12], compiled=compiled) == b"0.000100000000\n-0.000030000000\n0.000000000000\n"
 
 
 def test_finite_difference_ratios():
@@ -333,3 +390,29 @@ def test_an_assumed_jerk_limit_not_met_is_a_warning_and_a_stated_one_an_error(tm
     assert (f.code, f.severity) == ("STREAM_OVER_LIMITS", "error"), f
     assert not res.ok and "setpoints" not in res.outputs
     assert not (tmp_path / "b" / "p.nc.setpoints.csv").exists()
+
+
+def test_the_export_threads_give_the_blocks_in_order_and_stop_when_left():
+    """``processes.threaded_map``: results in the items' order whatever order the threads finish
+    in (with more items than it keeps ahead), at most two results a thread computed ahead of the
+    one taken, nothing more once the loop is left, and a block's error raised to the writer."""
+    import time
+    from orthoglide_cam.processes import threaded_map
+    seen = []
+
+    def fn(ctx, item):
+        time.sleep(0.0005 * ((item * 7) % 5))          # finish out of order
+        if item == ctx:
+            raise RuntimeError(f"block {item}")
+        seen.append(item)
+        return item
+    assert list(threaded_map(fn, -1, range(40), 2)) == list(range(40))
+    assert sorted(seen) == list(range(40))
+    seen.clear()
+    g = threaded_map(fn, -1, range(1000), 2)
+    assert [next(g) for _ in range(3)] == [0, 1, 2]
+    g.close()
+    assert len(seen) <= 3 + 2 * 2
+    with pytest.raises(RuntimeError, match="block 5"):
+        list(threaded_map(fn, 5, range(20), 2))
+    assert list(threaded_map(fn, -1, range(3), 1)) == [0, 1, 2]

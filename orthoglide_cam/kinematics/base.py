@@ -255,6 +255,11 @@ class Kinematics:
                 f"{np.array2string(P[bad[0]], precision=3)} mm (index {bad[0]})", indices=bad)
         return self.joints_of(P)
 
+    def compiled_ik(self, P) -> np.ndarray:
+        """``ik`` by a compiled kernel where the machine has one (the same bits: the setpoint
+        writers take millions of these); ``ik`` itself by default."""
+        return self.ik(P)
+
     def fk(self, R) -> np.ndarray:
         """Controlled coordinates (N, n_coordinates; machine-frame points for the 3-D kinematics)
         from joint coordinates; raises ``UnreachableError``."""

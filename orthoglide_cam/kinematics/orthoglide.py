@@ -621,6 +621,14 @@ class Orthoglide(Kinematics):
             return super().ik(P)
         return R
 
+    def compiled_ik(self, P) -> np.ndarray:
+        from .orthoglide_kernels import ik as kernel    # numba loads on first use
+        P = np.ascontiguousarray(_points(P), dtype=float)
+        R = np.empty((len(P), 3))
+        if not kernel(P, float(self.leg_length_mm), np.asarray(self.joint_offset_mm, float) * np.ones(3), R):
+            return self.ik(P)           # a point outside the domain: raise naming it
+        return R
+
     def assembles(self, R) -> np.ndarray:
         return fk_reachable(_points(R) - self.joint_offset_mm, self.leg_length_mm)
 

@@ -1,5 +1,5 @@
-"""The Orthoglide's hot loops, compiled (numba): ``orthoglide.joint_path`` and the joint
-acceleration from it, the numpy forms their reference (the same operations in the same order: the same bits, tested in
+"""The Orthoglide's hot loops, compiled (numba): ``orthoglide.joint_path``, the joint
+acceleration from it and the inverse kinematics, the numpy forms their reference (the same operations in the same order: the same bits, tested in
 tests/test_kinematics.py). Imported only where a kernel is asked for: numba costs about 0.5 s
 to load."""
 from __future__ import annotations
@@ -52,3 +52,19 @@ def joint_path(P, dP, ddP, L, offset, rho, d1, d2):
             r, d1[n, i], d2[n, i] = _leg(LL, sq, a[i], pdp, b[i], q, c[i], dP[n, i], ddP[n, i])
             rho[n, i] = (P[n, i] + r) + offset[i]
     return rho, d1, d2
+
+
+@njit(cache=True, nogil=True)
+def ik(P, L, offset, rho):
+    """``Orthoglide.ik`` (rho with the joint offsets) point by point; False, with rho unfinished,
+    where a point is outside the domain (a leg's radicand not positive: the numpy form's NaN)."""
+    LL = L * L
+    for n in range(P.shape[0]):
+        a0, a1, a2 = P[n, 0] * P[n, 0], P[n, 1] * P[n, 1], P[n, 2] * P[n, 2]
+        sq = (a0 + a1) + a2
+        for i, a in enumerate((a0, a1, a2)):
+            rad = LL - (sq - a)
+            if not rad > 0.0:
+                return False
+            rho[n, i] = (P[n, i] + math.sqrt(rad)) + offset[i]
+    return True

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import sys
 import tempfile
 import zipfile
 from fractions import Fraction
@@ -21,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..path import frames
-from ..processes import cores, forked_map
+from ..processes import cores, forked_map, threaded_map
 from .atomic import atomic_path, atomic_write
 
 FORMATS = ("csv", "hal", "npz")
@@ -32,6 +33,8 @@ RATE_DECIMALS = 3         # mm/s and mm/s^2 of the extra columns
 BLOCK_CHUNKS = 8          # chunks a block of the export holds (what a worker formats at once)
 PARALLEL_EXPORT_SAMPLES = 1 << 20  # a jerk-limited stream of this many samples is computed and
 #   formatted on every core (forked workers; the file the same bytes)
+EXPORT_COMPILED_MIN = 1 << 18  # samples from which a stream is computed and printed by the compiled
+#   kernels (``timing.stream_kernels``, ``format_kernel``: the same bytes), or once numba is loaded
 
 
 
@@ -124,17 +127,24 @@ def _digits(m: np.ndarray, count: int) -> np.ndarray:
     return quads.view(np.uint8).reshape(len(quads), 4 * q)[:, 4 * q - count:]
 
 
+def _scaled(values, decimals: int) -> np.ndarray:
+    """The integers a column prints: an integer column as it is (already scaled), a float one
+    times 10**decimals, rounded half to even."""
+    values = np.asarray(values)
+    if np.issubdtype(values.dtype, np.integer):
+        return values.astype(np.int64)
+    return np.rint(values * 10.0 ** decimals).astype(np.int64)
+
+
 class _Column:
     """One column of a chunk, split as it is printed: sign, integer part, decimals."""
 
     def __init__(self, values, decimals: int):
-        values = np.asarray(values)
-        scaled = values.astype(np.int64) if np.issubdtype(values.dtype, np.integer) else \
-            np.rint(values * 10.0 ** decimals).astype(np.int64)
+        scaled = _scaled(values, decimals)
         self.decimals = decimals
         self.negative = scaled < 0          # -0.0000001 prints as 0.000000, not -0.000000
         mag = np.abs(scaled).astype(np.uint64)
-        if len(mag) and int(mag.max()) < 2 ** 32:
+        if len(mag) and int(mag.max()) < 2 ** 32 and 10 ** decimals < 2 ** 32:
             mag = mag.astype(np.uint32)     # 32-bit division is the faster one
         if decimals:
             self.whole, self.fraction = np.divmod(mag, mag.dtype.type(10 ** decimals))
@@ -149,17 +159,26 @@ class _Column:
         self.fraction_chars = _digits(self.fraction, decimals) if decimals else None
 
 
-def format_rows(columns, decimals, sep: bytes = b",") -> bytes:
+def format_rows(columns, decimals, sep: bytes = b",", compiled: bool = False) -> bytes:
     """Rows of numbers as text: columns is a list of (n,) arrays, decimals per column; each printed
     in fixed point, joined by ``sep``, rows ended by a newline. Integer columns are taken as already
     scaled (value = int / 10**decimals), so exact decimal times never pass through floats.
 
-    Rows come in runs of one layout (the same digit count and sign in every column: joint
-    positions and times change digit count rarely), each printed as a block of fixed-width rows;
-    a chunk with too many runs goes through a byte mask instead."""
+    ``compiled``: printed row by row by ``format_kernel.rows`` (the same bytes; the writer asks for
+    it on long streams). Else in numpy: rows come in runs of one layout (the same digit count and
+    sign in every column: joint positions and times change digit count rarely), each printed as a
+    block of fixed-width rows; a chunk with too many runs goes through a byte mask instead."""
     n = len(columns[0])
     if n == 0:
         return b""
+    if compiled:
+        from .format_kernel import rows     # numba loads on first use
+        scaled = np.empty((len(columns), n), np.int64)
+        for k, (c, d) in enumerate(zip(columns, decimals)):
+            scaled[k] = _scaled(c, d)
+        d = np.asarray(decimals, np.int64)
+        out = np.empty(n * int(np.sum(d + 23)), np.uint8)    # sign, 19 digits, '.', separator
+        return out[:rows(scaled, d, sep[0], out)].tobytes()
     cols = [_Column(c, d) for c, d in zip(columns, decimals)]
     ends = [sep[0]] * (len(cols) - 1) + [ord("\n")]
     change = np.zeros(n - 1, bool)
@@ -299,14 +318,17 @@ def _program_zero(m) -> str:
 
 def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_columns: bool = False,
           progress=None, program_name: str | None = None, chunk_samples: int = CHUNK_SAMPLES,
-          error_codes=(), origin_assumed: bool = False, simulated: bool = True, staged: bool = False) -> dict:
+          error_codes=(), origin_assumed: bool = False, simulated: bool = True, staged: bool = False,
+          compiled="auto") -> dict:
     """Write the plan's joint setpoints to ``path`` (atomically, in chunks). Returns the metadata.
     ``staged``: ``path`` is already an ``OutputSet`` temporary file (``atomic.atomic_write``).
     ``error_codes``: the verdict's error codes when the stream is written for a program judged NOT
     OK (``--force``); they go into the file's header (CSV and HAL ``#`` lines, NPZ metadata), as
     ``origin_assumed`` does (the job placed the program where it fits: the joint positions hold
     for the part fixtured with program zero at ``plan.machine.program_origin`` only), and as
-    ``simulated`` False does (``--no-sim``: collisions with the stock were not checked)."""
+    ``simulated`` False does (``--no-sim``: collisions with the stock were not checked).
+    ``compiled``: True, False or "auto" (``_compiled``): the samples computed and printed by the
+    compiled kernels, on every core in threads for a long stream; the file is the same bytes."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown setpoint format {fmt!r} (known: {', '.join(FORMATS)})")
     rate_hz = float(rate_hz)
@@ -322,8 +344,9 @@ def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_column
     path = Path(path)
     names, units = joint_columns(plan.machine)
     nj = len(names)
+    compiled = _compiled(plan, n, compiled)
     if fmt == "npz":
-        _write_npz(plan, path, n, rate_hz, meta, chunk_samples, progress, staged)
+        _write_npz(plan, path, n, rate_hz, meta, chunk_samples, progress, staged, compiled)
         return meta
     with atomic_write(path, "wb", staged=staged) as f:
         f.write(flagged)
@@ -344,7 +367,7 @@ def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_column
                     f"# limits: {limits_line(plan)}\n"
                     f"# columns: {_unit_groups(names, units)}\n".encode())
         ctx = dict(plan=plan, fmt=fmt, rate_hz=rate_hz, t_dec=t_dec, r_dec=r_dec, nj=nj,
-                   extra_columns=extra_columns, chunk=chunk_samples)
+                   extra_columns=extra_columns, chunk=chunk_samples, compiled=compiled)
         for (_, k1), data in _blocks(_text_block, ctx, n, chunk_samples):
             f.write(data)
             if progress:
@@ -352,16 +375,35 @@ def write(plan, path, *, fmt: str = "csv", rate_hz: float = 1000.0, extra_column
     return meta
 
 
+def _compiled(plan, n: int, compiled="auto") -> bool:
+    """Whether the export runs through the compiled kernels: on a 3-coordinate path (the kernels'
+    domain; a table machine's angles take the numpy forms), when asked, or by default ("auto")
+    from ``EXPORT_COMPILED_MIN`` samples on or once numba is loaded (by a plan that used it: the
+    kernels' cached code then loads in milliseconds). Loaded here, before the threads start."""
+    if compiled not in (True, False, "auto"):
+        raise ValueError(f"compiled: True, False or 'auto', not {compiled!r}")
+    if compiled == "auto":
+        compiled = n >= EXPORT_COMPILED_MIN or "numba" in sys.modules
+    if not compiled or plan.toolpath.a0 is not None:
+        return False
+    t = np.zeros(1)
+    plan.joint_positions(t, compiled=True)
+    format_rows([np.zeros(1, np.int64), t], [0, 1], compiled=True)
+    return True
+
+
 def _blocks(fn, ctx, n, chunk):
     """(block, fn(ctx, block)) for blocks covering samples 0 .. n-1, in order: of ``BLOCK_CHUNKS``
-    chunks each on every core for a jerk-limited stream of ``PARALLEL_EXPORT_SAMPLES`` samples or
-    more, else a chunk each here (measured on flower_mold.nc's 2.9 M samples: the jerk-limited
-    stream 1.03 -> 1.56 M samples/s as CSV, 1.18 -> 1.81 M as NPZ; TOPP-RA's, cheap to evaluate,
-    4.19 -> 3.91 M and 6.77 -> 5.46 M: the pipes cost more than the workers save)."""
-    workers = cores() if n >= PARALLEL_EXPORT_SAMPLES and ctx["plan"].jerk_limited else 1
+    chunks each on every core for a stream of ``PARALLEL_EXPORT_SAMPLES`` samples or more, else a
+    chunk each here. Through the compiled kernels, which release the GIL, in threads; else, for a
+    jerk-limited stream, in forked workers (measured on flower_mold.nc's 2.9 M samples: its numpy
+    forms 1.03 -> 1.56 M samples/s as CSV, 1.18 -> 1.81 M as NPZ; TOPP-RA's numpy forms, cheap,
+    4.19 -> 3.91 M and 6.77 -> 5.46 M: the pipes cost more than the workers save, so it stays
+    here)."""
+    workers = cores() if n >= PARALLEL_EXPORT_SAMPLES and (ctx["plan"].jerk_limited or ctx["compiled"]) else 1
     step = chunk * (BLOCK_CHUNKS if workers > 1 else 1)
     blocks = [(k0, min(n, k0 + step)) for k0 in range(0, n, step)]
-    return zip(blocks, forked_map(fn, ctx, blocks, workers))
+    return zip(blocks, (threaded_map if ctx["compiled"] else forked_map)(fn, ctx, blocks, workers))
 
 
 def _text_block(ctx, block):
@@ -377,14 +419,14 @@ def _text_block(ctx, block):
                 rho, line = st.rho, st.line
                 extra = [st.rho_dot[:, i] for i in range(nj)] + [st.rho_ddot[:, i] for i in range(nj)]
             else:
-                rho, line = plan.joint_positions(t)
+                rho, line = plan.joint_positions(t, compiled=ctx["compiled"])
                 extra = []
             cols_v = [t_scaled, *(rho[:, i] for i in range(nj)), np.asarray(line, np.int64)] + extra
             decs = [t_dec, *[r_dec] * nj, 0] + [RATE_DECIMALS] * len(extra)
-            out.append(format_rows(cols_v, decs))
+            out.append(format_rows(cols_v, decs, compiled=ctx["compiled"]))
         else:
-            rho, _ = plan.joint_positions(t)
-            out.append(format_rows([rho[:, i] for i in range(nj)], [r_dec] * nj, sep=b" "))
+            rho, _ = plan.joint_positions(t, compiled=ctx["compiled"])
+            out.append(format_rows([rho[:, i] for i in range(nj)], [r_dec] * nj, sep=b" ", compiled=ctx["compiled"]))
     return b"".join(out)
 
 
@@ -393,13 +435,14 @@ def _npz_block(ctx, block):
     rho_parts, line_parts = [], []
     for k0 in range(block[0], block[1], ctx["chunk"]):
         k1 = min(block[1], k0 + ctx["chunk"])
-        rho, line = ctx["plan"].joint_positions(np.arange(k0, k1, dtype=np.int64) / ctx["rate_hz"])
+        rho, line = ctx["plan"].joint_positions(np.arange(k0, k1, dtype=np.int64) / ctx["rate_hz"],
+                                                compiled=ctx["compiled"])
         rho_parts.append(np.ascontiguousarray(rho, "<f8").tobytes())
         line_parts.append(np.asarray(line, "<i4").tobytes())
     return b"".join(rho_parts), b"".join(line_parts)
 
 
-def _write_npz(plan, path, n, rate_hz, meta, chunk, progress, staged=False):
+def _write_npz(plan, path, n, rate_hz, meta, chunk, progress, staged=False, compiled=False):
     """An .npz numpy can load, streamed array by array into the zip (no array held whole): the
     lines found with the positions wait in a temporary file until their member is written."""
     fmtlib = np.lib.format
@@ -415,8 +458,8 @@ def _write_npz(plan, path, n, rate_hz, meta, chunk, progress, staged=False):
                 for k0 in range(0, n, chunk):
                     f.write((np.arange(k0, min(n, k0 + chunk), dtype=np.int64) / rate_hz).astype("<f8").tobytes())
             with member(zf, "rho", np.dtype("<f8"), (n, plan.machine.kinematics.n_joints)) as f:
-                for (_, k1), (rho_bytes, line_bytes) in _blocks(_npz_block, dict(plan=plan, rate_hz=rate_hz,
-                                                                                 chunk=chunk), n, chunk):
+                ctx = dict(plan=plan, rate_hz=rate_hz, chunk=chunk, compiled=compiled)
+                for (_, k1), (rho_bytes, line_bytes) in _blocks(_npz_block, ctx, n, chunk):
                     f.write(rho_bytes)
                     lines.write(line_bytes)
                     if progress:

@@ -121,6 +121,11 @@ class ToolPath:
         evaluations index it rather than take a cross product per point)."""
         return np.cross(self.n, self.e1)
 
+    @property
+    def geometry(self) -> tuple:
+        """The segments' arrays as the compiled kernels take them (``path.evaluate_kernel``)."""
+        return (self.kind, self.s0, self.p0, self.e1, self.e2, self.n, self.r0, self.dr, self.sweep, self.rise)
+
     # ------------------------------------------------------------------ basic figures
     @property
     def n_segments(self) -> int:

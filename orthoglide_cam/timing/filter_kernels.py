@@ -5,6 +5,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..compiled import loop_kernel
+from ..path.evaluate_kernel import point
+
 
 @njit(cache=True)
 def acceleration_change(ext, first, count, back, sel, out):
@@ -124,49 +127,66 @@ def _straight_profile(v, xf, xb, vf, vb, tf, tb, g2, aj, jj, k_share, h, jerk_ta
     out[4] = s2
 
 
-@njit(cache=True)
-def partial_integrals(ii, h, knot_s, knot_sd, interval_sdd, interval_segment, kind, s0, p0, e1, e2,
-                      nn, r0, dr, sweep, rise, ref, x_line, w_line, x_arc, w_arc, out):
-    """out[r] = the integral of P - ref over the first h[r] seconds of TOPP-RA's interval ii[r]
-    (3 coordinates): ``jerk.JerkLimitedPlan._partial_numpy``, the same Gauss-Legendre rule (2
-    points on lines, 5 on arcs) point by point, without its (N, points, 3) temporaries."""
+@njit(cache=True, inline="always")
+def partial_row(i, h, knot_s, knot_sd, interval_sdd, interval_segment, geometry, ref, x_line, w_line,
+                x_arc, w_arc):
+    """The integral of P - ref over the first h seconds of TOPP-RA's interval i (3 coordinates):
+    ``jerk.JerkLimitedPlan._partial_numpy``'s Gauss-Legendre rule (2 points on lines, 5 on arcs)."""
+    k = interval_segment[i]
+    line = geometry[0][k] == 0
+    x = x_line if line else x_arc
+    w = w_line if line else w_arc
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    for g in range(len(x)):
+        tau = 0.5 * h * (x[g] + 1.0)
+        s = knot_s[i] + knot_sd[i] * tau + 0.5 * interval_sdd[i] * tau * tau
+        q0, q1, q2 = point(min(max(s, knot_s[i]), knot_s[i + 1]), k, geometry)
+        a0 += w[g] * (q0 - ref[0])
+        a1 += w[g] * (q1 - ref[1])
+        a2 += w[g] * (q2 - ref[2])
+    return 0.5 * h * a0, 0.5 * h * a1, 0.5 * h * a2
+
+
+@loop_kernel
+def partial_integrals(ii, h, knot_s, knot_sd, interval_sdd, interval_segment, geometry, ref, x_line, w_line,
+                      x_arc, w_arc, out):
+    """out[r] = ``partial_row`` of interval ii[r] over h[r] seconds, without the numpy form's
+    (N, points, 3) temporaries."""
     for r in range(len(ii)):
-        i = ii[r]
-        k = interval_segment[i]
-        line = kind[k] == 0
-        x = x_line if line else x_arc
-        w = w_line if line else w_arc
-        a0 = 0.0
-        a1 = 0.0
-        a2 = 0.0
-        for g in range(len(x)):
-            tau = 0.5 * h[r] * (x[g] + 1.0)
-            s = knot_s[i] + knot_sd[i] * tau + 0.5 * interval_sdd[i] * tau * tau
-            s = min(max(s, knot_s[i]), knot_s[i + 1])
-            sigma = s - s0[k]
-            if line:
-                q0 = e1[k, 0] * sigma + p0[k, 0]
-                q1 = e1[k, 1] * sigma + p0[k, 1]
-                q2 = e1[k, 2] * sigma + p0[k, 2]
-            else:
-                Th = sweep[k]
-                th = sigma * (Th / (s0[k + 1] - s0[k]))
-                rad = r0[k] + (dr[k] / Th) * th
-                c, sn = np.cos(th), np.sin(th)
-                hr = rise[k] / Th * th
-                q0 = p0[k, 0] + rad * (c * e1[k, 0] + sn * e2[k, 0]) + hr * nn[k, 0]
-                q1 = p0[k, 1] + rad * (c * e1[k, 1] + sn * e2[k, 1]) + hr * nn[k, 1]
-                q2 = p0[k, 2] + rad * (c * e1[k, 2] + sn * e2[k, 2]) + hr * nn[k, 2]
-            a0 += w[g] * (q0 - ref[0])
-            a1 += w[g] * (q1 - ref[1])
-            a2 += w[g] * (q2 - ref[2])
-        out[r, 0] = 0.5 * h[r] * a0
-        out[r, 1] = 0.5 * h[r] * a1
-        out[r, 2] = 0.5 * h[r] * a2
-    return out
+        out[r, 0], out[r, 1], out[r, 2] = partial_row(ii[r], h[r], knot_s, knot_sd, interval_sdd, interval_segment,
+                                                      geometry, ref, x_line, w_line, x_arc, w_arc)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def interval_at(x, knot_t, n):
+    """TOPP-RA's interval at time x: searchsorted(knot_t, x, "right") - 1, clipped to 0 .. n - 1."""
+    a, b = 0, len(knot_t)
+    while a < b:
+        m = (a + b) >> 1
+        if knot_t[m] <= x:
+            a = m + 1
+        else:
+            b = m
+    return min(max(a - 1, 0), n - 1)
+
+
+@njit(cache=True, inline="always")
+def interval_from(x, knot_t, n, hint):
+    """``interval_at`` for times in order: the last index whose knot is at or before x, found by
+    stepping on from ``hint`` (the previous sample's) when it is at most 8 intervals on, else by
+    bisection: the same index."""
+    i = hint
+    if knot_t[i] <= x:
+        for _ in range(8):
+            if i >= n - 1 or knot_t[i + 1] > x:
+                return i
+            i += 1
+    return interval_at(x, knot_t, n)
+
+
+@loop_kernel
 def path_state(t, knot_t, knot_s, knot_sd, interval_sdd, interval_segment, s_out, seg_out, sd_out, u_out):
     """TOPP-RA's path state at times t: s, its segment, sdot and sddot, as ``plan.ToppraPlan.
     _locate`` gives them in numpy (the reference: the same operations in the same order, the same
@@ -175,15 +195,7 @@ def path_state(t, knot_t, knot_s, knot_sd, interval_sdd, interval_segment, s_out
     n = len(interval_sdd)
     for r in range(len(t)):
         x = t[r]
-        # searchsorted(knot_t, x, "right") - 1, clipped to the intervals
-        a, b = 0, len(knot_t)
-        while a < b:
-            m = (a + b) >> 1
-            if knot_t[m] <= x:
-                a = m + 1
-            else:
-                b = m
-        i = min(max(a - 1, 0), n - 1)
+        i = interval_at(x, knot_t, n)
         tau = min(max(x - knot_t[i], 0.0), knot_t[i + 1] - knot_t[i])
         v0, u = knot_sd[i], interval_sdd[i]
         s_out[r] = min(max(knot_s[i] + v0 * tau + 0.5 * u * tau * tau, knot_s[i]), knot_s[i + 1])

@@ -198,10 +198,11 @@ class JerkLimitedPlan:
         if self.nc == 3 and use_compiled(compiled, len(i), PARTIAL_COMPILED_MIN, f"{__package__}.filter_kernels"):
             from . import filter_kernels    # numba loads on first use
             raw, tp = self.raw, self.toolpath
-            return filter_kernels.partial_integrals(
+            out = np.empty((len(i), 3))
+            filter_kernels.partial_integrals(
                 i, np.asarray(t_end, float) - raw.knot_t[i], raw.knot_s, raw.knot_sd, raw.interval_sdd,
-                raw.interval_segment, tp.kind, tp.s0, tp.p0, tp.e1, tp.e2, tp.n, tp.r0, tp.dr, tp.sweep,
-                tp.rise, np.asarray(self.ref, float), GL2[0], GL2[1], GL_X, GL_W, np.empty((len(i), 3)))
+                raw.interval_segment, tp.geometry, np.asarray(self.ref, float), GL2[0], GL2[1], GL_X, GL_W, out)
+            return out
         return self._partial_numpy(i, t_end)
 
     def _partial_numpy(self, i, t_end):
@@ -319,10 +320,21 @@ class JerkLimitedPlan:
                           np.minimum(t - np.where(r >= 0, self.shift_after[rc], 0.0), rest_end))
         return np.where(moving, rc, -1), tau, centre
 
-    def tip_state(self, t, derivatives=True):
+    def tip_state(self, t, derivatives=True, compiled: bool = False):
         """Tool position (machine frame), velocity and acceleration at times t; the run index and
-        the raw time of the window's centre."""
+        the raw time of the window's centre. ``compiled``: the positions alone (``derivatives``
+        False) by ``stream_kernels.filtered_positions`` on a 3-coordinate path (the same bits)."""
         t = np.asarray(t, float).ravel()
+        if compiled and not derivatives and self.nc == 3 and len(self.T):
+            from . import stream_kernels    # numba loads on first use
+            raw, n = self.raw, len(t)
+            P, r, centre = np.empty((n, 3)), np.empty(n, np.intp), np.empty(n)
+            stream_kernels.filtered_positions(
+                np.ascontiguousarray(t), self.out_t0, self.out_t1, self.raw_t0, self.raw_t1, self.T,
+                self.shift_after, self.P0, self.P1, self.C0, self.C1, self.Ck, np.asarray(self.ref, float),
+                raw.knot_t, raw.knot_s, raw.knot_sd, raw.interval_sdd, raw.interval_segment,
+                self.toolpath.geometry, (GL2[0], GL2[1], GL_X, GL_W), P, r, centre)
+            return P, None, None, r, centre
         r, tau, centre = self._where(t)
         mv = np.flatnonzero(r >= 0)
         if derivatives:
@@ -368,14 +380,17 @@ class JerkLimitedPlan:
                                     for f in ("t", "s", "rho", "rho_dot", "rho_ddot", "position",
                                               "speed_mm_s", "line")))
 
-    def joint_positions(self, t):
+    def joint_positions(self, t, compiled: bool = False):
+        """rho (N, joints) and the source lines at times t; ``compiled``: through the kernels
+        (``tip_state``'s, the kinematics' ``compiled_ik``, TOPP-RA's ``line_of``), the same bits."""
         t = np.asarray(t, float).ravel()
         rho = np.empty((len(t), self.machine.kinematics.n_joints))
         line = np.empty(len(t), np.int64)
+        ik = self.machine.kinematics.compiled_ik if compiled else self.machine.ik
         for lo in range(0, len(t), CHUNK):
-            P, _, _, _, centre = self.tip_state(t[lo:lo + CHUNK], derivatives=False)
-            rho[lo:lo + CHUNK] = self.machine.ik(P)
-            line[lo:lo + CHUNK] = self.raw.line_of(centre)
+            P, _, _, _, centre = self.tip_state(t[lo:lo + CHUNK], derivatives=False, compiled=compiled)
+            rho[lo:lo + CHUNK] = ik(P)
+            line[lo:lo + CHUNK] = self.raw.line_of(centre, compiled=compiled)
         return rho, line
 
     def line_of(self, t):
@@ -540,8 +555,12 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
     pos_noise = 8.0 * np.finfo(float).eps * float(np.abs(p.Ck).max(initial=0.0)) / max(float(p.T.min(initial=1.0)), 1e-9)
     speed_noise = 2.0 * pos_noise * rate_hz
     n_chunks = -(-n_moving // chunk)
+    # the positions through the stream's kernels (the same bits), loaded before any fork
+    compiled = use_compiled("auto", n_moving, PARTIAL_COMPILED_MIN, f"{__package__}.stream_kernels")
+    if compiled:
+        p.joint_positions(np.zeros(1), compiled=True)
     ctx = dict(p=p, rate_hz=rate_hz, programmed=programmed, lims=lims, tol=tol, lo_m=lo_m, cum=cum,
-               n_moving=n_moving, chunk=chunk, speed_noise=speed_noise)
+               n_moving=n_moving, chunk=chunk, speed_noise=speed_noise, compiled=compiled)
     peak = np.zeros((3, m.kinematics.n_joints))
     over = []
     feed_ratio = dev_ratio = 0.0
@@ -574,8 +593,8 @@ def _check_chunk(ctx, c0):
     feed_ratio = dev_ratio = 0.0
     k = _moving_slice(lo_m, cum, max(0, c0 - 3), min(n_moving, c0 + chunk))
     t = np.minimum(k / rate_hz, p.cycle_time_s)
-    P, _, _, r, centre = p.tip_state(t, derivatives=False)
-    rho = m.ik(P)
+    P, _, _, r, centre = p.tip_state(t, derivatives=False, compiled=ctx["compiled"])
+    rho = m.kinematics.compiled_ik(P) if ctx["compiled"] else m.ik(P)
     rc = np.maximum(r, 0)
     if R:
         tau = t - p.out_t0[rc]

@@ -307,16 +307,34 @@ class ToppraPlan:
         t, i, s, sd, u = self._locate(t)
         return self.machine.kinematics.joint_acceleration(*self.toolpath.evaluate(s, self.interval_segment[i]), sd, u)
 
-    def joint_positions(self, t) -> np.ndarray:
-        """rho (N,3) only: the setpoint writer's fast path."""
-        t, i, s, sd, u = self._locate(t)
+    def joint_positions(self, t, compiled: bool = False):
+        """rho (N, joints) and the source lines at times t: the setpoint writer's fast path.
+        ``compiled``: on a 3-coordinate path by ``stream_kernels.raw_positions`` and the
+        kinematics' ``compiled_ik`` (the same bits)."""
         tp = self.toolpath
+        if compiled and tp.a0 is None:
+            from . import stream_kernels    # numba loads on first use
+            t = np.ascontiguousarray(np.asarray(t, float).ravel())
+            P, line = np.empty((len(t), 3)), np.empty(len(t), np.int64)
+            stream_kernels.raw_positions(t, self.knot_t, self.knot_s, self.knot_sd, self.interval_sdd,
+                                         self.interval_segment, self.interval_line, tp.mark_s, tp.mark_line,
+                                         tp.geometry, P, line)
+            return self.machine.kinematics.compiled_ik(P), line
+        t, i, s, sd, u = self._locate(t)
         seg = self.interval_segment[i]
         P = tp.position(s, seg)
         return self.machine.ik(P), np.where(self.interval_line[i] >= 0, self.interval_line[i], tp.line_at(s))
 
-    def line_of(self, t) -> np.ndarray:
-        """Source line being executed at times t (the dwell's own line while it dwells)."""
+    def line_of(self, t, compiled: bool = False) -> np.ndarray:
+        """Source line being executed at times t (the dwell's own line while it dwells);
+        ``compiled``: by ``stream_kernels.raw_lines`` (the same lines)."""
+        if compiled:
+            from . import stream_kernels    # numba loads on first use
+            t = np.ascontiguousarray(np.asarray(t, float).ravel())
+            line = np.empty(len(t), np.int64)
+            stream_kernels.raw_lines(t, self.knot_t, self.knot_s, self.knot_sd, self.interval_sdd,
+                                     self.interval_line, self.toolpath.mark_s, self.toolpath.mark_line, line)
+            return line
         t, i, s_, _, _ = self._locate(t)
         line = self.toolpath.line_at(s_)
         return np.where(self.interval_line[i] >= 0, self.interval_line[i], line)

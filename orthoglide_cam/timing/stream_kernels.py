@@ -1,0 +1,117 @@
+"""The stream's samples, compiled (numba): the tool positions and source lines the setpoint
+writers and the jerk-limited stream's check read, sample by sample without the numpy forms'
+temporaries. The numpy forms are the reference (the same operations in the same order, the same
+bits; tests/test_setpoints.py): ``ToppraPlan.joint_positions`` (TOPP-RA's stream) and
+``JerkLimitedPlan.tip_state`` without derivatives (the filtered one: each moving sample the
+difference of two prefix integrals of the raw position over its window)."""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..compiled import loop_kernel
+from ..path.evaluate_kernel import point
+from .filter_kernels import interval_at, interval_from, partial_row
+
+
+@njit(cache=True, inline="always")
+def _s_at(i, x, knot_t, knot_s, knot_sd, interval_sdd):
+    """TOPP-RA's s at time x in interval i (``ToppraPlan._locate``)."""
+    tau = min(max(x - knot_t[i], 0.0), knot_t[i + 1] - knot_t[i])
+    return min(max(knot_s[i] + knot_sd[i] * tau + 0.5 * interval_sdd[i] * tau * tau, knot_s[i]), knot_s[i + 1])
+
+
+@njit(cache=True, inline="always")
+def _line(i, s, interval_line, mark_s, mark_line):
+    """The source line at s in interval i: a dwell's own, else where the tool path is."""
+    if interval_line[i] >= 0:
+        return interval_line[i]
+    return mark_line[interval_at(s, mark_s, len(mark_s))]
+
+
+@loop_kernel
+def raw_positions(t, knot_t, knot_s, knot_sd, interval_sdd, interval_segment, interval_line, mark_s, mark_line,
+                  geometry, P, line):
+    """TOPP-RA's tool positions P (N, 3) and source lines at times t."""
+    n = len(interval_sdd)
+    i = 0
+    for r in range(len(t)):
+        i = interval_from(t[r], knot_t, n, i)
+        s = _s_at(i, t[r], knot_t, knot_s, knot_sd, interval_sdd)
+        P[r, 0], P[r, 1], P[r, 2] = point(s, interval_segment[i], geometry)
+        line[r] = _line(i, s, interval_line, mark_s, mark_line)
+
+
+@loop_kernel
+def raw_lines(t, knot_t, knot_s, knot_sd, interval_sdd, interval_line, mark_s, mark_line, line):
+    """TOPP-RA's source lines at times t (``ToppraPlan.line_of``)."""
+    n = len(interval_sdd)
+    i = 0
+    for r in range(len(t)):
+        i = interval_from(t[r], knot_t, n, i)
+        line[r] = _line(i, _s_at(i, t[r], knot_t, knot_s, knot_sd, interval_sdd), interval_line, mark_s, mark_line)
+
+
+@njit(cache=True, inline="always")
+def _run_integral(r, u, hint, raw_t0, raw_t1, P0, P1, C0, C1, Ck, ref, knot_t, knot_s, knot_sd, interval_sdd,
+                  interval_segment, geometry, gl):
+    """``JerkLimitedPlan._C_ext``: the integral of run r's position (held before and after the
+    run) from its start to run-local time u, less ref; and the interval it ended in (``hint``
+    where it needed none: the next search starts there)."""
+    D = raw_t1[r] - raw_t0[r]
+    if u >= D:
+        return ((C1[r, 0] - C0[r, 0]) + (u - D) * (P1[r, 0] - ref[0]),
+                (C1[r, 1] - C0[r, 1]) + (u - D) * (P1[r, 1] - ref[1]),
+                (C1[r, 2] - C0[r, 2]) + (u - D) * (P1[r, 2] - ref[2])), hint
+    if u <= 0:
+        return (u * (P0[r, 0] - ref[0]), u * (P0[r, 1] - ref[1]), u * (P0[r, 2] - ref[2])), hint
+    x = raw_t0[r] + u
+    i = interval_from(x, knot_t, len(interval_sdd), hint)
+    h = min(max(x, knot_t[i]), knot_t[i + 1]) - knot_t[i]
+    p0, p1, p2 = partial_row(i, h, knot_s, knot_sd, interval_sdd, interval_segment, geometry, ref, gl[0], gl[1],
+                             gl[2], gl[3])
+    return ((Ck[i, 0] + p0) - C0[r, 0], (Ck[i, 1] + p1) - C0[r, 1], (Ck[i, 2] + p2) - C0[r, 2]), i
+
+
+@loop_kernel
+def filtered_positions(t, out_t0, out_t1, raw_t0, raw_t1, T, shift_after, P0, P1, C0, C1, Ck, ref, knot_t, knot_s,
+                       knot_sd, interval_sdd, interval_segment, geometry, gl, P, run, centre):
+    """The jerk-limited stream's tool positions P (N, 3) at times t, each sample's run (-1 at
+    rest) and the raw time of its window's centre (``JerkLimitedPlan._where``): a moving sample is
+    the mean of the run's raw position over the window, (C(tau) - C(tau - T)) / T + ref; at rest
+    the raw position where the stream holds."""
+    R = len(T)
+    n = len(interval_sdd)
+    cycle = knot_t[-1]
+    i_hi = i_lo = i_rest = 0           # where the last sample's searches ended
+    for q in range(len(t)):
+        x = t[q]
+        a, b = 0, R                       # searchsorted(out_t0, x, "right") - 1
+        while a < b:
+            m = (a + b) >> 1
+            if out_t0[m] <= x:
+                a = m + 1
+            else:
+                b = m
+        r = a - 1
+        rc = min(max(r, 0), R - 1)
+        moving = r >= 0 and x < out_t1[rc]
+        tau = x - out_t0[rc]
+        if moving:
+            run[q] = rc
+            centre[q] = raw_t0[rc] + min(max(tau - 0.5 * T[rc], 0.0), raw_t1[rc] - raw_t0[rc])
+            hi, i_hi = _run_integral(rc, tau, i_hi, raw_t0, raw_t1, P0, P1, C0, C1, Ck, ref, knot_t, knot_s,
+                                     knot_sd, interval_sdd, interval_segment, geometry, gl)
+            lo, i_lo = _run_integral(rc, tau - T[rc], i_lo, raw_t0, raw_t1, P0, P1, C0, C1, Ck, ref, knot_t, knot_s,
+                                     knot_sd, interval_sdd, interval_segment, geometry, gl)
+            for c in range(3):
+                P[q, c] = (hi[c] - lo[c]) / T[rc] + ref[c]
+        else:
+            run[q] = -1
+            rest_end = raw_t0[r + 1] if r + 1 < R else np.inf
+            c0 = min(x - (shift_after[rc] if r >= 0 else 0.0), rest_end)
+            centre[q] = c0
+            xc = min(max(c0, 0.0), cycle)
+            i_rest = interval_from(xc, knot_t, n, i_rest)
+            s = _s_at(i_rest, xc, knot_t, knot_s, knot_sd, interval_sdd)
+            P[q, 0], P[q, 1], P[q, 2] = point(s, interval_segment[i_rest], geometry)
