@@ -573,3 +573,29 @@ def test_the_exact_deviation_is_the_least_over_every_chord(name):
     every = np.arange(len(pp.a))
     brute = np.array([pp.chord_distances(q[None, :], every).min() for q in pts])
     np.testing.assert_array_equal(got, brute)
+
+
+def test_the_compiled_difference_ratios_are_the_numpy_ones():
+    """``stream_kernels.difference_ratios`` (the stream check's first to third differences over
+    the limits, each joint's peak and each row's worst) against the numpy expression the check
+    keeps: the same bits at every order and starting row, with rests left out of the samples
+    (a gap in k) and a NaN, which propagates as numpy's maximum does."""
+    from orthoglide_cam.timing import stream_kernels
+    rng = np.random.default_rng(9)
+    rho = np.cumsum(rng.normal(0, 1e-3, (3000, 3)), axis=0) + 200.0
+    k = np.cumsum(rng.choice([1, 1, 1, 1, 1, 1, 1, 1, 1, 5], len(rho)))
+    lims = np.array([900.0, 1000.0, 1100.0])
+    for nan in (False, True):
+        if nan:
+            rho[1700, 1] = np.nan
+        for order in (1, 2, 3):
+            for first in (0, 1, 2):
+                d = np.abs(np.diff(rho, order, axis=0)) * 1000.0 ** order / lims
+                d[k[order:] - k[:-order] != order] = 0.0
+                d = d[first:]
+                peak = np.full(3, 0.5)
+                worst = np.empty(len(rho) - order - first)
+                stream_kernels.difference_ratios(rho, k, order, 1000.0 ** order, lims, first, peak, worst)
+                np.testing.assert_array_equal(worst, d.max(axis=1))
+                np.testing.assert_array_equal(peak, np.maximum(np.full(3, 0.5), d.max(axis=0)))
+    assert np.isnan(peak[1]) and not np.isnan(peak[0])

@@ -118,9 +118,9 @@ def _same_file(a, b, fmt):
 @pytest.mark.parametrize("kind, compiled", [("jerk", False), ("jerk", True), ("topp", True)])
 def test_the_export_on_every_core_writes_the_same_file(small_plan, small_jerk_plan, tmp_path, monkeypatch, fmt,
                                                        kind, compiled):
-    """Blocks of the stream computed and formatted on two cores (blocks of 8 x 50 samples): the
-    numpy forms of a jerk-limited stream in forked workers, the compiled kernels of either
-    stream in threads. The file is byte for byte the one the numpy forms write here."""
+    """Blocks of the stream computed and formatted on two cores: the numpy forms of a jerk-limited
+    stream in forked workers (blocks of 8 x 50 samples), the compiled kernels of either stream in
+    threads (a chunk of 50 each). The file is byte for byte the one the numpy forms write here."""
     p = small_jerk_plan if kind == "jerk" else small_plan
     assert setpoints.sample_count(p.cycle_time_s, 1000.0) > 8 * 50 * 2
     here, pool = tmp_path / f"here.{fmt}", tmp_path / f"pool.{fmt}"
@@ -128,6 +128,7 @@ def test_the_export_on_every_core_writes_the_same_file(small_plan, small_jerk_pl
     used = []
     with monkeypatch.context() as mp:
         mp.setattr(setpoints, "PARALLEL_EXPORT_SAMPLES", 0)
+        mp.setattr(setpoints, "PARALLEL_THREADS_SAMPLES", 0)
         mp.setattr(setpoints, "cores", lambda: 2)
         for name in ("forked_map", "threaded_map"):
             real = getattr(setpoints, name)

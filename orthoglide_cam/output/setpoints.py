@@ -33,6 +33,8 @@ RATE_DECIMALS = 3         # mm/s and mm/s^2 of the extra columns
 BLOCK_CHUNKS = 8          # chunks a block of the export holds (what a worker formats at once)
 PARALLEL_EXPORT_SAMPLES = 1 << 20  # a jerk-limited stream of this many samples is computed and
 #   formatted on every core (forked workers; the file the same bytes)
+PARALLEL_THREADS_SAMPLES = 1 << 16  # the compiled kernels' stream of this many samples on every
+#   core, in threads (starting them costs little)
 EXPORT_COMPILED_MIN = 1 << 18  # samples from which a stream is computed and printed by the compiled
 #   kernels (``timing.stream_kernels``, ``format_kernel``: the same bytes), or once numba is loaded
 
@@ -400,10 +402,13 @@ def _blocks(fn, ctx, n, chunk):
     forms 1.03 -> 1.56 M samples/s as CSV, 1.18 -> 1.81 M as NPZ; TOPP-RA's numpy forms, cheap,
     4.19 -> 3.91 M and 6.77 -> 5.46 M: the pipes cost more than the workers save, so it stays
     here)."""
-    workers = cores() if n >= PARALLEL_EXPORT_SAMPLES and (ctx["plan"].jerk_limited or ctx["compiled"]) else 1
+    if ctx["compiled"]:               # threads: a chunk each, from two chunks on
+        blocks = [(k0, min(n, k0 + chunk)) for k0 in range(0, n, chunk)]
+        return zip(blocks, threaded_map(fn, ctx, blocks, cores() if n >= PARALLEL_THREADS_SAMPLES else 1))
+    workers = cores() if n >= PARALLEL_EXPORT_SAMPLES and ctx["plan"].jerk_limited else 1
     step = chunk * (BLOCK_CHUNKS if workers > 1 else 1)
     blocks = [(k0, min(n, k0 + step)) for k0 in range(0, n, step)]
-    return zip(blocks, (threaded_map if ctx["compiled"] else forked_map)(fn, ctx, blocks, workers))
+    return zip(blocks, forked_map(fn, ctx, blocks, workers))
 
 
 def _text_block(ctx, block):

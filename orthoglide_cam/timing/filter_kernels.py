@@ -193,9 +193,10 @@ def path_state(t, knot_t, knot_s, knot_sd, interval_sdd, interval_segment, s_out
     bits), point by point without its temporaries; ``path.evaluate_kernel.evaluate`` then gives
     P, P', P'' there (the width search's raw joint acceleration)."""
     n = len(interval_sdd)
+    i = 0
     for r in range(len(t)):
         x = t[r]
-        i = interval_at(x, knot_t, n)
+        i = interval_from(x, knot_t, n, i)       # the samples come in time order, run by run
         tau = min(max(x - knot_t[i], 0.0), knot_t[i + 1] - knot_t[i])
         v0, u = knot_sd[i], interval_sdd[i]
         s_out[r] = min(max(knot_s[i] + v0 * tau + 0.5 * u * tau * tau, knot_s[i]), knot_s[i + 1])

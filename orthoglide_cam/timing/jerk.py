@@ -596,7 +596,14 @@ def _check_chunk(ctx, c0):
     P, _, _, r, centre = p.tip_state(t, derivatives=False, compiled=ctx["compiled"])
     rho = m.kinematics.compiled_ik(P) if ctx["compiled"] else m.ik(P)
     rc = np.maximum(r, 0)
-    if R:
+    seg = None
+    if R and ctx["compiled"]:
+        from . import stream_kernels    # loaded by check_stream
+        raw = p.raw
+        s_lo, s_hi, seg = np.empty(len(t)), np.empty(len(t)), np.empty(len(t), np.intp)
+        stream_kernels.window_arc_lengths(t, r, centre, p.out_t0, p.raw_t0, p.raw_t1, p.T, raw.knot_t, raw.knot_s,
+                                          raw.knot_sd, raw.interval_sdd, raw.interval_segment, s_lo, s_hi, seg)
+    elif R:
         tau = t - p.out_t0[rc]
         s_hi = np.where(r >= 0, p._raw_s(rc, tau), 0.0)
         s_lo = np.where(r >= 0, p._raw_s(rc, tau - p.T[rc]), 0.0)
@@ -615,20 +622,27 @@ def _check_chunk(ctx, c0):
         if len(rho) <= order:
             continue
         share = JERK_TARGET if order == 3 else 1.0
-        d = np.abs(np.diff(rho, order, axis=0)) * rate_hz ** order / lims[order - 1]
-        d[k[order:] - k[:-order] != order] = 0.0        # across a rest left out: no difference
         first = max(0, skip - order)
-        d = d[first:]
+        if ctx["compiled"]:
+            from . import stream_kernels
+            worst = np.empty(len(rho) - order - first)
+            stream_kernels.difference_ratios(rho, k, order, rate_hz ** order, np.asarray(lims[order - 1], float),
+                                             first, peak[order - 1], worst)
+        else:
+            d = np.abs(np.diff(rho, order, axis=0)) * rate_hz ** order / lims[order - 1]
+            d[k[order:] - k[:-order] != order] = 0.0        # across a rest left out: no difference
+            d = d[first:]
+            peak[order - 1] = np.maximum(peak[order - 1], d.max(axis=0))
+            worst = d.max(axis=1)
         end = np.arange(order, len(rho))[first:]
-        peak[order - 1] = np.maximum(peak[order - 1], d.max(axis=0))
-        worst = d.max(axis=1)
         bad = np.flatnonzero(worst > share * (1.0 + LIMIT_NOISE))
         if len(bad):
             e = end[bad]
             over.append(np.column_stack([s_lo[e - order], s_hi[e], np.maximum(spd(e), spd(e - order)),
                                          worst[bad] / share, np.full(len(bad), order),
                                          np.full(len(bad), np.nan)]))
-    seg = p.segment_at(t)
+    if seg is None:
+        seg = p.segment_at(t)
     feed = tp.feed_mm_s[seg]
     speed = (np.linalg.norm(np.diff(P, axis=0), axis=1) if tp.a0 is None
              else tp.feed_speed(np.diff(P, axis=0), seg[1:])) * rate_hz

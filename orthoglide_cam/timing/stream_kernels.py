@@ -115,3 +115,68 @@ def filtered_positions(t, out_t0, out_t1, raw_t0, raw_t1, T, shift_after, P0, P1
             i_rest = interval_from(xc, knot_t, n, i_rest)
             s = _s_at(i_rest, xc, knot_t, knot_s, knot_sd, interval_sdd)
             P[q, 0], P[q, 1], P[q, 2] = point(s, interval_segment[i_rest], geometry)
+
+
+@loop_kernel
+def window_arc_lengths(t, run, centre, out_t0, raw_t0, raw_t1, T, knot_t, knot_s, knot_sd, interval_sdd,
+                       interval_segment, s_lo, s_hi, segment):
+    """What the stream's check reads of each sample's window, from ``filtered_positions``' run
+    and centre: the raw arc lengths at the window's ends (``JerkLimitedPlan._raw_s`` at tau - T
+    and tau; at rest both the arc length where the stream holds) and the segment at its centre
+    (``JerkLimitedPlan.segment_at``)."""
+    n = len(interval_sdd)
+    cycle = knot_t[-1]
+    i_lo = i_hi = i_c = 0
+    for q in range(len(t)):
+        c = centre[q]
+        i_c = interval_from(c, knot_t, n, i_c)
+        segment[q] = interval_segment[i_c]
+        r = run[q]
+        if r >= 0:
+            tau = t[q] - out_t0[r]
+            D = raw_t1[r] - raw_t0[r]
+            x = raw_t0[r] + min(max(tau, 0.0), D)
+            i_hi = interval_from(x, knot_t, n, i_hi)
+            s_hi[q] = _s_at(i_hi, x, knot_t, knot_s, knot_sd, interval_sdd)
+            x = raw_t0[r] + min(max(tau - T[r], 0.0), D)
+            i_lo = interval_from(x, knot_t, n, i_lo)
+            s_lo[q] = _s_at(i_lo, x, knot_t, knot_s, knot_sd, interval_sdd)
+        else:
+            x = min(max(c, 0.0), cycle)
+            i = interval_from(x, knot_t, n, i_c)
+            s_lo[q] = s_hi[q] = _s_at(i, x, knot_t, knot_s, knot_sd, interval_sdd)
+
+
+@loop_kernel
+def difference_ratios(rho, k, order, scale, limits, first, peak, worst):
+    """The stream check's ``order``-th differences of the joint positions rho (rows in sample
+    order, k their sample indices) as a drive sees them: |diff| x scale / limit per joint (scale
+    = rate^order), 0 across a rest left out of k; from row ``first`` of the differences on, each
+    joint's peak into ``peak`` (the larger of it and what it holds) and each row's largest into
+    ``worst``. ``np.diff`` applied ``order`` times, in its operations' order; NaN propagates as
+    numpy's maximum does."""
+    nj = rho.shape[1]
+    for j in range(first, rho.shape[0] - order):
+        gap = k[j + order] - k[j] != order
+        w = 0.0
+        for c in range(nj):
+            if gap:
+                v = 0.0
+            else:
+                a0 = rho[j, c]
+                a1 = rho[j + 1, c]
+                if order == 1:
+                    d = a1 - a0
+                else:
+                    a2 = rho[j + 2, c]
+                    if order == 2:
+                        d = (a2 - a1) - (a1 - a0)
+                    else:
+                        a3 = rho[j + 3, c]
+                        d = ((a3 - a2) - (a2 - a1)) - ((a2 - a1) - (a1 - a0))
+                v = abs(d) * scale / limits[c]
+            if v > w or v != v:
+                w = v
+            if v > peak[c] or v != v:
+                peak[c] = v
+        worst[j - first] = w
