@@ -2,7 +2,7 @@
 planned, >= 5e6 setpoint samples/s written as CSV), plus the quality figures of the same runs;
 the plan with toppra's own passes beside the compiled ones (``plan.plan(solver="toppra")``).
 
-    python bench/bench_plan.py [--repeats 3] [--dense] [--jerk] [PROGRAM ...] [relief:60000]
+    python bench/bench_plan.py [--repeats 3] [--dense] [--jerk] [--out DIR] [PROGRAM ...] [relief:60000]
 
 Reads rs274's canonical output beside the corpus programs (../shared/corpus/programs/*.canon);
 ``relief:N`` is bench_relief.py's generated relief of about N motions, interpreted here;
@@ -10,7 +10,11 @@ uses the G-code interpreter instead when it is importable and ``--gcode`` is giv
 the best of the repeats (the machine is shared: compare ratios within one run). ``--dense`` also
 plans every program on a 4x denser grid and prints the cycle-time ratio (optimality check).
 ``--jerk`` also times the jerk-limited plan the command makes by default (``jerk.plan`` from the
-TOPP-RA plan, one run) and the export of its stream in each format.
+TOPP-RA plan, one run) and the export of its stream in each format. ``--out`` is the folder the
+streams are written in (default the system's temporary folder): a RAM disk (/dev/shm) measures
+the export without the disk, whose flush (the writers fsync before the rename) bounds it
+otherwise: 380 MB/s measured here with ``dd conv=fsync`` is 6.9 M samples/s of CSV (55 bytes
+each) and 10.5 M of NPZ (36).
 """
 import argparse
 import math
@@ -114,9 +118,11 @@ def main(argv=None):
     ap.add_argument("--jerk", action="store_true", help="also the jerk-limited plan and its export")
     ap.add_argument("--scaling", action="store_true", help="also plan 10k/40k/160k synthetic motions")
     ap.add_argument("--workers", type=int, default=1, help="forked planning workers (default 1)")
+    ap.add_argument("--out", default=None, help="folder the streams are written in (default: the temporary folder)")
     a = ap.parse_args(argv)
     m = Machine.default()
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; best of {a.repeats}")
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; best of {a.repeats}; "
+          f"streams written in {a.out or tempfile.gettempdir()}")
     rows = []
     for name in a.programs:
         prog = load(name, a.gcode)
@@ -134,7 +140,7 @@ def main(argv=None):
                "plan_cpu_s": CPU["plan"], "motions_per_cpu_s": n_moves / CPU["plan"],
                "cycle_time_s": p.cycle_time_s, "path_length_mm": p.path_length_mm,
                "toppra_plan_s": t_ref, "toppra_motions_per_s": n_moves / t_ref}
-        with tempfile.TemporaryDirectory() as d:
+        with tempfile.TemporaryDirectory(dir=a.out) as d:
             for fmt in setpoints.FORMATS:
                 out = Path(d) / f"sp.{fmt}"
                 meta, t_w = best_of(lambda: setpoints.write(p, out, fmt=fmt, rate_hz=1000), a.repeats,
@@ -173,7 +179,7 @@ def main(argv=None):
                                                 unlimited=p), 1, key="jerk")
             print(f"  jerk-limited: {t_j:.2f} s wall ({CPU['jerk']:.2f} s CPU) in {pj.rounds} round(s), "
                   f"cycle time {pj.cycle_time_s:.3f} s, ok {pj.ok}")
-            with tempfile.TemporaryDirectory() as d:
+            with tempfile.TemporaryDirectory(dir=a.out) as d:
                 for fmt in setpoints.FORMATS:
                     out = Path(d) / f"sp.{fmt}"
                     meta, t_w = best_of(lambda: setpoints.write(pj, out, fmt=fmt, rate_hz=1000),

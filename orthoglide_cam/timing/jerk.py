@@ -1477,6 +1477,10 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     t_begin = _time.perf_counter()
     rate_hz = float(machine.servo_rate_hz if rate_hz is None else rate_hz)
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
+    if plan_kw.get("reach") is None:
+        # every round's TOPP-RA plan reads where the path is: checked once (the job passes its own)
+        from ..checks.reach import check
+        plan_kw = dict(plan_kw, reach=check(motions, machine, files=list(getattr(program, "files", []) or [])))
     if unlimited is None:
         unlimited = planmod.plan(motions, machine, program=program, toolpath=tp, **plan_kw)
     if plan_kw.get("solver", "auto") == "auto" and unlimited.gridpoints * PLANS_EXPECTED >= planmod.COMPILED_MIN_GRIDPOINTS:
