@@ -8,8 +8,6 @@ from numba import njit
 
 # "00", "01", .. "99": two digits a division (the ASCII codes of pair k at 2k, 2k + 1)
 _PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8).copy()
-
-
 _POWERS = np.array([10 ** k for k in range(20)], np.uint64)    # 10**k
 
 

@@ -31,8 +31,8 @@ RHO_DECIMALS = 6          # mm: 1 nm at least, far below any encoder
 JERK_NOISE_SHARE = 1e-3   # printed rounding may add at most this share of the jerk limit
 RATE_DECIMALS = 3         # mm/s and mm/s^2 of the extra columns
 BLOCK_CHUNKS = 8          # chunks a block of the export holds (what a worker formats at once)
-PARALLEL_EXPORT_SAMPLES = 1 << 20  # a jerk-limited stream of this many samples is computed and
-#   formatted on every core (forked workers; the file the same bytes)
+PARALLEL_EXPORT_SAMPLES = 1 << 20  # a jerk-limited stream of this many samples, in numpy, is
+#   computed and formatted on every core (forked workers; the file the same bytes)
 PARALLEL_THREADS_SAMPLES = 1 << 16  # the compiled kernels' stream of this many samples on every
 #   core, in threads (starting them costs little)
 EXPORT_COMPILED_MIN = 1 << 18  # samples from which a stream is computed and printed by the compiled
@@ -395,13 +395,13 @@ def _compiled(plan, n: int, compiled="auto") -> bool:
 
 
 def _blocks(fn, ctx, n, chunk):
-    """(block, fn(ctx, block)) for blocks covering samples 0 .. n-1, in order: of ``BLOCK_CHUNKS``
-    chunks each on every core for a stream of ``PARALLEL_EXPORT_SAMPLES`` samples or more, else a
-    chunk each here. Through the compiled kernels, which release the GIL, in threads; else, for a
-    jerk-limited stream, in forked workers (measured on flower_mold.nc's 2.9 M samples: its numpy
-    forms 1.03 -> 1.56 M samples/s as CSV, 1.18 -> 1.81 M as NPZ; TOPP-RA's numpy forms, cheap,
-    4.19 -> 3.91 M and 6.77 -> 5.46 M: the pipes cost more than the workers save, so it stays
-    here)."""
+    """(block, fn(ctx, block)) for blocks covering samples 0 .. n-1, in order. Through the
+    compiled kernels, which release the GIL: a chunk each, in a thread per core from
+    ``PARALLEL_THREADS_SAMPLES`` samples on. In numpy: for a jerk-limited stream of
+    ``PARALLEL_EXPORT_SAMPLES`` samples or more, ``BLOCK_CHUNKS`` chunks each in forked workers
+    (measured on flower_mold.nc's 2.9 M samples: 1.03 -> 1.56 M samples/s as CSV, 1.18 -> 1.81 M
+    as NPZ; TOPP-RA's, cheap, 4.19 -> 3.91 M and 6.77 -> 5.46 M: the pipes cost more than the
+    workers save), else a chunk each here."""
     if ctx["compiled"]:               # threads: a chunk each, from two chunks on
         blocks = [(k0, min(n, k0 + chunk)) for k0 in range(0, n, chunk)]
         return zip(blocks, threaded_map(fn, ctx, blocks, cores() if n >= PARALLEL_THREADS_SAMPLES else 1))

@@ -555,10 +555,10 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
     pos_noise = 8.0 * np.finfo(float).eps * float(np.abs(p.Ck).max(initial=0.0)) / max(float(p.T.min(initial=1.0)), 1e-9)
     speed_noise = 2.0 * pos_noise * rate_hz
     n_chunks = -(-n_moving // chunk)
-    # the positions through the stream's kernels (the same bits), loaded before any fork
+    # the samples through the stream's kernels (the same bits), loaded before any fork
     compiled = use_compiled("auto", n_moving, PARTIAL_COMPILED_MIN, f"{__package__}.stream_kernels")
     if compiled:
-        p.joint_positions(np.zeros(1), compiled=True)
+        _load_check_kernels(p)
     ctx = dict(p=p, rate_hz=rate_hz, programmed=programmed, lims=lims, tol=tol, lo_m=lo_m, cum=cum,
                n_moving=n_moving, chunk=chunk, speed_noise=speed_noise, compiled=compiled)
     peak = np.zeros((3, m.kinematics.n_joints))
@@ -579,6 +579,22 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
         progress(n_chunks, n_chunks)
     return dict(velocity=peak[0], acceleration=peak[1], jerk=peak[2], feed_ratio=feed_ratio,
                 deviation_ratio=dev_ratio, over=np.concatenate(over) if over else np.zeros((0, 6)))
+
+
+def _load_check_kernels(p: JerkLimitedPlan) -> None:
+    """``_check_chunk``'s kernels called once on one sample: their machine code loaded here, not
+    in every forked worker of every round."""
+    from . import stream_kernels
+    t = np.zeros(1)
+    P, _, _, r, centre = p.tip_state(t, derivatives=False, compiled=True)
+    rho = p.machine.kinematics.compiled_ik(P)
+    if len(p.T):
+        raw = p.raw
+        stream_kernels.window_arc_lengths(t, r, centre, p.out_t0, p.raw_t0, p.raw_t1, p.T, raw.knot_t, raw.knot_s,
+                                          raw.knot_sd, raw.interval_sdd, raw.interval_segment, np.empty(1),
+                                          np.empty(1), np.empty(1, np.intp))
+    stream_kernels.difference_ratios(np.vstack([rho, rho]), np.arange(2), 1, 1.0, np.ones(rho.shape[1]), 0,
+                                     np.zeros(rho.shape[1]), np.empty(1))
 
 
 def _check_chunk(ctx, c0):
