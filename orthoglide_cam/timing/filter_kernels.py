@@ -160,16 +160,22 @@ def partial_integrals(ii, h, knot_s, knot_sd, interval_sdd, interval_segment, ge
 
 
 @njit(cache=True, inline="always")
-def interval_at(x, knot_t, n):
-    """TOPP-RA's interval at time x: searchsorted(knot_t, x, "right") - 1, clipped to 0 .. n - 1."""
-    a, b = 0, len(knot_t)
+def search_right(x, sorted_values):
+    """np.searchsorted(sorted_values, x, "right"), by bisection."""
+    a, b = 0, len(sorted_values)
     while a < b:
         m = (a + b) >> 1
-        if knot_t[m] <= x:
+        if sorted_values[m] <= x:
             a = m + 1
         else:
             b = m
-    return min(max(a - 1, 0), n - 1)
+    return a
+
+
+@njit(cache=True, inline="always")
+def interval_at(x, knot_t, n):
+    """TOPP-RA's interval at time x: searchsorted(knot_t, x, "right") - 1, clipped to 0 .. n - 1."""
+    return min(max(search_right(x, knot_t) - 1, 0), n - 1)
 
 
 @njit(cache=True, inline="always")

@@ -11,7 +11,7 @@ from numba import njit
 
 from ..compiled import loop_kernel
 from ..path.evaluate_kernel import point
-from .filter_kernels import interval_at, interval_from, partial_row
+from .filter_kernels import interval_at, interval_from, partial_row, search_right
 
 
 @njit(cache=True, inline="always")
@@ -86,14 +86,7 @@ def filtered_positions(t, out_t0, out_t1, raw_t0, raw_t1, T, shift_after, P0, P1
     i_hi = i_lo = i_rest = 0           # where the last sample's searches ended
     for q in range(len(t)):
         x = t[q]
-        a, b = 0, R                       # searchsorted(out_t0, x, "right") - 1
-        while a < b:
-            m = (a + b) >> 1
-            if out_t0[m] <= x:
-                a = m + 1
-            else:
-                b = m
-        r = a - 1
+        r = search_right(x, out_t0) - 1    # -1 before the first run
         rc = min(max(r, 0), R - 1)
         moving = r >= 0 and x < out_t1[rc]
         tau = x - out_t0[rc]
