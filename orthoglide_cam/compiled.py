@@ -28,6 +28,9 @@ def loop_kernel(fn):
     no array. It releases the GIL (``nogil``): the setpoint export runs its kernels on every core
     in threads. Plain ``njit`` on a numba that has no such option."""
     from numba import njit
-    from numba.core import cpu
-    options = {"_nrt": False} if hasattr(cpu.CPUTargetOptions, "_nrt") else {}
+    try:
+        from numba.core.cpu import CPUTargetOptions
+        options = {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
+    except ImportError:
+        options = {}
     return njit(cache=True, nogil=True, **options)(fn)
