@@ -168,8 +168,7 @@ class ToolPath:
             seg = self.segment_at(s) if seg is None else np.ascontiguousarray(np.asarray(seg, np.intp).ravel())
             n = len(s)
             out = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
-            evaluate(s, seg, self.kind, self.s0, self.p0, self.e1, self.e2, self.n, self.r0, self.dr,
-                     self.sweep, self.rise, *out)
+            evaluate(s, seg, *self.geometry, *out)
             return out
         s, seg, sigma = self._where(s, seg)
         P = self._line_points(seg, sigma)      # the arcs' rows are replaced below

@@ -128,6 +128,18 @@ def _straight_profile(v, xf, xb, vf, vb, tf, tb, g2, aj, jj, k_share, h, jerk_ta
 
 
 @njit(cache=True, inline="always")
+def s_in(i, tau, knot_s, knot_sd, interval_sdd):
+    """TOPP-RA's s tau seconds into interval i, held inside it (``ToppraPlan._locate``)."""
+    return min(max(knot_s[i] + knot_sd[i] * tau + 0.5 * interval_sdd[i] * tau * tau, knot_s[i]), knot_s[i + 1])
+
+
+@njit(cache=True, inline="always")
+def tau_in(i, x, knot_t):
+    """Time x as seconds into interval i, held inside it (``ToppraPlan._locate``)."""
+    return min(max(x - knot_t[i], 0.0), knot_t[i + 1] - knot_t[i])
+
+
+@njit(cache=True, inline="always")
 def partial_row(i, h, knot_s, knot_sd, interval_sdd, interval_segment, geometry, ref, x_line, w_line,
                 x_arc, w_arc):
     """The integral of P - ref over the first h seconds of TOPP-RA's interval i (3 coordinates):
@@ -140,9 +152,7 @@ def partial_row(i, h, knot_s, knot_sd, interval_sdd, interval_segment, geometry,
     a1 = 0.0
     a2 = 0.0
     for g in range(len(x)):
-        tau = 0.5 * h * (x[g] + 1.0)
-        s = knot_s[i] + knot_sd[i] * tau + 0.5 * interval_sdd[i] * tau * tau
-        q0, q1, q2 = point(min(max(s, knot_s[i]), knot_s[i + 1]), k, geometry)
+        q0, q1, q2 = point(s_in(i, 0.5 * h * (x[g] + 1.0), knot_s, knot_sd, interval_sdd), k, geometry)
         a0 += w[g] * (q0 - ref[0])
         a1 += w[g] * (q1 - ref[1])
         a2 += w[g] * (q2 - ref[2])
@@ -203,12 +213,11 @@ def path_state(t, knot_t, knot_s, knot_sd, interval_sdd, interval_segment, s_out
     for r in range(len(t)):
         x = t[r]
         i = interval_from(x, knot_t, n, i)       # the samples come in time order, run by run
-        tau = min(max(x - knot_t[i], 0.0), knot_t[i + 1] - knot_t[i])
-        v0, u = knot_sd[i], interval_sdd[i]
-        s_out[r] = min(max(knot_s[i] + v0 * tau + 0.5 * u * tau * tau, knot_s[i]), knot_s[i + 1])
+        tau = tau_in(i, x, knot_t)
+        s_out[r] = s_in(i, tau, knot_s, knot_sd, interval_sdd)
         seg_out[r] = interval_segment[i]
-        sd_out[r] = max(v0 + u * tau, 0.0)
-        u_out[r] = u
+        sd_out[r] = max(knot_sd[i] + interval_sdd[i] * tau, 0.0)
+        u_out[r] = interval_sdd[i]
 
 
 @njit(cache=True)

@@ -380,6 +380,19 @@ class JerkLimitedPlan:
                                     for f in ("t", "s", "rho", "rho_dot", "rho_ddot", "position",
                                               "speed_mm_s", "line")))
 
+    def window_arc_lengths(self, t, run, centre):
+        """The raw arc lengths at the windows' ends of samples at times t (their runs and
+        centres as ``tip_state`` gives them) and the segment at each centre, compiled
+        (``stream_kernels.window_arc_lengths``; ``_raw_s``, ``raw.path_state`` and
+        ``segment_at`` the numpy forms): (s_lo, s_hi, segment)."""
+        from . import stream_kernels    # numba loads on first use
+        raw, n = self.raw, len(t)
+        s_lo, s_hi, seg = np.empty(n), np.empty(n), np.empty(n, np.intp)
+        stream_kernels.window_arc_lengths(np.ascontiguousarray(t, float), run, centre, self.out_t0, self.raw_t0,
+                                          self.raw_t1, self.T, raw.knot_t, raw.knot_s, raw.knot_sd,
+                                          raw.interval_sdd, raw.interval_segment, s_lo, s_hi, seg)
+        return s_lo, s_hi, seg
+
     def joint_positions(self, t, compiled: bool = False):
         """rho (N, joints) and the source lines at times t; ``compiled``: through the kernels
         (``tip_state``'s, the kinematics' ``compiled_ik``, TOPP-RA's ``line_of``), the same bits."""
@@ -589,10 +602,7 @@ def _load_check_kernels(p: JerkLimitedPlan) -> None:
     P, _, _, r, centre = p.tip_state(t, derivatives=False, compiled=True)
     rho = p.machine.kinematics.compiled_ik(P)
     if len(p.T):
-        raw = p.raw
-        stream_kernels.window_arc_lengths(t, r, centre, p.out_t0, p.raw_t0, p.raw_t1, p.T, raw.knot_t, raw.knot_s,
-                                          raw.knot_sd, raw.interval_sdd, raw.interval_segment, np.empty(1),
-                                          np.empty(1), np.empty(1, np.intp))
+        p.window_arc_lengths(t, r, centre)
     stream_kernels.difference_ratios(np.vstack([rho, rho]), np.arange(2), 1, 1.0, np.ones(rho.shape[1]), 0,
                                      np.zeros(rho.shape[1]), np.empty(1))
 
@@ -614,11 +624,7 @@ def _check_chunk(ctx, c0):
     rc = np.maximum(r, 0)
     seg = None
     if R and ctx["compiled"]:
-        from . import stream_kernels    # loaded by check_stream
-        raw = p.raw
-        s_lo, s_hi, seg = np.empty(len(t)), np.empty(len(t)), np.empty(len(t), np.intp)
-        stream_kernels.window_arc_lengths(t, r, centre, p.out_t0, p.raw_t0, p.raw_t1, p.T, raw.knot_t, raw.knot_s,
-                                          raw.knot_sd, raw.interval_sdd, raw.interval_segment, s_lo, s_hi, seg)
+        s_lo, s_hi, seg = p.window_arc_lengths(t, r, centre)
     elif R:
         tau = t - p.out_t0[rc]
         s_hi = np.where(r >= 0, p._raw_s(rc, tau), 0.0)
@@ -1495,8 +1501,7 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
     if plan_kw.get("reach") is None:
         # every round's TOPP-RA plan reads where the path is: checked once (the job passes its own)
-        from ..checks.reach import check
-        plan_kw = dict(plan_kw, reach=check(motions, machine, files=list(getattr(program, "files", []) or [])))
+        plan_kw = dict(plan_kw, reach=planmod.path_reach(motions, machine, program))
     if unlimited is None:
         unlimited = planmod.plan(motions, machine, program=program, toolpath=tp, **plan_kw)
     if plan_kw.get("solver", "auto") == "auto" and unlimited.gridpoints * PLANS_EXPECTED >= planmod.COMPILED_MIN_GRIDPOINTS:

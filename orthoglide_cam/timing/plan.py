@@ -896,6 +896,13 @@ def _peaks(ctx, sd_all, chunk=1 << 16):
     return out
 
 
+def path_reach(motions, machine, program=None):
+    """The reach check (``checks.reach.check``) of motions on machine, which ``plan`` needs when
+    its caller has none."""
+    from ..checks.reach import check
+    return check(motions, machine, files=list(getattr(program, "files", []) or []))
+
+
 def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=None,
          line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
          window_points=WINDOW_POINTS, workers=None, speed_caps=None, acceleration_shares=None,
@@ -928,8 +935,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     # the kinematics are evaluated only inside their domain: the job's reach check says where the
     # path is (run here for callers that did not run it); no sampling of its own
     if reach is None:
-        from ..checks.reach import check
-        reach = check(motions, machine, files=files)
+        reach = path_reach(motions, machine, program)
     bad = reach.first_with(kin.OUTSIDE_IK_DOMAIN)
     if bad is not None:
         raise UnreachableError(

@@ -11,14 +11,13 @@ from numba import njit
 
 from ..compiled import loop_kernel
 from ..path.evaluate_kernel import point
-from .filter_kernels import interval_at, interval_from, partial_row, search_right
+from .filter_kernels import interval_at, interval_from, partial_row, s_in, search_right, tau_in
 
 
 @njit(cache=True, inline="always")
 def _s_at(i, x, knot_t, knot_s, knot_sd, interval_sdd):
     """TOPP-RA's s at time x in interval i (``ToppraPlan._locate``)."""
-    tau = min(max(x - knot_t[i], 0.0), knot_t[i + 1] - knot_t[i])
-    return min(max(knot_s[i] + knot_sd[i] * tau + 0.5 * interval_sdd[i] * tau * tau, knot_s[i]), knot_s[i + 1])
+    return s_in(i, tau_in(i, x, knot_t), knot_s, knot_sd, interval_sdd)
 
 
 @njit(cache=True, inline="always")
