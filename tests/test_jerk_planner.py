@@ -462,6 +462,46 @@ def test_the_stream_shipped_is_never_slower_than_the_first_filter():
     assert p.peak_feed_ratio <= 1.0 + 1e-6 and p.deviation_ratio <= 1.0
 
 
+def test_candidates_and_routes_planned_on_every_core_give_the_serial_stream(monkeypatch):
+    """A short stream's rounds run in one process, so its candidate shares and its other routes
+    are planned in forked processes instead: the same stream, bit for bit, as planned one after
+    another (tight blends near Q2: its first route is slow, so all three other routes are
+    planned, and each its candidates)."""
+    from test_plan import q2_tight_blends
+    m = q2_tight_blends()
+    pools = []
+    real_map = jerk._ordered_map
+
+    def ordered_map(fn, ctx, items, workers):
+        pools.append((fn.__name__, workers, len(items)))
+        return real_map(fn, ctx, items, workers)
+    monkeypatch.setattr(jerk, "_ordered_map", ordered_map)
+    monkeypatch.setattr(jerk, "cores", lambda: 2)
+    seen = {}
+    pool = jerk.plan(m, M, rate_hz=RATE,
+                     progress=lambda stage, done, total: seen.setdefault(stage, []).append((done, total)))
+    assert ("_candidate_rounds", 2, 3) in pools and ("_route_task", 2, 3) in pools
+    # a bar for each batch, from 0 to its end as the candidates and routes come back; the first
+    # route's final rounds (here) a bar each
+    assert seen["jerk shares"] == [(0, 3), (1, 3), (2, 3), (3, 3)]
+    assert seen["jerk routes"] == [(0, 3), (1, 3), (2, 3), (3, 3)]
+    assert not any(s.startswith(("jerk share ", "jerk whole blends", "jerk blended", "jerk first filter"))
+                   for s in seen)
+    pools.clear()
+    monkeypatch.setattr(jerk, "cores", lambda: 1)
+    here = jerk.plan(m, M, rate_hz=RATE)
+    assert all(w == 1 for _, w, _ in pools)
+    assert pool.ok and here.ok and pool.rounds == here.rounds and pool.attempts == here.attempts
+    assert pool.cycle_time_s == here.cycle_time_s
+    np.testing.assert_array_equal(pool.T, here.T)
+    for key in ("knot_t", "knot_s", "knot_sd", "interval_sdd"):
+        np.testing.assert_array_equal(getattr(pool.raw, key), getattr(here.raw, key), err_msg=key)
+    np.testing.assert_array_equal(pool.check["over"], here.check["over"])
+    t = np.linspace(0.0, here.cycle_time_s, 4001)
+    for a, b in zip(pool.joint_positions(t), here.joint_positions(t)):
+        np.testing.assert_array_equal(a, b)
+
+
 def _pocket_sample():
     from pathlib import Path
     from orthoglide_cam import gcode

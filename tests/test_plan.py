@@ -439,9 +439,12 @@ def test_progress_is_reported():
     assert len(seen) > 2 and seen[-1][0] == seen[-1][1]
 
 
-def test_jerk_limited_planning_reports_a_bar_per_round():
+def test_jerk_limited_planning_reports_a_bar_per_round(monkeypatch):
     """Each round (TOPP-RA, then the stream check) fills its own bar to the end, in order, so a
-    long jerk stage never sits on a finished bar while later rounds run."""
+    long jerk stage never sits on a finished bar while later rounds run. (On one core: on more,
+    a short stream's candidates and routes are planned in worker processes, a bar for each
+    batch: ``test_jerk_planner``.)"""
+    monkeypatch.setattr(jerk, "cores", lambda: 1)
     seen = {}
     p = jerk.plan(q2_tight_blends(), M, rate_hz=RATE,
                   progress=lambda stage, done, total: seen.setdefault(stage, []).append((done, total)))

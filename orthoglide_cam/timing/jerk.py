@@ -126,7 +126,8 @@ SWING_BATCH_ROWS = 1 << 19  # runs sampled and searched together, about this man
 PLANS_EXPECTED = 8        # TOPP-RA plans a jerk-limited plan makes, about (bear.nc: 21; a sample: 4-10)
 COMPILED_MIN_SAMPLES = 300_000  # the width search compiled from this many acceleration samples a
 #   batch on (or once loaded): numba's start-up (0.3 s) against numpy's 1 us more per sample
-PARALLEL_CHECK_CHUNKS = 4  # a stream of this many check chunks (2^17 samples each) is checked on every core
+CHECK_CHUNK = 1 << 17     # samples a stream check takes at once
+PARALLEL_CHECK_CHUNKS = 4  # a stream of this many check chunks is checked on every core
 PARALLEL_WIDTH_SAMPLES = 1 << 21  # ... and the widths searched on every core from this many samples
 FOLLOW_REACH = 2         # the chords either side a followed sample's bound searches at each step
 QUERY_WORKERS = -1       # the path-deviation check's KD-tree queries on every core (same answers)
@@ -544,7 +545,7 @@ class ProgrammedPath:
 
 # ================================================================================ the check
 def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath | None = None,
-                 chunk=1 << 17, progress=None, workers=None) -> dict:
+                 chunk=CHECK_CHUNK, progress=None, workers=None) -> dict:
     """The stream as a drive sees it, sampled at ``rate_hz``: per joint the peak first, second and
     third differences over the machine's limits, the tool speed over the programmed feed of the
     segment at the window's centre, and (with ``programmed``) the distance to the programmed path
@@ -578,7 +579,7 @@ def check_stream(p: JerkLimitedPlan, rate_hz: float, programmed: ProgrammedPath 
     over = []
     feed_ratio = dev_ratio = 0.0
     if workers is None:
-        workers = cores() if n_chunks >= PARALLEL_CHECK_CHUNKS else 1
+        workers = _pool_size(n_chunks >= PARALLEL_CHECK_CHUNKS)
     chunks = range(0, n_moving, chunk)
     for i, (c_peak, c_over, c_feed, c_dev) in enumerate(_ordered_map(_check_chunk, ctx, chunks, workers)):
         if progress is not None:
@@ -784,7 +785,7 @@ def _initial_widths(raw, machine, rate_hz, runs, swing=True, jerk_scale=1.0, com
     ctx = dict(raw=raw, j=j, t0=t0_all, delta=(t0_all + step_all) - t0_all, end=np.nextafter(t1_all, -np.inf),
                step=step_all, count=count_all, swing=swing, compiled=compiled)
     if workers is None:
-        workers = cores() if int(count_all.sum()) >= PARALLEL_WIDTH_SAMPLES else 1
+        workers = _pool_size(int(count_all.sum()) >= PARALLEL_WIDTH_SAMPLES)
     if workers > 1 and use_compiled(compiled, int(count_all.sum()), COMPILED_MIN_SAMPLES, f"{__package__}.filter_kernels"):
         # the kernels loaded here, not once in every forked worker (numba's load, each round)
         _raw_joint_acceleration(raw, t0_all[:1], True)
@@ -929,10 +930,21 @@ def _batch_widths(ctx, r_idx):
     return best
 
 
+_IN_WORKER = False      # set in a forked worker: the cores are its pool's, it starts no pool of its own
+
+
 def _one_query_thread():
-    """A forked worker's KD-tree queries in one thread: the cores are the pool's."""
-    global QUERY_WORKERS
+    """A forked worker's KD-tree queries in one thread, and its checks and width searches here:
+    the cores are the pool's (and a pool's worker may start no processes)."""
+    global QUERY_WORKERS, _IN_WORKER
     QUERY_WORKERS = 1
+    _IN_WORKER = True
+
+
+def _pool_size(divides: bool) -> int:
+    """Processes for work that divides: one per core, or 1 here (``divides`` False, or in a
+    worker already)."""
+    return cores() if divides and not _IN_WORKER else 1
 
 
 def _ordered_map(fn, ctx, items, workers):
@@ -1331,8 +1343,20 @@ def _rounds(motions, machine, program, tp, programmed, rate_hz, shares, progress
     return p, False, (r_lo[bad], r_hi[bad]), learnt()
 
 
+def _candidate_rounds(ctx, n):
+    """Candidate ``n``'s rounds (``_corner_shares``): its shares, its plan, whether that holds, what
+    its rounds learned and the straight stretches' shapes as they found them."""
+    lo, hi, base = ctx["shares"]
+    cand = np.minimum(1.0, base * CORNER_CANDIDATES[n])
+    label, straight = ctx["label"], ctx["straight"]
+    p, ok, _, lrn = _rounds(*ctx["args"], [lo, hi, cand], ctx["progress"], CANDIDATE_ROUNDS, ctx["plan_kw"],
+                            attempt=f"share {n + 1}" if label is None else f"{label} share {n + 1}",
+                            straight=straight)
+    return cand, p, ok, lrn, straight
+
+
 def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw, label=None,
-                   straight=None):
+                   straight=None, divides=False):
     """Per stop-to-stop stretch with arcs or blends, the acceleration share (of those
     ``CORNER_CANDIDATES`` times the corner share) whose stream is fastest there and holds every
     limit after ``CANDIDATE_ROUNDS`` rounds: a higher share speeds up the tangential motion and
@@ -1345,20 +1369,27 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
     slower), what the chosen candidates' rounds learned in their stretches (``Learned``: the
     final rounds start from it) and a lower bound of the cycle time the final rounds can reach
     (each stretch's time at its chosen candidate, or at the fastest where none held: the final
-    rounds only add caps, and a lower share is slower)."""
+    rounds only add caps, and a lower share is slower). ``divides``: the candidates are planned on
+    every core (a stream whose rounds run in one process), the same plans as one after another."""
     lo, hi, base = (np.asarray(x, float) for x in shares)
+    straight = {} if straight is None else straight
     best_t = np.full(len(lo), np.inf)
     fastest_t = np.full(len(lo), np.inf)
     rest_t = np.inf
     best = base.copy()
     chose = np.full(len(lo), -1)
     held_plans, learned = {}, []
-    for n, m in enumerate(CORNER_CANDIDATES):
-        cand = np.minimum(1.0, base * m)
-        p, ok, _, lrn = _rounds(motions, machine, program, tp, programmed, rate_hz, [lo, hi, cand], progress,
-                                CANDIDATE_ROUNDS, plan_kw,
-                                attempt=f"share {n + 1}" if label is None else f"{label} share {n + 1}",
-                                straight=straight)
+    workers = _pool_size(divides)
+    ctx = dict(args=(motions, machine, program, tp, programmed, rate_hz), shares=(lo, hi, base), plan_kw=plan_kw,
+               label=label, straight=straight, progress=progress if workers == 1 else None)
+    n_cand = len(CORNER_CANDIDATES)
+    if workers > 1 and progress is not None:
+        progress("jerk shares" if label is None else f"jerk {label} shares", 0, n_cand)
+    for n, (cand, p, ok, lrn, found) in enumerate(_ordered_map(_candidate_rounds, ctx, range(n_cand), workers)):
+        # a forked worker found its straight shapes in its own copy: the later rounds need not again
+        straight.update(found)
+        if workers > 1 and progress is not None:
+            progress("jerk shares" if label is None else f"jerk {label} shares", n + 1, n_cand)
         learned.append(lrn)
         if ok:
             held_plans[n] = (cand, p)
@@ -1403,13 +1434,13 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
 
 
 def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rounds, plan_kw, *,
-           shaped, searched=True, label=None, beat=None):
+           shaped, searched=True, label=None, beat=None, divides=False):
     """One route of ``plan`` on tool path ``tp``: the corner shares (searched per stretch when
     ``shaped`` and ``searched``), then rounds and attempts until the stream holds, each
     starting from what the ones before learned. Returns the plan, whether it holds, and the
     attempts taken; None as soon as it cannot come in under ``beat`` (s, the cycle time of a
     stream that already holds): the search's bound, or a round's stream, takes as long.
-    ``label``: its progress stages' prefix."""
+    ``label``: its progress stages' prefix. ``divides``: its candidates on every core."""
     a_min = float(np.min(machine.joint_acceleration_mm_s2))
     corner_share = min(1.0, corner_acceleration_mm_s2(machine) / a_min)
     # stop-to-stop stretches of the tool path with an arc or a blend in them
@@ -1422,7 +1453,8 @@ def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rou
     if shaped and curvy.any():
         if searched:
             shares[2], chosen, fallback, learned, bound = _corner_shares(
-                motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw, label, straight)
+                motions, machine, program, tp, programmed, rate_hz, shares, progress, plan_kw, label, straight,
+                divides)
             if beat is not None and bound >= beat:
                 # its rounds would only add caps to the candidates' times (bear.nc's routes with
                 # whole blends: about 242 s at best against the first route's 214.4 s)
@@ -1463,6 +1495,13 @@ def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rou
     return p, ok, attempts
 
 
+def _route_task(ctx, k):
+    """Route ``k`` of ``plan``'s other routes (``_route``)."""
+    path, kw = ctx["routes"][k]
+    return _route(*ctx["args"], path, ctx["programmed"], ctx["rate_hz"], ctx["progress"], ctx["max_rounds"],
+                  ctx["plan_kw"], beat=ctx["beat"], **kw)
+
+
 def _same_path(a, b) -> bool:
     """Whether two tool paths of one program are the same segments (their routes, the same plan)."""
     return (a.n_segments == b.n_segments and np.array_equal(a.s0, b.s0) and np.array_equal(a.kind, b.kind)
@@ -1495,7 +1534,11 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     the jerk limit". ``progress(stage, done, total)``: a bar per round, its stage "jerk 1",
     "jerk 2", ... ("jerk 2.1" in a second attempt, "jerk share 1.1" for a candidate share,
     "jerk whole blends 1.1", "jerk blended 1.1" and "jerk first filter 1.1" for the other
-    routes), since how many rounds a path needs is known only when its stream holds."""
+    routes), since how many rounds a path needs is known only when its stream holds. A stream
+    whose rounds run in one process (under ``PARALLEL_CHECK_CHUNKS`` check chunks: its check and
+    width search do not divide) plans its candidate shares, and then its other routes, in forked
+    processes on every core, each against the first route's stream: one bar for each batch
+    ("jerk shares", "jerk routes"), and the same plans as one after another."""
     t_begin = _time.perf_counter()
     rate_hz = float(machine.servo_rate_hz if rate_hz is None else rate_hz)
     tp = toolpath if toolpath is not None else tpmod.build(motions, machine, program=program)
@@ -1513,6 +1556,9 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     moving = float(np.sum(t1 - t0)) * rate_hz
     searched = (moving <= CANDIDATE_MAX_SAMPLES
                 and tp.n_segments <= CANDIDATE_MAX_SEGMENTS)
+    # a stream whose rounds run in one process (its check and width search too short to divide):
+    # its candidate shares and its other routes are planned on every core instead
+    divides = moving < PARALLEL_CHECK_CHUNKS * CHECK_CHUNK
     if not shaped:
         p, ok, attempts = _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rounds,
                                  plan_kw, shaped=False)
@@ -1522,7 +1568,7 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
         tp_tight = tpmod.build(motions, machine, program=program, stop_above_rad=STOP_ABOVE_RAD,
                                blend_share=STREAM_BLEND_SHARE)
         p, ok, attempts = _route(motions, machine, program, tp_tight, programmed, rate_hz, progress,
-                                 max_rounds, plan_kw, shaped=True, searched=searched)
+                                 max_rounds, plan_kw, shaped=True, searched=searched, divides=divides)
         slow = not ok or p.cycle_time_s > SECOND_ROUTE_ABOVE * unlimited.cycle_time_s
         short = moving <= WHOLE_BLENDS_SAMPLES and p.cycle_time_s > WHOLE_BLENDS_ABOVE * unlimited.cycle_time_s
         if searched and (slow or short):
@@ -1539,9 +1585,17 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
             if slow:
                 routes += (([] if _same_path(tp, tp_stops) else [(tp, dict(shaped=True, label="blended"))])
                            + [(tp, dict(shaped=False, label="first filter"))])
-            for path, kw in routes:
-                routed = _route(motions, machine, program, path, programmed, rate_hz, progress,
-                                max_rounds, plan_kw, beat=p.cycle_time_s if ok else None, **kw)
+            # each route against the first one's stream, so that they divide: a route left early
+            # could only have come out slower than it
+            ctx = dict(args=(motions, machine, program), programmed=programmed, rate_hz=rate_hz,
+                       max_rounds=max_rounds, plan_kw=plan_kw, routes=routes, beat=p.cycle_time_s if ok else None)
+            workers = _pool_size(divides and len(routes) > 1)
+            ctx["progress"] = progress if workers == 1 else None
+            if workers > 1 and progress is not None:
+                progress("jerk routes", 0, len(routes))
+            for k, routed in enumerate(_ordered_map(_route_task, ctx, range(len(routes)), workers)):
+                if workers > 1 and progress is not None:
+                    progress("jerk routes", k + 1, len(routes))
                 if routed is None:
                     continue
                 q, q_ok, q_att = routed
