@@ -480,7 +480,9 @@ def test_candidates_and_routes_planned_on_every_core_give_the_serial_stream(monk
     seen = {}
     pool = jerk.plan(m, M, rate_hz=RATE,
                      progress=lambda stage, done, total: seen.setdefault(stage, []).append((done, total)))
-    assert ("_candidate_rounds", 2, 3) in pools and ("_route_task", 2, 3) in pools
+    # the first candidate here (the kernels it loads are the workers' through the fork), the
+    # other two in two workers; the three routes in two
+    assert ("_candidate_rounds", 2, 2) in pools and ("_route_task", 2, 3) in pools
     # a bar for each batch, from 0 to its end as the candidates and routes come back; the first
     # route's final rounds (here) a bar each
     assert seen["jerk shares"] == [(0, 3), (1, 3), (2, 3), (3, 3)]

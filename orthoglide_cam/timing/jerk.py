@@ -951,6 +951,17 @@ def _ordered_map(fn, ctx, items, workers):
     return forked_map(fn, ctx, items, workers, initializer=_one_query_thread)
 
 
+def _here_then_forked(fn, ctx, items, workers):
+    """``_ordered_map`` with the first item planned here: the kernels it loads (numba's, 0.5 s on
+    engrave.ngc) are then the workers' through the fork, not loaded again in each of them."""
+    items = list(items)
+    if workers <= 1 or len(items) < 3:
+        yield from _ordered_map(fn, ctx, items, workers)
+        return
+    yield fn(ctx, items[0])
+    yield from _ordered_map(fn, ctx, items[1:], workers)
+
+
 def _acceleration_change(ext, pos, pr, m, sel):
     """``filter_kernels.acceleration_change`` in numpy (the reference): ``pos`` the positions of
     every run (``pr`` their runs), m the samples across the window per run."""
@@ -1385,7 +1396,7 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
     n_cand = len(CORNER_CANDIDATES)
     if workers > 1 and progress is not None:
         progress("jerk shares" if label is None else f"jerk {label} shares", 0, n_cand)
-    for n, (cand, p, ok, lrn, found) in enumerate(_ordered_map(_candidate_rounds, ctx, range(n_cand), workers)):
+    for n, (cand, p, ok, lrn, found) in enumerate(_here_then_forked(_candidate_rounds, ctx, range(n_cand), workers)):
         # a forked worker found its straight shapes in its own copy: the later rounds need not again
         straight.update(found)
         if workers > 1 and progress is not None:
