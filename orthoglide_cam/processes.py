@@ -160,15 +160,11 @@ def forked_map(fn, ctx, items, workers: int, initializer=None):
         for item in items:
             yield fn(ctx, item)
         return
-    from threadpoolctl import threadpool_limits
     global _FORKED_TASK
     _FORKED_TASK = (fn, ctx)
     try:
-        # the workers' BLAS in one thread each (they inherit it): its idle threads spin after every
-        # product and took the other workers' cores (bear.nc's candidates 1.1 -> 1.5 s each)
-        with threadpool_limits(1, user_api="blas"), \
-                mp.get_context("fork").Pool(min(workers, len(items)), initializer=_forked_init,
-                                            initargs=(initializer,)) as pool:
+        with mp.get_context("fork").Pool(min(workers, len(items)), initializer=_forked_init,
+                                         initargs=(initializer,)) as pool:
             yield from pool.imap(_forked_task, items, chunksize=1)
     finally:
         _FORKED_TASK = None

@@ -417,24 +417,3 @@ def test_the_export_threads_give_the_blocks_in_order_and_stop_when_left():
     with pytest.raises(RuntimeError, match="block 5"):
         list(threaded_map(fn, 5, range(20), 2))
     assert list(threaded_map(fn, -1, range(3), 1)) == [0, 1, 2]
-
-
-def _blas_threads(ctx, item):
-    from threadpoolctl import threadpool_info
-    return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
-
-
-def test_forked_workers_run_blas_in_one_thread_each():
-    """``processes.forked_map``'s workers (the plan's checks, width searches, candidates and
-    routes) run BLAS in one thread: OpenBLAS's idle threads spin after every product, and on
-    shared cores they took the other workers' time (bear.nc's candidates 1.1 -> 1.5 s each).
-    The caller's own setting is back once the pool is done."""
-    from threadpoolctl import threadpool_limits
-    from orthoglide_cam.processes import forked_map
-    if not _blas_threads(None, 0):
-        pytest.skip("no BLAS library threadpoolctl knows")
-    with threadpool_limits(2, user_api="blas"):
-        before = _blas_threads(None, 0)
-        assert set(before) == {2}
-        assert list(forked_map(_blas_threads, None, range(2), 2)) == [[1] * len(before)] * 2
-        assert _blas_threads(None, 0) == before
