@@ -146,3 +146,28 @@ def test_no_cut_leaves_the_stock_top():
     assert not top.clear([1, 1, -1], [2, 2, 1], 0)
     assert top.clear([1, 1, 0], [2, 2, 1], 0)           # on the top face: touches, meets nothing
     assert top.clear([50, 50, -5], [60, 60, 1], 0)      # beside the stock
+
+
+@pytest.mark.parametrize("batch", [MaterialTop.BATCH_CANDIDATES, 500])
+def test_the_compiled_build_gives_the_numpy_records(monkeypatch, batch):
+    """``material_top_kernel.lower_batch`` against the numpy build it replaces on long programs:
+    the same lowerings (cell, cut, new top) to the bit, for every tool shape (one program cut
+    with all four tools in turn, and an unknown shape that removes nothing), in one batch and in
+    batches of 500 candidate cells (the flute condition reads the bound before each batch)."""
+    monkeypatch.setattr(MaterialTop, "BATCH_CANDIDATES", batch)
+    rng = np.random.default_rng(3)
+    paths, offsets, tools = [], [0], []
+    odd = Tool(1, "flat", 3.0, flute_length_mm=6.0)
+    object.__setattr__(odd, "shape", "taper")          # no lower surface known: no lowering
+    for k in range(10):
+        m = random_program(rng, n_rows=4, n_rapids=3)
+        for mo in m:
+            paths += [mo["start"], mo["end"]]
+            offsets.append(len(paths))
+            tools.append((TOOLS + [odd])[k % 5])
+    paths, offsets = np.asarray(paths, float), np.asarray(offsets, np.int64)
+    here = MaterialTop(paths, offsets, tools, BOX, compiled=False)
+    kernel = MaterialTop(paths, offsets, tools, BOX, compiled=True)
+    assert len(here._key) > 1000
+    np.testing.assert_array_equal(kernel._key, here._key)
+    np.testing.assert_array_equal(kernel._top, here._top)

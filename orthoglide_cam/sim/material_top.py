@@ -23,8 +23,11 @@ import math
 
 import numpy as np
 
+from ..compiled import use_compiled
 from ..machine import Tool
 
+COMPILED_MIN_SEGMENTS = 20_000  # cuts' segments from which the build runs compiled (numba's start-up
+#                                 against numpy's 250 ns a candidate cell: the 60k relief 3.0 -> 0.x s)
 MAX_CELLS = 2_000_000          # the grid goes coarser on big stocks (a coarser bound is still a bound)
 CELLS_PER_RADIUS = 6           # cell size = the smallest cutter radius / this
 
@@ -52,9 +55,11 @@ def lower_surface_mm(tool: Tool, d: np.ndarray) -> np.ndarray:
 
 class MaterialTop:
     """The bound over time. ``paths``/``offsets``: each cut's tip path (the stock simulation's
-    groups, in program order); ``tools``: the true tool of each cut; ``stock_box``: (6,)."""
+    groups, in program order); ``tools``: the true tool of each cut; ``stock_box``: (6,).
+    ``compiled`` (``compiled.use_compiled``): the build through ``material_top_kernel`` from
+    ``COMPILED_MIN_SEGMENTS`` segments, the numpy form the reference (the same records)."""
 
-    def __init__(self, paths: np.ndarray, offsets: np.ndarray, tools: list, stock_box):
+    def __init__(self, paths: np.ndarray, offsets: np.ndarray, tools: list, stock_box, compiled="auto"):
         sb = np.asarray(stock_box, float).reshape(6)
         self.box = sb
         radii = [t.diameter_mm / 2.0 for t in tools] or [1.0]
@@ -79,6 +84,10 @@ class MaterialTop:
         # in batches of segments, in program order: each batch's candidates against the bound
         # before it (an older bound is higher: the flute condition only gets stricter)
         start = 0
+        if len(cut_of) and use_compiled(compiled, len(cut_of), COMPILED_MIN_SEGMENTS,
+                                        f"{__package__}.material_top_kernel"):
+            start = len(cut_of)       # the compiled build below (the same records, in segment order)
+            self._build_compiled(a, b, seg_tool, cut_of, top, cells, cuts, tops)
         while start < len(cut_of):
             stop = self._batch_end(a, b, seg_tool, start)
             c_cell, c_seg, c_top = self._candidates(a[start:stop], b[start:stop], seg_tool[start:stop], top)
@@ -108,6 +117,37 @@ class MaterialTop:
         self._stride = G + 1                            # > every cut index
         self._key = cells[order] * self._stride + cuts[order]
         self._top = tops[order]
+
+    def _build_compiled(self, a, b, seg_tool, cut_of, top, cells, cuts, tops):
+        """The batches of ``__init__`` through ``material_top_kernel.lower_batch``: each segment's
+        footprint cells in turn, no candidate arrays (the numpy form's 2 M a batch)."""
+        from . import material_top_kernel as kernel     # numba loads on first use
+        shapes = {"flat": kernel.FLAT, "ball": kernel.BALL, "bull": kernel.BULL, "vee": kernel.VEE,
+                  "drill": kernel.VEE}
+        shape = np.array([shapes.get(t.shape, kernel.OTHER) for t in self._tools], np.int64)
+        radius = np.array([t.diameter_mm / 2.0 for t in self._tools])
+        corner = np.array([float(t.corner_radius_mm or 0.0) if t.shape == "bull" else 0.0 for t in self._tools])
+        tan_half = np.array([math.tan(math.radians(t.tip_angle_deg) / 2.0) if t.shape in ("vee", "drill") else 1.0
+                             for t in self._tools])
+        flute = np.array([float(t.flute_length_mm) for t in self._tools])
+        a, b = np.ascontiguousarray(a, float), np.ascontiguousarray(b, float)
+        seg_tool, cut_of = np.ascontiguousarray(seg_tool, np.int64), np.ascontiguousarray(cut_of, np.int64)
+        running = top.copy()
+        start = 0
+        while start < len(cut_of):
+            stop = self._batch_end(a, b, seg_tool, start)
+            i0, j0, ni, nj = self._footprints(a[start:stop], b[start:stop], seg_tool[start:stop])
+            cap = int(np.sum(ni * nj))
+            out_cell, out_cut, out_top = np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap)
+            n = kernel.lower_batch(a[start:stop], b[start:stop], seg_tool[start:stop], cut_of[start:stop],
+                                   i0, j0, ni, nj, float(self.box[0]), float(self.box[1]), float(self.cell),
+                                   self.ny, self.cell * math.sqrt(0.5), shape, radius, corner, tan_half, flute,
+                                   top, running, out_cell, out_cut, out_top)
+            cells.append(out_cell[:n])
+            cuts.append(out_cut[:n])
+            tops.append(out_top[:n])
+            np.copyto(top, running)
+            start = stop
 
     def _rect(self, lo_xy, hi_xy):
         """Cell index ranges (i0, i1, j0, j1), inclusive, of the boxes [lo_xy, hi_xy] (N, 2)."""
