@@ -169,7 +169,7 @@ def test_the_compiled_path_state_is_the_numpy_one_bit_for_bit(name):
 
 @pytest.mark.parametrize("name", ["drill-canned.nc", "surface-finish.nc", "engrave.nc",
                                   "../../shared/corpus/programs/bear.nc", "random rapids"])
-def test_the_compiled_straight_stretch_search_gives_the_numpy_reference(name):
+def test_the_compiled_straight_stretch_search_gives_the_numpy_reference(name, monkeypatch):
     """``filter_kernels.straight_search`` against its numpy form: the same speed caps, shares
     and knees, bit for bit, for every straight stop-to-stop stretch of a program (and of 300
     random rapids across the Orthoglide's cube, from 0.01 mm to 150 mm), on both machines and
@@ -195,6 +195,12 @@ def test_the_compiled_straight_stretch_search_gives_the_numpy_reference(name):
             for a, b in zip(ref[0] + ref[1] + [ref[2]], got[0] + got[1] + [got[2]]):
                 np.testing.assert_array_equal(b, a)
             assert len(ref[2]) >= 2
+    # and a block of stretches per thread (a long program's): the same bits
+    monkeypatch.setattr(jerk, "PARALLEL_STRAIGHT_STRETCHES", 2)
+    monkeypatch.setattr(jerk, "cores", lambda: 2)
+    blocks = jerk._straight_run_limits(tp, machine, 0.8, compiled=True)
+    for a, b in zip(got[0] + got[1] + [got[2]], blocks[0] + blocks[1] + [blocks[2]]):
+        np.testing.assert_array_equal(b, a)
 
 
 @pytest.mark.parametrize("name", ["pocket-helical.nc", "arcs-3planes.nc", "engrave.nc"])

@@ -27,7 +27,7 @@ from ..compiled import use_compiled
 from ..machine import Tool
 
 COMPILED_MIN_SEGMENTS = 20_000  # cuts' segments from which the build runs compiled (numba's start-up
-#                                 against numpy's 250 ns a candidate cell: the 60k relief 3.0 -> 0.x s)
+#                                 against numpy's 250 ns a candidate cell: the 60k relief's 3.0 -> 0.3 s)
 MAX_CELLS = 2_000_000          # the grid goes coarser on big stocks (a coarser bound is still a bound)
 CELLS_PER_RADIUS = 6           # cell size = the smallest cutter radius / this
 

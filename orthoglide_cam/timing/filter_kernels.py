@@ -28,12 +28,13 @@ def acceleration_change(ext, first, count, back, sel, out):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def straight_search(D, A_s, V, g2, aj, jj, ks, bisections, jerk_target, margin, margin_s,
                     out_v, out_total, out_s1, out_s2):
     """``jerk._straight_search_numpy`` per stretch r and share ks[r, c], in the same operations
     in the same order (so the same bits): the fastest cruise speed whose cruise lasts its window
-    (bisected), and the time, s1, s2 of that profile (``jerk._straight_run_limits``)."""
+    (bisected), and the time, s1, s2 of that profile (``jerk._straight_run_limits``). Releases the
+    GIL: the stretches are independent, and a long program's are searched a block per thread."""
     R, n = A_s.shape
     K = ks.shape[1]
     xf = np.empty(n)
@@ -82,7 +83,7 @@ def straight_search(D, A_s, V, g2, aj, jj, ks, bisections, jerk_target, margin, 
             out_s2[r, c] = prof[4]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _straight_profile(v, xf, xb, vf, vb, tf, tb, g2, aj, jj, k_share, h, jerk_target, out):
     """One profile of ``straight_search`` at cruise speed v: out = total, cruise, window, s1, s2."""
     n = len(xf)

@@ -55,7 +55,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..processes import cores, forked_map
+from ..processes import cores, forked_map, threaded_map
 from ..compiled import use_compiled
 from . import plan as planmod
 from ..path import toolpath as tpmod
@@ -119,6 +119,8 @@ STRAIGHT_SHARES = 40      # acceleration shares tried per straight stretch (1/40
 STRAIGHT_BISECTIONS = 30  # its cruise speed found to 1e-9 of the limit
 PARTIAL_COMPILED_MIN = 50_000  # rows of a stream's integrals from which they run compiled (filter_kernels)
 STRAIGHT_COMPILED_MIN = 500  # stretches from which their search runs compiled (filter_kernels)
+PARALLEL_STRAIGHT_STRETCHES = 2000  # ... and in a block per thread on every core (the relief's 5,200: 0.4 s
+#                             a search on one core)
 SWING_FINE_PERIODS = 0.1  # a short run's acceleration sampled this finely (periods)
 SWING_FINE_ROWS = 1 << 15  # ... when that takes at most this many samples
 SWING_KEEP_ROWS = 1 << 22  # a run with more samples than this keeps 2 A / j (memory, time)
@@ -1128,11 +1130,19 @@ def _straight_search(D, A_s, V, g2, aj, jj, ks, compiled="auto"):
         from . import filter_kernels    # numba loads on first use
         K = ks.shape[1]
         out = [np.empty((R, K)) for _ in range(4)]
-        filter_kernels.straight_search(
-            np.ascontiguousarray(D, float), np.ascontiguousarray(A_s, float), np.ascontiguousarray(V, float),
-            np.ascontiguousarray(g2, float), np.ascontiguousarray(aj, float), np.ascontiguousarray(jj, float),
-            np.ascontiguousarray(ks, float), STRAIGHT_BISECTIONS, JERK_TARGET, S_CURVE_CRUISE_MARGIN,
-            S_CURVE_CRUISE_MARGIN_S, *out)
+        rows = [np.ascontiguousarray(x, float) for x in (D, A_s, V, g2, ks)]
+        aj, jj = np.ascontiguousarray(aj, float), np.ascontiguousarray(jj, float)
+
+        def block(_, r):
+            # the stretches are independent: a block of them per thread (the kernel releases the GIL)
+            D_, A_, V_, g2_, ks_ = (x[r[0]:r[1]] for x in rows)
+            filter_kernels.straight_search(D_, A_, V_, g2_, aj, jj, ks_, STRAIGHT_BISECTIONS, JERK_TARGET,
+                                           S_CURVE_CRUISE_MARGIN, S_CURVE_CRUISE_MARGIN_S,
+                                           *(o[r[0]:r[1]] for o in out))
+        workers = _pool_size(R >= PARALLEL_STRAIGHT_STRETCHES)
+        step = -(-R // workers)
+        for _ in threaded_map(block, None, [(a, min(R, a + step)) for a in range(0, R, step)], workers):
+            pass
         return tuple(out)
     return _straight_search_numpy(D, A_s, V, g2, aj, jj, ks)
 
