@@ -31,6 +31,8 @@ to segments) and says what they rest on.
 """
 from __future__ import annotations
 
+import functools
+
 import math
 from dataclasses import dataclass, field
 
@@ -553,7 +555,7 @@ def _solid_points(pose, part: str, j: int) -> np.ndarray:
     spheres (inscribed polyhedra), a box's corners."""
     if part in pose.capsule_names:
         c = pose.capsule_names.index(part)
-        u = _SPHERE * pose.capsule_radius_mm[c]
+        u = _sphere() * pose.capsule_radius_mm[c]
         return np.concatenate([pose.capsule_a[j, c] + u, pose.capsule_b[j, c] + u])
     if part in pose.box_names:
         k = pose.box_names.index(part)
@@ -561,12 +563,12 @@ def _solid_points(pose, part: str, j: int) -> np.ndarray:
     return np.zeros((0, 3))            # two legs' bars: no solid to confirm
 
 
-def _icosphere() -> np.ndarray:
+@functools.lru_cache(maxsize=None)
+def _sphere() -> np.ndarray:
+    """The unit icosphere's vertices (162) a capsule's hull is made of; trimesh's, imported only
+    when a part is confirmed against the material (its import took 0.5-1 s of every short job)."""
     import trimesh
     return np.asarray(trimesh.creation.icosphere(subdivisions=2).vertices)
-
-
-_SPHERE = _icosphere()
 
 
 def _material_inside(sim, points, motion: int) -> float:

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..checks.findings import ERROR, WARNING, Finding
 from ..machine import Machine
-from .stock import Stock, manifold_to_trimesh
+from .stock import Stock
 
 FACE_NAMES = ("-X", "+X", "-Y", "+Y", "-Z", "+Z")
 
@@ -18,7 +18,8 @@ def fit_points(stock) -> np.ndarray:
     """The stock's points the fit is judged on (program frame): a mesh's vertices, a box's corners."""
     box = stock.box_mm if isinstance(stock, Stock) else np.asarray(stock, float).reshape(6)
     if isinstance(stock, Stock) and stock.solid is not None and stock.source not in ("box", "auto", "--stock"):
-        return np.asarray(manifold_to_trimesh(stock.solid).vertices, float)
+        # manifold3d's own vertices (trimesh's import alone took 0.5-1 s of a short job)
+        return np.array(stock.solid.to_mesh64().vert_properties, dtype=float)[:, :3]
     return np.array([[box[i], box[j], box[k]] for i in (0, 3) for j in (1, 4) for k in (2, 5)], float)
 
 
