@@ -26,8 +26,9 @@ import numpy as np
 from ..compiled import use_compiled
 from ..machine import Tool
 
-COMPILED_MIN_SEGMENTS = 20_000  # cuts' segments from which the build runs compiled (numba's start-up
-#                                 against numpy's 250 ns a candidate cell: the 60k relief's 3.0 -> 0.3 s)
+COMPILED_MIN_CANDIDATES = 2_000_000  # cells under the cuts' footprints from which the build runs compiled
+#   (numba's start-up, 0.45 s, against numpy's 250 ns a cell: the 60k relief's 12 M cells 3.0 -> 0.3 s,
+#   bear.nc's 3.1 M 1.2 -> 0.1 s)
 MAX_CELLS = 2_000_000          # the grid goes coarser on big stocks (a coarser bound is still a bound)
 CELLS_PER_RADIUS = 6           # cell size = the smallest cutter radius / this
 
@@ -57,7 +58,7 @@ class MaterialTop:
     """The bound over time. ``paths``/``offsets``: each cut's tip path (the stock simulation's
     groups, in program order); ``tools``: the true tool of each cut; ``stock_box``: (6,).
     ``compiled`` (``compiled.use_compiled``): the build through ``material_top_kernel`` from
-    ``COMPILED_MIN_SEGMENTS`` segments, the numpy form the reference (the same records)."""
+    ``COMPILED_MIN_CANDIDATES`` cells under the cuts' footprints, the numpy form the reference (the same records)."""
 
     def __init__(self, paths: np.ndarray, offsets: np.ndarray, tools: list, stock_box, compiled="auto"):
         sb = np.asarray(stock_box, float).reshape(6)
@@ -84,7 +85,7 @@ class MaterialTop:
         # in batches of segments, in program order: each batch's candidates against the bound
         # before it (an older bound is higher: the flute condition only gets stricter)
         start = 0
-        if len(cut_of) and use_compiled(compiled, len(cut_of), COMPILED_MIN_SEGMENTS,
+        if len(cut_of) and use_compiled(compiled, self._candidate_count(a, b, seg_tool), COMPILED_MIN_CANDIDATES,
                                         f"{__package__}.material_top_kernel"):
             start = len(cut_of)       # the compiled build below (the same records, in segment order)
             self._build_compiled(a, b, seg_tool, cut_of, top, cells, cuts, tops)
@@ -117,6 +118,11 @@ class MaterialTop:
         self._stride = G + 1                            # > every cut index
         self._key = cells[order] * self._stride + cuts[order]
         self._top = tops[order]
+
+    def _candidate_count(self, a, b, seg_tool) -> int:
+        """The cells under every segment's footprint box: the numpy build's work."""
+        _, _, ni, nj = self._footprints(a, b, seg_tool)
+        return int(np.sum(ni * nj))
 
     def _build_compiled(self, a, b, seg_tool, cut_of, top, cells, cuts, tops):
         """The batches of ``__init__`` through ``material_top_kernel.lower_batch``: each segment's
