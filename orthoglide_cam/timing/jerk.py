@@ -956,15 +956,24 @@ def _ordered_map(fn, ctx, items, workers):
     return forked_map(fn, ctx, items, workers, initializer=_one_query_thread)
 
 
-def _here_then_forked(fn, ctx, items, workers):
-    """``_ordered_map`` with the first item planned here: the kernels it loads (numba's, 0.5 s on
-    engrave.ngc) are then the workers' through the fork, not loaded again in each of them."""
+def _batch(fn, ctx, items, divides, progress, stage, first_here=False):
+    """fn(ctx, item) for the items, in order: here, each with its own bars (``ctx["progress"]``
+    set to ``progress``), or, where the work ``divides``, in forked workers on every core with
+    one bar ``stage`` for the batch (0 .. len(items)). ``first_here``: the first item planned
+    here before the others are forked, so the kernels it loads (numba's, 0.5 s on engrave.ngc)
+    are theirs through the fork, not loaded again in each of them."""
     items = list(items)
-    if workers <= 1 or len(items) < 3:
-        yield from _ordered_map(fn, ctx, items, workers)
-        return
-    yield fn(ctx, items[0])
-    yield from _ordered_map(fn, ctx, items[1:], workers)
+    workers = _pool_size(divides and len(items) > 1)
+    ctx["progress"] = progress if workers == 1 else None
+    bar = progress if workers > 1 and progress is not None else (lambda *_: None)
+    bar(stage, 0, len(items))
+    if workers > 1 and first_here and len(items) >= 3:
+        results = chain([fn(ctx, items[0])], _ordered_map(fn, ctx, items[1:], workers))
+    else:
+        results = _ordered_map(fn, ctx, items, workers)
+    for k, result in enumerate(results):
+        bar(stage, k + 1, len(items))
+        yield result
 
 
 def _acceleration_change(ext, pos, pr, m, sel):
@@ -1403,17 +1412,13 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
     best = base.copy()
     chose = np.full(len(lo), -1)
     held_plans, learned = {}, []
-    workers = _pool_size(divides)
     ctx = dict(args=(motions, machine, program, tp, programmed, rate_hz), shares=(lo, hi, base), plan_kw=plan_kw,
-               label=label, straight=straight, progress=progress if workers == 1 else None)
-    n_cand = len(CORNER_CANDIDATES)
-    if workers > 1 and progress is not None:
-        progress("jerk shares" if label is None else f"jerk {label} shares", 0, n_cand)
-    for n, (cand, p, ok, lrn, found) in enumerate(_here_then_forked(_candidate_rounds, ctx, range(n_cand), workers)):
+               label=label, straight=straight)
+    stage = "jerk shares" if label is None else f"jerk {label} shares"
+    for n, (cand, p, ok, lrn, found) in enumerate(_batch(_candidate_rounds, ctx, range(len(CORNER_CANDIDATES)),
+                                                         divides, progress, stage, first_here=True)):
         # a forked worker found its straight shapes in its own copy: the later rounds need not again
         straight.update(found)
-        if workers > 1 and progress is not None:
-            progress("jerk shares" if label is None else f"jerk {label} shares", n + 1, n_cand)
         learned.append(lrn)
         if ok:
             held_plans[n] = (cand, p)
@@ -1619,13 +1624,7 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
             # could only have come out slower than it
             ctx = dict(args=(motions, machine, program), programmed=programmed, rate_hz=rate_hz,
                        max_rounds=max_rounds, plan_kw=plan_kw, routes=routes, beat=p.cycle_time_s if ok else None)
-            workers = _pool_size(divides and len(routes) > 1)
-            ctx["progress"] = progress if workers == 1 else None
-            if workers > 1 and progress is not None:
-                progress("jerk routes", 0, len(routes))
-            for k, routed in enumerate(_ordered_map(_route_task, ctx, range(len(routes)), workers)):
-                if workers > 1 and progress is not None:
-                    progress("jerk routes", k + 1, len(routes))
+            for routed in _batch(_route_task, ctx, range(len(routes)), divides, progress, "jerk routes"):
                 if routed is None:
                     continue
                 q, q_ok, q_att = routed
