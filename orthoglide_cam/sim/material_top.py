@@ -84,33 +84,17 @@ class MaterialTop:
         cells, cuts, tops = [], [], []
         # in batches of segments, in program order: each batch's candidates against the bound
         # before it (an older bound is higher: the flute condition only gets stricter)
-        start = 0
+        lower = self._lower_numpy
         if len(cut_of) and use_compiled(compiled, self._candidate_count(a, b, seg_tool), COMPILED_MIN_CANDIDATES,
                                         f"{__package__}.material_top_kernel"):
-            start = len(cut_of)       # the compiled build below (the same records, in segment order)
-            self._build_compiled(a, b, seg_tool, cut_of, top, cells, cuts, tops)
+            lower = self._kernel_lowering(top)     # the same records, in segment order
+        start = 0
         while start < len(cut_of):
             stop = self._batch_end(a, b, seg_tool, start)
-            c_cell, c_seg, c_top = self._candidates(a[start:stop], b[start:stop], seg_tool[start:stop], top)
-            c_seg += start
-            keep = c_top < top[c_cell]
-            c_cell, c_seg, c_top = c_cell[keep], c_seg[keep], c_top[keep]
+            for found, rec in zip((cells, cuts, tops), lower(a[start:stop], b[start:stop], seg_tool[start:stop],
+                                                             cut_of[start:stop], top)):
+                found.append(rec)
             start = stop
-            if not len(c_top):
-                continue
-            # a candidate lowers its cell if it is below every earlier one of the batch in that cell
-            order = np.lexsort((c_seg, c_cell))
-            c_cell, c_seg, c_top = c_cell[order], c_seg[order], c_top[order]
-            rank = np.empty(len(c_top), np.int64)
-            rank[np.argsort(c_top, kind="stable")] = np.arange(len(c_top))
-            n = len(c_top) + 1
-            running = np.minimum.accumulate(rank - c_cell * n) + c_cell * n   # per-cell running min
-            prev = np.r_[np.iinfo(np.int64).max, running[:-1]]
-            record = (np.r_[True, c_cell[1:] != c_cell[:-1]]) | (rank < prev)
-            cells.append(c_cell[record])
-            cuts.append(cut_of[c_seg[record]])
-            tops.append(c_top[record])
-            np.minimum.at(top, c_cell, c_top)
         cells = np.concatenate(cells) if cells else np.zeros(0, np.int64)
         cuts = np.concatenate(cuts) if cuts else np.zeros(0, np.int64)
         tops = np.concatenate(tops) if tops else np.zeros(0)
@@ -124,9 +108,29 @@ class MaterialTop:
         _, _, ni, nj = self._footprints(a, b, seg_tool)
         return int(np.sum(ni * nj))
 
-    def _build_compiled(self, a, b, seg_tool, cut_of, top, cells, cuts, tops):
-        """The batches of ``__init__`` through ``material_top_kernel.lower_batch``: each segment's
-        footprint cells in turn, no candidate arrays (the numpy form's 2 M a batch)."""
+    def _lower_numpy(self, a, b, seg_tool, cut_of, top):
+        """One batch of segments (cut ``cut_of`` each) lowering the bound ``top`` (in place):
+        its candidates against the bound before it; a candidate lowers its cell if it is below
+        every earlier one of the batch in that cell. The records (cells, cuts, new tops)."""
+        c_cell, c_seg, c_top = self._candidates(a, b, seg_tool, top)
+        keep = c_top < top[c_cell]
+        c_cell, c_seg, c_top = c_cell[keep], c_seg[keep], c_top[keep]
+        if not len(c_top):
+            return c_cell, cut_of[c_seg], c_top
+        order = np.lexsort((c_seg, c_cell))
+        c_cell, c_seg, c_top = c_cell[order], c_seg[order], c_top[order]
+        rank = np.empty(len(c_top), np.int64)
+        rank[np.argsort(c_top, kind="stable")] = np.arange(len(c_top))
+        n = len(c_top) + 1
+        running = np.minimum.accumulate(rank - c_cell * n) + c_cell * n   # per-cell running min
+        prev = np.r_[np.iinfo(np.int64).max, running[:-1]]
+        record = (np.r_[True, c_cell[1:] != c_cell[:-1]]) | (rank < prev)
+        np.minimum.at(top, c_cell, c_top)
+        return c_cell[record], cut_of[c_seg[record]], c_top[record]
+
+    def _kernel_lowering(self, top):
+        """``_lower_numpy`` through ``material_top_kernel.lower_batch``: each segment's footprint
+        cells in turn, no candidate arrays (the numpy form's 2 M a batch)."""
         from . import material_top_kernel as kernel     # numba loads on first use
         shapes = {"flat": kernel.FLAT, "ball": kernel.BALL, "bull": kernel.BULL, "vee": kernel.VEE,
                   "drill": kernel.VEE}
@@ -136,24 +140,20 @@ class MaterialTop:
         tan_half = np.array([math.tan(math.radians(t.tip_angle_deg) / 2.0) if t.shape in ("vee", "drill") else 1.0
                              for t in self._tools])
         flute = np.array([float(t.flute_length_mm) for t in self._tools])
-        a, b = np.ascontiguousarray(a, float), np.ascontiguousarray(b, float)
-        seg_tool, cut_of = np.ascontiguousarray(seg_tool, np.int64), np.ascontiguousarray(cut_of, np.int64)
-        running = top.copy()
-        start = 0
-        while start < len(cut_of):
-            stop = self._batch_end(a, b, seg_tool, start)
-            i0, j0, ni, nj = self._footprints(a[start:stop], b[start:stop], seg_tool[start:stop])
+        running = top.copy()          # the bound as the batch lowers it; ``top`` its start
+
+        def lower(a, b, seg_tool, cut_of, top):
+            i0, j0, ni, nj = self._footprints(a, b, seg_tool)
             cap = int(np.sum(ni * nj))
             out_cell, out_cut, out_top = np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap)
-            n = kernel.lower_batch(a[start:stop], b[start:stop], seg_tool[start:stop], cut_of[start:stop],
+            n = kernel.lower_batch(np.ascontiguousarray(a, float), np.ascontiguousarray(b, float),
+                                   np.ascontiguousarray(seg_tool, np.int64), np.ascontiguousarray(cut_of, np.int64),
                                    i0, j0, ni, nj, float(self.box[0]), float(self.box[1]), float(self.cell),
                                    self.ny, self.cell * math.sqrt(0.5), shape, radius, corner, tan_half, flute,
                                    top, running, out_cell, out_cut, out_top)
-            cells.append(out_cell[:n])
-            cuts.append(out_cut[:n])
-            tops.append(out_top[:n])
             np.copyto(top, running)
-            start = stop
+            return out_cell[:n], out_cut[:n], out_top[:n]
+        return lower
 
     def _rect(self, lo_xy, hi_xy):
         """Cell index ranges (i0, i1, j0, j1), inclusive, of the boxes [lo_xy, hi_xy] (N, 2)."""
