@@ -152,6 +152,25 @@ def test_the_compiled_export_writes_the_numpy_forms_bytes(small_plan, small_jerk
         setpoints.write(small_plan, tmp_path / "x.csv", compiled="yes")
 
 
+def test_the_stream_kernels_give_the_numpy_forms_samples_at_times_in_any_order(small_plan, small_jerk_plan):
+    """The kernels search the runs, intervals and line marks on from the last sample's (the
+    export's times come in order); times backwards, shuffled and repeated give the numpy forms'
+    positions and lines to the bit too."""
+    rng = np.random.default_rng(3)
+    # 40 square turns (each a stop: 40 runs) on 4 lines each: the searches step and bisect
+    pts = [[0, 0, 0]] + [[5.0 * ((k + 1) // 2), 5.0 * (k // 2), -0.1 * k] for k in range(40)]
+    m = moves(pts)
+    m["line"] = np.arange(len(m)) // 4 + 10
+    zigzag = jerklib.plan(m, M, rate_hz=1000.0)
+    assert len(zigzag.T) > 16
+    for p in (small_plan, small_jerk_plan, zigzag, zigzag.raw):
+        t = np.linspace(0.0, p.cycle_time_s, 4001)
+        for order in (t, t[::-1], rng.permutation(t), np.repeat(t[::50], 3)):
+            rho_c, line_c = p.joint_positions(order, compiled=True)
+            rho_n, line_n = p.joint_positions(order, compiled=False)
+            assert np.array_equal(rho_c, rho_n) and np.array_equal(line_c, line_n)
+
+
 def test_other_rates_are_exact(small_plan, tmp_path):
     for rate, dec in ((4000, 5), (250, 3), (3000, 9)):
         assert setpoints.time_decimals(rate) == dec

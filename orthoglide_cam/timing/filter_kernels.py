@@ -184,6 +184,20 @@ def search_right(x, sorted_values):
 
 
 @njit(cache=True, inline="always")
+def search_right_from(x, sorted_values, hint):
+    """``search_right`` for values in order: stepping on from ``hint`` (the previous value's
+    answer) when the answer is at most 8 further, else by bisection: the same index."""
+    n = len(sorted_values)
+    a = hint
+    if a <= n and (a == 0 or sorted_values[a - 1] <= x):
+        for _ in range(8):
+            if a >= n or sorted_values[a] > x:
+                return a
+            a += 1
+    return search_right(x, sorted_values)
+
+
+@njit(cache=True, inline="always")
 def interval_at(x, knot_t, n):
     """TOPP-RA's interval at time x: searchsorted(knot_t, x, "right") - 1, clipped to 0 .. n - 1."""
     return min(max(search_right(x, knot_t) - 1, 0), n - 1)

@@ -11,7 +11,7 @@ from numba import njit
 
 from ..compiled import loop_kernel
 from ..path.evaluate_kernel import point
-from .filter_kernels import interval_at, interval_from, partial_row, s_in, search_right, tau_in
+from .filter_kernels import interval_from, partial_row, s_in, search_right_from, tau_in
 
 
 @njit(cache=True, inline="always")
@@ -21,11 +21,13 @@ def _s_at(i, x, knot_t, knot_s, knot_sd, interval_sdd):
 
 
 @njit(cache=True, inline="always")
-def _line(i, s, interval_line, mark_s, mark_line):
-    """The source line at s in interval i: a dwell's own, else where the tool path is."""
+def _line(i, s, interval_line, mark_s, mark_line, hint):
+    """The source line at s in interval i (a dwell's own, else where the tool path is) and the
+    mark it was found at (``hint``, where the next search starts: the samples come in order)."""
     if interval_line[i] >= 0:
-        return interval_line[i]
-    return mark_line[interval_at(s, mark_s, len(mark_s))]
+        return interval_line[i], hint
+    m = interval_from(s, mark_s, len(mark_s), hint)
+    return mark_line[m], m
 
 
 @loop_kernel
@@ -33,22 +35,23 @@ def raw_positions(t, knot_t, knot_s, knot_sd, interval_sdd, interval_segment, in
                   geometry, P, line):
     """TOPP-RA's tool positions P (N, 3) and source lines at times t."""
     n = len(interval_sdd)
-    i = 0
+    i = m = 0
     for r in range(len(t)):
         i = interval_from(t[r], knot_t, n, i)
         s = _s_at(i, t[r], knot_t, knot_s, knot_sd, interval_sdd)
         P[r, 0], P[r, 1], P[r, 2] = point(s, interval_segment[i], geometry)
-        line[r] = _line(i, s, interval_line, mark_s, mark_line)
+        line[r], m = _line(i, s, interval_line, mark_s, mark_line, m)
 
 
 @loop_kernel
 def raw_lines(t, knot_t, knot_s, knot_sd, interval_sdd, interval_line, mark_s, mark_line, line):
     """TOPP-RA's source lines at times t (``ToppraPlan.line_of``)."""
     n = len(interval_sdd)
-    i = 0
+    i = m = 0
     for r in range(len(t)):
         i = interval_from(t[r], knot_t, n, i)
-        line[r] = _line(i, _s_at(i, t[r], knot_t, knot_s, knot_sd, interval_sdd), interval_line, mark_s, mark_line)
+        line[r], m = _line(i, _s_at(i, t[r], knot_t, knot_s, knot_sd, interval_sdd), interval_line, mark_s,
+                           mark_line, m)
 
 
 @njit(cache=True, inline="always")
@@ -82,10 +85,11 @@ def filtered_positions(t, out_t0, out_t1, raw_t0, raw_t1, T, shift_after, P0, P1
     R = len(T)
     n = len(interval_sdd)
     cycle = knot_t[-1]
-    i_hi = i_lo = i_rest = 0           # where the last sample's searches ended
+    i_hi = i_lo = i_rest = after = 0   # where the last sample's searches ended
     for q in range(len(t)):
         x = t[q]
-        r = search_right(x, out_t0) - 1    # -1 before the first run
+        after = search_right_from(x, out_t0, after)
+        r = after - 1                      # -1 before the first run
         rc = min(max(r, 0), R - 1)
         moving = r >= 0 and x < out_t1[rc]
         tau = x - out_t0[rc]
