@@ -4,10 +4,48 @@ once when its module is loaded already (an earlier call paid). Not merely when n
 worker that imports a kernel module its parent never loaded pays that load in every fork (the
 1M-line job's plan took 58 s against 40 s so). Every kernel gives its numpy reference's results
 bit for bit (tested), so the choice changes only the time. numba is imported by the kernel
-modules alone: a short program never loads it."""
+modules alone: a short program never loads it.
+
+numba keys a kernel's cached machine code by its own file's time and size alone, and the kernels
+inline helpers from other files (``timing/stream_kernels.py`` those of ``timing/filter_kernels.py``
+and ``path/evaluate_kernel.py``): after a change to a helper's file alone (a ``git pull`` touches
+only the files it changes) the cache would run the old helper. So the cache lives in a folder
+named by a digest of every kernel module's source (``cache_dir``), set when this module is
+imported: every kernel module imports it before its first ``njit``."""
 from __future__ import annotations
 
+import hashlib
+import os
 import sys
+from pathlib import Path
+
+CACHE_PREFIX = "orthoglide-numba-"
+
+
+def cache_dir(package: Path = Path(__file__).parent, base: str | None = None) -> Path:
+    """The folder numba caches the kernels in: ``base`` (``NUMBA_CACHE_DIR`` as the user set
+    it, else the package's ``__pycache__``) / ``CACHE_PREFIX`` + a digest of the package's kernel
+    modules (``*kernel*.py``) and this file, their names and bytes."""
+    h = hashlib.sha256()
+    for f in sorted([*package.rglob("*kernel*.py"), package / "compiled.py"]):
+        h.update(f.relative_to(package).as_posix().encode() + b"\0" + f.read_bytes())
+    if not base:
+        base = str(package / "__pycache__")
+    elif Path(base).name.startswith(CACHE_PREFIX):     # set by this module in a parent process
+        base = str(Path(base).parent)
+    return Path(base) / (CACHE_PREFIX + h.hexdigest()[:16])
+
+
+def _key_the_cache() -> None:
+    # numba reads the variable when it is first imported; a numba imported already reads its config
+    d = str(cache_dir(base=os.environ.get("NUMBA_CACHE_DIR")))
+    os.environ["NUMBA_CACHE_DIR"] = d
+    config = sys.modules.get("numba.core.config")
+    if config is not None:
+        config.CACHE_DIR = d
+
+
+_key_the_cache()
 
 
 def use_compiled(compiled, size: int, min_size: int, module: str) -> bool:

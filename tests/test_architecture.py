@@ -125,3 +125,38 @@ def test_one_rule_says_when_a_compiled_kernel_runs():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        cwd=str(PKG.parent))
     assert r.returncode == 0, r.stderr
+
+
+def test_numbas_cache_is_keyed_by_every_kernel_modules_source(tmp_path):
+    """numba keys a kernel's cache by its own file alone, and the kernels inline helpers from
+    other files: the cache folder (``compiled.cache_dir``) is named by a digest of every kernel
+    module, so changing a helper's file (filter_kernels.py, not stream_kernels.py) moves it; every
+    module that compiles a kernel is one the digest reads (``*kernel*.py``) and imports
+    ``compiled`` (which sets the folder) before its first kernel, numba imported first or not."""
+    import shutil
+    import subprocess
+    import sys
+    from orthoglide_cam import compiled
+    copy = tmp_path / "orthoglide_cam"
+    shutil.copytree(PKG, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    assert compiled.cache_dir(copy, "/c").name == compiled.cache_dir(PKG, "/c").name
+    helper = copy / "timing" / "filter_kernels.py"
+    helper.write_text(helper.read_text() + "\n# a helper changed\n")
+    assert compiled.cache_dir(copy, "/c").name != compiled.cache_dir(PKG, "/c").name
+    # the user's folder is the base, once: a child process inherits the folder this one set
+    mine = compiled.cache_dir(PKG, "/c")
+    assert mine.parent.as_posix() == "/c" and compiled.cache_dir(PKG, str(mine)) == mine
+    kernels = sorted(p for p in PKG.rglob("*.py") if re.search(r"@(njit|loop_kernel)\b|= njit\(", p.read_text()))
+    assert kernels and all("kernel" in p.name or p.name == "compiled.py" for p in kernels), kernels
+    for first in ("", "import numba\n"):
+        code = (first + "import numba.core.config as c\nfrom orthoglide_cam import compiled\n"
+                "import orthoglide_cam.timing.stream_kernels, orthoglide_cam.timing.topp_kernel\n"
+                "import orthoglide_cam.kinematics.orthoglide_kernels, orthoglide_cam.path.merge_kernel\n"
+                "import orthoglide_cam.output.format_kernel, orthoglide_cam.sim.material_top_kernel\n"
+                "assert c.CACHE_DIR == str(compiled.cache_dir()), c.CACHE_DIR\n")
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=str(PKG.parent),
+                           env={k: v for k, v in __import__("os").environ.items() if k != "NUMBA_CACHE_DIR"})
+        assert r.returncode == 0, r.stderr
+    for p in kernels:
+        if p.name != "compiled.py":
+            assert re.search(r"^from \.\.(compiled)? import (compiled|loop_kernel)", p.read_text(), re.M), p

@@ -8,6 +8,8 @@ import math
 
 from numba import njit
 
+from .. import compiled  # noqa: F401  (keys numba's cache by the kernels' sources)
+
 
 @njit(cache=True, inline="always")
 def _sums(P, dP, ddP, n):

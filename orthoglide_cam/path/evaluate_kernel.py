@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .. import compiled  # noqa: F401  (keys numba's cache by the kernels' sources)
+
 
 @njit(cache=True)
 def evaluate(s, seg, kind, s0, p0, e1, e2, nn, r0, dr, sweep, rise, P, dP, ddP):

@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .. import compiled  # noqa: F401  (keys numba's cache by the kernels' sources)
+
 
 @njit(cache=True)
 def merge_runs(start, end, q, mergeable, joins, max_points, zero_length2, t_slack):

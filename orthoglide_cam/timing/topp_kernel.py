@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .. import compiled  # noqa: F401  (keys numba's cache by the kernels' sources)
+
 # toppra's constants, by the names its sources use
 SEIDEL_TINY = 1e-10         # cy_seidel_solverwrapper.pyx: TINY
 SEIDEL_SMALL = 1e-8         # ... SMALL
