@@ -322,7 +322,7 @@ def test_a_program_the_retiming_cannot_time_is_a_finding_not_an_input_error(tmp_
     old = tmp_path / "part.nc.setpoints.csv"
     old.write_text("from an earlier run\n")
     from orthoglide_cam.timing import topp_kernel
-    monkeypatch.setattr(plan, "_solve_range_robust", lambda *a, **k: None)
+    monkeypatch.setattr(plan, "_solve_range_robust", lambda *a, with_data=False: (None, None) if with_data else None)
     # the short stretches solved together fail too (the compiled passes, once numba is loaded)
     monkeypatch.setattr(topp_kernel, "solve_stretches",
                         lambda *a: (np.full(len(a[3]), np.nan), np.zeros(len(a[6]), bool)))

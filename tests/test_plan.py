@@ -333,6 +333,42 @@ def test_windows_match_one_solve_and_carry_speed():
     assert np.allclose(split.state(t).rho, whole.state(t).rho, atol=0.05)
 
 
+def test_the_peaks_folded_from_the_windows_data_are_the_ones_evaluated_again(monkeypatch):
+    """The peak ratios folded in window by window from the solves' own data (``_PeakFold``:
+    chained windows, one-window stretches batched, a stretch of the batch solved again the
+    robust way, a Cartesian acceleration limit) equal to the bit those of the path evaluated
+    again over the final speeds (``_peaks``, as before the fold), and so do the profiles."""
+    c = M.to_program(M.cube_centre)[0]
+    long_run = [c + [(-30.0 if i % 2 else 30.0), 0.3 * i - 30.0, 0.0] for i in range(40)]
+    squares = [c + [5.0 * ((k + 1) // 2) - 40.0, 5.0 * (k // 2) - 40.0, -0.1 * k] for k in range(30)]
+    m = np.concatenate([moves(long_run, kind=canon.RAPID, blend_tol_mm=0.05), moves(squares, feed=40.0, path_mode=canon.EXACT_STOP)])
+    fails = {"n": 0}
+    batch = plan._solve_stretches
+
+    def one_fails(ctx, firsts, lasts):
+        sd, ok, d = batch(ctx, firsts, lasts)
+        if len(ok) > 2 and not fails["n"]:
+            fails["n"] = 1
+            ok = ok.copy()
+            ok[1] = False                  # solved again window by window
+        return sd, ok, d
+    for machine in (M, replace(M, cartesian_acceleration_mm_s2=3000.0)):
+        for kw in ({}, {"window_points": 40}):
+            fails["n"] = 0
+            monkeypatch.setattr(plan, "_solve_stretches", one_fails)
+            folded = plan.plan(m, machine, solver="compiled", **kw)
+            assert fails["n"] == 1 and len(folded.windows) > 8
+            monkeypatch.setattr(plan, "_PeakFold", lambda ctx, sd: None)
+            again = plan.plan(m, machine, solver="compiled", **kw)
+            monkeypatch.undo()
+            for k in ("peak_joint_velocity_ratio", "peak_joint_acceleration_ratio", "peak_feed_ratio",
+                      "peak_tip_acceleration_ratio"):
+                assert getattr(folded, k) == getattr(again, k), k
+            binding = max(folded.peak_joint_acceleration_ratio, folded.peak_tip_acceleration_ratio or 0.0)
+            assert 0.9 < binding < 1.01
+            assert np.array_equal(folded.knot_sd, again.knot_sd)
+
+
 def test_an_overlap_longer_than_the_window_widens_what_the_window_keeps(monkeypatch):
     """Blended rapids (fast: a braking distance of hundreds of gridpoints) planned in windows of
     40: a window keeps as much as it overlaps, so each gridpoint is solved about twice, not over
@@ -343,9 +379,9 @@ def test_an_overlap_longer_than_the_window_widens_what_the_window_keeps(monkeypa
     solved = {"points": 0}
     solve = plan._solve_range
 
-    def counting(ctx, lo, hi, sd_start, scale=1.0):
+    def counting(ctx, lo, hi, sd_start, scale=1.0, d=None):
         solved["points"] += hi - lo + 1
-        return solve(ctx, lo, hi, sd_start, scale)
+        return solve(ctx, lo, hi, sd_start, scale, d)
     whole = plan.plan(m, M, window_points=10 ** 9)
     monkeypatch.setattr(plan, "_solve_range", counting)
     split = plan.plan(m, M, window_points=40)

@@ -630,13 +630,15 @@ def _window_data(ctx, lo, hi):
                 acc_margin=acc_margin)
 
 
-def _solve_range(ctx, lo, hi, sd_start, scale=1.0):
-    """toppra on gridpoints lo..hi (inclusive), ending at rest; sd (hi-lo+1,) or None.
+def _solve_range(ctx, lo, hi, sd_start, scale=1.0, d=None):
+    """toppra on gridpoints lo..hi (inclusive), ending at rest; sd (hi-lo+1,) or None. ``d``:
+    their ``_window_data``, when computed already.
 
     ``scale`` != 1 solves the same problem in the path coordinate sigma / scale (derivatives times
     scale and scale^2, x = sdot^2 divided by scale^2): toppra's seidel LP has absolute tolerances,
     and a rescaled instance is the fallback when it fails numerically on a feasible one."""
-    d = _window_data(ctx, lo, hi)
+    if d is None:
+        d = _window_data(ctx, lo, hi)
     s, tp = d["s"], ctx["tp"]
     base = s[0]
     grid_local = s - base
@@ -674,13 +676,16 @@ def _accel_constraints(ctx):
     return ctx["accel_constraints"]
 
 
-def _solve_range_robust(ctx, lo, hi, sd_start):
-    """_solve_range, retried on rescaled instances when toppra fails numerically."""
+def _solve_range_robust(ctx, lo, hi, sd_start, with_data=False):
+    """_solve_range, retried on rescaled instances when toppra fails numerically (the window's
+    data computed once); ``with_data``: (sd, the data)."""
+    d = _window_data(ctx, lo, hi)
+    sd = None
     for scale in SOLVE_SCALES:
-        sd = _solve_range(ctx, lo, hi, sd_start, scale)
+        sd = _solve_range(ctx, lo, hi, sd_start, scale, d)
         if sd is not None:
-            return sd
-    return None
+            break
+    return (sd, d) if with_data else sd
 
 
 def _infeasible(ctx, i):
@@ -688,11 +693,12 @@ def _infeasible(ctx, i):
                            "pass too close to a singularity", **ctx["where"](int(ctx["seg_r"][i])))
 
 
-def _solve_sequential(ctx, starts, ends, window_points, overlap_points, progress, G):
+def _solve_sequential(ctx, starts, ends, window_points, overlap_points, progress, G, fold=None):
     """Windows chained along each stretch: window k+1 starts at the speed window k kept. Runs of
     consecutive stretches of one window each go to ``_solve_stretches`` together (a relief's
-    thousands of short stop-to-stop stretches cost Python per window, not in the solve)."""
-    sd_all = np.zeros(G)
+    thousands of short stop-to-stop stretches cost Python per window, not in the solve).
+    ``fold``: a ``_PeakFold`` of sd_all, the windows' peak ratios folded into it."""
+    sd_all = np.zeros(G) if fold is None else fold.sd_all
     windows_raw = []   # (i0, i1_kept, overlap, solve_time, stop)
     done = 0
     one_window = (ends - starts <= window_points) & (ends > starts)
@@ -701,7 +707,7 @@ def _solve_sequential(ctx, starts, ends, window_points, overlap_points, progress
     while k < K:
         if not (batching and one_window[k]):
             done = _solve_stretch(ctx, starts[k], ends[k], window_points, overlap_points, sd_all,
-                                  windows_raw, done, progress, G)
+                                  windows_raw, done, progress, G, fold)
             k += 1
             continue
         j, n = k, 0
@@ -709,7 +715,7 @@ def _solve_sequential(ctx, starts, ends, window_points, overlap_points, progress
             n += ends[j] - starts[j] + 1
             j += 1
         t0 = _time.perf_counter()
-        sd, ok = _solve_stretches(ctx, starts[k:j], ends[k:j])
+        sd, ok, d = _solve_stretches(ctx, starts[k:j], ends[k:j])
         dt = (_time.perf_counter() - t0) / n
         lo = starts[k]
         for m in range(k, j):
@@ -723,13 +729,22 @@ def _solve_sequential(ctx, starts, ends, window_points, overlap_points, progress
                                       done, None, G)
             if progress:
                 progress(done, G)
+        if fold is not None:
+            # the batch's gridpoints at once, from the batch's data (a stretch solved again the
+            # robust way included: the same data), each stretch's ends at rest
+            hi = ends[j - 1]
+            sd_b = sd_all[lo:hi + 1].copy()
+            sd_b[starts[k:j] - lo] = 0.0
+            sd_b[ends[k:j] - lo] = 0.0
+            _peaks_of(ctx, d, sd_b, ctx["stop_pt"][lo:hi], fold.out)
         k = j
     return sd_all, windows_raw
 
 
-def _solve_stretch(ctx, a, b, window_points, overlap_points, sd_all, windows_raw, done, progress, G):
+def _solve_stretch(ctx, a, b, window_points, overlap_points, sd_all, windows_raw, done, progress, G, fold=None):
     """One stretch a..b (gridpoints) from rest to rest, window after window, into ``sd_all`` and
-    ``windows_raw``; returns the gridpoints done."""
+    ``windows_raw``, each window's peak ratios into ``fold`` (``_PeakFold``); returns the
+    gridpoints done."""
     i0, sd0 = a, 0.0
     wp = window_points
     while True:
@@ -743,7 +758,7 @@ def _solve_stretch(ctx, a, b, window_points, overlap_points, sd_all, windows_raw
             e = b if i1 >= b else int(min(b, max(i1 + 2, overlap_points(i1, +1))))
         final = e >= b
         t0 = _time.perf_counter()
-        sd = _solve_range_robust(ctx, i0, e, sd0)
+        sd, d = _solve_range_robust(ctx, i0, e, sd0, with_data=True)
         if sd is None:
             # toppra's LP can fail numerically on a long, feasible window (its controllable
             # sets accumulate rounding): retry the same start with shorter windows before
@@ -756,6 +771,8 @@ def _solve_stretch(ctx, a, b, window_points, overlap_points, sd_all, windows_raw
         dt = _time.perf_counter() - t0
         if final:
             sd_all[i0:b + 1] = sd
+            if fold is not None:
+                fold.placed(d, i0, b, i0, i0 == a, True)
             windows_raw.append((i0, b, 0, dt, True))
             done += b + 1 - i0
             if progress:
@@ -763,6 +780,8 @@ def _solve_stretch(ctx, a, b, window_points, overlap_points, sd_all, windows_raw
             return done
         keep = i1 - i0
         sd_all[i0:i1 + 1] = sd[:keep + 1]
+        if fold is not None:
+            fold.placed(d, i0, i1, i0, i0 == a, False)
         windows_raw.append((i0, i1, e - i1, dt, False))
         done += keep
         if progress:
@@ -786,7 +805,7 @@ def _solve_stretches(ctx, firsts, lasts):
     compiled, in one pass: the rows ``_solve_range`` builds window by window, built once for all
     of them (the same arithmetic per gridpoint: the same profile to the bit, tested), and one
     ``topp_kernel.solve`` per stretch. Returns (sd over firsts[0]..lasts[-1], ok per stretch: a
-    stretch that failed is solved again the robust way)."""
+    stretch that failed is solved again the robust way, and their ``_window_data``)."""
     from . import topp_kernel
     lo, hi = int(firsts[0]), int(lasts[-1])
     d = _window_data(ctx, lo, hi)
@@ -805,7 +824,8 @@ def _solve_stretches(ctx, firsts, lasts):
     finally:
         for c in cons:
             c.last = None
-    return topp_kernel.solve_stretches(*rows, grid[1:] - grid[:-1], first, final)
+    sd, ok = topp_kernel.solve_stretches(*rows, grid[1:] - grid[:-1], first, final)
+    return sd, ok, d
 
 
 _CTX = None
@@ -857,43 +877,92 @@ def _solve_parallel(ctx, starts, ends, window_points, overlap_points, workers, p
     return sd_all, windows_raw
 
 
-def _peaks(ctx, sd_all, chunk=1 << 16):
-    """Peak ratios at the gridpoints, chunk by chunk: joint velocity (both sides), joint
-    acceleration at both ends of every interval (as enforced, and against the enforced margins),
-    tool speed / F on feed moves, Cartesian acceleration / limit."""
+def _no_peaks(ctx) -> dict:
+    return {"velocity": 0.0, "acceleration": 0.0, "acceleration_enforced": 0.0, "feed": 0.0,
+            "tip": None if ctx["tip_acc"] is None else 0.0}
+
+
+def _peaks_of(ctx, d, sd, at_stop, out):
+    """Fold into ``out`` the peak ratios at the gridpoints ``d`` (``_window_data``) covers, sd
+    their final speeds and ``at_stop`` whether each interval is a stop: joint velocity (both
+    sides), joint acceleration at both ends of every interval (as enforced, and against the
+    enforced margins), tool speed / F on feed moves, Cartesian acceleration / limit. Each
+    gridpoint's and interval's ratio alone: any cover of the grid gives the same peaks."""
     tp, machine = ctx["tp"], ctx["machine"]
     acc, tip_acc = ctx["acc"], ctx["tip_acc"]
     vj = machine.joint_velocity_limits
+    x = sd * sd
+    ds = np.diff(d["s"])
+    u = np.where(at_stop | (ds <= 0), 0.0, (x[1:] - x[:-1]) / np.where(ds > 0, 2 * ds, 1.0))
+    JL, JR, PL, PR = d["JL"], d["JR"], d["PL"], d["PR"]
+    out["velocity"] = max(out["velocity"], float(np.max(np.abs(JR[1]) * sd[:, None] / vj)),
+                          float(np.max(np.abs(JL[1]) * sd[:, None] / vj)))
+    if len(u):
+        a0 = np.max(np.abs(JR[2][:-1] * x[:-1, None] + JR[1][:-1] * u[:, None]) / acc, axis=1)
+        a1 = np.max(np.abs(JL[2][1:] * x[1:, None] + JL[1][1:] * u[:, None]) / acc, axis=1)
+        a = np.maximum(a0, a1)
+        out["acceleration"] = max(out["acceleration"], float(a.max()))
+        out["acceleration_enforced"] = max(out["acceleration_enforced"], float((a / d["acc_margin"]).max()))
+        if tip_acc is not None:
+            ta = np.maximum(np.abs(PR[2][:-1, :3] * x[:-1, None] + PR[1][:-1, :3] * u[:, None]),
+                            np.abs(PL[2][1:, :3] * x[1:, None] + PL[1][1:, :3] * u[:, None]))
+            out["tip"] = max(out["tip"], float(np.max(ta) / tip_acc))
+    seg = d["seg_r"]
+    feed = tp.feed_mm_s[seg]
+    fm = np.isfinite(feed) & ~tp.rapid[seg]
+    if np.any(fm):
+        out["feed"] = max(out["feed"], float(np.max(tp.feed_speed(PR[1][fm], seg[fm]) * sd[fm] / feed[fm])))
+    return out
+
+
+def _peaks(ctx, sd_all, chunk=1 << 16):
+    """The plan's peak ratios (``_peaks_of``), the path evaluated again chunk by chunk: where the
+    windows' own data was not kept (``_PeakFold``), as after the parallel solve."""
     G = len(sd_all)
-    out = {"velocity": 0.0, "acceleration": 0.0, "acceleration_enforced": 0.0, "feed": 0.0,
-           "tip": None if tip_acc is None else 0.0}
+    out = _no_peaks(ctx)
     for lo in range(0, max(G - 1, 1), chunk):
         hi = min(G - 1, lo + chunk)
-        d = _window_data(ctx, lo, hi)
-        sd = sd_all[lo:hi + 1]
-        x = sd * sd
-        ds = np.diff(d["s"])
-        at_stop = ctx["stop_pt"][lo:hi]
-        u = np.where(at_stop | (ds <= 0), 0.0, (x[1:] - x[:-1]) / np.where(ds > 0, 2 * ds, 1.0))
-        JL, JR, PL, PR = d["JL"], d["JR"], d["PL"], d["PR"]
-        out["velocity"] = max(out["velocity"], float(np.max(np.abs(JR[1]) * sd[:, None] / vj)),
-                              float(np.max(np.abs(JL[1]) * sd[:, None] / vj)))
-        if len(u):
-            a0 = np.max(np.abs(JR[2][:-1] * x[:-1, None] + JR[1][:-1] * u[:, None]) / acc, axis=1)
-            a1 = np.max(np.abs(JL[2][1:] * x[1:, None] + JL[1][1:] * u[:, None]) / acc, axis=1)
-            a = np.maximum(a0, a1)
-            out["acceleration"] = max(out["acceleration"], float(a.max()))
-            out["acceleration_enforced"] = max(out["acceleration_enforced"], float((a / d["acc_margin"]).max()))
-            if tip_acc is not None:
-                ta = np.maximum(np.abs(PR[2][:-1, :3] * x[:-1, None] + PR[1][:-1, :3] * u[:, None]),
-                                np.abs(PL[2][1:, :3] * x[1:, None] + PL[1][1:, :3] * u[:, None]))
-                out["tip"] = max(out["tip"], float(np.max(ta) / tip_acc))
-        seg = d["seg_r"]
-        feed = tp.feed_mm_s[seg]
-        fm = np.isfinite(feed) & ~tp.rapid[seg]
-        if np.any(fm):
-            out["feed"] = max(out["feed"], float(np.max(tp.feed_speed(PR[1][fm], seg[fm]) * sd[fm] / feed[fm])))
+        _peaks_of(ctx, _window_data(ctx, lo, hi), sd_all[lo:hi + 1], ctx["stop_pt"][lo:hi], out)
     return out
+
+
+def _data_slice(d, a, b):
+    """``_window_data`` d restricted to its gridpoints a..b (relative)."""
+    g = slice(a, b + 1)
+    return dict(s=d["s"][g], seg_r=d["seg_r"][g], PL=tuple(x[g] for x in d["PL"]), PR=tuple(x[g] for x in d["PR"]),
+                JL=tuple(x[g] for x in d["JL"]), JR=tuple(x[g] for x in d["JR"]), acc_margin=d["acc_margin"][a:b])
+
+
+class _PeakFold:
+    """The peak ratios folded in from each solved window's own data (``_peaks_of``), so the path
+    is not evaluated a second time for them (a fifth of the relief's plan): a window's kept
+    gridpoints once their speeds are final, that is once the next window of its stretch, which
+    starts at its last gridpoint, is placed; a stretch's first and last speed as ``plan`` sets
+    them (0). The stop intervals between stretches are at rest at both ends: 0 in every ratio."""
+
+    def __init__(self, ctx, sd_all):
+        self.ctx, self.sd_all, self.out = ctx, sd_all, _no_peaks(ctx)
+        self.pending = None
+
+    def placed(self, d, i0, i1, lo, first, last):
+        """Window gridpoints i0..i1 placed in sd_all, their data ``d`` from gridpoint ``lo`` on;
+        ``first`` / ``last``: i0 / i1 is its stretch's end."""
+        self.flush()
+        self.pending = (_data_slice(d, i0 - lo, i1 - lo), i0, i1, first, last)
+        if last:
+            self.flush()
+
+    def flush(self):
+        if self.pending is None:
+            return
+        d, i0, i1, first, last = self.pending
+        self.pending = None
+        sd = self.sd_all[i0:i1 + 1].copy()
+        if first:
+            sd[0] = 0.0
+        if last:
+            sd[-1] = 0.0
+        _peaks_of(self.ctx, d, sd, self.ctx["stop_pt"][i0:i1], self.out)
 
 
 def path_reach(motions, machine, program=None):
@@ -987,9 +1056,12 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
             pk = _peaks(ctx, sd_all)
             if pk["velocity"] > 1 + 1e-6 or pk["acceleration_enforced"] > 1 + 1e-6:
                 sd_all = None          # a stitch did not hold: do it the exact sequential way
+    fold = None
     if sd_all is None:
+        want_peaks = peaks or tip_acc is not None
+        fold = _PeakFold(ctx, np.zeros(G)) if want_peaks else None
         sd_all, windows_raw = _solve_sequential(ctx, starts, ends, window_points, overlap_points,
-                                                progress, G)
+                                                progress, G, fold)
     sd_all[starts] = 0.0
     sd_all[ends] = 0.0
 
@@ -1030,8 +1102,13 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     arrival = np.zeros(tp.n_segments + 1)
     arrival[seg_l[ends] + 1] = t_of_grid[ends]
 
-    pk = (_peaks(ctx, sd_all) if peaks or tip_acc is not None
-          else {"velocity": np.nan, "acceleration": np.nan, "feed": np.nan, "tip": None})
+    if fold is not None:
+        fold.flush()
+        pk = fold.out
+    elif peaks or tip_acc is not None:
+        pk = _peaks(ctx, sd_all)      # the parallel solve's windows kept no data
+    else:
+        pk = {"velocity": np.nan, "acceleration": np.nan, "feed": np.nan, "tip": None}
 
     windows = []
     for wi, (i0, i1, ov, dt, stop) in enumerate(windows_raw):
