@@ -499,9 +499,10 @@ class Machine:
             return self.kinematics.compiled_joint_path(P, dP, ddP)
         return self.kinematics.joint_path(P, dP, ddP)
 
-    def reachability(self, P, cube_tolerance_mm: float = 1e-6) -> np.ndarray:
-        """Bit flags per machine-frame point (kinematics.OUTSIDE_*); 0 means fine."""
-        return self.kinematics.reachability(P, cube_tolerance_mm)
+    def reachability(self, P, cube_tolerance_mm: float = 1e-6, psi=None) -> np.ndarray:
+        """Bit flags per machine-frame point (kinematics.OUTSIDE_*); 0 means fine. ``psi``: the
+        velocity factors at the points inside the domain, when computed already."""
+        return self.kinematics.reachability(P, cube_tolerance_mm, psi)
 
     def cube_margin(self, P) -> np.ndarray:
         """Signed distance (mm) from machine-frame points to the nearest cube face; < 0 outside."""

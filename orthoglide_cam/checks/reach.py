@@ -218,7 +218,10 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
                 margin[rows] = mg.cube_margin(X[rows])
                 P[rows] = mg.kinematics.tool_point(X[rows])
         else:
-            flags = machine.reachability(P).astype(np.int64)
+            # the velocity factors once: the flags (psi's bounds) and the report's extremes read them
+            in_dom = machine.kinematics.in_domain(P)
+            psi_dom = machine.velocity_factors(P[in_dom])
+            flags = machine.reachability(P, psi=psi_dom).astype(np.int64)
             margin = machine.cube_margin(P)
         dom = (flags & kin.OUTSIDE_IK_DOMAIN) == 0
         out.points += N
@@ -246,7 +249,7 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
                     sel = np.flatnonzero(np.isin(di, rows))
                     psi[sel] = mg.velocity_factors(X[di[sel]])
             else:
-                psi = machine.velocity_factors(P[di])
+                psi = psi_dom                      # dom is in_dom: the flags' OUTSIDE_IK_DOMAIN
             offer("psi_min", psi[:, 2], di, True)
             offer("psi_max", psi[:, 0], di, False)
             offer("kappa_max", psi[:, 0] / psi[:, 2], di, False)

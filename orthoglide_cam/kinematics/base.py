@@ -135,8 +135,9 @@ class Kinematics:
         """Bounds the velocity factors must keep inside the workspace (None: none)."""
         return None
 
-    def extra_flags(self, P) -> np.ndarray:
-        """Further reach flags (int8, (N,)) for points inside the domain, e.g. PSI_OUT_OF_BOUNDS."""
+    def extra_flags(self, P, psi=None) -> np.ndarray:
+        """Further reach flags (int8, (N,)) for points inside the domain, e.g. PSI_OUT_OF_BOUNDS;
+        ``psi``: their ``velocity_factors`` when the caller has them."""
         return np.zeros(len(P), dtype=np.int8)
 
     def joint_range(self, box_min, box_max) -> tuple[np.ndarray, np.ndarray]:
@@ -287,9 +288,11 @@ class Kinematics:
         u = u / np.linalg.norm(u, axis=1, keepdims=True)
         return np.linalg.norm(np.einsum("nij,nj->ni", self.inverse_jacobian(P), u), axis=1)
 
-    def reachability(self, P, cube_tolerance_mm: float = 1e-6) -> np.ndarray:
+    def reachability(self, P, cube_tolerance_mm: float = 1e-6, psi=None) -> np.ndarray:
         """Bit flags per machine-frame point (OUTSIDE_*, PSI_OUT_OF_BOUNDS); 0 means fine. With
-        more controlled coordinates than P, the cube test applies to ``tool_point``."""
+        more controlled coordinates than P, the cube test applies to ``tool_point``. ``psi``: the
+        ``velocity_factors`` of the points inside the domain (``in_domain``), when the caller
+        computed them already (the reach check reports them too)."""
         P = self.coordinates(P)
         flags = np.zeros(len(P), dtype=np.int8)
         dom = self.in_domain(P)
@@ -303,7 +306,7 @@ class Kinematics:
             rho = self.joints_of(Pd)
             stroke = np.any((rho < self.joint_min_mm - cube_tolerance_mm) |
                             (rho > self.joint_max_mm + cube_tolerance_mm), axis=1)
-            sub = self.extra_flags(Pd)
+            sub = self.extra_flags(Pd, psi)
             sub[stroke] |= OUTSIDE_STROKE
             flags[dom] |= sub
         return flags

@@ -669,8 +669,8 @@ class Orthoglide(Kinematics):
     def joint_rate_amplification(self, P, direction) -> np.ndarray:
         return joint_rate_amplification(P, direction, self.leg_length_mm)
 
-    def extra_flags(self, P) -> np.ndarray:
-        psi = velocity_factors(P, self.leg_length_mm)
+    def extra_flags(self, P, psi=None) -> np.ndarray:
+        psi = velocity_factors(P, self.leg_length_mm) if psi is None else psi
         lo, hi = self.design.psi_bounds
         psi_bad = (psi[:, 0] > hi * (1 + 1e-9)) | (psi[:, 2] < lo * (1 - 1e-9))
         sub = np.zeros(len(P), dtype=np.int8)

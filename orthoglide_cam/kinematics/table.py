@@ -572,8 +572,8 @@ class OrthoglideTable(Kinematics):
         """The Orthoglide's psi at the tool point (its translational part's factors)."""
         return self.orthoglide.velocity_factors(self.tool_point(X))
 
-    def extra_flags(self, X) -> np.ndarray:
-        return self.orthoglide.extra_flags(self.tool_point(X))
+    def extra_flags(self, X, psi=None) -> np.ndarray:
+        return self.orthoglide.extra_flags(self.tool_point(X), psi)
 
     def joint_range(self, box_min, box_max) -> tuple[np.ndarray, np.ndarray]:
         """Over a box of machine-frame tool points (3,): the Orthoglide's exact range, and each
