@@ -331,3 +331,25 @@ def test_strokes_narrower_than_the_cube_are_honoured(tmp_path):
     assert not res.reach.inside
     msg = _advice(res)
     assert msg.startswith("no placement found") and kin.REASON_TEXT[kin.OUTSIDE_STROKE] in msg
+
+
+def test_the_velocity_factors_are_computed_once_for_the_flags_and_the_extremes(monkeypatch):
+    """The reach check evaluates psi once per point and hands it to the flags (psi's bounds):
+    the same flags and extremes as the flags computing their own (the 1M-line job has 2 M
+    points)."""
+    from orthoglide_cam.kinematics.orthoglide import Orthoglide
+    pts = [[0, 0, 0], [40, 0, 0], [40, 30, -10], [-60, 20, 5], [-120, -150, 0], [-400, -400, -400]]
+    m = canon.empty(len(pts) - 1)
+    m["kind"], m["line"], m["feed_mm_s"] = canon.FEED, np.arange(1, len(pts)), 20.0
+    m["start"], m["end"] = pts[:-1], pts[1:]
+    calls = []
+    real = Orthoglide.velocity_factors
+    monkeypatch.setattr(Orthoglide, "velocity_factors", lambda self, P: calls.append(len(P)) or real(self, P))
+    once = reach.check(m, M)
+    assert len(calls) == 1
+    monkeypatch.setattr(type(M), "reachability", lambda self, P, tol=1e-6, psi=None: self.kinematics.reachability(P, tol))
+    twice = reach.check(m, M)
+    assert len(calls) == 2          # the extremes' psi; the flags computed their own (not through the method)
+    assert once.flags_met == twice.flags_met and once.flags_met & kin.OUTSIDE_IK_DOMAIN
+    for k in ("psi_min", "psi_max", "kappa_max"):
+        assert getattr(once, k) == getattr(twice, k), k
