@@ -4,7 +4,8 @@ once when its module is loaded already (an earlier call paid). Not merely when n
 worker that imports a kernel module its parent never loaded pays that load in every fork (the
 1M-line job's plan took 58 s against 40 s so). Every kernel gives its numpy reference's results
 bit for bit (tested), so the choice changes only the time. numba is imported by the kernel
-modules alone: a short program never loads it.
+modules alone; every plan loads it, for TOPP-RA's compiled passes (its start-up is less than
+toppra's own import, which a plan no longer pays).
 
 numba keys a kernel's cached machine code by its own file's time and size alone, and the kernels
 inline helpers from other files (``timing/stream_kernels.py`` those of ``timing/filter_kernels.py``

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CORPUS = ROOT / ".." / "shared" / "corpus"
 
 
-class _Line(planmod.AbstractGeometricPath):
+class _Line:
     """A joint path for toppra with given one-sided derivatives at its gridpoints."""
 
     def __init__(self, grid, d1, d2):

@@ -125,10 +125,6 @@ SWING_FINE_PERIODS = 0.1  # a short run's acceleration sampled this finely (peri
 SWING_FINE_ROWS = 1 << 15  # ... when that takes at most this many samples
 SWING_KEEP_ROWS = 1 << 22  # a run with more samples than this keeps 2 A / j (memory, time)
 SWING_BATCH_ROWS = 1 << 19  # runs sampled and searched together, about this many samples at once
-PLANS_EXPECTED = 8        # TOPP-RA plans a jerk-limited plan makes, about (bear.nc: 21; a sample: 4-10)
-KERNELS_MIN_SAMPLES = 10_000  # a jerk-limited plan of this many moving samples runs every part compiled:
-#   its rounds' numpy work outweighs numba's start-up (0.45 s) from about here (samples/engrave.nc, 11,500
-#   samples: 2.7 -> 1.05 s; samples/rapid-into-stock.nc, 6,200: 0.67 s in numpy, 0.80 s compiled)
 COMPILED_MIN_SAMPLES = 300_000  # the width search compiled from this many acceleration samples a
 #   batch on (or once loaded): numba's start-up (0.3 s) against numpy's 1 us more per sample
 CHECK_CHUNK = 1 << 17     # samples a stream check takes at once
@@ -1579,16 +1575,12 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     programmed = ProgrammedPath(motions, machine, program)
     t0, t1 = run_times(unlimited)
     moving = float(np.sum(t1 - t0)) * rate_hz
-    if plan_kw.get("solver", "auto") == "auto" and (unlimited.gridpoints * PLANS_EXPECTED >= planmod.COMPILED_MIN_GRIDPOINTS
-                                                    or moving >= KERNELS_MIN_SAMPLES):
-        # the rounds, candidates and routes plan this grid again and again: the compiled passes
-        # pay for numba's start-up where one plan of it would not
-        plan_kw = dict(plan_kw, solver="compiled")
-    if plan_kw.get("solver") == "compiled":
-        # and with numba started for them, the rounds' width searches, integrals and checks take
-        # their kernels too ("auto" picks a loaded module's) where each call alone is below the
-        # size that pays: the samples' jerk-limited planning 2.2-4.0 -> 0.9-1.8 s, the same streams
-        from . import filter_kernels, stream_kernels  # noqa: F401
+    # the rounds, candidates and routes filter and check the stream again and again: their width
+    # searches, integrals and checks take their kernels ("auto" picks a loaded module's) even where
+    # each call alone is below the size that pays, numba being started by TOPP-RA's compiled
+    # passes (samples/rapid-into-stock.nc's 6,200 samples 0.79-1.1 -> 0.36-0.52 s, the samples'
+    # 2.2-4.0 -> 0.9-1.8 s; the same streams)
+    from . import filter_kernels, stream_kernels  # noqa: F401
     searched = (moving <= CANDIDATE_MAX_SAMPLES
                 and tp.n_segments <= CANDIDATE_MAX_SEGMENTS)
     # a stream whose rounds run in one process (its check and width search too short to divide):

@@ -23,8 +23,9 @@ gridpoints is solved in overlapping windows: each to a stop at the end of an ove
 braking distance, only its head kept, the next starting at the kept end speed (feasible by
 construction). Derivatives are computed per window, so time and memory grow linearly. toppra's
 seidel LP can fail numerically on a feasible window: the window is then re-solved rescaled in the
-path coordinate (``SOLVE_SCALES``), then in shorter windows, before the stretch is reported. Large
-plans run toppra's two passes compiled (``topp_kernel``: the same profile bit for bit). Between
+path coordinate (``SOLVE_SCALES``), then in shorter windows, before the stretch is reported. Plans
+run toppra's two passes compiled (``topp_kernel``: the same profile bit for bit; toppra itself,
+the reference, is imported only to solve with it). Between
 gridpoints the path acceleration is constant (toppra's ``ParametrizeConstAccel``), which
 ``ToppraPlan.state`` evaluates vectorised.
 """
@@ -39,25 +40,28 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
-import toppra
-import toppra.algorithm as talgo
-import toppra.solverwrapper
-import toppra.constraint as tcon
-from toppra.interpolator import AbstractGeometricPath
 
 from ..path import frames
 from .. import kinematics as kin
 from ..path import toolpath as tpmod
 from ..errors import PlanningError, UnreachableError
-from ..compiled import use_compiled
 
 logging.getLogger("toppra").setLevel(logging.ERROR)
 
-# toppra asks importlib which optional solvers are installed on every TOPPRA(...) (about 0.4 ms,
-# more than solving a short stop-to-stop move); the answer cannot change while we run.
-if not hasattr(toppra.solverwrapper.available_solvers, "cache_info"):
-    toppra.solverwrapper.available_solvers = functools.lru_cache(maxsize=None)(
-        toppra.solverwrapper.available_solvers)
+
+@functools.lru_cache(maxsize=None)
+def _toppra_algorithm():
+    """toppra's algorithm module, imported when toppra itself solves (``solver="toppra"``, the
+    reference): importing toppra imports matplotlib.pyplot and scipy.interpolate with it, 0.75-1.3
+    s measured, most of a short job's start, and the compiled passes need none of it."""
+    import toppra.algorithm
+    import toppra.solverwrapper
+    # toppra asks importlib which optional solvers are installed on every TOPPRA(...) (about 0.4
+    # ms, more than solving a short stop-to-stop move); the answer cannot change while we run
+    if not hasattr(toppra.solverwrapper.available_solvers, "cache_info"):
+        toppra.solverwrapper.available_solvers = functools.lru_cache(maxsize=None)(
+            toppra.solverwrapper.available_solvers)
+    return toppra.algorithm
 
 DEG = math.pi / 180.0
 LINE_STEP_MM = 5.0        # gridpoint spacing on lines
@@ -72,16 +76,16 @@ ARC_ACCEL_MARGIN = 0.6    # acceleration limit at gridpoints on arcs: a / (1 + t
 WINDOW_POINTS = 2000      # gridpoints kept per window on long stop-free stretches
 SOLVE_SCALES = (1.0, 10.0, 0.1, 100.0)  # path-coordinate scalings tried in turn (see _solve_range)
 MIN_WINDOW_POINTS = 50    # shortest window tried when toppra fails numerically on a longer one
-COMPILED_MIN_GRIDPOINTS = 30_000  # solver="auto" takes toppra's passes compiled from this many
-#   gridpoints on (or once they are loaded): numba's start-up, about 0.5 s (its import, loading the
-#   cached kernels), is what toppra's own passes take on 30k gridpoints (measured: 17 us each saved)
 OVERLAP_FACTOR = 2.0      # overlap = this x a braking-distance bound
 BATCH_POINTS = 1 << 14    # gridpoints of one-window stretches solved in one pass (0: window by window)
 
 
 # ================================================================================ joint path
-class JointPath(AbstractGeometricPath):
-    """rho(sigma) = IK(P(s_start + sigma)) on segments seg_lo..seg_hi of a tool path, for toppra.
+class JointPath:
+    """rho(sigma) = IK(P(s_start + sigma)) on segments seg_lo..seg_hi of a tool path, for toppra
+    (its ``AbstractGeometricPath`` interface: ``__call__``, ``dof``, ``path_interval``, which is
+    all its algorithm reads; not its subclass, so that planning with the compiled passes never
+    imports toppra).
 
     ``__call__`` gives the side that starts at a join (toppra's convention); ``sides`` gives both
     one-sided derivatives at the window's own gridpoints, precomputed once per program."""
@@ -139,11 +143,45 @@ class JointPath(AbstractGeometricPath):
         return None
 
 
-class PathSpeedConstraint(tcon.LinearConstraint):
+class _LinearConstraint:
+    """toppra's ``LinearConstraint`` interface as its algorithm and seidel wrapper read it (the
+    constraint type, ``identical``, no extra variables, ``compute_constraint_params``), without
+    importing toppra: its enums are looked up when toppra itself asks (``solver="toppra"``)."""
+    identical = False
+    n_extra_vars = 0
+    discretization = "Collocation"
+    _format_string = ""
+
+    @property
+    def constraint_type(self):
+        from toppra.constraint import ConstraintType
+        return ConstraintType.CanonicalLinear
+
+    @property
+    def discretization_type(self):
+        from toppra.constraint import DiscretizationType
+        return DiscretizationType[self.discretization]
+
+    def get_constraint_type(self):
+        return self.constraint_type
+
+    def get_discretization_type(self):
+        return self.discretization_type
+
+    def get_no_extra_vars(self):
+        return self.n_extra_vars
+
+    def get_dof(self):
+        return self.dof
+
+    def __repr__(self):
+        return f"{type(self).__name__}(\n    {self.discretization} discretization\n{self._format_string})"
+
+
+class PathSpeedConstraint(_LinearConstraint):
     """Bounds on x = sdot^2 given per gridpoint (joint velocity, feed and join caps combined)."""
 
     def __init__(self, x_upper: np.ndarray, dof: int = 3):
-        super().__init__()
         self.x_upper = np.asarray(x_upper, float)
         self.dof = dof
         self._format_string = "    Path speed limit (joint velocity, feed, join caps)\n"
@@ -156,13 +194,21 @@ class PathSpeedConstraint(tcon.LinearConstraint):
         return None, None, None, None, None, None, xb
 
 
-class OneSidedAccelerationConstraint(tcon.JointAccelerationConstraint):
-    """toppra's joint acceleration constraint in the Interpolation scheme, but with interval i
-    constrained by the geometry right of gridpoint i and left of gridpoint i+1 (see module doc).
-    ``which="tip"`` constrains the tool's Cartesian acceleration per axis instead."""
+class OneSidedAccelerationConstraint(_LinearConstraint):
+    """toppra's joint acceleration constraint (``JointAccelerationConstraint``) in the
+    Interpolation scheme, but with interval i constrained by the geometry right of gridpoint i
+    and left of gridpoint i+1 (see module doc). ``which="tip"`` constrains the tool's Cartesian
+    acceleration per axis instead."""
+    identical = True
+    discretization = "Interpolation"
 
     def __init__(self, alim, which: str = "joint", margin=None):
-        super().__init__(alim, discretization_scheme=tcon.DiscretizationType.Interpolation)
+        alim = np.array(alim, dtype=float)
+        if np.isnan(alim).any():
+            raise ValueError(f"bad acceleration limit: {alim}")
+        self.alim = np.vstack((-alim, alim)).T if alim.ndim == 1 else alim     # (dof, 2), as toppra's
+        self.dof = self.alim.shape[0]
+        self._format_string = "".join(f"    J{i + 1}: {lim}\n" for i, lim in enumerate(self.alim))
         self.which = which
         self.margin = margin        # (N,) share of the limit allowed at the ends of each interval
         self.last = None            # (N+1,) bool: stretches' last gridpoints inside the grid, when
@@ -566,8 +612,8 @@ def _solve(jp, grid_local, x_up, accel_constraints, sd_start, sd_end, margin=Non
         def path_speeds(sd0):
             return topp_kernel.solve(*rows, deltas, float(sd0), float(sd_end))[0]
     else:
-        algo = talgo.TOPPRA(cons, jp, gridpoints=grid_local, parametrizer="ParametrizeConstAccel",
-                            solver_wrapper="seidel")
+        algo = _toppra_algorithm().TOPPRA(cons, jp, gridpoints=grid_local, parametrizer="ParametrizeConstAccel",
+                                          solver_wrapper="seidel")
 
         def path_speeds(sd0):
             return algo.compute_parameterization(sd0, sd_end)[1]
@@ -989,7 +1035,8 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     times share on the grid intervals starting in each range; ``extra_gridpoints``: arc lengths
     (mm) to add to the grid (``gridpoints``' ``extra_s``). ``solver``: "compiled" (toppra's
     passes compiled, ``topp_kernel``), "toppra" (toppra itself, the reference; the same profile)
-    or "auto" (compiled on ``COMPILED_MIN_GRIDPOINTS`` gridpoints or more, or once loaded).
+    or "auto", compiled: numba's start-up (0.3-0.5 s) is less than toppra's own import (0.75-1.3 s:
+    matplotlib.pyplot and scipy.interpolate come with it), and its passes are 4-5 x faster.
     ``reach`` is the job's ``reach.Reach`` of these motions on this machine. ``peaks`` False:
     the peak ratios at the gridpoints are left NaN unless a Cartesian acceleration limit is set
     (the jerk planner's rounds read their streams' own, and TOPP-RA's cost a fifth of a plan)."""
@@ -1132,7 +1179,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
 def _solver(solver, G):
     """"compiled" or "toppra" for a plan of G gridpoints (see ``plan``'s ``solver``)."""
     if solver == "auto":
-        return "compiled" if use_compiled("auto", G, COMPILED_MIN_GRIDPOINTS, f"{__package__}.topp_kernel") else "toppra"
+        return "compiled"
     if solver not in ("compiled", "toppra"):
         raise ValueError(f"solver: 'auto', 'compiled' or 'toppra', not {solver!r}")
     return solver
