@@ -27,7 +27,7 @@ from .output.atomic import OutputSet
 from .errors import GCodeError, OrthoglideError, PlanningError, UnreachableError
 from .checks.findings import ERROR, INFO, WARNING, Finding, has_errors
 from .machine import ASSUMED_JERK_PER_S, Machine
-from .processes import cleaning_up, peak_rss_mb
+from .processes import cleaning_up, forked_peak_mb, peak_rss_mb
 from .sim.tooling import (interpreter_tool_table, known_tools, sidecar, undescribed_tools,
                           with_assumed_tools)
 
@@ -442,6 +442,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     opts.machine.check_runs_programs()
     path = Path(program_path)
     res = JobResult(program_path=str(path), machine=opts.machine, jerk_limit_requested=opts.jerk_limit)
+    forked_peak_mb(reset=True)
     stream = StreamRequest(fmt=opts.fmt, out_dir=opts.out_dir, write=opts.write_setpoints, force=opts.force,
                            max_stream_gb=opts.max_stream_gb, max_filter_samples=opts.max_filter_samples)
     for p, role, why in input_files(path, opts):      # no output may overwrite an input
@@ -465,6 +466,10 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
         res.findings.append(NOT_SIMULATED)
     check_body(res)
     export_setpoints(res, path, stream, outs, opts.progress)
+    if forked_peak_mb():
+        # the planning's (and the export's) forked workers: the largest one's peak, the pages it
+        # shares with this process included
+        res.peak_rss_mb["forked_workers"] = round(forked_peak_mb(), 1)
     withdraw_earlier_outputs(res, path, stream, outs, opts.stl)
     res.findings.sort(key=lambda f: ({ERROR: 0, WARNING: 1, INFO: 2}[f.severity],
                                      f.line if f.line is not None else -1))

@@ -12,18 +12,41 @@ import sys
 INTERRUPTED_EXIT = 130      # the shell's code for a run ended by Ctrl-C; SIGTERM gets the same
 
 
-def peak_rss_mb() -> float:
-    """This process's own peak resident set so far, MB (VmHWM: ``ru_maxrss`` would carry the
-    parent's from the fork before exec)."""
+def _status_mb(field: str) -> float | None:
+    """A memory line of /proc/self/status (VmHWM, VmRSS), MB; None where there is none."""
     try:
         with open("/proc/self/status") as f:
             for line in f:
-                if line.startswith("VmHWM:"):
+                if line.startswith(field + ":"):
                     return float(line.split()[1]) / 1024.0
     except OSError:
         pass
+    return None
+
+
+def peak_rss_mb() -> float:
+    """This process's own peak resident set so far, MB (VmHWM: ``ru_maxrss`` would carry the
+    parent's from the fork before exec)."""
+    hwm = _status_mb("VmHWM")
+    if hwm is not None:
+        return hwm
     import resource
     return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) / 1024.0
+
+
+_FORKED_PEAK = {"mb": 0.0}    # the largest peak of a forked worker since the last reset
+
+
+def forked_peak_mb(reset: bool = False) -> float:
+    """The largest peak resident set (VmHWM) of this process's forked workers (``forked_map``)
+    since the last reset, MB. It counts the pages a worker shares with this process (those
+    resident at the fork are in its resident set from the start), so each worker adds at most
+    this much to the job's memory; what it adds at least is not measurable from its counters (a
+    page it copies on writing replaces a shared one in its resident set)."""
+    out = _FORKED_PEAK["mb"]
+    if reset:
+        _FORKED_PEAK["mb"] = 0.0
+    return out
 
 
 class Interrupted(BaseException):
@@ -147,14 +170,15 @@ def _forked_init(initializer):
 
 def _forked_task(item):
     fn, ctx = _FORKED_TASK
-    return fn(ctx, item)
+    return fn(ctx, item), _status_mb("VmHWM") or 0.0
 
 
 def forked_map(fn, ctx, items, workers: int, initializer=None):
     """fn(ctx, item) for the items, in order: here, or in ``workers`` forked processes that
     inherit ctx (a plan, a path: nothing large is pickled, only the results), which die with this
     one and leave interrupts to it (leaving the loop early stops them). ``initializer()`` runs in
-    each worker first. The results are those of the loop here: work that divides."""
+    each worker first. The results are those of the loop here: work that divides. The workers'
+    largest peak memory is kept (``forked_peak_mb``)."""
     import multiprocessing as mp
     if workers <= 1 or len(items) < 2 or "fork" not in mp.get_all_start_methods():
         for item in items:
@@ -165,7 +189,9 @@ def forked_map(fn, ctx, items, workers: int, initializer=None):
     try:
         with mp.get_context("fork").Pool(min(workers, len(items)), initializer=_forked_init,
                                          initargs=(initializer,)) as pool:
-            yield from pool.imap(_forked_task, items, chunksize=1)
+            for out, peak_mb in pool.imap(_forked_task, items, chunksize=1):
+                _FORKED_PEAK["mb"] = max(_FORKED_PEAK["mb"], peak_mb)
+                yield out
     finally:
         _FORKED_TASK = None
 

@@ -191,3 +191,37 @@ def test_the_3d_view_draws_the_machine_files_fixture(tmp_path):
     sc = view3d.scene(res, res.report)
     assert sc["fixture"] == [[-30.0, -30.0, -40.0], [30.0, 30.0, -12.0]]
     assert sc["stock"] is not None and sc["cube"] is not None and sc["path"]["n"] > 100
+
+
+def _grow(ctx, mb):
+    import numpy as np
+    a = np.ones(int(mb * 2 ** 20 / 8))       # touched: resident
+    return float(a[-1]) + ctx["shared"][0]
+
+
+def test_the_forked_workers_peak_memory_is_kept():
+    """``processes.forked_peak_mb``: the forked workers' largest peak resident set, the pages they
+    share with this process (150 MB they only read) included: a worker that allocates 80 MB more
+    peaks at about 230 MB; reset, nothing; one item runs here, no worker."""
+    from orthoglide_cam import processes
+    shared = np.ones(150 * 2 ** 20 // 8)
+    here = processes.peak_rss_mb()
+    processes.forked_peak_mb(reset=True)
+    out = list(processes.forked_map(_grow, {"shared": shared}, [80, 20, 10], 2))
+    assert out == [2.0, 2.0, 2.0]
+    peak = processes.forked_peak_mb(reset=True)
+    assert 150 + 70 < peak < here + 130, (peak, here)
+    assert processes.forked_peak_mb() == 0.0
+    list(processes.forked_map(_grow, {"shared": shared}, [5], 1))
+    assert processes.forked_peak_mb() == 0.0
+
+
+def test_a_jobs_forked_planning_workers_are_in_its_peak_memory():
+    """A stream whose candidate shares are planned in forked workers (samples/engrave.nc: a short
+    stream on two cores) reports their largest peak, in the JSON as the command's -v prints it."""
+    from orthoglide_cam.processes import cores
+    if cores() < 2:
+        pytest.skip("one core: no planning workers")
+    res = run_job(ROOT / "samples" / "engrave.nc", JobOptions(simulate=False, write_setpoints=False))
+    data = rep.build_json(res)
+    assert data["peak_rss_mb"]["forked_workers"] > 20      # numpy alone takes more

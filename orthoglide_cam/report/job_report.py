@@ -99,8 +99,9 @@ def build_json(res) -> dict:
         },
         "outputs": dict(res.outputs),
         "timings_s": dict(res.timings_s),
-        # the process's peak resident memory at the end of each stage, MB, and the simulation
-        # workers' largest (they are separate processes)
+        # the process's peak resident memory at the end of each stage, MB, the simulation
+        # workers' largest (they are separate processes) and the forked workers' (the planning's)
+        # largest, the pages each shares with the process included
         "peak_rss_mb": {**res.peak_rss_mb,
                         **({"simulation_workers": round(sim.worker_peak_mb, 1)}
                            if sim is not None and sim.worker_peak_mb else {})},
@@ -504,7 +505,9 @@ def render_html(res, report: dict) -> str:
     tim = htmlpage.table([(k, f"{v:.3f} s", f"{peaks[k]:.0f} MB" if k in peaks else "")
                           for k, v in report["timings_s"].items()]
                          + ([("simulation workers", "", f"{peaks['simulation_workers']:.0f} MB")]
-                            if "simulation_workers" in peaks else []),
+                            if "simulation_workers" in peaks else [])
+                         + ([("forked workers (shared pages included)", "", f"{peaks['forked_workers']:.0f} MB")]
+                            if "forked_workers" in peaks else []),
                          ["stage", "time", "peak memory so far"])
     sections.append(("Timings and memory", tim))
     return htmlpage.page(f"orthoglide-post: {html.escape(res.program_path)}", sections, view3d.VIEW_STYLE)
