@@ -173,27 +173,35 @@ def _forked_task(item):
     return fn(ctx, item), _status_mb("VmHWM") or 0.0
 
 
-def forked_map(fn, ctx, items, workers: int, initializer=None):
+def forked_map(fn, ctx, items, workers: int, initializer=None, here_first: bool = False):
     """fn(ctx, item) for the items, in order: here, or in ``workers`` forked processes that
     inherit ctx (a plan, a path: nothing large is pickled, only the results), which die with this
     one and leave interrupts to it (leaving the loop early stops them). ``initializer()`` runs in
     each worker first. The results are those of the loop here: work that divides. The workers'
-    largest peak memory is kept (``forked_peak_mb``)."""
+    largest peak memory is kept (``forked_peak_mb``). ``here_first``: the first item runs here
+    while the workers run the others (this process is one of the batch's, and the workers are
+    forked before it starts)."""
     import multiprocessing as mp
+    items = list(items)
     if workers <= 1 or len(items) < 2 or "fork" not in mp.get_all_start_methods():
         for item in items:
             yield fn(ctx, item)
         return
     global _FORKED_TASK
-    _FORKED_TASK = (fn, ctx)
+    outer, _FORKED_TASK = _FORKED_TASK, (fn, ctx)
+    here = items[:1] if here_first else []
+    rest = items[len(here):]
     try:
-        with mp.get_context("fork").Pool(min(workers, len(items)), initializer=_forked_init,
+        with mp.get_context("fork").Pool(min(workers, len(rest)), initializer=_forked_init,
                                          initargs=(initializer,)) as pool:
-            for out, peak_mb in pool.imap(_forked_task, items, chunksize=1):
+            forked = pool.imap(_forked_task, rest, chunksize=1)     # dispatched now, in the background
+            for item in here:
+                yield fn(ctx, item)
+            for out, peak_mb in forked:
                 _FORKED_PEAK["mb"] = max(_FORKED_PEAK["mb"], peak_mb)
                 yield out
     finally:
-        _FORKED_TASK = None
+        _FORKED_TASK = outer
 
 
 def threaded_map(fn, ctx, items, workers: int):

@@ -478,17 +478,16 @@ def test_candidates_and_routes_planned_on_every_core_give_the_serial_stream(monk
     pools = []
     real_map = jerk._ordered_map
 
-    def ordered_map(fn, ctx, items, workers):
-        pools.append((fn.__name__, workers, len(items)))
-        return real_map(fn, ctx, items, workers)
+    def ordered_map(fn, ctx, items, workers, here_first=False):
+        pools.append((fn.__name__, workers, len(items), here_first))
+        return real_map(fn, ctx, items, workers, here_first)
     monkeypatch.setattr(jerk, "_ordered_map", ordered_map)
     monkeypatch.setattr(jerk, "cores", lambda: 2)
     seen = {}
     pool = jerk.plan(m, M, rate_hz=RATE,
                      progress=lambda stage, done, total: seen.setdefault(stage, []).append((done, total)))
-    # the first candidate here (the kernels it loads are the workers' through the fork), the
-    # other two in two workers; the three routes in two
-    assert ("_candidate_rounds", 2, 2) in pools and ("_route_task", 2, 3) in pools
+    # the first candidate here while two workers plan the other two; the three routes in two
+    assert ("_candidate_rounds", 2, 3, True) in pools and ("_route_task", 2, 3, False) in pools
     # a bar for each batch, from 0 to its end as the candidates and routes come back; the first
     # route's final rounds (here) a bar each
     assert seen["jerk shares"] == [(0, 3), (1, 3), (2, 3), (3, 3)]
@@ -498,7 +497,7 @@ def test_candidates_and_routes_planned_on_every_core_give_the_serial_stream(monk
     pools.clear()
     monkeypatch.setattr(jerk, "cores", lambda: 1)
     here = jerk.plan(m, M, rate_hz=RATE)
-    assert all(w == 1 for _, w, _ in pools)
+    assert all(w == 1 for _, w, _, _ in pools)
     assert pool.ok and here.ok and pool.rounds == here.rounds and pool.attempts == here.attempts
     assert pool.cycle_time_s == here.cycle_time_s
     np.testing.assert_array_equal(pool.T, here.T)

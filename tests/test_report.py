@@ -225,3 +225,19 @@ def test_a_jobs_forked_planning_workers_are_in_its_peak_memory():
     res = run_job(ROOT / "samples" / "engrave.nc", JobOptions(simulate=False, write_setpoints=False))
     data = rep.build_json(res)
     assert data["peak_rss_mb"]["forked_workers"] > 20      # numpy alone takes more
+
+
+def _where_run(ctx, item):
+    import os
+    return os.getpid(), item
+
+
+def test_here_first_plans_the_first_item_here_while_the_workers_plan_the_rest():
+    """``forked_map(here_first=True)``: the results in order, the first from this process, the
+    others from forked workers (forked before it starts: the cores have three items for two)."""
+    import os
+    from orthoglide_cam import processes
+    out = list(processes.forked_map(_where_run, None, [0, 1, 2], 2, here_first=True))
+    assert [i for _, i in out] == [0, 1, 2]
+    assert out[0][0] == os.getpid() and all(pid != os.getpid() for pid, _ in out[1:])
+    assert all(pid != os.getpid() for pid, _ in processes.forked_map(_where_run, None, [0, 1, 2], 2))

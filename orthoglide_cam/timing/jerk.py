@@ -948,25 +948,21 @@ def _pool_size(divides: bool) -> int:
     return cores() if divides and not _IN_WORKER else 1
 
 
-def _ordered_map(fn, ctx, items, workers):
-    return forked_map(fn, ctx, items, workers, initializer=_one_query_thread)
+def _ordered_map(fn, ctx, items, workers, here_first=False):
+    return forked_map(fn, ctx, items, workers, initializer=_one_query_thread, here_first=here_first)
 
 
 def _batch(fn, ctx, items, divides, progress, stage, first_here=False):
     """fn(ctx, item) for the items, in order: here, each with its own bars (``ctx["progress"]``
     set to ``progress``), or, where the work ``divides``, in forked workers on every core with
     one bar ``stage`` for the batch (0 .. len(items)). ``first_here``: the first item planned
-    here before the others are forked, so the kernels it loads (numba's, 0.5 s on engrave.ngc)
-    are theirs through the fork, not loaded again in each of them."""
+    here while the forked workers plan the others (the cores have three items for two)."""
     items = list(items)
     workers = _pool_size(divides and len(items) > 1)
     ctx["progress"] = progress if workers == 1 else None
     bar = progress if workers > 1 and progress is not None else (lambda *_: None)
     bar(stage, 0, len(items))
-    if workers > 1 and first_here and len(items) >= 3:
-        results = chain([fn(ctx, items[0])], _ordered_map(fn, ctx, items[1:], workers))
-    else:
-        results = _ordered_map(fn, ctx, items, workers)
+    results = _ordered_map(fn, ctx, items, workers, here_first=first_here and len(items) >= 3)
     for k, result in enumerate(results):
         bar(stage, k + 1, len(items))
         yield result
