@@ -80,6 +80,29 @@ MOTION_CALLS = ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED", "ARC_FEED", "STRAIGHT_PROB
 _LINE = re.compile(r"^\s*(?:\d+\s+)?(?:N\S*\s+)?([A-Z_0-9]+)\((.*)\)\s*$")
 
 
+def modules_a_command_imports(args, packages, timeout_s=300):
+    """The modules of ``packages`` (top-level names or dotted prefixes) the command imports running
+    ``args`` in a fresh interpreter (what a short job's start pays for), sorted, and what it
+    printed."""
+    import json
+    import sys
+    code = ("import io, json, sys, contextlib\n"
+            "from orthoglide_cam.cli import main\n"
+            "out = io.StringIO()\n"
+            "with contextlib.redirect_stdout(out):\n"
+            "    try:\n"
+            f"        main({list(map(str, args))!r}, standalone_mode=False)\n"
+            "    except SystemExit:\n"
+            "        pass\n"
+            f"want = {tuple(packages)!r}\n"
+            "mods = sorted(m for m in sys.modules if any(m == w or m.startswith(w + '.') for w in want))\n"
+            "print(json.dumps([mods, out.getvalue()]))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout_s)
+    assert r.returncode == 0, r.stderr
+    mods, printed = json.loads(r.stdout.strip().splitlines()[-1])
+    return mods, printed
+
+
 def rs274_motions(text, with_feeds=False):
     """(kinds, values in mm and deg, mm per printed unit) of rs274's motion lines, as printed
     (nine values: STRAIGHT_* x, y, z, a, b, c and three zeros; ARC_FEED its six and a, b, c);

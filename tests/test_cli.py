@@ -398,15 +398,6 @@ def test_a_default_job_imports_neither_toppra_nor_matplotlib(tmp_path):
     simulated, the setpoints written) never imports it; ``solver="toppra"`` does."""
     p = tmp_path / "p.nc"
     p.write_text("G21 G90 G64 P0.01\nG0 X0 Y0 Z5\nG1 Z0 F600\nG1 X20 F1200\nG2 X30 Y10 I0 J10\nG1 Y20\nG0 Z5\nM2\n")
-    code = ("import sys\n"
-            "from orthoglide_cam.cli import main\n"
-            "try:\n"
-            f"    main([{str(p)!r}, '-o', {str(tmp_path)!r}], standalone_mode=False)\n"
-            "except SystemExit:\n"
-            "    pass\n"
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('toppra', 'matplotlib')"
-            " or m.startswith('scipy.interpolate')))\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip().splitlines()[-1] == "[]", r.stdout
+    from conftest import modules_a_command_imports
+    assert modules_a_command_imports([p, "-o", tmp_path], ("toppra", "matplotlib", "scipy.interpolate"))[0] == []
     assert list(tmp_path.glob("p.nc.setpoints.*"))

@@ -560,23 +560,12 @@ def test_parse_progress_follows_the_main_file(tmp_path):
 def test_the_interpreter_and_canon_command_do_not_import_scipy(tmp_path):
     """scipy.interpolate takes about half a second to import: `--canon` on a program without
     splines must not pay for it (it did, through gcode.spline, until the import moved inside)."""
-    import subprocess
-    import sys
+    from conftest import modules_a_command_imports
     p = tmp_path / "p.ngc"
     p.write_text("G21 G90 F600\nG1 X10 Y5\nG2 X20 Y5 I5 J0\nM2\n")
-    code = ("import sys, io, contextlib\n"
-            "from orthoglide_cam.cli import main\n"
-            "out = io.StringIO()\n"
-            "with contextlib.redirect_stdout(out):\n"
-            "    try:\n"
-            f"        main([{str(p)!r}, '--canon'], standalone_mode=False)\n"
-            "    except SystemExit:\n"
-            "        pass\n"
-            "assert 'ARC_FEED' in out.getvalue(), out.getvalue()\n"
-            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[]"
+    mods, printed = modules_a_command_imports([p, "--canon"], ("scipy",), timeout_s=120)
+    assert "ARC_FEED" in printed, printed
+    assert mods == []
 
 
 # LinuxCNC evaluates while it reads: an error of evaluation before unreadable text is the one
