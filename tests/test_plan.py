@@ -624,6 +624,18 @@ def test_cam_raster_where_seidel_fails_numerically_plans(tmp_path, monkeypatch):
         plan.plan(prog.motions, M, program=prog, toolpath=tp)
 
 
+def test_the_grid_refined_through_the_kernels_is_the_numpy_grid():
+    """``gridpoints(compiled=True)``: the joints' derivatives at the joins (the refinement near
+    slow joins) by the path's and the joints' kernels, the same gridpoints to the bit on a
+    sample with arcs, helices and blends and on the zigzag's slow joins."""
+    from orthoglide_cam import gcode
+    prog = gcode.interpret(SAMPLES / "pocket-helical.nc")
+    for tp in (toolpath.build(prog.motions, M, program=prog), toolpath.build(zigzag(), M)):
+        a = plan.gridpoints(tp, machine=M, compiled=True)
+        b = plan.gridpoints(tp, machine=M)
+        assert len(a[0]) > tp.n_segments and all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
 def test_rescaled_solve_is_the_same_profile():
     tp = toolpath.build(zigzag(), M)
     p = plan.plan(zigzag(), M, toolpath=tp)

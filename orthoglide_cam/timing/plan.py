@@ -409,14 +409,15 @@ class ToppraPlan:
 
 
 # ================================================================================ gridpoints
-def _joint_derivatives(tp, machine, s, seg, chunk=1 << 16):
-    """rho' and rho'' at s on the given segments, in chunks (bounded temporaries)."""
+def _joint_derivatives(tp, machine, s, seg, chunk=1 << 16, compiled=False):
+    """rho' and rho'' at s on the given segments, in chunks (bounded temporaries); ``compiled``:
+    the path and the joints by their kernels (the same bits)."""
     nj = machine.kinematics.n_joints
     r1 = np.empty((len(s), nj))
     r2 = np.empty((len(s), nj))
     for lo in range(0, len(s), chunk):
         sl = slice(lo, lo + chunk)
-        _, r1[sl], r2[sl] = machine.joint_path(*tp.evaluate(s[sl], seg[sl]))
+        _, r1[sl], r2[sl] = machine.joint_path(*tp.evaluate(s[sl], seg[sl], compiled=compiled), compiled=compiled)
     if not (np.all(np.isfinite(r1)) and np.all(np.isfinite(r2))):
         # defensive: the reach check passed the programmed path, yet the tool path left the
         # domain (a blend or biarc beyond its corner); never hand NaN to the solver
@@ -426,20 +427,20 @@ def _joint_derivatives(tp, machine, s, seg, chunk=1 << 16):
     return r1, r2
 
 
-def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
+def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD, compiled=False):
     """Where segments need gridpoints beyond the uniform ones. With x = sdot^2 linear between
     gridpoints, a coarse grid cannot follow a segment speeding up from (or slowing down to) a slow
     join: it cuts the corner of the x(s) profile. The slowest speed the join allows (static bound
     from joint velocity, feed and the neighbouring blend's curvature) against the top speed of the
     line gives how many extra points (J, 0 = none) go near that end, spaced quadratically over the
     distance the speed change takes (uniform steps in speed). Returns (J_start, J_end, ell_start,
-    ell_end) per segment."""
+    ell_end) per segment. ``compiled``: the joints' derivatives at the joins by the kernels."""
     K = tp.n_segments
     k = np.arange(K)
     L = tp.length
     sj = tp.s0
-    r1l, r2l = _joint_derivatives(tp, machine, sj[1:], k)     # end of each segment (its own side)
-    r1r, r2r = _joint_derivatives(tp, machine, sj[:-1], k)    # start of each segment
+    r1l, r2l = _joint_derivatives(tp, machine, sj[1:], k, compiled=compiled)   # end of each segment (its own side)
+    r1r, r2r = _joint_derivatives(tp, machine, sj[:-1], k, compiled=compiled)  # start of each segment
     acc = machine.joint_acceleration_limits
     v = machine.joint_velocity_limits
 
@@ -502,7 +503,7 @@ def _line_refinement(tp, machine, arc_step_rad=ARC_STEP_RAD):
 
 
 def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_STEP_RAD, density=1,
-               machine=None, extra_s=None):
+               machine=None, extra_s=None, compiled=False):
     """Global gridpoints: s (G,), the segment left and right of each point, and the stretch ends.
     ``extra_s``: more points (mm along the path) inside segments, where a caller wants the
     profile's knees exact (x = sdot^2 is linear between gridpoints).
@@ -510,7 +511,7 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
     Every segment start is a gridpoint (a join: left = the segment before, right = this one);
     after a stop the end of the stopping segment is repeated as the stretch's last point, so
     stretches never share a gridpoint. With ``machine``, segments get extra points near slow joins
-    (``_line_refinement``)."""
+    (``_line_refinement``; ``compiled``: its joint derivatives by the kernels, the same bits)."""
     K = tp.n_segments
     L = tp.length
     step = np.full(K, float(line_step_mm))
@@ -523,7 +524,7 @@ def gridpoints(tp: tpmod.ToolPath, line_step_mm=LINE_STEP_MM, arc_step_rad=ARC_S
     arcs = tp.kind == tpmod.ARC
     n_arc = np.ceil(tp.sweep / arc_step_rad)
     if machine is not None:
-        J0, J1, l0, l1, relaxed = _line_refinement(tp, machine, arc_step_rad)
+        J0, J1, l0, l1, relaxed = _line_refinement(tp, machine, arc_step_rad, compiled)
         n_arc = np.where(relaxed, np.ceil(tp.sweep / RELAXED_ARC_STEP_RAD), n_arc)
     n[arcs] = np.maximum(n[arcs], n_arc[arcs]).astype(np.int64)
     if tp.n_angles:
@@ -1066,8 +1067,9 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
         ends = np.concatenate([lo, hi, lo - d, hi + d])
         extra_gridpoints = np.concatenate([np.zeros(0) if extra_gridpoints is None else
                                            np.asarray(extra_gridpoints, float), ends[np.isfinite(ends)]])
+    solver = _solver(solver)
     s, seg_l, seg_r, stop_pt = gridpoints(tp, line_step_mm, arc_step_rad, density, machine,
-                                          extra_s=extra_gridpoints)
+                                          extra_s=extra_gridpoints, compiled=solver == "compiled")
     G = len(s)
     acc = machine.joint_acceleration_limits
     tip_acc = machine.cartesian_acceleration_mm_s2
@@ -1082,7 +1084,7 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     ctx = dict(tp=tp, machine=machine, s=s, seg_l=seg_l, seg_r=seg_r, stop_pt=stop_pt, acc=acc,
                tip_acc=tip_acc, cap_at=cap_at, cap_x=cap_x, where=where,
                x_cap=_gridpoint_caps(s, speed_caps), acc_share=_gridpoint_shares(s, acceleration_shares),
-               solver=_solver(solver, G))
+               solver=solver)
 
     def overlap_points(i, toward):
         """Gridpoints beyond i (toward +1/-1) covering a braking distance from the local top speed."""
@@ -1176,8 +1178,8 @@ def plan(motions, machine, *, progress=None, program=None, toolpath=None, reach=
     return p
 
 
-def _solver(solver, G):
-    """"compiled" or "toppra" for a plan of G gridpoints (see ``plan``'s ``solver``)."""
+def _solver(solver):
+    """"compiled" or "toppra" (see ``plan``'s ``solver``)."""
     if solver == "auto":
         return "compiled"
     if solver not in ("compiled", "toppra"):
