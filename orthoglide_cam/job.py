@@ -464,7 +464,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
                          design_stl=opts.design_stl, stl=opts.stl, progress=opts.progress)
     else:
         res.findings.append(NOT_SIMULATED)
-    check_body(res)
+    check_body(res, opts.progress)
     export_setpoints(res, path, stream, outs, opts.progress)
     if forked_peak_mb():
         # the planning's (and the export's) forked workers: the largest one's peak, the pages it
@@ -473,7 +473,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     withdraw_earlier_outputs(res, path, stream, outs, opts.stl)
     res.findings.sort(key=lambda f: ({ERROR: 0, WARNING: 1, INFO: 2}[f.severity],
                                      f.line if f.line is not None else -1))
-    write_reports(res, outs, json_path=opts.json_path, html_path=opts.html_path)
+    write_reports(res, outs, json_path=opts.json_path, html_path=opts.html_path, progress=opts.progress)
     return res
 
 
@@ -745,15 +745,17 @@ def simulate_removal(res: JobResult, facts: MotionFacts, assumed_tools: list, ou
             res.outputs["stl"] = str(stl)
 
 
-def check_body(res: JobResult) -> None:
+def check_body(res: JobResult, progress=None) -> None:
     """The machine's legs, carriages, platform and spindle housing along the stream against the
-    stock, the fixture, the table and each other (``res.body``, BODY_COLLISION findings)."""
+    stock, the fixture, the table and each other (``res.body``, BODY_COLLISION findings), with a
+    bar "body" (``progress``)."""
     from .checks import body
     if res.plan is None:
         return
     with _timed(res, "body"):
         res.body = body.check(res.plan, res.machine, res.stock, res.tools, res.sim,
-                              origin_assumed=any(f.code == "ORIGIN_ASSUMED" for f in res.findings))
+                              origin_assumed=any(f.code == "ORIGIN_ASSUMED" for f in res.findings),
+                              progress=_bind(progress, "body"))
         res.findings += res.body.findings
 
 
@@ -784,17 +786,26 @@ def export_setpoints(res: JobResult, path: Path, stream: StreamRequest, outs: Ou
                                     + ", ".join(error_codes) + "); the file's header says so"))
 
 
-def write_reports(res: JobResult, outs: OutputSet, *, json_path=None, html_path=None) -> None:
+def write_reports(res: JobResult, outs: OutputSet, *, json_path=None, html_path=None, progress=None) -> None:
     """The one verdict in every form: the JSON document (``res.report``), the summary the command
-    prints (``res.summary``), and the JSON and HTML files when asked for."""
+    prints (``res.summary``), and the JSON and HTML files when asked for. A stage "report" (its
+    bar, over the HTML page's sections; its time and peak memory in the JSON and the summary,
+    which are made after the page, whose own table of timings ends before it)."""
     from .report import job_report as rep
     for key, out in (("report", html_path), ("json", json_path)):
         if out:
             res.outputs[key] = str(out)
+    t0 = time.perf_counter()
+    bar = _bind(progress, "report") or (lambda done, total: None)
+    steps = 1 + (rep.html_steps(res) if html_path else 0)      # the JSON document, then the page's
+    bar(0, steps)
     res.report = rep.build_json(res)
+    bar(1, steps)
     if html_path:
         with outs.writing(html_path, "HTML report") as tmp:
-            rep.write_html(res, res.report, tmp, staged=True)
+            rep.write_html(res, res.report, tmp, staged=True, progress=lambda done, _: bar(1 + done, steps))
+    res.timings_s["report"] = res.report["timings_s"]["report"] = round(time.perf_counter() - t0, 4)
+    res.peak_rss_mb["report"] = res.report["peak_rss_mb"]["report"] = round(peak_rss_mb(), 1)
     if json_path:
         with outs.writing(json_path, "JSON report") as tmp:
             rep.write_json(res.report, tmp, staged=True)

@@ -42,6 +42,54 @@ def test_peak_memory_per_stage(pocket_report):
     assert "peak memory so far" in path.read_text()
 
 
+def test_every_stage_of_a_long_run_has_a_bar_and_its_time(tmp_path):
+    """The body check and the report (the HTML page's 3D view and figures: 15 s on the 60k-motion
+    relief, which showed no bar and no time) report progress from 0 to their end, in order, like
+    every other stage, and have their time and peak memory in the JSON and the summary."""
+    from click.testing import CliRunner
+    from orthoglide_cam.cli import main
+    seen = {}
+    html_path, json_path = tmp_path / "r.html", tmp_path / "r.json"
+    res = run_job(ROOT / "samples" / "rapid-into-stock.nc",
+                  JobOptions(write_setpoints=False, html_path=html_path, json_path=json_path,
+                             progress=lambda stage, done, total: seen.setdefault(stage, []).append((done, total))))
+    for stage in ("parse", "plan", "simulate", "body", "report"):
+        calls = seen[stage]
+        done, total = zip(*calls)
+        assert len(set(total)) == 1 and list(done) == sorted(done), (stage, calls)
+        assert done[-1] == total[0], (stage, calls)
+    assert seen["report"][0] == (0, 1 + rep.html_steps(res)) and len(seen["report"]) == 2 + rep.html_steps(res)
+    assert rep.html_steps(res) == len(SECTIONS) - 2          # the tables, then each picture
+    written = json.loads(json_path.read_text())
+    for d in (res.timings_s, written["timings_s"], res.report["timings_s"]):
+        assert list(d)[-1] == "report" and d["report"] > 0
+    assert written["peak_rss_mb"]["report"] >= written["peak_rss_mb"]["simulate"]
+    r = CliRunner().invoke(main, [str(ROOT / "samples" / "rapid-into-stock.nc"), "-o", str(tmp_path), "-v"])
+    assert "body " in r.output.split("timings:")[1].splitlines()[0] and " report " in r.output.split("timings:")[1]
+
+
+def test_the_tool_path_figure_draws_the_pieces_as_polylines():
+    """``polylines``: segments that join are one line; a NaN row lifts the pen before one that
+    starts elsewhere; every segment's ends are on it."""
+    segs = np.array([[[0, 0, 0], [1, 0, 0]], [[1, 0, 0], [2, 0, 0]], [[5, 5, 5], [6, 6, 6]],
+                     [[6, 6, 6], [7, 7, 7]], [[0, 1, 0], [0, 2, 0]]], float)
+    line = rep.polylines(segs)
+    expect = [[0, 0, 0], [1, 0, 0], [2, 0, 0], [np.nan] * 3, [5, 5, 5], [6, 6, 6], [7, 7, 7], [np.nan] * 3,
+              [0, 1, 0], [0, 2, 0]]
+    np.testing.assert_array_equal(line, expect)
+    np.testing.assert_array_equal(rep.polylines(segs[:1]), segs[0])
+    assert rep.polylines(np.zeros((0, 2, 3))).shape == (0, 3)
+    rng = np.random.default_rng(3)
+    pts = rng.normal(size=(40, 3))
+    segs = np.stack([pts[:-1], pts[1:]], 1)[rng.permutation(39)]      # some join, most do not
+    line = rep.polylines(segs)
+    pen = np.flatnonzero(np.isnan(line[:, 0]))
+    pieces = np.split(line, pen)
+    drawn = {tuple(np.round(np.r_[a, b], 12)) for p in pieces for a, b in zip(p[~np.isnan(p[:, 0])][:-1],
+                                                                          p[~np.isnan(p[:, 0])][1:])}
+    assert drawn == {tuple(np.round(np.r_[a, b], 12)) for a, b in segs}
+
+
 def test_report_has_every_figure(pocket_report):
     res, data, path = pocket_report
     text = path.read_text()

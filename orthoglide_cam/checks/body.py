@@ -215,11 +215,12 @@ def _key_points(pose) -> np.ndarray:
     return np.concatenate([pose.capsule_a, pose.capsule_b, corners.reshape(len(corners), -1, 3)], axis=1)
 
 
-def table_samples(tp, kin, step_mm: float, rounds: int = 4):
+def table_samples(tp, kin, step_mm: float, rounds: int = 4, progress=None):
     """``path_samples`` on a rotary-table machine, refined until no point of the body moves more
     than ``MAX_STEP_MM`` relative to the part between two samples: the table's turns move the part
-    under the body, which the path's own length does not measure."""
-    for s, seg in path_samples(tp, step_mm):
+    under the body, which the path's own length does not measure. ``progress``: the path's
+    samples (``path_samples``)."""
+    for s, seg in path_samples(tp, step_mm, progress=progress):
         for _ in range(rounds):
             if len(s) < 2:
                 break
@@ -336,11 +337,11 @@ def tool_length_mm(tool) -> float:
     return max(stick, tool.flute_length_mm) + (tool.holder_length_mm or 0.0)
 
 
-def path_samples(tp, step_mm: float, chunk: int = SAMPLE_CHUNK):
+def path_samples(tp, step_mm: float, chunk: int = SAMPLE_CHUNK, progress=None):
     """(s, segment) along the tool path, at most ``step_mm`` apart on every segment, its ends
     included, in pieces of at most ``chunk``: the body's pose depends on where the platform is,
     not when, so the samples follow the path (a dwell costs nothing, a rapid as much as its
-    length)."""
+    length). ``progress(done, total)`` once the caller is done with each piece."""
     L = tp.length
     n = np.maximum(1, np.ceil(L / step_mm)).astype(np.int64)
     first = np.cumsum(n) - n
@@ -349,7 +350,11 @@ def path_samples(tp, step_mm: float, chunk: int = SAMPLE_CHUNK):
         idx = np.arange(lo, min(total, lo + chunk))
         seg = np.searchsorted(first, idx, side="right") - 1
         yield tp.s0[seg] + L[seg] * ((idx - first[seg]) / n[seg]), seg
+        if progress:
+            progress(lo + len(idx), total + 1)
     yield np.array([tp.s0[-1]]), np.array([tp.n_segments - 1])
+    if progress:
+        progress(total + 1, total + 1)
 
 
 @dataclass
@@ -381,14 +386,16 @@ class _Contacts:
             self.solids = dict(keep)
 
 
-def check(plan, machine, stock=None, tools=None, sim=None, origin_assumed: bool = False) -> BodyCheck:
+def check(plan, machine, stock=None, tools=None, sim=None, origin_assumed: bool = False, progress=None) -> BodyCheck:
     """The body along ``plan``'s stream against the stock, the fixture, the table and itself: the
-    path it follows (``plan.toolpath``) and how far it may stray from it."""
-    return check_path(plan.toolpath, float(plan.max_path_deviation_mm), machine, stock, tools, sim, origin_assumed)
+    path it follows (``plan.toolpath``) and how far it may stray from it. ``progress(done,
+    total)``: the path's samples checked so far."""
+    return check_path(plan.toolpath, float(plan.max_path_deviation_mm), machine, stock, tools, sim, origin_assumed,
+                      progress)
 
 
 def check_path(tp, deviation_mm: float, machine, stock=None, tools=None, sim=None,
-               origin_assumed: bool = False) -> BodyCheck:
+               origin_assumed: bool = False, progress=None) -> BodyCheck:
     """``check`` on a tool path (``path.toolpath.ToolPath``) a stream follows within
     ``deviation_mm``: what needs no timing (the placement search's, before it plans)."""
     kin = machine.kinematics
@@ -420,7 +427,8 @@ def check_path(tp, deviation_mm: float, machine, stock=None, tools=None, sim=Non
     contacts: dict = {}             # (group, against) -> _Contacts
     n = 0
     R = np.asarray(machine.rotation, float)
-    for s, seg in (table_samples(tp, kin, step) if on_table else path_samples(tp, step)):
+    for s, seg in (table_samples(tp, kin, step, progress=progress) if on_table
+                   else path_samples(tp, step, progress=progress)):
         X = tp.position(s, seg)
         P = kin.tool_point(X) if on_table else X       # the Orthoglide's controlled point
         angles = X[:, 3:]
