@@ -457,7 +457,7 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     check_bounds(res, path, facts, stream, opts.max_arc_turns)
     with _timed(res, "checks"):
         choose_stock(res, path, opts.stock, facts)
-        check_reach_and_fit(res, opts.origin)
+        check_reach_and_fit(res, opts.origin, opts.progress)
     retime(res, path, facts, stream, opts.jerk_limit, outs, opts.progress)
     if opts.simulate:
         simulate_removal(res, facts, assumed_tools, outs, tool_tolerance_mm=opts.tool_tolerance_mm,
@@ -637,11 +637,12 @@ def _place_best(res: JobResult):
     return trials["best"].reach
 
 
-def check_reach_and_fit(res: JobResult, origin=None) -> None:
+def check_reach_and_fit(res: JobResult, origin=None, progress=None) -> None:
     """The workspace, stroke and psi check of the path (``res.reach``) and the stock's and
     fixture's fit in the cube; where they fail at a program zero nobody stated, the placement
     where the program fits (ORIGIN_ASSUMED), else advice on where it would. ``origin`` "best":
-    program zero where the path is best conditioned (``checks.placement``)."""
+    program zero where the path is best conditioned (``checks.placement``). ``progress``: the
+    reach check's bar ("checks": 3 s on a million lines)."""
     from .checks import reach
     from .sim import simulation
     motions, files, machine, stock_obj = res.program.motions, res.program.files, res.machine, res.stock
@@ -653,7 +654,8 @@ def check_reach_and_fit(res: JobResult, origin=None) -> None:
     # the stock and the machine file's fixture in the cube (where the kinematics places the part,
     # at every orientation the motions visit)
     fit = simulation.check_fit(stock_obj, machine, motions, files)
-    res.reach = checked if checked is not None else reach.check(motions, machine, files=files)
+    res.reach = checked if checked is not None else reach.check(motions, machine, files=files,
+                                                                progress=_bind(progress, "checks"))
     if machine.kinematics.places_part:
         # no placement search: the kinematics places the part (its fit, its own rule on an
         # assumed part offset)

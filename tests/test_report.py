@@ -53,7 +53,7 @@ def test_every_stage_of_a_long_run_has_a_bar_and_its_time(tmp_path):
     res = run_job(ROOT / "samples" / "rapid-into-stock.nc",
                   JobOptions(write_setpoints=False, html_path=html_path, json_path=json_path,
                              progress=lambda stage, done, total: seen.setdefault(stage, []).append((done, total))))
-    for stage in ("parse", "plan", "simulate", "body", "report"):
+    for stage in ("parse", "checks", "plan", "simulate", "body", "report"):
         calls = seen[stage]
         done, total = zip(*calls)
         assert len(set(total)) == 1 and list(done) == sorted(done), (stage, calls)

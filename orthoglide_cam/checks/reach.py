@@ -160,11 +160,12 @@ def table_segments(motions, machine, arc_tolerance_mm: float = ARC_SAGITTA_MM,
 
 
 def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = STEP_MM,
-          chunk_motions: int = CHUNK_MOTIONS) -> Reach:
+          chunk_motions: int = CHUNK_MOTIONS, progress=None) -> Reach:
     """The reach of ``motions`` (canonical stream) on ``machine``, in one pass. ``gauge_lengths``
     maps tool number -> mm (default: the machine's tool table). On a table machine the points
     are the controlled coordinates (part-frame tip and angles; ``table_segments``) and the cube
-    test applies to the machine-frame tool point (``kinematics.tool_point``)."""
+    test applies to the machine-frame tool point (``kinematics.tool_point``). ``progress(done,
+    total)``: the motions checked so far, after each chunk."""
     from ..sim.segments import motion_segments
     # controlled angles beyond x, y, z (a rotary table): the pieces carry them, and each tool's
     # gauge length is the kinematics' own tool offset
@@ -177,6 +178,8 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
     best = {}           # figure -> (value, Where), strictly better values replace earlier ones
     origin = machine.program_origin
     for c0 in range(0, len(motions), chunk_motions):
+        if progress:
+            progress(c0, len(motions))
         if table:
             seg = table_segments(motions[c0:c0 + chunk_motions], machine, ARC_SAGITTA_MM, step_mm)
         else:
@@ -286,6 +289,8 @@ def check(motions, machine, *, files=None, gauge_lengths=None, step_mm: float = 
         piece_kind.append(seg.kind[sel].astype(np.int8))
         piece_out.append(np.isin(seg.motion[sel], bad_motion))
 
+    if progress:
+        progress(len(motions), len(motions))
     out.inside = out.flags_met == 0
     for name, (v, w) in best.items():
         setattr(out, name, v)
