@@ -462,6 +462,9 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     if opts.simulate:
         simulate_removal(res, facts, assumed_tools, outs, tool_tolerance_mm=opts.tool_tolerance_mm,
                          design_stl=opts.design_stl, stl=opts.stl, progress=opts.progress)
+        if opts.html_path:
+            from .report import job_report
+            job_report.start_html(res)      # beside the body check and the export
     else:
         res.findings.append(NOT_SIMULATED)
     check_body(res, opts.progress)
@@ -808,6 +811,9 @@ def write_reports(res: JobResult, outs: OutputSet, *, json_path=None, html_path=
             rep.write_html(res, res.report, tmp, staged=True, progress=lambda done, _: bar(1 + done, steps))
     res.timings_s["report"] = res.report["timings_s"]["report"] = round(time.perf_counter() - t0, 4)
     res.peak_rss_mb["report"] = res.report["peak_rss_mb"]["report"] = round(peak_rss_mb(), 1)
+    worker_mb = getattr(res.sim, "_simplify_peak_mb", 0.0)
+    if worker_mb:       # the part's simplifications for the page, in a worker (``start_html``)
+        res.peak_rss_mb["report_worker"] = res.report["peak_rss_mb"]["report_worker"] = round(worker_mb, 1)
     if json_path:
         with outs.writing(json_path, "JSON report") as tmp:
             rep.write_json(res.report, tmp, staged=True)

@@ -68,6 +68,46 @@ def test_every_stage_of_a_long_run_has_a_bar_and_its_time(tmp_path):
     assert "body " in r.output.split("timings:")[1].splitlines()[0] and " report " in r.output.split("timings:")[1]
 
 
+def test_the_parts_simplifications_in_a_worker_are_this_processs(monkeypatch, tmp_path):
+    """The report's simplifications of the part, started in a worker process while the job goes
+    on (``Simplifying``), are the steps this process would make, to the bit; a job writing the
+    page starts them after the simulation, and the worker's peak memory is in the report."""
+    from orthoglide_cam.report import view3d
+    from orthoglide_cam.sim.workers import Simplifying, mesh_arrays, simplify_chain
+    res = run_job(ROOT / "samples" / "pocket-helical.nc", JobOptions(write_setpoints=False))
+    part = res.sim.part
+    budget = part.num_tri() // 4
+    ahead = Simplifying(part, budget).steps()
+    here = simplify_chain([(0.0, part)], budget)[1:]
+    assert len(ahead) == len(here) >= 2 and here[-1][1].num_tri() <= budget
+    for (e_a, s_a), (e_h, s_h) in zip(ahead, here):
+        assert e_a == e_h
+        for a, b in zip(mesh_arrays(s_a), mesh_arrays(s_h)):
+            np.testing.assert_array_equal(a, b)
+    monkeypatch.setattr(view3d, "MAX_PART_TRIANGLES", budget)
+    monkeypatch.setattr(rep, "PICTURE_TRIANGLES", budget)
+    res = run_job(ROOT / "samples" / "pocket-helical.nc",
+                  JobOptions(write_setpoints=False, html_path=tmp_path / "r.html"))
+    assert res.peak_rss_mb["report_worker"] > 20 and "_simplifying" not in res.sim.__dict__
+    chain = res.sim._simplified
+    assert [e for e, _ in chain[1:]] == [e for e, _ in here]
+    solid, err = view3d.simplified_part(res.sim, budget)
+    assert err == here[-1][0] and np.array_equal(mesh_arrays(solid)[1], mesh_arrays(here[-1][1])[1])
+    assert "<h2>The machined part</h2>" in (tmp_path / "r.html").read_text()
+    # a worker that cannot start: no steps, and the page's part is simplified here, the same
+    from orthoglide_cam.errors import OrthoglideError
+    from orthoglide_cam.sim import workers
+
+    def no_worker(n):
+        raise OrthoglideError("no worker")
+    monkeypatch.setattr(workers, "_WorkerPool", no_worker)
+    assert Simplifying(part, budget).steps() == []
+    res.sim.__dict__.pop("_simplified")
+    view3d.simplify_ahead(res.sim, budget)
+    solid2, err2 = view3d.simplified_part(res.sim, budget)
+    assert err2 == err and np.array_equal(mesh_arrays(solid2)[1], mesh_arrays(solid)[1])
+
+
 def test_the_tool_path_figure_draws_the_pieces_as_polylines():
     """``polylines``: segments that join are one line; a NaN row lifts the pen before one that
     starts elsewhere; every segment's ends are on it."""
@@ -95,6 +135,8 @@ def test_report_has_every_figure(pocket_report):
     text = path.read_text()
     for s in SECTIONS:
         assert f"<h2>{s}</h2>" in text, s
+    at = [text.index(f"<h2>{s}</h2>") for s in SECTIONS]
+    assert at == sorted(at)          # in the page's order, whatever order they were drawn in
     assert text.count("<img ") == 6            # tool path, joints, speed, psi, time, part
     assert text.count("data:image/png;base64,") == 6
     assert "src=\"http" not in text and "<link" not in text     # self-contained

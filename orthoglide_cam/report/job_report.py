@@ -17,6 +17,7 @@ from ..output.atomic import atomic_write
 from ..checks.findings import ERROR, WARNING
 
 MAX_PLOT_SAMPLES = 20000
+PICTURE_TRIANGLES = 60000    # the machined part's picture drawn with at most this many triangles
 
 
 # ------------------------------------------------------------------------------------ figures
@@ -404,7 +405,7 @@ def fig_toolpath(res):
     return fig
 
 
-def fig_part(sim, max_triangles: int = 60000):
+def fig_part(sim, max_triangles: int = PICTURE_TRIANGLES):
     plt = _plt()
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
     if sim.part.is_empty():
@@ -472,7 +473,7 @@ def _body_rows(b) -> list[tuple[str, str]]:
 
 def _pictures(res) -> list:
     """The page's sections after its tables, each drawn by a function of the report:
-    (title, draw(report) -> HTML)."""
+    (title, draw(report) -> HTML). The first and the last take the simplified part."""
     out = [("The part and the path in 3D, and the program", lambda report: view3d.section_html(res, report)),
            ("Tool path in the workspace cube", lambda report: _img(fig_toolpath(res), "tool path"))]
     plan = res.plan
@@ -492,6 +493,13 @@ def _pictures(res) -> list:
             return _img(f, "part") if f is not None else "<p>Nothing left of the stock.</p>"
         out.append(("The machined part", part_section))
     return out
+
+
+def start_html(res) -> None:
+    """What the HTML page can start before the stages after the simulation end: the part's
+    simplifications for the 3D view and the picture, in a worker process."""
+    if res.sim is not None:
+        view3d.simplify_ahead(res.sim, min(view3d.MAX_PART_TRIANGLES, PICTURE_TRIANGLES))
 
 
 def html_steps(res) -> int:
@@ -543,9 +551,15 @@ def render_html(res, report: dict, progress=None) -> str:
     sections.append(("Findings", htmlpage.table(frows, ["severity", "code", "line", "message"])
                      if frows else "<p class='ok'>No findings.</p>"))
     bar(1, total)
-    for n, (title, draw) in enumerate(pictures):
-        sections.append((title, draw(report)))
+    # the pictures that need the simplified part last (its simplifications may still be running
+    # in a worker: ``start_html``), then in the page's order
+    part_first_last = [0, len(pictures) - 1] if res.sim is not None else [0]
+    order = [i for i in range(len(pictures)) if i not in part_first_last] + part_first_last
+    drawn = {}
+    for n, i in enumerate(order):
+        drawn[i] = pictures[i][1](report)
         bar(n + 2, total)
+    sections += [(pictures[i][0], drawn[i]) for i in range(len(pictures))]
     peaks = report["peak_rss_mb"]
     tim = htmlpage.table([(k, f"{v:.3f} s", f"{peaks[k]:.0f} MB" if k in peaks else "")
                           for k, v in report["timings_s"].items()]

@@ -189,23 +189,32 @@ def stream_samples(plan, max_points: int = MAX_PATH_POINTS) -> np.ndarray:
     return idx / rate, k
 
 
+def simplify_ahead(sim, max_triangles: int) -> None:
+    """Start the part's simplifications down to ``max_triangles`` in a worker process
+    (``sim.workers.Simplifying``), for ``simplified_part`` to take when the report needs them."""
+    from ..sim.workers import Simplifying
+    if "_simplified" not in sim.__dict__ and not sim.part.is_empty() and sim.part.num_tri() > max_triangles:
+        sim._simplifying = Simplifying(sim.part, max_triangles)
+
+
 def simplified_part(sim, max_triangles: int):
     """The machined part with at most ``max_triangles`` (manifold3d's ``simplify``, tolerances
     0.01, 0.02, 0.04 ... mm each applied to the step before, so the view's mesh and the report's
-    picture share the work), and the bound on how far it moved from the simulated part (mm: the
-    sum of the steps; 0 when it was small enough)."""
-    chain = sim.__dict__.setdefault("_simplified", [(0.0, sim.part)])
+    picture share the work: ``sim.workers.simplify_chain``, started ahead in a worker by
+    ``simplify_ahead``), and the bound on how far it moved from the simulated part (mm: the sum
+    of the steps; 0 when it was small enough)."""
+    from ..sim.workers import simplify_chain
+    chain = sim.__dict__.get("_simplified")
+    if chain is None:
+        ahead = sim.__dict__.pop("_simplifying", None)
+        chain = sim._simplified = [(0.0, sim.part)] + (ahead.steps() if ahead is not None else [])
+        if ahead is not None:
+            sim._simplify_peak_mb = ahead.peak_mb
     for err, solid in chain:
         if solid.num_tri() <= max_triangles:
             return solid, err
-    err, solid = chain[-1]
-    tol = 0.01 * 2 ** (len(chain) - 1)
-    while solid.num_tri() > max_triangles and tol <= 5.0:
-        solid = solid.simplify(tol)
-        err += tol
-        chain.append((err, solid))
-        tol *= 2.0
-    return solid, err
+    simplify_chain(chain, max_triangles)
+    return chain[-1][1], chain[-1][0]
 
 
 def part_mesh(sim, max_triangles: int = MAX_PART_TRIANGLES):

@@ -73,6 +73,68 @@ def subtract_pieces(job):
     return np.array(m.vert_properties, dtype=np.float64), np.array(m.tri_verts, dtype=np.uint64)
 
 
+SIMPLIFY_FIRST_MM = 0.01     # the first simplification's tolerance, doubled at each step after it
+SIMPLIFY_LAST_MM = 5.0       # ... up to this
+
+
+def simplify_chain(chain: list, max_triangles: int) -> list:
+    """``chain`` [(bound mm, solid), ...] (the solid first, at 0) extended by manifold3d's
+    ``simplify`` at 0.01, 0.02, 0.04 ... mm, each applied to the step before, until its last
+    solid has at most ``max_triangles`` (or the tolerance passes ``SIMPLIFY_LAST_MM``); each
+    step's bound is the sum of the tolerances so far. The report's view and picture share it."""
+    err, solid = chain[-1]
+    tol = SIMPLIFY_FIRST_MM * 2 ** (len(chain) - 1)
+    if len(chain) == 1 and solid.num_tri() > max_triangles:
+        solid = from_arrays(*mesh_arrays(solid))     # as a worker receives it
+    while solid.num_tri() > max_triangles and tol <= SIMPLIFY_LAST_MM:
+        # each step rebuilt from its arrays, as a worker's step arrives (manifold3d orders a
+        # solid it builds from a mesh its own way, and the next step starts from that order):
+        # the same steps here and in a worker (``Simplifying``)
+        solid = from_arrays(*mesh_arrays(solid.simplify(tol)))
+        err += tol
+        chain.append((err, solid))
+        tol *= 2.0
+    return chain
+
+
+def simplify_part(job):
+    """Worker: ``simplify_chain`` of a solid given as arrays (``from_arrays``): its steps as
+    (bound, vertices, triangles)."""
+    (verts, tris), max_triangles = job
+    chain = simplify_chain([(0.0, from_arrays(verts, tris))], max_triangles)
+    return [(err, *mesh_arrays(solid)) for err, solid in chain[1:]]
+
+
+class Simplifying:
+    """``simplify_chain`` of a solid in a worker process, started now, taken later (``steps``):
+    the report draws its other figures meanwhile (the 60k-motion relief's part: 7 s of
+    simplifications of 11 s of report). A worker's result is what this process would compute:
+    ``simplify_chain`` starts from the solid rebuilt from its arrays and rebuilds each step, as
+    they cross the pipe. ``peak_mb``: the worker's peak resident set."""
+
+    def __init__(self, solid, max_triangles: int):
+        import threading
+        self.peak_mb, self._steps = 0.0, None
+        job = (mesh_arrays(solid), int(max_triangles))
+
+        def run():
+            try:
+                with _WorkerPool(1) as pool:
+                    [self._steps] = list(pool.map(simplify_part, [job]))
+                    self.peak_mb = pool.peak_mb
+            except Exception:       # a worker that failed: no steps, the caller simplifies itself
+                self._steps = None
+        self._thread = threading.Thread(target=run, name="simplify", daemon=True)
+        self._thread.start()
+
+    def steps(self) -> list:
+        """The steps [(bound, solid), ...] after the solid itself; [] if the worker failed."""
+        self._thread.join()
+        if self._steps is None:
+            return []
+        return [(err, from_arrays(v, t)) for err, v, t in self._steps]
+
+
 def mesh_arrays(solid):
     """A manifold3d solid as float64 vertices and triangles (exact: ``from_arrays`` inverts it)."""
     m = solid.to_mesh64()
@@ -178,7 +240,8 @@ def _worker_main(parent_pid: int | None = None):
     from ..processes import die_with_parent
     die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the parent decides; it kills us when needed
-    fns = {"union_chunk": union_chunk, "union_hulls": union_hulls, "subtract_pieces": subtract_pieces}
+    fns = {"union_chunk": union_chunk, "union_hulls": union_hulls, "subtract_pieces": subtract_pieces,
+           "simplify_part": simplify_part}
     inp, out = sys.stdin.buffer, sys.stdout.buffer
     while True:
         head = inp.read(8)
