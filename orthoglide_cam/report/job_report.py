@@ -329,7 +329,8 @@ def polylines(segments) -> np.ndarray:
     """Segments (N, 2, D) as one polyline (M, D): each segment's end, its start first where it
     does not begin at the previous one's end, and a NaN row before each such start (matplotlib
     lifts the pen there). One line of M points draws in a fraction of the time a collection of
-    N segments takes (the relief's 75,000 pieces: 3.9 -> 0.3 s for the figure)."""
+    N segments takes (the 60k-motion relief's 75,000 pieces: the figure drawn and saved in 0.7 s
+    where it took 2.9 s)."""
     seg = np.asarray(segments, float)
     if not len(seg):
         return np.zeros((0, seg.shape[-1] if seg.ndim == 3 else 3))
@@ -551,8 +552,8 @@ def render_html(res, report: dict, progress=None) -> str:
     sections.append(("Findings", htmlpage.table(frows, ["severity", "code", "line", "message"])
                      if frows else "<p class='ok'>No findings.</p>"))
     bar(1, total)
-    # the pictures that need the simplified part last (its simplifications may still be running
-    # in a worker: ``start_html``), then in the page's order
+    # the 3D view and the part's picture, which take the simplified part, drawn last (its
+    # simplifications may still be running in a worker: ``start_html``); the page in its order
     part_first_last = [0, len(pictures) - 1] if res.sim is not None else [0]
     order = [i for i in range(len(pictures)) if i not in part_first_last] + part_first_last
     drawn = {}
