@@ -804,7 +804,7 @@ def write_reports(res: JobResult, outs: OutputSet, *, json_path=None, html_path=
     bar = _bind(progress, "report") or (lambda done, total: None)
     steps = 1 + (rep.html_steps(res) if html_path else 0)      # the JSON document, then the page's
     bar(0, steps)
-    res.report = rep.build_json(res)
+    res.report = rep.build_json(res, accounting=bool(json_path or html_path))
     bar(1, steps)
     if html_path:
         with outs.writing(html_path, "HTML report") as tmp:

@@ -108,6 +108,21 @@ def test_the_parts_simplifications_in_a_worker_are_this_processs(monkeypatch, tm
     assert err2 == err and np.array_equal(mesh_arrays(solid2)[1], mesh_arrays(solid)[1])
 
 
+def test_the_time_accounting_is_made_for_its_readers_only(tmp_path):
+    """The JSON file and the HTML page read the time accounting; a run that writes neither
+    leaves it out (null) and prints the same summary."""
+    prog = ROOT / "samples" / "drill-canned.nc"
+    bare = run_job(prog, JobOptions(write_setpoints=False, simulate=False))
+    assert bare.report["time_accounting"] is None
+    json_path = tmp_path / "r.json"
+    full = run_job(prog, JobOptions(write_setpoints=False, simulate=False, json_path=json_path))
+    acc = json.loads(json_path.read_text())["time_accounting"]
+    assert acc is not None and acc == json.loads(json.dumps(full.report["time_accounting"]))
+    def text(summary):      # but for the lines naming the output files
+        return [ln for ln in summary.splitlines() if not ln.lstrip().startswith(("json:",))]
+    assert text(bare.summary) == text(full.summary)
+
+
 def test_the_tool_path_figure_draws_the_pieces_as_polylines():
     """``polylines``: segments that join are one line; a NaN row lifts the pen before one that
     starts elsewhere; every segment's ends are on it."""

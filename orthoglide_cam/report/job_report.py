@@ -28,9 +28,12 @@ def _finite(v):
     return v if math.isfinite(v) else None
 
 
-def build_json(res) -> dict:
+def build_json(res, accounting: bool = True) -> dict:
     """The report as a JSON-ready dict (keys documented in docs/reference.md). The workspace figures are
-    the job's reach check (``res.reach``), as the findings are."""
+    the job's reach check (``res.reach``), as the findings are. ``accounting`` False: no
+    ``time_accounting`` (null), for a job that writes neither the JSON nor the HTML page, the
+    only readers of it (the summary does not print it; 0.3-1.3 s of bear.nc's, the relief's and
+    the million-line job's runs)."""
     from ..checks.reach import Reach
     m = res.machine
     motions = res.program.motions if res.program is not None else canon.empty(0)
@@ -81,7 +84,7 @@ def build_json(res) -> dict:
         },
         "workspace": workspace,
         # where the seconds go, per cause and per line (report/view3d.py; keys in docs/reference.md)
-        "time_accounting": view3d.accounting_json(p),
+        "time_accounting": view3d.accounting_json(p) if accounting else None,
         "tools": {str(n): {"shape": t.shape, "diameter_mm": t.diameter_mm,
                            "flute_length_mm": t.flute_length_mm,
                            **(res.tool_sources[n].to_dict() if n in res.tool_sources else {"source": None})}
