@@ -506,7 +506,9 @@ def test_the_report_of_a_table_job_draws_the_table_axes(tmp_path, monkeypatch):
     _fake_interpreter(monkeypatch, simultaneous())
     res = run_job(part, JobOptions(machine=M5, out_dir=str(tmp_path), simulate=False, write_setpoints=False))
     rep = res.report
-    assert rep == report.build_json(res)
+    assert rep == report.build_json(res, accounting=False)       # no JSON or HTML file: no accounting
+    rep = report.build_json(res)
+    assert rep["time_accounting"]["causes"]
     assert rep["workspace"]["where"]["min_margin_mm"]["angles_deg"]
     assert rep["machine"]["origin_mm"] is None
     assert rep["machine"]["table"]["axes"]["c"]["velocity_deg_s"] == 180.0
