@@ -78,7 +78,8 @@ def test_the_parts_simplifications_in_a_worker_are_this_processs(monkeypatch, tm
     part = res.sim.part
     budget = part.num_tri() // 4
     ahead = Simplifying(part, budget).steps()
-    here = simplify_chain([(0.0, part)], budget)[1:]
+    from orthoglide_cam.sim.workers import from_arrays
+    here = simplify_chain([(0.0, from_arrays(*mesh_arrays(part)))], budget)[1:]     # as the worker starts
     assert len(ahead) == len(here) >= 2 and here[-1][1].num_tri() <= budget
     for (e_a, s_a), (e_h, s_h) in zip(ahead, here):
         assert e_a == e_h

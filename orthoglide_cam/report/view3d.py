@@ -203,7 +203,7 @@ def simplified_part(sim, max_triangles: int):
     picture share the work: ``sim.workers.simplify_chain``, started ahead in a worker by
     ``simplify_ahead``), and the bound on how far it moved from the simulated part (mm: the sum
     of the steps; 0 when it was small enough)."""
-    from ..sim.workers import simplify_chain
+    from ..sim.workers import from_arrays, mesh_arrays, simplify_chain
     chain = sim.__dict__.get("_simplified")
     if chain is None:
         ahead = sim.__dict__.pop("_simplifying", None)
@@ -213,6 +213,8 @@ def simplified_part(sim, max_triangles: int):
     for err, solid in chain:
         if solid.num_tri() <= max_triangles:
             return solid, err
+    if len(chain) == 1:
+        chain[0] = (0.0, from_arrays(*mesh_arrays(sim.part)))    # as a worker receives it
     simplify_chain(chain, max_triangles)
     return chain[-1][1], chain[-1][0]
 

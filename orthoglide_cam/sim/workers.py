@@ -81,11 +81,11 @@ def simplify_chain(chain: list, max_triangles: int) -> list:
     """``chain`` [(bound mm, solid), ...] (the solid first, at 0) extended by manifold3d's
     ``simplify`` at 0.01, 0.02, 0.04 ... mm, each applied to the step before, until its last
     solid has at most ``max_triangles`` (or the tolerance passes ``SIMPLIFY_LAST_MM``); each
-    step's bound is the sum of the tolerances so far. The report's view and picture share it."""
+    step's bound is the sum of the tolerances so far. The report's view and picture share it.
+    The chain's first solid is one built from its arrays (``from_arrays``), as a worker receives
+    it: then the steps here and in a worker (``Simplifying``) are the same."""
     err, solid = chain[-1]
     tol = SIMPLIFY_FIRST_MM * 2 ** (len(chain) - 1)
-    if len(chain) == 1 and solid.num_tri() > max_triangles:
-        solid = from_arrays(*mesh_arrays(solid))     # as a worker receives it
     while solid.num_tri() > max_triangles and tol <= SIMPLIFY_LAST_MM:
         # each step rebuilt from its arrays, as a worker's step arrives (manifold3d orders a
         # solid it builds from a mesh its own way, and the next step starts from that order):
@@ -109,8 +109,8 @@ class Simplifying:
     """``simplify_chain`` of a solid in a worker process, started now, taken later (``steps``):
     the report draws its other figures meanwhile (the 60k-motion relief's part: 7 s of
     simplifications of 11 s of report). A worker's result is what this process would compute:
-    ``simplify_chain`` starts from the solid rebuilt from its arrays and rebuilds each step, as
-    they cross the pipe. ``peak_mb``: the worker's peak resident set."""
+    the worker starts from the solid built from its arrays and ``simplify_chain`` rebuilds each
+    step, as they cross the pipe. ``peak_mb``: the worker's peak resident set."""
 
     def __init__(self, solid, max_triangles: int):
         import threading
@@ -123,7 +123,7 @@ class Simplifying:
                     [self._steps] = list(pool.map(simplify_part, [job]))
                     self.peak_mb = pool.peak_mb
             except Exception:       # a worker that failed: no steps, the caller simplifies itself
-                self._steps = None
+                pass
         self._thread = threading.Thread(target=run, name="simplify", daemon=True)
         self._thread.start()
 
