@@ -796,7 +796,7 @@ def write_reports(res: JobResult, outs: OutputSet, *, json_path=None, html_path=
     prints (``res.summary``), and the JSON and HTML files when asked for. A stage "report" (its
     bar, over the HTML page's sections; its time and peak memory in the JSON and the summary,
     which are made after the page, whose own table of timings ends before it)."""
-    from .report import job_report as rep
+    from .report import job_report as rep, view3d
     for key, out in (("report", html_path), ("json", json_path)):
         if out:
             res.outputs[key] = str(out)
@@ -811,7 +811,7 @@ def write_reports(res: JobResult, outs: OutputSet, *, json_path=None, html_path=
             rep.write_html(res, res.report, tmp, staged=True, progress=lambda done, _: bar(1 + done, steps))
     res.timings_s["report"] = res.report["timings_s"]["report"] = round(time.perf_counter() - t0, 4)
     res.peak_rss_mb["report"] = res.report["peak_rss_mb"]["report"] = round(peak_rss_mb(), 1)
-    worker_mb = getattr(res.sim, "_simplify_peak_mb", 0.0)
+    worker_mb = view3d.simplify_peak_mb(res.sim)
     if worker_mb:       # the part's simplifications for the page, in a worker (``start_html``)
         res.peak_rss_mb["report_worker"] = res.report["peak_rss_mb"]["report_worker"] = round(worker_mb, 1)
     if json_path:

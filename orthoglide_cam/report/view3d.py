@@ -197,6 +197,12 @@ def simplify_ahead(sim, max_triangles: int) -> None:
         sim._simplifying = Simplifying(sim.part, max_triangles)
 
 
+def simplify_peak_mb(sim) -> float:
+    """The peak resident set (MB) of the worker that simplified the part (``simplify_ahead``),
+    once its steps were taken; 0 when none ran."""
+    return float(getattr(sim, "_simplify_peak_mb", 0.0)) if sim is not None else 0.0
+
+
 def simplified_part(sim, max_triangles: int):
     """The machined part with at most ``max_triangles`` (manifold3d's ``simplify``, tolerances
     0.01, 0.02, 0.04 ... mm each applied to the step before, so the view's mesh and the report's
