@@ -374,23 +374,33 @@ def test_a_program_of_two_stretches_is_faster_than_at_the_lowest_share():
     assert p.deviation_ratio <= 1.0 and p.peak_joint_jerk_ratio <= 1.0
 
 
-def test_a_sharp_corner_between_long_moves_is_an_exact_stop_in_the_stream():
+def test_a_sharp_corner_between_long_moves_is_an_exact_stop_in_the_stream(monkeypatch):
     """The jerk-limited stream stops at a 90 degree corner between 20 mm moves (its blend within
     0.01 mm would be passed at about 10 mm/s): the corner's exact point is in the stream, held
-    for two samples; a 20 degree corner is passed at speed, the stream within the tolerance of
-    the programmed path."""
+    for two samples. A 20 degree corner between them is passed at speed by the first route,
+    within the tolerance of the programmed path; at F 200 stopping there too is faster (0.423
+    s against 0.480 s: the route that stops at every corner, ``STOPS_ROUTE_RAD``), and ships."""
     pts = [[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], [20.0, 20.0, 0.0], [26.84, 38.79, 0.0]]
     m = moves(pts, feed=200.0, blend_tol_mm=0.01)
-    p = jerk.plan(m, M, rate_hz=RATE)
-    assert p.ok
-    t = np.arange(setpoints.sample_count(p.cycle_time_s, RATE)) / RATE
-    rho, _ = p.joint_positions(t)
-    P = M.fk(rho) - M.program_origin
-    at = np.flatnonzero(np.linalg.norm(P - pts[1], axis=1) < 1e-9)
-    assert len(at) >= 2 and np.all(np.diff(at) == 1)
-    near = int(np.argmin(np.linalg.norm(P - pts[2], axis=1)))
-    assert np.linalg.norm(P[near + 1] - P[near - 1]) > 0.02         # passed at over 10 mm/s
-    assert jerk.ProgrammedPath(m, M).distance(M.fk(rho)).max() <= 0.01 + 1e-3
+    t_of = lambda p: np.arange(setpoints.sample_count(p.cycle_time_s, RATE)) / RATE  # noqa: E731
+
+    def held_at(P, q):
+        at = np.flatnonzero(np.linalg.norm(P - q, axis=1) < 1e-9)
+        return len(at) >= 2 and bool(np.all(np.diff(at) == 1))
+    stops = jerk.plan(m, M, rate_hz=RATE)
+    monkeypatch.setattr(jerk, "STOPS_ROUTE_RAD", math.pi)      # no corner more: the route is not planned
+    passes = jerk.plan(m, M, rate_hz=RATE)
+    assert stops.ok and passes.ok
+    assert stops.cycle_time_s < 0.95 * passes.cycle_time_s
+    for p, stopped in ((stops, True), (passes, False)):
+        rho, _ = p.joint_positions(t_of(p))
+        P = M.fk(rho) - M.program_origin
+        assert held_at(P, pts[1])
+        near = int(np.argmin(np.linalg.norm(P - pts[2], axis=1)))
+        assert held_at(P, pts[2]) == stopped
+        if not stopped:
+            assert np.linalg.norm(P[near + 1] - P[near - 1]) > 0.02         # passed at over 10 mm/s
+        assert jerk.ProgrammedPath(m, M).distance(M.fk(rho)).max() <= 0.01 + 1e-3
 
 
 @pytest.mark.parametrize("follows", [None, "stream", "gaps"])
@@ -471,7 +481,7 @@ def test_the_stream_shipped_is_never_slower_than_the_first_filter():
 def test_candidates_and_routes_planned_on_every_core_give_the_serial_stream(monkeypatch):
     """A short stream's rounds run in one process, so its candidate shares and its other routes
     are planned in forked processes instead: the same stream, bit for bit, as planned one after
-    another (tight blends near Q2: its first route is slow, so all three other routes are
+    another (tight blends near Q2: its first route is slow, so all four other routes are
     planned, and each its candidates)."""
     from test_plan import q2_tight_blends
     m = q2_tight_blends()
@@ -486,13 +496,14 @@ def test_candidates_and_routes_planned_on_every_core_give_the_serial_stream(monk
     seen = {}
     pool = jerk.plan(m, M, rate_hz=RATE,
                      progress=lambda stage, done, total: seen.setdefault(stage, []).append((done, total)))
-    # the first candidate here while two workers plan the other two; the three routes in two
-    assert ("_candidate_rounds", 2, 3, True) in pools and ("_route_task", 2, 3, False) in pools
+    # the first candidate here while two workers plan the other two; the four routes in two
+    assert ("_candidate_rounds", 2, 3, True) in pools and ("_route_task", 2, 4, False) in pools
     # a bar for each batch, from 0 to its end as the candidates and routes come back; the first
     # route's final rounds (here) a bar each
     assert seen["jerk shares"] == [(0, 3), (1, 3), (2, 3), (3, 3)]
-    assert seen["jerk routes"] == [(0, 3), (1, 3), (2, 3), (3, 3)]
-    assert not any(s.startswith(("jerk share ", "jerk whole blends", "jerk blended", "jerk first filter"))
+    assert seen["jerk routes"] == [(0, 4), (1, 4), (2, 4), (3, 4), (4, 4)]
+    assert not any(s.startswith(("jerk share ", "jerk whole blends", "jerk blended", "jerk first filter",
+                                 "jerk stops"))
                    for s in seen)
     pools.clear()
     monkeypatch.setattr(jerk, "cores", lambda: 1)
@@ -553,6 +564,36 @@ def test_a_route_that_cannot_beat_the_stream_in_hand_is_left_early():
     assert jerk._route(*args, shaped=False, beat=0.9 * p.cycle_time_s) is None
     q, q_ok, _ = jerk._route(*args, shaped=True, beat=2.0 * p.cycle_time_s)
     assert q_ok and q.cycle_time_s == p.cycle_time_s
+
+
+def test_the_vectorised_s_curve_times_are_the_reference_formula():
+    """``jerk.s_curve_times`` (the stops route's estimate) against the textbook formula above, on
+    moves from 1 um to 1 m at speeds from 1 to 2000 mm/s, in all three cases; no move, no time."""
+    rng = np.random.default_rng(3)
+    D, V = 10 ** rng.uniform(-3, 3, 3000), 10 ** rng.uniform(0, 3.3, 3000)
+    for A, J in ((10000.0, 5e5), (1000.0, 1e6), (5e4, 1e5)):
+        ref = np.array([s_curve_time(d, v, A, J) for d, v in zip(D, V)])
+        np.testing.assert_allclose(jerk.s_curve_times(D, V, A, J), ref, rtol=1e-12)
+    assert list(jerk.s_curve_times(np.array([0.0, 2.0]), np.array([100.0, 0.0]), 1e4, 5e5)) == [0.0, 0.0]
+
+
+def test_the_stops_route_is_left_unplanned_where_its_estimate_cannot_win(monkeypatch):
+    """The route that stops at every corner over ``STOPS_ROUTE_RAD`` is estimated from below first
+    (TOPP-RA per run, or the S-curve over it at the loosest limits): on the corner path at F 200
+    the estimate is under the route's planned time and over TOPP-RA's; against a stream in hand
+    faster than the estimate the route returns at once, without a round."""
+    pts = [[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], [20.0, 20.0, 0.0], [26.84, 38.79, 0.0]]
+    m = moves(pts, feed=200.0, blend_tol_mm=0.01)
+    tp = toolpath.build(m, M, stop_above_rad=jerk.STOPS_ROUTE_RAD, blend_share=jerk.STREAM_BLEND_SHARE)
+    assert tp.stop_after[:-1].sum() == 2
+    args = (m, M, None, tp, jerk.ProgrammedPath(m, M), RATE, None, jerk.MAX_ROUNDS, {})
+    planned, ok, _ = jerk._route(*args, shaped=True)
+    estimate = jerk._estimate_from_below(m, M, None, tp, {})
+    topp = plan.plan(m, M, toolpath=tp).cycle_time_s
+    assert ok and topp < estimate < planned.cycle_time_s
+    rounds = []
+    monkeypatch.setattr(jerk, "_rounds", lambda *a, **k: rounds.append(1))
+    assert jerk._route(*args, shaped=True, beat=0.99 * estimate, estimated=True) is None and not rounds
 
 
 def test_blends_within_a_share_of_the_tolerance_leave_the_filter_room_on_a_relief_row():

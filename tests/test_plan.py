@@ -492,14 +492,15 @@ def test_jerk_limited_planning_reports_a_bar_per_round(monkeypatch):
                           for s in shares)
     assert any(s.startswith("jerk first filter ") for s in seen)
     # the other routes after the planner's own (each its candidate shares first): blends at the
-    # whole tolerance, the blended path, the filter as first shipped
+    # whole tolerance, the blended path, the filter as first shipped, stops at every corner
     i_whole = min(i for i, s in enumerate(seen) if s.startswith("jerk whole blends "))
     i_blended = min(i for i, s in enumerate(seen) if s.startswith("jerk blended "))
     i_first = min(i for i, s in enumerate(seen) if s.startswith("jerk first filter "))
-    assert 0 < i_whole < i_blended < i_first
+    i_stops = min(i for i, s in enumerate(seen) if s.startswith("jerk stops "))
+    assert 0 < i_whole < i_blended < i_first < i_stops
     stages = list(seen)
-    assert all(s.startswith(("jerk share ", "jerk whole blends ", "jerk blended ", "jerk first filter "))
-               or s.split()[1].isdigit() for s in stages)
+    assert all(s.startswith(("jerk share ", "jerk whole blends ", "jerk blended ", "jerk first filter ",
+                             "jerk stops ")) or s.split()[1].isdigit() for s in stages)
     for stage, calls in seen.items():
         done = [d for d, _ in calls]
         # every bar fills to its end, a round left before its check too (it cannot beat the

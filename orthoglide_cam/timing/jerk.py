@@ -20,8 +20,10 @@ derivative is (A(t) - A(t - T)) / T. Three choices make the stream near time-opt
   within the tolerance is too small to pass quickly under a jerk limit). The blends keep to
   ``STREAM_BLEND_SHARE`` of the tolerance (``toolpath.build(blend_share=)``): the window's pull
   adds to the blend's at every kink. Where that stream is slow, other routes (blends at the whole
-  tolerance, the blended path, the filter as first shipped) are planned and checked the same way
-  and the fastest that holds ships (``plan``); a route is left once it cannot win.
+  tolerance, the blended path, the filter as first shipped, stops at every corner turning by
+  more than ``STOPS_ROUTE_RAD``) are planned and checked the same way and the fastest that holds
+  ships (``plan``); a route is left once it cannot win (the stops route before it is planned,
+  where an estimate from below of its time already takes as long).
 
 Straight moves stay on their line (an average of collinear points); curved parts are pulled
 inward, measured by FK against the programmed path. The stream is checked as a drive sees it
@@ -76,6 +78,13 @@ STOP_ABOVE_RAD = math.radians(60.0)   # corners turning by more stop in the jerk
                           # stream passes at about (j R^2)^(1/3) = 13 mm/s; stopping and starting
                           # again costs less than that slow pass (bench: arcs-3planes 1.13 -> 1.04 x
                           # TOPP-RA, 3dtest.ngc 1.20 -> 1.04 x, engrave.nc 1.26 -> 1.05 x)
+STOPS_ROUTE_RAD = math.radians(5.0)   # the route that stops at every corner turning by more (``plan``): at
+                          # high feeds a blended stretch's low corner share costs more than stopping
+                          # (scorpion.nc at 10 x F, G64 P0.01, --machine cartesian: 25.14 -> 22.41 s;
+                          # every route stopping there: 2 deg 22.22, 3 deg 22.19, 5 deg 22.28, 8 deg
+                          # 22.71, 15 deg 23.47 s); at the programmed feeds it loses (bear.nc 214.4 ->
+                          # 240.2 s, flower_mold.nc 2905 -> 3014 s): planned only where the first
+                          # route is slow, and left by its estimate on bear.nc
 CORNER_CANDIDATES = (2.0, 4.0, 8.0)   # the shares a blended stretch may run at, x the corner share (or
                           # the corner share itself when neither holds)
 CANDIDATE_ROUNDS = 2     # rounds each candidate gets before it is compared
@@ -1454,14 +1463,58 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
     return best, None, fallback, carried, bound
 
 
+def s_curve_times(D, V, A, J):
+    """Durations (s) of the time-optimal rest-to-rest moves over D (mm, array) at speed limits V
+    (array) and acceleration and jerk limits A, J (``s_curve_peaks``' three cases, vectorised)."""
+    D, V = np.asarray(D, float), np.asarray(V, float)
+    moves = (D > 0) & (V > 0)
+    D, V = np.where(moves, D, 1.0), np.where(moves, V, 1.0)   # no move: no time (and no 0 / 0)
+    A = np.minimum(A, np.sqrt(V * J))
+    vp, ap = V.copy(), A.copy()
+    short = D < V * (V / A + A / J)
+    vp_a = 0.5 * A * (np.sqrt((A / J) ** 2 + 4.0 * D / A) - A / J)
+    tau = np.cbrt(0.5 * D / J)
+    jerk_only = short & (vp_a < A * A / J)
+    vp[short] = vp_a[short]
+    vp[jerk_only] = J * tau[jerk_only] ** 2
+    ap[jerk_only] = J * tau[jerk_only]
+    ramp = vp / ap + ap / J
+    return np.where(moves, 2.0 * ramp + np.maximum(D - vp * ramp, 0.0) / vp, 0.0)
+
+
+def _estimate_from_below(motions, machine, program, tp, plan_kw) -> float:
+    """A quick estimate from below (s) of a jerk-limited stream's cycle time on tool path tp, so
+    that a route which cannot win is not planned: per stop-to-stop run the longer of TOPP-RA's
+    time (tp planned at the full limits) and the rest-to-rest S-curve over its length at
+    TOPP-RA's peak speed in it (no profile is faster anywhere) and the loosest tool acceleration
+    and jerk the joint limits give on the path (psi_1 sqrt(joints) times them; the Jacobian's own
+    change left out, so an estimate, not a bound), plus TOPP-RA's time at rest. Against the
+    routes' planned times (--machine cartesian, every F x 10): scorpion.nc 18.49 / 22.41 s,
+    samples/pocket-helical.nc 4.49 / 5.22 s, samples/engrave.nc 1.54 / 1.67 s; bear.nc
+    (Orthoglide) 224.6 / 240.2 s, where the stream to beat takes 214.4 s."""
+    raw = planmod.plan(motions, machine, program=program, toolpath=tp, **plan_kw)
+    i0, i1 = _run_knots(raw)
+    t0, t1 = raw.knot_t[i0], raw.knot_t[i1]
+    length = raw.knot_s[i1] - raw.knot_s[i0]
+    peak = np.maximum.reduceat(raw.knot_sd, i0) if len(i0) else np.zeros(0)
+    psi = float(np.max(machine.kinematics.velocity_factors(tp.sample_points(step_mm=1.0))[:, 0]))
+    loosest = psi * math.sqrt(machine.kinematics.n_joints)
+    moving = np.maximum(t1 - t0, s_curve_times(length, peak, loosest * float(np.max(machine.joint_acceleration_mm_s2)),
+                                               loosest * float(np.max(machine.jerk_limit_mm_s3))))
+    return float(np.sum(moving) + raw.cycle_time_s - np.sum(t1 - t0))
+
+
 def _route(motions, machine, program, tp, programmed, rate_hz, progress, max_rounds, plan_kw, *,
-           shaped, searched=True, label=None, beat=None, divides=False):
+           shaped, searched=True, label=None, beat=None, divides=False, estimated=False):
     """One route of ``plan`` on tool path ``tp``: the corner shares (searched per stretch when
     ``shaped`` and ``searched``), then rounds and attempts until the stream holds, each
     starting from what the ones before learned. Returns the plan, whether it holds, and the
     attempts taken; None as soon as it cannot come in under ``beat`` (s, the cycle time of a
-    stream that already holds): the search's bound, or a round's stream, takes as long.
+    stream that already holds): the search's bound, or a round's stream, takes as long, or
+    (``estimated``) before anything is planned, ``_estimate_from_below``.
     ``label``: its progress stages' prefix. ``divides``: its candidates on every core."""
+    if estimated and beat is not None and _estimate_from_below(motions, machine, program, tp, plan_kw) >= beat:
+        return None
     a_min = float(np.min(machine.joint_acceleration_mm_s2))
     corner_share = min(1.0, corner_acceleration_mm_s2(machine) / a_min)
     # stop-to-stop stretches of the tool path with an arc or a blend in them
@@ -1541,8 +1594,11 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
       corner share;
     - where that stream takes more than ``SECOND_ROUTE_ABOVE`` x TOPP-RA's time (or does not
       hold): the same planner with blends at the whole tolerance, then on the blended tool path
-      (sharp corners blended), and the filter as first shipped (``shaped=False`` plans that one
-      alone: every run with arcs or blends at ``corner_acceleration_mm_s2``, 2 A / j per run);
+      (sharp corners blended), the filter as first shipped (``shaped=False`` plans that one
+      alone: every run with arcs or blends at ``corner_acceleration_mm_s2``, 2 A / j per run),
+      and stopped at every corner turning by more than ``STOPS_ROUTE_RAD`` (at high feeds the
+      straight moves then run as S-curves at the whole acceleration, where a blended stretch
+      runs at its corner share), unless ``_estimate_from_below`` says it cannot win;
     - where it takes more than ``WHOLE_BLENDS_ABOVE`` x and is at most ``WHOLE_BLENDS_SAMPLES``
       long: the route with whole blends alone;
     - none of those where the stream or the path is longer than ``CANDIDATE_MAX_SAMPLES`` /
@@ -1554,8 +1610,8 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     path at the full limits (planned here when not given), whose cycle time is the one "without
     the jerk limit". ``progress(stage, done, total)``: a bar per round, its stage "jerk 1",
     "jerk 2", ... ("jerk 2.1" in a second attempt, "jerk share 1.1" for a candidate share,
-    "jerk whole blends 1.1", "jerk blended 1.1" and "jerk first filter 1.1" for the other
-    routes), since how many rounds a path needs is known only when its stream holds. A stream
+    "jerk whole blends 1.1", "jerk blended 1.1", "jerk first filter 1.1" and "jerk stops 1.1"
+    for the other routes), since how many rounds a path needs is known only when its stream holds. A stream
     whose rounds run in one process (under ``PARALLEL_CHECK_CHUNKS`` check chunks: its check and
     width search do not divide) plans its candidate shares, and then its other routes, in forked
     processes on every core, each against the first route's stream: one bar for each batch
@@ -1608,6 +1664,13 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
             if slow:
                 routes += (([] if _same_path(tp, tp_stops) else [(tp, dict(shaped=True, label="blended"))])
                            + [(tp, dict(shaped=False, label="first filter"))])
+                # its blends within the first route's share: more corners are long beside them, and
+                # its estimate then tells where it cannot win (bear.nc 224.6 s against 214.4 s; at
+                # the whole tolerance 160.2 s, and 3.7 s of planning to find out)
+                tp_halts = tpmod.build(motions, machine, program=program, stop_above_rad=STOPS_ROUTE_RAD,
+                                       blend_share=STREAM_BLEND_SHARE)
+                if not _same_path(tp_halts, tp_tight):
+                    routes.append((tp_halts, dict(shaped=True, label="stops", estimated=True)))
             # each route against the first one's stream, so that they divide: a route left early
             # could only have come out slower than it
             ctx = dict(args=(motions, machine, program), programmed=programmed, rate_hz=rate_hz,
