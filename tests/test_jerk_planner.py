@@ -203,6 +203,41 @@ def test_the_compiled_straight_stretch_search_gives_the_numpy_reference(name, mo
         np.testing.assert_array_equal(b, a)
 
 
+def test_the_closed_form_on_lines_is_the_two_point_rule_it_replaced():
+    """The stream's integral over a line's interval in closed form (``_partial_numpy``, and its
+    kernel bit for bit: below) against the 2-point Gauss-Legendre rule, exact on lines, that it
+    replaced, on 200,000 partial intervals of samples/engrave.nc's lines: the same to the rule's
+    rounding (its points add p0 before taking ref off again), and on 300 of them as close to the
+    exact (rational) integral as the rule or closer."""
+    from fractions import Fraction
+    from pathlib import Path
+    from orthoglide_cam import gcode
+    prog = gcode.interpret(Path(__file__).resolve().parents[1] / "samples" / "engrave.nc")
+    p = jerk.plan(prog.motions, M, program=prog, rate_hz=RATE)
+    r, tp = p.raw, p.toolpath
+    rng = np.random.default_rng(5)
+    lines = np.flatnonzero(tp.kind[r.interval_segment] == toolpath.LINE)
+    i = rng.choice(lines, 200_000)
+    t_end = r.knot_t[i] + rng.random(len(i)) * (r.knot_t[i + 1] - r.knot_t[i])
+    h = t_end - r.knot_t[i]          # as _partial_numpy has it
+    x, w = jerk.GL2
+    tau = 0.5 * h[:, None] * (x + 1.0)
+    s = r.knot_s[i][:, None] + r.knot_sd[i][:, None] * tau + 0.5 * r.interval_sdd[i][:, None] * tau * tau
+    P = tp.position(s.ravel(), np.repeat(r.interval_segment[i], 2)).reshape(len(i), 2, 3)
+    rule = 0.5 * h[:, None] * np.einsum("g,ngk->nk", w, P - p.ref)
+    closed = p._partial_numpy(i, t_end)
+    size = (h * (np.abs(P).max(axis=(1, 2)) + np.abs(p.ref).max()))[:, None]   # what the rule rounds at
+    assert np.all(np.abs(closed - rule) <= 1e-14 * size)
+    F = lambda v: Fraction(float(v))  # noqa: E731
+    for k in rng.choice(len(i), 300, replace=False):
+        ii, seg, hh = i[k], r.interval_segment[i[k]], F(h[k])
+        si = (hh * (F(r.knot_s[ii]) - F(tp.s0[seg])) + hh * hh * F(r.knot_sd[ii]) / 2
+              + F(r.interval_sdd[ii]) * hh ** 3 / 6)
+        for c in range(3):
+            exact = hh * (F(tp.p0[seg][c]) - F(p.ref[c])) + F(tp.e1[seg][c]) * si
+            assert abs(F(closed[k, c]) - exact) <= abs(F(rule[k, c]) - exact) + F(1e-16) * F(size[k, 0])
+
+
 @pytest.mark.parametrize("name", ["pocket-helical.nc", "arcs-3planes.nc", "engrave.nc"])
 def test_the_compiled_stream_integrals_give_the_numpy_reference(name):
     """``filter_kernels.partial_integrals`` (the stream's evaluation: each sample integrates the

@@ -141,33 +141,35 @@ def tau_in(i, x, knot_t):
 
 
 @njit(cache=True, inline="always")
-def partial_row(i, h, knot_s, knot_sd, interval_sdd, interval_segment, geometry, ref, x_line, w_line,
-                x_arc, w_arc):
+def partial_row(i, h, knot_s, knot_sd, interval_sdd, interval_segment, geometry, ref, x_arc, w_arc):
     """The integral of P - ref over the first h seconds of TOPP-RA's interval i (3 coordinates):
-    ``jerk.JerkLimitedPlan._partial_numpy``'s Gauss-Legendre rule (2 points on lines, 5 on arcs)."""
+    ``jerk.JerkLimitedPlan._partial_numpy``'s rule, in the same operations (the same bits): on a
+    line in closed form (P = p0 + e1 (s - s0) with s quadratic in t), on an arc by 5-point
+    Gauss-Legendre quadrature."""
     k = interval_segment[i]
-    line = geometry[0][k] == 0
-    x = x_line if line else x_arc
-    w = w_line if line else w_arc
+    if geometry[0][k] == 0:
+        p0, e1, s0 = geometry[2], geometry[3], geometry[1]
+        si = h * (knot_s[i] - s0[k]) + h * h * (0.5 * knot_sd[i] + interval_sdd[i] * h / 6.0)
+        return (h * (p0[k, 0] - ref[0]) + e1[k, 0] * si, h * (p0[k, 1] - ref[1]) + e1[k, 1] * si,
+                h * (p0[k, 2] - ref[2]) + e1[k, 2] * si)
     a0 = 0.0
     a1 = 0.0
     a2 = 0.0
-    for g in range(len(x)):
-        q0, q1, q2 = point(s_in(i, 0.5 * h * (x[g] + 1.0), knot_s, knot_sd, interval_sdd), k, geometry)
-        a0 += w[g] * (q0 - ref[0])
-        a1 += w[g] * (q1 - ref[1])
-        a2 += w[g] * (q2 - ref[2])
+    for g in range(len(x_arc)):
+        q0, q1, q2 = point(s_in(i, 0.5 * h * (x_arc[g] + 1.0), knot_s, knot_sd, interval_sdd), k, geometry)
+        a0 += w_arc[g] * (q0 - ref[0])
+        a1 += w_arc[g] * (q1 - ref[1])
+        a2 += w_arc[g] * (q2 - ref[2])
     return 0.5 * h * a0, 0.5 * h * a1, 0.5 * h * a2
 
 
 @loop_kernel
-def partial_integrals(ii, h, knot_s, knot_sd, interval_sdd, interval_segment, geometry, ref, x_line, w_line,
-                      x_arc, w_arc, out):
+def partial_integrals(ii, h, knot_s, knot_sd, interval_sdd, interval_segment, geometry, ref, x_arc, w_arc, out):
     """out[r] = ``partial_row`` of interval ii[r] over h[r] seconds, without the numpy form's
     (N, points, 3) temporaries."""
     for r in range(len(ii)):
         out[r, 0], out[r, 1], out[r, 2] = partial_row(ii[r], h[r], knot_s, knot_sd, interval_sdd, interval_segment,
-                                                      geometry, ref, x_line, w_line, x_arc, w_arc)
+                                                      geometry, ref, x_arc, w_arc)
 
 
 @njit(cache=True, inline="always")

@@ -38,9 +38,9 @@ skipped; each run takes T longer than its TOPP-RA profile, and the stream holds 
 least two samples at its exact point (``_holds``: under two periods).
 
 Positions are exact integrals: the prefix integral of P(t) is summed over TOPP-RA's knot intervals
-(constant path acceleration, one tool-path segment each) by Gauss-Legendre quadrature, 2 points on
-lines (exact: P is quadratic in t there) and 5 on arcs (accurate to ~1e-12 mm on their short
-intervals), so the third differences of the stream are not quadrature noise.
+(constant path acceleration, one tool-path segment each), in closed form on lines (P is quadratic
+in t there) and by 5-point Gauss-Legendre quadrature on arcs (accurate to ~1e-12 mm on their
+short intervals), so the third differences of the stream are not quadrature noise.
 
 Measured against the other routes tried (docs/retiming.md "Jerk limits"): a filter of the path
 parameter s(t) (exact path by construction) must slow every G1-continuous blend so that the jump
@@ -200,8 +200,10 @@ class JerkLimitedPlan:
         return self.toolpath.position(s, raw.interval_segment[i])
 
     def _partial(self, i, t_end, compiled="auto"):
-        """Integral of P - ref over [knot_t[i], t_end] (inside interval i), (N,3): Gauss-Legendre,
-        2 points on lines (P is quadratic in t there: exact), 5 on arcs. Compiled
+        """Integral of P - ref over [knot_t[i], t_end] (inside interval i), (N,3): on a line of a
+        3-coordinate path in closed form (P = p0 + e1 (s - s0), s quadratic in t: the integral of
+        s is cubic; 1.4 x faster than the 2-point rule it replaced, the same to the stream's own
+        rounding), else Gauss-Legendre, 2 points on lines (exact), 5 on arcs. Compiled
         (``filter_kernels.partial_integrals``) on a 3-coordinate path from ``PARTIAL_COMPILED_MIN``
         rows: the stream's evaluation (each sample integrates at t - T and t) and every plan's
         prefix; the numpy form (``_partial_numpy``) is the reference (the same bits, tested)."""
@@ -212,7 +214,7 @@ class JerkLimitedPlan:
             out = np.empty((len(i), 3))
             filter_kernels.partial_integrals(
                 i, np.asarray(t_end, float) - raw.knot_t[i], raw.knot_s, raw.knot_sd, raw.interval_sdd,
-                raw.interval_segment, tp.geometry, np.asarray(self.ref, float), GL2[0], GL2[1], GL_X, GL_W, out)
+                raw.interval_segment, tp.geometry, np.asarray(self.ref, float), GL_X, GL_W, out)
             return out
         return self._partial_numpy(i, t_end)
 
@@ -220,7 +222,15 @@ class JerkLimitedPlan:
         raw, tp = self.raw, self.toolpath
         out = np.empty((len(i), self.nc))
         arc = tp.kind[raw.interval_segment[i]] != tpmod.LINE
-        for rows, (x, w) in ((np.flatnonzero(~arc), GL2), (np.flatnonzero(arc), (GL_X, GL_W))):
+        lines = np.flatnonzero(~arc)
+        if self.nc == 3 and len(lines):
+            # filter_kernels.partial_row's closed form, in its operations
+            ii, k = i[lines], raw.interval_segment[i[lines]]
+            h = t_end[lines] - raw.knot_t[ii]
+            si = h * (raw.knot_s[ii] - tp.s0[k]) + h * h * (0.5 * raw.knot_sd[ii] + raw.interval_sdd[ii] * h / 6.0)
+            out[lines] = h[:, None] * (tp.p0[k] - self.ref) + tp.e1[k] * si[:, None]
+            lines = lines[:0]
+        for rows, (x, w) in ((lines, GL2), (np.flatnonzero(arc), (GL_X, GL_W))):
             if not len(rows):
                 continue
             ii = i[rows]
@@ -344,7 +354,7 @@ class JerkLimitedPlan:
                 np.ascontiguousarray(t), self.out_t0, self.out_t1, self.raw_t0, self.raw_t1, self.T,
                 self.shift_after, self.P0, self.P1, self.C0, self.C1, self.Ck, np.asarray(self.ref, float),
                 raw.knot_t, raw.knot_s, raw.knot_sd, raw.interval_sdd, raw.interval_segment,
-                self.toolpath.geometry, (GL2[0], GL2[1], GL_X, GL_W), P, r, centre)
+                self.toolpath.geometry, (GL_X, GL_W), P, r, centre)
             return P, None, None, r, centre
         r, tau, centre = self._where(t)
         mv = np.flatnonzero(r >= 0)

@@ -70,8 +70,7 @@ def _run_integral(r, u, hint, raw_t0, raw_t1, P0, P1, C0, C1, Ck, ref, knot_t, k
     x = raw_t0[r] + u
     i = interval_from(x, knot_t, len(interval_sdd), hint)
     h = min(max(x, knot_t[i]), knot_t[i + 1]) - knot_t[i]
-    p0, p1, p2 = partial_row(i, h, knot_s, knot_sd, interval_sdd, interval_segment, geometry, ref, gl[0], gl[1],
-                             gl[2], gl[3])
+    p0, p1, p2 = partial_row(i, h, knot_s, knot_sd, interval_sdd, interval_segment, geometry, ref, gl[0], gl[1])
     return ((Ck[i, 0] + p0) - C0[r, 0], (Ck[i, 1] + p1) - C0[r, 1], (Ck[i, 2] + p2) - C0[r, 2]), i
 
 
