@@ -436,6 +436,21 @@ def test_a_sharp_corner_between_long_moves_is_an_exact_stop_in_the_stream(monkey
         if not stopped:
             assert np.linalg.norm(P[near + 1] - P[near - 1]) > 0.02         # passed at over 10 mm/s
         assert jerk.ProgrammedPath(m, M).distance(M.fk(rho)).max() <= 0.01 + 1e-3
+    # the corners stopped at that the programmed path blends, which the stream's finding names
+    assert (stops.corner_stops, passes.corner_stops) == (2, 1)
+
+
+def test_the_stream_finding_names_the_corners_it_stops_at(tmp_path):
+    """STREAM_WITHIN_LIMITS says how many corners the stream stops at where the program blends
+    them (G64): the rectangle's three 90 degree corners between 20 and 40 mm moves; none said
+    where the program stops there itself (G61)."""
+    from orthoglide_cam.job import JobOptions, run_job
+    for mode, said in (("G64 P0.01", "stops at 3 corners the program blends"), ("G61", None)):
+        prog = tmp_path / f"{mode.split()[0]}.nc"
+        prog.write_text(f"G21 G90 {mode}\nG0 X0 Y0 Z0\nG1 X40 F3000\nY20\nX0\nY0\nM2\n")
+        res = run_job(prog, JobOptions(machine=M, simulate=False, out_dir=tmp_path / mode.split()[0]))
+        [f] = [f for f in res.findings if f.code == "STREAM_WITHIN_LIMITS"]
+        assert (said in f.message) if said else ("corner" not in f.message), f.message
 
 
 @pytest.mark.parametrize("follows", [None, "stream", "gaps"])

@@ -183,6 +183,7 @@ class JerkLimitedPlan:
         self.peak_tip_acceleration_ratio = raw.peak_tip_acceleration_ratio
         self._unlimited_cycle_time_s = raw.cycle_time_s
         self.rounds = 0
+        self.corner_stops = 0    # corners stopped at where the programmed path blends (``plan``)
         self.planning_time_s = raw.planning_time_s
         self.line_numbers = raw.line_numbers
         self.line_start_s = self.out_time(raw.line_start_s)
@@ -1692,6 +1693,9 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
                 if (q_ok, -q.cycle_time_s) > (ok, -p.cycle_time_s):
                     p, ok, attempts = q, q_ok, q_att
     p.ok, p.rate_hz, p.attempts = ok, rate_hz, attempts
+    # the corners the shipped route stops at where the programmed path blends (a machinist sees
+    # the stops: the report says how many)
+    p.corner_stops = max(0, int(np.sum(p.toolpath.stop_after[:-1])) - int(np.sum(tp.stop_after[:-1])))
     p._unlimited_cycle_time_s = unlimited.cycle_time_s
     chk = p.check
     p.peak_joint_velocity_ratio = float(chk["velocity"].max())
