@@ -443,7 +443,7 @@ def test_a_sharp_corner_between_long_moves_is_an_exact_stop_in_the_stream(monkey
 def test_the_stream_finding_names_the_corners_it_stops_at(tmp_path):
     """STREAM_WITHIN_LIMITS says how many corners the stream stops at where the program blends
     them (G64): the rectangle's three 90 degree corners between 20 and 40 mm moves; none said
-    where the program stops there itself (G61)."""
+    where the program stops there itself (G61). The JSON's ``motion.corner_stops`` the same."""
     from orthoglide_cam.job import JobOptions, run_job
     for mode, said in (("G64 P0.01", "stops at 3 corners the program blends"), ("G61", None)):
         prog = tmp_path / f"{mode.split()[0]}.nc"
@@ -451,6 +451,9 @@ def test_the_stream_finding_names_the_corners_it_stops_at(tmp_path):
         res = run_job(prog, JobOptions(machine=M, simulate=False, out_dir=tmp_path / mode.split()[0]))
         [f] = [f for f in res.findings if f.code == "STREAM_WITHIN_LIMITS"]
         assert (said in f.message) if said else ("corner" not in f.message), f.message
+        # the JSON's figure is the finding's
+        from orthoglide_cam.report.job_report import build_json
+        assert build_json(res, accounting=False)["motion"]["corner_stops"] == (3 if said else 0)
 
 
 @pytest.mark.parametrize("follows", [None, "stream", "gaps"])
