@@ -82,9 +82,10 @@ STOPS_ROUTE_RAD = math.radians(5.0)   # the route that stops at every corner tur
                           # high feeds a blended stretch's low corner share costs more than stopping
                           # (scorpion.nc at 10 x F, G64 P0.01, --machine cartesian: 25.14 -> 22.41 s;
                           # every route stopping there: 2 deg 22.22, 3 deg 22.19, 5 deg 22.28, 8 deg
-                          # 22.71, 15 deg 23.47 s); at the programmed feeds it loses (bear.nc 214.4 ->
-                          # 240.2 s, flower_mold.nc 2905 -> 3014 s): planned only where the first
-                          # route is slow, and left by its estimate on bear.nc
+                          # 22.71, 15 deg 23.47 s); at the programmed feeds it loses (bear.nc 290.8 s
+                          # against 214.4 s; every route stopping there, bear.nc 240.2 s, flower_mold.nc
+                          # 3014 s against 2905 s): planned only where the first route is slow, and
+                          # left by its estimate on bear.nc
 CORNER_CANDIDATES = (2.0, 4.0, 8.0)   # the shares a blended stretch may run at, x the corner share (or
                           # the corner share itself when neither holds)
 CANDIDATE_ROUNDS = 2     # rounds each candidate gets before it is compared
@@ -203,8 +204,9 @@ class JerkLimitedPlan:
     def _partial(self, i, t_end, compiled="auto"):
         """Integral of P - ref over [knot_t[i], t_end] (inside interval i), (N,3): on a line of a
         3-coordinate path in closed form (P = p0 + e1 (s - s0), s quadratic in t: the integral of
-        s is cubic; 1.4 x faster than the 2-point rule it replaced, the same to the stream's own
-        rounding), else Gauss-Legendre, 2 points on lines (exact), 5 on arcs. Compiled
+        s is cubic; the stream's positions 1.3-1.4 x faster than with the 2-point rule it replaced,
+        the same to their own rounding), else Gauss-Legendre, 2 points on lines (exact), 5 on
+        arcs. Compiled
         (``filter_kernels.partial_integrals``) on a 3-coordinate path from ``PARTIAL_COMPILED_MIN``
         rows: the stream's evaluation (each sample integrates at t - T and t) and every plan's
         prefix; the numpy form (``_partial_numpy``) is the reference (the same bits, tested)."""
@@ -224,8 +226,9 @@ class JerkLimitedPlan:
         out = np.empty((len(i), self.nc))
         arc = tp.kind[raw.interval_segment[i]] != tpmod.LINE
         lines = np.flatnonzero(~arc)
-        if self.nc == 3 and len(lines):
-            # filter_kernels.partial_row's closed form, in its operations
+        if self.nc == 3:
+            # filter_kernels.partial_row's closed form, in its operations; the 2-point rule below
+            # takes a table machine's lines (their angles too)
             ii, k = i[lines], raw.interval_segment[i[lines]]
             h = t_end[lines] - raw.knot_t[ii]
             si = h * (raw.knot_s[ii] - tp.s0[k]) + h * h * (0.5 * raw.knot_sd[ii] + raw.interval_sdd[ii] * h / 6.0)
@@ -1502,7 +1505,7 @@ def _estimate_from_below(motions, machine, program, tp, plan_kw) -> float:
     change left out, so an estimate, not a bound), plus TOPP-RA's time at rest. Against the
     routes' planned times (--machine cartesian, every F x 10): scorpion.nc 18.49 / 22.41 s,
     samples/pocket-helical.nc 4.49 / 5.22 s, samples/engrave.nc 1.54 / 1.67 s; bear.nc
-    (Orthoglide) 224.6 / 240.2 s, where the stream to beat takes 214.4 s."""
+    (Orthoglide) 224.6 / 290.8 s, where the stream to beat takes 214.4 s."""
     raw = planmod.plan(motions, machine, program=program, toolpath=tp, **plan_kw)
     i0, i1 = _run_knots(raw)
     t0, t1 = raw.knot_t[i0], raw.knot_t[i1]
