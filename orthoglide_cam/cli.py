@@ -426,6 +426,9 @@ def _planned_outputs(parts, kw, check: bool) -> None:
 @click.option("--check", is_flag=True, help="Verify only: write no setpoints.")
 @click.option("--no-jerk-limit", is_flag=True,
               help="Retime for joint velocity and acceleration only (TOPP-RA), without the joint jerk limit.")
+@click.option("--no-corner-stops", is_flag=True,
+              help="Let the jerk-limited stream stop at no corner the program blends (G64); by default it "
+                   "stops where that is faster (sharp corners between long moves; at high feeds every corner).")
 @click.option("--force", is_flag=True,
               help="Write the setpoints even when the verdict is NOT OK (the file's header names the errors).")
 @click.option("--no-sim", is_flag=True, help="Skip the stock-removal simulation (fit and workspace checks still run).")
@@ -443,7 +446,7 @@ def _planned_outputs(parts, kw, check: bool) -> None:
 @click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
 def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out_dir, json_file,
             report, stl, design_stl, tool_tolerance, max_stream_gb, max_arc_turns, max_filter_samples, check,
-            no_jerk_limit, force, no_sim,
+            no_jerk_limit, no_corner_stops, force, no_sim,
             canon, warn_codes, search_path, max_loop_iterations, max_lines, quiet, verbose, debug):
     """Check, retime and export PART (G-code): orthoglide-post part.nc"""
     # '--json part.nc' would read the program as the file name: take it back as a program.
@@ -475,7 +478,7 @@ def run_cmd(parts, machine_opt, origin, stock, tools, tool_table, rate, fmt, out
                    max_loop_iterations=max_loop_iterations, max_lines=max_lines,
                    tool_tolerance_mm=tool_tolerance, max_stream_gb=max_stream_gb,
                    max_arc_turns=max_arc_turns, max_filter_samples=max_filter_samples,
-                   jerk_limit=not no_jerk_limit)
+                   jerk_limit=not no_jerk_limit, corner_stops=not no_corner_stops)
         for p in parts:
             if not os.path.exists(p):
                 raise OrthoglideError("Unable to open file: No such file or directory", file=p)

@@ -64,6 +64,7 @@ class JobOptions:
     max_arc_turns: int = MAX_ARC_TURNS         # more extra turns in all (G2/G3 P) are refused before any work
     max_filter_samples: int = MAX_FILTER_SAMPLES   # a longer moving stream is not jerk-limited (refused when written)
     jerk_limit: bool = True                    # False with --no-jerk-limit: TOPP-RA's velocity and acceleration only
+    corner_stops: bool = True                  # False with --no-corner-stops: no stop where the program blends a corner
     progress: object = None                    # callable(stage, done, total) or None
 
 
@@ -234,7 +235,7 @@ def _jerk_limited(res: JobResult, stream: StreamRequest, max_line: int, progress
                                     f"{what}: retimed for the joints' velocity and acceleration only"))
         return raw
     return jerk.plan(prog.motions, machine, program=prog, reach=res.reach, toolpath=raw.toolpath,
-                     unlimited=raw, progress=progress)
+                     unlimited=raw, progress=progress, corner_stops=stream.corner_stops)
 
 
 def _earlier_file(p: Path) -> bool:
@@ -448,7 +449,8 @@ def _run_stages(program_path, opts: JobOptions, outs: OutputSet) -> JobResult:
     res = JobResult(program_path=str(path), machine=opts.machine, jerk_limit_requested=opts.jerk_limit)
     forked_peak_mb(reset=True)
     stream = StreamRequest(fmt=opts.fmt, out_dir=opts.out_dir, write=opts.write_setpoints, force=opts.force,
-                           max_stream_gb=opts.max_stream_gb, max_filter_samples=opts.max_filter_samples)
+                           max_stream_gb=opts.max_stream_gb, max_filter_samples=opts.max_filter_samples,
+                           corner_stops=opts.corner_stops)
     for p, role, why in input_files(path, opts):      # no output may overwrite an input
         outs.protect(p, role, why)
     with _timed(res, "parse"):
@@ -525,6 +527,7 @@ class StreamRequest:
     force: bool = False
     max_stream_gb: float = MAX_STREAM_GB
     max_filter_samples: int = MAX_FILTER_SAMPLES
+    corner_stops: bool = True      # False with --no-corner-stops: the jerk-limited stream adds no stop at a corner
 
 
 @dataclass(frozen=True)

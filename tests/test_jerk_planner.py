@@ -438,12 +438,22 @@ def test_a_sharp_corner_between_long_moves_is_an_exact_stop_in_the_stream(monkey
         assert jerk.ProgrammedPath(m, M).distance(M.fk(rho)).max() <= 0.01 + 1e-3
     # the corners stopped at that the programmed path blends, which the stream's finding names
     assert (stops.corner_stops, passes.corner_stops) == (2, 1)
+    # --no-corner-stops: both corners passed, within the tolerance, in more time
+    monkeypatch.undo()
+    blended = jerk.plan(m, M, rate_hz=RATE, corner_stops=False)
+    assert blended.ok and blended.corner_stops == 0 and blended.cycle_time_s > passes.cycle_time_s
+    rho, _ = blended.joint_positions(t_of(blended))
+    P = M.fk(rho) - M.program_origin
+    assert not held_at(P, pts[1]) and not held_at(P, pts[2])
+    assert jerk.ProgrammedPath(m, M).distance(M.fk(rho)).max() <= 0.01 + 1e-3
+    assert blended.peak_joint_jerk_ratio <= 1.0 and blended.peak_feed_ratio <= 1.0 + 1e-6
 
 
 def test_the_stream_finding_names_the_corners_it_stops_at(tmp_path):
     """STREAM_WITHIN_LIMITS says how many corners the stream stops at where the program blends
     them (G64): the rectangle's three 90 degree corners between 20 and 40 mm moves; none said
-    where the program stops there itself (G61). The JSON's ``motion.corner_stops`` the same."""
+    where the program stops there itself (G61). The JSON's ``motion.corner_stops`` the same; and
+    with ``--no-corner-stops`` none."""
     from orthoglide_cam.job import JobOptions, run_job
     for mode, said in (("G64 P0.01", "stops at 3 corners the program blends"), ("G61", None)):
         prog = tmp_path / f"{mode.split()[0]}.nc"
@@ -454,6 +464,16 @@ def test_the_stream_finding_names_the_corners_it_stops_at(tmp_path):
         # the JSON's figure is the finding's
         from orthoglide_cam.report.job_report import build_json
         assert build_json(res, accounting=False)["motion"]["corner_stops"] == (3 if said else 0)
+    # --no-corner-stops: the stream passes the three corners the program blends
+    from click.testing import CliRunner
+    from orthoglide_cam.cli import main
+    r = CliRunner().invoke(main, [str(tmp_path / "G64.nc"), "--no-corner-stops", "--check", "--no-sim",
+                                  "--json", str(tmp_path / "passed.json")], catch_exceptions=False)
+    import json
+    rep = json.loads((tmp_path / "passed.json").read_text())
+    assert r.exit_code == 0 and rep["motion"]["corner_stops"] == 0
+    [f] = [f for f in rep["findings"] if f["code"] == "STREAM_WITHIN_LIMITS"]
+    assert "corner" not in f["message"]
 
 
 @pytest.mark.parametrize("follows", [None, "stream", "gaps"])

@@ -1598,7 +1598,7 @@ def _same_path(a, b) -> bool:
 
 def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_hz=None,
          max_rounds=MAX_ROUNDS, unlimited: planmod.ToppraPlan | None = None, shaped=True,
-         **plan_kw) -> JerkLimitedPlan:
+         corner_stops=True, **plan_kw) -> JerkLimitedPlan:
     """TOPP-RA, then the jerk-limiting filter, checked on the stream at ``rate_hz`` (the machine's
     servo rate by default) and redone until the stream is within every limit (``ok``). Routes,
     each checked the same way, the fastest stream that holds shipped:
@@ -1617,6 +1617,10 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
       long: the route with whole blends alone;
     - none of those where the stream or the path is longer than ``CANDIDATE_MAX_SAMPLES`` /
       ``CANDIDATE_MAX_SEGMENTS``.
+
+    ``corner_stops`` False (``--no-corner-stops``): no route stops at a corner the programmed path
+    blends (neither the sharp corners nor the stops route); the stream stops where the program,
+    a reversal or a blend too small for the tolerance does.
 
     A route is left as soon as it cannot beat the stream in hand. A run the rounds cannot bring
     inside the tolerance gets half its share again (the pull of a window across a sharp corner
@@ -1658,7 +1662,8 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
     else:
         # the stream stops at sharp corners (TOPP-RA's ``unlimited`` plan blends them), and its
         # blends keep to STREAM_BLEND_SHARE of the tolerance: the window's pull adds to theirs
-        tp_tight = tpmod.build(motions, machine, program=program, stop_above_rad=STOP_ABOVE_RAD,
+        sharp_rad = STOP_ABOVE_RAD if corner_stops else tpmod.REVERSAL_RAD
+        tp_tight = tpmod.build(motions, machine, program=program, stop_above_rad=sharp_rad,
                                blend_share=STREAM_BLEND_SHARE)
         p, ok, attempts = _route(motions, machine, program, tp_tight, programmed, rate_hz, progress,
                                  max_rounds, plan_kw, shaped=True, searched=searched, divides=divides)
@@ -1673,11 +1678,12 @@ def plan(motions, machine, *, program=None, progress=None, toolpath=None, rate_h
             # TOPP-RA against 1.46 x)
             # (a path the same as one planned already plans the same: no corner blended, or
             # none sharp enough to stop)
-            tp_stops = tpmod.build(motions, machine, program=program, stop_above_rad=STOP_ABOVE_RAD)
+            tp_stops = tpmod.build(motions, machine, program=program, stop_above_rad=sharp_rad)
             routes = [] if _same_path(tp_stops, tp_tight) else [(tp_stops, dict(shaped=True, label="whole blends"))]
             if slow:
                 routes += (([] if _same_path(tp, tp_stops) else [(tp, dict(shaped=True, label="blended"))])
                            + [(tp, dict(shaped=False, label="first filter"))])
+            if slow and corner_stops:
                 # its blends within the first route's share: more corners are long beside them, and
                 # its estimate then tells where it cannot win (bear.nc 224.6 s against 214.4 s; at
                 # the whole tolerance 160.2 s, and 3.7 s of planning to find out)
