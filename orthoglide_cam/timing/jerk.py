@@ -1007,18 +1007,22 @@ def _acceleration_change(ext, pos, pr, m, sel):
 
 
 def s_curve_peaks(D, V, A, J):
-    """Peak speed and acceleration of the time-optimal rest-to-rest move over D (mm) at speed,
-    acceleration and jerk limits V, A, J (the 7-phase S-curve, closed form): at both, the
-    cruise lasts at least A / j; at A alone (too short to reach V) the speed peaks where
-    v^2 / A + v A / J = D; at neither (jerk alone, 4 phases of tau) D = 2 J tau^3."""
-    A = min(A, math.sqrt(V * J))
-    if D >= V * (V / A + A / J):
-        return V, A
-    vp = 0.5 * A * (math.sqrt((A / J) ** 2 + 4.0 * D / A) - A / J)
-    if vp >= A * A / J:
-        return vp, A
-    tau = (0.5 * D / J) ** (1.0 / 3.0)
-    return J * tau * tau, J * tau
+    """Peak speeds and accelerations (arrays) of the time-optimal rest-to-rest moves over D (mm,
+    > 0) at speed limits V (> 0) and acceleration and jerk limits A, J (the 7-phase S-curve,
+    closed form): at both, the cruise lasts at least A / j; at A alone (too short to reach V)
+    the speed peaks where v^2 / A + v A / J = D; at neither (jerk alone, 4 phases of tau)
+    D = 2 J tau^3."""
+    D, V = np.broadcast_arrays(np.asarray(D, float), np.asarray(V, float))
+    A = np.minimum(A, np.sqrt(V * J))
+    vp, ap = V.copy(), A.copy()
+    short = D < V * (V / A + A / J)
+    vp_a = 0.5 * A * (np.sqrt((A / J) ** 2 + 4.0 * D / A) - A / J)
+    tau = np.cbrt(0.5 * D / J)
+    jerk_only = short & (vp_a < A * A / J)
+    vp[short] = vp_a[short]
+    vp[jerk_only] = J * tau[jerk_only] ** 2
+    ap[jerk_only] = J * tau[jerk_only]
+    return vp, ap
 
 
 def _stretches(tp):
@@ -1479,19 +1483,11 @@ def _corner_shares(motions, machine, program, tp, programmed, rate_hz, shares, p
 
 def s_curve_times(D, V, A, J):
     """Durations (s) of the time-optimal rest-to-rest moves over D (mm, array) at speed limits V
-    (array) and acceleration and jerk limits A, J (``s_curve_peaks``' three cases, vectorised)."""
+    (array) and acceleration and jerk limits A, J: ``s_curve_peaks``' profiles; no move, no time."""
     D, V = np.asarray(D, float), np.asarray(V, float)
     moves = (D > 0) & (V > 0)
-    D, V = np.where(moves, D, 1.0), np.where(moves, V, 1.0)   # no move: no time (and no 0 / 0)
-    A = np.minimum(A, np.sqrt(V * J))
-    vp, ap = V.copy(), A.copy()
-    short = D < V * (V / A + A / J)
-    vp_a = 0.5 * A * (np.sqrt((A / J) ** 2 + 4.0 * D / A) - A / J)
-    tau = np.cbrt(0.5 * D / J)
-    jerk_only = short & (vp_a < A * A / J)
-    vp[short] = vp_a[short]
-    vp[jerk_only] = J * tau[jerk_only] ** 2
-    ap[jerk_only] = J * tau[jerk_only]
+    D, V = np.where(moves, D, 1.0), np.where(moves, V, 1.0)   # (and no 0 / 0)
+    vp, ap = s_curve_peaks(D, V, A, J)
     ramp = vp / ap + ap / J
     return np.where(moves, 2.0 * ramp + np.maximum(D - vp * ramp, 0.0) / vp, 0.0)
 
