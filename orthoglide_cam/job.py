@@ -173,7 +173,7 @@ def _stream_finding(plan, machine) -> Finding:
             f"{float(np.max(jerk)):.4g} mm/s^3, {source}); tool speed {100 * plan.peak_feed_ratio:.1f} % of F, path deviation "
             f"{100 * plan.deviation_ratio:.1f} % of the tolerance + 1 um; cycle time {plan.cycle_time_s:.2f} s, "
             f"{plan.cycle_time_s_without_jerk_limit:.2f} s without the jerk limit")
-    stops = getattr(plan, "corner_stops", 0)
+    stops = plan.corner_stops
     if stops:
         text += (f"; the stream stops at {stops} corner{'s' if stops > 1 else ''} the program blends "
                  "(the fastest route found under the jerk limit stops there)")

@@ -79,7 +79,7 @@ def build_json(res, accounting: bool = True) -> dict:
             "peak_joint_jerk_ratio": _finite(p.peak_joint_jerk_ratio) if p is not None else None,
             "cycle_time_without_jerk_limit_s": _finite(p.cycle_time_s_without_jerk_limit) if p is not None else None,
             # the corners the stream stops at where the program blends them (STREAM_WITHIN_LIMITS)
-            "corner_stops": int(getattr(p, "corner_stops", 0)) if p is not None else None,
+            "corner_stops": int(p.corner_stops) if p is not None else None,
             "line_start_times_s": (dict(zip(map(str, p.line_numbers.tolist()),
                                             np.round(p.line_start_s, 6).tolist()))
                                    if p is not None else {}),

@@ -28,6 +28,7 @@ class Plan(Protocol):
     # None where the plan is not jerk-limited:
     peak_joint_jerk_ratio: float | None     # highest joint jerk / its limit, on the stream
     cycle_time_s_without_jerk_limit: float | None   # TOPP-RA's cycle time at the full limits
+    corner_stops: int                       # corners the stream stops at where the program blends them
 
     @property
     def cycle_time_s(self) -> float: ...

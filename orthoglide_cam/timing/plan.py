@@ -278,6 +278,7 @@ class ToppraPlan:
     jerk_limited: ClassVar[bool] = False   # TOPP-RA: velocity and acceleration only
     peak_joint_jerk_ratio: ClassVar[None] = None              # not jerk-limited
     cycle_time_s_without_jerk_limit: ClassVar[None] = None
+    corner_stops: ClassVar[int] = 0        # it stops only where the programmed path does
     toolpath: tpmod.ToolPath
     machine: object
     knot_t: np.ndarray          # (I+1,) time at each knot
