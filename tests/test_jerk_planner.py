@@ -409,13 +409,17 @@ def test_a_program_of_two_stretches_is_faster_than_at_the_lowest_share():
     assert p.deviation_ratio <= 1.0 and p.peak_joint_jerk_ratio <= 1.0
 
 
+# a 90 degree corner, then a 20 degree one, between 20 mm moves
+CORNERS = [[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], [20.0, 20.0, 0.0], [26.84, 38.79, 0.0]]
+
+
 def test_a_sharp_corner_between_long_moves_is_an_exact_stop_in_the_stream(monkeypatch):
     """The jerk-limited stream stops at a 90 degree corner between 20 mm moves (its blend within
     0.01 mm would be passed at about 10 mm/s): the corner's exact point is in the stream, held
     for two samples. A 20 degree corner between them is passed at speed by the first route,
     within the tolerance of the programmed path; at F 200 stopping there too is faster (0.423
     s against 0.480 s: the route that stops at every corner, ``STOPS_ROUTE_RAD``), and ships."""
-    pts = [[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], [20.0, 20.0, 0.0], [26.84, 38.79, 0.0]]
+    pts = CORNERS
     m = moves(pts, feed=200.0, blend_tol_mm=0.01)
     t_of = lambda p: np.arange(setpoints.sample_count(p.cycle_time_s, RATE)) / RATE  # noqa: E731
 
@@ -655,7 +659,7 @@ def test_the_stops_route_is_left_unplanned_where_its_estimate_cannot_win(monkeyp
     (TOPP-RA per run, or the S-curve over it at the loosest limits): on the corner path at F 200
     the estimate is under the route's planned time and over TOPP-RA's; against a stream in hand
     faster than the estimate the route returns at once, without a round."""
-    pts = [[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], [20.0, 20.0, 0.0], [26.84, 38.79, 0.0]]
+    pts = CORNERS
     m = moves(pts, feed=200.0, blend_tol_mm=0.01)
     tp = toolpath.build(m, M, stop_above_rad=jerk.STOPS_ROUTE_RAD, blend_share=jerk.STREAM_BLEND_SHARE)
     assert tp.stop_after[:-1].sum() == 2
